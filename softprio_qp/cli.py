@@ -115,21 +115,12 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     return 0
 
 
-def cmd_learn(args: argparse.Namespace) -> int:
-    """Learn the priorities with a live progress bar and a summary table."""
-    from rich.markup import escape
+def _progress(console, quiet: bool):  # type: ignore[no-untyped-def]
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
-    from rich.table import Table
 
-    from .learn import GenerationReport, learn
-
-    scenario = scenarios.make(args.scenario)
-    controller = _make_controller(scenario, args.controller, _controller_options(args))
-    optimizers.REGISTRY.get(args.optimizer)  # fail early, with the valid names
-    out = Path(args.out) if args.out else Path("runs") / f"{scenario.name}-{args.controller}-seed{args.seed}"
-    console = _console()
-    progress = Progress(
-        TextColumn("[bold]gen {task.completed:>3.0f}/{task.total:.0f}"),
+    return Progress(
+        TextColumn("[bold]{task.description}"),
+        TextColumn("gen {task.completed:>3.0f}/{task.total:.0f}"),
         BarColumn(),
         TextColumn("best {task.fields[best]:>8}"),
         TextColumn("feasible {task.fields[feasible]:>4}"),
@@ -137,10 +128,48 @@ def cmd_learn(args: argparse.Namespace) -> int:
         TimeElapsedColumn(),
         console=console,
         transient=False,
-        disable=args.quiet,
+        disable=quiet,
     )
+
+
+def cmd_learn(args: argparse.Namespace) -> int:
+    """Learn the priorities with a live progress bar and a summary table."""
+    from rich.markup import escape
+    from rich.table import Table
+
+    from .learn import GenerationReport, learn, learn_restarts, load_checkpoint
+
+    if args.resume:
+        state = load_checkpoint(args.resume)
+        scenario = state.config["scenario"]
+        controller_name = state.config["controller_name"]
+        controller = state.config["controller"]
+        generations = state.config["generations"]
+        seed = state.config["seed"]
+        out = Path(args.out) if args.out else Path(args.resume)
+    else:
+        if not args.scenario:
+            raise SoftPrioError("learn needs a SCENARIO (or --resume DIR)")
+        scenario = scenarios.make(args.scenario)
+        controller_name = args.controller
+        controller = _make_controller(scenario, args.controller, _controller_options(args))
+        optimizers.resolve(args.optimizer)  # fail early, with the valid names
+        generations, seed = args.generations, args.seed
+        out = Path(args.out) if args.out else Path("runs") / f"{scenario.name}-{args.controller}-seed{seed}"
+    console = _console()
+    common = {
+        "workers": args.workers,
+        "backend": args.backend,
+        "executor": args.executor,
+        "scheduler": args.scheduler,
+    }
+    if args.restarts > 1:
+        if args.resume or args.checkpoint:
+            raise SoftPrioError("--restarts cannot be combined with --checkpoint or --resume")
+        return _learn_restarts(args, console, scenario, controller, out, common, learn_restarts)
+    progress = _progress(console, args.quiet)
     with progress:
-        bar = progress.add_task("learn", total=args.generations, best="-", feasible="-", rate="-")
+        bar = progress.add_task(f"seed {seed}", total=generations, best="-", feasible="-", rate="-")
 
         def on_generation(report: GenerationReport) -> None:
             progress.update(
@@ -151,21 +180,27 @@ def cmd_learn(args: argparse.Namespace) -> int:
                 rate=f"{report.rollouts_per_s:.1f}",
             )
 
-        result = learn(
-            scenario,
-            controller,
-            optimizer=args.optimizer,
-            generations=args.generations,
-            popsize=args.popsize,
-            sigma0=args.sigma0,
-            seed=args.seed,
-            init=args.init,
-            callback=on_generation,
-            workers=args.workers,
-            out=out,
-        )
+        if args.resume:
+            result = learn(resume=args.resume, callback=on_generation, out=out, **common)
+        else:
+            result = learn(
+                scenario,
+                controller,
+                optimizer=args.optimizer,
+                generations=generations,
+                popsize=args.popsize,
+                sigma0=args.sigma0,
+                seed=seed,
+                init=args.init,
+                callback=on_generation,
+                out=out,
+                checkpoint=args.checkpoint,
+                **common,
+            )
+    if result.notice:
+        console.print(f"note: {escape(result.notice)}")
     table = Table(title=f"softprio learn {scenario.name}" + (" (interrupted)" if result.interrupted else ""))
-    for column in ("seed", "learned fitness", "feasible", "manual fitness", "gens", "rollouts", "wall [s]"):
+    for column in ("seed", "learned fitness", "feasible", "manual fitness", "gens", "rollouts", "wall [s]", "backend"):
         table.add_column(escape(column), justify="right")
     manual = "-" if result.manual_fitness is None else f"{result.manual_fitness:.4f}"
     table.add_row(
@@ -176,10 +211,61 @@ def cmd_learn(args: argparse.Namespace) -> int:
         str(result.generations),
         str(result.evaluations),
         f"{result.wall_time_s:.1f}",
+        result.backend,
     )
     console.print(table)
     console.print(f"wrote {out / 'result.json'} and {out / 'rollout.npz'}")
+    del controller_name
     return 130 if result.interrupted else 0
+
+
+def _learn_restarts(args, console, scenario, controller, out, common, learn_restarts) -> int:  # type: ignore[no-untyped-def]
+    from rich.markup import escape
+    from rich.table import Table
+
+    done: list[str] = []
+
+    def on_run(k: int, run) -> None:  # type: ignore[no-untyped-def]
+        done.append(run.fitness)
+        if not args.quiet:
+            console.print(
+                f"seed {run.seed}: fitness {run.fitness:.4f} "
+                f"({'feasible' if run.feasible else 'infeasible: ' + str(run.reason)}), {run.wall_time_s:.1f} s"
+            )
+
+    result = learn_restarts(
+        scenario,
+        controller,
+        restarts=args.restarts,
+        seed=args.seed,
+        out=out,
+        callback=on_run,
+        optimizer=args.optimizer,
+        generations=args.generations,
+        popsize=args.popsize,
+        sigma0=args.sigma0,
+        init=args.init,
+        **common,
+    )
+    summary = result.summary()
+    table = Table(title=f"softprio learn {scenario.name} x {args.restarts} restarts ({args.optimizer})")
+    for column in ("restarts", "fitness (all)", "fitness (feasible)", "feasible", "wall per run [s]", "rollouts"):
+        table.add_column(escape(column), justify="right")
+    table.add_row(
+        str(summary["restarts"]),
+        f"{summary['fitness_mean']:.4f} +- {summary['fitness_std']:.4f}",
+        f"{summary['feasible_fitness_mean']:.4f} +- {summary['feasible_fitness_std']:.4f}",
+        f"{summary['feasible_fraction']:.0%}",
+        f"{summary['wall_time_mean_s']:.1f}",
+        f"{summary['evaluations_mean']:.0f}",
+    )
+    console.print(table)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "restarts.json").write_text(
+        json.dumps({"summary": summary, "runs": [str(out / f"seed{r.seed}") for r in result.runs]}, indent=2) + "\n"
+    )
+    console.print(f"wrote {out}/seedK/result.json and {out / 'restarts.json'}")
+    return 0
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -212,8 +298,19 @@ def build_parser() -> argparse.ArgumentParser:
     p_eval.set_defaults(func=cmd_evaluate)
 
     p_learn = sub.add_parser("learn", help="learn the priority profiles with an optimiser")
-    common(p_learn)
-    p_learn.add_argument("--optimizer", default="cmaes", help="optimiser name (default: cmaes)")
+    p_learn.add_argument("scenario", nargs="?", help="scenario name (see 'softprio list'); omit with --resume")
+    p_learn.add_argument("--controller", default="uf", help="controller name (default: uf)")
+    p_learn.add_argument(
+        "--option",
+        action="append",
+        metavar="KEY=VALUE",
+        help="controller option overriding the scenario's tuned value, e.g. --option lam=1000 (repeatable)",
+    )
+    p_learn.add_argument(
+        "--optimizer",
+        default="cmaes",
+        help="optimiser: cmaes (default), cmaes-constrained, casadi-gradient, nevergrad:<Name>, ...",
+    )
     p_learn.add_argument("--generations", type=int, default=40, help="generations (default: 40)")
     p_learn.add_argument("--popsize", type=int, default=None, help="candidates per generation (default: optimiser's)")
     p_learn.add_argument("--sigma0", type=float, default=0.5, help="initial exploration rate (default: 0.5)")
@@ -224,7 +321,28 @@ def build_parser() -> argparse.ArgumentParser:
         default="manual",
         help="start from the manual profile (default) or a seeded random vector",
     )
-    p_learn.add_argument("--workers", type=int, default=1, help="processes evaluating candidates (default: 1)")
+    p_learn.add_argument(
+        "--workers",
+        type=int,
+        default=1,
+        help="processes (numpy backend) or threads (casadi backend; 1 = all cores) evaluating candidates",
+    )
+    p_learn.add_argument(
+        "--backend",
+        choices=("auto", "casadi", "numpy"),
+        default="auto",
+        help="rollouts: compiled CasADi (uf) or numpy/Pinocchio; auto picks casadi when it can (default)",
+    )
+    p_learn.add_argument(
+        "--executor",
+        choices=("serial", "process", "dask"),
+        default=None,
+        help="where numpy-backend candidates run (default: serial, or a process pool with --workers N)",
+    )
+    p_learn.add_argument("--scheduler", help="Dask scheduler address (default: a LocalCluster of --workers processes)")
+    p_learn.add_argument("--checkpoint", help="save the run's state to this folder after every generation")
+    p_learn.add_argument("--resume", help="continue the run checkpointed in this folder")
+    p_learn.add_argument("--restarts", type=int, default=1, help="run this many seeds from --seed on (default: 1)")
     p_learn.add_argument("--out", help="output folder (default: runs/SCENARIO-CONTROLLER-seedK)")
     p_learn.add_argument("--quiet", action="store_true", help="no progress bar")
     p_learn.set_defaults(func=cmd_learn)
@@ -238,6 +356,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         if getattr(args, "workers", 1) < 1:
             raise SoftPrioError("--workers must be >= 1")
+        if getattr(args, "restarts", 1) < 1:
+            raise SoftPrioError("--restarts must be >= 1")
         if getattr(args, "generations", 0) < 0:
             raise SoftPrioError("--generations must be >= 0")
         return int(args.func(args))

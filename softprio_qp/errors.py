@@ -19,13 +19,15 @@ class UnknownNameError(KeyError, SoftPrioError):
         choices: The valid names.
     """
 
-    def __init__(self, kind: str, name: str, choices: Iterable[str]) -> None:
+    def __init__(self, kind: str, name: str, choices: Iterable[str], max_listed: int | None = None) -> None:
         self.kind = kind
         self.name = name
         self.choices = sorted(choices)
         close = difflib.get_close_matches(str(name), self.choices, n=3, cutoff=0.5)
         hint = f" Did you mean {', '.join(repr(c) for c in close)}?" if close else ""
         listing = ", ".join(self.choices) if self.choices else "(none)"
+        if max_listed is not None and len(self.choices) > max_listed:
+            listing = f"{len(self.choices)} names, e.g. {', '.join(self.choices[:max_listed])}, ..."
         super().__init__(f"unknown {kind} {name!r}.{hint} Valid {kind}s: {listing}")
 
     def __str__(self) -> str:  # KeyError would otherwise print the repr of the message

@@ -1,22 +1,41 @@
-"""Evaluating candidates: one rollout per parameter vector, in this process or in workers.
+"""Evaluating candidates: one rollout per parameter vector, on a backend and an executor.
 
 A candidate's evaluation is a pure function of the scenario, the controller and the
 parameters, so the same seed gives the same learning run whatever executor evaluates it.
+
+Backends
+    ``numpy``: :class:`~softprio_qp.rollout.RolloutEngine` (Pinocchio), any controller.
+    ``casadi``: the compiled closed loop of :mod:`softprio_qp.compiled` (the ``uf`` controller),
+    the population mapped over threads in one call.
+    ``auto``: ``casadi`` when the pair is supported and a C compiler is present, else ``numpy``.
+
+Executors (for the ``numpy`` backend; the ``casadi`` backend is its own parallel map)
+    serial (``workers=1``), a ``spawn`` process pool (``workers=N``), or any
+    :class:`concurrent.futures.Executor` — e.g. Dask's ``Client.get_executor()``
+    (:func:`dask_executor`). Candidates go out in chunks; each worker process builds its
+    engine once per (scenario, controller) and keeps it.
 """
 
 from __future__ import annotations
 
+import hashlib
 import multiprocessing
+import os
+import pickle
 import signal
-from collections.abc import Iterator, Sequence
+from collections.abc import Sequence
 from concurrent.futures import Executor, ProcessPoolExecutor
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 
 from .controllers import Controller
+from .controllers import make as make_controller
+from .errors import ConfigurationError
 from .rollout import RolloutEngine
 from .scenarios import Scenario
+
+BACKENDS = ("auto", "numpy", "casadi")
 
 
 class Evaluation(NamedTuple):
@@ -45,29 +64,98 @@ def evaluate(engine: RolloutEngine, params: np.ndarray) -> Evaluation:
     return Evaluation(result.fitness, result.raw_fitness, result.feasible, result.reason, result.margins, result.steps)
 
 
-_WORKER_ENGINE: RolloutEngine | None = None
+def resolve_backend(backend: str, scenario: Scenario, controller: Controller) -> tuple[str, str | None]:
+    """The backend to use and a one-line notice when ``auto`` fell back to numpy.
+
+    Raises:
+        ConfigurationError: On an unknown name, or ``casadi`` for a pair it cannot compile.
+    """
+    if backend not in BACKENDS:
+        raise ConfigurationError(f"unknown backend {backend!r}; choose one of {', '.join(BACKENDS)}")
+    if backend == "numpy":
+        return "numpy", None
+    from .compiled.rollout import compiler, supports
+
+    why = supports(scenario, controller)
+    if why is None and compiler() is None:
+        why = "no C compiler found (gcc, cc, clang or $CC)"
+    if why is None:
+        return "casadi", None
+    if backend == "casadi":
+        raise ConfigurationError(why)
+    return "numpy", f"{why}: using the numpy backend"
 
 
-def _init_worker(scenario: Scenario, controller: Controller | str) -> None:
-    global _WORKER_ENGINE
+class _Spec(NamedTuple):
+    scenario: Scenario
+    controller: Controller
+    stop_on_violation: bool
+
+
+_WORKER_ENGINES: dict[str, RolloutEngine] = {}
+
+
+def _init_worker() -> None:
     # Ctrl-C is the parent's business: it stops the run and keeps the best result so far.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    _WORKER_ENGINE = RolloutEngine(scenario, controller)
 
 
-def _evaluate_in_worker(params: np.ndarray) -> Evaluation:
-    assert _WORKER_ENGINE is not None, "worker not initialised"
-    return evaluate(_WORKER_ENGINE, params)
+def _evaluate_chunk(key: str, spec: bytes, candidates: list[np.ndarray]) -> list[Evaluation]:
+    """Evaluate a chunk in a worker, building its engine once per ``key``."""
+    engine = _WORKER_ENGINES.get(key)
+    if engine is None:
+        scenario, controller, stop = pickle.loads(spec)
+        engine = _WORKER_ENGINES[key] = RolloutEngine(scenario, controller, stop_on_violation=stop)
+    return [evaluate(engine, c) for c in candidates]
+
+
+def dask_executor(scheduler: str | None = None, workers: int = 2) -> tuple[Executor, Any]:
+    """A ``concurrent.futures`` executor on a Dask cluster.
+
+    Args:
+        scheduler: Address of a running scheduler (``tcp://host:8786``); ``None`` starts a
+            ``LocalCluster`` of ``workers`` single-threaded worker processes on loopback.
+        workers: Workers of the local cluster.
+
+    Returns:
+        ``(executor, client)``; close the client when done.
+
+    Raises:
+        ConfigurationError: If ``distributed`` is not installed (``pip install softprio_qp[dask]``).
+    """
+    try:
+        from distributed import Client, LocalCluster
+    except ImportError:  # pragma: no cover - depends on the environment
+        raise ConfigurationError("the dask executor needs 'distributed': pip install 'softprio_qp[dask]'") from None
+    if scheduler is None:
+        cluster = LocalCluster(
+            n_workers=workers,
+            threads_per_worker=1,
+            processes=True,
+            host="127.0.0.1",
+            dashboard_address=None,
+        )
+        client = Client(cluster)
+    else:
+        client = Client(scheduler)
+    return client.get_executor(), client
 
 
 class CandidateEvaluator:
-    """Evaluates candidates serially or on a process pool.
+    """Evaluates candidates on a backend, serially or on an executor.
 
     Args:
         scenario: The mission.
         controller: A controller instance or a registered name.
-        workers: 1 for this process; more for a pool of ``spawn``-ed worker processes (each
-            builds its own engine once; pybullet and Pinocchio data are never shared).
+        workers: For the numpy backend, processes of a ``spawn`` pool (1: this process); for
+            the casadi backend, threads of its population map (1: all cores).
+        backend: ``"numpy"``, ``"casadi"`` or ``"auto"``.
+        executor: A ``concurrent.futures.Executor`` to use instead of the process pool (e.g.
+            a Dask client's executor); not closed here.
+        full_episodes: Run every episode to the horizon, so margins and raw fitness cover the
+            whole of it (constraint-aware optimisers need this); the casadi backend always does.
+        chunks_per_worker: Chunks a generation is cut into per worker (load balance vs
+            overhead).
     """
 
     def __init__(
@@ -75,32 +163,76 @@ class CandidateEvaluator:
         scenario: Scenario,
         controller: Controller | str,
         workers: int = 1,
+        backend: str = "numpy",
+        executor: Executor | None = None,
+        full_episodes: bool = False,
+        chunks_per_worker: int = 2,
     ) -> None:
-        self.engine = RolloutEngine(scenario, controller)
+        if isinstance(controller, str):
+            controller = make_controller(controller, **scenario.controller_options_for(controller))
+        self.engine = RolloutEngine(scenario, controller, stop_on_violation=not full_episodes)
+        self.controller = controller
         self.workers = int(workers)
+        if self.workers < 1:
+            raise ConfigurationError(f"workers must be >= 1, got {workers}")
+        self.backend, self.notice = resolve_backend(backend, scenario, controller)
+        self.compiled = None
         self._executor: Executor | None = None
-        if self.workers > 1:
-            context = multiprocessing.get_context("spawn")
+        self._own_executor = False
+        self.chunks_per_worker = max(1, int(chunks_per_worker))
+        if self.backend == "casadi":
+            from .compiled.rollout import CasadiRollout
+
+            threads = self.workers if self.workers > 1 else (os.cpu_count() or 1)
+            self.compiled = CasadiRollout(scenario, controller, threads=threads)
+            return
+        self._spec = b""
+        self._key = ""
+        if executor is not None or self.workers > 1:
+            # what the workers build their engine from (only picklable setups go to workers)
+            self._spec = pickle.dumps(tuple(_Spec(scenario, controller, not full_episodes)))
+            self._key = hashlib.sha1(self._spec).hexdigest()
+        if executor is not None:
+            self._executor = executor
+        elif self.workers > 1:
             self._executor = ProcessPoolExecutor(
                 max_workers=self.workers,
-                mp_context=context,
+                mp_context=multiprocessing.get_context("spawn"),
                 initializer=_init_worker,
-                initargs=(scenario, self.engine.controller),
             )
+            self._own_executor = True
+
+    @property
+    def parallel_slots(self) -> int:
+        """How many candidates are evaluated at once."""
+        if self.compiled is not None:
+            return self.compiled.threads
+        return self.workers if self._executor is not None else 1
 
     def map(self, candidates: Sequence[np.ndarray]) -> list[Evaluation]:
         """Evaluations of ``candidates``, in order."""
+        candidates = [np.asarray(c, dtype=float) for c in candidates]
+        if self.compiled is not None:
+            return self.compiled.evaluate(candidates)
         if self._executor is None:
             return [evaluate(self.engine, c) for c in candidates]
-        chunks = max(1, len(candidates) // (2 * self.workers))
-        results: Iterator[Evaluation] = self._executor.map(_evaluate_in_worker, candidates, chunksize=chunks)
-        return list(results)
+        n_chunks = max(1, min(len(candidates), self.workers * self.chunks_per_worker))
+        bounds = np.linspace(0, len(candidates), n_chunks + 1).astype(int)
+        futures = [
+            self._executor.submit(_evaluate_chunk, self._key, self._spec, candidates[a:b])
+            for a, b in zip(bounds[:-1], bounds[1:])
+            if b > a
+        ]
+        results: list[Evaluation] = []
+        for future in futures:
+            results.extend(future.result())
+        return results
 
     def close(self) -> None:
-        """Shut the worker pool down."""
-        if self._executor is not None:
+        """Shut down the worker pool this evaluator started (a given executor stays open)."""
+        if self._executor is not None and self._own_executor:
             self._executor.shutdown(wait=False, cancel_futures=True)
-            self._executor = None
+        self._executor = None
 
     def __enter__(self) -> CandidateEvaluator:
         return self

@@ -41,7 +41,7 @@ def test_evaluate_manual(capsys, tmp_path):
     [
         (["evaluate", "jaco-wal"], "unknown scenario 'jaco-wal'. Did you mean 'jaco-wall'?"),
         (["evaluate", "jaco-wall", "--controller", "ufq"], "Valid controllers: ghc, uf, uf-qp"),
-        (["learn", "jaco-wall", "--optimizer", "cma"], "Valid optimizers: cmaes"),
+        (["learn", "jaco-wall", "--optimizer", "cma"], "Valid optimizers: casadi-gradient, cmaes"),
         (["evaluate", "jaco-wall", "--params", "missing.json"], "missing.json not found"),
         (["evaluate", "jaco-wall", "--option", "metric=kinetic"], "unknown UF metric 'kinetic'"),
         (["learn", "jaco-wall", "--workers", "0"], "--workers must be >= 1"),

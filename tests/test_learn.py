@@ -52,20 +52,27 @@ def test_short_learning_run_improves_and_writes_its_files(short, tmp_path):
 
 
 def test_a_seed_fixes_the_run(short):
-    a = learn(short.with_horizon(1.0), generations=3, popsize=6, seed=11, init="random")
-    b = learn(short.with_horizon(1.0), generations=3, popsize=6, seed=11, init="random")
-    c = learn(short.with_horizon(1.0), generations=3, popsize=6, seed=12, init="random")
+    tiny = short.with_horizon(1.0)
+    a = learn(tiny, generations=3, popsize=6, seed=11, init="random", backend="numpy")
+    b = learn(tiny, generations=3, popsize=6, seed=11, init="random", backend="numpy")
+    c = learn(tiny, generations=3, popsize=6, seed=12, init="random", backend="numpy")
     np.testing.assert_array_equal(a.params, b.params)
     assert a.history == [dict(h, elapsed_s=a.history[i]["elapsed_s"]) for i, h in enumerate(b.history)]
     assert not np.array_equal(a.params, c.params)
 
 
-def test_process_pool_gives_the_serial_result(short):
+def test_serial_process_pool_and_dask_give_the_same_run(short):
+    """Same seed, three executors (serial, 2-process pool, real 2-worker Dask LocalCluster)."""
     tiny = short.with_horizon(1.0)
-    serial = learn(tiny, generations=2, popsize=6, seed=5, init="random")
-    pooled = learn(tiny, generations=2, popsize=6, seed=5, init="random", workers=2)
-    np.testing.assert_array_equal(serial.params, pooled.params)
-    assert serial.fitness == pooled.fitness
+    kwargs = dict(generations=2, popsize=6, seed=5, init="random", backend="numpy")
+    serial = learn(tiny, **kwargs)
+    pooled = learn(tiny, workers=2, executor="process", **kwargs)
+    dask = learn(tiny, workers=2, executor="dask", **kwargs)
+    for other in (pooled, dask):
+        np.testing.assert_array_equal(serial.params, other.params)
+        assert serial.fitness == other.fitness
+        assert [h["best"] for h in serial.history] == [h["best"] for h in other.history]
+        assert serial.evaluations == other.evaluations == 1 + 2 * 6
 
 
 def test_ctrl_c_keeps_the_best_so_far(short, tmp_path):
@@ -79,7 +86,8 @@ def test_ctrl_c_keeps_the_best_so_far(short, tmp_path):
     assert content["interrupted"] is True and len(content["history"]) == 2
 
 
-def test_diverging_candidates_do_not_stop_learning():
+@pytest.mark.parametrize("backend", ["numpy", "casadi"])
+def test_diverging_candidates_do_not_stop_learning(backend):
     jaco = robots.load("jaco")
     wild = FramePositionTask("j2s6s200_end_effector", [0.0, -0.63, 0.7], kp=1e6)
     scenario = Scenario(
@@ -94,13 +102,14 @@ def test_diverging_candidates_do_not_stop_learning():
         n_basis=3,
         controller_options={"uf": {"metric": "minimum-torque", "lam": 1e6}},
     )
-    result = learn(scenario, generations=2, popsize=4, seed=0, init="random")
+    result = learn(scenario, generations=2, popsize=4, seed=0, init="random", backend=backend)
+    assert result.backend == backend
     assert result.generations == 2 and result.evaluations == 9
     assert result.fitness == -1.0 and result.reason == "diverged"
 
 
 def test_bad_learning_options(short):
-    with pytest.raises(UnknownNameError, match="Valid optimizers: cmaes"):
+    with pytest.raises(UnknownNameError, match="Valid optimizers: casadi-gradient, cmaes"):
         learn(short, optimizer="cma-es", generations=1)
     with pytest.raises(ConfigurationError, match="init"):
         learn(short, init="zeros", generations=1)

@@ -1,6 +1,24 @@
-"""Optimisers behind one ask/tell interface, and their registry."""
+"""Optimisers behind one ask/tell interface, and their registry.
 
-from .base import REGISTRY, Optimizer, make, names, register
+``cmaes`` (pycma), ``cmaes-constrained`` (CMA-ES with an augmented Lagrangian of the constraint
+margins), ``casadi-gradient`` (L-BFGS on exact gradients of a smooth fitness through the
+compiled rollout) and ``nevergrad:<Name>`` (any nevergrad optimiser).
+"""
+
+from .base import REGISTRY, Optimizer, default_popsize, make, names, register, resolve
 from .cmaes import CMAES
+from .constrained import ConstrainedCMAES
+from .gradient import CasadiGradient
 
-__all__ = ["CMAES", "REGISTRY", "Optimizer", "make", "names", "register"]
+__all__ = [
+    "CMAES",
+    "CasadiGradient",
+    "REGISTRY",
+    "ConstrainedCMAES",
+    "Optimizer",
+    "default_popsize",
+    "make",
+    "names",
+    "register",
+    "resolve",
+]

@@ -3,13 +3,47 @@
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import cma
 import numpy as np
 
 from ..errors import ConfigurationError
-from .base import Optimizer, register
+from .base import BestTracker, Optimizer, register, seed_for
+
+if TYPE_CHECKING:
+    from ..evaluation import Evaluation
+
+
+def cma_options(seed: int, popsize: int | None, options: dict[str, Any]) -> dict[str, Any]:
+    """pycma options with a private, picklable random stream derived from ``seed``.
+
+    pycma draws from ``numpy.random`` unless given ``randn``; a ``RandomState`` of its own keeps
+    the run independent of any other user of the global stream and travels with the pickled
+    strategy, so a checkpointed run resumes exactly. (pycma treats seed 0 as "from the clock":
+    every integer is mapped to a fixed positive seed first.)
+    """
+    cma_seed = seed_for(seed)
+    opts: dict[str, Any] = {
+        "seed": cma_seed,
+        "randn": np.random.RandomState(cma_seed).randn,
+        "verbose": -9,
+        "verb_log": 0,
+        "verb_disp": 0,
+    }
+    if popsize is not None:
+        opts["popsize"] = int(popsize)
+    opts.update(options)
+    return opts
+
+
+def check_start(x0: np.ndarray, sigma0: float, what: str) -> np.ndarray:
+    x0 = np.asarray(x0, dtype=float)
+    if x0.ndim != 1 or x0.size < 2:
+        raise ConfigurationError(f"{what} needs a parameter vector of at least 2 entries")
+    if not sigma0 > 0.0:
+        raise ConfigurationError(f"sigma0 must be positive, got {sigma0}")
+    return x0
 
 
 @register("cmaes")
@@ -19,8 +53,9 @@ class CMAES(Optimizer):
     Args:
         x0: Initial mean.
         sigma0: Initial step size, the paper's "exploration rate".
-        seed: Seed of pycma's sampler (any integer; 0 is a valid seed here).
+        seed: Seed of the sampler (any integer).
         popsize: Candidates per generation; pycma's default ``4 + 3 ln(n)`` when omitted.
+        budget: Ignored (CMA-ES does not plan with it).
         options: Further pycma options.
     """
 
@@ -32,21 +67,12 @@ class CMAES(Optimizer):
         sigma0: float,
         seed: int,
         popsize: int | None = None,
+        budget: int | None = None,
         **options: Any,
     ) -> None:
-        x0 = np.asarray(x0, dtype=float)
-        if x0.ndim != 1 or x0.size < 2:
-            raise ConfigurationError("cmaes needs a parameter vector of at least 2 entries")
-        if not sigma0 > 0.0:
-            raise ConfigurationError(f"sigma0 must be positive, got {sigma0}")
-        # pycma treats seed 0 as "seed from the clock": map every integer to a fixed positive one.
-        cma_seed = int(np.random.SeedSequence(int(seed)).generate_state(1)[0] % (2**31 - 2)) + 1
-        opts: dict[str, Any] = {"seed": cma_seed, "verbose": -9, "verb_log": 0, "verb_disp": 0}
-        if popsize is not None:
-            opts["popsize"] = int(popsize)
-        opts.update(options)
-        self._es = cma.CMAEvolutionStrategy(x0, float(sigma0), opts)
-        self._best: tuple[np.ndarray, float] = (x0.copy(), np.inf)
+        x0 = check_start(x0, sigma0, "cmaes")
+        self._es = cma.CMAEvolutionStrategy(x0, float(sigma0), cma_options(seed, popsize, options))
+        self._best = BestTracker(x0)
 
     @property
     def popsize(self) -> int:
@@ -55,15 +81,18 @@ class CMAES(Optimizer):
     def ask(self) -> list[np.ndarray]:
         return [np.asarray(x, dtype=float) for x in self._es.ask()]
 
-    def tell(self, candidates: Sequence[np.ndarray], losses: Sequence[float]) -> None:
+    def tell(
+        self,
+        candidates: Sequence[np.ndarray],
+        losses: Sequence[float],
+        evaluations: Sequence[Evaluation] | None = None,
+    ) -> None:
         self._es.tell([np.asarray(c) for c in candidates], [float(v) for v in losses])
-        i = int(np.argmin(losses))
-        if losses[i] < self._best[1]:
-            self._best = (np.array(candidates[i], dtype=float), float(losses[i]))
+        self._best.update(candidates, losses)
 
     def stop(self) -> dict[str, Any]:
         return dict(self._es.stop())
 
     @property
     def best(self) -> tuple[np.ndarray, float]:
-        return self._best
+        return self._best.value

@@ -1,0 +1,254 @@
+"""Compact CasADi rigid-body kinematics and dynamics built from a Pinocchio model.
+
+The pip ``pin`` wheel has no ``pinocchio.casadi``, so this module rebuilds what a control step
+needs from the model's own parameters (joint placements, joint axes, body inertias, armature,
+gravity): world placements of the joints and frames, the recursive Newton-Euler algorithm
+(Featherstone 2008, ch. 5) for ``f = C(q, qd) qd + g(q)``, the joint-space inertia
+``M = d RNEA(q, 0, qdd) / d qdd`` (exact: RNEA is linear in ``qdd``), and frame Jacobians and
+``Jdot qd`` by automatic differentiation of the frame positions.
+
+The state is the vector of joint *angles* ``theta`` (nv,): for a continuous joint, which
+Pinocchio stores as ``(cos, sin)``, ``theta`` is its angle, and ``pin.integrate`` of such a joint
+is the angle sum. Tests hold every quantity to Pinocchio's to 1e-10.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+import pinocchio as pin
+
+from ..errors import ConfigurationError
+from ..robots import Robot
+
+#: Pinocchio joint models this module supports, with their axis in the joint frame.
+_AXES = {
+    "JointModelRX": (1.0, 0.0, 0.0),
+    "JointModelRY": (0.0, 1.0, 0.0),
+    "JointModelRZ": (0.0, 0.0, 1.0),
+    "JointModelRUBX": (1.0, 0.0, 0.0),
+    "JointModelRUBY": (0.0, 1.0, 0.0),
+    "JointModelRUBZ": (0.0, 0.0, 1.0),
+}
+
+
+def _rotation(axis: np.ndarray, angle: ca.SX) -> ca.SX:
+    """Rotation matrix about a unit ``axis`` by ``angle`` (Rodrigues), with exact zeros kept."""
+    c, s = ca.cos(angle), ca.sin(angle)
+    x, y, z = (float(a) for a in axis)
+    if (x, y, z) == (1.0, 0.0, 0.0):
+        return ca.vertcat(ca.horzcat(1, 0, 0), ca.horzcat(0, c, -s), ca.horzcat(0, s, c))
+    if (x, y, z) == (0.0, 1.0, 0.0):
+        return ca.vertcat(ca.horzcat(c, 0, s), ca.horzcat(0, 1, 0), ca.horzcat(-s, 0, c))
+    if (x, y, z) == (0.0, 0.0, 1.0):
+        return ca.vertcat(ca.horzcat(c, -s, 0), ca.horzcat(s, c, 0), ca.horzcat(0, 0, 1))
+    k = np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
+    return ca.DM(np.eye(3)) + s * ca.DM(k) + (1 - c) * ca.DM(k @ k)
+
+
+def _dm_if_constant(matrix: np.ndarray) -> ca.DM:
+    m = np.asarray(matrix, dtype=float).copy()
+    m[np.abs(m) < 1e-15] = 0.0  # exact zeros let CasADi drop terms
+    return ca.DM(m)
+
+
+@dataclass(frozen=True)
+class _Joint:
+    parent: int
+    axis: np.ndarray
+    rotation: ca.DM  # jointPlacement rotation (parent frame)
+    translation: ca.DM  # jointPlacement translation [m]
+    mass: float
+    com: ca.DM
+    inertia: ca.DM  # rotational inertia about the COM, body frame [kg m^2]
+
+
+class SymbolicRobot:
+    """CasADi expressions of a robot's kinematics and dynamics in its joint angles.
+
+    Args:
+        robot: The robot; every moving joint must be a 1-DOF revolute joint about a frame axis
+            (revolute or continuous), which covers the packaged robots.
+
+    Raises:
+        ConfigurationError: Naming a joint of an unsupported type.
+    """
+
+    def __init__(self, robot: Robot) -> None:
+        model = robot.model
+        self.robot = robot
+        self.model = model
+        self.nv = model.nv
+        joints: list[_Joint] = []
+        for j in range(1, model.njoints):
+            kind = model.joints[j].shortname()
+            if kind not in _AXES:
+                raise ConfigurationError(
+                    f"the casadi backend supports revolute joints about a frame axis "
+                    f"({', '.join(sorted(_AXES))}); joint {model.names[j]!r} is {kind}"
+                )
+            if model.joints[j].idx_v != j - 1:
+                raise ConfigurationError("the casadi backend needs joints in velocity order")
+            placement = model.jointPlacements[j]
+            inertia = model.inertias[j]
+            joints.append(
+                _Joint(
+                    parent=int(model.parents[j]),
+                    axis=np.array(_AXES[kind]),
+                    rotation=_dm_if_constant(placement.rotation),
+                    translation=_dm_if_constant(placement.translation),
+                    mass=float(inertia.mass),
+                    com=_dm_if_constant(inertia.lever),
+                    inertia=_dm_if_constant(inertia.inertia),
+                )
+            )
+        self._joints = joints
+        self.gravity = np.asarray(model.gravity.linear, dtype=float).copy()
+        self.armature = np.asarray(model.armature, dtype=float).copy()
+
+    # -- kinematics ----------------------------------------------------------------------
+    def joint_placements(self, theta: ca.SX) -> list[tuple[ca.SX, ca.SX]]:
+        """World ``(R, p)`` of every joint 1..nv (index 0 is the universe)."""
+        placements: list[tuple[ca.SX, ca.SX]] = [(ca.SX.eye(3), ca.SX.zeros(3))]
+        for i, joint in enumerate(self._joints):
+            r_parent, p_parent = placements[joint.parent]
+            r_fixed = r_parent @ joint.rotation
+            p = p_parent + r_parent @ joint.translation
+            placements.append((r_fixed @ _rotation(joint.axis, theta[i]), p))
+        return placements
+
+    def frame_position(self, theta: ca.SX, frame_id: int, placements: list | None = None) -> ca.SX:
+        """World position of a frame's origin, shape (3,) [m]."""
+        frame = self.model.frames[frame_id]
+        placements = self.joint_placements(theta) if placements is None else placements
+        r, p = placements[int(frame.parentJoint)]
+        return p + r @ _dm_if_constant(frame.placement.translation)
+
+    def frame_jacobian(self, theta: ca.SX, frame_id: int, placements: list | None = None) -> ca.SX:
+        """Linear rows of the frame's world-aligned Jacobian, shape (3, nv): for every joint
+        ``j`` supporting the frame, column ``j`` is ``z_j x (p - o_j)``; other columns are 0."""
+        placements = self.joint_placements(theta) if placements is None else placements
+        position = self.frame_position(theta, frame_id, placements)
+        support = set()
+        j = int(self.model.frames[frame_id].parentJoint)
+        while j > 0:
+            support.add(j)
+            j = int(self.model.parents[j])
+        columns = []
+        for i, joint in enumerate(self._joints):
+            if i + 1 in support:
+                r, origin = placements[i + 1]
+                columns.append(ca.cross(r @ ca.DM(joint.axis), position - origin))
+            else:
+                columns.append(ca.SX.zeros(3))
+        return ca.horzcat(*columns)
+
+    # -- dynamics ------------------------------------------------------------------------
+    def rnea(self, theta: ca.SX, qd: ca.SX, qdd: ca.SX, gravity: bool = True) -> ca.SX:
+        """Inverse dynamics ``M qdd + f`` (with gravity) or ``M qdd + C qd`` (without) [N.m]."""
+        n = self.nv
+        v: list[tuple[ca.SX, ca.SX]] = [(ca.SX.zeros(3), ca.SX.zeros(3))]  # (linear, angular) per body
+        g = -self.gravity if gravity else np.zeros(3)
+        a: list[tuple[ca.SX, ca.SX]] = [(ca.SX(ca.DM(g)), ca.SX.zeros(3))]
+        forces: list[tuple[ca.SX, ca.SX]] = [(ca.SX.zeros(3), ca.SX.zeros(3))]
+        transforms: list[tuple[ca.SX, ca.SX]] = [(ca.SX.eye(3), ca.SX.zeros(3))]
+        for i, joint in enumerate(self._joints):
+            # child -> parent placement: R = R_placement R_axis(theta), p = placement translation
+            rot = joint.rotation @ _rotation(joint.axis, theta[i])
+            p = joint.translation
+            transforms.append((rot, p))
+            axis = ca.DM(joint.axis)
+            vl_p, vw_p = v[joint.parent]
+            al_p, aw_p = a[joint.parent]
+            # motion to the child frame: w' = R^T w, v' = R^T (v + w x p)
+            vw = rot.T @ vw_p + axis * qd[i]
+            vl = rot.T @ (vl_p + ca.cross(vw_p, p))
+            aw_t = rot.T @ aw_p
+            al_t = rot.T @ (al_p + ca.cross(aw_p, p))
+            # a = X a_parent + S qdd + v x S qd (spatial motion cross product)
+            s_qd = axis * qd[i]
+            aw = aw_t + axis * qdd[i] + ca.cross(vw, s_qd)
+            al = al_t + ca.cross(vl, s_qd)
+            v.append((vl, vw))
+            a.append((al, aw))
+            # f = I a + v x* I v
+            m, c, inertia = joint.mass, joint.com, joint.inertia
+            h_lin = m * (vl + ca.cross(vw, c))
+            h_ang = inertia @ vw + ca.cross(c, h_lin)
+            f_lin = m * (al + ca.cross(aw, c))
+            f_ang = inertia @ aw + ca.cross(c, f_lin)
+            f_lin = f_lin + ca.cross(vw, h_lin)
+            f_ang = f_ang + ca.cross(vw, h_ang) + ca.cross(vl, h_lin)
+            forces.append((f_lin, f_ang))
+        tau = [ca.SX(0)] * n
+        forces = list(forces)
+        for i in range(n - 1, -1, -1):
+            joint = self._joints[i]
+            f_lin, f_ang = forces[i + 1]
+            tau[i] = ca.dot(ca.DM(joint.axis), f_ang)
+            if joint.parent > 0:
+                rot, p = transforms[i + 1]
+                fl = rot @ f_lin
+                fa = rot @ f_ang + ca.cross(p, fl)
+                pl, pa = forces[joint.parent]
+                forces[joint.parent] = (pl + fl, pa + fa)
+        out = ca.vertcat(*tau)
+        if np.any(self.armature != 0.0):
+            out = out + ca.DM(self.armature) * qdd
+        return out
+
+    def inertia(self, theta: ca.SX) -> ca.SX:
+        """Joint-space inertia ``M(theta)``, shape (nv, nv), as the exact derivative of RNEA."""
+        qdd = ca.SX.sym("qdd", self.nv)
+        tau = self.rnea(theta, ca.SX.zeros(self.nv), qdd, gravity=False)
+        m = ca.jacobian(tau, qdd)
+        return ca.substitute(m, qdd, ca.SX.zeros(self.nv))
+
+    def bias(self, theta: ca.SX, qd: ca.SX) -> ca.SX:
+        """``f = C(q, qd) qd + g(q)`` [N.m]."""
+        return self.rnea(theta, qd, ca.SX.zeros(self.nv), gravity=True)
+
+
+def cholesky_solve(matrix: ca.SX, rhs: ca.SX) -> ca.SX:
+    """``matrix^-1 rhs`` for a symmetric positive definite ``matrix`` by an unrolled Cholesky."""
+    n = matrix.shape[0]
+    low = [[ca.SX(0)] * n for _ in range(n)]
+    for j in range(n):
+        s = matrix[j, j]
+        for k in range(j):
+            s = s - low[j][k] * low[j][k]
+        d = ca.sqrt(s)
+        low[j][j] = d
+        for i in range(j + 1, n):
+            s = matrix[i, j]
+            for k in range(j):
+                s = s - low[i][k] * low[j][k]
+            low[i][j] = s / d
+    columns = []
+    for c in range(rhs.shape[1]):
+        y = [ca.SX(0)] * n
+        for i in range(n):
+            s = rhs[i, c]
+            for k in range(i):
+                s = s - low[i][k] * y[k]
+            y[i] = s / low[i][i]
+        x = [ca.SX(0)] * n
+        for i in range(n - 1, -1, -1):
+            s = y[i]
+            for k in range(i + 1, n):
+                s = s - low[k][i] * x[k]
+            x[i] = s / low[i][i]
+        columns.append(ca.vertcat(*x))
+    return ca.horzcat(*columns)
+
+
+def pinocchio_reference(robot: Robot, theta: np.ndarray, qd: np.ndarray) -> dict[str, np.ndarray]:
+    """Pinocchio's ``M``, ``f`` and joint positions at joint angles ``theta`` (for tests)."""
+    model = robot.model
+    data = model.createData()
+    q = robot.configuration(theta)
+    pin.computeAllTerms(model, data, q, qd)
+    m = np.triu(data.M) + np.triu(data.M, 1).T
+    return {"M": m, "f": data.nle.copy(), "q": q}

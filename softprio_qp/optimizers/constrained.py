@@ -1,0 +1,122 @@
+"""``cmaes-constrained``: CMA-ES on an augmented Lagrangian of the rollout's constraint margins.
+
+The paper's fitness is -1 for any violated constraint: a flat cliff that tells CMA-ES nothing
+about how far a candidate is from feasibility, which is why most of its random restarts never
+became feasible (11 of 100). Here every candidate is scored by pycma's
+``ConstrainedFitnessAL`` (Hansen's augmented-Lagrangian constraint handling, after Atamna,
+Auger & Hansen 2016): the objective is the fitness of the *whole* episode (``raw_fitness``,
+run to the horizon whatever it violates) and the constraints are the worst margins
+``g_c = -margin_c / scale_c <= 0`` of the enforced constraints, plus one for divergence or QP
+failure. Until a first feasible candidate is seen, only the squared violations are minimised
+(``find_feasible_first``). The learning loop still reports the paper's fitness.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import TYPE_CHECKING, Any
+
+import cma
+import numpy as np
+
+from ..errors import ConfigurationError
+from .base import BestTracker, Optimizer, register
+from .cmaes import check_start, cma_options
+
+if TYPE_CHECKING:
+    from ..evaluation import Evaluation
+
+#: Margin scales: a violation of one scale unit counts as ``g = 1``.
+SCALES = {"collision": 0.01, "joint-limit": 0.1, "torque-limit": 1.0, "velocity-limit": 0.1}  # m, rad, N.m, rad/s
+_FAILED = ("diverged", "qp-failed")
+_HUGE = 1e3
+
+
+def constraint_values(evaluation: Evaluation, names: Sequence[str]) -> list[float]:
+    """``g <= 0`` per constraint of ``names`` (from the margins) and for failure of the loop."""
+    values = []
+    for name in names:
+        margin = float(evaluation.margins.get(name, np.inf))
+        if np.isnan(margin):
+            values.append(_HUGE)
+        else:
+            values.append(float(np.clip(-margin / SCALES.get(name, 1.0), -_HUGE, _HUGE)))
+    values.append(1.0 if evaluation.reason in _FAILED else -1.0)
+    return values
+
+
+@register("cmaes-constrained")
+class ConstrainedCMAES(Optimizer):
+    """CMA-ES with augmented-Lagrangian handling of the per-constraint margins.
+
+    Args:
+        x0: Initial mean.
+        sigma0: Initial step size.
+        seed: Seed of the sampler.
+        popsize: Candidates per generation (pycma's default when omitted).
+        budget: Ignored.
+        constraints: Constraint names whose margins are handled (the learning loop sets the
+            scenario's enforced constraints).
+        options: Further pycma options.
+    """
+
+    name = "cmaes-constrained"
+    uses_constraints = True
+
+    def __init__(
+        self,
+        x0: np.ndarray,
+        sigma0: float,
+        seed: int,
+        popsize: int | None = None,
+        budget: int | None = None,
+        constraints: Sequence[str] = ("collision", "joint-limit", "torque-limit"),
+        **options: Any,
+    ) -> None:
+        x0 = check_start(x0, sigma0, "cmaes-constrained")
+        self._es = cma.CMAEvolutionStrategy(x0, float(sigma0), cma_options(seed, popsize, options))
+        self.constraints = tuple(constraints)
+        self._values: dict[bytes, tuple[float, list[float]]] = {}
+        self._al = cma.ConstrainedFitnessAL(
+            self._objective, self._constraints, find_feasible_first=True, archives=False
+        )
+        self._best = BestTracker(x0)
+
+    # ConstrainedFitnessAL evaluates f and g itself; here they are read from the rollouts.
+    def _objective(self, x: np.ndarray) -> float:
+        return self._values[np.asarray(x, dtype=float).tobytes()][0]
+
+    def _constraints(self, x: np.ndarray) -> list[float]:
+        return self._values[np.asarray(x, dtype=float).tobytes()][1]
+
+    @property
+    def popsize(self) -> int:
+        return int(self._es.popsize)
+
+    def ask(self) -> list[np.ndarray]:
+        return [np.asarray(x, dtype=float) for x in self._es.ask()]
+
+    def tell(
+        self,
+        candidates: Sequence[np.ndarray],
+        losses: Sequence[float],
+        evaluations: Sequence[Evaluation] | None = None,
+    ) -> None:
+        if evaluations is None or len(evaluations) != len(candidates):
+            raise ConfigurationError("cmaes-constrained needs the evaluations (margins) of every candidate")
+        self._values = {
+            np.asarray(c, dtype=float).tobytes(): (-float(e.raw_fitness), constraint_values(e, self.constraints))
+            for c, e in zip(candidates, evaluations)
+        }
+        penalised = [float(self._al(np.asarray(c, dtype=float))) for c in candidates]
+        self._es.tell([np.asarray(c) for c in candidates], penalised)
+        self._al.update(self._es)
+        self._values = {}
+        self._best.update(candidates, losses)
+
+    def stop(self) -> dict[str, Any]:
+        return dict(self._es.stop())
+
+    @property
+    def best(self) -> tuple[np.ndarray, float]:
+        return self._best.value

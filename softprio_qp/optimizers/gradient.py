@@ -1,0 +1,139 @@
+"""``casadi-gradient``: quasi-Newton search on exact gradients of a smooth fitness.
+
+The compiled closed loop (:mod:`softprio_qp.compiled`) is differentiated by CasADi in reverse
+mode through all the steps of the episode, giving the gradient of a *smooth* variant of the
+fitness (:meth:`~softprio_qp.compiled.rollout.CasadiRollout.smooth_loss`: the paper's cost
+without its -1 cliff, plus penalties ``mu / T sum_t (violation / scale)^2`` of the enforced
+constraints). SciPy's L-BFGS-B minimises it; every point it evaluates also gives the real,
+non-smooth fitness from the same forward pass, and the best real fitness is the result.
+A gradient evaluation counts as two rollouts (one forward, one backward pass).
+
+It is not a population method: the learning loop calls :meth:`CasadiGradient.run` instead
+of ``ask``/``tell``, one report per L-BFGS iteration.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+from scipy.optimize import minimize
+
+from ..errors import ConfigurationError
+from .base import BestTracker, Optimizer, register
+from .cmaes import check_start
+
+if TYPE_CHECKING:
+    from ..evaluation import Evaluation
+
+#: ``(params) -> (smooth loss, gradient, real evaluation)``
+GradientProblem = Callable[[np.ndarray], "tuple[float, np.ndarray, Evaluation]"]
+
+
+class _Stop(Exception):
+    pass
+
+
+@register("casadi-gradient")
+class CasadiGradient(Optimizer):
+    """L-BFGS-B on the smooth fitness, with CasADi's exact gradients.
+
+    Args:
+        x0: Starting point.
+        sigma0: Largest change of any parameter from ``x0`` (box bounds ``x0 +- 20 sigma0``
+            keep the logits in a sensible range).
+        seed: Unused (the search is deterministic); kept for the common signature.
+        popsize: Unused.
+        budget: Unused.
+        penalty: Weight ``mu`` of the squared constraint violations.
+        options: Further options of ``scipy.optimize.minimize(method="L-BFGS-B")``.
+    """
+
+    name = "casadi-gradient"
+    uses_gradient = True
+
+    def __init__(
+        self,
+        x0: np.ndarray,
+        sigma0: float,
+        seed: int,
+        popsize: int | None = None,
+        budget: int | None = None,
+        penalty: float = 10.0,
+        **options: Any,
+    ) -> None:
+        self.x0 = check_start(x0, sigma0, "casadi-gradient")
+        if not penalty >= 0.0:
+            raise ConfigurationError(f"penalty must be non-negative, got {penalty}")
+        self.sigma0 = float(sigma0)
+        self.penalty = float(penalty)
+        self.options = options
+        self._best = BestTracker(self.x0)
+        self.forward_passes = 0
+        self.backward_passes = 0
+
+    @property
+    def weights(self) -> list[float]:
+        """Penalty weight per constraint (collision, joint, torque, velocity)."""
+        return [self.penalty] * 4
+
+    def run(
+        self,
+        problem: GradientProblem,
+        iterations: int,
+        on_iteration: Callable[[list[np.ndarray], list[Evaluation]], bool | None],
+    ) -> None:
+        """Minimise; after each iteration call ``on_iteration(points, evaluations)`` with the
+        points evaluated since the last call, which may return ``False`` to stop."""
+        pending: list[Evaluation] = []
+        points: list[np.ndarray] = []
+
+        def fun(x: np.ndarray) -> tuple[float, np.ndarray]:
+            loss, grad, evaluation = problem(x)
+            self.forward_passes += 1
+            self.backward_passes += 1
+            pending.append(evaluation)
+            points.append(np.array(x))
+            self._best.update([x], [-evaluation.fitness])
+            if not np.isfinite(loss) or not np.all(np.isfinite(grad)):
+                return 1e3, np.zeros_like(x)  # a diverged episode: a wall for the line search
+            return loss, grad
+
+        def callback(x: np.ndarray) -> None:
+            done = on_iteration(list(points), list(pending))
+            pending.clear()
+            points.clear()
+            if done is False:
+                raise _Stop
+
+        span = 20.0 * self.sigma0
+        bounds = [(v - span, v + span) for v in self.x0]
+        options = {"maxiter": int(iterations), "maxfun": 4 * int(iterations) + 10}
+        options.update(self.options)
+        try:
+            minimize(fun, self.x0, jac=True, method="L-BFGS-B", bounds=bounds, callback=callback, options=options)
+        except _Stop:
+            pass
+        if pending:
+            on_iteration(list(points), list(pending))
+
+    # ask/tell do not apply to a gradient method
+    def ask(self) -> list[np.ndarray]:
+        raise ConfigurationError("casadi-gradient is not a population method: learn() drives it through run()")
+
+    def tell(
+        self,
+        candidates: Sequence[np.ndarray],
+        losses: Sequence[float],
+        evaluations: Sequence[Evaluation] | None = None,
+    ) -> None:
+        raise ConfigurationError("casadi-gradient is not a population method: learn() drives it through run()")
+
+    @property
+    def best(self) -> tuple[np.ndarray, float]:
+        return self._best.value
+
+    @property
+    def popsize(self) -> int:
+        return 1

@@ -1,0 +1,129 @@
+"""Any nevergrad optimiser by its registry name: ``nevergrad:NGOpt``, ``nevergrad:TBPSA``, ...
+
+The parameters are one ``ng.p.Array`` started at ``x0`` with mutation scale ``sigma0``; its
+random state is seeded from ``seed``, so a run is reproducible and the optimiser (with its
+random state) pickles for checkpoints. A generation is ``popsize`` asks, told together.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from ..errors import ConfigurationError, UnknownNameError
+from .base import BestTracker, Optimizer, default_popsize, seed_for
+from .cmaes import check_start
+
+if TYPE_CHECKING:
+    from ..evaluation import Evaluation
+
+
+def _registry() -> Any:
+    import nevergrad as ng
+
+    _patch_metamodel()
+    return ng.optimizers.registry
+
+
+def check_name(name: str) -> None:
+    """Raise :class:`UnknownNameError` (with close names) unless nevergrad has ``name``."""
+    registry = _registry()
+    if name not in registry:
+        raise UnknownNameError("nevergrad optimizer", name, list(registry.keys()), max_listed=12)
+
+
+def _patch_metamodel() -> None:
+    """Work around nevergrad 1.0.12's metamodel under NumPy >= 2.4.
+
+    ``learn_on_k_best`` calls ``float()`` on the 1-element array a scikit-learn model predicts,
+    which NumPy 2.4 rejects with ``TypeError``; the metamodel optimisers (which ``NGOpt`` picks
+    for 15-35 parameters) then crash in ``ask``. The wrapper turns that error into nevergrad's
+    own ``MetaModelFailure``, on which nevergrad already falls back to the metamodel's base
+    optimiser (CMA). Nothing changes when the metamodel works.
+    """
+    from nevergrad.optimization import optimizerlib
+    from nevergrad.optimization.metamodel import MetaModelFailure
+
+    original = optimizerlib.learn_on_k_best
+    if getattr(original, "_softprio_patched", False):
+        return
+
+    def learn_on_k_best(*args: Any, **kwargs: Any) -> Any:
+        try:
+            return original(*args, **kwargs)
+        except TypeError as exc:
+            raise MetaModelFailure(f"metamodel failed: {exc}") from exc
+
+    learn_on_k_best._softprio_patched = True  # type: ignore[attr-defined]
+    optimizerlib.learn_on_k_best = learn_on_k_best
+
+
+class Nevergrad(Optimizer):
+    """A nevergrad optimiser behind the ask/tell interface.
+
+    Args:
+        ng_name: Name in ``nevergrad.optimizers.registry`` (e.g. ``"NGOpt"``, ``"TBPSA"``, ``"DE"``).
+        x0: Initial point.
+        sigma0: Mutation scale of the parametrisation.
+        seed: Seed of the parametrisation's random state.
+        popsize: Candidates per generation (``num_workers``); CMA-ES's default when omitted.
+        budget: Evaluations planned (``NGOpt`` chooses its algorithm with it).
+        options: Further constructor options of the nevergrad optimiser.
+    """
+
+    def __init__(
+        self,
+        ng_name: str,
+        x0: np.ndarray,
+        sigma0: float,
+        seed: int,
+        popsize: int | None = None,
+        budget: int | None = None,
+        **options: Any,
+    ) -> None:
+        import nevergrad as ng
+
+        check_name(ng_name)
+        x0 = check_start(x0, sigma0, f"nevergrad:{ng_name}")
+        self.name = f"nevergrad:{ng_name}"
+        self._popsize = int(popsize) if popsize is not None else default_popsize(x0.size)
+        if self._popsize < 1:
+            raise ConfigurationError(f"popsize must be >= 1, got {popsize}")
+        parametrization = ng.p.Array(init=x0).set_mutation(sigma=float(sigma0))
+        parametrization.random_state = np.random.RandomState(seed_for(seed))
+        self._opt = _registry()[ng_name](
+            parametrization=parametrization, budget=budget, num_workers=self._popsize, **options
+        )
+        self._pending: list[Any] = []
+        self._best = BestTracker(x0)
+
+    @property
+    def popsize(self) -> int:
+        return self._popsize
+
+    def ask(self) -> list[np.ndarray]:
+        self._pending = [self._opt.ask() for _ in range(self._popsize)]
+        return [np.array(c.value, dtype=float) for c in self._pending]
+
+    def tell(
+        self,
+        candidates: Sequence[np.ndarray],
+        losses: Sequence[float],
+        evaluations: Sequence[Evaluation] | None = None,
+    ) -> None:
+        if len(candidates) != len(self._pending):
+            raise ConfigurationError(f"told {len(candidates)} losses for {len(self._pending)} asked candidates")
+        for candidate, loss in zip(self._pending, losses):
+            self._opt.tell(candidate, float(loss))
+        self._pending = []
+        self._best.update(candidates, losses)
+
+    @property
+    def best(self) -> tuple[np.ndarray, float]:
+        return self._best.value
+
+    def recommendation(self) -> np.ndarray:
+        """nevergrad's recommended point (its estimate of the optimum)."""
+        return np.array(self._opt.provide_recommendation().value, dtype=float)

@@ -1,0 +1,149 @@
+"""The casadi backend: symbolic dynamics against Pinocchio, compiled rollouts against numpy."""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from softprio_qp import ConfigurationError, controllers, learn, robots, scenarios
+from softprio_qp.compiled.rollout import CasadiRollout, compiler
+from softprio_qp.compiled.symbolic import SymbolicRobot, cholesky_solve
+from softprio_qp.evaluation import CandidateEvaluator, resolve_backend
+from softprio_qp.rollout import RolloutEngine
+
+pytestmark = pytest.mark.skipif(compiler() is None, reason="needs a C compiler")
+
+
+@pytest.mark.parametrize("name", ["jaco", "kuka_lwr", "panda", "ur5", "iiwa"])
+def test_symbolic_dynamics_match_pinocchio(name):
+    robot = robots.load(name)
+    sym = SymbolicRobot(robot)
+    nv = robot.nv
+    theta, qd = ca.SX.sym("theta", nv), ca.SX.sym("qd", nv)
+    frame = robot.model.nframes - 1
+    placements = sym.joint_placements(theta)
+    position = sym.frame_position(theta, frame, placements)
+    jac = sym.frame_jacobian(theta, frame, placements)
+    fn = ca.Function(
+        "f", [theta, qd], [sym.inertia(theta), sym.bias(theta, qd), position, jac, ca.jtimes(jac @ qd, theta, qd)]
+    )
+    rng = np.random.default_rng(7)
+    model, data = robot.model, robot.model.createData()
+    for _ in range(5):
+        t, v = rng.uniform(-3, 3, nv), rng.uniform(-2, 2, nv)
+        m, f, p, j, a = (np.asarray(x) for x in fn(t, v))
+        pin.computeAllTerms(model, data, robot.configuration(t), v)
+        pin.updateFramePlacements(model, data)
+        np.testing.assert_allclose(m, np.triu(data.M) + np.triu(data.M, 1).T, atol=1e-10)
+        np.testing.assert_allclose(f.ravel(), data.nle, atol=1e-10)
+        np.testing.assert_allclose(p.ravel(), data.oMf[frame].translation, atol=1e-10)
+        lwa = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+        np.testing.assert_allclose(j, pin.getFrameJacobian(model, data, frame, lwa)[:3], atol=1e-10)
+        acc = pin.getFrameClassicalAcceleration(model, data, frame, lwa).linear
+        np.testing.assert_allclose(a.ravel(), acc, atol=1e-10)
+
+
+def test_unrolled_cholesky_solves_spd_systems():
+    rng = np.random.default_rng(0)
+    a = rng.normal(size=(5, 5))
+    spd = a @ a.T + 5 * np.eye(5)
+    rhs = rng.normal(size=(5, 3))
+    x = ca.SX.sym("x", 5, 5)
+    solve = ca.Function("s", [x], [cholesky_solve(x, ca.SX(rhs))])
+    np.testing.assert_allclose(np.asarray(solve(spd)), np.linalg.solve(spd, rhs), atol=1e-12)
+
+
+@pytest.fixture(scope="module", params=["jaco-wall", "kuka-table"])
+def pair(request):
+    scenario = scenarios.make(request.param)
+    controller = controllers.make("uf", **scenario.controller_options_for("uf"))
+    return scenario, CasadiRollout(scenario, controller), RolloutEngine(scenario, controller)
+
+
+def test_backends_agree_on_trajectories_and_fitness(pair):
+    scenario, compiled, engine = pair
+    manual = scenario.manual_for("uf")
+    reference = engine.run(manual, detail=True)
+    traj = compiled.trajectory(manual)
+    angles = np.unwrap(scenario.robot.joint_angles_trajectory(reference.q), axis=0)
+    np.testing.assert_allclose(traj["theta"], angles, atol=1e-6)
+    np.testing.assert_allclose(traj["qd"], reference.qd, atol=1e-6)
+    np.testing.assert_allclose(traj["u"], reference.u, atol=1e-6)
+    np.testing.assert_allclose(traj["end_effector"], reference.end_effector, atol=1e-6)
+    [evaluation] = compiled.evaluate([manual])
+    assert reference.feasible and evaluation.feasible
+    assert abs(evaluation.fitness - reference.fitness) < 1e-9
+    for name, value in reference.margins.items():
+        assert evaluation.margins[name] == pytest.approx(value, abs=1e-9)
+
+
+def test_backends_agree_on_a_population_feasible_or_not(pair):
+    scenario, compiled, engine = pair
+    rng = np.random.default_rng(3)
+    manual = scenario.manual_for("uf")
+    candidates = [manual + rng.normal(0.0, 1.5, manual.size) for _ in range(10)]
+    evaluations = compiled.evaluate(candidates)
+    reasons = set()
+    for candidate, evaluation in zip(candidates, evaluations):
+        reference = engine.run(candidate)
+        assert evaluation.feasible == reference.feasible
+        assert evaluation.reason == reference.reason
+        assert abs(evaluation.fitness - reference.fitness) < 1e-9
+        reasons.add(reference.reason)
+    assert len(reasons) >= 1
+
+
+def test_compiled_library_is_cached_on_disk(tmp_path):
+    scenario = scenarios.make("kuka-table").with_horizon(0.5)
+    controller = controllers.make("uf", **scenario.controller_options_for("uf"))
+    first = CasadiRollout(scenario, controller, cache=tmp_path)
+    assert not first.cached and first.compile_seconds > 0 and first.library.is_file()
+    second = CasadiRollout(scenario, controller, cache=tmp_path)
+    assert second.cached and second.compile_seconds == 0 and second.library == first.library
+    # gains and targets are parameters: another posture gain needs no new compilation
+    other = scenarios.make("kuka-table").with_horizon(0.5)
+    other.tasks[1].kp = other.tasks[1].kp * 2
+    third = CasadiRollout(other, controller, cache=tmp_path)
+    assert third.cached and third.library == first.library
+    assert not np.array_equal(third.param_values, first.param_values)
+
+
+def test_backend_choice_and_clear_errors():
+    scenario = scenarios.make("kuka-table")
+    ghc = controllers.make("ghc", **scenario.controller_options_for("ghc"))
+    backend, notice = resolve_backend("auto", scenario, ghc)
+    assert backend == "numpy" and "uf" in notice
+    with pytest.raises(ConfigurationError, match="compiles the 'uf' controller only"):
+        CandidateEvaluator(scenario, ghc, backend="casadi")
+    with pytest.raises(ConfigurationError, match="unknown backend"):
+        resolve_backend("cuda", scenario, ghc)
+    adaptive = controllers.make("uf", adaptive=True)
+    assert resolve_backend("auto", scenario, adaptive)[0] == "numpy"
+
+
+def test_learning_is_the_same_on_both_backends(jaco_wall):
+    short = jaco_wall.with_horizon(2.0)
+    kwargs = dict(generations=4, popsize=6, seed=2, init="random", sigma0=1.0)
+    a = learn(short, backend="numpy", **kwargs)
+    b = learn(short, backend="casadi", **kwargs)
+    assert (a.backend, b.backend) == ("numpy", "casadi")
+    np.testing.assert_array_equal(a.params, b.params)
+    assert abs(a.fitness - b.fitness) < 1e-9
+
+
+def test_gradient_matches_finite_differences(jaco_wall):
+    short = jaco_wall.with_horizon(1.5)
+    controller = controllers.make("uf", **short.controller_options_for("uf"))
+    compiled = CasadiRollout(short, controller)
+    x = short.manual_for("uf") + 0.3
+    weights = [10.0] * 4
+    loss, grad, evaluation = compiled.value_and_gradient(x, weights)
+    assert np.isfinite(loss) and evaluation.fitness == compiled.evaluate([x])[0].fitness
+    for i in (0, 5, 12):
+        step = np.zeros_like(x)
+        step[i] = 1e-5
+        plus = compiled.value_and_gradient(x + step, weights)[0]
+        minus = compiled.value_and_gradient(x - step, weights)[0]
+        assert grad[i] == pytest.approx((plus - minus) / 2e-5, rel=1e-4, abs=1e-9)

@@ -1,0 +1,167 @@
+"""Every optimiser behind the same contract; checkpoints; Dask fault tolerance."""
+
+from __future__ import annotations
+
+import os
+import signal
+from concurrent.futures import Executor
+
+import numpy as np
+import pytest
+
+from softprio_qp import ConfigurationError, UnknownNameError, learn, optimizers
+from softprio_qp.evaluation import Evaluation
+from softprio_qp.learn import load_checkpoint
+from softprio_qp.optimizers.gradient import CasadiGradient
+
+OPTIMUM = np.array([1.0, -0.5, 0.25, 2.0, 0.0, -1.5])
+POPULATION = ["cmaes", "cmaes-constrained", "nevergrad:NGOpt", "nevergrad:TBPSA", "nevergrad:DE"]
+
+
+def loss(x: np.ndarray) -> float:
+    """A shifted, mildly ill-conditioned quadratic with its minimum 0 at OPTIMUM."""
+    d = np.asarray(x) - OPTIMUM
+    return float(np.sum(np.arange(1, 7) * d**2))
+
+
+def as_evaluation(value: float) -> Evaluation:
+    margins = {"collision": 1.0, "joint-limit": 1.0, "torque-limit": 1.0, "velocity-limit": 1.0}
+    return Evaluation(-value, -value, True, None, margins, 1)
+
+
+def test_every_packaged_optimizer_is_in_the_contract():
+    packaged = {n for n in optimizers.REGISTRY.names() if optimizers.resolve(n).__module__.startswith("softprio_qp.")}
+    assert packaged == {"cmaes", "cmaes-constrained", "casadi-gradient"}
+    assert "nevergrad:<Name>" in optimizers.names()
+
+
+@pytest.mark.parametrize("name", POPULATION)
+def test_population_optimizer_finds_the_optimum_of_a_quadratic(name):
+    generations, popsize = 150, 10
+    opt = optimizers.make(name, x0=np.zeros(6), sigma0=0.5, seed=1, popsize=popsize, budget=generations * popsize)
+    assert opt.popsize == popsize
+    for _ in range(generations):
+        candidates = opt.ask()
+        assert len(candidates) == popsize
+        losses = [loss(c) for c in candidates]
+        opt.tell(candidates, losses, [as_evaluation(v) for v in losses])
+    x, value = opt.best
+    assert value == pytest.approx(loss(x))
+    # 1500 evaluations: CMA-ES converges to machine-level loss, TBPSA (built for noise) and
+    # DE more slowly
+    tolerance = {"nevergrad:TBPSA": 0.01, "nevergrad:DE": 0.05}.get(name, 1e-6)
+    assert value < tolerance
+    assert np.abs(x - OPTIMUM).max() < 10 * np.sqrt(tolerance)
+
+
+def test_gradient_optimizer_finds_the_optimum_of_a_quadratic():
+    opt = CasadiGradient(x0=np.zeros(6), sigma0=0.5, seed=0)
+
+    def problem(x):
+        value = loss(x)
+        return value, 2 * np.arange(1, 7) * (x - OPTIMUM), as_evaluation(value)
+
+    iterations = []
+    opt.run(problem, 50, lambda points, evaluations: iterations.append(len(evaluations)))
+    x, value = opt.best
+    np.testing.assert_allclose(x, OPTIMUM, atol=1e-5)
+    assert sum(iterations) == opt.forward_passes == opt.backward_passes
+    with pytest.raises(ConfigurationError, match="not a population method"):
+        opt.ask()
+
+
+@pytest.mark.parametrize("name", [*POPULATION, "casadi-gradient"])
+def test_every_optimizer_improves_a_short_jaco_wall_run(jaco_wall, name):
+    short = jaco_wall.with_horizon(3.0)
+    result = learn(short, optimizer=name, generations=8, popsize=8, sigma0=0.5, seed=0)
+    assert result.fitness > result.initial_fitness, name
+    assert result.feasible
+
+
+def test_unknown_nevergrad_name_lists_close_ones():
+    with pytest.raises(UnknownNameError, match="Did you mean 'NGOpt'"):
+        optimizers.make("nevergrad:NGOptt", x0=np.zeros(3), sigma0=0.5, seed=0)
+
+
+def test_constrained_cmaes_needs_the_evaluations():
+    opt = optimizers.make("cmaes-constrained", x0=np.zeros(4), sigma0=0.5, seed=0)
+    candidates = opt.ask()
+    with pytest.raises(ConfigurationError, match="margins"):
+        opt.tell(candidates, [0.0] * len(candidates))
+
+
+def test_constrained_cmaes_moves_towards_feasibility():
+    """With g(x) = 1 - x0 <= 0 (margin x0 - 1) and loss |x|^2 / 10 the optimum is x = (1, 0, ...)."""
+    opt = optimizers.make("cmaes-constrained", x0=np.zeros(4), sigma0=0.5, seed=2, constraints=("collision",))
+    for _ in range(150):
+        candidates = opt.ask()
+        evaluations = []
+        for c in candidates:
+            margin = (c[0] - 1.0) * 0.01  # in metres: the collision scale is 1 cm
+            value = float(np.sum(c**2)) / 10
+            feasible = margin >= 0
+            margins = {"collision": margin}
+            evaluations.append(Evaluation(-value if feasible else -1.0, -value, feasible, None, margins, 1))
+        opt.tell(candidates, [-e.fitness for e in evaluations], evaluations)
+    x, value = opt.best
+    assert x[0] >= 1.0 and value == pytest.approx(0.1, abs=0.002)
+
+
+@pytest.mark.parametrize("name", ["cmaes", "nevergrad:TBPSA"])
+def test_resumed_run_ends_where_the_uninterrupted_run_ends(jaco_wall, tmp_path, name):
+    short = jaco_wall.with_horizon(1.0)
+    kwargs = dict(optimizer=name, generations=6, popsize=6, seed=4, init="random", backend="numpy")
+    whole = learn(short, **kwargs)
+
+    def stop_at_3(report):
+        return report.generation < 3
+
+    first = learn(short, checkpoint=tmp_path, callback=stop_at_3, **kwargs)
+    assert first.generations == 3 and load_checkpoint(tmp_path).done == 3
+    resumed = learn(resume=tmp_path)
+    assert resumed.generations == 6 and resumed.evaluations == whole.evaluations
+    np.testing.assert_array_equal(resumed.params, whole.params)
+    assert [h["best"] for h in resumed.history] == [h["best"] for h in whole.history]
+    with pytest.raises(ConfigurationError, match="no checkpoint"):
+        learn(resume=tmp_path / "missing")
+
+
+class _KillingExecutor(Executor):
+    """Passes work to a Dask executor and kills one worker process in the middle of a
+    generation: after the first chunk of the ``kill_at``-th generation is submitted."""
+
+    def __init__(self, inner, client, chunks_per_generation, kill_at=2):
+        self.inner, self.client = inner, client
+        self.calls = 0
+        self.kill_after = chunks_per_generation * (kill_at - 1) + 1
+        self.killed = None
+
+    def submit(self, fn, /, *args, **kwargs):
+        future = self.inner.submit(fn, *args, **kwargs)
+        self.calls += 1
+        if self.calls == self.kill_after:
+            pids = self.client.run(os.getpid)
+            address, pid = sorted(pids.items())[0]
+            os.kill(pid, signal.SIGKILL)
+            self.killed = address
+        return future
+
+
+def test_a_killed_dask_worker_does_not_lose_evaluations(jaco_wall):
+    pytest.importorskip("distributed")
+    from softprio_qp.evaluation import dask_executor
+
+    short = jaco_wall.with_horizon(1.0)
+    kwargs = dict(generations=4, popsize=8, seed=9, init="random", backend="numpy")
+    serial = learn(short, **kwargs)
+    executor, client = dask_executor(workers=2)
+    try:
+        killing = _KillingExecutor(executor, client, chunks_per_generation=4)
+        result = learn(short, executor=killing, workers=2, **kwargs)
+    finally:
+        client.close()
+        client.cluster.close() if client.cluster is not None else None
+    assert killing.killed is not None
+    assert result.generations == 4 and result.evaluations == 1 + 4 * 8 and len(result.history) == 4
+    np.testing.assert_array_equal(result.params, serial.params)
+    assert [h["best"] for h in result.history] == [h["best"] for h in serial.history]
