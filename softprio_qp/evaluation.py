@@ -48,6 +48,8 @@ class Evaluation(NamedTuple):
         reason: Why not, or ``None``.
         margins: Worst margin of each constraint (>= 0 satisfied).
         steps: Control steps executed.
+        violations: Per constraint, ``sum_t min(margin_t, 0)^2`` over the episode (see
+            :attr:`~softprio_qp.rollout.Rollout.violations`).
     """
 
     fitness: float
@@ -56,12 +58,21 @@ class Evaluation(NamedTuple):
     reason: str | None
     margins: dict[str, float]
     steps: int
+    violations: dict[str, float] = {}
 
 
 def evaluate(engine: RolloutEngine, params: np.ndarray) -> Evaluation:
     """Run one candidate through ``engine``."""
     result = engine.run(params, detail=False)
-    return Evaluation(result.fitness, result.raw_fitness, result.feasible, result.reason, result.margins, result.steps)
+    return Evaluation(
+        result.fitness,
+        result.raw_fitness,
+        result.feasible,
+        result.reason,
+        result.margins,
+        result.steps,
+        result.violations,
+    )
 
 
 def resolve_backend(backend: str, scenario: Scenario, controller: Controller) -> tuple[str, str | None]:
@@ -154,8 +165,9 @@ class CandidateEvaluator:
             a Dask client's executor); not closed here.
         full_episodes: Run every episode to the horizon, so margins and raw fitness cover the
             whole of it (constraint-aware optimisers need this); the casadi backend always does.
-        chunks_per_worker: Chunks a generation is cut into per worker (load balance vs
-            overhead).
+        chunks_per_worker: Chunks a generation is cut into per worker; by default one
+            candidate per chunk, which balances best: a rollout that stops at its first violation
+            costs a fraction of a feasible one (the per-chunk overhead is about a millisecond).
     """
 
     def __init__(
@@ -166,7 +178,7 @@ class CandidateEvaluator:
         backend: str = "numpy",
         executor: Executor | None = None,
         full_episodes: bool = False,
-        chunks_per_worker: int = 2,
+        chunks_per_worker: int | None = None,
     ) -> None:
         if isinstance(controller, str):
             controller = make_controller(controller, **scenario.controller_options_for(controller))
@@ -179,7 +191,7 @@ class CandidateEvaluator:
         self.compiled = None
         self._executor: Executor | None = None
         self._own_executor = False
-        self.chunks_per_worker = max(1, int(chunks_per_worker))
+        self.chunks_per_worker = None if chunks_per_worker is None else max(1, int(chunks_per_worker))
         if self.backend == "casadi":
             from .compiled.rollout import CasadiRollout
 
@@ -201,6 +213,9 @@ class CandidateEvaluator:
                 initializer=_init_worker,
             )
             self._own_executor = True
+            # start the workers and build their engines while this process does its own setup
+            for _ in range(self.workers):
+                self._executor.submit(_evaluate_chunk, self._key, self._spec, [])
 
     @property
     def parallel_slots(self) -> int:
@@ -216,7 +231,9 @@ class CandidateEvaluator:
             return self.compiled.evaluate(candidates)
         if self._executor is None:
             return [evaluate(self.engine, c) for c in candidates]
-        n_chunks = max(1, min(len(candidates), self.workers * self.chunks_per_worker))
+        per_worker = self.chunks_per_worker
+        n_chunks = len(candidates) if per_worker is None else min(len(candidates), self.workers * per_worker)
+        n_chunks = max(1, n_chunks)
         bounds = np.linspace(0, len(candidates), n_chunks + 1).astype(int)
         futures = [
             self._executor.submit(_evaluate_chunk, self._key, self._spec, candidates[a:b])

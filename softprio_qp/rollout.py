@@ -54,6 +54,9 @@ class Rollout:
         failure_step: Step of the first failure, or ``None``.
         clearance: Smallest signed distance of the cover to the obstacles per state,
             shape (k + 1,) [m].
+        violations: Per constraint, the sum over states (steps for torques) of the squared
+            worst violation, ``sum_t min(margin_t, 0)^2``: how deep *and* how long the limit was
+            crossed (0 when it never was); constraint-aware optimisers use it.
     """
 
     t: np.ndarray
@@ -73,6 +76,7 @@ class Rollout:
     params: np.ndarray
     failure_step: int | None = None
     clearance: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    violations: dict[str, float] = field(default_factory=dict)
 
     def save(self, path: str) -> None:
         """Write the arrays and scalars to an ``.npz`` file."""
@@ -288,6 +292,7 @@ class RolloutEngine:
             message,
             failure_step,
             checker.clearance[: steps + 1],
+            checker.violations(steps),
         )
 
     def _finish(
@@ -305,6 +310,7 @@ class RolloutEngine:
         message: str,
         failure_step: int | None,
         clearance: np.ndarray,
+        violations: dict[str, float],
     ) -> Rollout:
         scenario = self.scenario
         ee = ee_log[: steps + 1]
@@ -331,6 +337,7 @@ class RolloutEngine:
             params=theta.copy(),
             failure_step=failure_step,
             clearance=clearance.copy(),
+            violations=violations,
         )
         _read_only(
             result.t,
@@ -454,6 +461,21 @@ class _ConstraintLog:
             found.append((i, name, text))
         if found:
             self.first = min(found, key=lambda item: item[0])
+
+    def violations(self, steps: int) -> dict[str, float]:
+        """Sum of squared worst violations of each constraint over states ``0..steps``
+        (torques ``0..steps-1``)."""
+
+        def total(values: np.ndarray) -> float:
+            below = np.minimum(values[np.isfinite(values)], 0.0)
+            return float(below @ below)
+
+        return {
+            "collision": total(self.clearance[: steps + 1]),
+            "joint-limit": total(self.joint[: steps + 1]),
+            "torque-limit": total(self.torque[:steps]),
+            "velocity-limit": total(self.velocity[: steps + 1]),
+        }
 
     def margins(self, steps: int) -> dict[str, float]:
         """Worst margin of each constraint over states ``0..steps`` and torques ``0..steps-1``."""

@@ -156,7 +156,7 @@ def test_a_killed_dask_worker_does_not_lose_evaluations(jaco_wall):
     serial = learn(short, **kwargs)
     executor, client = dask_executor(workers=2)
     try:
-        killing = _KillingExecutor(executor, client, chunks_per_generation=4)
+        killing = _KillingExecutor(executor, client, chunks_per_generation=8)  # one candidate per chunk
         result = learn(short, executor=killing, workers=2, **kwargs)
     finally:
         client.close()

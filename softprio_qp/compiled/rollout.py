@@ -59,7 +59,7 @@ ACCUMULATORS = (
     "first-torque-limit",
     "first-velocity-limit",
     "first-diverged",  # first step after which a joint speed exceeded max_speed (or NaN)
-    "penalty-collision",  # sums of squared violations, for smooth variants of the fitness
+    "penalty-collision",  # sum over states of min(worst margin, 0)^2 (Rollout.violations)
     "penalty-joint-limit",
     "penalty-torque-limit",
     "penalty-velocity-limit",
@@ -262,13 +262,10 @@ class CasadiRollout:
                 angles = th[bounded.tolist()]
                 joint = ca.fmin(angles - ca.DM(lower), ca.DM(upper) - angles)
                 out["joint-limit"] = ca.mmin(joint)
-                out["pen-joint-limit"] = ca.sumsqr(ca.fmin(joint, 0))
             else:
                 out["joint-limit"] = ca.SX(_BIG)
-                out["pen-joint-limit"] = ca.SX(0)
             vel = ca.DM(velocity) - ca.fabs(v)
             out["velocity-limit"] = ca.mmin(vel)
-            out["pen-velocity-limit"] = ca.sumsqr(ca.fmin(vel, 0))
             if obstacle_params:
                 clear = []
                 for s in range(len(cover.sphere_radius)):
@@ -293,10 +290,8 @@ class CasadiRollout:
                     clear.append(dist - float(cover.sphere_radius[s]))
                 clear_v = ca.vertcat(*clear)
                 out["collision"] = ca.mmin(clear_v)
-                out["pen-collision"] = ca.sumsqr(ca.fmin(clear_v, 0))
             else:
                 out["collision"] = ca.SX(_BIG)
-                out["pen-collision"] = ca.SX(0)
             return out
 
         def first(previous: ca.SX, violated: ca.SX, index: ca.SX) -> ca.SX:
@@ -307,7 +302,7 @@ class CasadiRollout:
             for name in ("collision", "joint-limit", "velocity-limit"):
                 a[_ACC[f"margin-{name}"]] = ca.fmin(a[_ACC[f"margin-{name}"]], terms[name])
                 a[_ACC[f"first-{name}"]] = first(a[_ACC[f"first-{name}"]], terms[name] < 0, index)
-                a[_ACC[f"penalty-{name}"]] += terms[f"pen-{name}"]
+                a[_ACC[f"penalty-{name}"]] += ca.fmin(terms[name], 0) ** 2
 
         # ---- one control step at state k ----
         placements = sym.joint_placements(theta)
@@ -361,7 +356,7 @@ class CasadiRollout:
         tmin = ca.mmin(torque_slack)
         a_list[_ACC["margin-torque-limit"]] = ca.fmin(a_list[_ACC["margin-torque-limit"]], tmin)
         a_list[_ACC["first-torque-limit"]] = first(a_list[_ACC["first-torque-limit"]], tmin < 0, k + 1)
-        a_list[_ACC["penalty-torque-limit"]] += ca.sumsqr(ca.fmin(torque_slack, 0))
+        a_list[_ACC["penalty-torque-limit"]] += ca.fmin(tmin, 0) ** 2
         if sum_squared:
             a_list[_ACC["effort"]] += ca.sumsqr(u)
         else:
@@ -408,7 +403,11 @@ class CasadiRollout:
         data_mx = ca.MX.sym("data", self.n_data, self.n_steps)
         xs, us, ees = chain(x0, data_mx, pi_mx, p_mx)
         x_final, ee_final = terminal(xs[:, -1], p_mx)
-        self.rollout_fn = ca.Function("softprio_rollout", [pi_mx, x0, data_mx, p_mx], [x_final])
+        # the learning path keeps only the last state: fold, not mapaccum, so no per-step
+        # columns are written (the cost per step grew with the horizon when they were)
+        lean = ca.Function("softprio_lean_step", inputs, [x_next], {"cse": True})
+        x_last = lean.fold(self.n_steps)(x0, data_mx, pi_mx, p_mx)
+        self.rollout_fn = ca.Function("softprio_rollout", [pi_mx, x0, data_mx, p_mx], [terminal(x_last, p_mx)[0]])
         self.detail_fn = ca.Function(
             "softprio_detail",
             [pi_mx, x0, data_mx, p_mx],
@@ -569,10 +568,10 @@ class CasadiRollout:
             margins[name] = float("inf") if m >= _BIG / 2 else m
         feasible = reason is None
         steps = self.n_steps if diverged < 0 else int(diverged)
-        return Evaluation(raw if feasible else -1.0, raw, feasible, reason, margins, steps)
+        return Evaluation(raw if feasible else -1.0, raw, feasible, reason, margins, steps, self.penalties(row))
 
     def penalties(self, row: np.ndarray) -> dict[str, float]:
-        """Sums over the episode of squared constraint violations (for smooth fitness variants)."""
+        """Per constraint, ``sum_t min(worst margin_t, 0)^2`` over the episode."""
         acc = row[2 * self.nv :]
         return {name: float(acc[_ACC[f"penalty-{name}"]]) for name in _CONSTRAINTS}
 

@@ -33,14 +33,27 @@ _HUGE = 1e3
 
 
 def constraint_values(evaluation: Evaluation, names: Sequence[str]) -> list[float]:
-    """``g <= 0`` per constraint of ``names`` (from the margins) and for failure of the loop."""
+    """``g <= 0`` per constraint of ``names``, and one for failure of the loop.
+
+    A satisfied constraint gives ``g = -margin / scale`` (its worst slack); a violated one the
+    root mean square of its violation over the episode, ``sqrt(sum_t min(m_t, 0)^2 / T) / scale``,
+    when the evaluation carries it: a shallower *or shorter* violation scores better, where the
+    worst margin alone stays flat (a link that cuts the wall by 8 cm at its worst moment cuts
+    it by 8 cm for most nearby profiles too).
+    """
     values = []
+    steps = max(int(evaluation.steps), 1)
     for name in names:
         margin = float(evaluation.margins.get(name, np.inf))
+        scale = SCALES.get(name, 1.0)
+        violation = evaluation.violations.get(name)
         if np.isnan(margin):
-            values.append(_HUGE)
+            value = _HUGE
+        elif margin < 0.0 and violation is not None and violation > 0.0:
+            value = float(np.sqrt(violation / steps)) / scale
         else:
-            values.append(float(np.clip(-margin / SCALES.get(name, 1.0), -_HUGE, _HUGE)))
+            value = -margin / scale
+        values.append(float(np.clip(value, -_HUGE, _HUGE)))
     values.append(1.0 if evaluation.reason in _FAILED else -1.0)
     return values
 
@@ -57,6 +70,7 @@ class ConstrainedCMAES(Optimizer):
         budget: Ignored.
         constraints: Constraint names whose margins are handled (the learning loop sets the
             scenario's enforced constraints).
+        find_feasible_first: Minimise only the violations until a feasible candidate is seen.
         options: Further pycma options.
     """
 
@@ -71,6 +85,7 @@ class ConstrainedCMAES(Optimizer):
         popsize: int | None = None,
         budget: int | None = None,
         constraints: Sequence[str] = ("collision", "joint-limit", "torque-limit"),
+        find_feasible_first: bool = True,
         **options: Any,
     ) -> None:
         x0 = check_start(x0, sigma0, "cmaes-constrained")
@@ -78,7 +93,11 @@ class ConstrainedCMAES(Optimizer):
         self.constraints = tuple(constraints)
         self._values: dict[bytes, tuple[float, list[float]]] = {}
         self._al = cma.ConstrainedFitnessAL(
-            self._objective, self._constraints, find_feasible_first=True, archives=False
+            self._objective,
+            self._constraints,
+            find_feasible_first=find_feasible_first,
+            archives=False,
+            logging=0,  # pycma would write outcmaes/ logs into the working directory
         )
         self._best = BestTracker(x0)
 
