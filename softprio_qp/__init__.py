@@ -55,6 +55,7 @@ __all__ = [
     "scenarios",
 ]
 
-from .learn import GenerationReport, LearnResult, learn  # noqa: E402
+from . import optimizers  # noqa: E402
+from .learn import GenerationReport, LearnResult, RestartsResult, learn, learn_restarts  # noqa: E402
 
-__all__ += ["GenerationReport", "LearnResult", "learn"]
+__all__ += ["GenerationReport", "LearnResult", "RestartsResult", "learn", "learn_restarts", "optimizers"]
