@@ -1,4 +1,4 @@
-"""The ``softprio`` command: list, evaluate and learn.
+"""The ``softprio`` command: list, evaluate, learn, bench, plot and replay.
 
 Every bad input ends with a one-line ``error: ...`` message and exit code 2, never a traceback.
 """
@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from . import controllers, optimizers, robots, scenarios
+from .bench import suite_names as bench_suite_names
 from .errors import SoftPrioError
 
 
@@ -268,6 +269,112 @@ def _learn_restarts(args, console, scenario, controller, out, common, learn_rest
     return 0
 
 
+def cmd_bench(args: argparse.Namespace) -> int:
+    """Run a benchmark suite, print and write its table; with ``--check``, compare to a baseline."""
+    from rich.markup import escape
+
+    from . import bench
+
+    suite = bench.get_suite(args.suite)
+    baseline = bench.BenchResult.load(args.check) if args.check else None
+    restarts, generations = args.restarts, args.generations
+    if baseline is not None:  # a check reruns the baseline's configuration unless told otherwise
+        restarts = baseline.restarts if restarts is None else restarts
+        generations = baseline.generations if generations is None else generations
+    console = _console()
+    out = Path(args.out) if args.out else Path("runs") / f"bench-{suite.name}"
+
+    def on_run(done: int, total: int, entry: bench.Entry, record: dict) -> None:  # type: ignore[type-arg]
+        if not args.quiet:
+            state = "feasible" if record["feasible"] else f"infeasible ({record['reason']})"
+            console.print(
+                escape(
+                    f"[{done:>3}/{total}] {entry.key} seed {record['seed']}: fitness {record['fitness']:.4f}, "
+                    f"{state}, {record['wall_time_s']:.1f} s"
+                )
+            )
+
+    result = bench.run(
+        suite,
+        restarts,
+        generations,
+        seed=args.seed,
+        workers=args.workers,
+        backend=args.backend,
+        controller_options=_controller_options(args),
+        out=out,
+        progress=on_run,
+    )
+    print(result.markdown(), end="")
+    console.print(f"wrote {out / 'table.md'}, {out / 'table.csv'} and {out / 'results.json'}")
+    if args.save_baseline:
+        path = Path(args.save_baseline)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps(result.to_dict(), indent=2) + "\n")
+        console.print(f"wrote baseline {path}")
+    if baseline is not None:
+        diffs = bench.check(result, baseline)
+        failed = [d for d in diffs if not d.ok]
+        print(bench.diff_table(diffs))
+        if failed:
+            print(f"regression: {len(failed)} of {len(diffs)} checks failed against {args.check}", file=sys.stderr)
+            return 1
+        print(f"no regression against {args.check} ({len(diffs)} checks)")
+    return 0
+
+
+def cmd_plot(args: argparse.Namespace) -> int:
+    """Write the PNGs of a learning run or a benchmark folder."""
+    from .plots import write_plots
+
+    paths = write_plots(args.folder, args.out)
+    print(f"wrote {len(paths)} figures: " + ", ".join(str(p) for p in paths))
+    return 0
+
+
+def cmd_replay(args: argparse.Namespace) -> int:
+    """Replay a learned profile in pybullet beside Pinocchio and compare."""
+    from rich.markup import escape
+    from rich.table import Table
+
+    from .replay import replay_run
+
+    if args.sim != "pybullet":
+        raise SoftPrioError(f"--sim must be 'pybullet', got {args.sim!r}")
+    report = replay_run(args.folder, substeps=args.substeps, render=args.render)
+    ref, rep = report.reference, report.replay
+    table = Table(title=escape(f"replay of {args.folder}: Pinocchio vs pybullet"))
+    table.add_column("quantity")
+    table.add_column("Pinocchio", justify="right")
+    table.add_column("pybullet", justify="right")
+    table.add_row("fitness", f"{ref.fitness:.4f}", f"{rep.fitness:.4f}")
+    table.add_row("feasible", str(ref.feasible), str(rep.feasible))
+    table.add_row("reason", ref.reason or "-", rep.reason or "-")
+    table.add_row(
+        escape("collision (sphere cover), worst margin [m]"),
+        f"{ref.margins['collision']:.4f}",
+        f"{rep.margins['collision']:.4f}",
+    )
+    for name, value in report.mesh_distance_m.items():
+        table.add_row(escape(f"link meshes to {name}, closest [m] (pybullet)"), "-", f"{value:.4f}")
+    contact = report.mesh_contact_time_s
+    table.add_row("mesh contact (pybullet)", "-", "none" if contact is None else f"at {contact:.2f} s")
+    table.add_row(
+        escape("end-effector path difference, RMS / max [m]"), "", f"{report.path_rms_m:.4f} / {report.path_max_m:.4f}"
+    )
+    _console().print(table)
+    out = Path(args.folder) / "replay.json"
+    out.write_text(json.dumps(_jsonable(report.to_dict()), indent=2) + "\n")
+    print(f"wrote {out}" + (f" and {args.render}" if args.render else ""))
+    return 0
+
+
+def _jsonable(value: object) -> object:
+    from .learn import _jsonable as convert
+
+    return convert(value)
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``softprio``."""
     parser = argparse.ArgumentParser(
@@ -346,6 +453,36 @@ def build_parser() -> argparse.ArgumentParser:
     p_learn.add_argument("--out", help="output folder (default: runs/SCENARIO-CONTROLLER-seedK)")
     p_learn.add_argument("--quiet", action="store_true", help="no progress bar")
     p_learn.set_defaults(func=cmd_learn)
+
+    p_bench = sub.add_parser("bench", help="benchmark controllers: restarts of a suite, a table, a baseline check")
+    p_bench.add_argument("suite", help="suite: " + ", ".join(bench_suite_names()))
+    p_bench.add_argument("--restarts", type=int, default=None, help="seeds per entry (default: the suite's)")
+    p_bench.add_argument("--generations", type=int, default=None, help="generations per run (default: the suite's)")
+    p_bench.add_argument("--seed", type=int, default=0, help="first seed (default: 0)")
+    p_bench.add_argument("--workers", type=int, default=1, help="learning runs in parallel, one per process")
+    p_bench.add_argument(
+        "--backend", choices=("auto", "casadi", "numpy"), default="auto", help="rollout backend of the runs"
+    )
+    p_bench.add_argument(
+        "--option", action="append", metavar="KEY=VALUE", help="controller option applied to every entry (repeatable)"
+    )
+    p_bench.add_argument("--out", help="output folder (default: runs/bench-SUITE)")
+    p_bench.add_argument("--check", metavar="BASELINE.json", help="compare with a baseline; exit 1 on regression")
+    p_bench.add_argument("--save-baseline", metavar="FILE", help="also write the results as a baseline file")
+    p_bench.add_argument("--quiet", action="store_true", help="no line per finished run")
+    p_bench.set_defaults(func=cmd_bench)
+
+    p_plot = sub.add_parser("plot", help="PNG figures of a learning run (Fig. 5 panels) or of a bench folder")
+    p_plot.add_argument("folder", help="a 'softprio learn' or 'softprio bench' output folder")
+    p_plot.add_argument("--out", help="folder for the PNGs (default: the input folder)")
+    p_plot.set_defaults(func=cmd_plot)
+
+    p_replay = sub.add_parser("replay", help="replay a learned profile in pybullet and compare with Pinocchio")
+    p_replay.add_argument("folder", help="a 'softprio learn' output folder")
+    p_replay.add_argument("--sim", default="pybullet", help="validation simulator (pybullet)")
+    p_replay.add_argument("--substeps", type=int, default=4, help="pybullet steps per control period (default: 4)")
+    p_replay.add_argument("--render", metavar="FILE.gif|FILE.png", help="draw frames offscreen (TinyRenderer)")
+    p_replay.set_defaults(func=cmd_replay)
     return parser
 
 
@@ -356,9 +493,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         if getattr(args, "workers", 1) < 1:
             raise SoftPrioError("--workers must be >= 1")
-        if getattr(args, "restarts", 1) < 1:
+        restarts = getattr(args, "restarts", 1)
+        if restarts is not None and restarts < 1:
             raise SoftPrioError("--restarts must be >= 1")
-        if getattr(args, "generations", 0) < 0:
+        if (getattr(args, "generations", 0) or 0) < 0:
             raise SoftPrioError("--generations must be >= 0")
         return int(args.func(args))
     except SoftPrioError as exc:

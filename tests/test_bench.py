@@ -1,0 +1,138 @@
+"""The benchmark runner: suites, the table files, the K-S test and the regression check."""
+
+from __future__ import annotations
+
+import csv
+import json
+
+import numpy as np
+import pytest
+from scipy.stats import ks_2samp
+
+from softprio_qp import bench
+from softprio_qp.cli import main
+from softprio_qp.errors import ConfigurationError
+
+
+def _tiny_suite(path, **options):
+    """kuka-table, uf learned from the manual profile and the manual profile itself (numpy)."""
+    entry = {"scenario": "kuka-table", "controller": "uf", "optimizer": "cmaes", "init": "manual", "sigma0": 0.1}
+    if options:
+        entry["controller_options"] = options
+    suite = {
+        "name": "tiny",
+        "restarts": 2,
+        "generations": 2,
+        "entries": [entry, {"scenario": "kuka-table", "controller": "uf", "optimizer": "none"}],
+    }
+    path.write_text(json.dumps(suite))
+    return str(path)
+
+
+def test_unknown_suite_lists_the_valid_ones():
+    with pytest.raises(ConfigurationError, match="paper-jaco, paper-kuka"):
+        bench.get_suite("paper-jacco")
+
+
+def test_builtin_suites_follow_the_paper():
+    jaco = bench.get_suite("paper-jaco")
+    assert {(e.optimizer, e.init) for e in jaco.entries} == {
+        ("none", "manual"),
+        ("cmaes", "random"),
+        ("cmaes", "manual"),
+    }
+    assert all(e.sigma0 == 0.5 for e in jaco.entries)
+    kuka = bench.get_suite("paper-kuka")
+    assert [e.controller for e in kuka.entries] == ["uf", "ghc"]
+    assert all(e.sigma0 == 0.1 and e.init == "random" for e in kuka.entries)
+    assert (kuka.restarts, kuka.generations) == (20, 80)
+    controllers = bench.get_suite("controllers")
+    assert {e.controller for e in controllers.entries} >= {"uf", "uf-qp", "ghc"}
+    assert {e.scenario for e in controllers.entries} >= {"jaco-wall", "kuka-table"}
+
+
+def test_run_writes_table_files_and_ks(tmp_path):
+    suite = bench.load_suite(_tiny_suite(tmp_path / "suite.json"))
+    seen = []
+    result = bench.run(
+        suite, backend="numpy", out=tmp_path / "out", progress=lambda d, t, e, r: seen.append((d, t)), timing_repeats=1
+    )
+    assert seen[-1] == (3, 3)  # two restarts of the learned entry, one evaluation of the manual one
+    learned, manual = result.rows
+    assert learned["restarts"] == 2 and manual["restarts"] == 1
+    fitness = [r["fitness"] for r in learned["runs"]]
+    assert learned["fitness_mean"] == pytest.approx(np.mean(fitness))
+    assert learned["fitness_std"] == pytest.approx(np.std(fitness))
+    assert learned["feasible_fraction"] == 1.0
+    # learning from the manual profile never ends below it (the start is a candidate)
+    assert min(fitness) >= manual["fitness_mean"]
+    assert learned["step_us"] > 0 and learned["step_ratio"] == 1.0
+    assert [r["seed"] for r in learned["runs"]] == [0, 1]
+    assert len(learned["runs"][0]["curve"]) == 2  # best so far per generation
+    # the K-S test needs two samples of >= 2 runs: none here (the manual entry is one run)
+    assert result.ks == []
+    out = tmp_path / "out"
+    table = (out / "table.md").read_text()
+    assert "kuka-table | uf | cmaes | manual | 2 |" in table
+    rows = list(csv.DictReader((out / "table.csv").open()))
+    assert [r["key"] for r in rows] == ["kuka-table/uf/cmaes/manual", "kuka-table/uf/none/manual"]
+    again = bench.BenchResult.load(out / "results.json")
+    assert again.rows[0]["fitness_mean"] == learned["fitness_mean"]
+    assert (out / "kuka-table-uf-cmaes-manual" / "seed1" / "result.json").is_file()
+
+
+def test_ks_matches_scipy_on_the_rows():
+    rows = [
+        {"scenario": "s", "controller": "a", "optimizer": "cmaes", "init": "random", "restarts": 4,
+         "runs": [{"fitness": f} for f in (-0.1, -0.2, -0.15, -1.0)]},
+        {"scenario": "s", "controller": "b", "optimizer": "cmaes", "init": "random", "restarts": 3,
+         "runs": [{"fitness": f} for f in (-0.3, -0.25, -1.0)]},
+        {"scenario": "t", "controller": "a", "optimizer": "cmaes", "init": "random", "restarts": 2,
+         "runs": [{"fitness": f} for f in (-0.3, -0.2)]},
+    ]  # fmt: skip
+    (test,) = bench._ks_tests(rows)  # only the pair within scenario "s"
+    expected = ks_2samp([-0.1, -0.2, -0.15, -1.0], [-0.3, -0.25, -1.0])
+    assert test["p_value"] == pytest.approx(expected.pvalue)
+    assert test["statistic"] == pytest.approx(expected.statistic)
+
+
+def test_check_passes_unchanged_and_fails_with_a_changed_gain(tmp_path, capsys):
+    suite = _tiny_suite(tmp_path / "suite.json")
+    baseline = tmp_path / "baseline.json"
+    common = ["--backend", "numpy", "--quiet"]
+    assert main(["bench", suite, "--out", str(tmp_path / "a"), "--save-baseline", str(baseline), *common]) == 0
+    capsys.readouterr()
+    # unchanged: the seeded runs repeat, the check passes
+    assert main(["bench", suite, "--out", str(tmp_path / "b"), "--check", str(baseline), *common]) == 0
+    assert "no regression" in capsys.readouterr().out
+    # the controller's regularisation gain changed: the fitness moves and the check says where
+    changed = _tiny_suite(tmp_path / "changed.json", lam=1.0)
+    assert main(["bench", changed, "--out", str(tmp_path / "c"), "--check", str(baseline), *common]) == 1
+    captured = capsys.readouterr()
+    assert "regression" in captured.err
+    failing = [line for line in captured.out.splitlines() if line.endswith("REGRESSION")]
+    assert any("fitness mean" in line for line in failing)
+    assert all(line.startswith("kuka-table/uf/cmaes/manual ") for line in failing)  # only the changed row
+    assert "baseline" in captured.out and "allowed" in captured.out
+
+
+def test_check_refuses_other_settings_and_flags_missing_rows(tmp_path):
+    suite = bench.load_suite(_tiny_suite(tmp_path / "suite.json"))
+    result = bench.run(suite, generations=1, restarts=1, backend="numpy", timing_repeats=1)
+    base = bench.BenchResult.from_dict(json.loads(json.dumps(result.to_dict())))
+    assert all(d.ok for d in bench.check(result, base))
+    base.rows.append(dict(base.rows[0], key="kuka-table/ghc/cmaes/random"))
+    missing = [d for d in bench.check(result, base) if not d.ok]
+    assert [(d.row, d.quantity) for d in missing] == [("kuka-table/ghc/cmaes/random", "row")]
+    base.generations = 5
+    with pytest.raises(ConfigurationError, match="not comparable"):
+        bench.check(result, base)
+
+
+def test_timing_ratio_outside_the_factor_is_a_regression():
+    row = {"key": "s/ghc/cmaes/random", "fitness_mean": -0.2, "feasible_fraction": 1.0, "step_ratio": 4.0}
+    base = bench.BenchResult("x", 1, 1, 0, [row], [], 0.0, {})
+    slower = bench.BenchResult("x", 1, 1, 0, [dict(row, step_ratio=9.0)], [], 0.0, {})
+    similar = bench.BenchResult("x", 1, 1, 0, [dict(row, step_ratio=5.0)], [], 0.0, {})
+    assert not all(d.ok for d in bench.check(slower, base))
+    assert all(d.ok for d in bench.check(similar, base))
