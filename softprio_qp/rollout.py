@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import copy
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -116,6 +117,10 @@ class RolloutEngine:
         stop_on_violation: End the episode at the first violated enforced constraint (fast,
             what the paper's fitness needs); ``False`` runs on to the horizon (except on
             divergence) so margins cover the whole episode.
+        simulator: What integrates the dynamics: any object with ``reset(q0, qd0)`` and
+            ``step(u, kin, k)`` returning ``(q, qd)``; the scenario's
+            :class:`~softprio_qp.simulators.PinocchioSimulator` by default
+            (:class:`~softprio_qp.simulators.pybullet_sim.PybulletSimulator` validates).
     """
 
     def __init__(
@@ -123,6 +128,7 @@ class RolloutEngine:
         scenario: Scenario,
         controller: Controller | str = "uf",
         stop_on_violation: bool = True,
+        simulator: Any = None,
     ) -> None:
         if isinstance(controller, str):
             controller = make_controller(controller, **scenario.controller_options_for(controller))
@@ -133,7 +139,9 @@ class RolloutEngine:
         self.kin = Kinematics(robot)
         # Tasks keep per-rollout references: each engine works on its own copies.
         self.tasks = copy.deepcopy(list(scenario.tasks))
-        self.simulator = PinocchioSimulator(robot, scenario.dt, scenario.substeps, damping=scenario.joint_damping)
+        if simulator is None:
+            simulator = PinocchioSimulator(robot, scenario.dt, scenario.substeps, damping=scenario.joint_damping)
+        self.simulator = simulator
         self.stack = TaskStack(self.tasks, robot.nv)
         self.priorities: Priorities = scenario.priorities_for(controller.profiles(len(self.tasks)))
         self.stop_on_violation = stop_on_violation

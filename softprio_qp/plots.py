@@ -1,0 +1,230 @@
+"""Figures of a learning run (the paper's Fig. 5 panels) and of a benchmark (Fig. 3 / Fig. 6 style).
+
+:func:`run_figures` reads a folder written by ``softprio learn`` (``result.json`` and
+``rollout.npz``) and draws the priorities over time, the task errors, the end-effector path
+with the obstacles, the joint positions, the torques with their limits and the fitness per
+generation. :func:`bench_figures` reads a folder written by ``softprio bench``
+(``results.json``) and draws the final-fitness distribution of every entry and its learning
+curve, mean +- std over the restarts. :func:`write_plots` saves whichever applies as PNGs.
+Matplotlib runs on its non-interactive ``Agg`` backend: no display is needed.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .errors import ConfigurationError
+
+
+def _pyplot() -> Any:
+    import matplotlib
+
+    matplotlib.use("Agg", force=True)
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _profile_labels(n_profiles: int, task_names: list[str]) -> list[str]:
+    """Names of the priority profiles: one per task, or per task pair (GHC) and activations."""
+    n = len(task_names)
+    if n_profiles == n:
+        return [f"alpha {name}" for name in task_names]
+    pairs = [f"alpha {task_names[i]} over {task_names[j]}" for i in range(n) for j in range(i + 1, n)]
+    if n_profiles == len(pairs):
+        return pairs
+    if n_profiles == len(pairs) + n:
+        return pairs + [f"activation {name}" for name in task_names]
+    return [f"alpha {k + 1}" for k in range(n_profiles)]
+
+
+def _draw_obstacles(ax: Any, obstacles: list[Any], dims: tuple[int, int]) -> None:
+    """Boxes as their axis-aligned footprint on the plane ``dims`` (labelled once)."""
+    from matplotlib.patches import Rectangle
+
+    from .obstacles import Box
+
+    for k, box in enumerate(o for o in obstacles if isinstance(o, Box)):
+        signs = np.array(np.meshgrid([-1, 1], [-1, 1], [-1, 1])).reshape(3, -1).T
+        corners = box.center + (signs * box.half_extents) @ box.rotation.T
+        lo, hi = corners[:, list(dims)].min(axis=0), corners[:, list(dims)].max(axis=0)
+        ax.add_patch(Rectangle(lo, *(hi - lo), color="0.6", alpha=0.5, label="obstacle" if k == 0 else None, zorder=0))
+
+
+def run_figures(folder: str | Path) -> dict[str, Any]:
+    """The Fig. 5 panels of the learning run in ``folder``, by file stem.
+
+    Raises:
+        ConfigurationError: When ``folder`` has no ``result.json`` / ``rollout.npz``.
+    """
+    folder = Path(folder)
+    result_path, rollout_path = folder / "result.json", folder / "rollout.npz"
+    if not result_path.is_file() or not rollout_path.is_file():
+        raise ConfigurationError(
+            f"{folder} holds no learning run (expected result.json and rollout.npz from 'softprio learn')"
+        )
+    result = json.loads(result_path.read_text())
+    data = np.load(rollout_path)
+    plt = _pyplot()
+    scenario = None
+    try:
+        from .scenarios import make
+
+        scenario = make(result["scenario"])
+    except Exception:  # a scenario built in Python and not registered: generic labels
+        scenario = None
+    t, q, u, alpha = data["t"], data["q"], data["u"], data["alpha"]
+    errors, ee = data["task_errors"], data["end_effector"]
+    if scenario is not None:
+        task_names = [task.name for task in scenario.tasks]
+    else:
+        task_names = [f"task {k + 1}" for k in range(errors.shape[1] if errors.ndim == 2 else 0)]
+    title = f"{result['scenario']} / {result['controller']} / seed {result['seed']}: fitness {result['fitness']:.4f}"
+    figures: dict[str, Any] = {}
+
+    fig, ax = plt.subplots(figsize=(7, 4), dpi=110)
+    for k, label in enumerate(_profile_labels(alpha.shape[1], task_names)):
+        ax.plot(t[: len(alpha)], alpha[:, k], label=label)
+    ax.set(xlabel="time [s]", ylabel="priority alpha(t) [-]", title=f"priorities: {title}", ylim=(-0.05, 1.05))
+    ax.legend(loc="best", fontsize=8)
+    figures["priorities"] = fig
+
+    fig, ax = plt.subplots(figsize=(7, 4), dpi=110)
+    if errors.size:
+        for k in range(errors.shape[1]):
+            name = task_names[k] if k < len(task_names) else f"task {k + 1}"
+            ax.plot(t[: len(errors)], errors[:, k], label=name)
+    ax.set(xlabel="time [s]", ylabel="error to the final target [m or rad]", title="task errors")
+    ax.legend(loc="best", fontsize=8)
+    figures["task_errors"] = fig
+
+    fig, axes = plt.subplots(1, 3, figsize=(15, 4.5), dpi=110)
+    goal_value = getattr(scenario.fitness, "goal", None) if scenario is not None else None
+    goal = None if goal_value is None else np.asarray(goal_value, dtype=float)
+    for ax, (i, j) in zip(axes, ((0, 1), (0, 2), (1, 2))):
+        names = "xyz"
+        if scenario is not None:
+            _draw_obstacles(ax, list(scenario.obstacles), (i, j))
+        ax.plot(ee[:, i], ee[:, j], color="C0", label="end-effector path")
+        ax.plot(ee[0, i], ee[0, j], "o", color="C2", label="start")
+        if goal is not None:
+            ax.plot(goal[i], goal[j], "*", color="C3", markersize=12, label="goal")
+        plane = f"{names[i]}-{names[j]} plane"
+        ax.set(xlabel=f"{names[i]} [m]", ylabel=f"{names[j]} [m]", title=f"end-effector path, {plane}")
+        ax.set_aspect("equal", adjustable="datalim")
+        ax.legend(loc="best", fontsize=8)
+    fig.tight_layout()
+    figures["end_effector_path"] = fig
+
+    angles = scenario.robot.joint_angles_trajectory(q) if scenario is not None else q
+    fig, ax = plt.subplots(figsize=(7, 4), dpi=110)
+    for k in range(angles.shape[1]):
+        ax.plot(t, angles[:, k], label=f"joint {k + 1}")
+    ax.set(xlabel="time [s]", ylabel="joint position [rad]", title="joint positions")
+    ax.legend(loc="best", fontsize=8, ncol=2)
+    figures["joints"] = fig
+
+    fig, ax = plt.subplots(figsize=(7, 4), dpi=110)
+    for k in range(u.shape[1]):
+        line = ax.plot(t[: len(u)], u[:, k], label=f"joint {k + 1}")[0]
+        if scenario is not None:
+            limit = float(scenario.robot.effort_limit[k])
+            ax.axhline(limit, color=line.get_color(), linestyle=":", linewidth=0.8)
+            ax.axhline(-limit, color=line.get_color(), linestyle=":", linewidth=0.8)
+    ax.set(xlabel="time [s]", ylabel="torque [N.m] (dotted: limits)", title="joint torques")
+    ax.legend(loc="best", fontsize=8, ncol=2)
+    figures["torques"] = fig
+
+    history = result.get("history", [])
+    fig, ax = plt.subplots(figsize=(7, 4), dpi=110)
+    if history:
+        gens = [h["generation"] for h in history]
+        ax.plot(gens, [h["best"] for h in history], label="best of the generation")
+        ax.plot(gens, [h["mean"] for h in history], label="mean of the generation", alpha=0.7)
+        ax.plot(gens, [h["best_so_far"] for h in history], label="best so far", linewidth=2)
+    if result.get("manual_fitness") is not None:
+        ax.axhline(result["manual_fitness"], color="0.4", linestyle="--", label="manual profile")
+    ax.set(xlabel="generation", ylabel="fitness [-]", title="fitness per generation")
+    ax.legend(loc="best", fontsize=8)
+    figures["fitness"] = fig
+    return figures
+
+
+def bench_figures(folder: str | Path) -> dict[str, Any]:
+    """Fitness distributions and learning curves of the benchmark in ``folder``, by file stem."""
+    from .bench import BenchResult
+
+    result = BenchResult.load(Path(folder) / "results.json")
+    plt = _pyplot()
+    scenarios = list(dict.fromkeys(row["scenario"] for row in result.rows))
+    figures: dict[str, Any] = {}
+
+    fig, axes = plt.subplots(1, len(scenarios), figsize=(5.5 * len(scenarios), 4.5), dpi=110, squeeze=False)
+    for ax, scenario in zip(axes[0], scenarios):
+        rows = [r for r in result.rows if r["scenario"] == scenario]
+        samples = [[run["fitness"] for run in r["runs"]] for r in rows]
+        labels = [f"{r['controller']}\n{r['optimizer']}, {r['init']}" for r in rows]
+        ax.boxplot(samples, showfliers=False)
+        rng = np.random.default_rng(0)  # jitter for the points only
+        for k, values in enumerate(samples):
+            feasible = np.array([run["feasible"] for run in rows[k]["runs"]])
+            x = k + 1 + rng.uniform(-0.12, 0.12, len(values))
+            y = np.asarray(values, dtype=float)
+            ax.plot(x[feasible], y[feasible], "o", color="C0", alpha=0.7, label="feasible run" if k == 0 else None)
+            ax.plot(x[~feasible], y[~feasible], "x", color="C3", label="infeasible run (-1)" if k == 0 else None)
+        ax.set_xticks(range(1, len(rows) + 1), labels, fontsize=8)
+        ax.set(xlabel="entry", ylabel="final fitness [-]", title=f"{scenario}: {result.restarts} restarts")
+        ax.legend(loc="best", fontsize=8)
+    fig.tight_layout()
+    figures["fitness_distributions"] = fig
+
+    fig, axes = plt.subplots(1, len(scenarios), figsize=(5.5 * len(scenarios), 4.5), dpi=110, squeeze=False)
+    for ax, scenario in zip(axes[0], scenarios):
+        for row in (r for r in result.rows if r["scenario"] == scenario):
+            curves = [run["curve"] for run in row["runs"] if run["curve"]]
+            label = f"{row['controller']} ({row['optimizer']}, {row['init']})"
+            if not curves:  # the manual profile: a level
+                ax.axhline(row["fitness_mean"], color="0.4", linestyle="--", label=label)
+                continue
+            length = min(len(c) for c in curves)
+            stack = np.array([c[:length] for c in curves])
+            gens = np.arange(1, length + 1)
+            mean, std = stack.mean(axis=0), stack.std(axis=0)
+            line = ax.plot(gens, mean, label=f"{label}, mean +- std")[0]
+            ax.fill_between(gens, mean - std, mean + std, color=line.get_color(), alpha=0.2)
+        ax.set(xlabel="generation", ylabel="best fitness so far [-]", title=f"{scenario}: learning curves")
+        ax.legend(loc="best", fontsize=8)
+    fig.tight_layout()
+    figures["learning_curves"] = fig
+    return figures
+
+
+def write_plots(folder: str | Path, out: str | Path | None = None) -> list[Path]:
+    """Write the PNGs of the run or benchmark in ``folder`` (into ``out``, default ``folder``).
+
+    Raises:
+        ConfigurationError: When ``folder`` holds neither a learning run nor a benchmark.
+    """
+    folder = Path(folder)
+    if (folder / "results.json").is_file():
+        figures = bench_figures(folder)
+    elif (folder / "result.json").is_file():
+        figures = run_figures(folder)
+    else:
+        raise ConfigurationError(
+            f"{folder} holds neither a learning run (result.json + rollout.npz) nor a benchmark (results.json)"
+        )
+    target = Path(out) if out is not None else folder
+    target.mkdir(parents=True, exist_ok=True)
+    plt = _pyplot()
+    paths = []
+    for name, fig in figures.items():
+        path = target / f"{name}.png"
+        fig.savefig(path)
+        plt.close(fig)
+        paths.append(path)
+    return paths

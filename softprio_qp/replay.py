@@ -1,0 +1,168 @@
+"""Replay a priority profile in pybullet beside the Pinocchio simulation it was learned on.
+
+The same controller, tasks and priorities drive both simulations (the controller reads the
+state of the simulator it runs in, closed loop); both run to the horizon whatever happens.
+The report gives the two fitnesses, the end-effector path difference (RMS and worst), the
+collisions our sphere cover sees in each, and the collisions pybullet sees between the
+links' own collision meshes and the obstacles. ``render`` draws frames offscreen
+(TinyRenderer) into a GIF or a PNG contact sheet.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .controllers import make as make_controller
+from .errors import ConfigurationError
+from .rollout import Rollout, RolloutEngine
+from .scenarios import Scenario
+from .scenarios import make as make_scenario
+
+
+@dataclass(frozen=True)
+class ReplayReport:
+    """Pinocchio and pybullet runs of one profile, compared.
+
+    Attributes:
+        reference: The Pinocchio rollout.
+        replay: The pybullet rollout (margins from our cover on pybullet's states).
+        path_rms_m: RMS distance between the two end-effector paths [m].
+        path_max_m: Largest distance between them [m].
+        mesh_distance_m: Smallest distance of pybullet's link meshes to each obstacle, by
+            obstacle name [m] (negative: contact; capped at the query distance).
+        mesh_contact_time_s: Time of pybullet's first mesh contact, or ``None``.
+    """
+
+    reference: Rollout
+    replay: Rollout
+    path_rms_m: float
+    path_max_m: float
+    mesh_distance_m: dict[str, float]
+    mesh_contact_time_s: float | None
+
+    @property
+    def reference_collides(self) -> bool:
+        """Our cover touches an obstacle in the Pinocchio run."""
+        return bool(self.reference.margins.get("collision", np.inf) < 0.0)
+
+    @property
+    def replay_collides(self) -> bool:
+        """pybullet's link meshes touch an obstacle."""
+        return self.mesh_contact_time_s is not None
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-friendly summary."""
+        return {
+            "pinocchio": {
+                "fitness": self.reference.fitness,
+                "feasible": self.reference.feasible,
+                "reason": self.reference.reason,
+                "margins": self.reference.margins,
+            },
+            "pybullet": {
+                "fitness": self.replay.fitness,
+                "feasible": self.replay.feasible,
+                "reason": self.replay.reason,
+                "margins": self.replay.margins,
+                "mesh_distance_m": self.mesh_distance_m,
+                "mesh_contact_time_s": self.mesh_contact_time_s,
+            },
+            "path_rms_m": self.path_rms_m,
+            "path_max_m": self.path_max_m,
+        }
+
+
+def replay(
+    scenario: Scenario | str,
+    controller: str = "uf",
+    params: np.ndarray | str = "manual",
+    *,
+    controller_options: dict[str, Any] | None = None,
+    substeps: int = 10,
+    render: str | Path | None = None,
+    frames: int = 40,
+) -> ReplayReport:
+    """Run ``params`` with ``controller`` in Pinocchio and in pybullet and compare.
+
+    Args:
+        scenario: The mission (or its registered name).
+        controller: Controller name (built with the scenario's tuned options).
+        params: Priority parameters or ``"manual"``.
+        controller_options: Options over the scenario's tuned ones.
+        substeps: pybullet steps per control period.
+        render: ``.gif`` (an animation of ``frames`` frames) or ``.png`` (a sheet of 6).
+        frames: Frames of the GIF.
+    """
+    from .simulators.pybullet_sim import PybulletSimulator
+
+    if isinstance(scenario, str):
+        scenario = make_scenario(scenario)
+    if render is not None and Path(render).suffix.lower() not in (".gif", ".png"):
+        raise ConfigurationError(f"--render takes a .gif or .png file, got {render}")
+    options = scenario.controller_options_for(controller)
+    options.update(controller_options or {})
+    reference = RolloutEngine(scenario, make_controller(controller, **options), stop_on_violation=False).run(
+        params, detail=True
+    )
+    sim = PybulletSimulator(
+        scenario.robot, scenario.dt, substeps, damping=scenario.joint_damping, obstacles=scenario.obstacles
+    )
+    try:
+        engine = RolloutEngine(scenario, make_controller(controller, **options), stop_on_violation=False, simulator=sim)
+        replayed = engine.run(params, detail=True)
+        distances = sim.distances[: replayed.steps + 1]
+        names = [o.name for o in scenario.obstacles]
+        mesh = {name: float(distances[:, k].min()) for k, name in enumerate(names)} if len(names) else {}
+        contact_rows = np.flatnonzero((distances < 0.0).any(axis=1)) if len(names) else np.zeros(0, dtype=int)
+        contact_time = float(replayed.t[contact_rows[0]]) if len(contact_rows) else None
+        if render is not None:
+            _render(sim, scenario, replayed, Path(render), frames)
+    finally:
+        sim.close()
+    n = min(len(reference.end_effector), len(replayed.end_effector))
+    gap = np.linalg.norm(reference.end_effector[:n] - replayed.end_effector[:n], axis=1)
+    return ReplayReport(reference, replayed, float(np.sqrt(np.mean(gap**2))), float(gap.max()), mesh, contact_time)
+
+
+def replay_run(folder: str | Path, **kwargs: Any) -> ReplayReport:
+    """:func:`replay` of the learned profile in ``folder`` (a ``softprio learn`` output)."""
+    path = Path(folder) / "result.json"
+    if not path.is_file():
+        raise ConfigurationError(f"{folder} holds no learning run (expected {path})")
+    result = json.loads(path.read_text())
+    return replay(
+        result["scenario"],
+        result["controller"],
+        np.asarray(result["params"], dtype=float),
+        controller_options=result.get("controller_options") or None,
+        **kwargs,
+    )
+
+
+def _render(sim: Any, scenario: Scenario, rollout: Rollout, path: Path, frames: int) -> None:
+    """Pose pybullet's robot along ``rollout`` and draw frames into ``path``."""
+    from PIL import Image
+
+    count = 6 if path.suffix.lower() == ".png" else max(2, int(frames))
+    picks = np.linspace(0, len(rollout.q) - 1, count).astype(int)
+    target = np.asarray(getattr(scenario.fitness, "goal", [0.0, 0.0, 0.8]), dtype=float) * 0.5 + [0.0, 0.0, 0.15]
+    images = []
+    for k in picks:
+        sim.reset(rollout.q[k], rollout.qd[k])
+        images.append(sim.render(target=target))
+    path.parent.mkdir(parents=True, exist_ok=True)
+    if path.suffix.lower() == ".gif":
+        first, *rest = [Image.fromarray(img) for img in images]
+        first.save(path, save_all=True, append_images=rest, duration=int(1000 * rollout.t[-1] / count), loop=0)
+    else:
+        height, width, _ = images[0].shape
+        sheet = np.zeros((2 * height, 3 * width, 3), dtype=np.uint8)
+        for i, img in enumerate(images):
+            r, c = divmod(i, 3)
+            sheet[r * height : (r + 1) * height, c * width : (c + 1) * width] = img
+        Image.fromarray(sheet).save(path)

@@ -1,0 +1,273 @@
+"""pybullet as the validation simulator: same step API as :class:`PinocchioSimulator`.
+
+The robot is loaded from its URDF (``package://`` URIs resolved against the robot's package
+folders) with its own inertias and collision meshes, fixed base, DIRECT mode (no display),
+torque control (the default velocity motors switched off, pybullet's default link damping
+removed). The scenario's obstacles become static bodies (boxes, planes), so contacts are
+real: a link that hits the wall is pushed back by the engine. Joint viscous friction
+``-D qd`` is added to the commanded torque at every pybullet substep, evaluated at the
+*end-of-substep* velocity that implicit Euler predicts from Pinocchio's ``M`` and ``f`` at
+pybullet's state: on the Jaco's light wrist ``M^-1 D`` reaches 1.1e4 1/s, so friction
+evaluated at the current velocity would need substeps under 0.18 ms to stay stable.
+
+After every control step the smallest distance between the robot's moving links (their
+collision meshes, as pybullet's convex hulls) and each obstacle is recorded in
+:attr:`PybulletSimulator.distances`; a negative value is a contact.
+"""
+
+from __future__ import annotations
+
+import re
+import tempfile
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..errors import ConfigurationError, SimulationDiverged
+from ..kinematics import Kinematics
+from ..obstacles import Box, HalfSpace, Obstacle
+from ..robots import Robot
+
+
+def _quaternion(rotation: np.ndarray) -> list[float]:
+    """``[x, y, z, w]`` of a rotation matrix."""
+    import pinocchio as pin
+
+    quat = pin.Quaternion(np.asarray(rotation, dtype=float))
+    return [quat.x, quat.y, quat.z, quat.w]
+
+
+def resolved_urdf(robot: Robot, folder: str | Path) -> Path:
+    """A copy of the robot's URDF in ``folder`` with ``package://`` URIs made absolute paths."""
+    text = Path(robot.urdf).read_text()
+
+    def resolve(match: re.Match[str]) -> str:
+        relative = match.group(1)
+        for base in robot.package_dirs:
+            candidate = Path(base) / relative
+            if candidate.exists():
+                return str(candidate)
+        return match.group(0)
+
+    text = re.sub(r"package://([^\"'\s]+)", resolve, text)
+    if "package://" in text:
+        missing = sorted(set(re.findall(r"package://[^\"'\s]+", text)))[:3]
+        raise ConfigurationError(
+            f"cannot resolve {missing} of {robot.urdf} in the robot's package folders {list(robot.package_dirs)}"
+        )
+    # relative mesh paths stay relative to the original URDF's folder
+    text = re.sub(
+        r"filename=\"(?!/)([^\"]+)\"",
+        lambda m: f'filename="{Path(robot.urdf).parent / m.group(1)}"',
+        text,
+    )
+    path = Path(folder) / Path(robot.urdf).name
+    path.write_text(text)
+    return path
+
+
+class PybulletSimulator:
+    """Forward simulation in pybullet under the controller's torques.
+
+    Args:
+        robot: The robot (its URDF is loaded into pybullet).
+        dt: Control period [s].
+        substeps: pybullet steps per control period (torques held, friction updated).
+        damping: Joint viscous friction ``D``, scalar or (nv,) [N.m.s/rad].
+        obstacles: The scenario's obstacles, added as static bodies.
+        max_speed: A joint speed above this counts as divergence [rad/s].
+        query_distance: Distances are computed up to this range [m] (farther is reported as
+            this value): the smaller, the cheaper.
+    """
+
+    def __init__(
+        self,
+        robot: Robot,
+        dt: float,
+        substeps: int = 4,
+        damping: float | Sequence[float] | np.ndarray = 0.0,
+        obstacles: Sequence[Obstacle] = (),
+        max_speed: float = 50.0,
+        query_distance: float = 0.1,
+    ) -> None:
+        import pybullet as pb
+
+        if not (dt > 0.0 and np.isfinite(dt)):
+            raise ConfigurationError(f"dt must be a positive time [s], got {dt}")
+        if substeps < 1:
+            raise ConfigurationError(f"substeps must be >= 1, got {substeps}")
+        self.pb = pb
+        self.robot = robot
+        self.dt = float(dt)
+        self.substeps = int(substeps)
+        self.max_speed = float(max_speed)
+        self.query_distance = float(query_distance)
+        self.damping = np.broadcast_to(np.asarray(damping, dtype=float), (robot.nv,)).copy()
+        self._h_damping = np.diag(self.damping * self.dt / self.substeps)
+        self._data = robot.model.createData()
+        self.client = pb.connect(pb.DIRECT)
+        cid = self.client
+        pb.setGravity(*robot.model.gravity.linear, physicsClientId=cid)
+        pb.setTimeStep(self.dt / self.substeps, physicsClientId=cid)
+        with tempfile.TemporaryDirectory() as folder:
+            urdf = resolved_urdf(robot, folder)
+            self.body = pb.loadURDF(
+                str(urdf), useFixedBase=True, flags=pb.URDF_USE_INERTIA_FROM_FILE, physicsClientId=cid
+            )
+        by_name = {}
+        parent = {}
+        for j in range(pb.getNumJoints(self.body, physicsClientId=cid)):
+            info = pb.getJointInfo(self.body, j, physicsClientId=cid)
+            by_name[info[1].decode()] = (j, info[2])
+            parent[j] = info[16]
+        missing = [name for name in robot.joint_names if name not in by_name]
+        if missing:
+            raise ConfigurationError(f"joints {missing} of the model are not in pybullet's load of {robot.urdf}")
+        self.joints = [by_name[name][0] for name in robot.joint_names]
+        arm = set(self.joints)
+        others = [j for j, kind in by_name.values() if kind != pb.JOINT_FIXED and j not in arm]
+        if others:
+            raise ConfigurationError(
+                f"{robot.urdf} has movable joints the model locks ({others}); pybullet replay supports "
+                "models whose every movable joint is controlled"
+            )
+
+        def moves(link: int) -> bool:
+            while link >= 0:
+                if link in arm:
+                    return True
+                link = parent[link]
+            return False
+
+        self.moving_links = [j for j in parent if moves(j)]
+        for link in [-1, *parent]:  # pybullet's default link damping is not in the model
+            pb.changeDynamics(
+                self.body, link, linearDamping=0.0, angularDamping=0.0, jointDamping=0.0, physicsClientId=cid
+            )
+        pb.setJointMotorControlArray(
+            self.body, self.joints, pb.VELOCITY_CONTROL, forces=[0.0] * len(self.joints), physicsClientId=cid
+        )
+        self.obstacles = list(obstacles)
+        self.obstacle_bodies = [self._add(o) for o in self.obstacles]
+        self.distances = np.zeros((0, len(self.obstacles)))
+        self._log: list[list[float]] = []
+        self.q = np.zeros(robot.nq)
+        self.qd = np.zeros(robot.nv)
+
+    def _add(self, obstacle: Obstacle) -> int:
+        pb, cid = self.pb, self.client
+        if isinstance(obstacle, Box):
+            shape = pb.createCollisionShape(
+                pb.GEOM_BOX, halfExtents=obstacle.half_extents.tolist(), physicsClientId=cid
+            )
+            visual = pb.createVisualShape(
+                pb.GEOM_BOX,
+                halfExtents=obstacle.half_extents.tolist(),
+                rgbaColor=[0.6, 0.6, 0.6, 1],
+                physicsClientId=cid,
+            )
+            return int(
+                pb.createMultiBody(
+                    0.0,
+                    shape,
+                    visual,
+                    basePosition=obstacle.center.tolist(),
+                    baseOrientation=_quaternion(obstacle.rotation),
+                    physicsClientId=cid,
+                )
+            )
+        if isinstance(obstacle, HalfSpace):
+            shape = pb.createCollisionShape(pb.GEOM_PLANE, planeNormal=obstacle.normal.tolist(), physicsClientId=cid)
+            return int(
+                pb.createMultiBody(
+                    0.0, shape, basePosition=(obstacle.normal * obstacle.offset).tolist(), physicsClientId=cid
+                )
+            )
+        raise ConfigurationError(f"pybullet replay knows boxes and half-spaces, not {type(obstacle).__name__}")
+
+    def close(self) -> None:
+        """Disconnect from pybullet."""
+        if self.client is not None and self.pb.isConnected(self.client):
+            self.pb.disconnect(self.client)
+
+    def __del__(self) -> None:  # pragma: no cover - best effort
+        try:
+            self.close()
+        except Exception:
+            pass
+
+    def _read(self) -> tuple[np.ndarray, np.ndarray]:
+        states = self.pb.getJointStates(self.body, self.joints, physicsClientId=self.client)
+        angles = np.array([s[0] for s in states])
+        speeds = np.array([s[1] for s in states])
+        return angles, speeds
+
+    def _record_distances(self) -> None:
+        row = []
+        for body in self.obstacle_bodies:
+            points = self.pb.getClosestPoints(self.body, body, self.query_distance, physicsClientId=self.client)
+            own = [p[8] for p in points if p[3] in self.moving_links]
+            row.append(min(own) if own else self.query_distance)
+        self._log.append(row)
+        self.distances = np.asarray(self._log, dtype=float).reshape(-1, len(self.obstacle_bodies))
+
+    def _implicit_velocity(self, angles: np.ndarray, speeds: np.ndarray, u: np.ndarray, h: float) -> np.ndarray:
+        """``qd+`` of ``(M + h D) qd+ = M qd + h (u - f)`` at pybullet's state (Pinocchio's M, f)."""
+        import pinocchio as pin
+
+        q = self.robot.configuration(angles)
+        inertia = pin.crba(self.robot.model, self._data, q)
+        inertia = np.triu(inertia) + np.triu(inertia, 1).T
+        bias = pin.nonLinearEffects(self.robot.model, self._data, q, speeds)
+        return np.linalg.solve(inertia + self._h_damping, inertia @ speeds + h * (u - bias))
+
+    def reset(self, q0: np.ndarray, qd0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Set the state (pinocchio coordinates); returns copies of ``(q, qd)``."""
+        angles = self.robot.joint_angles(np.asarray(q0, dtype=float))
+        for joint, angle, speed in zip(self.joints, angles, np.asarray(qd0, dtype=float)):
+            self.pb.resetJointState(self.body, joint, float(angle), float(speed), physicsClientId=self.client)
+        self._log = []
+        self._record_distances()
+        self.q, self.qd = np.array(q0, dtype=float), np.array(qd0, dtype=float)
+        return self.q.copy(), self.qd.copy()
+
+    def step(self, u: np.ndarray, kin: Kinematics | None = None, step: int = -1) -> tuple[np.ndarray, np.ndarray]:
+        """Advance one control period under torques ``u`` (nv,) [N.m]; ``kin`` is not needed.
+
+        Raises:
+            SimulationDiverged: On a non-finite state or a joint speed above ``max_speed``.
+        """
+        pb, cid = self.pb, self.client
+        u = np.asarray(u, dtype=float)
+        h = self.dt / self.substeps
+        for _ in range(self.substeps):
+            torque = u
+            if np.any(self.damping > 0.0):
+                angles, speeds = self._read()
+                torque = u - self.damping * self._implicit_velocity(angles, speeds, u, h)
+            pb.setJointMotorControlArray(
+                self.body, self.joints, pb.TORQUE_CONTROL, forces=torque.tolist(), physicsClientId=cid
+            )
+            pb.stepSimulation(physicsClientId=cid)
+        angles, speeds = self._read()
+        speed = float(np.abs(speeds).max()) if len(speeds) else 0.0
+        if not speed <= self.max_speed:
+            if not np.isfinite(speed):
+                raise SimulationDiverged("pybullet state became non-finite", step)
+            raise SimulationDiverged(f"joint speed {speed:.3g} rad/s exceeds {self.max_speed:g} rad/s", step)
+        self._record_distances()
+        self.q, self.qd = self.robot.configuration(angles), speeds
+        return self.q, self.qd
+
+    def render(self, width: int = 320, height: int = 240, target: Sequence[float] | None = None) -> np.ndarray:
+        """An RGB frame (height, width, 3) of the current state, drawn offscreen by TinyRenderer."""
+        pb, cid = self.pb, self.client
+        look_at = list(target) if target is not None else [0.0, 0.0, 0.4]
+        view = pb.computeViewMatrixFromYawPitchRoll(look_at, 2.0, 50.0, -20.0, 0.0, 2, physicsClientId=cid)
+        projection = pb.computeProjectionMatrixFOV(55.0, width / height, 0.05, 10.0, physicsClientId=cid)
+        image: Any = pb.getCameraImage(
+            width, height, view, projection, renderer=pb.ER_TINY_RENDERER, physicsClientId=cid
+        )[2]
+        return np.asarray(image, dtype=np.uint8).reshape(height, width, 4)[:, :, :3]

@@ -1,0 +1,116 @@
+"""Figures (real, non-blank PNGs with labelled axes) and the pybullet replay."""
+
+from __future__ import annotations
+
+import json
+
+import matplotlib.image
+import numpy as np
+import pytest
+
+from softprio_qp import learn
+from softprio_qp.cli import main
+from softprio_qp.errors import ConfigurationError
+from softprio_qp.plots import bench_figures, run_figures, write_plots
+from softprio_qp.replay import replay, replay_run
+
+
+@pytest.fixture(scope="module")
+def learned_jaco(tmp_path_factory):
+    """A short jaco-wall learning run (compiled backend when it can), written to a folder."""
+    out = tmp_path_factory.mktemp("jaco")
+    learn("jaco-wall", generations=15, seed=0, out=out)
+    return out
+
+
+def _assert_png(path, min_width=500, min_height=300):
+    image = matplotlib.image.imread(path)
+    height, width = image.shape[:2]
+    assert width >= min_width and height >= min_height, (path, image.shape)
+    rgb = image[..., :3]
+    assert rgb.std() > 0.02, f"{path} looks blank"
+    # drawn content: a fair share of pixels is not background white
+    assert np.mean(rgb.min(axis=-1) < 0.9) > 0.01, f"{path} is almost all white"
+
+
+def _assert_labelled(fig):
+    for ax in fig.axes:
+        assert ax.get_xlabel() and ax.get_ylabel(), ax.get_title()
+        assert ax.get_legend() is not None, ax.get_title()
+        assert ax.get_legend().get_texts(), ax.get_title()
+
+
+def test_run_plots_are_labelled_pngs(learned_jaco, tmp_path):
+    figures = run_figures(learned_jaco)
+    assert set(figures) == {"priorities", "task_errors", "end_effector_path", "joints", "torques", "fitness"}
+    for fig in figures.values():
+        _assert_labelled(fig)
+    legend = [t.get_text() for t in figures["priorities"].axes[0].get_legend().get_texts()]
+    assert legend == ["alpha end-effector", "alpha link 4", "alpha posture"]
+    assert main(["plot", str(learned_jaco), "--out", str(tmp_path)]) == 0
+    for name in figures:
+        _assert_png(tmp_path / f"{name}.png")
+
+
+def test_bench_plots_are_labelled_pngs(tmp_path):
+    runs = [
+        {"seed": s, "fitness": f, "feasible": f > -1, "curve": [f - 0.05, f - 0.01, f]}
+        for s, f in enumerate((-0.2, -0.25, -1.0, -0.22))
+    ]
+    row = {
+        "key": "kuka-table/uf/cmaes/random",
+        "scenario": "kuka-table",
+        "controller": "uf",
+        "optimizer": "cmaes",
+        "init": "random",
+        "restarts": 4,
+        "fitness_mean": -0.4,
+        "feasible_fraction": 0.75,
+        "step_ratio": 1.0,
+        "runs": runs,
+    }
+    other = dict(row, key="kuka-table/ghc/cmaes/random", controller="ghc", step_ratio=4.0)
+    results = {"suite": "x", "restarts": 4, "generations": 3, "rows": [row, other]}
+    (tmp_path / "results.json").write_text(json.dumps(results))
+    figures = bench_figures(tmp_path)
+    assert set(figures) == {"fitness_distributions", "learning_curves"}
+    for fig in figures.values():
+        _assert_labelled(fig)
+    for path in write_plots(tmp_path):
+        _assert_png(path)
+
+
+def test_plot_of_an_empty_folder_is_a_clear_error(tmp_path):
+    with pytest.raises(ConfigurationError, match="neither a learning run"):
+        write_plots(tmp_path)
+    assert main(["plot", str(tmp_path)]) == 2
+
+
+def test_pybullet_replay_follows_pinocchio_and_sees_no_contact(learned_jaco, tmp_path):
+    report = replay_run(learned_jaco, render=tmp_path / "sheet.png")
+    assert report.reference.feasible and report.reference.margins["collision"] >= 0.0
+    assert report.path_rms_m < 0.01  # within 1 cm RMS over the whole 20 s
+    assert not report.replay_collides  # pybullet's link meshes never touch the wall or the ground
+    assert report.replay.margins["collision"] >= 0.0  # nor does our cover on pybullet's states
+    assert report.replay.fitness == pytest.approx(report.reference.fitness, abs=5e-3)
+    # our cover contains the meshes, so pybullet's mesh distance is never below the cover's
+    assert report.mesh_distance_m["wall"] >= report.replay.margins["collision"] - 1e-3
+    _assert_png(tmp_path / "sheet.png", min_width=900, min_height=400)
+
+
+def test_pybullet_replay_flags_the_same_collision():
+    # the end-effector and posture tasks on, link 4 off: the arm cuts through the wall
+    theta = np.concatenate([np.full(5, 5.0), np.full(5, -5.0), np.full(5, 5.0)])
+    report = replay("jaco-wall", "uf", theta, substeps=2)
+    assert report.reference_collides and report.reference.reason == "collision"
+    assert report.replay_collides and report.replay.reason == "collision"
+    assert report.mesh_distance_m["wall"] < 0.0
+    # the contact comes at about the same time in both (pybullet's comes later: meshes are
+    # inside the cover)
+    first_cover = report.reference.t[report.reference.failure_step]
+    assert 0.0 <= report.mesh_contact_time_s - first_cover < 0.5
+
+
+def test_replay_rejects_an_unknown_render_format(tmp_path):
+    with pytest.raises(ConfigurationError, match="gif or .png"):
+        replay("jaco-wall", "uf", "manual", render=tmp_path / "x.mp4")
