@@ -44,7 +44,7 @@ def _console():  # type: ignore[no-untyped-def]
 
 
 def cmd_list(args: argparse.Namespace) -> int:
-    """Print the registered robots, scenarios, controllers and optimisers."""
+    """Print the registered robots, scenarios, controllers, optimisers and bench suites."""
     from rich.table import Table
 
     table = Table(title="softprio_qp registry", show_lines=False)
@@ -54,6 +54,7 @@ def cmd_list(args: argparse.Namespace) -> int:
     table.add_row("scenarios", ", ".join(scenarios.names()))
     table.add_row("controllers", ", ".join(controllers.names()))
     table.add_row("optimizers", ", ".join(optimizers.names()))
+    table.add_row("bench suites", ", ".join(bench_suite_names()))
     _console().print(table)
     return 0
 

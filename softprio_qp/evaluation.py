@@ -48,7 +48,7 @@ class Evaluation(NamedTuple):
         reason: Why not, or ``None``.
         margins: Worst margin of each constraint (>= 0 satisfied).
         steps: Control steps executed.
-        violations: Per constraint, ``sum_t min(margin_t, 0)^2`` over the episode (see
+        violations: Per constraint, ``sum_t sum_i min(margin_ti, 0)^2`` over the episode (see
             :attr:`~softprio_qp.rollout.Rollout.violations`).
     """
 

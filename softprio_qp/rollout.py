@@ -55,9 +55,10 @@ class Rollout:
         failure_step: Step of the first failure, or ``None``.
         clearance: Smallest signed distance of the cover to the obstacles per state,
             shape (k + 1,) [m].
-        violations: Per constraint, the sum over states (steps for torques) of the squared
-            worst violation, ``sum_t min(margin_t, 0)^2``: how deep *and* how long the limit was
-            crossed (0 when it never was); constraint-aware optimisers use it.
+        violations: Per constraint, the sum over states (steps for torques) and over joints or
+            cover spheres of the squared violations, ``sum_t sum_i min(margin_ti, 0)^2``: how
+            deep, how long *and* how much of the arm crossed the limit (0 when it never was);
+            constraint-aware optimisers use it.
     """
 
     t: np.ndarray
@@ -386,6 +387,12 @@ def rollout(
     return engine.run(params, detail=detail)
 
 
+def _squared_violation(margins: np.ndarray) -> np.ndarray:
+    """Per row, ``sum_i min(margin_i, 0)^2`` (non-finite margins count as satisfied)."""
+    below = np.minimum(np.where(np.isfinite(margins), margins, 0.0), 0.0)
+    return np.einsum("ij,ij->i", below, below)
+
+
 class _ConstraintLog:
     """Per-step margins of the constraints, filled block by block from the rollout's logs."""
 
@@ -396,6 +403,9 @@ class _ConstraintLog:
         self.velocity = np.full(n_steps + 1, np.inf)  # per state [rad/s]
         self.clearance = np.full(n_steps + 1, np.inf)  # per state [m]
         self.torque = np.full(n_steps, np.inf)  # per step [N.m]
+        # per state (step for torques): sum over joints / spheres of min(margin, 0)^2
+        self.squared = {name: np.zeros(n_steps + 1) for name in ("collision", "joint-limit", "velocity-limit")}
+        self.squared["torque-limit"] = np.zeros(n_steps)
         self.first: tuple[int, str, str] | None = None
         self._times = engine.times
         self._dt = engine.scenario.dt
@@ -406,12 +416,20 @@ class _ConstraintLog:
         states = slice(k0, k1 + 1)
         if len(engine._bounded_q):
             angles = q[states][:, engine._bounded_q]
-            self.joint[states] = np.minimum(angles - engine._lower, engine._upper - angles).min(axis=1)
-        self.velocity[states] = (engine._velocity - np.abs(qd[states])).min(axis=1)
+            joint = np.minimum(angles - engine._lower, engine._upper - angles)
+            self.joint[states] = joint.min(axis=1)
+            self.squared["joint-limit"][states] = _squared_violation(joint)
+        velocity = engine._velocity - np.abs(qd[states])
+        self.velocity[states] = velocity.min(axis=1)
+        self.squared["velocity-limit"][states] = _squared_violation(velocity)
         if engine.scenario.obstacles:
-            self.clearance[states] = engine.clearances(placements[states]).min(axis=1)
+            clearance = engine.clearances(placements[states])
+            self.clearance[states] = clearance.min(axis=1)
+            self.squared["collision"][states] = _squared_violation(clearance)
         if k1 > k0:
-            self.torque[k0:k1] = (engine._effort - np.abs(u[k0:k1])).min(axis=1)
+            torque = engine._effort - np.abs(u[k0:k1])
+            self.torque[k0:k1] = torque.min(axis=1)
+            self.squared["torque-limit"][k0:k1] = _squared_violation(torque)
         if self.first is None:
             self._find_first(k0, k1, q, qd, u, placements)
 
@@ -471,18 +489,11 @@ class _ConstraintLog:
             self.first = min(found, key=lambda item: item[0])
 
     def violations(self, steps: int) -> dict[str, float]:
-        """Sum of squared worst violations of each constraint over states ``0..steps``
-        (torques ``0..steps-1``)."""
-
-        def total(values: np.ndarray) -> float:
-            below = np.minimum(values[np.isfinite(values)], 0.0)
-            return float(below @ below)
-
+        """Sum over states ``0..steps`` (torques ``0..steps-1``) and over joints or cover spheres
+        of the squared violations ``min(margin, 0)^2``."""
         return {
-            "collision": total(self.clearance[: steps + 1]),
-            "joint-limit": total(self.joint[: steps + 1]),
-            "torque-limit": total(self.torque[:steps]),
-            "velocity-limit": total(self.velocity[: steps + 1]),
+            name: float(values[: steps if name == "torque-limit" else steps + 1].sum())
+            for name, values in self.squared.items()
         }
 
     def margins(self, steps: int) -> dict[str, float]:

@@ -95,6 +95,26 @@ def test_backends_agree_on_a_population_feasible_or_not(pair):
     assert len(reasons) >= 1
 
 
+def test_backends_agree_on_violations_over_whole_episodes(pair):
+    # what cmaes-constrained and casadi-gradient see: sum over time and over joints or cover
+    # spheres of the squared violations, episodes run to the horizon on both backends
+    scenario, compiled, _ = pair
+    controller = controllers.make("uf", **scenario.controller_options_for("uf"))
+    engine = RolloutEngine(scenario, controller, stop_on_violation=False)
+    rng = np.random.default_rng(5)
+    manual = scenario.manual_for("uf")
+    violated = 0
+    for candidate in [manual + rng.normal(0.0, 2.0, manual.size) for _ in range(6)]:
+        reference = engine.run(candidate)
+        [evaluation] = compiled.evaluate([candidate])
+        if reference.reason == "diverged":
+            continue
+        for name, value in reference.violations.items():
+            assert evaluation.violations[name] == pytest.approx(value, rel=1e-7, abs=1e-12), name
+        violated += any(v > 0 for v in reference.violations.values())
+    assert violated >= 1  # the check saw real violations, not only zeros
+
+
 def test_compiled_library_is_cached_on_disk(tmp_path):
     scenario = scenarios.make("kuka-table").with_horizon(0.5)
     controller = controllers.make("uf", **scenario.controller_options_for("uf"))

@@ -59,7 +59,7 @@ ACCUMULATORS = (
     "first-torque-limit",
     "first-velocity-limit",
     "first-diverged",  # first step after which a joint speed exceeded max_speed (or NaN)
-    "penalty-collision",  # sum over states of min(worst margin, 0)^2 (Rollout.violations)
+    "penalty-collision",  # sum over states and spheres/joints of min(margin, 0)^2 (Rollout.violations)
     "penalty-joint-limit",
     "penalty-torque-limit",
     "penalty-velocity-limit",
@@ -262,10 +262,13 @@ class CasadiRollout:
                 angles = th[bounded.tolist()]
                 joint = ca.fmin(angles - ca.DM(lower), ca.DM(upper) - angles)
                 out["joint-limit"] = ca.mmin(joint)
+                out["pen-joint-limit"] = ca.sumsqr(ca.fmin(joint, 0))
             else:
                 out["joint-limit"] = ca.SX(_BIG)
+                out["pen-joint-limit"] = ca.SX(0)
             vel = ca.DM(velocity) - ca.fabs(v)
             out["velocity-limit"] = ca.mmin(vel)
+            out["pen-velocity-limit"] = ca.sumsqr(ca.fmin(vel, 0))
             if obstacle_params:
                 clear = []
                 for s in range(len(cover.sphere_radius)):
@@ -290,8 +293,10 @@ class CasadiRollout:
                     clear.append(dist - float(cover.sphere_radius[s]))
                 clear_v = ca.vertcat(*clear)
                 out["collision"] = ca.mmin(clear_v)
+                out["pen-collision"] = ca.sumsqr(ca.fmin(clear_v, 0))
             else:
                 out["collision"] = ca.SX(_BIG)
+                out["pen-collision"] = ca.SX(0)
             return out
 
         def first(previous: ca.SX, violated: ca.SX, index: ca.SX) -> ca.SX:
@@ -302,7 +307,7 @@ class CasadiRollout:
             for name in ("collision", "joint-limit", "velocity-limit"):
                 a[_ACC[f"margin-{name}"]] = ca.fmin(a[_ACC[f"margin-{name}"]], terms[name])
                 a[_ACC[f"first-{name}"]] = first(a[_ACC[f"first-{name}"]], terms[name] < 0, index)
-                a[_ACC[f"penalty-{name}"]] += ca.fmin(terms[name], 0) ** 2
+                a[_ACC[f"penalty-{name}"]] += terms[f"pen-{name}"]
 
         # ---- one control step at state k ----
         placements = sym.joint_placements(theta)
@@ -356,7 +361,7 @@ class CasadiRollout:
         tmin = ca.mmin(torque_slack)
         a_list[_ACC["margin-torque-limit"]] = ca.fmin(a_list[_ACC["margin-torque-limit"]], tmin)
         a_list[_ACC["first-torque-limit"]] = first(a_list[_ACC["first-torque-limit"]], tmin < 0, k + 1)
-        a_list[_ACC["penalty-torque-limit"]] += ca.fmin(tmin, 0) ** 2
+        a_list[_ACC["penalty-torque-limit"]] += ca.sumsqr(ca.fmin(torque_slack, 0))
         if sum_squared:
             a_list[_ACC["effort"]] += ca.sumsqr(u)
         else:
@@ -571,7 +576,7 @@ class CasadiRollout:
         return Evaluation(raw if feasible else -1.0, raw, feasible, reason, margins, steps, self.penalties(row))
 
     def penalties(self, row: np.ndarray) -> dict[str, float]:
-        """Per constraint, ``sum_t min(worst margin_t, 0)^2`` over the episode."""
+        """Per constraint, ``sum_t sum_i min(margin_ti, 0)^2`` over the episode (i: spheres or joints)."""
         acc = row[2 * self.nv :]
         return {name: float(acc[_ACC[f"penalty-{name}"]]) for name in _CONSTRAINTS}
 

@@ -7,12 +7,15 @@ became feasible (11 of 100). Here every candidate is scored by pycma's
 Auger & Hansen 2016): the objective is the fitness of the *whole* episode (``raw_fitness``,
 run to the horizon whatever it violates) and the constraints are the worst margins
 ``g_c = -margin_c / scale_c <= 0`` of the enforced constraints, plus one for divergence or QP
-failure. Until a first feasible candidate is seen, only the squared violations are minimised
+failure. A violated constraint scores the RMS over the episode of its squared violations summed
+over joints or cover spheres, so a shallower, shorter *or smaller* crossing scores better.
+Until a first feasible candidate is seen, only the squared violations are minimised
 (``find_feasible_first``). The learning loop still reports the paper's fitness.
 """
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Sequence
 from typing import TYPE_CHECKING, Any
 
@@ -36,8 +39,9 @@ def constraint_values(evaluation: Evaluation, names: Sequence[str]) -> list[floa
     """``g <= 0`` per constraint of ``names``, and one for failure of the loop.
 
     A satisfied constraint gives ``g = -margin / scale`` (its worst slack); a violated one the
-    root mean square of its violation over the episode, ``sqrt(sum_t min(m_t, 0)^2 / T) / scale``,
-    when the evaluation carries it: a shallower *or shorter* violation scores better, where the
+    root mean square of its violation over the episode,
+    ``sqrt(sum_t sum_i min(m_ti, 0)^2 / T) / scale`` (``i`` over joints or cover spheres), when the
+    evaluation carries it: a shallower, shorter *or smaller* violation scores better, where the
     worst margin alone stays flat (a link that cuts the wall by 8 cm at its worst moment cuts
     it by 8 cm for most nearby profiles too).
     """
@@ -89,8 +93,8 @@ class ConstrainedCMAES(Optimizer):
         **options: Any,
     ) -> None:
         x0 = check_start(x0, sigma0, "cmaes-constrained")
-        self._es = cma.CMAEvolutionStrategy(x0, float(sigma0), cma_options(seed, popsize, options))
         self.constraints = tuple(constraints)
+        self._es = cma.CMAEvolutionStrategy(x0, float(sigma0), cma_options(seed, popsize, options))
         self._values: dict[bytes, tuple[float, list[float]]] = {}
         self._al = cma.ConstrainedFitnessAL(
             self._objective,
@@ -127,9 +131,11 @@ class ConstrainedCMAES(Optimizer):
             np.asarray(c, dtype=float).tobytes(): (-float(e.raw_fitness), constraint_values(e, self.constraints))
             for c, e in zip(candidates, evaluations)
         }
-        penalised = [float(self._al(np.asarray(c, dtype=float))) for c in candidates]
-        self._es.tell([np.asarray(c) for c in candidates], penalised)
-        self._al.update(self._es)
+        with warnings.catch_warnings():  # pycma warns when a generation's f and g do not vary
+            warnings.filterwarnings("ignore", message="iqr", category=UserWarning)
+            penalised = [float(self._al(np.asarray(c, dtype=float))) for c in candidates]
+            self._es.tell([np.asarray(c) for c in candidates], penalised)
+            self._al.update(self._es)
         self._values = {}
         self._best.update(candidates, losses)
 
