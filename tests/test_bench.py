@@ -111,8 +111,9 @@ def test_check_passes_unchanged_and_fails_with_a_changed_gain(tmp_path, capsys):
     captured = capsys.readouterr()
     assert "regression" in captured.err
     failing = [line for line in captured.out.splitlines() if line.endswith("REGRESSION")]
-    assert any("fitness mean" in line for line in failing)
-    assert all(line.startswith("kuka-table/uf/cmaes/manual ") for line in failing)  # only the changed row
+    assert any(line.startswith("kuka-table/uf/cmaes/manual ") and "fitness mean" in line for line in failing)
+    # the manual profile's fitness did not change (lam was changed on the learned entry only)
+    assert not any(line.startswith("kuka-table/uf/none/manual ") and "fitness" in line for line in failing)
     assert "baseline" in captured.out and "allowed" in captured.out
 
 

@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from softprio_qp import ConfigurationError, FramePositionTask, Kinematics, PostureTask, RolloutEngine, controllers
+from softprio_qp.controllers.qp import WarmQP
 from softprio_qp.stack import TaskStack
 
 from .test_uf import _argmin_eq5, _metric_matrix
@@ -118,8 +119,11 @@ def test_ghc_needs_pairs_and_valid_options():
 
 def test_qp_failure_gives_a_reason_and_a_defined_fallback(jaco_wall):
     short = jaco_wall.with_horizon(0.5)
-    # one iteration at an unreachable accuracy: ProxSuite cannot converge
-    starved = controllers.make("uf-qp", metric="resolved-acceleration", max_iter=1, eps_abs=1e-14)
+    # one iteration at an unreachable accuracy: ProxSuite cannot converge (and is called every
+    # step, not only when the previous active set fails)
+    starved = controllers.make(
+        "uf-qp", metric="resolved-acceleration", max_iter=1, eps_abs=1e-14, reuse_active_set=False
+    )
     result = RolloutEngine(short, starved).run(np.zeros(15))
     assert result.reason == "qp-failed" and result.fitness == -1.0
     assert "ProxSuite" in result.message
@@ -141,3 +145,78 @@ def test_proxsuite_and_daqp_agree_and_repeat(jaco_wall, name):
     np.testing.assert_allclose(results["proxsuite"].u, results["daqp"].u, atol=1e-6)
     with pytest.raises(ConfigurationError, match="daqp"):
         controllers.make(name, qp_solver="osqp")
+
+
+def _stiff_kuka(stiffness):
+    """kuka-table under stiff step targets: torque and joint bounds come and go."""
+    from softprio_qp import scenarios
+
+    stiff = scenarios.make("kuka-table").with_horizon(3.0)
+    for task in stiff.tasks:
+        task.kp = task.kp * stiffness
+        task.duration = None
+        task.kd = 2.0 * np.sqrt(task.kp)
+    return stiff
+
+
+@pytest.mark.parametrize("stiffness", [50.0, 200.0])
+def test_reusing_the_active_set_gives_proxsuites_polished_optimum(stiffness):
+    stiff = _stiff_kuka(stiffness)
+    theta = np.full(10, -4.0)
+    runs = {}
+    for reuse in (True, False):
+        controller = controllers.make("uf-qp", **dict(stiff.controller_options_for("uf-qp"), reuse_active_set=reuse))
+        runs[reuse] = (RolloutEngine(stiff, controller, stop_on_violation=False).run(theta), controller)
+    (fast, fast_ctrl), (slow, _) = runs[True], runs[False]
+    assert fast.steps == slow.steps == stiff.n_steps
+    np.testing.assert_allclose(fast.u, slow.u, atol=1e-6)
+    np.testing.assert_allclose(fast.q, slow.q, atol=1e-6)
+    qp = fast_ctrl._qp
+    assert qp.shortcuts > 0  # steps solved from the previous active set, without ProxSuite
+    assert qp.polished >= 2  # and steps where the active set changed and ProxSuite solved
+
+
+class _CheckedQP(WarmQP):
+    """Solves every QP twice: as configured, and afresh by ProxSuite (polished), and records
+    both objective values and the feasibility of the first."""
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        self.records = []
+
+    def solve(self, H, g, C, l, u, l_box, u_box):  # noqa: E741
+        x, why = super().solve(H, g, C, l, u, l_box, u_box)
+        reference, _ = WarmQP(len(g), C.shape[0], reuse_active_set=False).solve(H, g, C, l, u, l_box, u_box)
+        if x is not None and reference is not None:
+
+            def objective(z):
+                return 0.5 * z @ H @ z + g @ z
+
+            cx = C @ x
+            violation = max(float((l - cx).max()), float((cx - u).max()), 0.0)
+            self.records.append((objective(x), objective(reference), violation, 1.0 + float(np.abs(cx).max())))
+        return x, why
+
+
+@pytest.mark.parametrize("stiffness", [50.0, 200.0])
+def test_ghc_reused_active_sets_are_as_optimal_as_proxsuite(stiffness, monkeypatch):
+    # GHC's QPs are degenerate (the regularisation alone fixes the null-space part), so the
+    # argmin is compared by objective value and feasibility, step by step, not by trajectory
+    from softprio_qp.controllers import qp as qp_module
+
+    stiff = _stiff_kuka(stiffness)
+    made = []
+
+    def checked(solver, n, n_in, eps_abs, max_iter, reuse_active_set=True):
+        made.append(_CheckedQP(n, n_in, eps_abs=eps_abs, max_iter=max_iter, reuse_active_set=reuse_active_set))
+        return made[-1]
+
+    monkeypatch.setattr(qp_module, "make_qp", checked)
+    controller = controllers.make("ghc", **stiff.controller_options_for("ghc"))
+    RolloutEngine(stiff, controller, stop_on_violation=False).run(np.full(5, -4.0))
+    (qp,) = made
+    assert qp.shortcuts > 0
+    assert len(qp.records) >= 0.95 * stiff.n_steps  # a cold ProxSuite may miss a few degenerate ones
+    for mine, reference, violation, scale in qp.records:
+        assert violation <= 1e-8 * scale
+        assert mine <= reference + 1e-7 * (1.0 + abs(reference))

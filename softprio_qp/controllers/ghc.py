@@ -47,6 +47,9 @@ class GHCController(QPController):
         eps_abs: ProxSuite accuracy.
         max_iter: ProxSuite iteration limit; a step that needs more counts as a QP failure.
         qp_solver: ``"proxsuite"`` (dense ProxQP, the default) or ``"daqp"`` (dual active set).
+        reuse_active_set: With ProxSuite, first try the previous step's active set (a KKT
+            solve, accepted only when it satisfies every optimality condition) and call
+            ProxSuite only when it does not.
     """
 
     name = "ghc"
@@ -64,12 +67,13 @@ class GHCController(QPController):
         eps_abs: float = 1e-6,
         max_iter: int = 1000,
         qp_solver: str = "proxsuite",
+        reuse_active_set: bool = True,
     ) -> None:
         if metric not in ("identity", "inertia"):
             raise ConfigurationError(f"unknown GHC metric {metric!r}; choose 'identity' or 'inertia'")
         if not regularization > 0.0:
             raise ConfigurationError("regularization must be positive")
-        self._init_limits(joint_limits, velocity_limits, horizon, dt, eps_abs, max_iter, qp_solver)
+        self._init_limits(joint_limits, velocity_limits, horizon, dt, eps_abs, max_iter, qp_solver, reuse_active_set)
         self.metric = metric
         self.activations = bool(activations)
         self.regularization = float(regularization)

@@ -19,7 +19,8 @@ _SOLVED = proxsuite.proxqp.QPSolverOutput.PROXQP_SOLVED
 
 
 class WarmQP:
-    """A ProxSuite dense QP, initialised on the first step and updated + warm-started after.
+    """A ProxSuite dense QP, initialised on the first step and updated + warm-started after,
+    skipped when the previous step's active set still solves the QP.
 
     ``min 1/2 x^T H x + g^T x  s.t.  l <= C x <= u,  l_box <= x <= u_box``.
 
@@ -36,9 +37,13 @@ class WarmQP:
         n_in: Inequality rows of ``C``.
         eps_abs: Absolute accuracy of ProxSuite.
         max_iter: Iteration limit of ProxSuite.
+        reuse_active_set: Try the previous step's active set before calling ProxSuite.
     """
 
-    def __init__(self, n: int, n_in: int, eps_abs: float = 1e-7, max_iter: int = 1000) -> None:
+    def __init__(
+        self, n: int, n_in: int, eps_abs: float = 1e-7, max_iter: int = 1000, reuse_active_set: bool = True
+    ) -> None:
+        self.reuse_active_set = bool(reuse_active_set)
         self.qp = proxsuite.proxqp.dense.QP(n, 0, n_in, True)
         settings = self.qp.settings
         settings.eps_abs = eps_abs
@@ -48,6 +53,8 @@ class WarmQP:
         self._initialised = False
         self.iterations = 0
         self.polished = 0
+        self.shortcuts = 0  # steps solved from the previous active set, without ProxSuite
+        self._last: tuple[np.ndarray, np.ndarray] | None = None
         self._none_eq = np.zeros((0, n)), np.zeros(0)
 
     def solve(
@@ -60,7 +67,25 @@ class WarmQP:
         l_box: np.ndarray,
         u_box: np.ndarray,
     ) -> tuple[np.ndarray | None, str | None]:
-        """The (polished) solution, or ``None`` with the reason it failed."""
+        """The (polished) solution, or ``None`` with the reason it failed.
+
+        The active set of the previous step is tried first: its KKT system is solved directly,
+        and when the point is primal feasible and its multipliers have the right signs it *is*
+        the optimum (the QP is strictly convex), so ProxSuite is not called. Consecutive control
+        steps rarely change the active set; when they do, ProxSuite solves and its polished
+        active set is remembered for the next step.
+        """
+        n, n_in = len(g), C.shape[0]
+        G, lower, upper = self._stacked(n, n_in)
+        G[:n_in] = C
+        lower[:n_in], lower[n_in:] = l, l_box
+        upper[:n_in], upper[n_in:] = u, u_box
+        if self.reuse_active_set and self._initialised and self._last is not None:
+            x = self._try_active_set(H, g, G, lower, upper, *self._last)
+            if x is not None:
+                self.iterations = 0
+                self.shortcuts += 1
+                return x, None
         qp = self.qp
         if not self._initialised:
             A, b = self._none_eq
@@ -76,61 +101,94 @@ class WarmQP:
         info = qp.results.info
         self.iterations = int(info.iter)
         if info.status != _SOLVED:
+            self._last = None
             return None, f"ProxSuite ended with {info.status.name} after {info.iter} iterations"
         x = qp.results.x
         if not np.all(np.isfinite(x)):
+            self._last = None
             return None, "ProxSuite returned a non-finite solution"
-        return self._polish(H, g, C, l, u, l_box, u_box, x), None
+        return self._polish(H, g, G, lower, upper, x), None
 
-    def _polish(
+    def _kkt(
+        self, H: np.ndarray, g: np.ndarray, Ga: np.ndarray, bound: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray] | None:
+        """``(x, multipliers)`` of ``min 1/2 x'Hx + g'x  s.t.  Ga x = bound``, or ``None``."""
+        n, m = H.shape[0], Ga.shape[0]
+        if m == 0:
+            x, info = lapack.dposv(H, -g)[1:]
+            return (x, np.zeros(0)) if info == 0 else None
+        kkt = np.zeros((n + m, n + m))
+        kkt[:n, :n] = H
+        kkt[:n, n:] = Ga.T
+        kkt[n:, :n] = Ga
+        solution, info = lapack.dgesv(kkt, np.concatenate([-g, bound]))[2:]
+        if info != 0:
+            return None
+        return solution[:n], solution[n:]
+
+    def _try_active_set(
         self,
         H: np.ndarray,
         g: np.ndarray,
-        C: np.ndarray,
-        l: np.ndarray,  # noqa: E741
-        u: np.ndarray,
-        l_box: np.ndarray,
-        u_box: np.ndarray,
-        x: np.ndarray,
+        G: np.ndarray,
+        lower: np.ndarray,
+        upper: np.ndarray,
+        active: np.ndarray,
+        at_upper: np.ndarray,
+    ) -> np.ndarray | None:
+        """The optimum when ``active`` (rows at their upper bound where ``at_upper``) is the
+        optimal active set: KKT solution primal feasible, multipliers of the right sign."""
+        bound = np.where(at_upper, upper[active], lower[active])
+        if not np.all(np.isfinite(bound)):
+            return None
+        solved = self._kkt(H, g, G[active], bound)
+        if solved is None:
+            return None
+        x, lam = solved
+        gx = G @ x
+        scale = 1.0 + float(np.abs(gx).max())
+        if not max(float((lower - gx).max()), float((gx - upper).max())) <= 1e-9 * scale:
+            return None
+        # L = f + lam'(Ga x - bound): lam >= 0 at an upper bound, <= 0 at a lower one
+        signed = np.where(at_upper, lam, -lam)
+        if len(signed) and not float(signed.min()) >= -1e-9 * (1.0 + float(np.abs(lam).max())):
+            return None
+        return x
+
+    def _polish(
+        self, H: np.ndarray, g: np.ndarray, G: np.ndarray, lower: np.ndarray, upper: np.ndarray, x: np.ndarray
     ) -> np.ndarray:
         # All constraints as rows G x in [lower, upper]: C first, then the box (ProxSuite's order
         # of the multipliers z). The active set comes from the multipliers (strict
         # complementarity), robust to ProxSuite's primal tolerance; each active row takes the
         # bound it is nearest to.
-        n, n_in = len(x), C.shape[0]
-        G, lower, upper = self._stacked(n, n_in)
-        G[:n_in] = C
-        lower[:n_in], lower[n_in:] = l, l_box
-        upper[:n_in], upper[n_in:] = u, u_box
         z = self.qp.results.z
         active = np.abs(z) > 1e-9 * (1.0 + float(np.abs(z).max()))
-        if active.any():
-            gx = G @ x
-            bound = np.where(np.abs(gx - lower) <= np.abs(gx - upper), lower, upper)[active]
-            if not np.all(np.isfinite(bound)):
-                return x  # a multiplier on an infinite bound: nothing sensible to polish
-            Ga = G[active]
-            m = Ga.shape[0]
+        gx = G @ x
+        at_upper = (np.abs(gx - upper) < np.abs(gx - lower))[active]
+        bound = np.where(at_upper, upper[active], lower[active])
+        self._last = None
+        if not np.all(np.isfinite(bound)):
+            return x  # a multiplier on an infinite bound: nothing sensible to polish
+        solved = self._kkt(H, g, G[active], bound)
+        if solved is None and active.any():
+            # dependent active rows: the primal part is still unique (H is positive definite),
+            # the least-squares solution finds it
+            n, m = H.shape[0], int(active.sum())
             kkt = np.zeros((n + m, n + m))
-            kkt[:n, :n] = H
-            kkt[:n, n:] = Ga.T
-            kkt[n:, :n] = Ga
-            rhs = np.concatenate([-g, bound])
-            solution, info = lapack.dgesv(kkt, rhs)[2:]
-            if info != 0:
-                # dependent active rows: the primal part is still unique (H is positive
-                # definite), the least-squares solution finds it
-                solution = np.linalg.lstsq(kkt, rhs, rcond=None)[0]
-            polished = solution[:n]
+            kkt[:n, :n], kkt[:n, n:], kkt[n:, :n] = H, G[active].T, G[active]
+            polished = np.linalg.lstsq(kkt, np.concatenate([-g, bound]), rcond=None)[0][:n]
+        elif solved is None:
+            return x
         else:
-            polished, info = lapack.dposv(H, -g)[1:]
-            if info != 0:
-                return x
+            polished = solved[0]
+            self._last = (np.flatnonzero(active), at_upper)
         gp = G @ polished
         scale = 1.0 + float(np.abs(gp).max())
         violation = max(float((lower - gp).max()), float((gp - upper).max()))
         # not finite, infeasible, or far from ProxSuite's point: keep ProxSuite's solution
         if not (violation <= 1e-6 * scale) or not (float(np.abs(polished - x).max()) <= 1e-3 * scale):
+            self._last = None
             return x
         self.polished += 1
         return polished
@@ -194,10 +252,12 @@ class DaqpQP:
         return np.asarray(x, dtype=float), None
 
 
-def make_qp(solver: str, n: int, n_in: int, eps_abs: float, max_iter: int) -> WarmQP | DaqpQP:
+def make_qp(
+    solver: str, n: int, n_in: int, eps_abs: float, max_iter: int, reuse_active_set: bool = True
+) -> WarmQP | DaqpQP:
     """The QP backend named ``solver``: ``"proxsuite"`` (default) or ``"daqp"``."""
     if solver == "proxsuite":
-        return WarmQP(n, n_in, eps_abs=eps_abs, max_iter=max_iter)
+        return WarmQP(n, n_in, eps_abs=eps_abs, max_iter=max_iter, reuse_active_set=reuse_active_set)
     if solver == "daqp":
         return DaqpQP(n, n_in, eps_abs=eps_abs, max_iter=max_iter)
     raise ConfigurationError(f"unknown qp_solver {solver!r}; choose {' or '.join(repr(q) for q in QP_SOLVERS)}")
@@ -220,6 +280,7 @@ class QPController(Controller):
         eps_abs: float,
         max_iter: int,
         qp_solver: str,
+        reuse_active_set: bool = True,
     ) -> None:
         if horizon < 1 or dt <= 0.0:
             raise ConfigurationError("horizon must be >= 1 and dt positive")
@@ -234,6 +295,7 @@ class QPController(Controller):
         self.eps_abs = float(eps_abs)
         self.max_iter = int(max_iter)
         self.qp_solver = qp_solver
+        self.reuse_active_set = bool(reuse_active_set)
         self._failure = None
 
     def _limit_options(self) -> dict[str, Any]:
@@ -245,11 +307,12 @@ class QPController(Controller):
             "eps_abs": self.eps_abs,
             "max_iter": self.max_iter,
             "qp_solver": self.qp_solver,
+            "reuse_active_set": self.reuse_active_set,
         }
 
     def _prepare(self, robot: Robot, n: int, n_in: int) -> None:
         """A fresh QP of ``n`` variables and ``n_in`` rows, the bounds and torque limits."""
-        self._qp = make_qp(self.qp_solver, n, n_in, self.eps_abs, self.max_iter)
+        self._qp = make_qp(self.qp_solver, n, n_in, self.eps_abs, self.max_iter, self.reuse_active_set)
         self._bounds = AccelerationBounds(
             robot, self.dt, self.horizon, velocity=self.velocity_limits, position=self.joint_limits
         )

@@ -52,6 +52,9 @@ class UFQPController(QPController):
         eps_abs: ProxSuite accuracy.
         max_iter: ProxSuite iteration limit; a step that needs more counts as a QP failure.
         qp_solver: ``"proxsuite"`` (dense ProxQP, the default) or ``"daqp"`` (dual active set).
+        reuse_active_set: With ProxSuite, first try the previous step's active set (a KKT
+            solve, accepted only when it satisfies every optimality condition) and call
+            ProxSuite only when it does not.
     """
 
     name = "uf-qp"
@@ -68,12 +71,13 @@ class UFQPController(QPController):
         eps_abs: float = 1e-7,
         max_iter: int = 1000,
         qp_solver: str = "proxsuite",
+        reuse_active_set: bool = True,
     ) -> None:
         self.metric = _resolve_metric(metric)
         lam_array = np.atleast_1d(np.asarray(lam, dtype=float))
         if not np.all(np.isfinite(lam_array)) or np.any(lam_array <= 0.0):
             raise ConfigurationError(f"lam must be positive and finite, got {lam}")
-        self._init_limits(joint_limits, velocity_limits, horizon, dt, eps_abs, max_iter, qp_solver)
+        self._init_limits(joint_limits, velocity_limits, horizon, dt, eps_abs, max_iter, qp_solver, reuse_active_set)
         self.lam = lam_array
         self.regularization = float(regularization)
 
