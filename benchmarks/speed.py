@@ -5,8 +5,9 @@ Measures, on jaco-wall with the manual profile (2000 steps, every step feasible)
 * the whole rollout (kinematics + tasks + ``uf`` + simulator + constraint checks), median
   over repeats, in us per robot-step;
 * the parts of one step, each timed alone in a loop over a recorded trajectory;
-* every built-in controller (``uf``, ``uf-qp``, ``ghc``; the QP ones with ProxSuite and with
-  DAQP) through the same rollout on jaco-wall and kuka-table, side by side (the scenario's
+* every built-in controller (``uf``, ``uf-qp``, ``ghc``; the QP ones with ProxSuite — reusing
+  the previous active set, the default, and calling ProxSuite every step — and with DAQP)
+  through the same rollout on jaco-wall and kuka-table, side by side (the scenario's
   manual profile for the controller, ``uf``'s for ``uf-qp`` where it has none, else all 0);
 * optionally (``--learn``) the wall time of a whole learning run.
 
@@ -122,16 +123,20 @@ def main() -> None:
         free = scenarios.make(scenario_name)
         free.obstacles = []  # every controller runs the whole horizon
         per_controller: dict[str, float] = {}
-        for label, name, solver in (
-            ("uf", "uf", None),
-            ("uf-qp", "uf-qp", "proxsuite"),
-            ("uf-qp/daqp", "uf-qp", "daqp"),
-            ("ghc", "ghc", "proxsuite"),
-            ("ghc/daqp", "ghc", "daqp"),
+        for label, name, solver, reuse in (
+            ("uf", "uf", None, None),
+            ("uf-qp", "uf-qp", "proxsuite", True),
+            ("uf-qp/no-reuse", "uf-qp", "proxsuite", False),
+            ("uf-qp/daqp", "uf-qp", "daqp", None),
+            ("ghc", "ghc", "proxsuite", True),
+            ("ghc/no-reuse", "ghc", "proxsuite", False),
+            ("ghc/daqp", "ghc", "daqp", None),
         ):
             options = free.controller_options_for(name)
             if solver is not None:
                 options["qp_solver"] = solver
+            if reuse is not None:  # ProxSuite every step, as before the active-set reuse
+                options["reuse_active_set"] = reuse
             bench = RolloutEngine(free, controllers.make(name, **options))
             manual = free.manual_for(name, bench.n_params)
             if manual is None and name == "uf-qp":  # same layout as uf: time it on uf's profile
@@ -143,7 +148,7 @@ def main() -> None:
         controllers_us[scenario_name] = per_controller
         print(f"  controllers on {scenario_name} without obstacles (whole step, dynamics to simulator):")
         for name, value in per_controller.items():
-            print(f"    {name:<11s} {value:7.1f} us/step   ({value / per_controller['uf']:.1f} x uf)")
+            print(f"    {name:<15s} {value:7.1f} us/step   ({value / per_controller['uf']:.1f} x uf)")
     report["controllers_us_per_step"] = controllers_us
     if args.learn:
         start = time.perf_counter()
