@@ -508,15 +508,17 @@ class CasadiRollout:
             return library
         start = time.perf_counter()
         folder.mkdir(parents=True, exist_ok=True)
-        c_file = folder / f"{stem}.c"
+        tag = f"{os.getpid()}.{threading.get_ident()}"  # concurrent builds never share a file
+        c_file = folder / f"{stem}.{tag}.c"
         c_file.write_text(source)
-        partial = folder / f"{stem}.{os.getpid()}.{threading.get_ident()}.so"
+        partial = folder / f"{stem}.{tag}.so"
         result = subprocess.run(
             [cc, *flags, str(c_file), "-o", str(partial), "-lm"], capture_output=True, text=True, check=False
         )
         if result.returncode != 0:
             raise ConfigurationError(f"compiling the rollout with {cc} failed:\n{result.stderr[-2000:]}")
         os.replace(partial, library)  # atomic: concurrent runs never load a half-written file
+        os.replace(c_file, folder / f"{stem}.c")  # the source, kept beside the library
         self.cached = False
         self.compile_seconds += time.perf_counter() - start
         return library
