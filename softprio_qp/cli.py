@@ -357,7 +357,8 @@ def cmd_replay(args: argparse.Namespace) -> int:
         f"{rep.margins['collision']:.4f}",
     )
     for name, value in report.mesh_distance_m.items():
-        table.add_row(escape(f"link meshes to {name}, closest [m] (pybullet)"), "-", f"{value:.4f}")
+        shown = f">= {report.query_distance_m:.4f}" if value >= report.query_distance_m else f"{value:.4f}"
+        table.add_row(escape(f"link meshes to {name}, closest [m] (pybullet)"), "-", shown)
     contact = report.mesh_contact_time_s
     table.add_row("mesh contact (pybullet)", "-", "none" if contact is None else f"at {contact:.2f} s")
     table.add_row(

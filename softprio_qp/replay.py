@@ -36,6 +36,7 @@ class ReplayReport:
         mesh_distance_m: Smallest distance of pybullet's link meshes to each obstacle, by
             obstacle name [m] (negative: contact; capped at the query distance).
         mesh_contact_time_s: Time of pybullet's first mesh contact, or ``None``.
+        query_distance_m: Distances at or above this were not resolved further [m].
     """
 
     reference: Rollout
@@ -44,6 +45,7 @@ class ReplayReport:
     path_max_m: float
     mesh_distance_m: dict[str, float]
     mesh_contact_time_s: float | None
+    query_distance_m: float = 0.1
 
     @property
     def reference_collides(self) -> bool:
@@ -126,7 +128,8 @@ def replay(
         sim.close()
     n = min(len(reference.end_effector), len(replayed.end_effector))
     gap = np.linalg.norm(reference.end_effector[:n] - replayed.end_effector[:n], axis=1)
-    return ReplayReport(reference, replayed, float(np.sqrt(np.mean(gap**2))), float(gap.max()), mesh, contact_time)
+    rms, worst = float(np.sqrt(np.mean(gap**2))), float(gap.max())
+    return ReplayReport(reference, replayed, rms, worst, mesh, contact_time, sim.query_distance)
 
 
 def replay_run(folder: str | Path, **kwargs: Any) -> ReplayReport:
@@ -150,7 +153,7 @@ def _render(sim: Any, scenario: Scenario, rollout: Rollout, path: Path, frames: 
 
     count = 6 if path.suffix.lower() == ".png" else max(2, int(frames))
     picks = np.linspace(0, len(rollout.q) - 1, count).astype(int)
-    target = np.asarray(getattr(scenario.fitness, "goal", [0.0, 0.0, 0.8]), dtype=float) * 0.5 + [0.0, 0.0, 0.15]
+    target = np.asarray(getattr(scenario.fitness, "goal", [0.0, 0.0, 0.8]), dtype=float) * 0.5 + [0.0, 0.0, 0.2]
     images = []
     for k in picks:
         sim.reset(rollout.q[k], rollout.qd[k])

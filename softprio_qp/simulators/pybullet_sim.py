@@ -265,7 +265,7 @@ class PybulletSimulator:
         """An RGB frame (height, width, 3) of the current state, drawn offscreen by TinyRenderer."""
         pb, cid = self.pb, self.client
         look_at = list(target) if target is not None else [0.0, 0.0, 0.4]
-        view = pb.computeViewMatrixFromYawPitchRoll(look_at, 2.0, 50.0, -20.0, 0.0, 2, physicsClientId=cid)
+        view = pb.computeViewMatrixFromYawPitchRoll(look_at, 1.5, 50.0, -15.0, 0.0, 2, physicsClientId=cid)
         projection = pb.computeProjectionMatrixFOV(55.0, width / height, 0.05, 10.0, physicsClientId=cid)
         image: Any = pb.getCameraImage(
             width, height, view, projection, renderer=pb.ER_TINY_RENDERER, physicsClientId=cid
