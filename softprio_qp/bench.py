@@ -198,20 +198,29 @@ def _job(entry: Entry, seed: int, generations: int, backend: str, out: str | Non
 
     scenario = make_scenario(entry.scenario)
     start = time.perf_counter()
-    if entry.optimizer == "none":
-        from .controllers import make as make_controller
+    from .controllers import make as make_controller
 
-        options = scenario.controller_options_for(entry.controller)
-        options.update(entry.controller_options)
+    options = scenario.controller_options_for(entry.controller)
+    options.update(entry.controller_options)
+    whole = RolloutEngine(scenario, make_controller(entry.controller, **options), stop_on_violation=False)
+
+    def collision_free(params: Any) -> bool:
+        """No contact over the whole episode, whatever else the profile violates (the paper's
+        "collision-free" count)."""
+        return bool(whole.run(params).margins.get("collision", np.inf) >= 0.0)
+
+    if entry.optimizer == "none":
         engine = RolloutEngine(scenario, make_controller(entry.controller, **options))
         result = engine.run("manual", detail=False)
         params = scenario.manual_for(entry.controller)
+        elapsed = time.perf_counter() - start
         return {
             "seed": seed,
             "fitness": float(result.fitness),
             "feasible": bool(result.feasible),
             "reason": result.reason,
-            "wall_time_s": time.perf_counter() - start,
+            "collision_free": collision_free("manual"),
+            "wall_time_s": elapsed,
             "evaluations": 1,
             "curve": [],
             "params": [] if params is None else [float(v) for v in params],
@@ -235,6 +244,7 @@ def _job(entry: Entry, seed: int, generations: int, backend: str, out: str | Non
         "fitness": float(run.fitness),
         "feasible": bool(run.feasible),
         "reason": run.reason,
+        "collision_free": collision_free(run.params),
         "wall_time_s": float(run.wall_time_s),
         "evaluations": int(run.evaluations),
         "curve": [float(h["best_so_far"]) for h in run.history],
@@ -385,6 +395,7 @@ _NUMERIC = (
     "feasible_fitness_mean",
     "feasible_fitness_std",
     "feasible_fraction",
+    "collision_free_fraction",
     "wall_time_mean_s",
     "wall_time_std_s",
     "step_us",
@@ -402,6 +413,7 @@ _COLUMNS = (
     "fitness (feasible runs)",
     "fitness (all runs)",
     "feasible",
+    "collision-free",
     "wall time [s]",
     "us per step",
     "step cost / reference",
@@ -411,6 +423,10 @@ _COLUMNS = (
 
 def _pm(mean: float, std: float) -> str:
     return "-" if math.isnan(mean) else f"{mean:.4f} +- {std:.4f}"
+
+
+def _percent(value: float) -> str:
+    return "-" if math.isnan(value) else f"{value:.0%}"
 
 
 def _cells(row: dict[str, Any]) -> list[str]:
@@ -423,6 +439,7 @@ def _cells(row: dict[str, Any]) -> list[str]:
         _pm(row["feasible_fitness_mean"], row["feasible_fitness_std"]),
         _pm(row["fitness_mean"], row["fitness_std"]),
         f"{row['feasible_fraction']:.0%}",
+        _percent(row.get("collision_free_fraction", float("nan"))),
         f"{row['wall_time_mean_s']:.1f} +- {row['wall_time_std_s']:.1f}",
         f"{row['step_us']:.1f}",
         "-" if math.isnan(row["step_ratio"]) else f"{row['step_ratio']:.2f}",
@@ -460,6 +477,7 @@ def _summarise(entry: Entry, runs: list[dict[str, Any]], step_us: float) -> dict
         "feasible_fitness_mean": gm,
         "feasible_fitness_std": gs,
         "feasible_fraction": float(np.mean([r["feasible"] for r in runs])),
+        "collision_free_fraction": float(np.mean([r.get("collision_free", np.nan) for r in runs])),
         "wall_time_mean_s": wm,
         "wall_time_std_s": ws,
         "step_us": step_us,

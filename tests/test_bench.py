@@ -64,6 +64,7 @@ def test_run_writes_table_files_and_ks(tmp_path):
     assert learned["fitness_mean"] == pytest.approx(np.mean(fitness))
     assert learned["fitness_std"] == pytest.approx(np.std(fitness))
     assert learned["feasible_fraction"] == 1.0
+    assert learned["collision_free_fraction"] == 1.0 and manual["collision_free_fraction"] == 1.0
     # learning from the manual profile never ends below it (the start is a candidate)
     assert min(fitness) >= manual["fitness_mean"]
     assert learned["step_us"] > 0 and learned["step_ratio"] == 1.0
