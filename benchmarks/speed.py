@@ -122,7 +122,7 @@ def main() -> None:
     for scenario_name in ("jaco-wall", "kuka-table"):
         free = scenarios.make(scenario_name)
         free.obstacles = []  # every controller runs the whole horizon
-        per_controller: dict[str, float] = {}
+        runs: dict[str, tuple[RolloutEngine, np.ndarray]] = {}
         for label, name, solver, reuse in (
             ("uf", "uf", None, None),
             ("uf-qp", "uf-qp", "proxsuite", True),
@@ -143,8 +143,16 @@ def main() -> None:
                 manual = free.manual_for("uf", bench.n_params)
             theta = manual if manual is not None else np.zeros(bench.n_params)
             bench.run(theta)
-            seconds = median_time(lambda bench=bench, theta=theta: bench.run(theta), max(3, args.repeats // 3))
-            per_controller[label] = seconds / free.n_steps * 1e6
+            runs[label] = (bench, theta)
+        # interleaved rounds (one rollout of every controller per round): a burst of load on
+        # the shared machine hits all controllers alike instead of one block of repeats
+        samples: dict[str, list[float]] = {label: [] for label in runs}
+        for _ in range(max(5, args.repeats // 2)):
+            for label, (bench, theta) in runs.items():
+                start = time.perf_counter()
+                bench.run(theta)
+                samples[label].append((time.perf_counter() - start) / free.n_steps * 1e6)
+        per_controller = {label: float(np.median(values)) for label, values in samples.items()}
         controllers_us[scenario_name] = per_controller
         print(f"  controllers on {scenario_name} without obstacles (whole step, dynamics to simulator):")
         for name, value in per_controller.items():
