@@ -18,12 +18,13 @@ Executors (for the ``numpy`` backend; the ``casadi`` backend is its own parallel
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import multiprocessing
 import os
 import pickle
 import signal
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from concurrent.futures import Executor, ProcessPoolExecutor
 from typing import Any, NamedTuple
 
@@ -104,6 +105,25 @@ class _Spec(NamedTuple):
 
 
 _WORKER_ENGINES: dict[str, RolloutEngine] = {}
+
+
+_THREAD_VARIABLES = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
+
+
+@contextlib.contextmanager
+def _single_threaded_children() -> Iterator[None]:
+    """Processes spawned inside start their BLAS / OpenMP with one thread (unless the user set
+    the variables); the parent's environment is restored after."""
+    saved = {name: os.environ.get(name) for name in _THREAD_VARIABLES}
+    for name, value in saved.items():
+        if value is None:
+            os.environ[name] = "1"
+    try:
+        yield
+    finally:
+        for name, value in saved.items():
+            if value is None:
+                os.environ.pop(name, None)
 
 
 def _init_worker() -> None:
@@ -213,9 +233,12 @@ class CandidateEvaluator:
                 initializer=_init_worker,
             )
             self._own_executor = True
-            # start the workers and build their engines while this process does its own setup
-            for _ in range(self.workers):
-                self._executor.submit(_evaluate_chunk, self._key, self._spec, [])
+            # start the workers and build their engines while this process does its own setup;
+            # each worker keeps its linear algebra on one thread (the matrices are 6x6 to
+            # 40x40: a second BLAS thread per worker only competes with the other worker)
+            with _single_threaded_children():
+                for _ in range(self.workers):
+                    self._executor.submit(_evaluate_chunk, self._key, self._spec, [])
 
     @property
     def parallel_slots(self) -> int:
