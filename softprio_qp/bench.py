@@ -10,7 +10,8 @@ Kolmogorov-Smirnov test between the entries of each scenario, and returns a
 ``tolerances`` block): every baseline row must be there, its mean fitness within
 ``fitness_abs``, its feasible fraction not lower, and its per-step cost *relative to the
 scenario's reference entry measured in the same run* within a factor ``timing_factor`` — raw
-microseconds differ between machines, ratios much less.
+microseconds differ between machines, ratios much less. Cost ratios are compared only between
+different controllers (an entry of the reference's own controller has a ratio of 1 up to noise).
 """
 
 from __future__ import annotations
@@ -591,10 +592,11 @@ def run(
         runs = sorted(records[i], key=lambda r: r["seed"])
         best = max(runs, key=lambda r: r["fitness"])
         rows.append(_summarise(entry, runs, step_cost_us(entry, best["params"], timing_repeats)))
-    reference: dict[str, float] = {}
+    reference: dict[str, dict[str, Any]] = {}
     for row in rows:  # the first entry of a scenario is its reference for per-step cost ratios
-        reference.setdefault(row["scenario"], row["step_us"])
-        row["step_ratio"] = row["step_us"] / reference[row["scenario"]]
+        ref = reference.setdefault(row["scenario"], row)
+        row["step_ratio"] = row["step_us"] / ref["step_us"]
+        row["step_reference"] = ref["controller"]
     result = BenchResult(
         suite.name, restarts, generations, seed, rows, _ks_tests(rows), time.perf_counter() - start, _machine()
     )
@@ -678,7 +680,10 @@ def check(result: BenchResult, baseline: BenchResult) -> list[Difference]:
                 bool(row["feasible_fraction"] >= base["feasible_fraction"] - tol["feasible_drop"] - 1e-12),
             )
         )
-        if base["step_ratio"] != 1.0 and not math.isnan(base["step_ratio"]):
+        # a cost ratio says something between two controllers; between two entries of one
+        # controller (other profiles, other optimisers) it is 1 up to the machine's noise
+        other_controller = base.get("step_reference", "") != base.get("controller")
+        if other_controller and base["step_ratio"] != 1.0 and not math.isnan(base["step_ratio"]):
             factor = tol["timing_factor"]
             ratio = row["step_ratio"] / base["step_ratio"]
             diffs.append(

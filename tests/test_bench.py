@@ -132,9 +132,21 @@ def test_check_refuses_other_settings_and_flags_missing_rows(tmp_path):
 
 
 def test_timing_ratio_outside_the_factor_is_a_regression():
-    row = {"key": "s/ghc/cmaes/random", "fitness_mean": -0.2, "feasible_fraction": 1.0, "step_ratio": 4.0}
+    row = {
+        "key": "s/ghc/cmaes/random",
+        "controller": "ghc",
+        "step_reference": "uf",
+        "fitness_mean": -0.2,
+        "feasible_fraction": 1.0,
+        "step_ratio": 4.0,
+    }
     base = bench.BenchResult("x", 1, 1, 0, [row], [], 0.0, {})
     slower = bench.BenchResult("x", 1, 1, 0, [dict(row, step_ratio=9.0)], [], 0.0, {})
     similar = bench.BenchResult("x", 1, 1, 0, [dict(row, step_ratio=5.0)], [], 0.0, {})
     assert not all(d.ok for d in bench.check(slower, base))
     assert all(d.ok for d in bench.check(similar, base))
+    # an entry of the reference's own controller: its ratio is noise and is not compared
+    same = dict(row, key="s/uf/cmaes/manual", controller="uf", step_ratio=1.3)
+    noisy = bench.BenchResult("x", 1, 1, 0, [dict(same, step_ratio=3.9)], [], 0.0, {})
+    base_same = bench.BenchResult("x", 1, 1, 0, [same], [], 0.0, {})
+    assert [d.quantity for d in bench.check(noisy, base_same)] == ["fitness mean", "feasible fraction"]

@@ -87,13 +87,21 @@ def test_ctrl_c_during_learn_writes_the_best_so_far(tmp_path):
             "500",
             "--out",
             str(out),
+            "--checkpoint",
+            str(tmp_path / "checkpoint"),
             "--quiet",
         ],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
     )
-    time.sleep(6.0)
+    # interrupt once learning is under way (a first generation checkpointed), however long
+    # imports and the first compilation take on this machine
+    deadline = time.monotonic() + 180.0
+    while not (tmp_path / "checkpoint" / "checkpoint.pkl").exists() and time.monotonic() < deadline:
+        assert process.poll() is None, process.communicate()[1]
+        time.sleep(0.2)
+    time.sleep(0.5)
     process.send_signal(signal.SIGINT)
     stdout, stderr = process.communicate(timeout=60)
     assert process.returncode == 130, stderr
