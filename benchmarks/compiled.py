@@ -24,20 +24,12 @@ import time
 from pathlib import Path
 
 import numpy as np
+from speed import median_time  # benchmarks/ is on the path when this script runs
 
 from softprio_qp import RolloutEngine, controllers, learn, scenarios
 from softprio_qp.compiled.rollout import CasadiRollout
 from softprio_qp.scenarios.jaco_wall import KP_CARTESIAN
 from softprio_qp.tasks import FramePositionTask
-
-
-def median_time(fn, repeats: int) -> float:
-    samples = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        fn()
-        samples.append(time.perf_counter() - start)
-    return float(np.median(samples))
 
 
 def candidates(theta: np.ndarray, n: int) -> list[np.ndarray]:

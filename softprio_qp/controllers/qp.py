@@ -109,19 +109,25 @@ class WarmQP:
             return None, "ProxSuite returned a non-finite solution"
         return self._polish(H, g, G, lower, upper, x), None
 
-    def _kkt(
-        self, H: np.ndarray, g: np.ndarray, Ga: np.ndarray, bound: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray] | None:
-        """``(x, multipliers)`` of ``min 1/2 x'Hx + g'x  s.t.  Ga x = bound``, or ``None``."""
+    @staticmethod
+    def _kkt_system(H: np.ndarray, g: np.ndarray, Ga: np.ndarray, bound: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``[[H, Ga'], [Ga, 0]]`` and ``[-g; bound]``: the KKT system of the active rows."""
         n, m = H.shape[0], Ga.shape[0]
-        if m == 0:
-            x, info = lapack.dposv(H, -g)[1:]
-            return (x, np.zeros(0)) if info == 0 else None
         kkt = np.zeros((n + m, n + m))
         kkt[:n, :n] = H
         kkt[:n, n:] = Ga.T
         kkt[n:, :n] = Ga
-        solution, info = lapack.dgesv(kkt, np.concatenate([-g, bound]))[2:]
+        return kkt, np.concatenate([-g, bound])
+
+    def _kkt(
+        self, H: np.ndarray, g: np.ndarray, Ga: np.ndarray, bound: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray] | None:
+        """``(x, multipliers)`` of ``min 1/2 x'Hx + g'x  s.t.  Ga x = bound``, or ``None``."""
+        n = H.shape[0]
+        if Ga.shape[0] == 0:
+            x, info = lapack.dposv(H, -g)[1:]
+            return (x, np.zeros(0)) if info == 0 else None
+        solution, info = lapack.dgesv(*self._kkt_system(H, g, Ga, bound))[2:]
         if info != 0:
             return None
         return solution[:n], solution[n:]
@@ -174,10 +180,8 @@ class WarmQP:
         if solved is None and active.any():
             # dependent active rows: the primal part is still unique (H is positive definite),
             # the least-squares solution finds it
-            n, m = H.shape[0], int(active.sum())
-            kkt = np.zeros((n + m, n + m))
-            kkt[:n, :n], kkt[:n, n:], kkt[n:, :n] = H, G[active].T, G[active]
-            polished = np.linalg.lstsq(kkt, np.concatenate([-g, bound]), rcond=None)[0][:n]
+            kkt, rhs = self._kkt_system(H, g, G[active], bound)
+            polished = np.linalg.lstsq(kkt, rhs, rcond=None)[0][: H.shape[0]]
         elif solved is None:
             return x
         else:

@@ -13,6 +13,32 @@ from ..kinematics import Kinematics
 from ..robots import Robot
 
 
+def check_settings(robot: Robot, dt: float, substeps: int, damping: object) -> np.ndarray:
+    """Validate a simulator's period, substeps and friction; the friction as an (nv,) array.
+
+    Raises:
+        ConfigurationError: On a non-positive period, fewer than one substep, or a negative or
+            non-finite friction.
+    """
+    if not (dt > 0.0 and np.isfinite(dt)):
+        raise ConfigurationError(f"dt must be a positive time [s], got {dt}")
+    if substeps < 1:
+        raise ConfigurationError(f"substeps must be >= 1, got {substeps}")
+    damping_array = np.broadcast_to(np.asarray(damping, dtype=float), (robot.nv,)).copy()
+    if not np.all(np.isfinite(damping_array)) or np.any(damping_array < 0.0):
+        raise ConfigurationError(f"damping must be finite and non-negative, got {damping}")
+    return damping_array
+
+
+def check_speed(qd: np.ndarray, max_speed: float, step: int) -> None:
+    """Raise :class:`SimulationDiverged` on a non-finite state or a joint speed over ``max_speed``."""
+    speed = float(np.abs(qd).max()) if len(qd) else 0.0
+    if not speed <= max_speed:  # also catches NaN; q is finite when qd is
+        if not np.isfinite(speed):
+            raise SimulationDiverged("state became non-finite", step)
+        raise SimulationDiverged(f"joint speed {speed:.3g} rad/s exceeds {max_speed:g} rad/s", step)
+
+
 class PinocchioSimulator:
     """Rigid-body simulation by semi-implicit (symplectic) Euler, with joint viscous friction.
 
@@ -39,19 +65,13 @@ class PinocchioSimulator:
         damping: float | Sequence[float] | np.ndarray = 0.0,
         max_speed: float = 50.0,
     ) -> None:
-        if not (dt > 0.0 and np.isfinite(dt)):
-            raise ConfigurationError(f"dt must be a positive time [s], got {dt}")
-        if substeps < 1:
-            raise ConfigurationError(f"substeps must be >= 1, got {substeps}")
+        damping_array = check_settings(robot, dt, substeps, damping)
         self.robot = robot
         self.model = robot.model
         self.data = robot.model.createData()
         self.dt = float(dt)
         self.substeps = int(substeps)
         self.max_speed = float(max_speed)
-        damping_array = np.broadcast_to(np.asarray(damping, dtype=float), (robot.nv,)).copy()
-        if not np.all(np.isfinite(damping_array)) or np.any(damping_array < 0.0):
-            raise ConfigurationError(f"damping must be finite and non-negative, got {damping}")
         self.damping = damping_array
         self._has_damping = bool(np.any(damping_array > 0.0))
         self._h_damping_matrix = np.diag(self.dt / self.substeps * damping_array)  # h D
@@ -94,10 +114,6 @@ class PinocchioSimulator:
                     raise SimulationDiverged("inertia matrix is not positive definite", step)
                 qd = qd + h * lapack.dpotrs(chol, u - bias - self.damping * qd, lower=0)[0]
             q = pin.integrate(self.model, q, h * qd)
-        speed = float(np.abs(qd).max())
-        if not speed <= self.max_speed:  # also catches NaN; q is finite when qd is
-            if not np.isfinite(speed):
-                raise SimulationDiverged("state became non-finite", step)
-            raise SimulationDiverged(f"joint speed {speed:.3g} rad/s exceeds {self.max_speed:g} rad/s", step)
+        check_speed(qd, self.max_speed, step)
         self.q, self.qd = q, qd
         return q, qd

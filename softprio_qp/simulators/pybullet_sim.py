@@ -25,10 +25,11 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import ConfigurationError, SimulationDiverged
+from ..errors import ConfigurationError
 from ..kinematics import Kinematics
 from ..obstacles import Box, HalfSpace, Obstacle
 from ..robots import Robot
+from .pinocchio_sim import check_settings, check_speed
 
 
 def _quaternion(rotation: np.ndarray) -> list[float]:
@@ -94,17 +95,13 @@ class PybulletSimulator:
     ) -> None:
         import pybullet as pb
 
-        if not (dt > 0.0 and np.isfinite(dt)):
-            raise ConfigurationError(f"dt must be a positive time [s], got {dt}")
-        if substeps < 1:
-            raise ConfigurationError(f"substeps must be >= 1, got {substeps}")
+        self.damping = check_settings(robot, dt, substeps, damping)
         self.pb = pb
         self.robot = robot
         self.dt = float(dt)
         self.substeps = int(substeps)
         self.max_speed = float(max_speed)
         self.query_distance = float(query_distance)
-        self.damping = np.broadcast_to(np.asarray(damping, dtype=float), (robot.nv,)).copy()
         self._h_damping = np.diag(self.damping * self.dt / self.substeps)
         self._data = robot.model.createData()
         self.client = pb.connect(pb.DIRECT)
@@ -252,11 +249,7 @@ class PybulletSimulator:
             )
             pb.stepSimulation(physicsClientId=cid)
         angles, speeds = self._read()
-        speed = float(np.abs(speeds).max()) if len(speeds) else 0.0
-        if not speed <= self.max_speed:
-            if not np.isfinite(speed):
-                raise SimulationDiverged("pybullet state became non-finite", step)
-            raise SimulationDiverged(f"joint speed {speed:.3g} rad/s exceeds {self.max_speed:g} rad/s", step)
+        check_speed(speeds, self.max_speed, step)
         self._record_distances()
         self.q, self.qd = self.robot.configuration(angles), speeds
         return self.q, self.qd
