@@ -5,9 +5,11 @@ parameters, so the same seed gives the same learning run whatever executor evalu
 
 Backends
     ``numpy``: :class:`~softprio_qp.rollout.RolloutEngine` (Pinocchio), any controller.
-    ``casadi``: the compiled closed loop of :mod:`softprio_qp.compiled` (the ``uf`` controller),
-    the population mapped over threads in one call.
-    ``auto``: ``casadi`` when the pair is supported and a C compiler is present, else ``numpy``.
+    ``casadi``: the compiled closed loop of :mod:`softprio_qp.compiled` (any controller whose
+    every part has a symbolic form: ``uf``, ``uf-qp``, ``ghc`` and a user's own), the population
+    mapped over threads, failed candidates dropped between chunks of the horizon.
+    ``auto``: ``casadi`` when every part compiles and a C compiler is present, else ``numpy``
+    with the one-line reason.
 
 Executors (for the ``numpy`` backend; the ``casadi`` backend is its own parallel map)
     serial (``workers=1``), a ``spawn`` process pool (``workers=N``), or any
@@ -216,7 +218,7 @@ class CandidateEvaluator:
             from .compiled.rollout import CasadiRollout
 
             threads = self.workers if self.workers > 1 else (os.cpu_count() or 1)
-            self.compiled = CasadiRollout(scenario, controller, threads=threads)
+            self.compiled = CasadiRollout(scenario, controller, threads=threads, early_stop=not full_episodes)
             return
         self._spec = b""
         self._key = ""

@@ -4,21 +4,25 @@ A fitness sees the recorded trajectory of a rollout. Constraint violations are n
 business: the rollout sets the fitness to -1 with a reason when an enforced constraint is
 violated (paper Sec. III-A), and keeps the value the fitness would have had as
 ``raw_fitness`` for optimisers that handle constraints themselves.
+
+A fitness the compiled engine can run also has a symbolic form: a few *accumulators* carried
+through the episode (updated per state and per torque), and the value computed from them by
+the same formula the numeric form uses.
 """
 
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
+from typing import Any
 
+import casadi as ca
 import numpy as np
 
+from .constraints import CONSTRAINTS, REASONS
 from .errors import ConfigurationError, ShapeError
 
-#: Constraints a scenario may enforce; each has a per-rollout worst margin (>= 0 satisfied).
-CONSTRAINTS = ("collision", "joint-limit", "torque-limit", "velocity-limit")
-#: Reasons a rollout can be infeasible: a violated constraint or a failure of the loop.
-REASONS = CONSTRAINTS + ("diverged", "qp-failed")
+__all__ = ["CONSTRAINTS", "REASONS", "Fitness", "ReachingFitness"]
 
 
 class Fitness(ABC):
@@ -37,6 +41,36 @@ class Fitness(ABC):
     def as_dict(self) -> dict[str, object]:
         """A JSON-friendly description."""
         return {"type": type(self).__name__}
+
+    # -- symbolic form (optional) -------------------------------------------------------------
+    #: Names of the accumulators of the symbolic form.
+    accumulators: tuple[str, ...] = ()
+
+    def symbolic_form(self) -> str | None:
+        """Why this fitness cannot be compiled (``None`` when it can)."""
+        if not self.accumulators:
+            return f"fitness {type(self).__name__} has no symbolic form"
+        return None
+
+    def initial_accumulators(self) -> np.ndarray:
+        """The accumulators before the first state."""
+        raise NotImplementedError
+
+    def parameters(self) -> np.ndarray:
+        """What the symbolic form reads as parameters (a goal, ...)."""
+        return np.zeros(0)
+
+    def symbolic_state(self, acc: list[Any], end_effector: Any, weight: Any, params: Any) -> None:
+        """Update ``acc`` in place with one state (``weight`` 0 for the initial one)."""
+        raise NotImplementedError
+
+    def symbolic_control(self, acc: list[Any], torques: Any) -> None:
+        """Update ``acc`` in place with one step's torques."""
+        raise NotImplementedError
+
+    def from_accumulators(self, acc: Any) -> Any:
+        """The fitness (numeric, clipped) or its smooth part (symbolic: ``phi`` unclipped)."""
+        raise NotImplementedError
 
 
 @dataclass(frozen=True)
@@ -78,19 +112,50 @@ class ReachingFitness(Fitness):
 
     def terms(self, end_effector: np.ndarray, torques: np.ndarray) -> tuple[float, float]:
         """The distance term and the effort term, before the factor -1/2."""
-        distance = float(np.sum(np.linalg.norm(end_effector - self.goal, axis=1)) / self.eps_max)
+        distance = float(np.sum(np.linalg.norm(end_effector - self.goal, axis=1)))
         if self.effort == "sum-squared":
-            effort = float(np.sum(torques**2) / (2.0 * self.u_max))
+            effort = float(np.sum(torques**2))
         else:
-            effort = float(np.max(np.abs(torques)) / self.u_max) if len(torques) else 0.0
-        return distance, effort
+            effort = float(np.max(np.abs(torques))) if len(torques) else 0.0
+        return self._scaled(distance, effort)
+
+    def _scaled(self, distance_sum: Any, effort: Any) -> tuple[Any, Any]:
+        """``sum |p - p*|`` and the raw effort (``sum |u|^2`` or ``max |u|_inf``) over their scales."""
+        scale = 2.0 * self.u_max if self.effort == "sum-squared" else self.u_max
+        return distance_sum / self.eps_max, effort / scale
+
+    @staticmethod
+    def _clipped(value: float) -> float:
+        return float(np.clip(value, -1.0, 0.0)) if np.isfinite(value) else -1.0
 
     def __call__(self, end_effector: np.ndarray, torques: np.ndarray, dt: float) -> float:
         distance, effort = self.terms(end_effector, torques)
+        return self._clipped(-0.5 * (distance + effort))
+
+    # -- symbolic form: two accumulators ---------------------------------------------------------
+    accumulators = ("distance", "effort")  # sum_t |p_t - p*| [m]; sum |u|^2 [N^2 m^2] or max |u|_inf [N.m]
+
+    def initial_accumulators(self) -> np.ndarray:
+        return np.zeros(2)
+
+    def parameters(self) -> np.ndarray:
+        return self.goal.copy()
+
+    def symbolic_state(self, acc: list[Any], end_effector: Any, weight: Any, params: Any) -> None:
+        acc[0] += weight * ca.norm_2(end_effector - params[:3])
+
+    def symbolic_control(self, acc: list[Any], torques: Any) -> None:
+        if self.effort == "sum-squared":
+            acc[1] += ca.sumsqr(torques)
+        else:
+            acc[1] = ca.fmax(acc[1], ca.mmax(ca.fabs(torques)))
+
+    def from_accumulators(self, acc: Any) -> Any:
+        distance, effort = self._scaled(acc[0], acc[1])
         value = -0.5 * (distance + effort)
-        if not np.isfinite(value):
-            return -1.0
-        return float(np.clip(value, -1.0, 0.0))
+        if isinstance(value, (ca.SX, ca.MX)):
+            return value
+        return self._clipped(float(value))
 
     def as_dict(self) -> dict[str, object]:
         return {

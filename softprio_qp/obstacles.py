@@ -1,9 +1,15 @@
-"""Obstacles: boxes and half-spaces, with vectorised signed distances to points."""
+"""Obstacles: boxes and half-spaces, with signed distances to points in two forms.
+
+``signed_distance`` is the numeric form (NumPy, vectorised over points);
+``symbolic_signed_distance`` the CasADi form of one point, with the obstacle's pose and size
+as a parameter vector (``parameters()``), so a moved obstacle needs no new compilation.
+"""
 
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
 
+import casadi as ca
 import numpy as np
 from numpy.typing import ArrayLike
 
@@ -22,6 +28,20 @@ class Obstacle(ABC):
     @abstractmethod
     def as_dict(self) -> dict[str, object]:
         """A JSON-friendly description."""
+
+    def parameters(self) -> np.ndarray:
+        """The obstacle's pose and size as the flat vector its symbolic form reads."""
+        raise NotImplementedError(f"obstacle {type(self).__name__} has no symbolic form")
+
+    def symbolic_signed_distance(self, point: ca.SX, params: ca.SX) -> ca.SX:
+        """Signed distance of one symbolic point (3,) [m], the obstacle given by ``params``."""
+        raise NotImplementedError(f"obstacle {type(self).__name__} has no symbolic form")
+
+    def symbolic_form(self) -> str | None:
+        """Why this obstacle cannot be compiled (``None`` when it can)."""
+        if type(self).symbolic_signed_distance is Obstacle.symbolic_signed_distance:
+            return f"obstacle {self.name!r} ({type(self).__name__}) has no symbolic signed distance"
+        return None
 
 
 class Box(Obstacle):
@@ -59,6 +79,19 @@ class Box(Obstacle):
         inside = np.minimum(excess.max(axis=-1), 0.0)
         return outside + inside
 
+    def parameters(self) -> np.ndarray:
+        return np.concatenate([self.center, self.rotation.ravel(), self.half_extents])
+
+    def symbolic_signed_distance(self, point: ca.SX, params: ca.SX) -> ca.SX:
+        center, half = params[:3], params[12:15]
+        rotation = ca.reshape(params[3:12], 3, 3).T  # row-major back to the matrix
+        excess = ca.fabs(rotation.T @ (point - center)) - half
+        # exact signed distance, with a derivative that stays finite at the surface
+        squared = ca.sumsqr(ca.fmax(excess, 0))
+        positive = squared > 0
+        outside = ca.if_else(positive, ca.sqrt(ca.if_else(positive, squared, 1)), 0)
+        return outside + ca.fmin(ca.mmax(excess), 0)
+
     def as_dict(self) -> dict[str, object]:
         return {
             "type": "box",
@@ -89,6 +122,12 @@ class HalfSpace(Obstacle):
 
     def signed_distance(self, points: np.ndarray) -> np.ndarray:
         return np.asarray(points, dtype=float) @ self.normal - self.offset
+
+    def parameters(self) -> np.ndarray:
+        return np.concatenate([self.normal, [self.offset]])
+
+    def symbolic_signed_distance(self, point: ca.SX, params: ca.SX) -> ca.SX:
+        return ca.dot(params[:3], point) - params[3]
 
     def as_dict(self) -> dict[str, object]:
         return {"type": "half-space", "name": self.name, "normal": self.normal.tolist(), "offset": self.offset}

@@ -2,13 +2,18 @@
 
 A ``Priorities`` object maps a flat parameter vector to an array of profiles over the whole
 time grid at once, ``profile(theta, times) -> (len(times), n_profiles)``, computed once per
-rollout and then indexed per step.
+rollout and then indexed per step. The symbolic form gives the profile values of one step
+from the parameters and that step's row of ``step_data(times)`` (the normalised basis for RBF),
+which the compiled engine feeds per step.
 """
 
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
 
+from typing import Any
+
+import casadi as ca
 import numpy as np
 from scipy.special import expit
 
@@ -52,6 +57,21 @@ class Priorities(ABC):
     def describe(self) -> str:
         """One line saying how the parameters are laid out."""
         return f"{self.n_profiles} profiles"
+
+    def step_data(self, times: np.ndarray) -> np.ndarray:
+        """What the symbolic form reads per step, shape (len(times), k)."""
+        return np.zeros((len(times), 0))
+
+    def symbolic_profile(self, theta: Any, data: Any) -> Any:
+        """Priority values (n_profiles,) of one step as a CasADi expression of the parameters
+        ``theta`` and the step's row of :meth:`step_data`."""
+        raise NotImplementedError(f"{type(self).__name__} has no symbolic form")
+
+    def symbolic_form(self) -> str | None:
+        """Why these priorities cannot be compiled (``None`` when they can)."""
+        if type(self).symbolic_profile is Priorities.symbolic_profile:
+            return f"{type(self).__name__} has no symbolic profile"
+        return None
 
 
 class RBFPriorities(Priorities):
@@ -100,6 +120,13 @@ class RBFPriorities(Priorities):
         weights = theta.reshape(self.n_profiles, self.n_basis)
         return expit(self.basis(times) @ weights.T)  # eq. 9
 
+    def step_data(self, times: np.ndarray) -> np.ndarray:
+        return self.basis(times)
+
+    def symbolic_profile(self, theta: Any, data: Any) -> Any:
+        weights = ca.reshape(theta, self.n_basis, self.n_profiles).T  # row i: weights of profile i
+        return 1 / (1 + ca.exp(-(weights @ data)))  # eq. 9
+
     def describe(self) -> str:
         return f"{self.n_profiles} profiles x {self.n_basis} RBF weights, row by row"
 
@@ -118,6 +145,9 @@ class ConstantPriorities(Priorities):
 
     def _profile(self, theta: np.ndarray, times: np.ndarray) -> np.ndarray:
         return np.broadcast_to(expit(theta), (len(times), self.n_profiles)).copy()
+
+    def symbolic_profile(self, theta: Any, data: Any) -> Any:
+        return 1 / (1 + ca.exp(-theta))
 
     def describe(self) -> str:
         return f"{self.n_profiles} constant weights through the logistic function"

@@ -1,8 +1,10 @@
-"""TaskStack: the rows of all tasks of one step, stacked once into preallocated arrays."""
+"""The rows of all tasks of one step: ``TaskStack`` (numeric, preallocated arrays) and
+``SymbolicTaskStack`` (CasADi expressions, the same attribute names)."""
 
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 
@@ -39,3 +41,23 @@ class TaskStack:
         """Fill ``A`` and ``b`` with every task's rows at control step ``step``."""
         for task, (A, b) in zip(self.tasks, self._views):
             task.write_terms(kin, step, A, b)
+
+
+class SymbolicTaskStack:
+    """The symbolic rows of a task list: ``A`` (m, nv), ``b`` (m,), ``slices`` and ``row_task``
+    as in :class:`TaskStack`, and ``blocks``, the ``(A_i, b_i)`` of each task."""
+
+    def __init__(self, blocks: Sequence[tuple[Any, Any]]) -> None:
+        import casadi as ca
+
+        self.blocks = list(blocks)
+        self.dims = [int(a.shape[0]) for a, _ in self.blocks]
+        offsets = np.concatenate([[0], np.cumsum(self.dims)]).astype(int)
+        self.slices = [slice(int(a), int(b)) for a, b in zip(offsets[:-1], offsets[1:])]
+        self.rows = int(offsets[-1])
+        self.row_task = np.repeat(np.arange(len(self.blocks)), self.dims)
+        self.A = ca.vertcat(*[a for a, _ in self.blocks])
+        self.b = ca.vertcat(*[b for _, b in self.blocks])
+
+    def __len__(self) -> int:
+        return len(self.blocks)

@@ -18,6 +18,11 @@ def jaco_wall() -> scenarios.Scenario:
     return scenarios.make("jaco-wall")
 
 
+@pytest.fixture(scope="session")
+def kuka_table() -> scenarios.Scenario:
+    return scenarios.make("kuka-table")
+
+
 @pytest.fixture()
 def rng() -> np.random.Generator:
     return np.random.default_rng(1234)

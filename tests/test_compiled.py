@@ -9,7 +9,7 @@ import pytest
 
 from softprio_qp import ConfigurationError, controllers, learn, robots, scenarios
 from softprio_qp.compiled.rollout import CasadiRollout, compiler
-from softprio_qp.compiled.symbolic import SymbolicRobot, cholesky_solve
+from softprio_qp.symbolic import SymbolicRobot, cholesky_solve
 from softprio_qp.evaluation import CandidateEvaluator, resolve_backend
 from softprio_qp.rollout import RolloutEngine
 
@@ -26,22 +26,26 @@ def test_symbolic_dynamics_match_pinocchio(name):
     placements = sym.joint_placements(theta)
     position = sym.frame_position(theta, frame, placements)
     jac = sym.frame_jacobian(theta, frame, placements)
+    rotation = sym.frame_rotation(theta, frame, placements)
     fn = ca.Function(
-        "f", [theta, qd], [sym.inertia(theta), sym.bias(theta, qd), position, jac, ca.jtimes(jac @ qd, theta, qd)]
+        "f",
+        [theta, qd],
+        [sym.inertia(theta), sym.bias(theta, qd), position, jac, ca.jtimes(jac @ qd, theta, qd), rotation],
     )
     rng = np.random.default_rng(7)
     model, data = robot.model, robot.model.createData()
     for _ in range(5):
         t, v = rng.uniform(-3, 3, nv), rng.uniform(-2, 2, nv)
-        m, f, p, j, a = (np.asarray(x) for x in fn(t, v))
+        m, f, p, j, a, r = (np.asarray(x) for x in fn(t, v))
         pin.computeAllTerms(model, data, robot.configuration(t), v)
         pin.updateFramePlacements(model, data)
         np.testing.assert_allclose(m, np.triu(data.M) + np.triu(data.M, 1).T, atol=1e-10)
         np.testing.assert_allclose(f.ravel(), data.nle, atol=1e-10)
         np.testing.assert_allclose(p.ravel(), data.oMf[frame].translation, atol=1e-10)
         lwa = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
-        np.testing.assert_allclose(j, pin.getFrameJacobian(model, data, frame, lwa)[:3], atol=1e-10)
-        acc = pin.getFrameClassicalAcceleration(model, data, frame, lwa).linear
+        np.testing.assert_allclose(r, data.oMf[frame].rotation, atol=1e-10)
+        np.testing.assert_allclose(j, pin.getFrameJacobian(model, data, frame, lwa), atol=1e-10)
+        acc = pin.getFrameClassicalAcceleration(model, data, frame, lwa).vector
         np.testing.assert_allclose(a.ravel(), acc, atol=1e-10)
 
 
@@ -130,15 +134,30 @@ def test_compiled_library_is_cached_on_disk(tmp_path):
     assert not np.array_equal(third.param_values, first.param_values)
 
 
+class _NoSymbolicForm(controllers.UFController):
+    """A user's controller with a numeric form only."""
+
+    name = "numeric-only"
+
+    def symbolic_torques(self, skin, terms, alpha, params, qp):
+        return controllers.Controller.symbolic_torques(self, skin, terms, alpha, params, qp)
+
+    def symbolic_form(self, n_tasks=None):
+        return "controller 'numeric-only' has no symbolic_torques"
+
+
 def test_backend_choice_and_clear_errors():
     scenario = scenarios.make("kuka-table")
-    ghc = controllers.make("ghc", **scenario.controller_options_for("ghc"))
-    backend, notice = resolve_backend("auto", scenario, ghc)
-    assert backend == "numpy" and "uf" in notice
-    with pytest.raises(ConfigurationError, match="compiles the 'uf' controller only"):
-        CandidateEvaluator(scenario, ghc, backend="casadi")
+    for name in ("uf", "uf-qp", "ghc"):
+        controller = controllers.make(name, **scenario.controller_options_for(name))
+        assert resolve_backend("auto", scenario, controller) == ("casadi", None)
+    numeric_only = _NoSymbolicForm()
+    backend, notice = resolve_backend("auto", scenario, numeric_only)
+    assert backend == "numpy" and "no symbolic_torques" in notice
+    with pytest.raises(ConfigurationError, match="no symbolic_torques"):
+        CandidateEvaluator(scenario, numeric_only, backend="casadi")
     with pytest.raises(ConfigurationError, match="unknown backend"):
-        resolve_backend("cuda", scenario, ghc)
+        resolve_backend("cuda", scenario, numeric_only)
     adaptive = controllers.make("uf", adaptive=True)
     assert resolve_backend("auto", scenario, adaptive)[0] == "numpy"
 
@@ -167,3 +186,79 @@ def test_gradient_matches_finite_differences(jaco_wall):
         plus = compiled.value_and_gradient(x + step, weights)[0]
         minus = compiled.value_and_gradient(x - step, weights)[0]
         assert grad[i] == pytest.approx((plus - minus) / 2e-5, rel=1e-4, abs=1e-9)
+
+
+@pytest.fixture(scope="module", params=[("jaco-wall", "uf-qp"), ("kuka-table", "uf-qp"), ("jaco-wall", "ghc"), ("kuka-table", "ghc")])
+def qp_pair(request):
+    name, controller_name = request.param
+    scenario = scenarios.make(name)
+    controller = controllers.make(controller_name, **scenario.controller_options_for(controller_name))
+    engine = RolloutEngine(scenario, controller)
+    manual = scenario.manual_for(controller_name, engine.n_params)
+    if manual is None:
+        manual = scenario.manual_for("uf", engine.n_params)
+    if manual is None:  # ghc on jaco-wall: pair priorities favouring the end-effector
+        manual = np.zeros(engine.n_params)
+    return scenario, CasadiRollout(scenario, controller), engine, manual
+
+
+def test_compiled_qp_controllers_follow_the_numpy_trajectory(qp_pair):
+    scenario, compiled, engine, manual = qp_pair
+    reference = engine.run(manual, detail=True)
+    traj = compiled.trajectory(manual)
+    steps = reference.steps
+    angles = np.unwrap(scenario.robot.joint_angles_trajectory(reference.q), axis=0)
+    np.testing.assert_allclose(traj["theta"][: steps + 1], angles, atol=1e-6)
+    np.testing.assert_allclose(traj["qd"][: steps + 1], reference.qd, atol=1e-6)
+    np.testing.assert_allclose(traj["u"][:steps], reference.u, atol=1e-6)
+    [evaluation] = compiled.evaluate([manual])
+    assert evaluation.reason == reference.reason
+    assert abs(evaluation.fitness - reference.fitness) < 1e-9
+
+
+def test_compiled_qp_controllers_agree_on_a_population(qp_pair):
+    _, compiled, engine, manual = qp_pair
+    rng = np.random.default_rng(11)
+    candidates = [manual + rng.normal(0.0, 1.5, manual.size) for _ in range(6)]
+    for candidate, evaluation in zip(candidates, compiled.evaluate(candidates)):
+        reference = engine.run(candidate)
+        assert (evaluation.feasible, evaluation.reason) == (reference.feasible, reference.reason)
+        assert abs(evaluation.fitness - reference.fitness) < 1e-9
+
+
+def test_early_stop_keeps_every_evaluation_and_drops_failed_candidates(jaco_wall):
+    controller = controllers.make("uf", **jaco_wall.controller_options_for("uf"))
+    full = CasadiRollout(jaco_wall, controller)
+    early = CasadiRollout(jaco_wall, controller, early_stop=True)
+    rng = np.random.default_rng(0)
+    candidates = [rng.normal(0.0, 2.0, full.n_params) for _ in range(8)]
+    _, ran = early.accumulators(candidates)
+    for a, b in zip(full.evaluate(candidates), early.evaluate(candidates)):
+        assert (a.feasible, a.reason, a.fitness) == (b.feasible, b.reason, b.fitness)
+    assert ran.min() < jaco_wall.n_steps  # some candidate stopped early
+
+
+def test_a_failed_qp_falls_back_and_is_reported_without_breaking_the_population():
+    # every joint starts at 3 rad/s, over its speed limit: braking to the limit in one period
+    # needs more torque than the joints have, so the QP is infeasible on the first step
+    scenario = scenarios.make("kuka-table").with_horizon(0.2)
+    controller = controllers.make("uf-qp", **scenario.controller_options_for("uf-qp"))
+    scenario.qd0 = np.full(scenario.robot.nv, 3.0)
+    engine = RolloutEngine(scenario, controller)
+    compiled = CasadiRollout(scenario, controller)
+    manual = scenario.manual_for("uf-qp")
+    reference = engine.run(manual)
+    assert reference.reason == "qp-failed" and reference.failure_step == 0
+    evaluations = compiled.evaluate([manual, manual + 1.0, manual - 1.0])
+    assert [e.reason for e in evaluations] == ["qp-failed"] * 3
+    assert all(e.fitness == -1.0 for e in evaluations)
+
+
+def test_uf_qp_learning_is_the_same_on_both_backends(kuka_table):
+    short = kuka_table.with_horizon(1.0)
+    kwargs = dict(controller="uf-qp", generations=5, popsize=6, seed=4, init="random", sigma0=1.0)
+    a = learn(short, backend="numpy", **kwargs)
+    b = learn(short, backend="casadi", **kwargs)
+    assert (a.backend, b.backend) == ("numpy", "casadi")
+    np.testing.assert_array_equal(a.params, b.params)
+    assert abs(a.fitness - b.fitness) < 1e-9

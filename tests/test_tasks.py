@@ -89,15 +89,14 @@ def test_rows_impose_the_error_dynamics(jaco, rng, index):
     v0, vp, vm = value_at(0.0), value_at(h), value_at(-h)
     velocity = (vp - vm) / (2 * h)
     acceleration = (vp - 2 * v0 + vm) / h**2
+    x_ref, xd_ref, xdd_ref = task.split_reference(task.ref[1])
     if isinstance(task, PostureTask):
-        error = pin.difference(jaco.model, q, task.reference[1])  # reference (-) value, wrapped
+        # reference (-) value, wrapped
+        error = pin.difference(jaco.model, q, jaco.configuration(x_ref))
         lhs = acceleration + task.kd * velocity - task.kp * error
-        np.testing.assert_allclose(lhs, task._feedforward[1], atol=2e-3)  # qdd* + Kd qd*
     else:
-        ref = task.reference[1]
-        lhs = acceleration + task.kd * velocity + task.kp * (v0 - ref)
-        rhs = task._feedforward[1] - task.kp * ref  # xdd* + Kd xd*
-        np.testing.assert_allclose(lhs, rhs, atol=2e-3)
+        lhs = acceleration + task.kd * velocity + task.kp * (v0 - x_ref)
+    np.testing.assert_allclose(lhs, xdd_ref + task.kd * xd_ref, atol=2e-3)  # xdd* + Kd xd*
 
 
 def test_bad_targets_and_frames(jaco):
@@ -125,8 +124,9 @@ def test_minimum_jerk_reference_reaches_the_target(jaco):
     kin.update(jaco.configuration([0.0, 2.9, 1.3, -2.07, 1.4, 0.0]), np.zeros(6))
     times = np.arange(0.0, 3.0, 0.01)
     task.reset(kin, times)
-    np.testing.assert_allclose(task.reference[0], kin.frame_position(task.frame_id))
-    np.testing.assert_allclose(task.reference[-1], task.target)
-    speed = np.linalg.norm(np.diff(task.reference, axis=0), axis=1) / 0.01
-    distance = np.linalg.norm(task.target - task.reference[0])
+    path = task.reference_path
+    np.testing.assert_allclose(path[0], kin.frame_position(task.frame_id))
+    np.testing.assert_allclose(path[-1], task.target)
+    speed = np.linalg.norm(np.diff(path, axis=0), axis=1) / 0.01
+    distance = np.linalg.norm(task.target - path[0])
     assert speed.max() <= 1.875 * distance / 2.0 + 1e-6  # minimum-jerk peak speed

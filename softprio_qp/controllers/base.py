@@ -11,6 +11,12 @@ values into joint torques. Register a new one by decorator (or by an entry point
         name = "my-ctrl"
         def profiles(self, n_tasks): return n_tasks
         def torques(self, kin, terms, alpha): ...
+
+The numeric form, :meth:`Controller.torques`, runs on the numpy backend. A controller that also
+gives :meth:`Controller.symbolic_torques` (the same law as CasADi expressions of a
+:class:`~softprio_qp.symbolic.SymbolicKinematics`, the stacked symbolic task rows, the priority
+values and its :meth:`Controller.parameters`) is compiled by the casadi backend like the
+built-in ones; a QP inside it goes through the ``qp`` argument (DAQP in the generated code).
 """
 
 from __future__ import annotations
@@ -63,6 +69,30 @@ class Controller(ABC):
     def options(self) -> dict[str, Any]:
         """The options this controller was built with (for result files)."""
         return {}
+
+    # -- symbolic form (optional) ---------------------------------------------------------------
+    def parameters(self, n_tasks: int) -> np.ndarray:
+        """Numbers the symbolic form reads as parameters (changing them needs no recompilation)."""
+        return np.zeros(0)
+
+    def symbolic_torques(self, skin: Any, terms: Any, alpha: Any, params: Any, qp: Any) -> Any:
+        """Joint torques (nv,) as a CasADi expression.
+
+        Args:
+            skin: :class:`~softprio_qp.symbolic.SymbolicKinematics` of the state.
+            terms: :class:`~softprio_qp.stack.SymbolicTaskStack` of the step.
+            alpha: Priority values (profiles,) of the step.
+            params: The vector :meth:`parameters` gave, as a symbol.
+            qp: :class:`~softprio_qp.qp_symbolic.SymbolicQP`: ``qp.solve(H, g, C, lower, upper,
+                lbx, ubx, carry)`` returns ``(x, failed, carry)`` for one QP per step.
+        """
+        raise NotImplementedError(f"controller {self.name!r} has no symbolic form")
+
+    def symbolic_form(self, n_tasks: int | None = None) -> str | None:
+        """Why this controller cannot be compiled for ``n_tasks`` tasks (``None`` when it can)."""
+        if type(self).symbolic_torques is Controller.symbolic_torques:
+            return f"controller {self.name!r} ({type(self).__name__}) has no symbolic_torques"
+        return None
 
 
 REGISTRY: Registry[Controller] = Registry("controller", "softprio_qp.controllers")

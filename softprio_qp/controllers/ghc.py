@@ -12,6 +12,9 @@ with ``u = M sum_i P_i qdd_i + f`` substituted (the same minimiser, no equality 
 limits then reading ``-tau_max - f <= M [P_1 .. P_nt] chi <= tau_max - f``. The learned
 priorities are one RBF profile per task pair for ``alpha_ij(t)`` (``alpha_ji = 1 - alpha_ij``)
 and optionally one activation profile per task for ``alpha_ii(t)``.
+
+The symbolic form (:meth:`GHCController.symbolic_torques`) assembles the same QP from the
+symbolic projectors and leaves it to DAQP in the generated code.
 """
 
 from __future__ import annotations
@@ -19,6 +22,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from typing import Any
 
+import casadi as ca
 import numpy as np
 
 from ..errors import ConfigurationError
@@ -27,7 +31,13 @@ from ..robots import Robot
 from ..stack import TaskStack
 from ..tasks import Task
 from .base import register
-from .projectors import generalized_projectors, pair_priority_matrix
+from .projectors import (
+    MAX_SYMBOLIC_TASKS,
+    generalized_projectors,
+    pair_priority_matrix,
+    symbolic_generalized_projectors,
+    symbolic_pair_priority_matrix,
+)
 from .qp import QPController
 
 
@@ -43,7 +53,8 @@ class GHCController(QPController):
         velocity_limits: Bound the joint speeds.
         horizon: Control periods the position bound looks ahead.
         dt: Control period the bounds assume [s].
-        rank_tol: Relative threshold of the rank detection in the projectors.
+        rank_tol: Rank rule of the projectors: a row whose Gram-Schmidt residual is at most
+            ``rank_tol`` times its norm is dependent.
         eps_abs: ProxSuite accuracy.
         max_iter: ProxSuite iteration limit; a step that needs more counts as a QP failure.
         qp_solver: ``"proxsuite"`` (dense ProxQP, the default) or ``"daqp"`` (dual active set).
@@ -63,7 +74,7 @@ class GHCController(QPController):
         velocity_limits: bool = True,
         horizon: int = 10,
         dt: float = 0.01,
-        rank_tol: float = 1e-9,
+        rank_tol: float = 1e-6,
         eps_abs: float = 1e-6,
         max_iter: int = 1000,
         qp_solver: str = "proxsuite",
@@ -139,3 +150,41 @@ class GHCController(QPController):
         self._failure = None
         # the QP holds the torque bounds to its tolerance; clipping removes that residue
         return np.clip(torque_map @ chi + bias, -self._effort, self._effort)
+
+    # -- symbolic form ---------------------------------------------------------------------------
+    def symbolic_form(self, n_tasks: int | None = None) -> str | None:
+        if n_tasks is not None and n_tasks > MAX_SYMBOLIC_TASKS:
+            return f"the symbolic ghc is written for at most {MAX_SYMBOLIC_TASKS} tasks, not {n_tasks}"
+        return None
+
+    def symbolic_torques(self, skin: Any, terms: Any, alpha: Any, params: Any, qp: Any) -> Any:
+        nt = len(terms)
+        if nt > MAX_SYMBOLIC_TASKS:
+            raise ConfigurationError(
+                f"the symbolic ghc is written for at most {MAX_SYMBOLIC_TASKS} tasks, got {nt}"
+            )
+        nv = skin.theta.shape[0]
+        pairs = nt * (nt - 1) // 2
+        activations = alpha[pairs:] if self.activations else None
+        priorities = symbolic_pair_priority_matrix(alpha[:pairs], nt, activations)
+        chol = skin.cholesky if self.metric == "inertia" else None
+        jacobians = [a for a, _ in terms.blocks]
+        stacked = ca.horzcat(*symbolic_generalized_projectors(jacobians, priorities, chol, self.rank_tol))
+        mass, bias, w = skin.inertia, skin.bias, self.regularization
+        torque_map = mass @ stacked  # u - f = M [P_1 .. P_nt] chi
+        H = 2.0 * w * ca.SX.eye(nt * nv) + 2.0 * w * (torque_map.T @ torque_map)
+        g = 2.0 * w * (torque_map.T @ bias)
+        blocks_h, blocks_g = [], []
+        for a_i, b_i in terms.blocks:
+            blocks_h.append(2.0 * (a_i.T @ a_i))
+            blocks_g.append(-2.0 * (a_i.T @ b_i))
+        H = H + ca.diagcat(*blocks_h)
+        g = g + ca.vertcat(*blocks_g)
+        lo, hi = self.symbolic_bounds(skin)
+        effort = ca.DM(np.minimum(skin.robot.effort_limit, 1e20))
+        C = ca.vertcat(stacked, torque_map)
+        lower = ca.vertcat(lo, -effort - bias)
+        upper = ca.vertcat(hi, effort - bias)
+        free = ca.DM.ones(nt * nv) * 1e20
+        chi, failed, (tmap,) = qp.solve(H, g, C, lower, upper, -free, free, carry=(torque_map,))
+        return self.symbolic_limited(skin, tmap @ chi + bias, failed)

@@ -7,40 +7,118 @@ that depend on earlier ones) into ``U`` with the matching weights ``A~``, and
 
     P_i = I - U^T A~ U.
 
-Rows of one task share one weight, so only the subspaces matter, not the basis: with ``S_k`` the
-span of the first ``k`` tasks in sorted order and ``Q_k`` its orthogonal projector,
-``P_i = I - sum_k alpha_(k) (Q_k - Q_(k-1))``. That is what is computed here, with ``Q_k`` from
-the eigen-decomposition of the stacked rows (rank detection by a relative tolerance) and
-cached per set of tasks, so all projectors of a step share the work.
+Rows of one task share one weight, so only the subspaces matter, not the basis. With ``Q_S``
+the orthogonal projector onto the span of the rows of a set ``S`` of tasks, summing by parts
+over the sorted weights gives a form with no sorting at all::
+
+    P_i = I - sum_S c_iS Q_S,   c_iS = max(0, min_{j in S} alpha_ij - max_{j not in S} alpha_ij)
+
+(the maximum over an empty set is 0): ``c_iS`` is positive only for the sets of the ``k``
+highest-weighted tasks, where it is the drop ``alpha_(k) - alpha_(k+1)`` of the sorted weights,
+and it is continuous across ties. The numeric form skips the sets whose coefficients are all
+zero; the symbolic form (for the compiled engine) writes every set, so it is offered up to
+:data:`MAX_SYMBOLIC_TASKS` tasks.
+
+The rank rule, the same in both forms: the rows of ``S`` are orthonormalised in task order by
+modified Gram-Schmidt, and a row whose residual norm is at most ``rank_tol`` times its own
+norm counts as dependent and is dropped.
 
 The dynamically consistent variant works in the metric of ``M^-1 = L L^T``: it orthonormalises
-``J L`` and maps back, ``P_i = L (I - U^T A~ U) L^-1``.
+``J L`` and maps back, ``P_i = L (I - ...) L^-1``.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
+from itertools import combinations
+from typing import Any
 
+import casadi as ca
 import numpy as np
-from scipy.linalg import lapack, solve_triangular
+from scipy.linalg import solve_triangular
+
+from ..symbolic import solve_lower
+
+#: Most tasks the symbolic projectors are written for (2^n - 1 task sets).
+MAX_SYMBOLIC_TASKS = 6
 
 
-def span_projector(rows: np.ndarray, rank_tol: float = 1e-9) -> np.ndarray:
-    """Orthogonal projector onto the row space of ``rows`` (k, n), with rank detection."""
-    gram = rows.T @ rows  # (n, n), same row space as rows^T rows
-    values, vectors, info = lapack.dsyevd(gram)  # ascending eigenvalues, LAPACK directly
-    if info != 0:
-        values, vectors = np.linalg.eigh(gram)
-    keep = values > rank_tol * max(float(values[-1]), 1e-300)
-    basis = vectors[:, keep]
-    return basis @ basis.T
+def task_sets(n_tasks: int) -> list[tuple[int, ...]]:
+    """Every non-empty set of task indices, smallest first."""
+    return [s for k in range(1, n_tasks + 1) for s in combinations(range(n_tasks), k)]
+
+
+_SETS: dict[int, list[tuple[int, ...]]] = {}
+
+
+def _sets(n_tasks: int) -> list[tuple[int, ...]]:
+    sets = _SETS.get(n_tasks)
+    if sets is None:
+        sets = _SETS[n_tasks] = task_sets(n_tasks)
+    return sets
+
+
+def set_coefficients(priorities: np.ndarray, sets: Sequence[tuple[int, ...]]) -> np.ndarray:
+    """``c[i, s] = max(0, min_{j in S_s} alpha_ij - max_{j not in S_s} alpha_ij)``, (nt, n_sets)."""
+    nt = priorities.shape[0]
+    mask = np.zeros((len(sets), nt), dtype=bool)
+    for s, members in enumerate(sets):
+        mask[s, list(members)] = True
+    rows = priorities[:, None, :]  # (nt, 1, nt)
+    low = np.where(mask, rows, np.inf).min(axis=-1)
+    high = np.where(mask, -np.inf, rows).max(axis=-1, initial=0.0)
+    return np.maximum(low - high, 0.0)
+
+
+def symbolic_set_coefficient(weights: Sequence[Any], members: Sequence[int]) -> Any:
+    """One ``c_S`` of :func:`set_coefficients` for a row of symbolic weights."""
+    low = weights[members[0]]
+    for j in members[1:]:
+        low = ca.fmin(low, weights[j])
+    high: Any = 0.0
+    for j in range(len(weights)):
+        if j not in members:
+            high = ca.fmax(high, weights[j])
+    return ca.fmax(low - high, 0.0)
+
+
+def span_projector(rows: np.ndarray, rank_tol: float = 1e-6) -> np.ndarray:
+    """Orthogonal projector onto the row space of ``rows`` (k, n), with the Gram-Schmidt rank rule."""
+    basis: list[np.ndarray] = []
+    for row in rows:
+        norm = float(np.linalg.norm(row))
+        v = row.astype(float).copy()
+        for u in basis:
+            v -= (u @ v) * u
+        residual = float(np.linalg.norm(v))
+        if norm > 0.0 and residual > rank_tol * norm:
+            basis.append(v / residual)
+    if not basis:
+        return np.zeros((rows.shape[1], rows.shape[1]))
+    U = np.array(basis)
+    return U.T @ U
+
+
+def symbolic_span_projector(rows: ca.SX, rank_tol: float = 1e-6) -> ca.SX:
+    """The same projector of symbolic ``rows`` (k, n): the rank decision is an ``if_else``."""
+    n = rows.shape[1]
+    basis: list[ca.SX] = []
+    for r in range(rows.shape[0]):
+        row = rows[r, :].T
+        v = row
+        for u in basis:
+            v = v - ca.dot(u, v) * u
+        residual = ca.norm_2(v)
+        keep = residual > rank_tol * ca.norm_2(row)
+        basis.append(ca.if_else(keep, v / ca.if_else(keep, residual, 1.0), ca.SX.zeros(n)))
+    return sum((u @ u.T for u in basis), ca.SX.zeros(n, n))
 
 
 def generalized_projectors(
     jacobians: Sequence[np.ndarray],
     priorities: np.ndarray,
     inertia_cholesky: np.ndarray | None = None,
-    rank_tol: float = 1e-9,
+    rank_tol: float = 1e-6,
 ) -> list[np.ndarray]:
     """The generalized projector of every task.
 
@@ -50,38 +128,30 @@ def generalized_projectors(
             ``i`` (1: strictly higher), ``alpha[i, i]``: deactivation of task ``i``.
         inertia_cholesky: Upper Cholesky factor ``R`` of ``M = R^T R`` for the dynamically
             consistent metric (``L = R^-1``); ``None`` for the identity metric.
-        rank_tol: Relative eigenvalue threshold below which a direction counts as dependent.
+        rank_tol: Relative Gram-Schmidt residual below which a row counts as dependent.
 
     Returns:
         ``P_i``, each (n, n).
     """
     n = jacobians[0].shape[1]
+    nt = len(jacobians)
     if inertia_cholesky is not None:
         # rows J L with L = R^-1:  (J R^-1)^T = R^-T J^T
         rows = [solve_triangular(inertia_cholesky, J.T, trans="T").T for J in jacobians]
     else:
         rows = list(jacobians)
-    cache: dict[tuple[int, ...], np.ndarray] = {}
-    identity = np.eye(n)
+    spans: dict[tuple[int, ...], np.ndarray] = {}
+    sets = _sets(nt)
+    coefficients = set_coefficients(np.asarray(priorities, dtype=float), sets)
     projectors = []
-    for i in range(len(jacobians)):
-        weights = priorities[i]
-        order = np.argsort(-weights, kind="stable")
-        projector = identity.copy()
-        previous = np.zeros((n, n))
-        members: list[int] = []
-        for j in order:
-            members.append(int(j))
-            key = tuple(sorted(members))
-            span = cache.get(key)
+    for i in range(nt):
+        projector = np.eye(n)
+        for s in np.flatnonzero(coefficients[i] > 0.0):
+            members = sets[s]
+            span = spans.get(members)
             if span is None:
-                if len(key) > 1 and _is_identity(cache.get(key[:-1])):
-                    span = identity  # the span is already everything
-                else:
-                    span = span_projector(np.vstack([rows[k] for k in key]), rank_tol)
-                cache[key] = span
-            projector -= weights[j] * (span - previous)  # - alpha_ij (Q_k - Q_k-1)
-            previous = span
+                span = spans[members] = span_projector(np.vstack([rows[k] for k in members]), rank_tol)
+            projector -= coefficients[i, s] * span
         if inertia_cholesky is not None:
             # P = L (I - ...) L^-1 = R^-1 (I - ...) R
             projector = solve_triangular(inertia_cholesky, projector @ inertia_cholesky)
@@ -89,8 +159,43 @@ def generalized_projectors(
     return projectors
 
 
-def _is_identity(projector: np.ndarray | None) -> bool:
-    return projector is not None and bool(np.abs(projector - np.eye(len(projector))).max() < 1e-12)
+def symbolic_generalized_projectors(
+    jacobians: Sequence[ca.SX],
+    priorities: Sequence[Sequence[Any]],
+    inertia_cholesky: ca.SX | None = None,
+    rank_tol: float = 1e-6,
+) -> list[ca.SX]:
+    """:func:`generalized_projectors` as CasADi expressions (``priorities`` a nested list).
+
+    A task whose rows are constant and of full column rank (a posture task's identity) spans
+    everything: every set holding it has ``Q_S = I`` without a Gram-Schmidt.
+    """
+    n = jacobians[0].shape[1]
+    nt = len(jacobians)
+    if inertia_cholesky is not None:
+        low = inertia_cholesky.T  # L_chol with M = L_chol L_chol^T; rows J R^-1 = (L_chol^-1 J^T)^T
+        rows = [solve_lower(low, J.T).T for J in jacobians]
+    else:
+        rows = list(jacobians)
+    full = [
+        bool(J.is_constant() and np.linalg.matrix_rank(np.asarray(ca.DM(J))) == n) and inertia_cholesky is None
+        for J in jacobians
+    ]
+    spans = {}
+    for members in task_sets(nt):
+        if any(full[k] for k in members):
+            spans[members] = ca.SX.eye(n)
+        else:
+            spans[members] = symbolic_span_projector(ca.vertcat(*[rows[k] for k in members]), rank_tol)
+    projectors = []
+    for i in range(nt):
+        projector = ca.SX.eye(n)
+        for members, span in spans.items():
+            projector = projector - symbolic_set_coefficient(priorities[i], members) * span
+        if inertia_cholesky is not None:
+            projector = solve_lower(inertia_cholesky.T, projector @ inertia_cholesky, transpose=True)
+        projectors.append(projector)
+    return projectors
 
 
 def pair_priority_matrix(pair_values: np.ndarray, n_tasks: int, activations: np.ndarray | None = None) -> np.ndarray:
@@ -108,4 +213,19 @@ def pair_priority_matrix(pair_values: np.ndarray, n_tasks: int, activations: np.
             p += 1
     if activations is not None:
         alpha[np.diag_indices(n_tasks)] = activations
+    return alpha
+
+
+def symbolic_pair_priority_matrix(pair_values: Any, n_tasks: int, activations: Any = None) -> list[list[Any]]:
+    """:func:`pair_priority_matrix` of symbolic values, as a nested list ``alpha[i][j]``."""
+    alpha: list[list[Any]] = [[0.0] * n_tasks for _ in range(n_tasks)]
+    p = 0
+    for i in range(n_tasks):
+        for j in range(i + 1, n_tasks):
+            alpha[i][j] = pair_values[p]
+            alpha[j][i] = 1.0 - pair_values[p]
+            p += 1
+    if activations is not None:
+        for i in range(n_tasks):
+            alpha[i][i] = activations[i]
     return alpha

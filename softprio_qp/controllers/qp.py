@@ -1,13 +1,19 @@
-"""What the QP controllers share: a warm-started ProxSuite dense QP and joint-limit bounds."""
+"""What the QP controllers share: a warm-started ProxSuite dense QP and joint-limit bounds.
+
+The bounds and the failure path have symbolic forms beside their numeric ones; in compiled
+code the QP itself is DAQP's (:mod:`softprio_qp.compiled.qp`).
+"""
 
 from __future__ import annotations
 
 from typing import Any
 
+import casadi as ca
 import numpy as np
 import proxsuite
 from scipy.linalg import lapack
 
+from ..constraints import BIG
 from ..errors import ConfigurationError
 from ..kinematics import Kinematics
 from ..robots import Robot
@@ -328,6 +334,23 @@ class QPController(Controller):
         self._failure = why
         return np.clip(kin.bias, -self._effort, self._effort)
 
+    def symbolic_limited(self, skin: Any, torque: Any, failed: Any) -> Any:
+        """The symbolic twin of the numeric ending: ``torque`` clipped to the effort limits, or
+        the fallback (gravity compensation clipped) where the QP ``failed``."""
+        effort = ca.DM(np.minimum(skin.robot.effort_limit, BIG))
+
+        def clip(x: Any) -> Any:
+            return ca.fmin(ca.fmax(x, -effort), effort)
+
+        return ca.if_else(failed, clip(skin.bias), clip(torque))
+
+    def symbolic_bounds(self, skin: Any) -> tuple[Any, Any]:
+        """``(lo, hi)`` on ``qdd`` as CasADi expressions (:meth:`AccelerationBounds.symbolic`)."""
+        bounds = AccelerationBounds(
+            skin.robot, self.dt, self.horizon, velocity=self.velocity_limits, position=self.joint_limits
+        )
+        return bounds.symbolic(skin)
+
     @property
     def failure(self) -> str | None:
         return self._failure
@@ -403,6 +426,32 @@ class AccelerationBounds:
                 lo = lo.copy()
                 lo[v] = np.maximum(lo[v], lo_p)
                 hi[v] = np.minimum(hi[v], hi_p)
+        return self._braking(lo, hi, qd)
+
+    def symbolic(self, skin: Any) -> tuple[Any, Any]:
+        """The same bounds on a symbolic state (joint angles ``skin.theta``, speeds ``skin.qd``)."""
+        nv = skin.robot.nv
+        qd = skin.qd
+        lo = [-BIG] * nv
+        hi = [BIG] * nv
+        if self.velocity:
+            lo = [(-self._vmax[j] - qd[j]) * self._inv_dt for j in range(nv)]
+            hi = [(self._vmax[j] - qd[j]) * self._inv_dt for j in range(nv)]
+        if self.position:
+            for k, j in enumerate(self._bounded_v):
+                ahead = skin.theta[j] + self.h * qd[j]  # where the joint coasts to
+                lo[j] = ca.fmax(lo[j], (self._lower[k] - ahead) * self._position_gain)
+                hi[j] = ca.fmin(hi[j], (self._upper[k] - ahead) * self._position_gain)
+        return self._braking(ca.vertcat(*lo), ca.vertcat(*hi), qd)
+
+    @staticmethod
+    def _braking(lo: Any, hi: Any, qd: Any) -> tuple[Any, Any]:
+        """Where the bounds disagree, brake as hard as the tighter one asks (both forms)."""
+        if isinstance(lo, ca.SX):
+            clash = lo > hi
+            braked = ca.if_else(qd > 0, hi, lo)
+            lo = ca.if_else(clash, braked, lo)
+            return lo, ca.if_else(clash, braked, hi)
         clash = lo > hi
         if clash.any():
             # moving too fast towards a limit: brake as hard as the tighter bound asks

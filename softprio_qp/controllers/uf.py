@@ -16,7 +16,8 @@ with the metric ``N`` one of (Peters et al. 2008):
 =========================  ==========  =======================  ====================
 
 One Cholesky solve gives ``M^-1 [A^T | f]`` for all task rows at once; the small systems of all
-tasks are solved together as one block-diagonal positive definite system.
+tasks are solved together as one block-diagonal positive definite system. The symbolic form
+(:meth:`UFController.symbolic_torques`) writes the same law task by task in CasADi.
 """
 
 from __future__ import annotations
@@ -24,6 +25,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from typing import Any
 
+import casadi as ca
 import numpy as np
 from scipy.linalg import lapack
 
@@ -31,6 +33,7 @@ from ..errors import ConfigurationError
 from ..kinematics import Kinematics
 from ..robots import Robot
 from ..stack import TaskStack
+from ..symbolic import cholesky_solve
 from ..tasks import Task
 from .base import Controller, register
 
@@ -154,3 +157,35 @@ class UFController(Controller):
             if smallest < self.epsilon:
                 inv_lam[s] += self.damping * (1.0 - (max(smallest, 0.0) / self.epsilon) ** 2)
         return inv_lam
+
+    # -- symbolic form ---------------------------------------------------------------------------
+    def symbolic_form(self, n_tasks: int | None = None) -> str | None:
+        if self.adaptive:
+            return "uf's adaptive lambda has no symbolic form (its smallest-eigenvalue rule)"
+        return None
+
+    def parameters(self, n_tasks: int) -> np.ndarray:
+        if self.lam.size not in (1, n_tasks):
+            raise ConfigurationError(f"lam has {self.lam.size} values for {n_tasks} tasks")
+        return 1.0 / np.broadcast_to(self.lam, (n_tasks,))  # 1 / lambda_i
+
+    def symbolic_torques(self, skin: Any, terms: Any, alpha: Any, params: Any, qp: Any) -> Any:
+        metric = self.metric
+        minv_f = skin.solve_inertia(skin.bias)
+        u = ca.SX.zeros(skin.theta.shape[0])
+        for i, (a_i, b_i) in enumerate(terms.blocks):
+            rhs = b_i + a_i @ minv_f  # b_i + M_i f
+            if metric == "resolved-acceleration":
+                gram = a_i @ a_i.T
+            else:
+                minv_at = skin.solve_inertia(a_i.T)
+                gram = a_i @ minv_at if metric == "operational-space" else minv_at.T @ minv_at
+            y = cholesky_solve(gram + params[i] * ca.SX.eye(a_i.shape[0]), rhs)  # eq. 6
+            weighted = alpha[i] * y  # eq. 8
+            if metric == "operational-space":
+                u += a_i.T @ weighted
+            elif metric == "resolved-acceleration":
+                u += skin.inertia_times(a_i.T @ weighted)
+            else:
+                u += minv_at @ weighted
+        return u

@@ -14,7 +14,8 @@ The QP is solved over ``qdd`` alone, with ``u = M qdd + f`` substituted: the sam
 half the variables and no equality (``u^T M^-1 u`` becomes ``qdd^T M qdd + 2 f^T qdd`` + const,
 so no inverse is needed for the operational-space metric), and the torque limits become
 ``-tau_max - f <= M qdd <= tau_max - f``. One ProxSuite dense QP per rollout, updated and
-warm-started every step.
+warm-started every step; in compiled code (:meth:`UFQPController.symbolic_torques`) the same
+QP, assembled by the same formulas, is DAQP's.
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from typing import Any
 
+import casadi as ca
 import numpy as np
 
 from ..errors import ConfigurationError
@@ -130,3 +132,30 @@ class UFQPController(QPController):
         self._failure = None
         # the QP holds the torque bounds to its tolerance (1e-7); clipping removes that residue
         return np.clip(kin.inertia_times(qdd) + bias, -self._effort, self._effort)
+
+    # -- symbolic form ---------------------------------------------------------------------------
+    def parameters(self, n_tasks: int) -> np.ndarray:
+        if self.lam.size not in (1, n_tasks):
+            raise ConfigurationError(f"lam has {self.lam.size} values for {n_tasks} tasks")
+        return 1.0 / np.broadcast_to(self.lam, (n_tasks,))  # 1 / lambda_i
+
+    def symbolic_torques(self, skin: Any, terms: Any, alpha: Any, params: Any, qp: Any) -> Any:
+        A, b = terms.A, terms.b
+        weight = ca.vertcat(*[alpha[int(i)] for i in terms.row_task])  # alpha_i of each row
+        H = 2.0 * (A.T @ (ca.repmat(weight, 1, A.shape[1]) * A))
+        g = -2.0 * (A.T @ (weight * b))
+        c = ca.dot(alpha, params)  # sum_i alpha_i / lambda_i
+        mass, bias = skin.inertia, skin.bias
+        if self.metric == "operational-space":
+            H += (2.0 * c) * mass
+            g += (2.0 * c) * bias
+        elif self.metric == "resolved-acceleration":
+            H += (2.0 * c) * ca.SX.eye(mass.shape[0])
+            g += (2.0 * c) * skin.solve_inertia(bias)
+        r = (c if self.metric == "minimum-torque" else 0.0) + ca.if_else(c <= 1e-12, self.regularization, 0.0)
+        H += (2.0 * r) * (mass @ mass)
+        g += (2.0 * r) * (mass @ bias)
+        lo, hi = self.symbolic_bounds(skin)
+        effort = ca.DM(np.minimum(skin.robot.effort_limit, 1e20))
+        qdd, failed, _ = qp.solve(H, g, mass, -effort - bias, effort - bias, lo, hi)
+        return self.symbolic_limited(skin, mass @ qdd + bias, failed)

@@ -70,6 +70,47 @@ class Robot:
         return np.isfinite(self.lower) & np.isfinite(self.upper)
 
     @property
+    def continuous(self) -> np.ndarray:
+        """Mask (nv,) of the continuous joints (stored as ``(cos, sin)`` in ``q``)."""
+        return self._angle_kind == 1
+
+    @property
+    def angle_q_index(self) -> np.ndarray:
+        """Index in ``q`` of each degree of freedom's angle (its cosine for continuous joints)."""
+        return self._angle_q_index
+
+    def angle_difference(self, start: np.ndarray, end: np.ndarray) -> np.ndarray:
+        """``end (-) start`` of joint angles (..., nv) [rad], wrapped to (-pi, pi] for continuous
+        joints: the numeric form of :meth:`symbolic_angle_difference` and of ``pin.difference``."""
+        d = np.asarray(end, dtype=float) - np.asarray(start, dtype=float)
+        cont = self.continuous
+        d[..., cont] = np.arctan2(np.sin(d[..., cont]), np.cos(d[..., cont]))
+        return d
+
+    def symbolic_angle_difference(self, start: Any, end: Any) -> Any:
+        """``end (-) start`` of symbolic joint angles (CasADi), wrapped like :meth:`angle_difference`."""
+        import casadi as ca
+
+        parts = []
+        for i, cont in enumerate(self.continuous):
+            d = end[i] - start[i]
+            parts.append(ca.atan2(ca.sin(d), ca.cos(d)) if cont else d)
+        return ca.vertcat(*parts)
+
+    def configurations(self, angles: np.ndarray) -> np.ndarray:
+        """Configurations (k, nq) of joint angles (k, nv): :meth:`configuration` for many."""
+        angles = np.atleast_2d(np.asarray(angles, dtype=float))
+        if angles.shape[1] != self.nv:
+            raise ShapeError(f"joint angles must have {self.nv} entries for {self.name}, got {angles.shape[1]}")
+        q = np.tile(pin.neutral(self.model), (len(angles), 1))
+        cont = self.continuous
+        idx = self._angle_q_index
+        q[:, idx[~cont]] = angles[:, ~cont]
+        q[:, idx[cont]] = np.cos(angles[:, cont])
+        q[:, idx[cont] + 1] = np.sin(angles[:, cont])
+        return q
+
+    @property
     def frame_names(self) -> list[str]:
         """Names of all frames of the model."""
         return [str(f.name) for f in self.model.frames]

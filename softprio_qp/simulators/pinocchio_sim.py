@@ -1,9 +1,11 @@
-"""Semi-implicit Euler integration of ``M qdd + f = u`` with Pinocchio."""
+"""Semi-implicit Euler integration of ``M qdd + f = u``: numeric (Pinocchio) and symbolic forms."""
 
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import Any
 
+import casadi as ca
 import numpy as np
 import pinocchio as pin
 from scipy.linalg import lapack
@@ -11,6 +13,7 @@ from scipy.linalg import lapack
 from ..errors import ConfigurationError, SimulationDiverged
 from ..kinematics import Kinematics
 from ..robots import Robot
+from ..symbolic import cholesky_solve
 
 
 def check_settings(robot: Robot, dt: float, substeps: int, damping: object) -> np.ndarray:
@@ -117,3 +120,24 @@ class PinocchioSimulator:
         check_speed(qd, self.max_speed, step)
         self.q, self.qd = q, qd
         return q, qd
+
+    def parameters(self) -> np.ndarray:
+        """What the symbolic step reads as parameters: the friction (nv,) and ``max_speed``."""
+        return np.concatenate([self.damping, [self.max_speed]])
+
+    def symbolic_step(self, skin: Any, u: ca.SX, params: ca.SX) -> tuple[ca.SX, ca.SX, ca.SX]:
+        """The same step on a :class:`~softprio_qp.symbolic.SymbolicKinematics` state:
+        ``(theta+, qd+, diverged)`` with ``diverged`` true when a joint speed exceeds
+        ``max_speed`` or is not a number."""
+        nv = self.robot.nv
+        damping, max_speed = params[:nv], params[nv]
+        h = self.dt / self.substeps
+        theta, qd = skin.theta, skin.qd
+        mass, bias = skin.inertia, skin.bias
+        for sub in range(self.substeps):
+            if sub > 0:
+                mass, bias = skin.sym.inertia(theta), skin.sym.bias(theta, qd)
+            # (M + h D) qd+ = M qd + h (u - f): implicit viscous friction
+            qd = qd + h * cholesky_solve(mass + h * ca.diag(damping), u - bias - damping * qd)
+            theta = theta + h * qd
+        return theta, qd, ca.logic_not(ca.mmax(ca.fabs(qd)) <= max_speed)

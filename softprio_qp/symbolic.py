@@ -10,6 +10,13 @@ gravity): world placements of the joints and frames, the recursive Newton-Euler 
 The state is the vector of joint *angles* ``theta`` (nv,): for a continuous joint, which
 Pinocchio stores as ``(cos, sin)``, ``theta`` is its angle, and ``pin.integrate`` of such a joint
 is the angle sum. Tests hold every quantity to Pinocchio's to 1e-10.
+
+:class:`SymbolicKinematics` is the symbolic twin of :class:`~softprio_qp.kinematics.Kinematics`:
+the same names (``inertia``, ``bias``, ``frame_position``, ``frame_jacobian``,
+``frame_bias_acceleration``, ``solve_inertia``, ...), so a task's or a controller's symbolic form
+reads like its numeric one. Each quantity is a *placeholder* symbol whose expression is kept
+aside: the compiled engine substitutes them back, or, when a step holds a QP, computes them
+once before the QP and passes them on to what follows it (so nothing is computed twice).
 """
 
 from __future__ import annotations
@@ -20,8 +27,8 @@ import casadi as ca
 import numpy as np
 import pinocchio as pin
 
-from ..errors import ConfigurationError
-from ..robots import Robot
+from .errors import ConfigurationError
+from .robots import Robot
 
 #: Pinocchio joint models this module supports, with their axis in the joint frame.
 _AXES = {
@@ -126,9 +133,17 @@ class SymbolicRobot:
         r, p = placements[int(frame.parentJoint)]
         return p + r @ _dm_if_constant(frame.placement.translation)
 
+    def frame_rotation(self, theta: ca.SX, frame_id: int, placements: list | None = None) -> ca.SX:
+        """World orientation of a frame, shape (3, 3)."""
+        frame = self.model.frames[frame_id]
+        placements = self.joint_placements(theta) if placements is None else placements
+        r, _ = placements[int(frame.parentJoint)]
+        return r @ _dm_if_constant(frame.placement.rotation)
+
     def frame_jacobian(self, theta: ca.SX, frame_id: int, placements: list | None = None) -> ca.SX:
-        """Linear rows of the frame's world-aligned Jacobian, shape (3, nv): for every joint
-        ``j`` supporting the frame, column ``j`` is ``z_j x (p - o_j)``; other columns are 0."""
+        """The frame's world-aligned Jacobian at its origin, shape (6, nv): rows 0-2 linear, 3-5
+        angular. For every joint ``j`` supporting the frame, column ``j`` is
+        ``(z_j x (p - o_j), z_j)``; other columns are 0."""
         placements = self.joint_placements(theta) if placements is None else placements
         position = self.frame_position(theta, frame_id, placements)
         support = set()
@@ -140,9 +155,10 @@ class SymbolicRobot:
         for i, joint in enumerate(self._joints):
             if i + 1 in support:
                 r, origin = placements[i + 1]
-                columns.append(ca.cross(r @ ca.DM(joint.axis), position - origin))
+                axis = r @ ca.DM(joint.axis)
+                columns.append(ca.vertcat(ca.cross(axis, position - origin), axis))
             else:
-                columns.append(ca.SX.zeros(3))
+                columns.append(ca.SX.zeros(6))
         return ca.horzcat(*columns)
 
     # -- dynamics ------------------------------------------------------------------------
@@ -211,8 +227,8 @@ class SymbolicRobot:
         return self.rnea(theta, qd, ca.SX.zeros(self.nv), gravity=True)
 
 
-def cholesky_solve(matrix: ca.SX, rhs: ca.SX) -> ca.SX:
-    """``matrix^-1 rhs`` for a symmetric positive definite ``matrix`` by an unrolled Cholesky."""
+def cholesky_lower(matrix: ca.SX) -> ca.SX:
+    """Lower Cholesky factor ``L`` of a symmetric positive definite ``matrix = L L^T``, unrolled."""
     n = matrix.shape[0]
     low = [[ca.SX(0)] * n for _ in range(n)]
     for j in range(n):
@@ -226,22 +242,142 @@ def cholesky_solve(matrix: ca.SX, rhs: ca.SX) -> ca.SX:
             for k in range(j):
                 s = s - low[i][k] * low[j][k]
             low[i][j] = s / d
+    return ca.vertcat(*[ca.horzcat(*row) for row in low])
+
+
+def solve_lower(low: ca.SX, rhs: ca.SX, transpose: bool = False) -> ca.SX:
+    """``L^-1 rhs`` (or ``L^-T rhs``) for a lower triangular ``L``, by substitution."""
+    n = low.shape[0]
     columns = []
     for c in range(rhs.shape[1]):
-        y = [ca.SX(0)] * n
-        for i in range(n):
-            s = rhs[i, c]
-            for k in range(i):
-                s = s - low[i][k] * y[k]
-            y[i] = s / low[i][i]
         x = [ca.SX(0)] * n
-        for i in range(n - 1, -1, -1):
-            s = y[i]
-            for k in range(i + 1, n):
-                s = s - low[k][i] * x[k]
-            x[i] = s / low[i][i]
+        order = range(n - 1, -1, -1) if transpose else range(n)
+        for i in order:
+            s = rhs[i, c]
+            others = range(i + 1, n) if transpose else range(i)
+            for k in others:
+                s = s - (low[k, i] if transpose else low[i, k]) * x[k]
+            x[i] = s / low[i, i]
         columns.append(ca.vertcat(*x))
     return ca.horzcat(*columns)
+
+
+def cholesky_solve(matrix: ca.SX, rhs: ca.SX) -> ca.SX:
+    """``matrix^-1 rhs`` for a symmetric positive definite ``matrix`` by an unrolled Cholesky."""
+    low = cholesky_lower(matrix)
+    return solve_lower(low, solve_lower(low, rhs), transpose=True)
+
+
+class SymbolicKinematics:
+    """What a control step needs about one symbolic state ``(theta, qd)``, as placeholders.
+
+    The symbolic twin of :class:`~softprio_qp.kinematics.Kinematics` (same method names). Every
+    quantity asked for is returned as a fresh symbol; :attr:`placeholders` and
+    :attr:`expressions` pair each with its expression in ``theta`` and ``qd``.
+
+    Args:
+        sym: The robot's symbolic dynamics.
+        theta: Joint angles, (nv,) SX.
+        qd: Joint velocities, (nv,) SX.
+    """
+
+    def __init__(self, sym: SymbolicRobot, theta: ca.SX, qd: ca.SX) -> None:
+        self.sym = sym
+        self.robot = sym.robot
+        self.theta = theta
+        self.qd = qd
+        self.placements = sym.joint_placements(theta)
+        self._real: dict[object, ca.SX] = {}
+        self._held: dict[object, ca.SX] = {}
+
+    def _hold(self, key: object, make: object) -> ca.SX:
+        held = self._held.get(key)
+        if held is None:
+            expression = ca.densify(ca.SX(make() if callable(make) else make))
+            self._real[key] = expression
+            held = self._held[key] = ca.SX.sym(f"z{len(self._held)}", *expression.shape)
+        return held
+
+    def hold(self, key: object, expression: ca.SX) -> ca.SX:
+        """A placeholder for any expression of the state (computed once, before a QP)."""
+        return self._hold(key, expression)
+
+    def real(self, key: object) -> ca.SX:
+        """The expression behind the placeholder ``key`` (asking for it first)."""
+        return self._real[key]
+
+    @property
+    def placeholders(self) -> list[ca.SX]:
+        """The placeholder symbols handed out, in order."""
+        return list(self._held.values())
+
+    @property
+    def expressions(self) -> list[ca.SX]:
+        """Their expressions in ``theta`` and ``qd``, in the same order."""
+        return [self._real[key] for key in self._held]
+
+    def substitute(self, expressions: list[ca.SX]) -> list[ca.SX]:
+        """``expressions`` with every placeholder replaced by what it stands for."""
+        if not self._held:
+            return list(expressions)
+        holders = [ca.vec(h) for h in self.placeholders]
+        reals = [ca.vec(e) for e in self.expressions]
+        return ca.substitute(list(expressions), holders, reals)
+
+    # -- the same names as Kinematics ----------------------------------------------------
+    @property
+    def inertia(self) -> ca.SX:
+        """``M(theta)`` (nv, nv)."""
+        return self._hold("M", lambda: self.sym.inertia(self.theta))
+
+    @property
+    def bias(self) -> ca.SX:
+        """``f = C qd + g`` (nv,) [N.m]."""
+        return self._hold("f", lambda: self.sym.bias(self.theta, self.qd))
+
+    @property
+    def cholesky(self) -> ca.SX:
+        """Upper Cholesky factor ``R`` of ``M = R^T R``."""
+        self.inertia
+        return self._hold("R", lambda: cholesky_lower(self._real["M"]).T)
+
+    def inertia_times(self, x: ca.SX) -> ca.SX:
+        """``M x``."""
+        return self.inertia @ x
+
+    def solve_inertia(self, rhs: ca.SX) -> ca.SX:
+        """``M^-1 rhs`` through the factor :attr:`cholesky`."""
+        low = self.cholesky.T
+        return solve_lower(low, solve_lower(low, rhs), transpose=True)
+
+    def frame_position(self, frame_id: int) -> ca.SX:
+        """World position of a frame (3,) [m]."""
+        return self._hold(("p", frame_id), lambda: self.sym.frame_position(self.theta, frame_id, self.placements))
+
+    def frame_rotation(self, frame_id: int) -> ca.SX:
+        """World orientation of a frame (3, 3)."""
+        return self._hold(("R", frame_id), lambda: self.sym.frame_rotation(self.theta, frame_id, self.placements))
+
+    def _jacobian_expression(self, frame_id: int) -> ca.SX:
+        self.frame_jacobian(frame_id)
+        return self._real[("J", frame_id)]
+
+    def frame_jacobian(self, frame_id: int) -> ca.SX:
+        """World-aligned frame Jacobian (6, nv): linear rows, then angular."""
+        return self._hold(("J", frame_id), lambda: self.sym.frame_jacobian(self.theta, frame_id, self.placements))
+
+    def frame_bias_acceleration(self, frame_id: int) -> ca.SX:
+        """``Jdot qd`` of the frame (6,), one directional derivative of ``J qd``."""
+
+        def make() -> ca.SX:
+            jac = self._jacobian_expression(frame_id)
+            return ca.jtimes(jac @ self.qd, self.theta, self.qd)
+
+        return self._hold(("a", frame_id), make)
+
+    def joint_placements(self, joint_ids: list[int] | np.ndarray) -> list[tuple[ca.SX, ca.SX]]:
+        """World ``(R, p)`` of the given joints (not placeholders: used by margins only)."""
+        return [self.placements[int(j)] for j in joint_ids]
 
 
 def pinocchio_reference(robot: Robot, theta: np.ndarray, qd: np.ndarray) -> dict[str, np.ndarray]:

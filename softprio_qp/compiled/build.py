@@ -1,0 +1,153 @@
+"""Generated C to a shared library: the compiler, the disk cache, DAQP's headers and library.
+
+A library is keyed by the hash of its generated source, the CasADi version, the compiler and
+its flags, so a changed graph compiles anew and an unchanged one loads from the cache. Builds
+write their own temporary files and move the result in place atomically, so concurrent runs
+never load a half-written library.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import re
+import shutil
+import subprocess
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+import casadi as ca
+
+from ..errors import ConfigurationError
+
+#: Bumped whenever the graph changes in a way the generated code's hash would not show.
+GRAPH_VERSION = 2
+
+# CasADi's generated call of a QP solver returns an error when the QP did not converge, which
+# would abort the whole population map. The engine detects a failed QP from its solution (see
+# compiled.qp), so the early return is taken out of the generated source.
+_QP_FAILURE_RETURN = re.compile(r"if \(!d_qp\.success\) \{\s*return -\d+;\s*\}")
+# The QP's working memory is checked out of a static pool by functions that take no lock, and
+# the population map runs on threads: the checkouts are wrapped in a spin lock, and the pool
+# holds a slot per thread.
+_CHECKOUT = re.compile(r"^int (casadi_f\d+)_checkout\(void\) \{", re.MULTILINE)
+_RELEASE = re.compile(r"^void (casadi_f\d+)_release\(int mem\) \{", re.MULTILINE)
+_LOCK = """#include <sched.h>
+static volatile int softprio_pool_lock = 0;
+#define SOFTPRIO_LOCK() while (__sync_lock_test_and_set(&softprio_pool_lock, 1)) sched_yield()
+#define SOFTPRIO_UNLOCK() __sync_lock_release(&softprio_pool_lock)
+"""
+MAX_THREADS = 64
+
+
+def _locked_checkout(match: re.Match[str]) -> str:
+    name = match.group(1)
+    return (
+        f"int {name}_checkout_raw(void);\n"
+        f"int {name}_checkout(void) {{ int m; SOFTPRIO_LOCK(); m = {name}_checkout_raw(); SOFTPRIO_UNLOCK(); return m; }}\n"
+        f"int {name}_checkout_raw(void) {{"
+    )
+
+
+def _locked_release(match: re.Match[str]) -> str:
+    name = match.group(1)
+    return (
+        f"void {name}_release_raw(int mem);\n"
+        f"void {name}_release(int mem) {{ SOFTPRIO_LOCK(); {name}_release_raw(mem); SOFTPRIO_UNLOCK(); }}\n"
+        f"void {name}_release_raw(int mem) {{"
+    )
+
+
+def _patch_qp(source: str) -> str:
+    """The generated source with a failed QP returning its point and thread-safe QP memory."""
+    source, failures = _QP_FAILURE_RETURN.subn("/* softprio_qp: a failed QP is told by its point */", source)
+    source, checkouts = _CHECKOUT.subn(_locked_checkout, source)
+    source, releases = _RELEASE.subn(_locked_release, source)
+    if failures == 0 or checkouts == 0 or releases != checkouts:
+        raise ConfigurationError(
+            f"CasADi {ca.CasadiMeta.version()} generates a QP call this version of softprio_qp does not know"
+        )
+    return _LOCK + source
+
+
+def compiler() -> str | None:
+    """The C compiler the backend uses (``$CC``, else ``gcc``/``cc`` on the path), or ``None``."""
+    for candidate in (os.environ.get("CC"), "gcc", "cc", "clang"):
+        if candidate and shutil.which(candidate):
+            return candidate
+    return None
+
+
+def cache_dir() -> Path:
+    """Folder of compiled rollouts: ``$SOFTPRIO_CACHE``, else ``~/.cache/softprio_qp``."""
+    root = os.environ.get("SOFTPRIO_CACHE")
+    return Path(root) if root else Path.home() / ".cache" / "softprio_qp"
+
+
+def _generate(functions: list[ca.Function], stem: str) -> str:
+    gen = ca.CodeGenerator(f"{stem}.c", {"with_header": False})
+    for fn in functions:
+        gen.add(fn)
+    with tempfile.TemporaryDirectory() as tmp:
+        cwd = os.getcwd()
+        os.chdir(tmp)
+        try:
+            gen.generate()
+            return Path(tmp, f"{stem}.c").read_text()
+        finally:
+            os.chdir(cwd)
+
+
+def build_library(
+    functions: list[ca.Function], stem: str, cache: Path, optimise: str = "-O3", with_qp: bool = False
+) -> tuple[Path, bool, float]:
+    """Generate C for ``functions`` and compile it, or find it in ``cache``.
+
+    Args:
+        functions: What the library exports, by name.
+        stem: File name of the source and library.
+        cache: Cache folder.
+        optimise: The compiler's optimisation flag.
+        with_qp: The graph calls DAQP: link it and let a failed QP return its point.
+
+    Returns:
+        ``(library path, found in the cache, seconds spent compiling)``.
+
+    Raises:
+        ConfigurationError: When no C compiler is found, the generated QP call is not the one
+            this version knows, or the compiler fails.
+    """
+    cc = compiler()
+    if cc is None:
+        raise ConfigurationError("the casadi backend needs a C compiler (gcc, cc or clang, or $CC)")
+    source = _generate(functions, stem)
+    flags = [optimise, "-fPIC", "-shared"]
+    libraries = ["-lm"]
+    if with_qp:
+        source = _patch_qp(source)
+        root = Path(ca.__file__).parent
+        flags += [f"-I{root / 'include'}", f"-DCASADI_MAX_NUM_THREADS={MAX_THREADS}"]
+        libraries = [str(root / "libdaqpstat.a"), "-lm"]
+    key = hashlib.sha256(
+        "\n".join([str(GRAPH_VERSION), ca.CasadiMeta.version(), cc, " ".join(flags), source]).encode()
+    ).hexdigest()[:20]
+    folder = cache / "casadi" / key
+    library = folder / f"{stem}.so"
+    if library.exists():
+        return library, True, 0.0
+    start = time.perf_counter()
+    folder.mkdir(parents=True, exist_ok=True)
+    tag = f"{os.getpid()}.{threading.get_ident()}"  # concurrent builds never share a file
+    c_file = folder / f"{stem}.{tag}.c"
+    c_file.write_text(source)
+    partial = folder / f"{stem}.{tag}.so"
+    result = subprocess.run(
+        [cc, *flags, str(c_file), "-o", str(partial), *libraries], capture_output=True, text=True, check=False
+    )
+    if result.returncode != 0:
+        raise ConfigurationError(f"compiling the rollout with {cc} failed:\n{result.stderr[-2000:]}")
+    os.replace(partial, library)  # atomic: concurrent runs never load a half-written file
+    os.replace(c_file, folder / f"{stem}.c")  # the source, kept beside the library
+    return library, False, time.perf_counter() - start

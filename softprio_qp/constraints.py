@@ -1,0 +1,145 @@
+"""The constraints a rollout is checked against: names, scales, margins in both forms.
+
+A *margin* is ``>= 0`` when the constraint holds: the distance of a joint angle to its range
+bound [rad], the slack of a joint speed [rad/s] or torque [N.m] under its limit, the signed
+clearance of a cover sphere to the nearest obstacle [m]. :class:`Limits` gives every margin in
+a numeric form (NumPy, vectorised over states) and a symbolic one (CasADi, one state); the
+small formulas are written once with :func:`minimum` and :func:`absolute`, which serve both.
+:func:`first_failure` is the one rule that decides which failure of a rollout is reported.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Sequence
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+from .obstacles import Obstacle
+from .robots import Robot
+
+#: Constraints a scenario may enforce; each has a per-rollout worst margin (>= 0 satisfied).
+CONSTRAINTS = ("collision", "joint-limit", "torque-limit", "velocity-limit")
+#: Reasons a rollout can be infeasible: a violated constraint or a failure of the loop.
+REASONS = CONSTRAINTS + ("diverged", "qp-failed")
+#: Margin scales: a violation of one scale unit counts as one (m, rad, N.m, rad/s).
+SCALES = {"collision": 0.01, "joint-limit": 0.1, "torque-limit": 1.0, "velocity-limit": 0.1}
+#: Which failure is reported when several happen at the same step: a violated constraint
+#: before a failed QP before divergence.
+REASON_ORDER = ("torque-limit", "joint-limit", "velocity-limit", "collision", "qp-failed", "diverged")
+#: Stands for an infinite limit inside compiled code.
+BIG = 1e300
+
+
+def first_failure(events: Iterable[tuple[Any, ...]]) -> tuple[Any, ...] | None:
+    """The event ``(index, reason, ...)`` that comes first: lowest index, ties by :data:`REASON_ORDER`.
+
+    Indices count states (a torque violation of step ``k`` is at ``k + 1``, a failed QP or a
+    divergence of step ``k`` at ``k``). Events with a negative index did not happen.
+    """
+    happened = [e for e in events if e[0] >= 0]
+    if not happened:
+        return None
+    return min(happened, key=lambda e: (e[0], REASON_ORDER.index(e[1])))
+
+
+def _symbolic(*values: Any) -> bool:
+    return any(isinstance(v, (ca.SX, ca.MX)) for v in values)
+
+
+def minimum(a: Any, b: Any) -> Any:
+    """Element-wise minimum of NumPy arrays or CasADi expressions."""
+    return ca.fmin(a, b) if _symbolic(a, b) else np.minimum(a, b)
+
+
+def absolute(a: Any) -> Any:
+    """Element-wise absolute value of a NumPy array or a CasADi expression."""
+    return ca.fabs(a) if _symbolic(a) else np.abs(a)
+
+
+def squared_violation(margins: Any) -> Any:
+    """``sum_i min(margin_i, 0)^2``: per row of a NumPy array (non-finite margins count as
+    satisfied), or of a symbolic column."""
+    if _symbolic(margins):
+        return ca.sumsqr(ca.fmin(margins, 0))
+    below = np.minimum(np.where(np.isfinite(margins), margins, 0.0), 0.0)
+    return np.einsum("ij,ij->i", below, below)
+
+
+def worst(margins: Any) -> Any:
+    """The smallest margin: per row of a NumPy array, or of a symbolic column."""
+    return ca.mmin(margins) if _symbolic(margins) else margins.min(axis=-1)
+
+
+class Limits:
+    """The margins of a robot's limits and of its collision cover against obstacles.
+
+    Args:
+        robot: The robot (ranges, speed and effort limits, cover spheres).
+        obstacles: The obstacles of the scenario.
+    """
+
+    def __init__(self, robot: Robot, obstacles: Sequence[Obstacle] = ()) -> None:
+        self.robot = robot
+        self.obstacles = list(obstacles)
+        self.bounded = np.flatnonzero(robot.bounded)
+        self.bounded_q = robot.angle_q_index[robot.bounded]
+        self.lower = robot.lower[robot.bounded]
+        self.upper = robot.upper[robot.bounded]
+        self.effort = np.asarray(robot.effort_limit, dtype=float)
+        self.velocity_limit = np.asarray(robot.velocity_limit, dtype=float)
+        cover = robot.cover
+        self.cover_joints = [int(j) for j in cover.joints]
+        self._sphere_slot = np.searchsorted(self.cover_joints, cover.sphere_joint)
+        self._sphere_center_h = np.hstack([cover.sphere_center, np.ones((len(cover.sphere_center), 1))])
+        self.sphere_radius = np.asarray(cover.sphere_radius, dtype=float)
+
+    # -- one definition for both forms ------------------------------------------------------
+    def joint(self, angles: Any) -> Any:
+        """Distance of each bounded joint angle to its range [rad]: (k, nb) or a column (nb,)."""
+        lower, upper = (ca.DM(v) for v in (self.lower, self.upper)) if _symbolic(angles) else (self.lower, self.upper)
+        return minimum(angles - lower, upper - angles)
+
+    def velocity(self, qd: Any) -> Any:
+        """Speed slack of each joint [rad/s]."""
+        limit = ca.DM(np.minimum(self.velocity_limit, BIG)) if _symbolic(qd) else self.velocity_limit
+        return limit - absolute(qd)
+
+    def torque(self, u: Any) -> Any:
+        """Effort slack of each joint [N.m]."""
+        limit = ca.DM(np.minimum(self.effort, BIG)) if _symbolic(u) else self.effort
+        return limit - absolute(u)
+
+    # -- the cover against the obstacles: numeric ---------------------------------------------
+    def sphere_centres(self, placements: np.ndarray) -> np.ndarray:
+        """World centres (..., s, 3) [m] of the cover spheres from the homogeneous placements of
+        the cover joints (..., J, 4, 4)."""
+        per_sphere = placements[..., self._sphere_slot, :3, :]  # (..., s, 3, 4)
+        return np.einsum("...sij,sj->...si", per_sphere, self._sphere_center_h)
+
+    def clearances(self, placements: np.ndarray) -> np.ndarray:
+        """Signed distance of every cover sphere to the nearest obstacle (..., s) [m]."""
+        centres = self.sphere_centres(placements)
+        if not self.obstacles:
+            return np.full(centres.shape[:-1], np.inf)
+        distance = self.obstacles[0].signed_distance(centres)
+        for obstacle in self.obstacles[1:]:
+            distance = np.minimum(distance, obstacle.signed_distance(centres))
+        return distance - self.sphere_radius
+
+    # -- ... and symbolic ---------------------------------------------------------------------
+    def symbolic_clearances(self, placements: list[tuple[ca.SX, ca.SX]], obstacle_params: list[ca.SX]) -> ca.SX:
+        """The clearance of every cover sphere (s,) [m] from the symbolic world placements of all
+        joints (index 0 the universe) and each obstacle's parameter vector."""
+        cover = self.robot.cover
+        clear = []
+        for s in range(len(self.sphere_radius)):
+            rotation, origin = placements[int(cover.sphere_joint[s])]
+            centre = origin + rotation @ ca.DM(cover.sphere_center[s])
+            distance = None
+            for obstacle, params in zip(self.obstacles, obstacle_params):
+                value = obstacle.symbolic_signed_distance(centre, params)
+                distance = value if distance is None else ca.fmin(distance, value)
+            clear.append(distance - float(self.sphere_radius[s]))
+        return ca.vertcat(*clear)
