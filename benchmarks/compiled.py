@@ -4,7 +4,10 @@ Measures, medians over repeats (the machine is shared and noisy: compare ratios 
 
 * ``uf`` per robot-step on jaco-wall and kuka-table: numpy (Pinocchio), casadi for one
   candidate on one thread, and casadi for a population of 15 mapped over 2 threads;
-* the per-step cost of ``uf``, ``uf-qp`` and ``ghc`` on both backends where they exist;
+* the per-step cost of ``uf``, ``uf-qp`` and ``ghc`` on both backends, and each compiled one's
+  ratio to the compiled ``uf`` of the same run;
+* early stop: a population from random starts on jaco-wall with and without it;
+* ``softprio learn kuka-table --controller ghc --generations 80`` (cache filled);
 * how the casadi cost grows with the number of tasks (1-6, Jaco) and the horizon
   (500-8000 steps);
 * ``softprio learn jaco-wall --generations 80`` in-process: with an empty compile cache
@@ -61,19 +64,85 @@ def uf_speed(scenario, repeats: int, cache: Path) -> dict[str, float]:
     }
 
 
-def qp_speed(scenario, repeats: int) -> dict[str, float]:
-    free = scenarios.make(scenario)
+def _start(scenario, name: str, n_params: int) -> np.ndarray:
+    """The manual profile of ``name`` (uf's when it has none that fits), else zeros."""
+    for key in (name, "uf"):
+        manual = scenario.manual_for(key, n_params)
+        if manual is not None:
+            return manual
+    return np.zeros(n_params)
+
+
+def controllers_speed(name: str, repeats: int, cache: Path) -> dict[str, dict[str, float]]:
+    """us per step of every controller: numpy (one rollout), and casadi per robot-step for 15
+    candidates on 2 threads, in interleaved rounds; the ratio of each casadi figure to uf's."""
+    free = scenarios.make(name)
     free.obstacles = []  # every controller runs the whole horizon
-    out = {}
-    for name in ("uf", "uf-qp", "ghc"):
-        engine = RolloutEngine(free, controllers.make(name, **free.controller_options_for(name)))
-        manual = free.manual_for(name, engine.n_params)
-        if manual is None:
-            manual = free.manual_for("uf", engine.n_params)
-        theta = manual if manual is not None else np.zeros(engine.n_params)
+    out: dict[str, dict[str, float]] = {}
+    runs = {}
+    for ctrl in ("uf", "uf-qp", "ghc"):
+        controller = controllers.make(ctrl, **free.controller_options_for(ctrl))
+        engine = RolloutEngine(free, controller)
+        compiled = CasadiRollout(free, controller, threads=2, cache=cache)
+        theta = _start(free, ctrl, engine.n_params)
+        population = candidates(theta, 15)
         engine.run(theta)
-        out[name] = median_time(lambda e=engine, t=theta: e.run(t), repeats) / free.n_steps * 1e6
+        compiled.evaluate(population)
+        runs[ctrl] = (engine, compiled, theta, population)
+    numpy_t: dict[str, list[float]] = {c: [] for c in runs}
+    casadi_t: dict[str, list[float]] = {c: [] for c in runs}
+    for _ in range(repeats):  # interleaved: the shared machine's bursts hit all alike
+        for ctrl, (engine, compiled, theta, population) in runs.items():
+            casadi_t[ctrl].append(median_time(lambda c=compiled, p=population: c.evaluate(p), 1))
+            if len(numpy_t[ctrl]) < max(2, repeats // 3):
+                numpy_t[ctrl].append(median_time(lambda e=engine, t=theta: e.run(t), 1))
+    for ctrl in runs:
+        out[ctrl] = {
+            "numpy_us": float(np.median(numpy_t[ctrl])) / free.n_steps * 1e6,
+            "casadi_15_candidates_2_threads_us": float(np.median(casadi_t[ctrl])) / free.n_steps / 15 * 1e6,
+        }
+    for ctrl in runs:
+        out[ctrl]["ratio_to_uf"] = (
+            out[ctrl]["casadi_15_candidates_2_threads_us"] / out["uf"]["casadi_15_candidates_2_threads_us"]
+        )
     return out
+
+
+def early_stop(repeats: int, cache: Path) -> dict[str, float]:
+    """A population from ``--init random`` on jaco-wall (sigma 0.5 around 0, as ``learn`` draws
+    it): its cost with and without dropping the failed candidates between chunks."""
+    scenario = scenarios.make("jaco-wall")
+    controller = controllers.make("uf", **scenario.controller_options_for("uf"))
+    full = CasadiRollout(scenario, controller, threads=2, cache=cache)
+    early = CasadiRollout(scenario, controller, threads=2, cache=cache, early_stop=True)
+    rng = np.random.default_rng(0)
+    population = [rng.normal(0.0, 0.5, full.n_params) * 4 for _ in range(15)]
+    full.evaluate(population)
+    early.evaluate(population)
+    t_full = median_time(lambda: full.evaluate(population), repeats)
+    t_early = median_time(lambda: early.evaluate(population), repeats)
+    _, ran = early.accumulators(population)
+    return {
+        "horizon_s": t_full,
+        "early_stop_s": t_early,
+        "ratio": t_early / t_full,
+        "feasible": int(sum(e.feasible for e in early.evaluate(population))),
+        "mean_steps_run": float(np.mean(ran)),
+        "horizon_steps": scenario.n_steps,
+    }
+
+
+def learn_wall(scenario: str, controller: str, generations: int) -> dict[str, float]:
+    """Wall time of ``softprio learn SCENARIO --controller C --generations G`` in-process, cached."""
+    learn(scenario, controller=controller, generations=1, seed=0)  # fills the cache
+    start = time.perf_counter()
+    result = learn(scenario, controller=controller, generations=generations, seed=0)
+    return {
+        "wall_s": time.perf_counter() - start,
+        "fitness": result.fitness,
+        "rollouts": result.evaluations,
+        "backend": result.backend,  # type: ignore[dict-item]
+    }
 
 
 def task_scaling(repeats: int, cache: Path) -> dict[int, float]:
@@ -162,11 +231,22 @@ def main() -> None:
                 f"{row['casadi_1_candidate_1_thread_us']:5.2f} | casadi 15 cand. 2 threads "
                 f"{row['casadi_15_candidates_2_threads_us']:5.2f} | speed-up {row['speedup_mapped_vs_numpy']:.0f}x"
             )
-        qp = {name: qp_speed(name, max(3, args.repeats // 2)) for name in ("jaco-wall", "kuka-table")}
-        report["controllers_numpy_us_per_step"] = qp
-        print("controllers, numpy backend, us per step (casadi: uf only, above):")
-        for name, row in qp.items():
-            print("  " + name + ": " + ", ".join(f"{k} {v:.0f}" for k, v in row.items()))
+        ctrl = {name: controllers_speed(name, args.repeats, cache) for name in ("jaco-wall", "kuka-table")}
+        report["controllers_us_per_step"] = ctrl
+        print("controllers, us per step: numpy one rollout | casadi per robot-step, 15 candidates, 2 threads:")
+        for name, rows in ctrl.items():
+            for c, row in rows.items():
+                print(
+                    f"  {name:<11s} {c:<6s} numpy {row['numpy_us']:6.1f} | casadi "
+                    f"{row['casadi_15_candidates_2_threads_us']:5.2f} ({row['ratio_to_uf']:.2f}x uf)"
+                )
+        stop = early_stop(args.repeats, cache)
+        report["early_stop_jaco_wall_random"] = stop
+        print(
+            f"early stop, jaco-wall, 15 random candidates: horizon {stop['horizon_s'] * 1e3:.1f} ms, early stop "
+            f"{stop['early_stop_s'] * 1e3:.1f} ms = {stop['ratio']:.2f}x ({stop['feasible']} feasible, "
+            f"{stop['mean_steps_run']:.0f} of {stop['horizon_steps']} steps run on average)"
+        )
         tasks = task_scaling(args.repeats, cache)
         report["casadi_uf_tasks_us_per_robot_step"] = tasks
         print(
@@ -176,6 +256,12 @@ def main() -> None:
         horizons = horizon_scaling(args.repeats, cache)
         report["casadi_uf_horizon_us_per_robot_step"] = horizons
         print("casadi uf, jaco-wall, by horizon [steps]: " + ", ".join(f"{n}: {v:.2f}" for n, v in horizons.items()))
+    ghc = learn_wall("kuka-table", "ghc", args.generations)
+    report["learn_kuka_table_ghc"] = {"generations": args.generations, **ghc}
+    print(
+        f"softprio learn kuka-table --controller ghc --generations {args.generations}: {ghc['wall_s']:.1f} s "
+        f"({ghc['backend']}), fitness {ghc['fitness']:.4f}"
+    )
     run = learning_run(args.generations)
     report["learn_jaco_wall"] = {"generations": args.generations, **run}
     print(

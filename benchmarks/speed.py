@@ -81,11 +81,11 @@ def per_step_parts(engine: RolloutEngine, states: np.ndarray, velocities: np.nda
             sim.step(u, kin, k)
 
     parts["simulator step (implicit friction + integrate)"] = median_time(loop_sim, 5) / n
-    buffer = np.empty((len(engine._cover_joints), 4, 4))
+    buffer = np.empty((len(engine.cover_joints), 4, 4))
 
     def loop_placements() -> None:
         for _ in range(n):
-            kin.joint_placements(engine._cover_joints, buffer)
+            kin.joint_placements(engine.cover_joints, buffer)
 
     parts["log joint placements (for collision checks)"] = median_time(loop_placements, 5) / n
     return {k: v * 1e6 for k, v in parts.items()}

@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 from collections.abc import Sequence
 
+import casadi as ca
 import numpy as np
 
 import softprio_qp as sp
@@ -19,6 +20,7 @@ from softprio_qp.controllers import Controller
 from softprio_qp.controllers import register as register_controller
 from softprio_qp.optimizers import Optimizer
 from softprio_qp.optimizers import register as register_optimizer
+from softprio_qp.symbolic import cholesky_solve
 
 
 @register_controller("weighted-pinv")
@@ -41,6 +43,14 @@ class WeightedPseudoInverse(Controller):
         hessian = terms.A.T @ (weight[:, None] * terms.A) + self.mu * self._eye
         qdd = np.linalg.solve(hessian, terms.A.T @ (weight * terms.b))
         return kin.inertia_times(qdd) + kin.bias  # [N.m]
+
+    def symbolic_torques(self, skin, terms, alpha, params, qp):
+        """The same law in CasADi: with it the casadi backend compiles this controller."""
+        weight = ca.vertcat(*[alpha[int(i)] for i in terms.row_task])
+        n = terms.A.shape[1]
+        hessian = terms.A.T @ (ca.repmat(weight, 1, n) * terms.A) + self.mu * ca.SX.eye(n)
+        qdd = cholesky_solve(hessian, terms.A.T @ (weight * terms.b))
+        return skin.inertia_times(qdd) + skin.bias  # [N.m]
 
     def options(self) -> dict[str, float]:
         return {"mu": self.mu}

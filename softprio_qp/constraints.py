@@ -137,9 +137,126 @@ class Limits:
         for s in range(len(self.sphere_radius)):
             rotation, origin = placements[int(cover.sphere_joint[s])]
             centre = origin + rotation @ ca.DM(cover.sphere_center[s])
-            distance = None
+            distance: Any = None
             for obstacle, params in zip(self.obstacles, obstacle_params):
                 value = obstacle.symbolic_signed_distance(centre, params)
                 distance = value if distance is None else ca.fmin(distance, value)
             clear.append(distance - float(self.sphere_radius[s]))
         return ca.vertcat(*clear)
+
+
+class ConstraintLog:
+    """Per-state margins of a rollout, filled block by block from its logs (numeric form).
+
+    Args:
+        limits: The robot's limits and the obstacles.
+        enforced: Constraints whose first violation is looked for.
+        times: Times of the control steps [s].
+        n_steps: Steps of the horizon.
+    """
+
+    def __init__(self, limits: Limits, enforced: Sequence[str], times: np.ndarray, n_steps: int) -> None:
+        self.limits = limits
+        self.enforced = frozenset(enforced)
+        self.joint = np.full(n_steps + 1, np.inf)  # per state [rad]
+        self.velocity = np.full(n_steps + 1, np.inf)  # per state [rad/s]
+        self.clearance = np.full(n_steps + 1, np.inf)  # per state [m]
+        self.torque = np.full(n_steps, np.inf)  # per step [N.m]
+        # per state (step for torques): sum over joints / spheres of min(margin, 0)^2
+        self.squared = {name: np.zeros(n_steps + 1) for name in ("collision", "joint-limit", "velocity-limit")}
+        self.squared["torque-limit"] = np.zeros(n_steps)
+        self.first: tuple[int, str, str] | None = None
+        self._times = np.asarray(times)
+        self._dt = float(times[1] - times[0]) if len(times) > 1 else 0.0
+
+    def check(self, k0: int, k1: int, q: np.ndarray, qd: np.ndarray, u: np.ndarray, placements: np.ndarray) -> None:
+        """Margins of states ``k0..k1`` and torques ``k0..k1-1``; remember the first violation."""
+        limits = self.limits
+        states = slice(k0, k1 + 1)
+        if len(limits.bounded_q):
+            joint = limits.joint(q[states][:, limits.bounded_q])
+            self.joint[states] = worst(joint)
+            self.squared["joint-limit"][states] = squared_violation(joint)
+        velocity = limits.velocity(qd[states])
+        self.velocity[states] = worst(velocity)
+        self.squared["velocity-limit"][states] = squared_violation(velocity)
+        if limits.obstacles:
+            clearance = limits.clearances(placements[states])
+            self.clearance[states] = worst(clearance)
+            self.squared["collision"][states] = squared_violation(clearance)
+        if k1 > k0:
+            torque = limits.torque(u[k0:k1])
+            self.torque[k0:k1] = worst(torque)
+            self.squared["torque-limit"][k0:k1] = squared_violation(torque)
+        if self.first is None:
+            self._find_first(k0, k1, q, qd, u, placements)
+
+    def _find_first(
+        self, k0: int, k1: int, q: np.ndarray, qd: np.ndarray, u: np.ndarray, placements: np.ndarray
+    ) -> None:
+        limits, robot = self.limits, self.limits.robot
+        found: list[tuple[int, str, str]] = []
+
+        def first_negative(values: np.ndarray, offset: int) -> int | None:
+            bad = np.flatnonzero(values < 0.0)
+            return int(bad[0]) + offset if len(bad) else None
+
+        if "torque-limit" in self.enforced and k1 > k0:
+            i = first_negative(self.torque[k0:k1], k0)
+            if i is not None:
+                j = int(np.argmin(limits.torque(u[i])))
+                text = (
+                    f"joint {j + 1} torque {u[i, j]:.3g} N.m exceeds "
+                    f"{limits.effort[j]:g} N.m at t = {self._times[i]:.2f} s"
+                )
+                found.append((i + 1, "torque-limit", text))
+        for name, values in (
+            ("joint-limit", self.joint),
+            ("velocity-limit", self.velocity),
+            ("collision", self.clearance),
+        ):
+            if name not in self.enforced:
+                continue
+            i = first_negative(values[k0 : k1 + 1], k0)
+            if i is None:
+                continue
+            t = i * self._dt
+            if name == "collision":
+                per_sphere = limits.clearances(placements[i])
+                link = robot.cover.capsules[robot.cover.sphere_link[int(np.argmin(per_sphere))]].link
+                text = f"{link} penetrates an obstacle by {-values[i] * 100:.1f} cm at t = {t:.2f} s"
+            elif name == "joint-limit":
+                angles = q[i, limits.bounded_q]
+                j = int(np.argmin(limits.joint(angles)))
+                joint = int(limits.bounded[j])
+                text = (
+                    f"{robot.joint_names[joint]} at {angles[j]:.3f} rad is outside "
+                    f"[{limits.lower[j]:.3f}, {limits.upper[j]:.3f}] at t = {t:.2f} s"
+                )
+            else:
+                j = int(np.argmin(limits.velocity(qd[i])))
+                text = (
+                    f"{robot.joint_names[j]} moves at {abs(qd[i, j]):.3g} rad/s, above its limit "
+                    f"{limits.velocity_limit[j]:.3g} rad/s at t = {t:.2f} s"
+                )
+            found.append((i, name, text))
+        first = first_failure(found)
+        if first is not None:
+            self.first = (int(first[0]), str(first[1]), str(first[2]))
+
+    def violations(self, steps: int) -> dict[str, float]:
+        """Sum over states ``0..steps`` (torques ``0..steps-1``) and over joints or cover spheres
+        of the squared violations ``min(margin, 0)^2``."""
+        return {
+            name: float(values[: steps if name == "torque-limit" else steps + 1].sum())
+            for name, values in self.squared.items()
+        }
+
+    def margins(self, steps: int) -> dict[str, float]:
+        """Worst margin of each constraint over states ``0..steps`` and torques ``0..steps-1``."""
+        return {
+            "collision": float(self.clearance[: steps + 1].min()),
+            "joint-limit": float(self.joint[: steps + 1].min()),
+            "torque-limit": float(self.torque[:steps].min()) if steps else float("inf"),
+            "velocity-limit": float(self.velocity[: steps + 1].min()),
+        }

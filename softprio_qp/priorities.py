@@ -10,7 +10,6 @@ which the compiled engine feeds per step.
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-
 from typing import Any
 
 import casadi as ca

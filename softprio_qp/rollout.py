@@ -20,6 +20,7 @@ from typing import Any
 
 import numpy as np
 
+from .constraints import ConstraintLog, Limits, first_failure
 from .controllers import Controller
 from .controllers import make as make_controller
 from .errors import ConfigurationError, SimulationDiverged
@@ -147,18 +148,9 @@ class RolloutEngine:
         self.priorities: Priorities = scenario.priorities_for(controller.profiles(len(self.tasks)))
         self.stop_on_violation = stop_on_violation
         self.times = scenario.times
-        cover = robot.cover
-        self._cover_joints = [int(j) for j in cover.joints]
-        self._sphere_slot = np.searchsorted(self._cover_joints, cover.sphere_joint)
-        self._sphere_center_h = np.hstack([cover.sphere_center, np.ones((len(cover.sphere_center), 1))])
-        self._sphere_radius = cover.sphere_radius
+        self.limits = Limits(robot, scenario.obstacles)
+        self.cover_joints = self.limits.cover_joints
         self.check_every = 10
-        self._bounded_q = robot._angle_q_index[robot.bounded]
-        self._lower = robot.lower[robot.bounded]
-        self._upper = robot.upper[robot.bounded]
-        self._effort = np.asarray(robot.effort_limit)
-        self._velocity = np.asarray(robot.velocity_limit)
-        self._enforced = frozenset(scenario.constraints)
 
     @property
     def n_params(self) -> int:
@@ -179,31 +171,9 @@ class RolloutEngine:
             raise ConfigurationError(f"params must be a vector or 'manual', got {params!r}")
         return self.priorities.check(params)
 
-    def sphere_centres(self, placements: np.ndarray) -> np.ndarray:
-        """World centres of the cover spheres from joint placements.
-
-        Args:
-            placements: Homogeneous placements of the cover joints, shape (..., J, 4, 4).
-
-        Returns:
-            Centres, shape (..., s, 3) [m].
-        """
-        per_sphere = placements[..., self._sphere_slot, :3, :]  # (..., s, 3, 4)
-        return np.einsum("...sij,sj->...si", per_sphere, self._sphere_center_h)
-
-    def clearances(self, placements: np.ndarray) -> np.ndarray:
-        """Signed distance of every cover sphere to the nearest obstacle, shape (..., s) [m]."""
-        centres = self.sphere_centres(placements)
-        if not self.scenario.obstacles:
-            return np.full(centres.shape[:-1], np.inf)
-        distance = self.scenario.obstacles[0].signed_distance(centres)
-        for obstacle in self.scenario.obstacles[1:]:
-            distance = np.minimum(distance, obstacle.signed_distance(centres))
-        return distance - self._sphere_radius
-
     def collision_distances(self, kin: Kinematics) -> np.ndarray:
         """Signed distance of every cover sphere to the nearest obstacle at ``kin``'s state [m]."""
-        return self.clearances(kin.joint_placements(self._cover_joints))
+        return self.limits.clearances(kin.joint_placements(self.cover_joints))
 
     def run(self, params: np.ndarray | str | None = "manual", detail: bool = False) -> Rollout:
         """Run one episode.
@@ -231,11 +201,11 @@ class RolloutEngine:
         qd_log = np.empty((n_steps + 1, nv))
         u_log = np.empty((n_steps, nv))
         ee_log = np.empty((n_steps + 1, 3))
-        placements = np.empty((n_steps + 1, len(self._cover_joints), 4, 4))
+        placements = np.empty((n_steps + 1, len(self.cover_joints), 4, 4))
         err_log = np.empty((n_steps + 1 if detail else 0, n_tasks))
-        checker = _ConstraintLog(self, n_steps)
+        checker = ConstraintLog(self.limits, scenario.constraints, times, n_steps)
         ee_id = scenario.end_effector_id
-        cover_joints = self._cover_joints
+        cover_joints = self.cover_joints
         check_every = self.check_every
         reason: str | None = None
         message = ""
@@ -258,7 +228,7 @@ class RolloutEngine:
             stack.update(kin, k)
             u = controller.torques(kin, stack, alpha[k])
             failure = controller.failure
-            if failure is not None:
+            if failure is not None and failure_step is None:  # the first failure is reported
                 reason, message, failure_step = "qp-failed", failure, k
                 if self.stop_on_violation:
                     break
@@ -266,7 +236,8 @@ class RolloutEngine:
                 q, qd = sim.step(u, kin, k)
                 kin.update(q, qd)
             except SimulationDiverged as exc:
-                reason, message, failure_step = "diverged", f"{exc} at t = {times[k]:.2f} s", k
+                if failure_step is None:
+                    reason, message, failure_step = "diverged", f"{exc} at t = {times[k]:.2f} s", k
                 break
             u_log[k] = u
             steps = k + 1
@@ -281,9 +252,10 @@ class RolloutEngine:
                 if self.stop_on_violation and checker.first is not None:
                     break
         checker.check(checked, steps, q_log, qd_log, u_log, placements)
-        violation = checker.first
-        if violation is not None and (failure_step is None or violation[0] <= failure_step):
-            cut, reason, message = violation
+        loop_failure = None if failure_step is None else (failure_step, reason, message)
+        first = first_failure([e for e in (checker.first, loop_failure) if e is not None])
+        if first is not None and first is checker.first:
+            cut, reason, message = checker.first
             failure_step = cut
             if self.stop_on_violation:
                 steps = min(steps, max(cut, 1))
@@ -385,122 +357,3 @@ def rollout(
         scenario = make_scenario(scenario)
     engine = RolloutEngine(scenario, controller, stop_on_violation=stop_on_violation)
     return engine.run(params, detail=detail)
-
-
-def _squared_violation(margins: np.ndarray) -> np.ndarray:
-    """Per row, ``sum_i min(margin_i, 0)^2`` (non-finite margins count as satisfied)."""
-    below = np.minimum(np.where(np.isfinite(margins), margins, 0.0), 0.0)
-    return np.einsum("ij,ij->i", below, below)
-
-
-class _ConstraintLog:
-    """Per-step margins of the constraints, filled block by block from the rollout's logs."""
-
-    def __init__(self, engine: RolloutEngine, n_steps: int) -> None:
-        self.engine = engine
-        self.enforced = engine._enforced
-        self.joint = np.full(n_steps + 1, np.inf)  # per state [rad]
-        self.velocity = np.full(n_steps + 1, np.inf)  # per state [rad/s]
-        self.clearance = np.full(n_steps + 1, np.inf)  # per state [m]
-        self.torque = np.full(n_steps, np.inf)  # per step [N.m]
-        # per state (step for torques): sum over joints / spheres of min(margin, 0)^2
-        self.squared = {name: np.zeros(n_steps + 1) for name in ("collision", "joint-limit", "velocity-limit")}
-        self.squared["torque-limit"] = np.zeros(n_steps)
-        self.first: tuple[int, str, str] | None = None
-        self._times = engine.times
-        self._dt = engine.scenario.dt
-
-    def check(self, k0: int, k1: int, q: np.ndarray, qd: np.ndarray, u: np.ndarray, placements: np.ndarray) -> None:
-        """Margins of states ``k0..k1`` and torques ``k0..k1-1``; remember the first violation."""
-        engine = self.engine
-        states = slice(k0, k1 + 1)
-        if len(engine._bounded_q):
-            angles = q[states][:, engine._bounded_q]
-            joint = np.minimum(angles - engine._lower, engine._upper - angles)
-            self.joint[states] = joint.min(axis=1)
-            self.squared["joint-limit"][states] = _squared_violation(joint)
-        velocity = engine._velocity - np.abs(qd[states])
-        self.velocity[states] = velocity.min(axis=1)
-        self.squared["velocity-limit"][states] = _squared_violation(velocity)
-        if engine.scenario.obstacles:
-            clearance = engine.clearances(placements[states])
-            self.clearance[states] = clearance.min(axis=1)
-            self.squared["collision"][states] = _squared_violation(clearance)
-        if k1 > k0:
-            torque = engine._effort - np.abs(u[k0:k1])
-            self.torque[k0:k1] = torque.min(axis=1)
-            self.squared["torque-limit"][k0:k1] = _squared_violation(torque)
-        if self.first is None:
-            self._find_first(k0, k1, q, qd, u, placements)
-
-    def _find_first(
-        self, k0: int, k1: int, q: np.ndarray, qd: np.ndarray, u: np.ndarray, placements: np.ndarray
-    ) -> None:
-        engine = self.engine
-        found: list[tuple[int, str, str]] = []
-
-        def first_negative(values: np.ndarray, offset: int) -> int | None:
-            bad = np.flatnonzero(values < 0.0)
-            return int(bad[0]) + offset if len(bad) else None
-
-        if "torque-limit" in self.enforced and k1 > k0:
-            i = first_negative(self.torque[k0:k1], k0)
-            if i is not None:
-                j = int(np.argmax(np.abs(u[i]) - engine._effort))
-                found.append(
-                    (
-                        i + 1,
-                        "torque-limit",
-                        f"joint {j + 1} torque {u[i, j]:.3g} N.m exceeds "
-                        f"{engine._effort[j]:g} N.m at t = {self._times[i]:.2f} s",
-                    )
-                )
-        for name, values, unit in (
-            ("joint-limit", self.joint, "rad"),
-            ("velocity-limit", self.velocity, "rad/s"),
-            ("collision", self.clearance, "m"),
-        ):
-            if name not in self.enforced:
-                continue
-            i = first_negative(values[k0 : k1 + 1], k0)
-            if i is None:
-                continue
-            t = i * self._dt
-            if name == "collision":
-                per_sphere = engine.clearances(placements[i])
-                link = engine.robot.cover.capsules[engine.robot.cover.sphere_link[int(np.argmin(per_sphere))]].link
-                text = f"{link} penetrates an obstacle by {-values[i] * 100:.1f} cm at t = {t:.2f} s"
-            elif name == "joint-limit":
-                angles = q[i, engine._bounded_q]
-                j = int(np.argmin(np.minimum(angles - engine._lower, engine._upper - angles)))
-                joint = int(np.flatnonzero(engine.robot.bounded)[j])
-                text = (
-                    f"{engine.robot.joint_names[joint]} at {angles[j]:.3f} rad is outside "
-                    f"[{engine._lower[j]:.3f}, {engine._upper[j]:.3f}] at t = {t:.2f} s"
-                )
-            else:
-                j = int(np.argmin(engine._velocity - np.abs(qd[i])))
-                text = (
-                    f"{engine.robot.joint_names[j]} moves at {abs(qd[i, j]):.3g} {unit}, above its limit "
-                    f"{engine._velocity[j]:.3g} {unit} at t = {t:.2f} s"
-                )
-            found.append((i, name, text))
-        if found:
-            self.first = min(found, key=lambda item: item[0])
-
-    def violations(self, steps: int) -> dict[str, float]:
-        """Sum over states ``0..steps`` (torques ``0..steps-1``) and over joints or cover spheres
-        of the squared violations ``min(margin, 0)^2``."""
-        return {
-            name: float(values[: steps if name == "torque-limit" else steps + 1].sum())
-            for name, values in self.squared.items()
-        }
-
-    def margins(self, steps: int) -> dict[str, float]:
-        """Worst margin of each constraint over states ``0..steps`` and torques ``0..steps-1``."""
-        return {
-            "collision": float(self.clearance[: steps + 1].min()),
-            "joint-limit": float(self.joint[: steps + 1].min()),
-            "torque-limit": float(self.torque[:steps].min()) if steps else float("inf"),
-            "velocity-limit": float(self.velocity[: steps + 1].min()),
-        }

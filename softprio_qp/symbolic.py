@@ -338,7 +338,7 @@ class SymbolicKinematics:
     @property
     def cholesky(self) -> ca.SX:
         """Upper Cholesky factor ``R`` of ``M = R^T R``."""
-        self.inertia
+        _ = self.inertia  # its expression is what R factorises
         return self._hold("R", lambda: cholesky_lower(self._real["M"]).T)
 
     def inertia_times(self, x: ca.SX) -> ca.SX:

@@ -22,9 +22,7 @@ does; ``duration=None`` gives a step target.
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from typing import NamedTuple
-
-from typing import Any
+from typing import Any, NamedTuple
 
 import casadi as ca
 import numpy as np
@@ -193,7 +191,9 @@ class Task(ABC):
         """``(A, b)`` as CasADi expressions, from the step's reference row and the gains."""
         x_ref, xd_ref, xdd_ref = self.split_reference(ref)
         jac = self.symbolic_jacobian(skin)
-        b = pd_law(kp, kd, xdd_ref, xd_ref, self.symbolic_error_to(skin, x_ref), jac @ skin.qd, self.symbolic_drift(skin))
+        b = pd_law(
+            kp, kd, xdd_ref, xd_ref, self.symbolic_error_to(skin, x_ref), jac @ skin.qd, self.symbolic_drift(skin)
+        )
         return jac, b
 
     def terms(self, kin: Kinematics, step: int) -> TaskTerms:

@@ -9,9 +9,9 @@ import pytest
 
 from softprio_qp import ConfigurationError, controllers, learn, robots, scenarios
 from softprio_qp.compiled.rollout import CasadiRollout, compiler
-from softprio_qp.symbolic import SymbolicRobot, cholesky_solve
 from softprio_qp.evaluation import CandidateEvaluator, resolve_backend
 from softprio_qp.rollout import RolloutEngine
+from softprio_qp.symbolic import SymbolicRobot, cholesky_solve
 
 pytestmark = pytest.mark.skipif(compiler() is None, reason="needs a C compiler")
 
@@ -188,7 +188,10 @@ def test_gradient_matches_finite_differences(jaco_wall):
         assert grad[i] == pytest.approx((plus - minus) / 2e-5, rel=1e-4, abs=1e-9)
 
 
-@pytest.fixture(scope="module", params=[("jaco-wall", "uf-qp"), ("kuka-table", "uf-qp"), ("jaco-wall", "ghc"), ("kuka-table", "ghc")])
+@pytest.fixture(
+    scope="module",
+    params=[("jaco-wall", "uf-qp"), ("kuka-table", "uf-qp"), ("jaco-wall", "ghc"), ("kuka-table", "ghc")],
+)
 def qp_pair(request):
     name, controller_name = request.param
     scenario = scenarios.make(name)

@@ -46,7 +46,8 @@ def _locked_checkout(match: re.Match[str]) -> str:
     name = match.group(1)
     return (
         f"int {name}_checkout_raw(void);\n"
-        f"int {name}_checkout(void) {{ int m; SOFTPRIO_LOCK(); m = {name}_checkout_raw(); SOFTPRIO_UNLOCK(); return m; }}\n"
+        f"int {name}_checkout(void) {{ int m; SOFTPRIO_LOCK(); m = {name}_checkout_raw(); "
+        "SOFTPRIO_UNLOCK(); return m; }\n"
         f"int {name}_checkout_raw(void) {{"
     )
 

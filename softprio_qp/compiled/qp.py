@@ -102,9 +102,7 @@ class SymbolicQP:
         return x, failed
 
 
-def split_step(
-    qp: SymbolicQP, skin: Any, head: list[ca.SX], outputs: list[ca.SX], name: str
-) -> ca.Function:
+def split_step(qp: SymbolicQP, skin: Any, head: list[ca.SX], outputs: list[ca.SX], name: str) -> ca.Function:
     """The MX step function around ``qp`` (see the module text).
 
     Args:
@@ -119,9 +117,7 @@ def split_step(
     holders = skin.placeholders
     before_out = skin.substitute(qp.inputs + qp.carry) + skin.expressions
     before = ca.Function(f"{name}_before", head, before_out, {"cse": True})
-    after = ca.Function(
-        f"{name}_after", head + holders + [qp.solution, qp.failed] + qp.carried, outputs, {"cse": True}
-    )
+    after = ca.Function(f"{name}_after", head + holders + [qp.solution, qp.failed] + qp.carried, outputs, {"cse": True})
     mx_head = [ca.MX.sym(f"in{i}", *h.shape) for i, h in enumerate(head)]
     values = before(*mx_head)
     n_qp, n_carry = len(qp.inputs), len(qp.carry)

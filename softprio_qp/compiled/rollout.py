@@ -286,9 +286,11 @@ class CasadiRollout:
         self._lean = lean
         self.step_instructions = int(step.n_instructions()) if not qp.used else -1
         self.x0 = np.concatenate(
-            [robot.joint_angles(scenario.q0), np.asarray(scenario.qd0, float), layout.initial(
-                scenario.fitness.initial_accumulators()
-            )]
+            [
+                robot.joint_angles(scenario.q0),
+                np.asarray(scenario.qd0, float),
+                layout.initial(scenario.fitness.initial_accumulators()),
+            ]
         )
         library, self.cached, seconds = build_library(functions, "softprio_rollout", self.cache, with_qp=qp.used)
         self.library = library
@@ -296,11 +298,16 @@ class CasadiRollout:
         self._external = {fn.name(): ca.external(fn.name(), str(library)) for fn in functions}
 
     def _account_state(
-        self, acc: list[ca.SX], skin: SymbolicKinematics, weight: ca.SX, index: ca.SX, fitness_params: ca.SX,
+        self,
+        acc: list[ca.SX],
+        skin: SymbolicKinematics,
+        weight: ca.SX,
+        index: ca.SX,
+        fitness_params: ca.SX,
         obstacle_params: list[ca.SX],
     ) -> None:
         """Fold one state into the accumulators: the fitness' state term, the state margins."""
-        layout, nv, limits = self.layout, self.nv, self.limits
+        limits = self.limits
         ee = skin.frame_position(self.scenario.end_effector_id)
         self.scenario.fitness.symbolic_state(acc, ee, weight, fitness_params)
         margins: dict[str, ca.SX] = {"velocity-limit": limits.velocity(skin.qd)}

@@ -160,9 +160,7 @@ class GHCController(QPController):
     def symbolic_torques(self, skin: Any, terms: Any, alpha: Any, params: Any, qp: Any) -> Any:
         nt = len(terms)
         if nt > MAX_SYMBOLIC_TASKS:
-            raise ConfigurationError(
-                f"the symbolic ghc is written for at most {MAX_SYMBOLIC_TASKS} tasks, got {nt}"
-            )
+            raise ConfigurationError(f"the symbolic ghc is written for at most {MAX_SYMBOLIC_TASKS} tasks, got {nt}")
         nv = skin.theta.shape[0]
         pairs = nt * (nt - 1) // 2
         activations = alpha[pairs:] if self.activations else None

@@ -175,8 +175,12 @@ class WarmQP:
         # complementarity), robust to ProxSuite's primal tolerance; each active row takes the
         # bound it is nearest to.
         z = self.qp.results.z
-        active = np.abs(z) > 1e-9 * (1.0 + float(np.abs(z).max()))
         gx = G @ x
+        # a row is active when its multiplier counts and the point sits on its bound: ProxSuite
+        # leaves multipliers of a few 1e-9 on rows far from their bounds, which are not active
+        gap = np.minimum(np.abs(gx - lower), np.abs(gx - upper))
+        on_bound = gap <= 1e-6 * (1.0 + float(np.abs(gx).max()))
+        active = (np.abs(z) > 1e-9 * (1.0 + float(np.abs(z).max()))) & on_bound
         at_upper = (np.abs(gx - upper) < np.abs(gx - lower))[active]
         bound = np.where(at_upper, upper[active], lower[active])
         self._last = None
@@ -398,7 +402,7 @@ class AccelerationBounds:
         self.position = position
         self._vmax = np.asarray(robot.velocity_limit, dtype=float)
         self._bounded_v = np.flatnonzero(robot.bounded)
-        self._bounded_q = robot._angle_q_index[robot.bounded]
+        self._bounded_q = robot.angle_q_index[robot.bounded]
         self._lower = robot.lower[robot.bounded] + margin
         self._upper = robot.upper[robot.bounded] - margin
         self._inf = np.full(robot.nv, np.inf)

@@ -22,6 +22,7 @@ from typing import TYPE_CHECKING, Any
 import cma
 import numpy as np
 
+from ..constraints import SCALES
 from ..errors import ConfigurationError
 from .base import BestTracker, Optimizer, register
 from .cmaes import check_start, cma_options
@@ -29,8 +30,6 @@ from .cmaes import check_start, cma_options
 if TYPE_CHECKING:
     from ..evaluation import Evaluation
 
-#: Margin scales: a violation of one scale unit counts as ``g = 1``.
-SCALES = {"collision": 0.01, "joint-limit": 0.1, "torque-limit": 1.0, "velocity-limit": 0.1}  # m, rad, N.m, rad/s
 _FAILED = ("diverged", "qp-failed")
 _HUGE = 1e3
 
