@@ -274,6 +274,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
     """Run a benchmark suite, print and write its table; with ``--check``, compare to a baseline."""
     from rich.markup import escape
 
+    from . import baseline as baseline_check
     from . import bench
 
     suite = bench.get_suite(args.suite)
@@ -314,9 +315,9 @@ def cmd_bench(args: argparse.Namespace) -> int:
         path.write_text(json.dumps(result.to_dict(), indent=2) + "\n")
         console.print(f"wrote baseline {path}")
     if baseline is not None:
-        diffs = bench.check(result, baseline)
+        diffs = baseline_check.check(result, baseline)
         failed = [d for d in diffs if not d.ok]
-        print(bench.diff_table(diffs))
+        print(baseline_check.diff_table(diffs))
         if failed:
             print(f"regression: {len(failed)} of {len(diffs)} checks failed against {args.check}", file=sys.stderr)
             return 1

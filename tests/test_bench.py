@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from scipy.stats import ks_2samp
 
-from softprio_qp import bench
+from softprio_qp import baseline, bench
 from softprio_qp.cli import main
 from softprio_qp.errors import ConfigurationError
 
@@ -122,13 +122,13 @@ def test_check_refuses_other_settings_and_flags_missing_rows(tmp_path):
     suite = bench.load_suite(_tiny_suite(tmp_path / "suite.json"))
     result = bench.run(suite, generations=1, restarts=1, backend="numpy", timing_repeats=1)
     base = bench.BenchResult.from_dict(json.loads(json.dumps(result.to_dict())))
-    assert all(d.ok for d in bench.check(result, base))
+    assert all(d.ok for d in baseline.check(result, base))
     base.rows.append(dict(base.rows[0], key="kuka-table/ghc/cmaes/random"))
-    missing = [d for d in bench.check(result, base) if not d.ok]
+    missing = [d for d in baseline.check(result, base) if not d.ok]
     assert [(d.row, d.quantity) for d in missing] == [("kuka-table/ghc/cmaes/random", "row")]
     base.generations = 5
     with pytest.raises(ConfigurationError, match="not comparable"):
-        bench.check(result, base)
+        baseline.check(result, base)
 
 
 def test_timing_ratio_outside_the_factor_is_a_regression():
@@ -143,10 +143,10 @@ def test_timing_ratio_outside_the_factor_is_a_regression():
     base = bench.BenchResult("x", 1, 1, 0, [row], [], 0.0, {})
     slower = bench.BenchResult("x", 1, 1, 0, [dict(row, step_ratio=9.0)], [], 0.0, {})
     similar = bench.BenchResult("x", 1, 1, 0, [dict(row, step_ratio=5.0)], [], 0.0, {})
-    assert not all(d.ok for d in bench.check(slower, base))
-    assert all(d.ok for d in bench.check(similar, base))
+    assert not all(d.ok for d in baseline.check(slower, base))
+    assert all(d.ok for d in baseline.check(similar, base))
     # an entry of the reference's own controller: its ratio is noise and is not compared
     same = dict(row, key="s/uf/cmaes/manual", controller="uf", step_ratio=1.3)
     noisy = bench.BenchResult("x", 1, 1, 0, [dict(same, step_ratio=3.9)], [], 0.0, {})
     base_same = bench.BenchResult("x", 1, 1, 0, [same], [], 0.0, {})
-    assert [d.quantity for d in bench.check(noisy, base_same)] == ["fitness mean", "feasible fraction"]
+    assert [d.quantity for d in baseline.check(noisy, base_same)] == ["fitness mean", "feasible fraction"]
