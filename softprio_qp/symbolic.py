@@ -268,6 +268,42 @@ def cholesky_solve(matrix: ca.SX, rhs: ca.SX) -> ca.SX:
     return solve_lower(low, solve_lower(low, rhs), transpose=True)
 
 
+def smallest_eigenvalue(matrix: ca.SX, sweeps: int | None = None) -> ca.SX:
+    """Smallest eigenvalue of a symmetric ``matrix`` by cyclic Jacobi rotations, unrolled.
+
+    Each rotation zeroes one off-diagonal entry (Golub & Van Loan, alg. 8.5.2, the smaller
+    rotation angle); the off-diagonal mass falls quadratically, so a few sweeps reach machine
+    precision on the small matrices of a control step (``sweeps``: 6, 8 beyond 4 x 4, 10 beyond
+    8 x 8). The result is the smallest diagonal entry after the sweeps.
+    """
+    n = matrix.shape[0]
+    if sweeps is None:
+        sweeps = 6 if n <= 4 else (8 if n <= 8 else 10)
+    a = [[matrix[i, j] for j in range(n)] for i in range(n)]
+    for _ in range(sweeps):
+        for p in range(n - 1):
+            for q in range(p + 1, n):
+                apq = a[p][q]
+                zero = ca.fabs(apq) < 1e-300
+                tau = (a[q][q] - a[p][p]) / (2 * ca.if_else(zero, 1.0, apq))
+                t = ca.if_else(zero, 0.0, ca.sign(tau) / (ca.fabs(tau) + ca.sqrt(1 + tau * tau)))
+                t = ca.if_else(tau == 0, ca.if_else(zero, 0.0, 1.0), t)
+                c = 1 / ca.sqrt(1 + t * t)
+                s = t * c
+                for k in range(n):  # columns p, q of A J
+                    akp, akq = a[k][p], a[k][q]
+                    a[k][p] = c * akp - s * akq
+                    a[k][q] = s * akp + c * akq
+                for k in range(n):  # rows p, q of J^T (A J)
+                    apk, aqk = a[p][k], a[q][k]
+                    a[p][k] = c * apk - s * aqk
+                    a[q][k] = s * apk + c * aqk
+    smallest = a[0][0]
+    for i in range(1, n):
+        smallest = ca.fmin(smallest, a[i][i])
+    return smallest
+
+
 class SymbolicKinematics:
     """What a control step needs about one symbolic state ``(theta, qd)``, as placeholders.
 

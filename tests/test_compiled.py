@@ -159,7 +159,7 @@ def test_backend_choice_and_clear_errors():
     with pytest.raises(ConfigurationError, match="unknown backend"):
         resolve_backend("cuda", scenario, numeric_only)
     adaptive = controllers.make("uf", adaptive=True)
-    assert resolve_backend("auto", scenario, adaptive)[0] == "numpy"
+    assert resolve_backend("auto", scenario, adaptive)[0] == "casadi"
 
 
 def test_learning_is_the_same_on_both_backends(jaco_wall):
@@ -265,3 +265,44 @@ def test_uf_qp_learning_is_the_same_on_both_backends(kuka_table):
     assert (a.backend, b.backend) == ("numpy", "casadi")
     np.testing.assert_array_equal(a.params, b.params)
     assert abs(a.fitness - b.fitness) < 1e-9
+
+
+def _agree(scenario, controller, params, atol=1e-6):
+    reference = RolloutEngine(scenario, controller, stop_on_violation=False).run(params, detail=True)
+    traj = CasadiRollout(scenario, controller).trajectory(params)
+    steps = reference.steps
+    angles = np.unwrap(scenario.robot.joint_angles_trajectory(reference.q), axis=0)
+    np.testing.assert_allclose(traj["theta"][: steps + 1], angles, atol=atol)
+    np.testing.assert_allclose(traj["u"][:steps], reference.u, atol=atol)
+    return reference
+
+
+def test_adaptive_lambda_compiles_and_follows_numpy(jaco_wall):
+    # epsilon large enough that the damping rule is active at every step
+    short = jaco_wall.with_horizon(3.0)
+    controller = controllers.make("uf", **dict(short.controller_options_for("uf"), adaptive=True, epsilon=0.5))
+    reference = _agree(short, controller, short.manual_for("uf"))
+    fixed = controllers.make("uf", **short.controller_options_for("uf"))
+    plain = RolloutEngine(short, fixed, stop_on_violation=False).run(short.manual_for("uf"))
+    assert np.abs(plain.u - reference.u).max() > 1e-3  # the rule was active: it changed the torques
+
+
+def test_pose_tasks_compile_and_follow_numpy(kuka_table):
+    from scipy.spatial.transform import Rotation
+
+    from softprio_qp.tasks import FramePoseTask
+
+    scenario = kuka_table.with_horizon(2.0)
+    position = scenario.tasks[0]
+    kin = RolloutEngine(scenario, "uf").kin
+    kin.update(scenario.q0, np.zeros(scenario.robot.nv))
+    start = kin.frame_rotation(position.frame_id)
+    target = Rotation.from_rotvec([0.3, -0.2, 0.4]).as_matrix() @ start
+    pose = FramePoseTask(position.frame, position.target, target, kp=position.kp[0], duration=1.5, name="pose")
+    pose.bind(scenario.robot)
+    scenario.tasks = [pose, *scenario.tasks[1:]]
+    for name in ("uf", "uf-qp"):
+        controller = controllers.make(name, **scenario.controller_options_for(name))
+        params = np.zeros(CasadiRollout(scenario, controller).n_params)
+        reference = _agree(scenario, controller, params)
+        assert reference.steps == scenario.n_steps

@@ -33,7 +33,7 @@ from ..errors import ConfigurationError
 from ..kinematics import Kinematics
 from ..robots import Robot
 from ..stack import TaskStack
-from ..symbolic import cholesky_solve
+from ..symbolic import cholesky_solve, smallest_eigenvalue
 from ..tasks import Task
 from .base import Controller, register
 
@@ -153,15 +153,21 @@ class UFController(Controller):
     def _adaptive_inv_lam(self, gram: np.ndarray) -> np.ndarray:
         inv_lam = self._inv_lam_rows.copy()
         for s in self._slices:
-            smallest = float(np.linalg.eigvalsh(gram[s, s])[0])
-            if smallest < self.epsilon:
-                inv_lam[s] += self.damping * (1.0 - (max(smallest, 0.0) / self.epsilon) ** 2)
+            inv_lam[s] += self._adaptive_extra(float(np.linalg.eigvalsh(gram[s, s])[0]))
         return inv_lam
+
+    def _adaptive_extra(self, smallest: Any) -> Any:
+        """The extra damping ``damping (1 - (s / epsilon)^2)`` for ``s < epsilon``, else 0, of the
+        smallest eigenvalue ``s`` (numeric or symbolic: one definition for both forms)."""
+        if isinstance(smallest, ca.SX):
+            ratio = ca.fmax(smallest, 0.0) / self.epsilon
+            return ca.if_else(smallest < self.epsilon, self.damping * (1.0 - ratio**2), 0.0)
+        if smallest >= self.epsilon:
+            return 0.0
+        return self.damping * (1.0 - (max(smallest, 0.0) / self.epsilon) ** 2)
 
     # -- symbolic form ---------------------------------------------------------------------------
     def symbolic_form(self, n_tasks: int | None = None) -> str | None:
-        if self.adaptive:
-            return "uf's adaptive lambda has no symbolic form (its smallest-eigenvalue rule)"
         return None
 
     def parameters(self, n_tasks: int) -> np.ndarray:
@@ -180,7 +186,10 @@ class UFController(Controller):
             else:
                 minv_at = skin.solve_inertia(a_i.T)
                 gram = a_i @ minv_at if metric == "operational-space" else minv_at.T @ minv_at
-            y = cholesky_solve(gram + params[i] * ca.SX.eye(a_i.shape[0]), rhs)  # eq. 6
+            inv_lam = params[i]
+            if self.adaptive:
+                inv_lam = inv_lam + self._adaptive_extra(smallest_eigenvalue(gram))
+            y = cholesky_solve(gram + inv_lam * ca.SX.eye(a_i.shape[0]), rhs)  # eq. 6
             weighted = alpha[i] * y  # eq. 8
             if metric == "operational-space":
                 u += a_i.T @ weighted
