@@ -274,8 +274,8 @@ def cmd_bench(args: argparse.Namespace) -> int:
     """Run a benchmark suite, print and write its table; with ``--check``, compare to a baseline."""
     from rich.markup import escape
 
-    from . import baseline as baseline_check
     from . import bench
+    from .bench import baseline as baseline_check
 
     suite = bench.get_suite(args.suite)
     baseline = bench.BenchResult.load(args.check) if args.check else None

@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 from scipy.stats import ks_2samp
 
-from softprio_qp import baseline, bench
+from softprio_qp import bench
+from softprio_qp.bench import baseline, report
 from softprio_qp.cli import main
 from softprio_qp.errors import ConfigurationError
 
@@ -91,7 +92,7 @@ def test_ks_matches_scipy_on_the_rows():
         {"scenario": "t", "controller": "a", "optimizer": "cmaes", "init": "random", "restarts": 2,
          "runs": [{"fitness": f} for f in (-0.3, -0.2)]},
     ]  # fmt: skip
-    (test,) = bench._ks_tests(rows)  # only the pair within scenario "s"
+    (test,) = report._ks_tests(rows)  # only the pair within scenario "s"
     expected = ks_2samp([-0.1, -0.2, -0.15, -1.0], [-0.3, -0.25, -1.0])
     assert test["p_value"] == pytest.approx(expected.pvalue)
     assert test["statistic"] == pytest.approx(expected.statistic)

@@ -6,8 +6,8 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-from .bench import DEFAULT_TOLERANCES, BenchResult
-from .errors import ConfigurationError
+from ..errors import ConfigurationError
+from .report import DEFAULT_TOLERANCES, BenchResult
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,260 @@
+"""A benchmark's results: one row per entry, the K-S tests, ``table.md``/``table.csv``/``results.json``."""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+import os
+import platform
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..errors import ConfigurationError
+from .suites import Entry
+
+#: Tolerances of :func:`~softprio_qp.bench.baseline.check` when the baseline does not state its own.
+DEFAULT_TOLERANCES = {
+    "fitness_abs": 0.01,  # |mean fitness now - baseline| over all restarts
+    "feasible_drop": 0.0,  # the feasible fraction may not fall by more than this
+    "timing_factor": 2.0,  # per-step cost ratio to the reference entry, now / baseline in [1/f, f]
+}
+
+
+def _mean_std(values: Sequence[float]) -> tuple[float, float]:
+    if not len(values):
+        return float("nan"), float("nan")
+    arr = np.asarray(values, dtype=float)
+    return float(arr.mean()), float(arr.std())
+
+
+@dataclass
+class BenchResult:
+    """The runs of a suite, one row per entry, and the K-S tests between entries."""
+
+    suite: str
+    restarts: int
+    generations: int
+    seed: int
+    rows: list[dict[str, Any]]
+    ks: list[dict[str, Any]]
+    wall_time_s: float
+    machine: dict[str, Any]
+    tolerances: dict[str, float] = field(default_factory=lambda: dict(DEFAULT_TOLERANCES))
+
+    def to_dict(self) -> dict[str, Any]:
+        """Content of ``results.json``."""
+        from ..learn import _jsonable
+
+        return _jsonable(
+            {
+                "suite": self.suite,
+                "restarts": self.restarts,
+                "generations": self.generations,
+                "seed": self.seed,
+                "wall_time_s": self.wall_time_s,
+                "machine": self.machine,
+                "tolerances": self.tolerances,
+                "rows": self.rows,
+                "ks": self.ks,
+            }
+        )
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> BenchResult:
+        """Inverse of :meth:`to_dict` (``null`` numbers come back as NaN)."""
+
+        def nan(value: Any) -> Any:
+            return float("nan") if value is None else value
+
+        rows = [{k: (nan(v) if k in _NUMERIC else v) for k, v in row.items()} for row in data["rows"]]
+        return cls(
+            data["suite"],
+            int(data["restarts"]),
+            int(data["generations"]),
+            int(data.get("seed", 0)),
+            rows,
+            list(data.get("ks", [])),
+            float(data.get("wall_time_s", 0.0)),
+            dict(data.get("machine", {})),
+            {**DEFAULT_TOLERANCES, **data.get("tolerances", {})},
+        )
+
+    @classmethod
+    def load(cls, path: str | Path) -> BenchResult:
+        """Read a ``results.json`` (or a baseline in that format)."""
+        path = Path(path)
+        if not path.is_file():
+            raise ConfigurationError(f"no bench results at {path}")
+        try:
+            return cls.from_dict(json.loads(path.read_text()))
+        except (json.JSONDecodeError, KeyError, TypeError) as exc:
+            raise ConfigurationError(f"{path} is not a softprio bench results file: {exc}") from None
+
+    def markdown(self) -> str:
+        """The table (and the K-S tests) as Markdown."""
+        lines = [
+            f"softprio bench {self.suite}: {self.restarts} restarts x {self.generations} generations, "
+            f"{self.wall_time_s:.0f} s on {self.machine.get('cpus', '?')} cores",
+            "",
+            "| " + " | ".join(_COLUMNS) + " |",
+            "|" + "|".join("---" if c in _TEXT_COLUMNS else "---:" for c in _COLUMNS) + "|",
+        ]
+        for row in self.rows:
+            lines.append("| " + " | ".join(_cells(row)) + " |")
+        if self.ks:
+            lines += ["", "| scenario | a | b | K-S statistic | p-value |", "|---|---|---|---:|---:|"]
+            for test in self.ks:
+                cells = (test["scenario"], test["a"], test["b"], f"{test['statistic']:.3f}", f"{test['p_value']:.3g}")
+                lines.append("| " + " | ".join(cells) + " |")
+        return "\n".join(lines) + "\n"
+
+    def csv(self) -> str:
+        """One line per row, raw numbers."""
+        buffer = io.StringIO()
+        fields = [k for k in self.rows[0] if k != "runs"] if self.rows else []
+        writer = csv.DictWriter(buffer, fieldnames=fields, extrasaction="ignore", lineterminator="\n")
+        writer.writeheader()
+        for row in self.rows:
+            writer.writerow(row)
+        return buffer.getvalue()
+
+    def save(self, out: str | Path) -> Path:
+        """Write ``table.md``, ``table.csv`` and ``results.json`` into ``out``."""
+        out = Path(out)
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "table.md").write_text(self.markdown())
+        (out / "table.csv").write_text(self.csv())
+        (out / "results.json").write_text(json.dumps(self.to_dict(), indent=2) + "\n")
+        return out
+
+
+_NUMERIC = (
+    "fitness_mean",
+    "fitness_std",
+    "feasible_fitness_mean",
+    "feasible_fitness_std",
+    "feasible_fraction",
+    "collision_free_fraction",
+    "wall_time_mean_s",
+    "wall_time_std_s",
+    "step_us",
+    "step_ratio",
+    "rollouts_mean",
+)
+
+_TEXT_COLUMNS = ("scenario", "controller", "optimizer", "init")
+_COLUMNS = (
+    "scenario",
+    "controller",
+    "optimizer",
+    "init",
+    "restarts",
+    "fitness (feasible runs)",
+    "fitness (all runs)",
+    "feasible",
+    "collision-free",
+    "wall time [s]",
+    "us per step",
+    "step cost / reference",
+    "rollouts",
+)
+
+
+def _pm(mean: float, std: float) -> str:
+    return "-" if math.isnan(mean) else f"{mean:.4f} +- {std:.4f}"
+
+
+def _percent(value: float) -> str:
+    return "-" if math.isnan(value) else f"{value:.0%}"
+
+
+def _cells(row: dict[str, Any]) -> list[str]:
+    return [
+        row["scenario"],
+        row["controller"],
+        row["optimizer"],
+        row["init"],
+        str(row["restarts"]),
+        _pm(row["feasible_fitness_mean"], row["feasible_fitness_std"]),
+        _pm(row["fitness_mean"], row["fitness_std"]),
+        f"{row['feasible_fraction']:.0%}",
+        _percent(row.get("collision_free_fraction", float("nan"))),
+        f"{row['wall_time_mean_s']:.1f} +- {row['wall_time_std_s']:.1f}",
+        f"{row['step_us']:.1f}",
+        "-" if math.isnan(row["step_ratio"]) else f"{row['step_ratio']:.2f}",
+        f"{row['rollouts_mean']:.0f}",
+    ]
+
+
+def _machine() -> dict[str, Any]:
+    return {
+        "platform": platform.platform(),
+        "processor": platform.processor() or platform.machine(),
+        "cpus": os.cpu_count(),
+        "python": platform.python_version(),
+    }
+
+
+def _summarise(entry: Entry, runs: list[dict[str, Any]], step_us: float) -> dict[str, Any]:
+    fitness = [r["fitness"] for r in runs]
+    feasible = [r["fitness"] for r in runs if r["feasible"]]
+    walls = [r["wall_time_s"] for r in runs]
+    fm, fs = _mean_std(fitness)
+    gm, gs = _mean_std(feasible)
+    wm, ws = _mean_std(walls)
+    return {
+        "key": entry.key,
+        "scenario": entry.scenario,
+        "controller": entry.controller,
+        "optimizer": entry.optimizer,
+        "init": "manual" if entry.optimizer == "none" else entry.init,
+        "sigma0": entry.sigma0,
+        "controller_options": dict(entry.controller_options),
+        "restarts": len(runs),
+        "fitness_mean": fm,
+        "fitness_std": fs,
+        "feasible_fitness_mean": gm,
+        "feasible_fitness_std": gs,
+        "feasible_fraction": float(np.mean([r["feasible"] for r in runs])),
+        "collision_free_fraction": float(np.mean([r.get("collision_free", np.nan) for r in runs])),
+        "wall_time_mean_s": wm,
+        "wall_time_std_s": ws,
+        "step_us": step_us,
+        "step_ratio": float("nan"),
+        "rollouts_mean": float(np.mean([r["evaluations"] for r in runs])),
+        "backend": runs[0]["backend"],
+        "runs": runs,
+    }
+
+
+def _ks_tests(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    from scipy.stats import ks_2samp
+
+    tests = []
+    for i, a in enumerate(rows):
+        for b in rows[i + 1 :]:
+            if a["scenario"] != b["scenario"] or a["restarts"] < 2 or b["restarts"] < 2:
+                continue
+            fa = [r["fitness"] for r in a["runs"]]
+            fb = [r["fitness"] for r in b["runs"]]
+            res = ks_2samp(fa, fb)
+            tests.append(
+                {
+                    "scenario": a["scenario"],
+                    "a": _label(a),
+                    "b": _label(b),
+                    "statistic": float(res.statistic),
+                    "p_value": float(res.pvalue),
+                }
+            )
+    return tests
+
+
+def _label(row: dict[str, Any]) -> str:
+    return f"{row['controller']} ({row['optimizer']}, {row['init']})"

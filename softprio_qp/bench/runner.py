@@ -1,0 +1,233 @@
+"""Running a suite: every entry's restarts in parallel processes, the per-step cost, the table."""
+
+from __future__ import annotations
+
+import multiprocessing
+import statistics
+import time
+from collections.abc import Callable, Iterable, Sequence
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..errors import ConfigurationError
+from .report import BenchResult, _ks_tests, _machine, _summarise
+from .suites import Entry, Suite, get_suite
+
+
+def _job(entry: Entry, seed: int, generations: int, backend: str, out: str | None) -> dict[str, Any]:
+    """One restart of one entry (runs in a worker process): a JSON-friendly record."""
+    from ..learn import learn
+    from ..rollout import RolloutEngine
+    from ..scenarios import make as make_scenario
+
+    scenario = make_scenario(entry.scenario)
+    start = time.perf_counter()
+    from ..controllers import make as make_controller
+
+    options = scenario.controller_options_for(entry.controller)
+    options.update(entry.controller_options)
+    whole = RolloutEngine(scenario, make_controller(entry.controller, **options), stop_on_violation=False)
+
+    def collision_free(params: Any) -> bool:
+        """No contact over the whole episode, whatever else the profile violates (the paper's
+        "collision-free" count)."""
+        return bool(whole.run(params).margins.get("collision", np.inf) >= 0.0)
+
+    if entry.optimizer == "none":
+        engine = RolloutEngine(scenario, make_controller(entry.controller, **options))
+        result = engine.run("manual", detail=False)
+        params = scenario.manual_for(entry.controller)
+        elapsed = time.perf_counter() - start
+        return {
+            "seed": seed,
+            "fitness": float(result.fitness),
+            "feasible": bool(result.feasible),
+            "reason": result.reason,
+            "collision_free": collision_free("manual"),
+            "wall_time_s": elapsed,
+            "evaluations": 1,
+            "curve": [],
+            "params": [] if params is None else [float(v) for v in params],
+            "backend": "numpy",
+        }
+    run = learn(
+        scenario,
+        entry.controller,
+        optimizer=entry.optimizer,
+        generations=generations,
+        sigma0=entry.sigma0,
+        seed=seed,
+        init=entry.init,
+        controller_options=dict(entry.controller_options),
+        backend=backend,
+        workers=1,
+        out=out,
+    )
+    return {
+        "seed": seed,
+        "fitness": float(run.fitness),
+        "feasible": bool(run.feasible),
+        "reason": run.reason,
+        "collision_free": collision_free(run.params),
+        "wall_time_s": float(run.wall_time_s),
+        "evaluations": int(run.evaluations),
+        "curve": [float(h["best_so_far"]) for h in run.history],
+        "params": [float(v) for v in run.params],
+        "backend": run.backend,
+    }
+
+
+def _job_star(args: tuple[Any, ...]) -> dict[str, Any]:
+    return _job(*args)
+
+
+def step_cost_us(entry: Entry, params: Sequence[float] | None, repeats: int = 3, backend: str = "numpy") -> float:
+    """Median wall time of one control step of ``entry``'s controller [us] on ``backend``.
+
+    Runs the scenario with ``params`` (the manual profile when ``None`` or empty) ``repeats``
+    times, obstacles kept: on the numpy backend each rollout's time over the steps it ran; on
+    the casadi backend one candidate on one thread over the whole horizon (what a learning
+    run's rollouts cost there).
+    """
+    from ..controllers import make as make_controller
+    from ..rollout import RolloutEngine
+    from ..scenarios import make as make_scenario
+
+    scenario = make_scenario(entry.scenario)
+    options = scenario.controller_options_for(entry.controller)
+    options.update(entry.controller_options)
+    controller = make_controller(entry.controller, **options)
+    engine = RolloutEngine(scenario, controller)
+    theta: Any = np.asarray(params, dtype=float) if params is not None and len(params) else "manual"
+    if backend == "casadi":
+        from ..compiled.rollout import CasadiRollout
+
+        compiled = CasadiRollout(scenario, controller, threads=1)
+        vector = engine.resolve_params(theta)
+        compiled.evaluate([vector])  # warm-up
+
+        def once() -> float:
+            start = time.perf_counter()
+            compiled.evaluate([vector])
+            return (time.perf_counter() - start) / scenario.n_steps * 1e6
+
+    else:
+        engine.run(theta, detail=False)  # warm-up (first-call allocations, QP creation paths)
+
+        def once() -> float:
+            start = time.perf_counter()
+            result = engine.run(theta, detail=False)
+            return (time.perf_counter() - start) / max(result.steps, 1) * 1e6
+
+    return float(statistics.median([once() for _ in range(repeats)]))
+
+
+def run(
+    suite: Suite | str,
+    restarts: int | None = None,
+    generations: int | None = None,
+    *,
+    seed: int = 0,
+    workers: int = 1,
+    backend: str = "auto",
+    controller_options: dict[str, Any] | None = None,
+    out: str | Path | None = None,
+    progress: Callable[[int, int, Entry, dict[str, Any]], None] | None = None,
+    timing_repeats: int = 3,
+) -> BenchResult:
+    """Run every entry of ``suite`` ``restarts`` times and summarise.
+
+    Args:
+        suite: A :class:`Suite` or a built-in name (:func:`suite_names`).
+        restarts: Seeds per entry (the suite's default when ``None``); an entry that only
+            evaluates the manual profile runs once.
+        generations: Generations per run (the suite's default when ``None``).
+        seed: First seed.
+        workers: Learning runs in parallel, one per process (each run itself serial).
+        backend: Rollout backend of the learning runs (``auto`` compiles ``uf``).
+        controller_options: Options applied to every entry (a controller gain, ``lam``, ...).
+        out: Folder for ``table.md``, ``table.csv``, ``results.json`` and every run's
+            ``result.json`` (``ENTRY/seedK``).
+        progress: Called as ``progress(done, total, entry, record)`` after each run.
+        timing_repeats: Timed rollouts per entry for the per-step cost.
+    """
+    if isinstance(suite, str):
+        suite = get_suite(suite)
+    restarts = suite.restarts if restarts is None else int(restarts)
+    generations = suite.generations if generations is None else int(generations)
+    if restarts < 1:
+        raise ConfigurationError(f"restarts must be >= 1, got {restarts}")
+    if generations < 0:
+        raise ConfigurationError(f"generations must be >= 0, got {generations}")
+    if workers < 1:
+        raise ConfigurationError(f"workers must be >= 1, got {workers}")
+    entries = [
+        replace(e, controller_options={**e.controller_options, **(controller_options or {})}) for e in suite.entries
+    ]
+    _validate(entries)
+    jobs: list[tuple[int, tuple[Any, ...]]] = []
+    for i, entry in enumerate(entries):
+        for k in range(1 if entry.optimizer == "none" else restarts):
+            run_out = None
+            if out is not None and entry.optimizer != "none":
+                run_out = str(Path(out) / entry.key.replace("/", "-") / f"seed{seed + k}")
+            jobs.append((i, (entry, seed + k, generations, backend, run_out)))
+    records: dict[int, list[dict[str, Any]]] = {i: [] for i in range(len(entries))}
+    start = time.perf_counter()
+    done = 0
+    if workers > 1 and len(jobs) > 1:
+        context = multiprocessing.get_context("spawn")
+        with ProcessPoolExecutor(max_workers=workers, mp_context=context) as pool:
+            futures = {pool.submit(_job_star, args): i for i, args in jobs}
+            for future in as_completed(futures):
+                i = futures[future]
+                record = future.result()
+                records[i].append(record)
+                done += 1
+                if progress is not None:
+                    progress(done, len(jobs), entries[i], record)
+    else:
+        for i, args in jobs:
+            record = _job(*args)
+            records[i].append(record)
+            done += 1
+            if progress is not None:
+                progress(done, len(jobs), entries[i], record)
+    rows = []
+    for i, entry in enumerate(entries):
+        runs = sorted(records[i], key=lambda r: r["seed"])
+        best = max(runs, key=lambda r: r["fitness"])
+        cost = step_cost_us(entry, best["params"], timing_repeats, backend=runs[0]["backend"])
+        rows.append(_summarise(entry, runs, cost))
+    reference: dict[str, dict[str, Any]] = {}
+    for row in rows:  # the first entry of a scenario is its reference for per-step cost ratios
+        ref = reference.setdefault(row["scenario"], row)
+        row["step_ratio"] = row["step_us"] / ref["step_us"]
+        row["step_reference"] = ref["controller"]
+    result = BenchResult(
+        suite.name, restarts, generations, seed, rows, _ks_tests(rows), time.perf_counter() - start, _machine()
+    )
+    if out is not None:
+        result.save(out)
+    return result
+
+
+def _validate(entries: Iterable[Entry]) -> None:
+    """Fail before any run on a name that does not exist."""
+    from .. import controllers, scenarios
+    from ..optimizers import resolve
+
+    for entry in entries:
+        scenarios.make(entry.scenario)
+        if entry.controller not in controllers.names():
+            raise ConfigurationError(
+                f"unknown controller {entry.controller!r}; valid controllers: {', '.join(controllers.names())}"
+            )
+        if entry.optimizer != "none":
+            resolve(entry.optimizer)
+        if entry.init not in ("manual", "random"):
+            raise ConfigurationError(f"init must be 'manual' or 'random', got {entry.init!r}")
