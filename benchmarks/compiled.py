@@ -41,7 +41,7 @@ def candidates(theta: np.ndarray, n: int) -> list[np.ndarray]:
 
 
 def uf_speed(scenario, repeats: int, cache: Path) -> dict[str, float]:
-    controller = controllers.make("uf", **scenario.controller_options_for("uf"))
+    controller = controllers.for_scenario(scenario, "uf")
     engine = RolloutEngine(scenario, controller)
     theta = scenario.manual_for("uf")
     theta = np.zeros(engine.n_params) if theta is None else theta
@@ -81,7 +81,7 @@ def controllers_speed(name: str, repeats: int, cache: Path) -> dict[str, dict[st
     out: dict[str, dict[str, float]] = {}
     runs = {}
     for ctrl in ("uf", "uf-qp", "ghc"):
-        controller = controllers.make(ctrl, **free.controller_options_for(ctrl))
+        controller = controllers.for_scenario(free, ctrl)
         engine = RolloutEngine(free, controller)
         compiled = CasadiRollout(free, controller, threads=2, cache=cache)
         theta = _start(free, ctrl, engine.n_params)
@@ -112,7 +112,7 @@ def early_stop(repeats: int, cache: Path) -> dict[str, float]:
     """A population from ``--init random`` on jaco-wall (sigma 0.5 around 0, as ``learn`` draws
     it): its cost with and without dropping the failed candidates between chunks."""
     scenario = scenarios.make("jaco-wall")
-    controller = controllers.make("uf", **scenario.controller_options_for("uf"))
+    controller = controllers.for_scenario(scenario, "uf")
     full = CasadiRollout(scenario, controller, threads=2, cache=cache)
     early = CasadiRollout(scenario, controller, threads=2, cache=cache, early_stop=True)
     rng = np.random.default_rng(0)
@@ -160,7 +160,7 @@ def task_scaling(repeats: int, cache: Path) -> dict[int, float]:
         scenario.tasks = [t for t in ordered[:n]]
         for task in scenario.tasks:
             task.bind(scenario.robot)
-        controller = controllers.make("uf", **scenario.controller_options_for("uf"))
+        controller = controllers.for_scenario(scenario, "uf")
         compiled = CasadiRollout(scenario, controller, threads=2, cache=cache)
         population = candidates(np.zeros(compiled.n_params), 15)
         compiled.evaluate(population)
@@ -171,7 +171,7 @@ def task_scaling(repeats: int, cache: Path) -> dict[int, float]:
 
 def horizon_scaling(repeats: int, cache: Path) -> dict[int, float]:
     base = scenarios.make("jaco-wall")
-    controller = controllers.make("uf", **base.controller_options_for("uf"))
+    controller = controllers.for_scenario(base, "uf")
     out = {}
     for steps in (500, 1000, 2000, 4000, 8000):
         scenario = base.with_horizon(steps * base.dt)

@@ -47,7 +47,7 @@ def per_step_parts(engine: RolloutEngine, states: np.ndarray, velocities: np.nda
     kin.update(states[0], velocities[0])
     for task in engine.tasks:
         task.reset(kin, engine.times)
-    controller.reset(engine.robot, engine.tasks)
+    controller.reset(engine.robot, engine.tasks, engine.scenario.dt)
     alpha = engine.priorities.profile(engine.resolve_params("manual"), engine.times)
     n = len(states) - 1
     parts: dict[str, float] = {}
@@ -132,12 +132,12 @@ def main() -> None:
             ("ghc/no-reuse", "ghc", "proxsuite", False),
             ("ghc/daqp", "ghc", "daqp", None),
         ):
-            options = free.controller_options_for(name)
+            options = dict(free.controller_options.get(name, {}))
             if solver is not None:
                 options["qp_solver"] = solver
             if reuse is not None:  # ProxSuite every step, as before the active-set reuse
                 options["reuse_active_set"] = reuse
-            bench = RolloutEngine(free, controllers.make(name, **options))
+            bench = RolloutEngine(free, controllers.for_scenario(free, name, options))
             manual = free.manual_for(name, bench.n_params)
             if manual is None and name == "uf-qp":  # same layout as uf: time it on uf's profile
                 manual = free.manual_for("uf", bench.n_params)

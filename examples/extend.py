@@ -18,7 +18,7 @@ import numpy as np
 import softprio_qp as sp
 from softprio_qp.controllers import Controller
 from softprio_qp.controllers import register as register_controller
-from softprio_qp.optimizers import Optimizer
+from softprio_qp.optimizers import Optimizer, losses
 from softprio_qp.optimizers import register as register_optimizer
 from softprio_qp.symbolic import cholesky_solve
 
@@ -30,12 +30,10 @@ class WeightedPseudoInverse(Controller):
     ``qdd = argmin sum_i alpha_i |A_i qdd - b_i|^2 + mu |qdd|^2`` and ``u = M qdd + f``.
     """
 
-    name = "weighted-pinv"
-
     def __init__(self, mu: float = 1e-3) -> None:
         self.mu = mu
 
-    def reset(self, robot: sp.Robot, tasks: Sequence[sp.Task]) -> None:
+    def reset(self, robot: sp.Robot, tasks: Sequence[sp.Task], dt: float) -> None:
         self._eye = np.eye(robot.nv)
 
     def torques(self, kin: sp.Kinematics, terms, alpha: np.ndarray) -> np.ndarray:
@@ -60,9 +58,15 @@ class WeightedPseudoInverse(Controller):
 class OnePlusOneES(Optimizer):
     """The (1+1)-ES with the 1/5th success rule: one candidate per generation."""
 
-    name = "one-plus-one"
-
-    def __init__(self, x0: np.ndarray, sigma0: float, seed: int, popsize: int | None = None) -> None:
+    def __init__(
+        self,
+        x0: np.ndarray,
+        sigma0: float,
+        seed: int,
+        popsize: int | None = None,
+        budget: int | None = None,
+        constraints: Sequence[str] = (),
+    ) -> None:
         self._rng = np.random.default_rng(seed)
         self._parent, self._parent_loss = np.asarray(x0, dtype=float), np.inf
         self._sigma = float(sigma0)
@@ -74,10 +78,11 @@ class OnePlusOneES(Optimizer):
     def ask(self) -> list[np.ndarray]:
         return [self._parent + self._sigma * self._rng.standard_normal(self._parent.size)]
 
-    def tell(self, candidates: Sequence[np.ndarray], losses: Sequence[float]) -> None:
-        success = losses[0] <= self._parent_loss
+    def tell(self, candidates: Sequence[np.ndarray], evaluations: Sequence[sp.Evaluation]) -> None:
+        [loss] = losses(evaluations)  # -fitness
+        success = loss <= self._parent_loss
         if success:
-            self._parent, self._parent_loss = np.array(candidates[0]), float(losses[0])
+            self._parent, self._parent_loss = np.array(candidates[0]), loss
         self._sigma *= np.exp((float(success) - 0.2) / 2.0)  # 1/5th success rule
 
     @property

@@ -1,7 +1,5 @@
 """softprio_qp: learn the soft task priorities of multi-task controllers for redundant robots."""
 
-__version__ = "0.1.0"
-
 from . import controllers, robots, scenarios
 from .errors import (
     ConfigurationError,
@@ -15,17 +13,21 @@ from .fitness import CONSTRAINTS, REASONS, Fitness, ReachingFitness
 from .kinematics import Kinematics
 from .obstacles import Box, HalfSpace, Obstacle
 from .priorities import ConstantPriorities, Priorities, RBFPriorities, logit
+from .records import Evaluation, Rollout
 from .robots import Robot, from_urdf
-from .rollout import Rollout, RolloutEngine, rollout
+from .rollout import RolloutEngine, rollout
 from .scenarios import Scenario
 from .tasks import FramePoseTask, FramePositionTask, PostureTask, Task, TaskTerms
+from .version import __version__
 
 __all__ = [
+    "__version__",
     "CONSTRAINTS",
     "REASONS",
     "Box",
     "ConfigurationError",
     "ConstantPriorities",
+    "Evaluation",
     "Fitness",
     "FramePoseTask",
     "FramePositionTask",
@@ -56,6 +58,8 @@ __all__ = [
 ]
 
 from . import optimizers  # noqa: E402
-from .learn import GenerationReport, LearnResult, RestartsResult, learn, learn_restarts  # noqa: E402
+from .learn import learn  # noqa: E402
+from .records import GenerationReport, LearnResult, RestartsResult  # noqa: E402
+from .restarts import learn_restarts  # noqa: E402
 
 __all__ += ["GenerationReport", "LearnResult", "RestartsResult", "learn", "learn_restarts", "optimizers"]

@@ -11,36 +11,11 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-import numpy as np
-
 from . import controllers, optimizers, robots, scenarios
 from .bench import suite_names as bench_suite_names
+from .cli_support import console as new_console
+from .cli_support import controller_options, load_params, make_controller, progress_bar
 from .errors import SoftPrioError
-
-
-def _load_params(value: str) -> np.ndarray | str:
-    if value == "manual":
-        return value
-    path = Path(value)
-    if not path.is_file():
-        raise SoftPrioError(f"--params must be 'manual' or a file (result.json, .json list or .npy): {value} not found")
-    if path.suffix == ".npy":
-        return np.load(path)
-    try:
-        content = json.loads(path.read_text())
-    except json.JSONDecodeError as exc:
-        raise SoftPrioError(f"--params file {path} is not valid JSON: {exc}") from None
-    if isinstance(content, dict):
-        if "params" not in content:
-            raise SoftPrioError(f"--params file {path} has no 'params' key")
-        content = content["params"]
-    return np.asarray(content, dtype=float)
-
-
-def _console():  # type: ignore[no-untyped-def]
-    from rich.console import Console
-
-    return Console(stderr=False, highlight=False, width=max(100, Console().width))
 
 
 def cmd_list(args: argparse.Namespace) -> int:
@@ -55,30 +30,8 @@ def cmd_list(args: argparse.Namespace) -> int:
     table.add_row("controllers", ", ".join(controllers.names()))
     table.add_row("optimizers", ", ".join(optimizers.names()))
     table.add_row("bench suites", ", ".join(bench_suite_names()))
-    _console().print(table)
+    new_console().print(table)
     return 0
-
-
-def _controller_options(args: argparse.Namespace) -> dict[str, object]:
-    options: dict[str, object] = {}
-    for item in args.option or []:
-        if "=" not in item:
-            raise SoftPrioError(f"--option must look like KEY=VALUE, got {item!r}")
-        key, raw = item.split("=", 1)
-        try:
-            options[key] = json.loads(raw)
-        except json.JSONDecodeError:
-            options[key] = raw
-    return options
-
-
-def _make_controller(scenario: scenarios.Scenario, name: str, extra: dict[str, object]) -> controllers.Controller:
-    options = scenario.controller_options_for(name)
-    options.update(extra)
-    try:
-        return controllers.make(name, **options)
-    except TypeError as exc:
-        raise SoftPrioError(f"bad option for controller {name!r}: {exc}") from None
 
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
@@ -89,9 +42,9 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     from .rollout import RolloutEngine
 
     scenario = scenarios.make(args.scenario)
-    controller = _make_controller(scenario, args.controller, _controller_options(args))
+    controller = make_controller(scenario, args.controller, controller_options(args))
     engine = RolloutEngine(scenario, controller)
-    params = _load_params(args.params)
+    params = load_params(args.params)
     result = engine.run(params, detail=True)
     table = Table(title=f"{scenario.name} / {args.controller} / params: {args.params}")
     table.add_column("quantity")
@@ -110,28 +63,11 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     for name, value in result.margins.items():
         enforced = "" if name in scenario.constraints else " (not enforced)"
         table.add_row(escape(f"worst margin, {name} [{units[name]}]{enforced}"), f"{value:.4f}")
-    _console().print(table)
+    new_console().print(table)
     if args.out:
         Path(args.out).parent.mkdir(parents=True, exist_ok=True)
         result.save(args.out)
     return 0
-
-
-def _progress(console, quiet: bool):  # type: ignore[no-untyped-def]
-    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
-
-    return Progress(
-        TextColumn("[bold]{task.description}"),
-        TextColumn("gen {task.completed:>3.0f}/{task.total:.0f}"),
-        BarColumn(),
-        TextColumn("best {task.fields[best]:>8}"),
-        TextColumn("feasible {task.fields[feasible]:>4}"),
-        TextColumn("{task.fields[rate]:>6} rollouts/s"),
-        TimeElapsedColumn(),
-        console=console,
-        transient=False,
-        disable=quiet,
-    )
 
 
 def cmd_learn(args: argparse.Namespace) -> int:
@@ -139,26 +75,25 @@ def cmd_learn(args: argparse.Namespace) -> int:
     from rich.markup import escape
     from rich.table import Table
 
-    from .learn import GenerationReport, learn, learn_restarts, load_checkpoint
+    from .learn import learn, load_checkpoint
+    from .records import GenerationReport
+    from .restarts import learn_restarts
 
     if args.resume:
-        state = load_checkpoint(args.resume)
-        scenario = state.config["scenario"]
-        controller_name = state.config["controller_name"]
-        controller = state.config["controller"]
-        generations = state.config["generations"]
-        seed = state.config["seed"]
+        config = load_checkpoint(args.resume).config
+        scenario, controller_name, controller = config.scenario, config.controller_name, config.controller
+        generations, seed = config.generations, config.seed
         out = Path(args.out) if args.out else Path(args.resume)
     else:
         if not args.scenario:
             raise SoftPrioError("learn needs a SCENARIO (or --resume DIR)")
         scenario = scenarios.make(args.scenario)
         controller_name = args.controller
-        controller = _make_controller(scenario, args.controller, _controller_options(args))
+        controller = make_controller(scenario, args.controller, controller_options(args))
         optimizers.resolve(args.optimizer)  # fail early, with the valid names
         generations, seed = args.generations, args.seed
         out = Path(args.out) if args.out else Path("runs") / f"{scenario.name}-{args.controller}-seed{seed}"
-    console = _console()
+    console = new_console()
     common = {
         "workers": args.workers,
         "backend": args.backend,
@@ -169,7 +104,7 @@ def cmd_learn(args: argparse.Namespace) -> int:
         if args.resume or args.checkpoint:
             raise SoftPrioError("--restarts cannot be combined with --checkpoint or --resume")
         return _learn_restarts(args, console, scenario, controller, out, common, learn_restarts)
-    progress = _progress(console, args.quiet)
+    progress = progress_bar(console, args.quiet)
     with progress:
         bar = progress.add_task(f"seed {seed}", total=generations, best="-", feasible="-", rate="-")
 
@@ -283,7 +218,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
     if baseline is not None:  # a check reruns the baseline's configuration unless told otherwise
         restarts = baseline.restarts if restarts is None else restarts
         generations = baseline.generations if generations is None else generations
-    console = _console()
+    console = new_console()
     out = Path(args.out) if args.out else Path("runs") / f"bench-{suite.name}"
 
     def on_run(done: int, total: int, entry: bench.Entry, record: dict) -> None:  # type: ignore[type-arg]
@@ -303,7 +238,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
         seed=args.seed,
         workers=args.workers,
         backend=args.backend,
-        controller_options=_controller_options(args),
+        controller_options=controller_options(args),
         out=out,
         progress=on_run,
     )
@@ -365,17 +300,13 @@ def cmd_replay(args: argparse.Namespace) -> int:
     table.add_row(
         escape("end-effector path difference, RMS / max [m]"), "", f"{report.path_rms_m:.4f} / {report.path_max_m:.4f}"
     )
-    _console().print(table)
+    new_console().print(table)
     out = Path(args.folder) / "replay.json"
-    out.write_text(json.dumps(_jsonable(report.to_dict()), indent=2) + "\n")
+    from .records import jsonable
+
+    out.write_text(json.dumps(jsonable(report.to_dict()), indent=2) + "\n")
     print(f"wrote {out}" + (f" and {args.render}" if args.render else ""))
     return 0
-
-
-def _jsonable(value: object) -> object:
-    from .learn import _jsonable as convert
-
-    return convert(value)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -14,54 +14,29 @@ Backends
 Executors (for the ``numpy`` backend; the ``casadi`` backend is its own parallel map)
     serial (``workers=1``), a ``spawn`` process pool (``workers=N``), or any
     :class:`concurrent.futures.Executor` — e.g. Dask's ``Client.get_executor()``
-    (:func:`dask_executor`). Candidates go out in chunks; each worker process builds its
+    (:func:`~softprio_qp.executors.dask_executor`). Candidates go out in chunks; each worker process builds its
     engine once per (scenario, controller) and keeps it.
 """
 
 from __future__ import annotations
 
-import contextlib
 import hashlib
-import multiprocessing
 import os
 import pickle
-import signal
-from collections.abc import Iterator, Sequence
-from concurrent.futures import Executor, ProcessPoolExecutor
-from typing import Any, NamedTuple
+from collections.abc import Sequence
+from concurrent.futures import Executor
+from typing import NamedTuple
 
 import numpy as np
 
-from .controllers import Controller
-from .controllers import make as make_controller
+from .controllers import Controller, for_scenario
 from .errors import ConfigurationError
+from .executors import single_threaded_children, spawn_pool
+from .records import Evaluation
 from .rollout import RolloutEngine
 from .scenarios import Scenario
 
 BACKENDS = ("auto", "numpy", "casadi")
-
-
-class Evaluation(NamedTuple):
-    """What the learning loop keeps of a rollout.
-
-    Attributes:
-        fitness: Fitness in [-1, 0], -1 when infeasible.
-        raw_fitness: Fitness of the executed part whatever its feasibility.
-        feasible: Whether the rollout met every enforced constraint.
-        reason: Why not, or ``None``.
-        margins: Worst margin of each constraint (>= 0 satisfied).
-        steps: Control steps executed.
-        violations: Per constraint, ``sum_t sum_i min(margin_ti, 0)^2`` over the episode (see
-            :attr:`~softprio_qp.rollout.Rollout.violations`).
-    """
-
-    fitness: float
-    raw_fitness: float
-    feasible: bool
-    reason: str | None
-    margins: dict[str, float]
-    steps: int
-    violations: dict[str, float] = {}
 
 
 def evaluate(engine: RolloutEngine, params: np.ndarray) -> Evaluation:
@@ -109,30 +84,6 @@ class _Spec(NamedTuple):
 _WORKER_ENGINES: dict[str, RolloutEngine] = {}
 
 
-_THREAD_VARIABLES = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
-
-
-@contextlib.contextmanager
-def _single_threaded_children() -> Iterator[None]:
-    """Processes spawned inside start their BLAS / OpenMP with one thread (unless the user set
-    the variables); the parent's environment is restored after."""
-    saved = {name: os.environ.get(name) for name in _THREAD_VARIABLES}
-    for name, value in saved.items():
-        if value is None:
-            os.environ[name] = "1"
-    try:
-        yield
-    finally:
-        for name, value in saved.items():
-            if value is None:
-                os.environ.pop(name, None)
-
-
-def _init_worker() -> None:
-    # Ctrl-C is the parent's business: it stops the run and keeps the best result so far.
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-
-
 def _evaluate_chunk(key: str, spec: bytes, candidates: list[np.ndarray]) -> list[Evaluation]:
     """Evaluate a chunk in a worker, building its engine once per ``key``."""
     engine = _WORKER_ENGINES.get(key)
@@ -140,38 +91,6 @@ def _evaluate_chunk(key: str, spec: bytes, candidates: list[np.ndarray]) -> list
         scenario, controller, stop = pickle.loads(spec)
         engine = _WORKER_ENGINES[key] = RolloutEngine(scenario, controller, stop_on_violation=stop)
     return [evaluate(engine, c) for c in candidates]
-
-
-def dask_executor(scheduler: str | None = None, workers: int = 2) -> tuple[Executor, Any]:
-    """A ``concurrent.futures`` executor on a Dask cluster.
-
-    Args:
-        scheduler: Address of a running scheduler (``tcp://host:8786``); ``None`` starts a
-            ``LocalCluster`` of ``workers`` single-threaded worker processes on loopback.
-        workers: Workers of the local cluster.
-
-    Returns:
-        ``(executor, client)``; close the client when done.
-
-    Raises:
-        ConfigurationError: If ``distributed`` is not installed (``pip install softprio_qp[dask]``).
-    """
-    try:
-        from distributed import Client, LocalCluster
-    except ImportError:  # pragma: no cover - depends on the environment
-        raise ConfigurationError("the dask executor needs 'distributed': pip install 'softprio_qp[dask]'") from None
-    if scheduler is None:
-        cluster = LocalCluster(
-            n_workers=workers,
-            threads_per_worker=1,
-            processes=True,
-            host="127.0.0.1",
-            dashboard_address=None,
-        )
-        client = Client(cluster)
-    else:
-        client = Client(scheduler)
-    return client.get_executor(), client
 
 
 class CandidateEvaluator:
@@ -203,7 +122,7 @@ class CandidateEvaluator:
         chunks_per_worker: int | None = None,
     ) -> None:
         if isinstance(controller, str):
-            controller = make_controller(controller, **scenario.controller_options_for(controller))
+            controller = for_scenario(scenario, controller)
         self.engine = RolloutEngine(scenario, controller, stop_on_violation=not full_episodes)
         self.controller = controller
         self.workers = int(workers)
@@ -229,16 +148,12 @@ class CandidateEvaluator:
         if executor is not None:
             self._executor = executor
         elif self.workers > 1:
-            self._executor = ProcessPoolExecutor(
-                max_workers=self.workers,
-                mp_context=multiprocessing.get_context("spawn"),
-                initializer=_init_worker,
-            )
+            self._executor = spawn_pool(self.workers)
             self._own_executor = True
             # start the workers and build their engines while this process does its own setup;
             # each worker keeps its linear algebra on one thread (the matrices are 6x6 to
             # 40x40: a second BLAS thread per worker only competes with the other worker)
-            with _single_threaded_children():
+            with single_threaded_children():
                 for _ in range(self.workers):
                     self._executor.submit(_evaluate_chunk, self._key, self._spec, [])
 

@@ -33,13 +33,16 @@ class Registry(Generic[T]):
         self._entry_points_loaded = entry_point_group is None
 
     def register(self, name: str, *, replace: bool = False) -> Callable[[Callable[..., T]], Callable[..., T]]:
-        """Decorator registering a factory under ``name``.
+        """Decorator registering a factory under ``name``; a class gets ``name`` as its ``name``
+        attribute (declared once, so the registry and the instances never disagree).
 
         Raises:
             ValueError: If ``name`` is taken and ``replace`` is false.
         """
 
         def decorator(factory: Callable[..., T]) -> Callable[..., T]:
+            if isinstance(factory, type):
+                factory.name = name  # type: ignore[attr-defined]
             self.add(name, factory, replace=replace)
             return factory
 

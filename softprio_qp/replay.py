@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from .controllers import make as make_controller
+from .controllers import for_scenario
 from .errors import ConfigurationError
 from .rollout import Rollout, RolloutEngine
 from .scenarios import Scenario
@@ -106,16 +106,13 @@ def replay(
         scenario = make_scenario(scenario)
     if render is not None and Path(render).suffix.lower() not in (".gif", ".png"):
         raise ConfigurationError(f"--render takes a .gif or .png file, got {render}")
-    options = scenario.controller_options_for(controller)
-    options.update(controller_options or {})
-    reference = RolloutEngine(scenario, make_controller(controller, **options), stop_on_violation=False).run(
-        params, detail=True
-    )
+    built = for_scenario(scenario, controller, controller_options)
+    reference = RolloutEngine(scenario, built, stop_on_violation=False).run(params, detail=True)
     sim = PybulletSimulator(
         scenario.robot, scenario.dt, substeps, damping=scenario.joint_damping, obstacles=scenario.obstacles
     )
     try:
-        engine = RolloutEngine(scenario, make_controller(controller, **options), stop_on_violation=False, simulator=sim)
+        engine = RolloutEngine(scenario, built, stop_on_violation=False, simulator=sim)
         replayed = engine.run(params, detail=True)
         distances = sim.distances[: replayed.steps + 1]
         names = [o.name for o in scenario.obstacles]

@@ -15,98 +15,19 @@ controller) so a learning run builds them once per process.
 from __future__ import annotations
 
 import copy
-from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
 from .constraints import ConstraintLog, Limits, first_failure
-from .controllers import Controller
-from .controllers import make as make_controller
+from .controllers import Controller, as_torques, for_scenario
 from .errors import ConfigurationError, SimulationDiverged
 from .kinematics import Kinematics
 from .priorities import Priorities
+from .records import Rollout, read_only
 from .scenarios import Scenario
 from .simulators import PinocchioSimulator
 from .stack import TaskStack
-
-
-@dataclass(frozen=True)
-class Rollout:
-    """The result of one episode. Arrays are read-only.
-
-    Attributes:
-        t: Times of the recorded states, shape (k + 1,) [s].
-        q: Configurations, shape (k + 1, nq).
-        qd: Joint velocities, shape (k + 1, nv) [rad/s].
-        u: Torques applied, shape (k, nv) [N.m].
-        alpha: Priority values used, shape (k, n_profiles).
-        task_errors: Norm of each task's error to its final target, shape (k + 1, n_tasks)
-            [m or rad]; empty unless the rollout was run with ``detail=True``.
-        end_effector: End-effector positions, shape (k + 1, 3) [m].
-        fitness: Mission fitness in [-1, 0]; -1 when infeasible.
-        raw_fitness: The fitness of the executed trajectory, whatever its feasibility.
-        feasible: Whether every enforced constraint held and the loop did not fail.
-        reason: ``None`` or the first failure: one of :data:`~softprio_qp.fitness.REASONS`.
-        message: Detail on the failure.
-        margins: Worst margin of each constraint over the episode (>= 0 satisfied):
-            collision [m], joint-limit [rad], torque-limit [N.m], velocity-limit [rad/s].
-        steps: Control steps executed (``k``), less than the horizon when stopped early.
-        params: The priority parameters.
-        failure_step: Step of the first failure, or ``None``.
-        clearance: Smallest signed distance of the cover to the obstacles per state,
-            shape (k + 1,) [m].
-        violations: Per constraint, the sum over states (steps for torques) and over joints or
-            cover spheres of the squared violations, ``sum_t sum_i min(margin_ti, 0)^2``: how
-            deep, how long *and* how much of the arm crossed the limit (0 when it never was);
-            constraint-aware optimisers use it.
-    """
-
-    t: np.ndarray
-    q: np.ndarray
-    qd: np.ndarray
-    u: np.ndarray
-    alpha: np.ndarray
-    task_errors: np.ndarray
-    end_effector: np.ndarray
-    fitness: float
-    raw_fitness: float
-    feasible: bool
-    reason: str | None
-    message: str
-    margins: dict[str, float]
-    steps: int
-    params: np.ndarray
-    failure_step: int | None = None
-    clearance: np.ndarray = field(default_factory=lambda: np.zeros(0))
-    violations: dict[str, float] = field(default_factory=dict)
-
-    def save(self, path: str) -> None:
-        """Write the arrays and scalars to an ``.npz`` file."""
-        margins = {f"margin_{k}": np.float64(v) for k, v in self.margins.items()}
-        np.savez_compressed(
-            path,
-            t=self.t,
-            q=self.q,
-            qd=self.qd,
-            u=self.u,
-            alpha=self.alpha,
-            task_errors=self.task_errors,
-            end_effector=self.end_effector,
-            params=self.params,
-            fitness=self.fitness,
-            raw_fitness=self.raw_fitness,
-            feasible=self.feasible,
-            reason="" if self.reason is None else self.reason,
-            steps=self.steps,
-            clearance=self.clearance,
-            **margins,  # type: ignore[arg-type]
-        )
-
-
-def _read_only(*arrays: np.ndarray) -> None:
-    for a in arrays:
-        a.setflags(write=False)
 
 
 class RolloutEngine:
@@ -133,7 +54,7 @@ class RolloutEngine:
         simulator: Any = None,
     ) -> None:
         if isinstance(controller, str):
-            controller = make_controller(controller, **scenario.controller_options_for(controller))
+            controller = for_scenario(scenario, controller)
         self.scenario = scenario
         self.controller = controller
         robot = scenario.robot
@@ -215,7 +136,7 @@ class RolloutEngine:
         kin.update(q, qd)
         for task in tasks:
             task.reset(kin, times)
-        controller.reset(self.robot, tasks)
+        controller.reset(self.robot, tasks, scenario.dt)
         q_log[0], qd_log[0] = q, qd
         ee_log[0] = kin.frame_position(ee_id)
         kin.joint_placements(cover_joints, placements[0])
@@ -226,8 +147,7 @@ class RolloutEngine:
         checked = 0
         for k in range(n_steps):
             stack.update(kin, k)
-            u = controller.torques(kin, stack, alpha[k])
-            failure = controller.failure
+            u, failure = as_torques(controller.torques(kin, stack, alpha[k]))
             if failure is not None and failure_step is None:  # the first failure is reported
                 reason, message, failure_step = "qp-failed", failure, k
                 if self.stop_on_violation:
@@ -320,7 +240,7 @@ class RolloutEngine:
             clearance=clearance.copy(),
             violations=violations,
         )
-        _read_only(
+        read_only(
             result.t,
             result.q,
             result.qd,

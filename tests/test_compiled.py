@@ -62,7 +62,7 @@ def test_unrolled_cholesky_solves_spd_systems():
 @pytest.fixture(scope="module", params=["jaco-wall", "kuka-table"])
 def pair(request):
     scenario = scenarios.make(request.param)
-    controller = controllers.make("uf", **scenario.controller_options_for("uf"))
+    controller = controllers.for_scenario(scenario, "uf")
     return scenario, CasadiRollout(scenario, controller), RolloutEngine(scenario, controller)
 
 
@@ -103,7 +103,7 @@ def test_backends_agree_on_violations_over_whole_episodes(pair):
     # what cmaes-constrained and casadi-gradient see: sum over time and over joints or cover
     # spheres of the squared violations, episodes run to the horizon on both backends
     scenario, compiled, _ = pair
-    controller = controllers.make("uf", **scenario.controller_options_for("uf"))
+    controller = controllers.for_scenario(scenario, "uf")
     engine = RolloutEngine(scenario, controller, stop_on_violation=False)
     rng = np.random.default_rng(5)
     manual = scenario.manual_for("uf")
@@ -121,7 +121,7 @@ def test_backends_agree_on_violations_over_whole_episodes(pair):
 
 def test_compiled_library_is_cached_on_disk(tmp_path):
     scenario = scenarios.make("kuka-table").with_horizon(0.5)
-    controller = controllers.make("uf", **scenario.controller_options_for("uf"))
+    controller = controllers.for_scenario(scenario, "uf")
     first = CasadiRollout(scenario, controller, cache=tmp_path)
     assert not first.cached and first.compile_seconds > 0 and first.library.is_file()
     second = CasadiRollout(scenario, controller, cache=tmp_path)
@@ -149,7 +149,7 @@ class _NoSymbolicForm(controllers.UFController):
 def test_backend_choice_and_clear_errors():
     scenario = scenarios.make("kuka-table")
     for name in ("uf", "uf-qp", "ghc"):
-        controller = controllers.make(name, **scenario.controller_options_for(name))
+        controller = controllers.for_scenario(scenario, name)
         assert resolve_backend("auto", scenario, controller) == ("casadi", None)
     numeric_only = _NoSymbolicForm()
     backend, notice = resolve_backend("auto", scenario, numeric_only)
@@ -174,7 +174,7 @@ def test_learning_is_the_same_on_both_backends(jaco_wall):
 
 def test_gradient_matches_finite_differences(jaco_wall):
     short = jaco_wall.with_horizon(1.5)
-    controller = controllers.make("uf", **short.controller_options_for("uf"))
+    controller = controllers.for_scenario(short, "uf")
     compiled = CasadiRollout(short, controller)
     x = short.manual_for("uf") + 0.3
     weights = [10.0] * 4
@@ -195,7 +195,7 @@ def test_gradient_matches_finite_differences(jaco_wall):
 def qp_pair(request):
     name, controller_name = request.param
     scenario = scenarios.make(name)
-    controller = controllers.make(controller_name, **scenario.controller_options_for(controller_name))
+    controller = controllers.for_scenario(scenario, controller_name)
     engine = RolloutEngine(scenario, controller)
     manual = scenario.manual_for(controller_name, engine.n_params)
     if manual is None:
@@ -230,7 +230,7 @@ def test_compiled_qp_controllers_agree_on_a_population(qp_pair):
 
 
 def test_early_stop_keeps_every_evaluation_and_drops_failed_candidates(jaco_wall):
-    controller = controllers.make("uf", **jaco_wall.controller_options_for("uf"))
+    controller = controllers.for_scenario(jaco_wall, "uf")
     full = CasadiRollout(jaco_wall, controller)
     early = CasadiRollout(jaco_wall, controller, early_stop=True)
     rng = np.random.default_rng(0)
@@ -245,7 +245,7 @@ def test_a_failed_qp_falls_back_and_is_reported_without_breaking_the_population(
     # every joint starts at 3 rad/s, over its speed limit: braking to the limit in one period
     # needs more torque than the joints have, so the QP is infeasible on the first step
     scenario = scenarios.make("kuka-table").with_horizon(0.2)
-    controller = controllers.make("uf-qp", **scenario.controller_options_for("uf-qp"))
+    controller = controllers.for_scenario(scenario, "uf-qp")
     scenario.qd0 = np.full(scenario.robot.nv, 3.0)
     engine = RolloutEngine(scenario, controller)
     compiled = CasadiRollout(scenario, controller)
@@ -280,9 +280,9 @@ def _agree(scenario, controller, params, atol=1e-6):
 def test_adaptive_lambda_compiles_and_follows_numpy(jaco_wall):
     # epsilon large enough that the damping rule is active at every step
     short = jaco_wall.with_horizon(3.0)
-    controller = controllers.make("uf", **dict(short.controller_options_for("uf"), adaptive=True, epsilon=0.5))
+    controller = controllers.for_scenario(short, "uf", dict(adaptive=True, epsilon=0.5))
     reference = _agree(short, controller, short.manual_for("uf"))
-    fixed = controllers.make("uf", **short.controller_options_for("uf"))
+    fixed = controllers.for_scenario(short, "uf")
     plain = RolloutEngine(short, fixed, stop_on_violation=False).run(short.manual_for("uf"))
     assert np.abs(plain.u - reference.u).max() > 1e-3  # the rule was active: it changed the torques
 
@@ -302,7 +302,7 @@ def test_pose_tasks_compile_and_follow_numpy(kuka_table):
     pose.bind(scenario.robot)
     scenario.tasks = [pose, *scenario.tasks[1:]]
     for name in ("uf", "uf-qp"):
-        controller = controllers.make(name, **scenario.controller_options_for(name))
+        controller = controllers.for_scenario(scenario, name)
         params = np.zeros(CasadiRollout(scenario, controller).n_params)
         reference = _agree(scenario, controller, params)
         assert reference.steps == scenario.n_steps

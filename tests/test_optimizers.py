@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 
 from softprio_qp import ConfigurationError, UnknownNameError, learn, optimizers
-from softprio_qp.evaluation import Evaluation
 from softprio_qp.learn import load_checkpoint
 from softprio_qp.optimizers.gradient import CasadiGradient
+from softprio_qp.records import Evaluation
 
 OPTIMUM = np.array([1.0, -0.5, 0.25, 2.0, 0.0, -1.5])
 POPULATION = ["cmaes", "cmaes-constrained", "nevergrad:NGOpt", "nevergrad:TBPSA", "nevergrad:DE"]
@@ -43,8 +43,7 @@ def test_population_optimizer_finds_the_optimum_of_a_quadratic(name):
     for _ in range(generations):
         candidates = opt.ask()
         assert len(candidates) == popsize
-        losses = [loss(c) for c in candidates]
-        opt.tell(candidates, losses, [as_evaluation(v) for v in losses])
+        opt.tell(candidates, [as_evaluation(loss(c)) for c in candidates])
     x, value = opt.best
     assert value == pytest.approx(loss(x))
     # 1500 evaluations: CMA-ES converges to machine-level loss, TBPSA (built for noise) and
@@ -83,11 +82,11 @@ def test_unknown_nevergrad_name_lists_close_ones():
         optimizers.make("nevergrad:NGOptt", x0=np.zeros(3), sigma0=0.5, seed=0)
 
 
-def test_constrained_cmaes_needs_the_evaluations():
+def test_constrained_cmaes_needs_an_evaluation_per_candidate():
     opt = optimizers.make("cmaes-constrained", x0=np.zeros(4), sigma0=0.5, seed=0)
     candidates = opt.ask()
     with pytest.raises(ConfigurationError, match="margins"):
-        opt.tell(candidates, [0.0] * len(candidates))
+        opt.tell(candidates, [as_evaluation(0.0)])
 
 
 def test_constrained_cmaes_moves_towards_feasibility():
@@ -102,7 +101,7 @@ def test_constrained_cmaes_moves_towards_feasibility():
             feasible = margin >= 0
             margins = {"collision": margin}
             evaluations.append(Evaluation(-value if feasible else -1.0, -value, feasible, None, margins, 1))
-        opt.tell(candidates, [-e.fitness for e in evaluations], evaluations)
+        opt.tell(candidates, evaluations)
     x, value = opt.best
     assert x[0] >= 1.0 and value == pytest.approx(0.1, abs=0.002)
 
@@ -149,7 +148,7 @@ class _KillingExecutor(Executor):
 
 def test_a_killed_dask_worker_does_not_lose_evaluations(jaco_wall):
     pytest.importorskip("distributed")
-    from softprio_qp.evaluation import dask_executor
+    from softprio_qp.executors import dask_executor
 
     short = jaco_wall.with_horizon(1.0)
     kwargs = dict(generations=4, popsize=8, seed=9, init="random", backend="numpy")

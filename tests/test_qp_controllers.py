@@ -47,10 +47,10 @@ def test_uf_qp_with_one_task_and_no_active_bound_is_eq6(jaco, metric):
         ctrl = controllers.make(
             "uf-qp", metric=metric, lam=lam, joint_limits=False, velocity_limits=False, eps_abs=1e-10
         )
-        ctrl.reset(jaco, tasks)
+        ctrl.reset(jaco, tasks, 0.01)
         for i in range(3):
-            u = ctrl.torques(kin, stack, np.eye(3)[i])
-            assert ctrl.failure is None
+            u, failure = controllers.as_torques(ctrl.torques(kin, stack, np.eye(3)[i]))
+            assert failure is None
             A, b = stack[i]
             expected = _argmin_eq5(A, b, kin.inertia, kin.bias, _metric_matrix(metric, kin.inertia), lam)
             assert np.all(np.abs(expected) < jaco.effort_limit)  # the torque bound is not active
@@ -63,7 +63,7 @@ def test_uf_qp_with_several_tasks_minimises_the_weighted_sum(jaco, metric):
     lam = np.array([30.0, 60.0, 100.0])
     alpha = np.array([0.7, 0.2, 0.9])
     ctrl = controllers.make("uf-qp", metric=metric, lam=lam, joint_limits=False, velocity_limits=False, eps_abs=1e-10)
-    ctrl.reset(jaco, tasks)
+    ctrl.reset(jaco, tasks, 0.01)
     u = ctrl.torques(kin, stack, alpha)
     # normal equations of sum_i alpha_i (|A_i M^-1 (u - f) - b_i|^2 + u^T N u / lambda_i)
     minv = np.linalg.inv(kin.inertia)
@@ -135,12 +135,10 @@ def test_proxsuite_and_daqp_agree_and_repeat(jaco_wall, name):
     short.obstacles = []
     results = {}
     for solver in ("proxsuite", "daqp"):
-        options = short.controller_options_for(name)
-        options["qp_solver"] = solver
-        engine = RolloutEngine(short, controllers.make(name, **options))
+        engine = RolloutEngine(short, controllers.for_scenario(short, name, {"qp_solver": solver}))
         theta = np.zeros(engine.n_params)
         results[solver] = engine.run(theta)
-        again = RolloutEngine(short, controllers.make(name, **options)).run(theta)
+        again = RolloutEngine(short, controllers.for_scenario(short, name, {"qp_solver": solver})).run(theta)
         np.testing.assert_array_equal(results[solver].u, again.u)  # bit for bit
     np.testing.assert_allclose(results["proxsuite"].u, results["daqp"].u, atol=1e-6)
     with pytest.raises(ConfigurationError, match="daqp"):
@@ -165,7 +163,7 @@ def test_reusing_the_active_set_gives_proxsuites_polished_optimum(stiffness):
     theta = np.full(10, -4.0)
     runs = {}
     for reuse in (True, False):
-        controller = controllers.make("uf-qp", **dict(stiff.controller_options_for("uf-qp"), reuse_active_set=reuse))
+        controller = controllers.for_scenario(stiff, "uf-qp", dict(reuse_active_set=reuse))
         runs[reuse] = (RolloutEngine(stiff, controller, stop_on_violation=False).run(theta), controller)
     (fast, fast_ctrl), (slow, _) = runs[True], runs[False]
     assert fast.steps == slow.steps == stiff.n_steps
@@ -212,7 +210,7 @@ def test_ghc_reused_active_sets_are_as_optimal_as_proxsuite(stiffness, monkeypat
         return made[-1]
 
     monkeypatch.setattr(qp_module, "make_qp", checked)
-    controller = controllers.make("ghc", **stiff.controller_options_for("ghc"))
+    controller = controllers.for_scenario(stiff, "ghc")
     RolloutEngine(stiff, controller, stop_on_violation=False).run(np.full(5, -4.0))
     (qp,) = made
     assert qp.shortcuts > 0

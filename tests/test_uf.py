@@ -59,7 +59,7 @@ def _eq4(A, b, mass, f, weight):
 def test_closed_form_is_the_argmin_of_eq5_and_sums_with_the_weights(jaco, seed, metric, lam):
     kin, tasks, stack = _setup(jaco, seed)
     ctrl = controllers.make("uf", metric=metric, lam=lam)
-    ctrl.reset(jaco, tasks)
+    ctrl.reset(jaco, tasks, 0.01)
     mass, f = kin.inertia, kin.bias
     weight = _metric_matrix(metric, mass)
     per_task = []
@@ -83,7 +83,7 @@ def test_eq6_tends_to_eq4_as_lambda_grows(jaco, metric, task_index):
     gaps = []
     for lam in [1e1, 1e3, 1e5, 1e7, 1e9]:
         ctrl = controllers.make("uf", metric=metric, lam=lam)
-        ctrl.reset(jaco, tasks)
+        ctrl.reset(jaco, tasks, 0.01)
         gaps.append(np.linalg.norm(ctrl.torques(kin, stack, np.eye(3)[task_index]) - exact))
     assert all(later < earlier for earlier, later in zip(gaps, gaps[1:]))
     assert gaps[-1] <= 1e-6 * max(1.0, np.linalg.norm(exact))
@@ -94,7 +94,7 @@ def test_single_feasible_task_is_realised(jaco, metric):
     for seed in (1, 2, 3):
         kin, tasks, stack = _setup(jaco, seed)
         ctrl = controllers.make("uf", metric=metric, lam=1e12)
-        ctrl.reset(jaco, tasks)
+        ctrl.reset(jaco, tasks, 0.01)
         for i in range(3):
             u = ctrl.torques(kin, stack, np.eye(3)[i])
             qdd = np.linalg.solve(kin.inertia, u - kin.bias)  # the dynamics, M qdd + f = u
@@ -116,7 +116,7 @@ def test_adaptive_lambda_damps_near_a_singularity(jaco):
         "uf", metric="resolved-acceleration", lam=1e6, adaptive=True, epsilon=0.01, damping=0.05
     )
     for c in (fixed, adaptive):
-        c.reset(jaco, [task])
+        c.reset(jaco, [task], 0.01)
     damped = np.linalg.norm(adaptive.torques(kin, stack, np.ones(1)))
     assert damped < 0.5 * np.linalg.norm(fixed.torques(kin, stack, np.ones(1)))
     # away from singularities the adaptive rule leaves lambda as it is

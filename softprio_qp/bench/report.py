@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import ConfigurationError
+from ..records import jsonable
 from .suites import Entry
 
 #: Tolerances of :func:`~softprio_qp.bench.baseline.check` when the baseline does not state its own.
@@ -49,9 +50,7 @@ class BenchResult:
 
     def to_dict(self) -> dict[str, Any]:
         """Content of ``results.json``."""
-        from ..learn import _jsonable
-
-        return _jsonable(
+        return jsonable(
             {
                 "suite": self.suite,
                 "restarts": self.restarts,

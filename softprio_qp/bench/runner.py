@@ -26,11 +26,9 @@ def _job(entry: Entry, seed: int, generations: int, backend: str, out: str | Non
 
     scenario = make_scenario(entry.scenario)
     start = time.perf_counter()
-    from ..controllers import make as make_controller
+    from ..controllers import for_scenario
 
-    options = scenario.controller_options_for(entry.controller)
-    options.update(entry.controller_options)
-    whole = RolloutEngine(scenario, make_controller(entry.controller, **options), stop_on_violation=False)
+    whole = RolloutEngine(scenario, for_scenario(scenario, entry.controller, entry.controller_options), False)
 
     def collision_free(params: Any) -> bool:
         """No contact over the whole episode, whatever else the profile violates (the paper's
@@ -38,7 +36,7 @@ def _job(entry: Entry, seed: int, generations: int, backend: str, out: str | Non
         return bool(whole.run(params).margins.get("collision", np.inf) >= 0.0)
 
     if entry.optimizer == "none":
-        engine = RolloutEngine(scenario, make_controller(entry.controller, **options))
+        engine = RolloutEngine(scenario, for_scenario(scenario, entry.controller, entry.controller_options))
         result = engine.run("manual", detail=False)
         params = scenario.manual_for(entry.controller)
         elapsed = time.perf_counter() - start
@@ -93,14 +91,12 @@ def step_cost_us(entry: Entry, params: Sequence[float] | None, repeats: int = 3,
     the casadi backend one candidate on one thread over the whole horizon (what a learning
     run's rollouts cost there).
     """
-    from ..controllers import make as make_controller
+    from ..controllers import for_scenario
     from ..rollout import RolloutEngine
     from ..scenarios import make as make_scenario
 
     scenario = make_scenario(entry.scenario)
-    options = scenario.controller_options_for(entry.controller)
-    options.update(entry.controller_options)
-    controller = make_controller(entry.controller, **options)
+    controller = for_scenario(scenario, entry.controller, entry.controller_options)
     engine = RolloutEngine(scenario, controller)
     theta: Any = np.asarray(params, dtype=float) if params is not None and len(params) else "manual"
     if backend == "casadi":

@@ -62,7 +62,7 @@ def _controllers_suite() -> Suite:
     for scenario_name in scenarios.names():
         scenario = scenarios.make(scenario_name)
         for name in controllers.names():
-            controller = controllers.make(name, **scenario.controller_options_for(name))
+            controller = controllers.for_scenario(scenario, name)
             n_params = scenario.priorities_for(controller.profiles(len(scenario.tasks))).n_params
             init = "manual" if scenario.manual_for(name, n_params) is not None else "random"
             entries.append(Entry(scenario_name, name, "cmaes", init, _SIGMA.get(scenario_name, 0.3)))

@@ -33,13 +33,14 @@ import numpy as np
 from ..constraints import BIG, CONSTRAINTS, SCALES, Limits, first_failure, squared_violation, worst
 from ..controllers import Controller
 from ..errors import ConfigurationError
-from ..evaluation import Evaluation
 from ..kinematics import Kinematics
+from ..records import Evaluation
 from ..scenarios import Scenario
 from ..simulators import PinocchioSimulator
 from ..stack import SymbolicTaskStack
 from ..symbolic import SymbolicKinematics, SymbolicRobot
 from .build import build_library, cache_dir, compiler
+from .parts import DeferredInterrupt, Layout, Packer, call, first_index
 from .qp import SymbolicQP, split_step
 
 __all__ = ["CasadiRollout", "cache_dir", "compiler", "supports"]
@@ -63,56 +64,6 @@ def supports(scenario: Scenario, controller: Controller) -> str | None:
     except ConfigurationError as exc:
         return str(exc)
     return None
-
-
-class _Layout:
-    """Names and slices of the flat state ``[theta, qd, accumulators]`` and parameter vector."""
-
-    def __init__(self, nv: int, fitness_accumulators: Sequence[str]) -> None:
-        names = [f"fitness-{a}" for a in fitness_accumulators]
-        for c in CONSTRAINTS:
-            names += [f"margin-{c}", f"first-{c}", f"penalty-{c}"]
-        names += ["first-qp-failed", "first-diverged"]
-        self.names = names
-        self.nv = nv
-        self.index = {name: 2 * nv + i for i, name in enumerate(names)}
-        self.n_x = 2 * nv + len(names)
-        self.n_fitness = len(fitness_accumulators)
-
-    def initial(self, fitness_initial: np.ndarray) -> np.ndarray:
-        acc = np.zeros(len(self.names))
-        acc[: self.n_fitness] = fitness_initial
-        for c in CONSTRAINTS:
-            acc[self.index[f"margin-{c}"] - 2 * self.nv] = BIG
-        for name in self.names:
-            if name.startswith("first-"):
-                acc[self.index[name] - 2 * self.nv] = -1.0
-        return acc
-
-
-class _Packer:
-    """Slices of one flat parameter symbol, with their values."""
-
-    def __init__(self) -> None:
-        self.values: list[np.ndarray] = []
-        self.size = 0
-        self.symbol = ca.SX.sym("p", 0)
-        self._parts: list[tuple[int, int]] = []
-
-    def add(self, value: np.ndarray | float) -> tuple[int, int]:
-        value = np.atleast_1d(np.asarray(value, dtype=float)).ravel()
-        part = (self.size, self.size + value.size)
-        self.size += value.size
-        self.values.append(value)
-        return part
-
-    def finish(self) -> tuple[ca.SX, np.ndarray]:
-        self.symbol = ca.SX.sym("p", self.size)
-        return self.symbol, (np.concatenate(self.values) if self.values else np.zeros(0))
-
-
-def _first(previous: ca.SX, happened: ca.SX, index: ca.SX) -> ca.SX:
-    return ca.if_else(previous < 0, ca.if_else(happened, index, -1), previous)
 
 
 class CasadiRollout:
@@ -157,7 +108,7 @@ class CasadiRollout:
             self.robot, scenario.dt, scenario.substeps, damping=scenario.joint_damping, max_speed=max_speed
         )
         self.limits = Limits(self.robot, scenario.obstacles)
-        self.layout = _Layout(self.nv, scenario.fitness.accumulators)
+        self.layout = Layout(self.nv, scenario.fitness.accumulators)
         self.compile_seconds = 0.0
         self.cached = False
         self._gradient: ca.Function | None = None
@@ -193,7 +144,7 @@ class CasadiRollout:
         self.data, task_slices, prio_slice = self._step_data()
         n_data = self.data.shape[0]
 
-        packer = _Packer()
+        packer = Packer()
         gain_parts = [(packer.add(t.kp), packer.add(t.kd)) for t in self.tasks]
         controller_part = packer.add(self.controller.parameters(len(self.tasks)))
         simulator_part = packer.add(self.simulator.parameters())
@@ -205,6 +156,7 @@ class CasadiRollout:
         def part(bounds: tuple[int, int]) -> ca.SX:
             return p[bounds[0] : bounds[1]]
 
+        self.controller.reset(robot, self.tasks, scenario.dt)  # what its symbolic form reads too
         sym = SymbolicRobot(robot)
         x = ca.SX.sym("x", layout.n_x)
         d = ca.SX.sym("d", n_data)
@@ -230,14 +182,14 @@ class CasadiRollout:
         u = self.controller.symbolic_torques(skin, SymbolicTaskStack(blocks), alpha, part(controller_part), qp)
         self._account_torques(acc, u, k)
         if qp.used:
-            acc[layout.index["first-qp-failed"] - 2 * nv] = _first(
+            acc[layout.index["first-qp-failed"] - 2 * nv] = first_index(
                 acc[layout.index["first-qp-failed"] - 2 * nv], qp.failed, k
             )
 
         # the simulator's step
         theta_next, qd_next, diverged = self.simulator.symbolic_step(skin, u, part(simulator_part))
         i_div = layout.index["first-diverged"] - 2 * nv
-        acc[i_div] = _first(acc[i_div], diverged, k)
+        acc[i_div] = first_index(acc[i_div], diverged, k)
         outputs = [ca.vertcat(theta_next, qd_next, *acc), u, ee]
         head = [x, d, pi, p]
         if qp.used:
@@ -329,7 +281,7 @@ class CasadiRollout:
         i_m, i_f, i_p = (self.layout.index[f"{w}-{name}"] - base for w in ("margin", "first", "penalty"))
         least = worst(values)
         acc[i_m] = ca.fmin(acc[i_m], least)
-        acc[i_f] = _first(acc[i_f], least < 0, index)
+        acc[i_f] = first_index(acc[i_f], least < 0, index)
         acc[i_p] = acc[i_p] + squared_violation(values)
 
     def _chunk_lengths(self) -> list[int]:
@@ -361,23 +313,23 @@ class CasadiRollout:
         steps = np.zeros(n, dtype=int)
         alive = np.arange(n)
         start = 0
-        for length in self._chunk_lengths():
-            data = self.data[:, start : start + length]
-            fn = self._mapped(self._chunk_names[length], len(alive))
-            out = np.asarray(fn(states[:, alive], data, thetas[:, alive], self.param_values), dtype=float)
-            states[:, alive] = out.reshape(self.layout.n_x, len(alive))
-            start += length
-            steps[alive] = start
-            if self.early_stop:
-                alive = alive[~self._failed(states[:, alive].T)]
-                if len(alive) == 0:
-                    break
-        done = steps == self.n_steps
-        if done.any():
-            final = self._mapped("softprio_final", int(done.sum()))
-            states[:, done] = np.asarray(final(states[:, done], self.param_values), dtype=float).reshape(
-                self.layout.n_x, -1
-            )
+        with DeferredInterrupt() as interrupt:
+            for length in self._chunk_lengths():
+                data = self.data[:, start : start + length]
+                fn = self._mapped(self._chunk_names[length], len(alive))
+                out = call(fn, states[:, alive], data, thetas[:, alive], self.param_values)
+                states[:, alive] = out.reshape(self.layout.n_x, len(alive))
+                start += length
+                steps[alive] = start
+                interrupt.check()
+                if self.early_stop:
+                    alive = alive[~self._failed(states[:, alive].T)]
+                    if len(alive) == 0:
+                        break
+            done = steps == self.n_steps
+            if done.any():
+                final = self._mapped("softprio_final", int(done.sum()))
+                states[:, done] = call(final, states[:, done], self.param_values).reshape(self.layout.n_x, -1)
         return states.T, steps
 
     def evaluate(self, candidates: Sequence[np.ndarray]) -> list[Evaluation]:

@@ -4,7 +4,7 @@
 >>> ctrl = controllers.make("uf", metric="operational-space", lam=100.0)
 """
 
-from .base import REGISTRY, Controller, make, names, register
+from .base import REGISTRY, Controller, Torques, as_torques, for_scenario, make, names, register
 from .ghc import GHCController
 from .projectors import generalized_projectors, pair_priority_matrix
 from .uf import UFController
@@ -15,7 +15,11 @@ __all__ = [
     "Controller",
     "GHCController",
     "UFController",
+    "Torques",
+    "UFController",
     "UFQPController",
+    "as_torques",
+    "for_scenario",
     "generalized_projectors",
     "make",
     "names",

@@ -23,7 +23,7 @@ from __future__ import annotations
 
 from abc import ABC, abstractmethod
 from collections.abc import Sequence
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -32,6 +32,18 @@ from ..registry import Registry
 from ..robots import Robot
 from ..stack import TaskStack
 from ..tasks import Task
+
+
+class Torques(NamedTuple):
+    """A control step's torques [N.m] and, when the step failed (a QP without a solution), why."""
+
+    u: np.ndarray
+    failure: str | None = None
+
+
+def as_torques(value: Torques | np.ndarray) -> Torques:
+    """What ``Controller.torques`` returned, as :class:`Torques` (a bare array did not fail)."""
+    return value if isinstance(value, Torques) else Torques(value)
 
 
 class Controller(ABC):
@@ -48,23 +60,20 @@ class Controller(ABC):
         """How many priority profiles this controller needs for ``n_tasks`` tasks."""
         return n_tasks
 
-    def reset(self, robot: Robot, tasks: Sequence[Task]) -> None:  # noqa: B027 - optional hook
-        """Prepare for a rollout of ``robot`` with ``tasks`` (allocate buffers, warm starts)."""
+    def reset(self, robot: Robot, tasks: Sequence[Task], dt: float) -> None:  # noqa: B027 - optional hook
+        """Prepare for a rollout of ``robot`` with ``tasks`` at control period ``dt`` [s]
+        (allocate buffers, warm starts, limits over the next period)."""
 
     @abstractmethod
-    def torques(self, kin: Kinematics, terms: TaskStack, alpha: np.ndarray) -> np.ndarray:
-        """Joint torques (nv,) [N.m] for this step.
+    def torques(self, kin: Kinematics, terms: TaskStack, alpha: np.ndarray) -> Torques | np.ndarray:
+        """Joint torques (nv,) [N.m] for this step, or :class:`Torques` with the reason when the
+        step failed (the torques applied then are the controller's fallback).
 
         Args:
             kin: Kinematics of the current state.
             terms: Stacked task rows of this step.
             alpha: Priority values of this step, shape (profiles(n_tasks),), in [0, 1].
         """
-
-    @property
-    def failure(self) -> str | None:
-        """Why the last call could not produce a proper torque (``None`` when it could)."""
-        return None
 
     def options(self) -> dict[str, Any]:
         """The options this controller was built with (for result files)."""
@@ -106,6 +115,19 @@ def make(name: str, **options: Any) -> Controller:
         UnknownNameError: Listing the registered controllers.
     """
     return REGISTRY.make(name, **options)
+
+
+def for_scenario(scenario: Any, name: str, overrides: dict[str, Any] | None = None) -> Controller:
+    """The one way to build a controller for a scenario: the controller registered as ``name``
+    with the options the scenario is tuned for (``scenario.controller_options[name]``), updated
+    by ``overrides``.
+
+    Raises:
+        UnknownNameError: Listing the registered controllers.
+    """
+    options = dict(scenario.controller_options.get(name, {}))
+    options.update(overrides or {})
+    return make(name, **options)
 
 
 def names() -> list[str]:

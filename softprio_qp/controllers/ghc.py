@@ -30,7 +30,7 @@ from ..kinematics import Kinematics
 from ..robots import Robot
 from ..stack import TaskStack
 from ..tasks import Task
-from .base import register
+from .base import Torques, register
 from .projectors import (
     MAX_SYMBOLIC_TASKS,
     generalized_projectors,
@@ -52,7 +52,7 @@ class GHCController(QPController):
         joint_limits: Bound the joint positions over ``horizon`` steps.
         velocity_limits: Bound the joint speeds.
         horizon: Control periods the position bound looks ahead.
-        dt: Control period the bounds assume [s].
+        dt: Control period the bounds assume [s]; ``None``: the rollout's.
         rank_tol: Rank rule of the projectors: a row whose Gram-Schmidt residual is at most
             ``rank_tol`` times its norm is dependent.
         eps_abs: ProxSuite accuracy.
@@ -63,8 +63,6 @@ class GHCController(QPController):
             ProxSuite only when it does not.
     """
 
-    name = "ghc"
-
     def __init__(
         self,
         metric: str = "identity",
@@ -73,7 +71,7 @@ class GHCController(QPController):
         joint_limits: bool = True,
         velocity_limits: bool = True,
         horizon: int = 10,
-        dt: float = 0.01,
+        dt: float | None = None,
         rank_tol: float = 1e-6,
         eps_abs: float = 1e-6,
         max_iter: int = 1000,
@@ -103,7 +101,7 @@ class GHCController(QPController):
             **self._limit_options(),
         }
 
-    def reset(self, robot: Robot, tasks: Sequence[Task]) -> None:
+    def reset(self, robot: Robot, tasks: Sequence[Task], dt: float) -> None:
         n_tasks = len(tasks)
         if n_tasks < 2:
             raise ConfigurationError("ghc needs at least two tasks (its priorities are per task pair)")
@@ -111,7 +109,7 @@ class GHCController(QPController):
         self._nt, self._nv = n_tasks, nv
         self._pairs = n_tasks * (n_tasks - 1) // 2
         size = n_tasks * nv
-        self._prepare(robot, size, 2 * nv)
+        self._prepare(robot, size, 2 * nv, dt)
         self._H0 = 2.0 * self.regularization * np.eye(size)
         self._C = np.zeros((2 * nv, size))
         self._l = np.zeros(2 * nv)
@@ -124,7 +122,7 @@ class GHCController(QPController):
         activations = alpha[self._pairs :] if self.activations else None
         return pair_priority_matrix(alpha[: self._pairs], self._nt, activations)
 
-    def torques(self, kin: Kinematics, terms: TaskStack, alpha: np.ndarray) -> np.ndarray:
+    def torques(self, kin: Kinematics, terms: TaskStack, alpha: np.ndarray) -> Torques | np.ndarray:
         nv = self._nv
         jacobians = [terms.A[s] for s in terms.slices]
         chol = kin.cholesky if self.metric == "inertia" else None
@@ -147,7 +145,6 @@ class GHCController(QPController):
         chi, why = self._qp.solve(H, g, C, lower, upper, -self._free, self._free)
         if chi is None:
             return self._fallback(kin, why)
-        self._failure = None
         # the QP holds the torque bounds to its tolerance; clipping removes that residue
         return np.clip(torque_map @ chi + bias, -self._effort, self._effort)
 

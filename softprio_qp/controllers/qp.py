@@ -17,7 +17,7 @@ from ..constraints import BIG
 from ..errors import ConfigurationError
 from ..kinematics import Kinematics
 from ..robots import Robot
-from .base import Controller
+from .base import Controller, Torques
 
 QP_SOLVERS = ("proxsuite", "daqp")
 
@@ -283,21 +283,19 @@ class QPController(Controller):
     Subclasses call :meth:`_init_limits` in their constructor and :meth:`_prepare` in ``reset``.
     """
 
-    _failure: str | None = None
-
     def _init_limits(
         self,
         joint_limits: bool,
         velocity_limits: bool,
         horizon: int,
-        dt: float,
+        dt: float | None,
         eps_abs: float,
         max_iter: int,
         qp_solver: str,
         reuse_active_set: bool = True,
     ) -> None:
-        if horizon < 1 or dt <= 0.0:
-            raise ConfigurationError("horizon must be >= 1 and dt positive")
+        if horizon < 1 or (dt is not None and not dt > 0.0):
+            raise ConfigurationError("horizon must be >= 1 and dt positive (or None: the rollout's period)")
         if qp_solver not in QP_SOLVERS:
             raise ConfigurationError(
                 f"unknown qp_solver {qp_solver!r}; choose {' or '.join(repr(q) for q in QP_SOLVERS)}"
@@ -305,12 +303,12 @@ class QPController(Controller):
         self.joint_limits = bool(joint_limits)
         self.velocity_limits = bool(velocity_limits)
         self.horizon = int(horizon)
-        self.dt = float(dt)
+        self.dt = None if dt is None else float(dt)
+        self.period = self.dt if self.dt is not None else 0.01
         self.eps_abs = float(eps_abs)
         self.max_iter = int(max_iter)
         self.qp_solver = qp_solver
         self.reuse_active_set = bool(reuse_active_set)
-        self._failure = None
 
     def _limit_options(self) -> dict[str, Any]:
         return {
@@ -324,19 +322,19 @@ class QPController(Controller):
             "reuse_active_set": self.reuse_active_set,
         }
 
-    def _prepare(self, robot: Robot, n: int, n_in: int) -> None:
-        """A fresh QP of ``n`` variables and ``n_in`` rows, the bounds and torque limits."""
+    def _prepare(self, robot: Robot, n: int, n_in: int, dt: float) -> None:
+        """A fresh QP of ``n`` variables and ``n_in`` rows, the bounds (for the control period
+        ``dt`` unless the ``dt`` option fixes one) and the torque limits."""
+        self.period = self.dt if self.dt is not None else float(dt)
         self._qp = make_qp(self.qp_solver, n, n_in, self.eps_abs, self.max_iter, self.reuse_active_set)
         self._bounds = AccelerationBounds(
-            robot, self.dt, self.horizon, velocity=self.velocity_limits, position=self.joint_limits
+            robot, self.period, self.horizon, velocity=self.velocity_limits, position=self.joint_limits
         )
         self._effort = np.asarray(robot.effort_limit, dtype=float)
-        self._failure = None
 
-    def _fallback(self, kin: Kinematics, why: str | None) -> np.ndarray:
+    def _fallback(self, kin: Kinematics, why: str | None) -> Torques:
         """The torque applied when the QP fails: gravity compensation clipped to the limits."""
-        self._failure = why
-        return np.clip(kin.bias, -self._effort, self._effort)
+        return Torques(np.clip(kin.bias, -self._effort, self._effort), why or "the QP failed")
 
     def symbolic_limited(self, skin: Any, torque: Any, failed: Any) -> Any:
         """The symbolic twin of the numeric ending: ``torque`` clipped to the effort limits, or
@@ -351,13 +349,9 @@ class QPController(Controller):
     def symbolic_bounds(self, skin: Any) -> tuple[Any, Any]:
         """``(lo, hi)`` on ``qdd`` as CasADi expressions (:meth:`AccelerationBounds.symbolic`)."""
         bounds = AccelerationBounds(
-            skin.robot, self.dt, self.horizon, velocity=self.velocity_limits, position=self.joint_limits
+            skin.robot, self.period, self.horizon, velocity=self.velocity_limits, position=self.joint_limits
         )
         return bounds.symbolic(skin)
-
-    @property
-    def failure(self) -> str | None:
-        return self._failure
 
     @property
     def enforces(self) -> frozenset[str]:

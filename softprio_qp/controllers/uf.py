@@ -70,8 +70,6 @@ class UFController(Controller):
         damping: Largest extra damping ``1 / lambda`` of the adaptive rule.
     """
 
-    name = "uf"
-
     def __init__(
         self,
         metric: str = "operational-space",
@@ -101,7 +99,7 @@ class UFController(Controller):
             "damping": self.damping,
         }
 
-    def reset(self, robot: Robot, tasks: Sequence[Task]) -> None:
+    def reset(self, robot: Robot, tasks: Sequence[Task], dt: float) -> None:
         n_tasks = len(tasks)
         if self.lam.size not in (1, n_tasks):
             raise ConfigurationError(f"lam has {self.lam.size} values for {n_tasks} tasks")

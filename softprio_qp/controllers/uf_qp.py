@@ -31,7 +31,7 @@ from ..kinematics import Kinematics
 from ..robots import Robot
 from ..stack import TaskStack
 from ..tasks import Task
-from .base import register
+from .base import Torques, register
 from .qp import QPController
 from .uf import _resolve_metric
 
@@ -46,7 +46,7 @@ class UFQPController(QPController):
         joint_limits: Bound ``qdd`` so joint positions stay in range over ``horizon`` steps.
         velocity_limits: Bound ``qdd`` so joint speeds stay under their limits.
         horizon: Control periods the position bound looks ahead.
-        dt: Control period the bounds assume [s]; the scenario's when built by name.
+        dt: Control period the bounds assume [s]; ``None``: the rollout's.
         regularization: Weight of ``|u|^2`` added to the objective when every priority is 0, so
             the QP stays strictly convex and picks the smallest torque. It is not put on
             ``qdd``: the light wrist joints have large null-space accelerations, and even 1e-9
@@ -59,8 +59,6 @@ class UFQPController(QPController):
             ProxSuite only when it does not.
     """
 
-    name = "uf-qp"
-
     def __init__(
         self,
         metric: str = "operational-space",
@@ -68,7 +66,7 @@ class UFQPController(QPController):
         joint_limits: bool = True,
         velocity_limits: bool = True,
         horizon: int = 10,
-        dt: float = 0.01,
+        dt: float | None = None,
         regularization: float = 1e-9,
         eps_abs: float = 1e-7,
         max_iter: int = 1000,
@@ -91,7 +89,7 @@ class UFQPController(QPController):
             **self._limit_options(),
         }
 
-    def reset(self, robot: Robot, tasks: Sequence[Task]) -> None:
+    def reset(self, robot: Robot, tasks: Sequence[Task], dt: float) -> None:
         n_tasks = len(tasks)
         if self.lam.size not in (1, n_tasks):
             raise ConfigurationError(f"lam has {self.lam.size} values for {n_tasks} tasks")
@@ -99,10 +97,10 @@ class UFQPController(QPController):
         self._row_task = np.repeat(np.arange(n_tasks), [t.dim for t in tasks])
         nv = robot.nv
         self._nv = nv
-        self._prepare(robot, nv, nv)
+        self._prepare(robot, nv, nv, dt)
         self._diag = np.diag_indices(nv)
 
-    def torques(self, kin: Kinematics, terms: TaskStack, alpha: np.ndarray) -> np.ndarray:
+    def torques(self, kin: Kinematics, terms: TaskStack, alpha: np.ndarray) -> Torques | np.ndarray:
         A, b = terms.A, terms.b
         weight = alpha[self._row_task]  # alpha_i of each row
         H = 2.0 * (A.T @ (weight[:, None] * A))
@@ -129,7 +127,6 @@ class UFQPController(QPController):
         qdd, why = self._qp.solve(H, g, kin.inertia, -self._effort - bias, self._effort - bias, lo, hi)
         if qdd is None:
             return self._fallback(kin, why)
-        self._failure = None
         # the QP holds the torque bounds to its tolerance (1e-7); clipping removes that residue
         return np.clip(kin.inertia_times(qdd) + bias, -self._effort, self._effort)
 

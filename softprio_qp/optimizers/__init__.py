@@ -5,17 +5,20 @@ margins), ``casadi-gradient`` (L-BFGS on exact gradients of a smooth fitness thr
 compiled rollout) and ``nevergrad:<Name>`` (any nevergrad optimiser).
 """
 
-from .base import REGISTRY, Optimizer, default_popsize, make, names, register, resolve
+from .base import REGISTRY, GradientOptimizer, Optimizer, default_popsize, losses, register
 from .cmaes import CMAES
 from .constrained import ConstrainedCMAES
 from .gradient import CasadiGradient
+from .lookup import make, names, resolve
 
 __all__ = [
     "CMAES",
     "CasadiGradient",
     "REGISTRY",
     "ConstrainedCMAES",
+    "GradientOptimizer",
     "Optimizer",
+    "losses",
     "default_popsize",
     "make",
     "names",

@@ -1,17 +1,23 @@
 """The ask/tell optimiser interface and the optimiser registry.
 
-Optimisers *minimise* a loss; the learning loop passes ``loss = -fitness``, and, to those that
-ask for it (``uses_constraints``), every candidate's :class:`~softprio_qp.evaluation.Evaluation`
-with its per-constraint margins. A new optimiser registers by decorator (or by an entry point
-in the group ``softprio_qp.optimizers``)::
+Optimisers *minimise* a loss. The learning loop tells every optimiser the candidates'
+:class:`~softprio_qp.records.Evaluation` records; an optimiser reads what it needs — the loss
+``-fitness`` (:func:`losses`), or the raw fitness and the per-constraint margins. Everything
+it needs to know about the run comes at construction: the start, the step size, the seed,
+the population, the budget (evaluations planned) and the scenario's enforced constraints. A
+new optimiser registers by decorator (or by an entry point in the group
+``softprio_qp.optimizers``)::
 
-    from softprio_qp.optimizers import Optimizer, register
+    from softprio_qp.optimizers import Optimizer, losses, register
 
     @register("my-opt")
     class MyOptimizer(Optimizer):
-        def __init__(self, x0, sigma0, seed, popsize=None, budget=None): ...
+        def __init__(self, x0, sigma0, seed, popsize=None, budget=None, constraints=()): ...
         def ask(self): ...
-        def tell(self, candidates, losses, evaluations=None): ...
+        def tell(self, candidates, evaluations): ...  # losses(evaluations) = -fitness
+
+A method that is not a population method (``casadi-gradient``) implements the explicit second
+interface, :class:`GradientOptimizer`.
 
 Besides the registered names, ``nevergrad:<Name>`` builds any optimiser of nevergrad's
 registry (:class:`~softprio_qp.optimizers.nevergrad.Nevergrad`).
@@ -26,23 +32,25 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from ..errors import ConfigurationError
 from ..registry import Registry
 
 if TYPE_CHECKING:
-    from ..evaluation import Evaluation
+    from ..records import Evaluation
 
 
 class Optimizer(ABC):
     """Ask/tell minimiser of a loss over parameter vectors.
 
-    Implementations take ``(x0, sigma0, seed, popsize=None, budget=None, **options)`` in their
-    constructor; ``budget`` is the number of evaluations the run will make (some optimisers
-    plan with it) and may be ignored. An optimiser must be picklable: checkpoints pickle it,
-    and a resumed run must continue exactly where it stopped (keep random state inside it).
+    Implementations take ``(x0, sigma0, seed, popsize=None, budget=None, constraints=(),
+    **options)`` in their constructor; ``budget`` is the number of evaluations the run will make
+    (some optimisers plan with it) and ``constraints`` the scenario's enforced constraints; both
+    may be ignored. An optimiser must be picklable: checkpoints pickle it, and a resumed run
+    must continue exactly where it stopped (keep random state inside it).
 
     Attributes:
-        uses_constraints: Whether :meth:`tell` needs the evaluations (margins, raw fitness);
-            the learning loop then runs every episode to the horizon.
+        uses_constraints: Whether :meth:`tell` reads the margins and the raw fitness; the
+            learning loop then runs every episode to the horizon.
     """
 
     name: str = "optimizer"
@@ -53,13 +61,8 @@ class Optimizer(ABC):
         """Candidates of the next generation."""
 
     @abstractmethod
-    def tell(
-        self,
-        candidates: Sequence[np.ndarray],
-        losses: Sequence[float],
-        evaluations: Sequence[Evaluation] | None = None,
-    ) -> None:
-        """Report the losses (and evaluations) of the candidates of the last :meth:`ask`."""
+    def tell(self, candidates: Sequence[np.ndarray], evaluations: Sequence[Evaluation]) -> None:
+        """Report the evaluations of the candidates of the last :meth:`ask`."""
 
     def stop(self) -> dict[str, Any]:
         """Why the optimiser would stop (empty while it would go on)."""
@@ -74,6 +77,40 @@ class Optimizer(ABC):
     @abstractmethod
     def popsize(self) -> int:
         """Candidates per generation."""
+
+
+#: ``(params) -> (smooth loss, gradient, real evaluation)``
+GradientProblem = Callable[[np.ndarray], "tuple[float, np.ndarray, Evaluation]"]
+
+
+class GradientOptimizer(Optimizer):
+    """The second interface: a method that drives its own iterations on a differentiable
+    problem instead of asking for populations. The learning loop calls :meth:`run`."""
+
+    @abstractmethod
+    def run(
+        self,
+        problem: GradientProblem,
+        iterations: int,
+        on_iteration: Callable[[list[np.ndarray], list[Evaluation]], bool | None],
+    ) -> None:
+        """Minimise; after each iteration call ``on_iteration(points, evaluations)`` with the
+        points evaluated since the last call, which may return ``False`` to stop."""
+
+    def ask(self) -> list[np.ndarray]:
+        raise ConfigurationError(f"{self.name} is not a population method: learn() drives it through run()")
+
+    def tell(self, candidates: Sequence[np.ndarray], evaluations: Sequence[Evaluation]) -> None:
+        raise ConfigurationError(f"{self.name} is not a population method: learn() drives it through run()")
+
+    @property
+    def popsize(self) -> int:
+        return 1
+
+
+def losses(evaluations: Sequence[Evaluation]) -> list[float]:
+    """The loss of each evaluation: ``-fitness`` (optimisers minimise)."""
+    return [-float(e.fitness) for e in evaluations]
 
 
 def default_popsize(dimension: int) -> int:
@@ -102,37 +139,3 @@ class BestTracker:
 
 REGISTRY: Registry[Optimizer] = Registry("optimizer", "softprio_qp.optimizers")
 register = REGISTRY.register
-NEVERGRAD_PREFIX = "nevergrad:"
-
-
-def resolve(name: str) -> Callable[..., Optimizer]:
-    """The factory of optimiser ``name`` (a registered name or ``nevergrad:<Name>``).
-
-    Raises:
-        UnknownNameError: Listing the registered optimisers, or close nevergrad names.
-    """
-    if name.startswith(NEVERGRAD_PREFIX):
-        from .nevergrad import Nevergrad, check_name
-
-        ng_name = name[len(NEVERGRAD_PREFIX) :]
-        check_name(ng_name)
-
-        def factory(**options: Any) -> Optimizer:
-            return Nevergrad(ng_name, **options)
-
-        return factory
-    return REGISTRY.get(name)
-
-
-def make(name: str, **options: Any) -> Optimizer:
-    """Build the optimiser ``name`` (a registered name or ``nevergrad:<Name>``).
-
-    Raises:
-        UnknownNameError: Listing the valid names.
-    """
-    return resolve(name)(**options)
-
-
-def names() -> list[str]:
-    """Names of the registered optimisers, and the ``nevergrad:<Name>`` family."""
-    return [*REGISTRY.names(), f"{NEVERGRAD_PREFIX}<Name>"]

@@ -9,10 +9,10 @@ import cma
 import numpy as np
 
 from ..errors import ConfigurationError
-from .base import BestTracker, Optimizer, register, seed_for
+from .base import BestTracker, Optimizer, losses, register, seed_for
 
 if TYPE_CHECKING:
-    from ..evaluation import Evaluation
+    from ..records import Evaluation
 
 
 def cma_options(seed: int, popsize: int | None, options: dict[str, Any]) -> dict[str, Any]:
@@ -46,31 +46,11 @@ def check_start(x0: np.ndarray, sigma0: float, what: str) -> np.ndarray:
     return x0
 
 
-@register("cmaes")
-class CMAES(Optimizer):
-    """pycma's ``CMAEvolutionStrategy`` behind the ask/tell interface.
+class PycmaStrategy(Optimizer):
+    """What the pycma optimisers share: the strategy, its population, ``ask``, ``stop``, the best."""
 
-    Args:
-        x0: Initial mean.
-        sigma0: Initial step size, the paper's "exploration rate".
-        seed: Seed of the sampler (any integer).
-        popsize: Candidates per generation; pycma's default ``4 + 3 ln(n)`` when omitted.
-        budget: Ignored (CMA-ES does not plan with it).
-        options: Further pycma options.
-    """
-
-    name = "cmaes"
-
-    def __init__(
-        self,
-        x0: np.ndarray,
-        sigma0: float,
-        seed: int,
-        popsize: int | None = None,
-        budget: int | None = None,
-        **options: Any,
-    ) -> None:
-        x0 = check_start(x0, sigma0, "cmaes")
+    def _start(self, x0: np.ndarray, sigma0: float, seed: int, popsize: int | None, options: dict[str, Any]) -> None:
+        x0 = check_start(x0, sigma0, self.name)
         self._es = cma.CMAEvolutionStrategy(x0, float(sigma0), cma_options(seed, popsize, options))
         self._best = BestTracker(x0)
 
@@ -81,18 +61,41 @@ class CMAES(Optimizer):
     def ask(self) -> list[np.ndarray]:
         return [np.asarray(x, dtype=float) for x in self._es.ask()]
 
-    def tell(
-        self,
-        candidates: Sequence[np.ndarray],
-        losses: Sequence[float],
-        evaluations: Sequence[Evaluation] | None = None,
-    ) -> None:
-        self._es.tell([np.asarray(c) for c in candidates], [float(v) for v in losses])
-        self._best.update(candidates, losses)
-
     def stop(self) -> dict[str, Any]:
         return dict(self._es.stop())
 
     @property
     def best(self) -> tuple[np.ndarray, float]:
         return self._best.value
+
+
+@register("cmaes")
+class CMAES(PycmaStrategy):
+    """pycma's ``CMAEvolutionStrategy`` behind the ask/tell interface.
+
+    Args:
+        x0: Initial mean.
+        sigma0: Initial step size, the paper's "exploration rate".
+        seed: Seed of the sampler (any integer).
+        popsize: Candidates per generation; pycma's default ``4 + 3 ln(n)`` when omitted.
+        budget: Ignored (CMA-ES does not plan with it).
+        constraints: Ignored (infeasible candidates have fitness -1).
+        options: Further pycma options.
+    """
+
+    def __init__(
+        self,
+        x0: np.ndarray,
+        sigma0: float,
+        seed: int,
+        popsize: int | None = None,
+        budget: int | None = None,
+        constraints: Sequence[str] = (),
+        **options: Any,
+    ) -> None:
+        self._start(x0, sigma0, seed, popsize, options)
+
+    def tell(self, candidates: Sequence[np.ndarray], evaluations: Sequence[Evaluation]) -> None:
+        values = losses(evaluations)
+        self._es.tell([np.asarray(c) for c in candidates], values)
+        self._best.update(candidates, values)

@@ -24,11 +24,11 @@ import numpy as np
 
 from ..constraints import SCALES
 from ..errors import ConfigurationError
-from .base import BestTracker, Optimizer, register
-from .cmaes import check_start, cma_options
+from .base import losses, register
+from .cmaes import PycmaStrategy
 
 if TYPE_CHECKING:
-    from ..evaluation import Evaluation
+    from ..records import Evaluation
 
 _FAILED = ("diverged", "qp-failed")
 _HUGE = 1e3
@@ -62,7 +62,7 @@ def constraint_values(evaluation: Evaluation, names: Sequence[str]) -> list[floa
 
 
 @register("cmaes-constrained")
-class ConstrainedCMAES(Optimizer):
+class ConstrainedCMAES(PycmaStrategy):
     """CMA-ES with augmented-Lagrangian handling of the per-constraint margins.
 
     Args:
@@ -71,13 +71,12 @@ class ConstrainedCMAES(Optimizer):
         seed: Seed of the sampler.
         popsize: Candidates per generation (pycma's default when omitted).
         budget: Ignored.
-        constraints: Constraint names whose margins are handled (the learning loop sets the
+        constraints: Constraint names whose margins are handled (the learning loop passes the
             scenario's enforced constraints).
         find_feasible_first: Minimise only the violations until a feasible candidate is seen.
         options: Further pycma options.
     """
 
-    name = "cmaes-constrained"
     uses_constraints = True
 
     def __init__(
@@ -91,9 +90,8 @@ class ConstrainedCMAES(Optimizer):
         find_feasible_first: bool = True,
         **options: Any,
     ) -> None:
-        x0 = check_start(x0, sigma0, "cmaes-constrained")
+        self._start(x0, sigma0, seed, popsize, options)
         self.constraints = tuple(constraints)
-        self._es = cma.CMAEvolutionStrategy(x0, float(sigma0), cma_options(seed, popsize, options))
         self._values: dict[bytes, tuple[float, list[float]]] = {}
         self._al = cma.ConstrainedFitnessAL(
             self._objective,
@@ -102,7 +100,6 @@ class ConstrainedCMAES(Optimizer):
             archives=False,
             logging=0,  # pycma would write outcmaes/ logs into the working directory
         )
-        self._best = BestTracker(x0)
 
     # ConstrainedFitnessAL evaluates f and g itself; here they are read from the rollouts.
     def _objective(self, x: np.ndarray) -> float:
@@ -111,20 +108,8 @@ class ConstrainedCMAES(Optimizer):
     def _constraints(self, x: np.ndarray) -> list[float]:
         return self._values[np.asarray(x, dtype=float).tobytes()][1]
 
-    @property
-    def popsize(self) -> int:
-        return int(self._es.popsize)
-
-    def ask(self) -> list[np.ndarray]:
-        return [np.asarray(x, dtype=float) for x in self._es.ask()]
-
-    def tell(
-        self,
-        candidates: Sequence[np.ndarray],
-        losses: Sequence[float],
-        evaluations: Sequence[Evaluation] | None = None,
-    ) -> None:
-        if evaluations is None or len(evaluations) != len(candidates):
+    def tell(self, candidates: Sequence[np.ndarray], evaluations: Sequence[Evaluation]) -> None:
+        if len(evaluations) != len(candidates):
             raise ConfigurationError("cmaes-constrained needs the evaluations (margins) of every candidate")
         self._values = {
             np.asarray(c, dtype=float).tobytes(): (-float(e.raw_fitness), constraint_values(e, self.constraints))
@@ -136,11 +121,4 @@ class ConstrainedCMAES(Optimizer):
             self._es.tell([np.asarray(c) for c in candidates], penalised)
             self._al.update(self._es)
         self._values = {}
-        self._best.update(candidates, losses)
-
-    def stop(self) -> dict[str, Any]:
-        return dict(self._es.stop())
-
-    @property
-    def best(self) -> tuple[np.ndarray, float]:
-        return self._best.value
+        self._best.update(candidates, losses(evaluations))

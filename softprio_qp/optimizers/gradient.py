@@ -8,8 +8,9 @@ constraints). SciPy's L-BFGS-B minimises it; every point it evaluates also gives
 non-smooth fitness from the same forward pass, and the best real fitness is the result.
 A gradient evaluation counts as two rollouts (one forward, one backward pass).
 
-It is not a population method: the learning loop calls :meth:`CasadiGradient.run` instead
-of ``ask``/``tell``, one report per L-BFGS iteration.
+It is not a population method: it implements
+:class:`~softprio_qp.optimizers.base.GradientOptimizer`, and the learning loop calls
+:meth:`CasadiGradient.run` instead of ``ask``/``tell``, one report per L-BFGS iteration.
 """
 
 from __future__ import annotations
@@ -21,14 +22,11 @@ import numpy as np
 from scipy.optimize import minimize
 
 from ..errors import ConfigurationError
-from .base import BestTracker, Optimizer, register
+from .base import BestTracker, GradientOptimizer, GradientProblem, register
 from .cmaes import check_start
 
 if TYPE_CHECKING:
-    from ..evaluation import Evaluation
-
-#: ``(params) -> (smooth loss, gradient, real evaluation)``
-GradientProblem = Callable[[np.ndarray], "tuple[float, np.ndarray, Evaluation]"]
+    from ..records import Evaluation
 
 
 class _Stop(Exception):
@@ -36,7 +34,7 @@ class _Stop(Exception):
 
 
 @register("casadi-gradient")
-class CasadiGradient(Optimizer):
+class CasadiGradient(GradientOptimizer):
     """L-BFGS-B on the smooth fitness, with CasADi's exact gradients.
 
     Args:
@@ -46,12 +44,10 @@ class CasadiGradient(Optimizer):
         seed: Unused (the search is deterministic); kept for the common signature.
         popsize: Unused.
         budget: Unused.
+        constraints: Unused (the penalties cover every enforced constraint of the compiled loss).
         penalty: Weight ``mu`` of the squared constraint violations.
         options: Further options of ``scipy.optimize.minimize(method="L-BFGS-B")``.
     """
-
-    name = "casadi-gradient"
-    uses_gradient = True
 
     def __init__(
         self,
@@ -60,6 +56,7 @@ class CasadiGradient(Optimizer):
         seed: int,
         popsize: int | None = None,
         budget: int | None = None,
+        constraints: Sequence[str] = (),
         penalty: float = 10.0,
         **options: Any,
     ) -> None:
@@ -118,22 +115,6 @@ class CasadiGradient(Optimizer):
         if pending:
             on_iteration(list(points), list(pending))
 
-    # ask/tell do not apply to a gradient method
-    def ask(self) -> list[np.ndarray]:
-        raise ConfigurationError("casadi-gradient is not a population method: learn() drives it through run()")
-
-    def tell(
-        self,
-        candidates: Sequence[np.ndarray],
-        losses: Sequence[float],
-        evaluations: Sequence[Evaluation] | None = None,
-    ) -> None:
-        raise ConfigurationError("casadi-gradient is not a population method: learn() drives it through run()")
-
     @property
     def best(self) -> tuple[np.ndarray, float]:
         return self._best.value
-
-    @property
-    def popsize(self) -> int:
-        return 1

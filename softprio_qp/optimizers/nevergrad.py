@@ -13,11 +13,11 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from ..errors import ConfigurationError, UnknownNameError
-from .base import BestTracker, Optimizer, default_popsize, seed_for
+from .base import BestTracker, Optimizer, default_popsize, losses, seed_for
 from .cmaes import check_start
 
 if TYPE_CHECKING:
-    from ..evaluation import Evaluation
+    from ..records import Evaluation
 
 
 def _registry() -> Any:
@@ -70,6 +70,7 @@ class Nevergrad(Optimizer):
         seed: Seed of the parametrisation's random state.
         popsize: Candidates per generation (``num_workers``); CMA-ES's default when omitted.
         budget: Evaluations planned (``NGOpt`` chooses its algorithm with it).
+        constraints: Ignored (infeasible candidates have fitness -1).
         options: Further constructor options of the nevergrad optimiser.
     """
 
@@ -81,6 +82,7 @@ class Nevergrad(Optimizer):
         seed: int,
         popsize: int | None = None,
         budget: int | None = None,
+        constraints: Sequence[str] = (),
         **options: Any,
     ) -> None:
         import nevergrad as ng
@@ -107,18 +109,14 @@ class Nevergrad(Optimizer):
         self._pending = [self._opt.ask() for _ in range(self._popsize)]
         return [np.array(c.value, dtype=float) for c in self._pending]
 
-    def tell(
-        self,
-        candidates: Sequence[np.ndarray],
-        losses: Sequence[float],
-        evaluations: Sequence[Evaluation] | None = None,
-    ) -> None:
+    def tell(self, candidates: Sequence[np.ndarray], evaluations: Sequence[Evaluation]) -> None:
         if len(candidates) != len(self._pending):
-            raise ConfigurationError(f"told {len(candidates)} losses for {len(self._pending)} asked candidates")
-        for candidate, loss in zip(self._pending, losses):
-            self._opt.tell(candidate, float(loss))
+            raise ConfigurationError(f"told {len(candidates)} evaluations for {len(self._pending)} asked candidates")
+        values = losses(evaluations)
+        for candidate, loss in zip(self._pending, values):
+            self._opt.tell(candidate, loss)
         self._pending = []
-        self._best.update(candidates, losses)
+        self._best.update(candidates, values)
 
     @property
     def best(self) -> tuple[np.ndarray, float]:

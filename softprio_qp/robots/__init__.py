@@ -8,10 +8,12 @@
 
 from __future__ import annotations
 
+import copyreg
 import functools
 import sys
 from importlib import metadata
 from pathlib import Path
+from typing import Any
 
 from ..errors import SoftPrioError
 from ..registry import Registry
@@ -134,3 +136,20 @@ def _kuka_lwr() -> Robot:
     approximation adding up to the published 16 kg (sources in the file).
     """
     return from_urdf(DATA / "kuka_lwr4plus.urdf", name="kuka_lwr")
+
+
+def _reduce(robot: Robot) -> tuple[Any, ...]:
+    """Pickle a robot as the recipe that rebuilds it (meshes are not shipped to workers)."""
+    if not robot._recipe:
+        raise TypeError(f"robot {robot.name!r} was built by hand and cannot be pickled; use from_urdf")
+    return (_rebuild, robot._recipe)
+
+
+def _rebuild(kind: str, *args: Any) -> Robot:
+    if kind == "registry":
+        return load(str(args[0]))
+    path, options = args
+    return from_urdf(str(path), **dict(options))
+
+
+copyreg.pickle(Robot, _reduce)

@@ -48,12 +48,6 @@ class Robot:
     _angle_kind: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=int), repr=False)
     _recipe: tuple[Any, ...] = field(default=(), repr=False)
 
-    def __reduce__(self) -> tuple[Any, ...]:
-        """Pickle as the recipe that rebuilds the robot (meshes are not shipped to workers)."""
-        if not self._recipe:
-            raise TypeError(f"robot {self.name!r} was built by hand and cannot be pickled; use from_urdf")
-        return (_rebuild, self._recipe)
-
     @property
     def nq(self) -> int:
         """Size of the configuration vector ``q``."""
@@ -167,15 +161,6 @@ class Robot:
         if q.shape != (self.nq,):
             raise ShapeError(f"{what} must have nq = {self.nq} entries for {self.name}, got {q.size}")
         return q
-
-
-def _rebuild(kind: str, *args: Any) -> Robot:
-    if kind == "registry":
-        from . import load
-
-        return load(str(args[0]))
-    path, options = args
-    return from_urdf(str(path), **dict(options))
 
 
 def _angle_indices(model: pin.Model) -> tuple[np.ndarray, np.ndarray]:

@@ -2,27 +2,8 @@
 
 from __future__ import annotations
 
-from ..registry import Registry
+from . import jaco_wall, kuka_table  # noqa: F401  (register "jaco-wall", "kuka-table")
 from .base import Scenario
-
-REGISTRY: Registry[Scenario] = Registry("scenario", "softprio_qp.scenarios")
-register = REGISTRY.register
-
-
-def make(name: str) -> Scenario:
-    """Build the scenario registered as ``name``.
-
-    Raises:
-        UnknownNameError: Listing the registered scenarios.
-    """
-    return REGISTRY.make(name)
-
-
-def names() -> list[str]:
-    """Names of the registered scenarios."""
-    return REGISTRY.names()
-
-
-from . import jaco_wall, kuka_table  # noqa: E402,F401  (register "jaco-wall", "kuka-table")
+from .registry import REGISTRY, make, names, register
 
 __all__ = ["REGISTRY", "Scenario", "make", "names", "register"]

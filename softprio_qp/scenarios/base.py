@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import copy
-import inspect
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -115,24 +114,6 @@ class Scenario:
     def priorities_for(self, n_profiles: int) -> Priorities:
         """RBF weight functions (eq. 9) with ``n_profiles`` profiles over this horizon."""
         return RBFPriorities(n_profiles, self.n_basis, self.horizon)
-
-    def controller_options_for(self, name: str) -> dict[str, Any]:
-        """The options this mission is tuned for with controller ``name`` (may be empty).
-
-        A controller whose constructor takes ``dt`` (the QP controllers, for their joint-limit
-        bounds) gets the scenario's control period unless the options set it.
-        """
-        from ..controllers import REGISTRY
-
-        options = dict(self.controller_options.get(name, {}))
-        if "dt" not in options and name in REGISTRY:
-            try:
-                parameters = inspect.signature(REGISTRY.get(name)).parameters
-            except (TypeError, ValueError):
-                parameters = {}  # type: ignore[assignment]
-            if "dt" in parameters:
-                options["dt"] = self.dt
-        return options
 
     def with_horizon(self, horizon: float) -> Scenario:
         """A copy with another horizon [s] (shorter runs for tests and smoke checks).

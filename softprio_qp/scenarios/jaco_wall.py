@@ -73,8 +73,8 @@ from .. import robots
 from ..fitness import ReachingFitness
 from ..obstacles import Box, HalfSpace
 from ..tasks import FramePositionTask, PostureTask
-from . import register
 from .base import Scenario
+from .registry import register
 
 #: Paper joint angles -> URDF joint angles: ``q_urdf = PAPER_SIGN * q_paper + PAPER_OFFSET``.
 PAPER_SIGN = np.array([1.0, -1.0, -1.0, 1.0, 1.0, 1.0])

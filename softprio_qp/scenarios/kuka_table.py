@@ -35,8 +35,8 @@ from .. import robots
 from ..fitness import ReachingFitness
 from ..obstacles import Box, HalfSpace
 from ..tasks import FramePositionTask, PostureTask
-from . import register
 from .base import Scenario
+from .registry import register
 
 GOAL = np.array([0.6, 0.0, 0.15])  # [m]
 POSTURE_DEG = np.array([0.0, 90.0, 0.0, -90.0, 0.0, 90.0, 0.0])  # [deg]

@@ -1,0 +1,75 @@
+"""What the ``softprio`` commands share: reading params files and ``--option`` values, building
+the controller, the console and the progress bar."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+
+from . import controllers, scenarios
+from .errors import SoftPrioError
+
+
+def load_params(value: str) -> np.ndarray | str:
+    if value == "manual":
+        return value
+    path = Path(value)
+    if not path.is_file():
+        raise SoftPrioError(f"--params must be 'manual' or a file (result.json, .json list or .npy): {value} not found")
+    if path.suffix == ".npy":
+        return np.load(path)
+    try:
+        content = json.loads(path.read_text())
+    except json.JSONDecodeError as exc:
+        raise SoftPrioError(f"--params file {path} is not valid JSON: {exc}") from None
+    if isinstance(content, dict):
+        if "params" not in content:
+            raise SoftPrioError(f"--params file {path} has no 'params' key")
+        content = content["params"]
+    return np.asarray(content, dtype=float)
+
+
+def console():  # type: ignore[no-untyped-def]
+    from rich.console import Console
+
+    return Console(stderr=False, highlight=False, width=max(100, Console().width))
+
+
+def controller_options(args: argparse.Namespace) -> dict[str, object]:
+    options: dict[str, object] = {}
+    for item in args.option or []:
+        if "=" not in item:
+            raise SoftPrioError(f"--option must look like KEY=VALUE, got {item!r}")
+        key, raw = item.split("=", 1)
+        try:
+            options[key] = json.loads(raw)
+        except json.JSONDecodeError:
+            options[key] = raw
+    return options
+
+
+def make_controller(scenario: scenarios.Scenario, name: str, extra: dict[str, object]) -> controllers.Controller:
+    try:
+        return controllers.for_scenario(scenario, name, extra)
+    except TypeError as exc:
+        raise SoftPrioError(f"bad option for controller {name!r}: {exc}") from None
+
+
+def progress_bar(out, quiet: bool):  # type: ignore[no-untyped-def]
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+    return Progress(
+        TextColumn("[bold]{task.description}"),
+        TextColumn("gen {task.completed:>3.0f}/{task.total:.0f}"),
+        BarColumn(),
+        TextColumn("best {task.fields[best]:>8}"),
+        TextColumn("feasible {task.fields[feasible]:>4}"),
+        TextColumn("{task.fields[rate]:>6} rollouts/s"),
+        TimeElapsedColumn(),
+        console=out,
+        transient=False,
+        disable=quiet,
+    )

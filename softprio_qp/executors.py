@@ -1,0 +1,99 @@
+"""Where candidates are evaluated: spawn process pools, Dask clusters, a user's executor.
+
+Every executor is a :class:`concurrent.futures.Executor`; Dask's ``Client.get_executor()``
+fits as it is. Worker processes ignore Ctrl-C (the parent stops the run and keeps the best
+result) and run their BLAS / OpenMP on one thread.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import multiprocessing
+import os
+import signal
+from collections.abc import Iterator
+from concurrent.futures import Executor, ProcessPoolExecutor
+from typing import Any
+
+from .errors import ConfigurationError
+
+_THREAD_VARIABLES = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
+
+
+@contextlib.contextmanager
+def single_threaded_children() -> Iterator[None]:
+    """Processes spawned inside start their BLAS / OpenMP with one thread (unless the user set
+    the variables); the parent's environment is restored after."""
+    saved = {name: os.environ.get(name) for name in _THREAD_VARIABLES}
+    for name, value in saved.items():
+        if value is None:
+            os.environ[name] = "1"
+    try:
+        yield
+    finally:
+        for name, value in saved.items():
+            if value is None:
+                os.environ.pop(name, None)
+
+
+def _init_worker() -> None:
+    # Ctrl-C is the parent's business: it stops the run and keeps the best result so far.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def spawn_pool(workers: int) -> ProcessPoolExecutor:
+    """A pool of ``workers`` processes started by ``spawn`` (pybullet and forked Pinocchio data
+    do not survive a fork) that ignore Ctrl-C."""
+    return ProcessPoolExecutor(
+        max_workers=workers, mp_context=multiprocessing.get_context("spawn"), initializer=_init_worker
+    )
+
+
+def dask_executor(scheduler: str | None = None, workers: int = 2) -> tuple[Executor, Any]:
+    """A ``concurrent.futures`` executor on a Dask cluster.
+
+    Args:
+        scheduler: Address of a running scheduler (``tcp://host:8786``); ``None`` starts a
+            ``LocalCluster`` of ``workers`` single-threaded worker processes on loopback.
+        workers: Workers of the local cluster.
+
+    Returns:
+        ``(executor, client)``; close the client when done.
+
+    Raises:
+        ConfigurationError: If ``distributed`` is not installed (``pip install softprio_qp[dask]``).
+    """
+    try:
+        from distributed import Client, LocalCluster
+    except ImportError:  # pragma: no cover - depends on the environment
+        raise ConfigurationError("the dask executor needs 'distributed': pip install 'softprio_qp[dask]'") from None
+    if scheduler is None:
+        cluster = LocalCluster(
+            n_workers=workers,
+            threads_per_worker=1,
+            processes=True,
+            host="127.0.0.1",
+            dashboard_address=None,
+        )
+        client = Client(cluster)
+    else:
+        client = Client(scheduler)
+    return client.get_executor(), client
+
+
+def resolve_executor(executor: Any, workers: int, scheduler: str | None) -> tuple[Any, Any]:
+    """``(concurrent.futures executor or None, thing to close or None)`` for a learning run.
+
+    ``None``, ``"serial"`` and ``"process"`` leave the choice to the evaluator (a process pool
+    when ``workers > 1``); ``"dask"`` connects to ``scheduler`` (or starts a local cluster); an
+    ``Executor`` is used as it is.
+    """
+    if executor is None or executor in ("serial", "process"):
+        if executor == "serial" and workers > 1:
+            raise ConfigurationError("executor 'serial' takes workers=1")
+        return None, None
+    if executor == "dask":
+        return dask_executor(scheduler, workers=max(workers, 1))
+    if isinstance(executor, str):
+        raise ConfigurationError(f"unknown executor {executor!r}; choose serial, process or dask (or pass an Executor)")
+    return executor, None

@@ -1,0 +1,235 @@
+"""The plain records every layer passes up: rollouts, evaluations, learning results.
+
+The ground floor of the package: this module imports nothing of it. Arrays of a
+:class:`Rollout` are read-only; :func:`jsonable` is the one conversion of records to JSON.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+from typing import Any, NamedTuple
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class Rollout:
+    """The result of one episode. Arrays are read-only.
+
+    Attributes:
+        t: Times of the recorded states, shape (k + 1,) [s].
+        q: Configurations, shape (k + 1, nq).
+        qd: Joint velocities, shape (k + 1, nv) [rad/s].
+        u: Torques applied, shape (k, nv) [N.m].
+        alpha: Priority values used, shape (k, n_profiles).
+        task_errors: Norm of each task's error to its final target, shape (k + 1, n_tasks)
+            [m or rad]; empty unless the rollout was run with ``detail=True``.
+        end_effector: End-effector positions, shape (k + 1, 3) [m].
+        fitness: Mission fitness in [-1, 0]; -1 when infeasible.
+        raw_fitness: The fitness of the executed trajectory, whatever its feasibility.
+        feasible: Whether every enforced constraint held and the loop did not fail.
+        reason: ``None`` or the first failure: one of :data:`~softprio_qp.fitness.REASONS`.
+        message: Detail on the failure.
+        margins: Worst margin of each constraint over the episode (>= 0 satisfied):
+            collision [m], joint-limit [rad], torque-limit [N.m], velocity-limit [rad/s].
+        steps: Control steps executed (``k``), less than the horizon when stopped early.
+        params: The priority parameters.
+        failure_step: Step of the first failure, or ``None``.
+        clearance: Smallest signed distance of the cover to the obstacles per state,
+            shape (k + 1,) [m].
+        violations: Per constraint, the sum over states (steps for torques) and over joints or
+            cover spheres of the squared violations, ``sum_t sum_i min(margin_ti, 0)^2``: how
+            deep, how long *and* how much of the arm crossed the limit (0 when it never was);
+            constraint-aware optimisers use it.
+    """
+
+    t: np.ndarray
+    q: np.ndarray
+    qd: np.ndarray
+    u: np.ndarray
+    alpha: np.ndarray
+    task_errors: np.ndarray
+    end_effector: np.ndarray
+    fitness: float
+    raw_fitness: float
+    feasible: bool
+    reason: str | None
+    message: str
+    margins: dict[str, float]
+    steps: int
+    params: np.ndarray
+    failure_step: int | None = None
+    clearance: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    violations: dict[str, float] = field(default_factory=dict)
+
+    def save(self, path: str) -> None:
+        """Write the arrays and scalars to an ``.npz`` file."""
+        margins = {f"margin_{k}": np.float64(v) for k, v in self.margins.items()}
+        np.savez_compressed(
+            path,
+            t=self.t,
+            q=self.q,
+            qd=self.qd,
+            u=self.u,
+            alpha=self.alpha,
+            task_errors=self.task_errors,
+            end_effector=self.end_effector,
+            params=self.params,
+            fitness=self.fitness,
+            raw_fitness=self.raw_fitness,
+            feasible=self.feasible,
+            reason="" if self.reason is None else self.reason,
+            steps=self.steps,
+            clearance=self.clearance,
+            **margins,  # type: ignore[arg-type]
+        )
+
+
+def read_only(*arrays: np.ndarray) -> None:
+    for a in arrays:
+        a.setflags(write=False)
+
+
+class Evaluation(NamedTuple):
+    """What the learning loop keeps of a rollout.
+
+    Attributes:
+        fitness: Fitness in [-1, 0], -1 when infeasible.
+        raw_fitness: Fitness of the executed part whatever its feasibility.
+        feasible: Whether the rollout met every enforced constraint.
+        reason: Why not, or ``None``.
+        margins: Worst margin of each constraint (>= 0 satisfied).
+        steps: Control steps executed.
+        violations: Per constraint, ``sum_t sum_i min(margin_ti, 0)^2`` over the episode (see
+            :attr:`~softprio_qp.rollout.Rollout.violations`).
+    """
+
+    fitness: float
+    raw_fitness: float
+    feasible: bool
+    reason: str | None
+    margins: dict[str, float]
+    steps: int
+    violations: dict[str, float] = {}
+
+
+@dataclass(frozen=True)
+class GenerationReport:
+    """Progress after one generation, passed to the ``callback`` of :func:`learn`.
+
+    Attributes:
+        generation: Generations done (1-based).
+        generations: Generations asked for.
+        best: Best fitness of this generation.
+        mean: Mean fitness of this generation.
+        best_so_far: Best fitness of the run so far.
+        feasible_fraction: Fraction of this generation's candidates that were feasible.
+        evaluations: Rollouts run so far.
+        elapsed_s: Wall time so far [s].
+    """
+
+    generation: int
+    generations: int
+    best: float
+    mean: float
+    best_so_far: float
+    feasible_fraction: float
+    evaluations: int
+    elapsed_s: float
+
+    @property
+    def rollouts_per_s(self) -> float:
+        """Rollouts per second of wall time so far."""
+        return self.evaluations / self.elapsed_s if self.elapsed_s > 0 else 0.0
+
+
+@dataclass(frozen=True)
+class LearnResult:
+    """What a learning run found. ``to_dict`` gives the content of ``result.json``."""
+
+    scenario: str
+    controller: str
+    controller_options: dict[str, Any]
+    optimizer: str
+    seed: int
+    init: str
+    sigma0: float
+    popsize: int
+    generations: int
+    evaluations: int
+    params: np.ndarray
+    fitness: float
+    feasible: bool
+    reason: str | None
+    initial_fitness: float
+    manual_fitness: float | None
+    wall_time_s: float
+    history: list[dict[str, float]]
+    interrupted: bool
+    rollout: Rollout
+    margins: dict[str, float] = field(default_factory=dict)
+    backend: str = "numpy"
+    notice: str | None = None
+    version: str = ""
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-friendly content (non-finite numbers become ``null``): every field but the
+        rollout (saved beside it) and the notice, and the version that wrote it."""
+        data = {f.name: getattr(self, f.name) for f in fields(self) if f.name not in ("rollout", "notice", "version")}
+        data["softprio_qp_version"] = self.version
+        return jsonable(data)
+
+    def save(self, out: str | Path) -> Path:
+        """Write ``result.json`` and ``rollout.npz`` into folder ``out``; returns the folder."""
+        out = Path(out)
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "result.json").write_text(json.dumps(self.to_dict(), indent=2) + "\n")
+        self.rollout.save(str(out / "rollout.npz"))
+        return out
+
+
+def jsonable(value: Any) -> Any:
+    """``value`` with NumPy numbers and arrays as Python ones, non-finite floats as ``None``."""
+    if isinstance(value, dict):
+        return {str(k): jsonable(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [jsonable(v) for v in value]
+    if isinstance(value, (np.floating, float)):
+        return float(value) if math.isfinite(value) else None
+    if isinstance(value, np.integer):
+        return int(value)
+    if isinstance(value, np.ndarray):
+        return jsonable(value.tolist())
+    return value
+
+
+@dataclass(frozen=True)
+class RestartsResult:
+    """Several seeded runs of one configuration and their summary."""
+
+    runs: list[LearnResult]
+
+    @property
+    def fitness(self) -> np.ndarray:
+        """Final fitness of every run."""
+        return np.array([r.fitness for r in self.runs])
+
+    def summary(self) -> dict[str, float]:
+        """Mean and standard deviation of the fitness (all runs and feasible ones) and the
+        feasible fraction."""
+        fit = self.fitness
+        feasible = np.array([r.feasible for r in self.runs])
+        ok = fit[feasible]
+        return {
+            "restarts": len(self.runs),
+            "fitness_mean": float(fit.mean()),
+            "fitness_std": float(fit.std()),
+            "feasible_fitness_mean": float(ok.mean()) if len(ok) else float("nan"),
+            "feasible_fitness_std": float(ok.std()) if len(ok) else float("nan"),
+            "feasible_fraction": float(feasible.mean()),
+            "wall_time_mean_s": float(np.mean([r.wall_time_s for r in self.runs])),
+            "evaluations_mean": float(np.mean([r.evaluations for r in self.runs])),
+        }

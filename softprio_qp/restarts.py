@@ -1,0 +1,64 @@
+"""Several seeded learning runs of one configuration, in parallel processes when they can be."""
+
+from __future__ import annotations
+
+import multiprocessing
+from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+from typing import Any
+
+from .controllers import Controller
+from .errors import ConfigurationError
+from .learn import learn
+from .records import LearnResult, RestartsResult
+from .scenarios import Scenario
+from .scenarios import make as make_scenario
+
+
+def _learn_one(kwargs: dict[str, Any]) -> LearnResult:
+    return learn(**kwargs)
+
+
+def learn_restarts(
+    scenario: Scenario | str,
+    controller: Controller | str = "uf",
+    restarts: int = 10,
+    seed: int = 0,
+    *,
+    workers: int = 1,
+    out: str | Path | None = None,
+    callback: Callable[[int, LearnResult], None] | None = None,
+    **kwargs: Any,
+) -> RestartsResult:
+    """Run seeds ``seed .. seed + restarts - 1`` of one configuration.
+
+    With the numpy backend and ``workers > 1`` the runs go in parallel, one per worker
+    process (each run serial); otherwise they run one after the other, each with ``workers``.
+    Results go to ``out/seedK`` when ``out`` is given. ``kwargs`` are those of :func:`learn`.
+    """
+    if restarts < 1:
+        raise ConfigurationError(f"restarts must be >= 1, got {restarts}")
+    if isinstance(scenario, str):
+        scenario = make_scenario(scenario)
+    jobs = []
+    for k in range(restarts):
+        job = dict(kwargs, scenario=scenario, controller=controller, seed=seed + k)
+        if out is not None:
+            job["out"] = Path(out) / f"seed{seed + k}"
+        jobs.append(job)
+    runs: list[LearnResult] = []
+    parallel = workers > 1 and kwargs.get("backend", "auto") == "numpy" and kwargs.get("executor") is None
+    if parallel:
+        with ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn")) as pool:
+            for k, run in enumerate(pool.map(_learn_one, [dict(j, workers=1) for j in jobs])):
+                runs.append(run)
+                if callback is not None:
+                    callback(k, run)
+    else:
+        for k, job in enumerate(jobs):
+            run = learn(**job, workers=workers)
+            runs.append(run)
+            if callback is not None:
+                callback(k, run)
+    return RestartsResult(runs)

@@ -1,0 +1,131 @@
+"""The typed configuration of a learning run, and what it builds: the optimiser and the start."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from .controllers import Controller, for_scenario
+from .errors import ConfigurationError
+from .optimizers import Optimizer, default_popsize
+from .optimizers import resolve as resolve_optimizer
+from .scenarios import Scenario
+from .scenarios import make as make_scenario
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    """Everything that fixes a learning run (a checkpoint stores it; a resumed run reuses it).
+
+    Attributes:
+        scenario: The mission.
+        controller: The controller instance.
+        controller_name: Its registered name (for the manual profile and the result files).
+        optimizer: The optimiser's name.
+        generations: Generations to run (iterations for a gradient optimiser).
+        popsize: Candidates per generation, or ``None`` for the optimiser's default.
+        sigma0: Initial exploration.
+        seed: Seed of the random start and of the optimiser.
+        init: ``"manual"``, ``"random"`` or a parameter vector.
+        optimizer_options: Extra options of the optimiser.
+        backend: Rollout backend asked for.
+    """
+
+    scenario: Scenario
+    controller: Controller
+    controller_name: str
+    optimizer: str
+    generations: int
+    popsize: int | None
+    sigma0: float
+    seed: int
+    init: str | np.ndarray
+    optimizer_options: dict[str, Any] = field(default_factory=dict)
+    backend: str = "auto"
+
+    @classmethod
+    def create(
+        cls,
+        scenario: Scenario | str | None,
+        controller: Controller | str,
+        optimizer: str,
+        generations: int,
+        popsize: int | None,
+        sigma0: float,
+        seed: int,
+        init: str | np.ndarray,
+        controller_options: dict[str, Any] | None,
+        optimizer_options: dict[str, Any] | None,
+        backend: str,
+    ) -> RunConfig:
+        """A checked configuration: names resolved, the controller built for the scenario.
+
+        Raises:
+            ConfigurationError: Without a scenario, on a negative number of generations, or on
+                an unknown optimiser (listing the valid names).
+        """
+        if scenario is None:
+            raise ConfigurationError("learn() needs a scenario (or resume=DIR)")
+        if isinstance(scenario, str):
+            scenario = make_scenario(scenario)
+        if generations < 0:
+            raise ConfigurationError(f"generations must be >= 0, got {generations}")
+        resolve_optimizer(optimizer)  # fail early, listing the valid names
+        if isinstance(controller, str):
+            name, controller = controller, for_scenario(scenario, controller, controller_options)
+        else:
+            name = controller.name
+        return cls(
+            scenario, controller, name, optimizer, int(generations), popsize, float(sigma0), int(seed), init,
+            dict(optimizer_options or {}), backend,
+        )  # fmt: skip
+
+    @property
+    def n_params(self) -> int:
+        """Length of the priority parameter vector."""
+        return self.scenario.priorities_for(self.controller.profiles(len(self.scenario.tasks))).n_params
+
+    def start(self) -> np.ndarray:
+        """The optimiser's starting point (:func:`initial_mean`)."""
+        return initial_mean(self.scenario, self.n_params, self.init, self.seed, self.controller.name)
+
+    def build_optimizer(self) -> Optimizer:
+        """The optimiser, told at construction everything it may plan with: the budget
+        (generations x population) and the scenario's enforced constraints."""
+        x0 = self.start()
+        pop = self.popsize if self.popsize is not None else default_popsize(x0.size)
+        return resolve_optimizer(self.optimizer)(
+            x0=x0,
+            sigma0=self.sigma0,
+            seed=self.seed,
+            popsize=self.popsize,
+            budget=self.generations * pop,
+            constraints=tuple(self.scenario.constraints),
+            **self.optimizer_options,
+        )
+
+
+def initial_mean(
+    scenario: Scenario, n_params: int, init: str | np.ndarray, seed: int, controller: str = "uf"
+) -> np.ndarray:
+    """The optimiser's starting point: the manual profile, a seeded random vector, or given.
+
+    ``"random"`` draws each parameter from ``N(0, 2^2)`` with ``numpy.random.default_rng(seed)``.
+    """
+    if isinstance(init, str):
+        if init == "manual":
+            manual = scenario.manual_for(controller, n_params)
+            if manual is None:
+                raise ConfigurationError(
+                    f"scenario {scenario.name!r} has no manual profile for controller {controller!r}; use init='random'"
+                )
+            return manual.copy()
+        if init == "random":
+            return np.random.default_rng(seed).normal(0.0, 2.0, n_params)
+        raise ConfigurationError(f"init must be 'manual', 'random' or a vector, got {init!r}")
+    x0 = np.asarray(init, dtype=float)
+    if x0.shape != (n_params,):
+        raise ConfigurationError(f"init vector must have {n_params} entries, got shape {x0.shape}")
+    return x0
