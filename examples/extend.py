@@ -18,7 +18,7 @@ import numpy as np
 import softprio_qp as sp
 from softprio_qp.controllers import Controller
 from softprio_qp.controllers import register as register_controller
-from softprio_qp.optimizers import Optimizer, losses
+from softprio_qp.optimizers import Optimizer, Start, losses
 from softprio_qp.optimizers import register as register_optimizer
 from softprio_qp.symbolic import cholesky_solve
 
@@ -58,18 +58,10 @@ class WeightedPseudoInverse(Controller):
 class OnePlusOneES(Optimizer):
     """The (1+1)-ES with the 1/5th success rule: one candidate per generation."""
 
-    def __init__(
-        self,
-        x0: np.ndarray,
-        sigma0: float,
-        seed: int,
-        popsize: int | None = None,
-        budget: int | None = None,
-        constraints: Sequence[str] = (),
-    ) -> None:
-        self._rng = np.random.default_rng(seed)
-        self._parent, self._parent_loss = np.asarray(x0, dtype=float), np.inf
-        self._sigma = float(sigma0)
+    def __init__(self, start: Start) -> None:
+        self._rng = np.random.default_rng(start.seed)
+        self._parent, self._parent_loss = np.asarray(start.x0, dtype=float), np.inf
+        self._sigma = float(start.sigma0)
 
     @property
     def popsize(self) -> int:

@@ -320,8 +320,7 @@ def build_parser() -> argparse.ArgumentParser:
     p_list = sub.add_parser("list", help="list robots, scenarios, controllers and optimisers")
     p_list.set_defaults(func=cmd_list)
 
-    def common(p: argparse.ArgumentParser) -> None:
-        p.add_argument("scenario", help="scenario name (see 'softprio list')")
+    def controller_arguments(p: argparse.ArgumentParser) -> None:
         p.add_argument("--controller", default="uf", help="controller name (default: uf)")
         p.add_argument(
             "--option",
@@ -329,6 +328,10 @@ def build_parser() -> argparse.ArgumentParser:
             metavar="KEY=VALUE",
             help="controller option overriding the scenario's tuned value, e.g. --option lam=1000 (repeatable)",
         )
+
+    def common(p: argparse.ArgumentParser) -> None:
+        p.add_argument("scenario", help="scenario name (see 'softprio list')")
+        controller_arguments(p)
 
     p_eval = sub.add_parser("evaluate", help="run one rollout and print fitness and margins")
     common(p_eval)
@@ -340,13 +343,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p_learn = sub.add_parser("learn", help="learn the priority profiles with an optimiser")
     p_learn.add_argument("scenario", nargs="?", help="scenario name (see 'softprio list'); omit with --resume")
-    p_learn.add_argument("--controller", default="uf", help="controller name (default: uf)")
-    p_learn.add_argument(
-        "--option",
-        action="append",
-        metavar="KEY=VALUE",
-        help="controller option overriding the scenario's tuned value, e.g. --option lam=1000 (repeatable)",
-    )
+    controller_arguments(p_learn)
     p_learn.add_argument(
         "--optimizer",
         default="cmaes",

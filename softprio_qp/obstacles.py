@@ -14,6 +14,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from .errors import ShapeError
+from .forms import missing_symbolic
 
 
 class Obstacle(ABC):
@@ -39,9 +40,8 @@ class Obstacle(ABC):
 
     def symbolic_form(self) -> str | None:
         """Why this obstacle cannot be compiled (``None`` when it can)."""
-        if type(self).symbolic_signed_distance is Obstacle.symbolic_signed_distance:
-            return f"obstacle {self.name!r} ({type(self).__name__}) has no symbolic signed distance"
-        return None
+        label = f"obstacle {self.name!r} ({type(self).__name__})"
+        return missing_symbolic(self, Obstacle, ["symbolic_signed_distance"], label)
 
 
 class Box(Obstacle):

@@ -17,6 +17,7 @@ import numpy as np
 from scipy.special import expit
 
 from .errors import ConfigurationError, InvalidParametersError
+from .forms import missing_symbolic
 
 
 class Priorities(ABC):
@@ -68,9 +69,7 @@ class Priorities(ABC):
 
     def symbolic_form(self) -> str | None:
         """Why these priorities cannot be compiled (``None`` when they can)."""
-        if type(self).symbolic_profile is Priorities.symbolic_profile:
-            return f"{type(self).__name__} has no symbolic profile"
-        return None
+        return missing_symbolic(self, Priorities, ["symbolic_profile"], type(self).__name__)
 
 
 class RBFPriorities(Priorities):

@@ -109,7 +109,7 @@ def replay(
     built = for_scenario(scenario, controller, controller_options)
     reference = RolloutEngine(scenario, built, stop_on_violation=False).run(params, detail=True)
     sim = PybulletSimulator(
-        scenario.robot, scenario.dt, substeps, damping=scenario.joint_damping, obstacles=scenario.obstacles
+        scenario.robot, scenario.dt, substeps=substeps, damping=scenario.joint_damping, obstacles=scenario.obstacles
     )
     try:
         engine = RolloutEngine(scenario, built, stop_on_violation=False, simulator=sim)

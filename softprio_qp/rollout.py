@@ -15,7 +15,6 @@ controller) so a learning run builds them once per process.
 from __future__ import annotations
 
 import copy
-from typing import Any
 
 import numpy as np
 
@@ -26,7 +25,7 @@ from .kinematics import Kinematics
 from .priorities import Priorities
 from .records import Rollout, read_only
 from .scenarios import Scenario
-from .simulators import PinocchioSimulator
+from .simulators import PinocchioSimulator, Simulator
 from .stack import TaskStack
 
 
@@ -40,9 +39,8 @@ class RolloutEngine:
         stop_on_violation: End the episode at the first violated enforced constraint (fast,
             what the paper's fitness needs); ``False`` runs on to the horizon (except on
             divergence) so margins cover the whole episode.
-        simulator: What integrates the dynamics: any object with ``reset(q0, qd0)`` and
-            ``step(u, kin, k)`` returning ``(q, qd)``; the scenario's
-            :class:`~softprio_qp.simulators.PinocchioSimulator` by default
+        simulator: What integrates the dynamics, a :class:`~softprio_qp.simulators.Simulator`;
+            the scenario's :class:`~softprio_qp.simulators.PinocchioSimulator` by default
             (:class:`~softprio_qp.simulators.pybullet_sim.PybulletSimulator` validates).
     """
 
@@ -51,7 +49,7 @@ class RolloutEngine:
         scenario: Scenario,
         controller: Controller | str = "uf",
         stop_on_violation: bool = True,
-        simulator: Any = None,
+        simulator: Simulator | None = None,
     ) -> None:
         if isinstance(controller, str):
             controller = for_scenario(scenario, controller)
@@ -64,7 +62,7 @@ class RolloutEngine:
         self.tasks = copy.deepcopy(list(scenario.tasks))
         if simulator is None:
             simulator = PinocchioSimulator(robot, scenario.dt, scenario.substeps, damping=scenario.joint_damping)
-        self.simulator = simulator
+        self.simulator: Simulator = simulator
         self.stack = TaskStack(self.tasks, robot.nv)
         self.priorities: Priorities = scenario.priorities_for(controller.profiles(len(self.tasks)))
         self.stop_on_violation = stop_on_violation

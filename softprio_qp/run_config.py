@@ -9,7 +9,7 @@ import numpy as np
 
 from .controllers import Controller, for_scenario
 from .errors import ConfigurationError
-from .optimizers import Optimizer, default_popsize
+from .optimizers import Optimizer, Start, default_popsize
 from .optimizers import resolve as resolve_optimizer
 from .scenarios import Scenario
 from .scenarios import make as make_scenario
@@ -96,15 +96,10 @@ class RunConfig:
         (generations x population) and the scenario's enforced constraints."""
         x0 = self.start()
         pop = self.popsize if self.popsize is not None else default_popsize(x0.size)
-        return resolve_optimizer(self.optimizer)(
-            x0=x0,
-            sigma0=self.sigma0,
-            seed=self.seed,
-            popsize=self.popsize,
-            budget=self.generations * pop,
-            constraints=tuple(self.scenario.constraints),
-            **self.optimizer_options,
+        start = Start(
+            x0, self.sigma0, self.seed, self.popsize, self.generations * pop, tuple(self.scenario.constraints)
         )
+        return resolve_optimizer(self.optimizer)(start, **self.optimizer_options)
 
 
 def initial_mean(

@@ -29,6 +29,7 @@ import numpy as np
 import pinocchio as pin
 
 from .errors import ConfigurationError, ShapeError
+from .forms import missing_symbolic
 from .kinematics import Kinematics
 from .references import minimum_jerk
 from .robots import Robot
@@ -175,10 +176,8 @@ class Task(ABC):
 
     def symbolic_form(self) -> str | None:
         """Why this task cannot be compiled (``None`` when every part has a symbolic form)."""
-        for method in ("symbolic_jacobian", "symbolic_drift", "symbolic_error_to"):
-            if getattr(type(self), method) is getattr(Task, method):
-                return f"task {self.name!r} ({type(self).__name__}) has no symbolic {method[9:]}"
-        return None
+        methods = ["symbolic_jacobian", "symbolic_drift", "symbolic_error_to"]
+        return missing_symbolic(self, Task, methods, f"task {self.name!r} ({type(self).__name__})")
 
     # -- the rows, written once ---------------------------------------------------------------
     def write_terms(self, kin: Kinematics, step: int, A: np.ndarray, b: np.ndarray) -> None:
@@ -210,10 +209,28 @@ class Task(ABC):
 
 
 class FrameTask(Task):
-    """What the frame tasks share: a frame resolved at :meth:`bind`."""
+    """What the frame tasks share: a frame resolved at :meth:`bind`, and their gains.
 
-    frame: str
+    Args:
+        frame: Frame name in the robot model.
+        what: What of the frame the task holds, for its default name (``"position"``).
+        kp, kd, duration, name: As for :class:`Task` (``kp`` 10 by default).
+    """
+
     frame_id: int = -1
+
+    def __init__(
+        self,
+        frame: str,
+        what: str,
+        kp: float | np.ndarray = 10.0,
+        kd: float | np.ndarray | None = None,
+        *,
+        duration: float | None = None,
+        name: str | None = None,
+    ) -> None:
+        super().__init__(kp, kd, duration, name or f"{frame} {what}")
+        self.frame = frame
 
     def bind(self, robot: Robot) -> None:
         super().bind(robot)
@@ -228,23 +245,14 @@ class FramePositionTask(FrameTask):
     Args:
         frame: Frame name in the robot model.
         target: Goal position, shape (3,) [m].
+        gains: ``kp``, ``kd``, ``duration``, ``name`` (:class:`FrameTask`).
     """
 
     dim = 3
     ref_size = 3
 
-    def __init__(
-        self,
-        frame: str,
-        target: np.ndarray,
-        kp: float | np.ndarray = 10.0,
-        kd: float | np.ndarray | None = None,
-        *,
-        duration: float | None = None,
-        name: str | None = None,
-    ) -> None:
-        super().__init__(kp, kd, duration, name or f"{frame} position")
-        self.frame = frame
+    def __init__(self, frame: str, target: np.ndarray, *args: Any, **gains: Any) -> None:
+        super().__init__(frame, "position", *args, **gains)
         target = np.asarray(target, dtype=float)
         if target.shape != (3,):
             raise ShapeError(f"{self.name}: target must have 3 entries [m], got shape {target.shape}")
@@ -295,24 +303,14 @@ class FramePoseTask(FrameTask):
         frame: Frame name in the robot model.
         position: Goal position, shape (3,) [m].
         rotation: Goal orientation, shape (3, 3).
+        gains: ``kp``, ``kd``, ``duration``, ``name`` (:class:`FrameTask`).
     """
 
     dim = 6
     ref_size = 12
 
-    def __init__(
-        self,
-        frame: str,
-        position: np.ndarray,
-        rotation: np.ndarray,
-        kp: float | np.ndarray = 10.0,
-        kd: float | np.ndarray | None = None,
-        *,
-        duration: float | None = None,
-        name: str | None = None,
-    ) -> None:
-        super().__init__(kp, kd, duration, name or f"{frame} pose")
-        self.frame = frame
+    def __init__(self, frame: str, position: np.ndarray, rotation: np.ndarray, *args: Any, **gains: Any) -> None:
+        super().__init__(frame, "pose", *args, **gains)
         position = np.asarray(position, dtype=float)
         rotation = np.asarray(rotation, dtype=float)
         if position.shape != (3,):

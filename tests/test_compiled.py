@@ -134,16 +134,11 @@ def test_compiled_library_is_cached_on_disk(tmp_path):
     assert not np.array_equal(third.param_values, first.param_values)
 
 
-class _NoSymbolicForm(controllers.UFController):
-    """A user's controller with a numeric form only."""
+class _NoSymbolicForm(controllers.Controller):
+    """A user's controller with a numeric form only: gravity compensation."""
 
-    name = "numeric-only"
-
-    def symbolic_torques(self, skin, terms, alpha, params, qp):
-        return controllers.Controller.symbolic_torques(self, skin, terms, alpha, params, qp)
-
-    def symbolic_form(self, n_tasks=None):
-        return "controller 'numeric-only' has no symbolic_torques"
+    def torques(self, kin, terms, alpha):
+        return kin.bias
 
 
 def test_backend_choice_and_clear_errors():
@@ -153,8 +148,8 @@ def test_backend_choice_and_clear_errors():
         assert resolve_backend("auto", scenario, controller) == ("casadi", None)
     numeric_only = _NoSymbolicForm()
     backend, notice = resolve_backend("auto", scenario, numeric_only)
-    assert backend == "numpy" and "no symbolic_torques" in notice
-    with pytest.raises(ConfigurationError, match="no symbolic_torques"):
+    assert backend == "numpy" and "has no symbolic torques" in notice
+    with pytest.raises(ConfigurationError, match="has no symbolic torques"):
         CandidateEvaluator(scenario, numeric_only, backend="casadi")
     with pytest.raises(ConfigurationError, match="unknown backend"):
         resolve_backend("cuda", scenario, numeric_only)

@@ -54,7 +54,7 @@ def test_population_optimizer_finds_the_optimum_of_a_quadratic(name):
 
 
 def test_gradient_optimizer_finds_the_optimum_of_a_quadratic():
-    opt = CasadiGradient(x0=np.zeros(6), sigma0=0.5, seed=0)
+    opt = CasadiGradient(optimizers.Start(np.zeros(6), 0.5, 0))
 
     def problem(x):
         value = loss(x)

@@ -27,6 +27,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
+from ..forms import missing_symbolic
 from ..kinematics import Kinematics
 from ..registry import Registry
 from ..robots import Robot
@@ -99,9 +100,8 @@ class Controller(ABC):
 
     def symbolic_form(self, n_tasks: int | None = None) -> str | None:
         """Why this controller cannot be compiled for ``n_tasks`` tasks (``None`` when it can)."""
-        if type(self).symbolic_torques is Controller.symbolic_torques:
-            return f"controller {self.name!r} ({type(self).__name__}) has no symbolic_torques"
-        return None
+        label = f"controller {self.name!r} ({type(self).__name__})"
+        return missing_symbolic(self, Controller, ["symbolic_torques"], label)
 
 
 REGISTRY: Registry[Controller] = Registry("controller", "softprio_qp.controllers")

@@ -49,40 +49,27 @@ class GHCController(QPController):
         metric: ``"identity"`` or ``"inertia"`` (dynamically consistent projectors).
         activations: Also learn ``alpha_ii(t)`` (one more profile per task).
         regularization: ``w_reg`` on every variable.
-        joint_limits: Bound the joint positions over ``horizon`` steps.
-        velocity_limits: Bound the joint speeds.
-        horizon: Control periods the position bound looks ahead.
-        dt: Control period the bounds assume [s]; ``None``: the rollout's.
         rank_tol: Rank rule of the projectors: a row whose Gram-Schmidt residual is at most
             ``rank_tol`` times its norm is dependent.
-        eps_abs: ProxSuite accuracy.
-        max_iter: ProxSuite iteration limit; a step that needs more counts as a QP failure.
-        qp_solver: ``"proxsuite"`` (dense ProxQP, the default) or ``"daqp"`` (dual active set).
-        reuse_active_set: With ProxSuite, first try the previous step's active set (a KKT
-            solve, accepted only when it satisfies every optimality condition) and call
-            ProxSuite only when it does not.
+        limits: The QP options of :class:`~softprio_qp.controllers.qp.QPController`
+            (``joint_limits``, ``velocity_limits``, ``horizon``, ``dt``, ``eps_abs`` 1e-6 here, ...).
     """
+
+    own_options = ("metric", "activations", "regularization", "rank_tol")
 
     def __init__(
         self,
         metric: str = "identity",
         activations: bool = False,
         regularization: float = 1e-4,
-        joint_limits: bool = True,
-        velocity_limits: bool = True,
-        horizon: int = 10,
-        dt: float | None = None,
         rank_tol: float = 1e-6,
-        eps_abs: float = 1e-6,
-        max_iter: int = 1000,
-        qp_solver: str = "proxsuite",
-        reuse_active_set: bool = True,
+        **limits: Any,
     ) -> None:
         if metric not in ("identity", "inertia"):
             raise ConfigurationError(f"unknown GHC metric {metric!r}; choose 'identity' or 'inertia'")
         if not regularization > 0.0:
             raise ConfigurationError("regularization must be positive")
-        self._init_limits(joint_limits, velocity_limits, horizon, dt, eps_abs, max_iter, qp_solver, reuse_active_set)
+        super().__init__(**{"eps_abs": 1e-6, **limits})
         self.metric = metric
         self.activations = bool(activations)
         self.regularization = float(regularization)
@@ -91,15 +78,6 @@ class GHCController(QPController):
     def profiles(self, n_tasks: int) -> int:
         pairs = n_tasks * (n_tasks - 1) // 2
         return pairs + (n_tasks if self.activations else 0)
-
-    def options(self) -> dict[str, Any]:
-        return {
-            "metric": self.metric,
-            "activations": self.activations,
-            "regularization": self.regularization,
-            "rank_tol": self.rank_tol,
-            **self._limit_options(),
-        }
 
     def reset(self, robot: Robot, tasks: Sequence[Task], dt: float) -> None:
         n_tasks = len(tasks)

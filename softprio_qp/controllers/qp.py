@@ -280,18 +280,33 @@ def make_qp(
 class QPController(Controller):
     """What ``uf-qp`` and ``ghc`` share: the robot's limits, the QP backend, the failure path.
 
-    Subclasses call :meth:`_init_limits` in their constructor and :meth:`_prepare` in ``reset``.
+    Subclasses pass these options on to this constructor and call :meth:`_prepare` in ``reset``.
+
+    Args:
+        joint_limits: Bound ``qdd`` so joint positions stay in range over ``horizon`` steps.
+        velocity_limits: Bound ``qdd`` so joint speeds stay under their limits.
+        horizon: Control periods the position bound looks ahead.
+        dt: Control period the bounds assume [s]; ``None``: the rollout's.
+        eps_abs: ProxSuite accuracy.
+        max_iter: ProxSuite iteration limit; a step that needs more counts as a QP failure.
+        qp_solver: ``"proxsuite"`` (dense ProxQP, the default) or ``"daqp"`` (dual active set).
+        reuse_active_set: With ProxSuite, first try the previous step's active set (a KKT
+            solve, accepted only when it satisfies every optimality condition) and call
+            ProxSuite only when it does not.
     """
 
-    def _init_limits(
+    #: The subclass's own options, reported by :meth:`options` with the QP options.
+    own_options: tuple[str, ...] = ()
+
+    def __init__(
         self,
-        joint_limits: bool,
-        velocity_limits: bool,
-        horizon: int,
-        dt: float | None,
-        eps_abs: float,
-        max_iter: int,
-        qp_solver: str,
+        joint_limits: bool = True,
+        velocity_limits: bool = True,
+        horizon: int = 10,
+        dt: float | None = None,
+        eps_abs: float = 1e-7,
+        max_iter: int = 1000,
+        qp_solver: str = "proxsuite",
         reuse_active_set: bool = True,
     ) -> None:
         if horizon < 1 or (dt is not None and not dt > 0.0):
@@ -310,17 +325,9 @@ class QPController(Controller):
         self.qp_solver = qp_solver
         self.reuse_active_set = bool(reuse_active_set)
 
-    def _limit_options(self) -> dict[str, Any]:
-        return {
-            "joint_limits": self.joint_limits,
-            "velocity_limits": self.velocity_limits,
-            "horizon": self.horizon,
-            "dt": self.dt,
-            "eps_abs": self.eps_abs,
-            "max_iter": self.max_iter,
-            "qp_solver": self.qp_solver,
-            "reuse_active_set": self.reuse_active_set,
-        }
+    def options(self) -> dict[str, Any]:
+        names = (*self.own_options, "joint_limits", "velocity_limits", "horizon", "dt", "eps_abs", "max_iter")
+        return {name: getattr(self, name) for name in (*names, "qp_solver", "reuse_active_set")}
 
     def _prepare(self, robot: Robot, n: int, n_in: int, dt: float) -> None:
         """A fresh QP of ``n`` variables and ``n_in`` rows, the bounds (for the control period

@@ -43,51 +43,30 @@ class UFQPController(QPController):
     Args:
         metric: ``"minimum-torque"``, ``"operational-space"`` or ``"resolved-acceleration"``.
         lam: ``lambda_i``, one for all tasks or one per task.
-        joint_limits: Bound ``qdd`` so joint positions stay in range over ``horizon`` steps.
-        velocity_limits: Bound ``qdd`` so joint speeds stay under their limits.
-        horizon: Control periods the position bound looks ahead.
-        dt: Control period the bounds assume [s]; ``None``: the rollout's.
         regularization: Weight of ``|u|^2`` added to the objective when every priority is 0, so
             the QP stays strictly convex and picks the smallest torque. It is not put on
             ``qdd``: the light wrist joints have large null-space accelerations, and even 1e-9
             on ``|qdd|^2`` moved the solution by 2 % there.
-        eps_abs: ProxSuite accuracy.
-        max_iter: ProxSuite iteration limit; a step that needs more counts as a QP failure.
-        qp_solver: ``"proxsuite"`` (dense ProxQP, the default) or ``"daqp"`` (dual active set).
-        reuse_active_set: With ProxSuite, first try the previous step's active set (a KKT
-            solve, accepted only when it satisfies every optimality condition) and call
-            ProxSuite only when it does not.
+        limits: The QP options of :class:`~softprio_qp.controllers.qp.QPController`
+            (``joint_limits``, ``velocity_limits``, ``horizon``, ``dt``, ``eps_abs`` 1e-7, ...).
     """
+
+    own_options = ("metric", "lam", "regularization")
 
     def __init__(
         self,
         metric: str = "operational-space",
         lam: float | Sequence[float] = 100.0,
-        joint_limits: bool = True,
-        velocity_limits: bool = True,
-        horizon: int = 10,
-        dt: float | None = None,
         regularization: float = 1e-9,
-        eps_abs: float = 1e-7,
-        max_iter: int = 1000,
-        qp_solver: str = "proxsuite",
-        reuse_active_set: bool = True,
+        **limits: Any,
     ) -> None:
         self.metric = _resolve_metric(metric)
         lam_array = np.atleast_1d(np.asarray(lam, dtype=float))
         if not np.all(np.isfinite(lam_array)) or np.any(lam_array <= 0.0):
             raise ConfigurationError(f"lam must be positive and finite, got {lam}")
-        self._init_limits(joint_limits, velocity_limits, horizon, dt, eps_abs, max_iter, qp_solver, reuse_active_set)
+        super().__init__(**limits)
         self.lam = lam_array
         self.regularization = float(regularization)
-
-    def options(self) -> dict[str, Any]:
-        return {
-            "metric": self.metric,
-            "lam": self.lam.tolist(),
-            "regularization": self.regularization,
-            **self._limit_options(),
-        }
 
     def reset(self, robot: Robot, tasks: Sequence[Task], dt: float) -> None:
         n_tasks = len(tasks)

@@ -5,7 +5,7 @@ margins), ``casadi-gradient`` (L-BFGS on exact gradients of a smooth fitness thr
 compiled rollout) and ``nevergrad:<Name>`` (any nevergrad optimiser).
 """
 
-from .base import REGISTRY, GradientOptimizer, Optimizer, default_popsize, losses, register
+from .base import REGISTRY, GradientOptimizer, Optimizer, Start, default_popsize, losses, register
 from .cmaes import CMAES
 from .constrained import ConstrainedCMAES
 from .gradient import CasadiGradient
@@ -18,6 +18,7 @@ __all__ = [
     "ConstrainedCMAES",
     "GradientOptimizer",
     "Optimizer",
+    "Start",
     "losses",
     "default_popsize",
     "make",

@@ -12,7 +12,7 @@ new optimiser registers by decorator (or by an entry point in the group
 
     @register("my-opt")
     class MyOptimizer(Optimizer):
-        def __init__(self, x0, sigma0, seed, popsize=None, budget=None, constraints=()): ...
+        def __init__(self, start, **options): ...  # start: Start (x0, sigma0, seed, popsize, ...)
         def ask(self): ...
         def tell(self, candidates, evaluations): ...  # losses(evaluations) = -fitness
 
@@ -28,6 +28,7 @@ from __future__ import annotations
 import math
 from abc import ABC, abstractmethod
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -39,14 +40,34 @@ if TYPE_CHECKING:
     from ..records import Evaluation
 
 
+@dataclass(frozen=True)
+class Start:
+    """What every optimiser is built from.
+
+    Attributes:
+        x0: Initial mean (or starting point).
+        sigma0: Initial step size, the paper's "exploration rate".
+        seed: Seed of the optimiser's sampling (any integer).
+        popsize: Candidates per generation, or ``None`` for the optimiser's default.
+        budget: Evaluations the run will make (some optimisers plan with it), or ``None``.
+        constraints: The scenario's enforced constraints (for optimisers that handle them).
+    """
+
+    x0: np.ndarray
+    sigma0: float
+    seed: int
+    popsize: int | None = None
+    budget: int | None = None
+    constraints: tuple[str, ...] = ()
+
+
 class Optimizer(ABC):
     """Ask/tell minimiser of a loss over parameter vectors.
 
-    Implementations take ``(x0, sigma0, seed, popsize=None, budget=None, constraints=(),
-    **options)`` in their constructor; ``budget`` is the number of evaluations the run will make
-    (some optimisers plan with it) and ``constraints`` the scenario's enforced constraints; both
-    may be ignored. An optimiser must be picklable: checkpoints pickle it, and a resumed run
-    must continue exactly where it stopped (keep random state inside it).
+    Implementations take ``(start: Start, **options)`` in their constructor; what a
+    :class:`Start` holds beyond the start itself (the budget, the constraints) may be ignored.
+    An optimiser must be picklable: checkpoints pickle it, and a resumed run must continue
+    exactly where it stopped (keep random state inside it).
 
     Attributes:
         uses_constraints: Whether :meth:`tell` reads the margins and the raw fitness; the
@@ -81,6 +102,8 @@ class Optimizer(ABC):
 
 #: ``(params) -> (smooth loss, gradient, real evaluation)``
 GradientProblem = Callable[[np.ndarray], "tuple[float, np.ndarray, Evaluation]"]
+#: ``(points, evaluations) -> False to stop``, called after every iteration
+OnIteration = Callable[[list[np.ndarray], "list[Evaluation]"], "bool | None"]
 
 
 class GradientOptimizer(Optimizer):
@@ -88,12 +111,7 @@ class GradientOptimizer(Optimizer):
     problem instead of asking for populations. The learning loop calls :meth:`run`."""
 
     @abstractmethod
-    def run(
-        self,
-        problem: GradientProblem,
-        iterations: int,
-        on_iteration: Callable[[list[np.ndarray], list[Evaluation]], bool | None],
-    ) -> None:
+    def run(self, problem: GradientProblem, iterations: int, on_iteration: OnIteration) -> None:
         """Minimise; after each iteration call ``on_iteration(points, evaluations)`` with the
         points evaluated since the last call, which may return ``False`` to stop."""
 

@@ -9,7 +9,7 @@ import cma
 import numpy as np
 
 from ..errors import ConfigurationError
-from .base import BestTracker, Optimizer, losses, register, seed_for
+from .base import BestTracker, Optimizer, Start, losses, register, seed_for
 
 if TYPE_CHECKING:
     from ..records import Evaluation
@@ -49,9 +49,9 @@ def check_start(x0: np.ndarray, sigma0: float, what: str) -> np.ndarray:
 class PycmaStrategy(Optimizer):
     """What the pycma optimisers share: the strategy, its population, ``ask``, ``stop``, the best."""
 
-    def _start(self, x0: np.ndarray, sigma0: float, seed: int, popsize: int | None, options: dict[str, Any]) -> None:
-        x0 = check_start(x0, sigma0, self.name)
-        self._es = cma.CMAEvolutionStrategy(x0, float(sigma0), cma_options(seed, popsize, options))
+    def _start(self, start: Start, options: dict[str, Any]) -> None:
+        x0 = check_start(start.x0, start.sigma0, self.name)
+        self._es = cma.CMAEvolutionStrategy(x0, float(start.sigma0), cma_options(start.seed, start.popsize, options))
         self._best = BestTracker(x0)
 
     @property
@@ -74,26 +74,14 @@ class CMAES(PycmaStrategy):
     """pycma's ``CMAEvolutionStrategy`` behind the ask/tell interface.
 
     Args:
-        x0: Initial mean.
-        sigma0: Initial step size, the paper's "exploration rate".
-        seed: Seed of the sampler (any integer).
-        popsize: Candidates per generation; pycma's default ``4 + 3 ln(n)`` when omitted.
-        budget: Ignored (CMA-ES does not plan with it).
-        constraints: Ignored (infeasible candidates have fitness -1).
+        start: Initial mean, step size (the paper's "exploration rate"), seed and population
+            (pycma's default ``4 + 3 ln(n)`` when ``None``); the budget and the constraints are
+            not used (infeasible candidates have fitness -1).
         options: Further pycma options.
     """
 
-    def __init__(
-        self,
-        x0: np.ndarray,
-        sigma0: float,
-        seed: int,
-        popsize: int | None = None,
-        budget: int | None = None,
-        constraints: Sequence[str] = (),
-        **options: Any,
-    ) -> None:
-        self._start(x0, sigma0, seed, popsize, options)
+    def __init__(self, start: Start, **options: Any) -> None:
+        self._start(start, options)
 
     def tell(self, candidates: Sequence[np.ndarray], evaluations: Sequence[Evaluation]) -> None:
         values = losses(evaluations)

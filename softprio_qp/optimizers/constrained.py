@@ -24,7 +24,7 @@ import numpy as np
 
 from ..constraints import SCALES
 from ..errors import ConfigurationError
-from .base import losses, register
+from .base import Start, losses, register
 from .cmaes import PycmaStrategy
 
 if TYPE_CHECKING:
@@ -66,32 +66,18 @@ class ConstrainedCMAES(PycmaStrategy):
     """CMA-ES with augmented-Lagrangian handling of the per-constraint margins.
 
     Args:
-        x0: Initial mean.
-        sigma0: Initial step size.
-        seed: Seed of the sampler.
-        popsize: Candidates per generation (pycma's default when omitted).
-        budget: Ignored.
-        constraints: Constraint names whose margins are handled (the learning loop passes the
-            scenario's enforced constraints).
+        start: Initial mean, step size, seed, population, and the constraint names whose
+            margins are handled (the learning loop passes the scenario's enforced ones;
+            collision, joint and torque limits when empty).
         find_feasible_first: Minimise only the violations until a feasible candidate is seen.
         options: Further pycma options.
     """
 
     uses_constraints = True
 
-    def __init__(
-        self,
-        x0: np.ndarray,
-        sigma0: float,
-        seed: int,
-        popsize: int | None = None,
-        budget: int | None = None,
-        constraints: Sequence[str] = ("collision", "joint-limit", "torque-limit"),
-        find_feasible_first: bool = True,
-        **options: Any,
-    ) -> None:
-        self._start(x0, sigma0, seed, popsize, options)
-        self.constraints = tuple(constraints)
+    def __init__(self, start: Start, find_feasible_first: bool = True, **options: Any) -> None:
+        self._start(start, options)
+        self.constraints = start.constraints or ("collision", "joint-limit", "torque-limit")
         self._values: dict[bytes, tuple[float, list[float]]] = {}
         self._al = cma.ConstrainedFitnessAL(
             self._objective,

@@ -15,14 +15,13 @@ It is not a population method: it implements
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from scipy.optimize import minimize
 
 from ..errors import ConfigurationError
-from .base import BestTracker, GradientOptimizer, GradientProblem, register
+from .base import BestTracker, GradientOptimizer, GradientProblem, OnIteration, Start, register
 from .cmaes import check_start
 
 if TYPE_CHECKING:
@@ -38,32 +37,19 @@ class CasadiGradient(GradientOptimizer):
     """L-BFGS-B on the smooth fitness, with CasADi's exact gradients.
 
     Args:
-        x0: Starting point.
-        sigma0: Largest change of any parameter from ``x0`` (box bounds ``x0 +- 20 sigma0``
-            keep the logits in a sensible range).
-        seed: Unused (the search is deterministic); kept for the common signature.
-        popsize: Unused.
-        budget: Unused.
-        constraints: Unused (the penalties cover every enforced constraint of the compiled loss).
+        start: Starting point and ``sigma0``, the largest change of any parameter from it (box
+            bounds ``x0 +- 20 sigma0`` keep the logits in a sensible range); the seed, the
+            population, the budget and the constraints are not used (the search is deterministic
+            and the penalties cover every enforced constraint of the compiled loss).
         penalty: Weight ``mu`` of the squared constraint violations.
         options: Further options of ``scipy.optimize.minimize(method="L-BFGS-B")``.
     """
 
-    def __init__(
-        self,
-        x0: np.ndarray,
-        sigma0: float,
-        seed: int,
-        popsize: int | None = None,
-        budget: int | None = None,
-        constraints: Sequence[str] = (),
-        penalty: float = 10.0,
-        **options: Any,
-    ) -> None:
-        self.x0 = check_start(x0, sigma0, "casadi-gradient")
+    def __init__(self, start: Start, penalty: float = 10.0, **options: Any) -> None:
+        self.x0 = check_start(start.x0, start.sigma0, "casadi-gradient")
         if not penalty >= 0.0:
             raise ConfigurationError(f"penalty must be non-negative, got {penalty}")
-        self.sigma0 = float(sigma0)
+        self.sigma0 = float(start.sigma0)
         self.penalty = float(penalty)
         self.options = options
         self._best = BestTracker(self.x0)
@@ -75,12 +61,7 @@ class CasadiGradient(GradientOptimizer):
         """Penalty weight per constraint (collision, joint, torque, velocity)."""
         return [self.penalty] * 4
 
-    def run(
-        self,
-        problem: GradientProblem,
-        iterations: int,
-        on_iteration: Callable[[list[np.ndarray], list[Evaluation]], bool | None],
-    ) -> None:
+    def run(self, problem: GradientProblem, iterations: int, on_iteration: OnIteration) -> None:
         """Minimise; after each iteration call ``on_iteration(points, evaluations)`` with the
         points evaluated since the last call, which may return ``False`` to stop."""
         pending: list[Evaluation] = []

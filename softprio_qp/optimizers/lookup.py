@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import Any
 
-from .base import REGISTRY, Optimizer
+import numpy as np
+
+from .base import REGISTRY, Optimizer, Start
 from .nevergrad import Nevergrad, check_name
 
 NEVERGRAD_PREFIX = "nevergrad:"
@@ -21,20 +23,31 @@ def resolve(name: str) -> Callable[..., Optimizer]:
         ng_name = name[len(NEVERGRAD_PREFIX) :]
         check_name(ng_name)
 
-        def factory(**options: Any) -> Optimizer:
-            return Nevergrad(ng_name, **options)
+        def factory(start: Start, **options: Any) -> Optimizer:
+            return Nevergrad(ng_name, start, **options)
 
         return factory
     return REGISTRY.get(name)
 
 
-def make(name: str, **options: Any) -> Optimizer:
-    """Build the optimiser ``name`` (a registered name or ``nevergrad:<Name>``).
+def make(
+    name: str,
+    x0: Any,
+    sigma0: float,
+    seed: int,
+    popsize: int | None = None,
+    budget: int | None = None,
+    constraints: Sequence[str] = (),
+    **options: Any,
+) -> Optimizer:
+    """Build the optimiser ``name`` (a registered name or ``nevergrad:<Name>``) from the fields
+    of a :class:`~softprio_qp.optimizers.base.Start` and its own options.
 
     Raises:
         UnknownNameError: Listing the valid names.
     """
-    return resolve(name)(**options)
+    start = Start(np.asarray(x0, dtype=float), float(sigma0), int(seed), popsize, budget, tuple(constraints))
+    return resolve(name)(start, **options)
 
 
 def names() -> list[str]:

@@ -13,7 +13,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from ..errors import ConfigurationError, UnknownNameError
-from .base import BestTracker, Optimizer, default_popsize, losses, seed_for
+from .base import BestTracker, Optimizer, Start, default_popsize, losses, seed_for
 from .cmaes import check_start
 
 if TYPE_CHECKING:
@@ -65,38 +65,27 @@ class Nevergrad(Optimizer):
 
     Args:
         ng_name: Name in ``nevergrad.optimizers.registry`` (e.g. ``"NGOpt"``, ``"TBPSA"``, ``"DE"``).
-        x0: Initial point.
-        sigma0: Mutation scale of the parametrisation.
-        seed: Seed of the parametrisation's random state.
-        popsize: Candidates per generation (``num_workers``); CMA-ES's default when omitted.
-        budget: Evaluations planned (``NGOpt`` chooses its algorithm with it).
-        constraints: Ignored (infeasible candidates have fitness -1).
+        start: Initial point, mutation scale, seed of the parametrisation's random state,
+            candidates per generation (``num_workers``; CMA-ES's default when ``None``) and the
+            evaluations planned (``NGOpt`` chooses its algorithm with them); the constraints are
+            not used (infeasible candidates have fitness -1).
         options: Further constructor options of the nevergrad optimiser.
     """
 
-    def __init__(
-        self,
-        ng_name: str,
-        x0: np.ndarray,
-        sigma0: float,
-        seed: int,
-        popsize: int | None = None,
-        budget: int | None = None,
-        constraints: Sequence[str] = (),
-        **options: Any,
-    ) -> None:
+    def __init__(self, ng_name: str, start: Start, **options: Any) -> None:
         import nevergrad as ng
 
         check_name(ng_name)
-        x0 = check_start(x0, sigma0, f"nevergrad:{ng_name}")
+        x0 = check_start(start.x0, start.sigma0, f"nevergrad:{ng_name}")
+        popsize = start.popsize
         self.name = f"nevergrad:{ng_name}"
         self._popsize = int(popsize) if popsize is not None else default_popsize(x0.size)
         if self._popsize < 1:
             raise ConfigurationError(f"popsize must be >= 1, got {popsize}")
-        parametrization = ng.p.Array(init=x0).set_mutation(sigma=float(sigma0))
-        parametrization.random_state = np.random.RandomState(seed_for(seed))
+        parametrization = ng.p.Array(init=x0).set_mutation(sigma=float(start.sigma0))
+        parametrization.random_state = np.random.RandomState(seed_for(start.seed))
         self._opt = _registry()[ng_name](
-            parametrization=parametrization, budget=budget, num_workers=self._popsize, **options
+            parametrization=parametrization, budget=start.budget, num_workers=self._popsize, **options
         )
         self._pending: list[Any] = []
         self._best = BestTracker(x0)

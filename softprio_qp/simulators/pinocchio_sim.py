@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
 from typing import Any
 
 import casadi as ca
@@ -10,39 +9,13 @@ import numpy as np
 import pinocchio as pin
 from scipy.linalg import lapack
 
-from ..errors import ConfigurationError, SimulationDiverged
+from ..errors import SimulationDiverged
 from ..kinematics import Kinematics
-from ..robots import Robot
 from ..symbolic import cholesky_solve
+from .base import Simulator, check_speed
 
 
-def check_settings(robot: Robot, dt: float, substeps: int, damping: object) -> np.ndarray:
-    """Validate a simulator's period, substeps and friction; the friction as an (nv,) array.
-
-    Raises:
-        ConfigurationError: On a non-positive period, fewer than one substep, or a negative or
-            non-finite friction.
-    """
-    if not (dt > 0.0 and np.isfinite(dt)):
-        raise ConfigurationError(f"dt must be a positive time [s], got {dt}")
-    if substeps < 1:
-        raise ConfigurationError(f"substeps must be >= 1, got {substeps}")
-    damping_array = np.broadcast_to(np.asarray(damping, dtype=float), (robot.nv,)).copy()
-    if not np.all(np.isfinite(damping_array)) or np.any(damping_array < 0.0):
-        raise ConfigurationError(f"damping must be finite and non-negative, got {damping}")
-    return damping_array
-
-
-def check_speed(qd: np.ndarray, max_speed: float, step: int) -> None:
-    """Raise :class:`SimulationDiverged` on a non-finite state or a joint speed over ``max_speed``."""
-    speed = float(np.abs(qd).max()) if len(qd) else 0.0
-    if not speed <= max_speed:  # also catches NaN; q is finite when qd is
-        if not np.isfinite(speed):
-            raise SimulationDiverged("state became non-finite", step)
-        raise SimulationDiverged(f"joint speed {speed:.3g} rad/s exceeds {max_speed:g} rad/s", step)
-
-
-class PinocchioSimulator:
+class PinocchioSimulator(Simulator):
     """Rigid-body simulation by semi-implicit (symplectic) Euler, with joint viscous friction.
 
     ``M qdd = u - f - D qd`` is integrated as ``(M + h D) qd+ = M qd + h (u - f)`` (friction
@@ -51,33 +24,16 @@ class PinocchioSimulator:
     Cholesky factor when ``D = 0``), so a control step costs one dynamics pass; further substeps
     recompute ``M`` and ``f``.
 
-    Args:
-        robot: The robot.
-        dt: Control period [s].
-        substeps: Integration steps per control period (zero-order hold on ``u``).
-        damping: Joint viscous friction ``D``, scalar or (nv,) [N.m.s/rad]; the controller does
-            not know it.
-        max_speed: A joint speed above this counts as runaway divergence [rad/s].
+    Takes the arguments of :class:`~softprio_qp.simulators.base.Simulator`.
     """
 
-    def __init__(
-        self,
-        robot: Robot,
-        dt: float,
-        substeps: int = 1,
-        damping: float | Sequence[float] | np.ndarray = 0.0,
-        max_speed: float = 50.0,
-    ) -> None:
-        damping_array = check_settings(robot, dt, substeps, damping)
-        self.robot = robot
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        robot = self.robot
         self.model = robot.model
         self.data = robot.model.createData()
-        self.dt = float(dt)
-        self.substeps = int(substeps)
-        self.max_speed = float(max_speed)
-        self.damping = damping_array
-        self._has_damping = bool(np.any(damping_array > 0.0))
-        self._h_damping_matrix = np.diag(self.dt / self.substeps * damping_array)  # h D
+        self._has_damping = bool(np.any(self.damping > 0.0))
+        self._h_damping_matrix = np.diag(self.dt / self.substeps * self.damping)  # h D
         self._damped = np.zeros((robot.nv, robot.nv))
         self.q = pin.neutral(self.model)
         self.qd = np.zeros(robot.nv)

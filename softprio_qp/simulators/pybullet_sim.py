@@ -29,7 +29,7 @@ from ..errors import ConfigurationError
 from ..kinematics import Kinematics
 from ..obstacles import Box, HalfSpace, Obstacle
 from ..robots import Robot
-from .pinocchio_sim import check_settings, check_speed
+from .base import Simulator, check_speed
 
 
 def _quaternion(rotation: np.ndarray) -> list[float]:
@@ -69,7 +69,7 @@ def resolved_urdf(robot: Robot, folder: str | Path) -> Path:
     return path
 
 
-class PybulletSimulator:
+class PybulletSimulator(Simulator):
     """Forward simulation in pybullet under the controller's torques.
 
     Args:
@@ -87,20 +87,17 @@ class PybulletSimulator:
         self,
         robot: Robot,
         dt: float,
+        *,
+        obstacles: Sequence[Obstacle] = (),
         substeps: int = 4,
         damping: float | Sequence[float] | np.ndarray = 0.0,
-        obstacles: Sequence[Obstacle] = (),
         max_speed: float = 50.0,
         query_distance: float = 0.1,
     ) -> None:
         import pybullet as pb
 
-        self.damping = check_settings(robot, dt, substeps, damping)
+        super().__init__(robot, dt, substeps, damping, max_speed)
         self.pb = pb
-        self.robot = robot
-        self.dt = float(dt)
-        self.substeps = int(substeps)
-        self.max_speed = float(max_speed)
         self.query_distance = float(query_distance)
         self._h_damping = np.diag(self.damping * self.dt / self.substeps)
         self._data = robot.model.createData()
