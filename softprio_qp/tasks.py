@@ -154,8 +154,9 @@ class Task(ABC):
         """``Jdot qd`` (dim,)."""
 
     @abstractmethod
-    def error_to(self, kin: Kinematics, x_ref: np.ndarray) -> np.ndarray:
-        """Error ``x* (-) x`` to the reference value ``x_ref`` (ref_size,), shape (dim,)."""
+    def error_to(self, kin: Kinematics, x_ref: np.ndarray, step: int) -> np.ndarray:
+        """Error ``x* (-) x`` to the reference value ``x_ref`` (ref_size,) of control step
+        ``step`` (a task may read its own per-step data instead), shape (dim,)."""
 
     @abstractmethod
     def error(self, kin: Kinematics) -> np.ndarray:
@@ -184,7 +185,8 @@ class Task(ABC):
         """Write this task's rows for control step ``step`` into ``A`` (m, nv) and ``b`` (m,)."""
         x_ref, xd_ref, xdd_ref = self.split_reference(self.ref[step])
         A[:] = self.jacobian(kin)
-        b[:] = pd_law(self.kp, self.kd, xdd_ref, xd_ref, self.error_to(kin, x_ref), A @ kin.qd, self.drift(kin))
+        error = self.error_to(kin, x_ref, step)
+        b[:] = pd_law(self.kp, self.kd, xdd_ref, xd_ref, error, A @ kin.qd, self.drift(kin))
 
     def symbolic_terms(self, skin: Any, ref: Any, kp: Any, kd: Any) -> tuple[Any, Any]:
         """``(A, b)`` as CasADi expressions, from the step's reference row and the gains."""
@@ -277,7 +279,7 @@ class FramePositionTask(FrameTask):
     def drift(self, kin: Kinematics) -> np.ndarray:
         return kin.frame_bias_acceleration(self.frame_id)[:3]
 
-    def error_to(self, kin: Kinematics, x_ref: np.ndarray) -> np.ndarray:
+    def error_to(self, kin: Kinematics, x_ref: np.ndarray, step: int) -> np.ndarray:
         return x_ref - kin.frame_position(self.frame_id)
 
     def symbolic_jacobian(self, skin: Any) -> Any:
@@ -338,7 +340,7 @@ class FramePoseTask(FrameTask):
     def drift(self, kin: Kinematics) -> np.ndarray:
         return kin.frame_bias_acceleration(self.frame_id)
 
-    def error_to(self, kin: Kinematics, x_ref: np.ndarray) -> np.ndarray:
+    def error_to(self, kin: Kinematics, x_ref: np.ndarray, step: int) -> np.ndarray:
         err = np.empty(6)
         err[:3] = x_ref[:3] - kin.frame_position(self.frame_id)
         err[3:] = pin.log3(x_ref[3:].reshape(3, 3) @ kin.frame_rotation(self.frame_id).T)
@@ -426,9 +428,15 @@ class PostureTask(Task):
     def drift(self, kin: Kinematics) -> np.ndarray:
         return self._zeros
 
-    def error_to(self, kin: Kinematics, x_ref: np.ndarray) -> np.ndarray:
+    def reset(self, kin: Kinematics, times: np.ndarray) -> None:
+        super().reset(kin, times)
         robot = self._require_bound()
-        return robot.angle_difference(robot.joint_angles_trajectory(kin.q)[0], x_ref)
+        self._q_ref = robot.configurations(self.ref[:, : robot.nv])  # (T, nq): pin.difference per step
+
+    def error_to(self, kin: Kinematics, x_ref: np.ndarray, step: int) -> np.ndarray:
+        # x_ref (-) q, wrapped for continuous joints, read as pin.difference from the step's
+        # configuration (the same angles as x_ref; what the symbolic form computes directly)
+        return pin.difference(kin.model, kin.q, self._q_ref[step])
 
     def symbolic_jacobian(self, skin: Any) -> Any:
         return ca.SX.eye(self.dim)
