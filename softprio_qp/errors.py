@@ -56,3 +56,20 @@ class SimulationDiverged(SoftPrioError):
     def __init__(self, message: str, step: int) -> None:
         super().__init__(message)
         self.step = step
+
+
+class UnknownChoiceError(UnknownNameError, ConfigurationError):
+    """An option value that is not one of its choices (a backend, a metric, a QP solver, ...)."""
+
+
+def check_choice(kind: str, value: str, choices: Iterable[str]) -> str:
+    """``value`` when it is one of ``choices``, else an error listing them with close matches.
+
+    Raises:
+        UnknownChoiceError: Naming ``kind`` (a :class:`ConfigurationError` and an
+            :class:`UnknownNameError`).
+    """
+    choices = list(choices)
+    if value not in choices:
+        raise UnknownChoiceError(kind, value, choices)
+    return value

@@ -30,7 +30,7 @@ from typing import NamedTuple
 import numpy as np
 
 from .controllers import Controller, for_scenario
-from .errors import ConfigurationError
+from .errors import ConfigurationError, check_choice
 from .executors import single_threaded_children, spawn_pool
 from .records import Evaluation
 from .rollout import RolloutEngine
@@ -59,8 +59,7 @@ def resolve_backend(backend: str, scenario: Scenario, controller: Controller) ->
     Raises:
         ConfigurationError: On an unknown name, or ``casadi`` for a pair it cannot compile.
     """
-    if backend not in BACKENDS:
-        raise ConfigurationError(f"unknown backend {backend!r}; choose one of {', '.join(BACKENDS)}")
+    check_choice("backend", backend, BACKENDS)
     if backend == "numpy":
         return "numpy", None
     from .compiled.rollout import compiler, supports

@@ -15,7 +15,7 @@ from collections.abc import Iterator
 from concurrent.futures import Executor, ProcessPoolExecutor
 from typing import Any
 
-from .errors import ConfigurationError
+from .errors import ConfigurationError, check_choice
 
 _THREAD_VARIABLES = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
 
@@ -94,6 +94,6 @@ def resolve_executor(executor: Any, workers: int, scheduler: str | None) -> tupl
         return None, None
     if executor == "dask":
         return dask_executor(scheduler, workers=max(workers, 1))
-    if isinstance(executor, str):
-        raise ConfigurationError(f"unknown executor {executor!r}; choose serial, process or dask (or pass an Executor)")
+    if isinstance(executor, str):  # or pass a concurrent.futures.Executor
+        check_choice("executor", executor, ("serial", "process", "dask"))
     return executor, None

@@ -8,7 +8,7 @@ from typing import Any
 import numpy as np
 
 from .controllers import Controller, for_scenario
-from .errors import ConfigurationError
+from .errors import ConfigurationError, check_choice
 from .optimizers import Optimizer, Start, default_popsize
 from .optimizers import resolve as resolve_optimizer
 from .scenarios import Scenario
@@ -119,7 +119,7 @@ def initial_mean(
             return manual.copy()
         if init == "random":
             return np.random.default_rng(seed).normal(0.0, 2.0, n_params)
-        raise ConfigurationError(f"init must be 'manual', 'random' or a vector, got {init!r}")
+        check_choice("init", init, ("manual", "random"))  # or a vector
     x0 = np.asarray(init, dtype=float)
     if x0.shape != (n_params,):
         raise ConfigurationError(f"init vector must have {n_params} entries, got shape {x0.shape}")

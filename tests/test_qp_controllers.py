@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from softprio_qp import ConfigurationError, FramePositionTask, Kinematics, PostureTask, RolloutEngine, controllers
-from softprio_qp.controllers.qp import WarmQP
+from softprio_qp.controllers.qp_solvers import WarmQP
 from softprio_qp.stack import TaskStack
 
 from .test_uf import _argmin_eq5, _metric_matrix

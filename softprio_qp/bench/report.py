@@ -9,7 +9,7 @@ import math
 import os
 import platform
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
@@ -49,20 +49,8 @@ class BenchResult:
     tolerances: dict[str, float] = field(default_factory=lambda: dict(DEFAULT_TOLERANCES))
 
     def to_dict(self) -> dict[str, Any]:
-        """Content of ``results.json``."""
-        return jsonable(
-            {
-                "suite": self.suite,
-                "restarts": self.restarts,
-                "generations": self.generations,
-                "seed": self.seed,
-                "wall_time_s": self.wall_time_s,
-                "machine": self.machine,
-                "tolerances": self.tolerances,
-                "rows": self.rows,
-                "ks": self.ks,
-            }
-        )
+        """Content of ``results.json``: every field, non-finite numbers as ``null``."""
+        return jsonable({f.name: getattr(self, f.name) for f in fields(self)})
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> BenchResult:

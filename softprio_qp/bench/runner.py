@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import ConfigurationError
+from ..errors import ConfigurationError, check_choice
 from .report import BenchResult, _ks_tests, _machine, _summarise
 from .suites import Entry, Suite, get_suite
 
@@ -225,5 +225,4 @@ def _validate(entries: Iterable[Entry]) -> None:
             )
         if entry.optimizer != "none":
             resolve(entry.optimizer)
-        if entry.init not in ("manual", "random"):
-            raise ConfigurationError(f"init must be 'manual' or 'random', got {entry.init!r}")
+        check_choice("init", entry.init, ("manual", "random"))

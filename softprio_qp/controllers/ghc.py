@@ -25,7 +25,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from ..errors import ConfigurationError
+from ..errors import ConfigurationError, check_choice
 from ..kinematics import Kinematics
 from ..robots import Robot
 from ..stack import TaskStack
@@ -65,8 +65,7 @@ class GHCController(QPController):
         rank_tol: float = 1e-6,
         **limits: Any,
     ) -> None:
-        if metric not in ("identity", "inertia"):
-            raise ConfigurationError(f"unknown GHC metric {metric!r}; choose 'identity' or 'inertia'")
+        check_choice("GHC metric", metric, ("identity", "inertia"))
         if not regularization > 0.0:
             raise ConfigurationError("regularization must be positive")
         super().__init__(**{"eps_abs": 1e-6, **limits})

@@ -29,7 +29,7 @@ import casadi as ca
 import numpy as np
 from scipy.linalg import lapack
 
-from ..errors import ConfigurationError
+from ..errors import ConfigurationError, check_choice
 from ..kinematics import Kinematics
 from ..robots import Robot
 from ..stack import TaskStack
@@ -48,10 +48,7 @@ METRICS = {
 
 
 def _resolve_metric(metric: str) -> str:
-    try:
-        return METRICS[metric]
-    except KeyError:
-        raise ConfigurationError(f"unknown UF metric {metric!r}; choose one of {', '.join(sorted(METRICS))}") from None
+    return METRICS[check_choice("UF metric", metric, METRICS)]
 
 
 @register("uf")

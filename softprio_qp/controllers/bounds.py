@@ -1,0 +1,110 @@
+"""Joint position and velocity limits as bounds on the next joint acceleration, in both forms."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+from ..constraints import BIG
+from ..kinematics import Kinematics
+from ..robots import Robot
+
+
+class AccelerationBounds:
+    """Joint position and velocity limits as bounds on the next ``qdd``.
+
+    Velocity: ``|qd + dt qdd| <= v_max``. Position, over ``horizon`` control periods ``h`` with
+    ``qdd`` held: ``lower + margin <= q + h qd + h^2 / 2 qdd <= upper - margin``. The look-ahead
+    is a model, not a guarantee (the next steps choose new accelerations, and the simulated arm
+    has friction the bound does not know), hence the margin. Where the bounds disagree (a joint
+    already moving too fast towards its limit) the bound that brakes hardest wins.
+
+    Args:
+        robot: The robot.
+        dt: Control period [s].
+        horizon: Periods ahead the position bound looks.
+        velocity: Bound the joint speeds.
+        position: Bound the joint positions.
+        margin: Distance kept from the position limits [rad or m].
+    """
+
+    def __init__(
+        self,
+        robot: Robot,
+        dt: float,
+        horizon: int = 10,
+        velocity: bool = True,
+        position: bool = True,
+        margin: float = 0.01,
+    ) -> None:
+        self.dt = float(dt)
+        self.h = float(horizon) * self.dt
+        self.velocity = velocity and bool(np.all(np.isfinite(robot.velocity_limit)))
+        self.position = position
+        self._vmax = np.asarray(robot.velocity_limit, dtype=float)
+        self._bounded_v = np.flatnonzero(robot.bounded)
+        self._bounded_q = robot.angle_q_index[robot.bounded]
+        self._lower = robot.lower[robot.bounded] + margin
+        self._upper = robot.upper[robot.bounded] - margin
+        self._inf = np.full(robot.nv, np.inf)
+        self._inv_dt = 1.0 / self.dt
+        self._position_gain = 2.0 / self.h**2
+        self._all_bounded = len(self._bounded_v) == robot.nv
+
+    def __call__(self, kin: Kinematics) -> tuple[np.ndarray, np.ndarray]:
+        """``(lo, hi)`` on ``qdd``, each (nv,) [rad/s^2]."""
+        qd = kin.qd
+        if self.velocity:
+            lo = (-self._vmax - qd) * self._inv_dt
+            hi = (self._vmax - qd) * self._inv_dt
+        else:
+            lo, hi = -self._inf, self._inf.copy()
+        if self.position and len(self._bounded_v):
+            v = self._bounded_v
+            ahead = kin.q[self._bounded_q] + self.h * qd[v]  # where the joints coast to
+            lo_p = (self._lower - ahead) * self._position_gain
+            hi_p = (self._upper - ahead) * self._position_gain
+            if self._all_bounded:
+                lo = np.maximum(lo, lo_p)
+                hi = np.minimum(hi, hi_p)
+            else:
+                lo = lo.copy()
+                lo[v] = np.maximum(lo[v], lo_p)
+                hi[v] = np.minimum(hi[v], hi_p)
+        return self._braking(lo, hi, qd)
+
+    def symbolic(self, skin: Any) -> tuple[Any, Any]:
+        """The same bounds on a symbolic state (joint angles ``skin.theta``, speeds ``skin.qd``)."""
+        nv = skin.robot.nv
+        qd = skin.qd
+        lo = [-BIG] * nv
+        hi = [BIG] * nv
+        if self.velocity:
+            lo = [(-self._vmax[j] - qd[j]) * self._inv_dt for j in range(nv)]
+            hi = [(self._vmax[j] - qd[j]) * self._inv_dt for j in range(nv)]
+        if self.position:
+            for k, j in enumerate(self._bounded_v):
+                ahead = skin.theta[j] + self.h * qd[j]  # where the joint coasts to
+                lo[j] = ca.fmax(lo[j], (self._lower[k] - ahead) * self._position_gain)
+                hi[j] = ca.fmin(hi[j], (self._upper[k] - ahead) * self._position_gain)
+        return self._braking(ca.vertcat(*lo), ca.vertcat(*hi), qd)
+
+    @staticmethod
+    def _braking(lo: Any, hi: Any, qd: Any) -> tuple[Any, Any]:
+        """Where the bounds disagree, brake as hard as the tighter one asks (both forms)."""
+        if isinstance(lo, ca.SX):
+            clash = lo > hi
+            braked = ca.if_else(qd > 0, hi, lo)
+            lo = ca.if_else(clash, braked, lo)
+            return lo, ca.if_else(clash, braked, hi)
+        clash = lo > hi
+        if clash.any():
+            # moving too fast towards a limit: brake as hard as the tighter bound asks
+            lo = lo.copy()
+            hi = hi.copy()
+            toward_upper = qd[clash] > 0.0
+            lo[clash] = np.where(toward_upper, hi[clash], lo[clash])
+            hi[clash] = lo[clash]
+        return lo, hi
