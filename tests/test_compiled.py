@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import casadi as ca
 import numpy as np
 import pinocchio as pin
@@ -301,3 +303,29 @@ def test_pose_tasks_compile_and_follow_numpy(kuka_table):
         params = np.zeros(CasadiRollout(scenario, controller).n_params)
         reference = _agree(scenario, controller, params)
         assert reference.steps == scenario.n_steps
+
+
+def test_a_damaged_cached_library_is_rebuilt_not_loaded(tmp_path):
+    import shutil
+
+    scenario = scenarios.make("kuka-table").with_horizon(0.3)
+    controller = controllers.for_scenario(scenario, "uf")
+    first = CasadiRollout(scenario, controller, cache=tmp_path / "a")
+    manual = scenario.manual_for("uf")
+    [expected] = first.evaluate([manual])
+    # another cache holding the same library, damaged (a file this process has not mapped)
+    shutil.copytree(tmp_path / "a", tmp_path / "b")
+    damaged = tmp_path / "b" / first.library.relative_to(tmp_path / "a")
+    data = damaged.read_bytes()
+    damaged.write_bytes(data[: len(data) // 2])  # truncated, as by a full disk or a kill
+    second = CasadiRollout(scenario, controller, cache=tmp_path / "b")
+    assert not second.cached and second.library == damaged
+    assert second.evaluate([manual])[0].fitness == expected.fitness
+    assert CasadiRollout(scenario, controller, cache=tmp_path / "b").cached
+
+
+def test_code_generation_keeps_the_working_directory(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    scenario = scenarios.make("kuka-table").with_horizon(0.2)
+    CasadiRollout(scenario, controllers.for_scenario(scenario, "uf"), cache=tmp_path / "cache")
+    assert Path.cwd() == tmp_path and sorted(p.name for p in tmp_path.iterdir()) == ["cache"]

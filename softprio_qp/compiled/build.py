@@ -92,13 +92,7 @@ def _generate(functions: list[ca.Function], stem: str) -> str:
     for fn in functions:
         gen.add(fn)
     with tempfile.TemporaryDirectory() as tmp:
-        cwd = os.getcwd()
-        os.chdir(tmp)
-        try:
-            gen.generate()
-            return Path(tmp, f"{stem}.c").read_text()
-        finally:
-            os.chdir(cwd)
+        return Path(gen.generate(f"{tmp}{os.sep}")).read_text()  # no chdir: the process keeps its folder
 
 
 def build_library(
@@ -136,7 +130,7 @@ def build_library(
     ).hexdigest()[:20]
     folder = cache / "casadi" / key
     library = folder / f"{stem}.so"
-    if library.exists():
+    if library.exists() and _intact(library):
         return library, True, 0.0
     start = time.perf_counter()
     folder.mkdir(parents=True, exist_ok=True)
@@ -149,6 +143,23 @@ def build_library(
     )
     if result.returncode != 0:
         raise ConfigurationError(f"compiling the rollout with {cc} failed:\n{result.stderr[-2000:]}")
+    checksum = folder / f"{stem}.{tag}.sha256"
+    checksum.write_text(_digest(partial))
+    os.replace(checksum, library.with_suffix(".sha256"))  # the checksum first, then the library
     os.replace(partial, library)  # atomic: concurrent runs never load a half-written file
     os.replace(c_file, folder / f"{stem}.c")  # the source, kept beside the library
     return library, False, time.perf_counter() - start
+
+
+def _digest(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def _intact(library: Path) -> bool:
+    """Whether a cached library is the one that was built: its checksum, recorded at build
+    time, still matches (a truncated or altered file is rebuilt, not loaded)."""
+    recorded = library.with_suffix(".sha256")
+    try:
+        return recorded.read_text().strip() == _digest(library)
+    except OSError:
+        return False
