@@ -1,32 +1,48 @@
 """The state of a learning run, saved after every generation and loaded to resume it.
 
-The state (configuration, optimiser with its random state, best so far, history) is pickled to
-``DIR/checkpoint.pkl``, written atomically so a crash never leaves half a checkpoint. A resumed
-run ends exactly where the uninterrupted run ends. A checkpoint is a pickle: load only the
-ones your own runs wrote.
+A checkpoint is **data**, never code: ``DIR/checkpoint.json`` (the run's configuration by name
+and value, its progress, the history, the best so far, and every generation's evaluations)
+and ``DIR/checkpoint.npz`` (every generation's candidates), each written to a temporary file
+and renamed, the arrays first. Nothing is unpickled. To resume, the configuration is rebuilt
+from the registered names (the scenario is checked against the recorded summary), the
+optimiser is built afresh from its seed and told the recorded generations again — asking
+must give back the recorded candidates bit for bit, else the checkpoint is refused — so the
+resumed run ends exactly where the uninterrupted one ends.
+
+A checkpoint may be trusted to describe a run; loading one runs no code of its own. A
+checkpoint of a run whose scenario or controller is not registered (built in Python) resumes
+only with that scenario and controller passed to :func:`~softprio_qp.learn.learn` again.
 """
 
 from __future__ import annotations
 
+import io
+import json
+import math
 import os
-import pickle
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from .errors import ConfigurationError
-from .records import Evaluation
+from .controllers import Controller, for_scenario
+from .errors import ConfigurationError, SoftPrioError
+from .optimizers import GradientOptimizer
+from .records import Evaluation, jsonable
 from .run_config import RunConfig
+from .scenarios import Scenario
+from .scenarios import make as make_scenario
 
-#: File name of a checkpoint in its folder.
-CHECKPOINT = "checkpoint.pkl"
+#: File names of a checkpoint in its folder.
+CHECKPOINT = "checkpoint.json"
+ARRAYS = "checkpoint.npz"
+FORMAT = "softprio_qp checkpoint 1"
 
 
 @dataclass
 class RunState:
-    """Everything a checkpoint holds: the configuration and the progress of a run."""
+    """The progress of a run (in memory): what a checkpoint records, and the live optimiser."""
 
     config: RunConfig
     optimizer: Any
@@ -38,26 +54,207 @@ class RunState:
     initial_fitness: float
     manual_fitness: float | None
     elapsed_s: float
+    asked: list[np.ndarray] = field(default_factory=list)  # per generation (pop, n_params)
+    told: list[list[Evaluation]] = field(default_factory=list)
+
+
+def _evaluation_dict(e: Evaluation) -> dict[str, Any]:
+    return {
+        "fitness": e.fitness,
+        "raw_fitness": e.raw_fitness,
+        "feasible": e.feasible,
+        "reason": e.reason,
+        "margins": dict(e.margins),
+        "steps": e.steps,
+        "violations": dict(e.violations),
+    }
+
+
+def _config_dict(config: RunConfig) -> dict[str, Any]:
+    init = config.init if isinstance(config.init, str) else np.asarray(config.init, dtype=float).tolist()
+    return {
+        "scenario": config.scenario.name,
+        "horizon": config.scenario.horizon,
+        "scenario_summary": jsonable(config.scenario.summary()),
+        "controller": config.controller_name,
+        "controller_options": jsonable(config.controller.options()),
+        "optimizer": config.optimizer,
+        "generations": config.generations,
+        "popsize": config.popsize,
+        "sigma0": config.sigma0,
+        "seed": config.seed,
+        "init": init,
+        "optimizer_options": jsonable(config.optimizer_options),
+        "backend": config.backend,
+    }
+
+
+def _write(path: Path, payload: bytes) -> None:
+    partial = path.with_name(f".{path.name}.{os.getpid()}")
+    with open(partial, "wb") as handle:
+        handle.write(payload)
+        handle.flush()
+        os.fsync(handle.fileno())
+    os.replace(partial, path)  # atomic: a crash never leaves half a checkpoint
 
 
 def save_checkpoint(folder: Path, state: RunState) -> None:
-    """Write ``state`` to ``folder/checkpoint.pkl`` atomically."""
+    """Write ``state`` to ``folder`` as data: the arrays, then the JSON that refers to them."""
+    if isinstance(state.optimizer, GradientOptimizer):
+        return  # a gradient run is not resumable: nothing to save
     folder.mkdir(parents=True, exist_ok=True)
-    partial = folder / f".{CHECKPOINT}.{os.getpid()}"
-    partial.write_bytes(pickle.dumps(state))
-    os.replace(partial, folder / CHECKPOINT)  # atomic: a crash never leaves half a checkpoint
+    buffer = io.BytesIO()
+    arrays = {f"generation{g}": np.asarray(a, dtype=float) for g, a in enumerate(state.asked)}
+    arrays["best_params"] = np.asarray(state.best_params, dtype=float)
+    np.savez(buffer, **arrays)  # type: ignore[arg-type]
+    _write(folder / ARRAYS, buffer.getvalue())
+    content = {
+        "format": FORMAT,
+        "config": _config_dict(state.config),
+        "best_eval": _evaluation_dict(state.best_eval),
+        "evaluations": state.evaluations,
+        "history": state.history,
+        "done": state.done,
+        "initial_fitness": state.initial_fitness,
+        "manual_fitness": state.manual_fitness,
+        "elapsed_s": state.elapsed_s,
+        "told": [[_evaluation_dict(e) for e in generation] for generation in state.told],
+    }
+    # non-finite numbers as JSON's NaN / Infinity tokens: a margin of inf and one of NaN are
+    # told differently to constraint-aware optimisers, so both must survive
+    _write(folder / CHECKPOINT, json.dumps(content, indent=1, allow_nan=True).encode())
 
 
-def load_checkpoint(folder: str | Path) -> RunState:
-    """The state saved in ``folder`` by a run with ``checkpoint=folder``.
+class _Reader:
+    """Typed access to the parsed JSON, every error naming the file and the key."""
+
+    def __init__(self, path: Path, data: Any) -> None:
+        self.path = path
+        self.data = data
+
+    def get(self, key: str, kind: type | tuple[type, ...], within: Any = None) -> Any:
+        source = self.data if within is None else within
+        if not isinstance(source, dict) or key not in source:
+            raise ConfigurationError(f"{self.path} is not a softprio_qp checkpoint: no {key!r}")
+        value = source[key]
+        if kind is float and isinstance(value, int) and not isinstance(value, bool):
+            value = float(value)
+        if not isinstance(value, kind) or (isinstance(value, bool) and kind in (int, float)):
+            raise ConfigurationError(f"{self.path}: {key!r} has the wrong type ({type(value).__name__})")
+        return value
+
+    def evaluation(self, data: Any) -> Evaluation:
+        def numbers(key: str) -> dict[str, float]:
+            values = self.get(key, dict, data)
+            if not all(isinstance(k, str) and isinstance(v, (int, float)) for k, v in values.items()):
+                raise ConfigurationError(f"{self.path}: {key!r} must map names to numbers")
+            return {k: float(v) for k, v in values.items()}
+
+        reason = data.get("reason") if isinstance(data, dict) else None
+        if reason is not None and not isinstance(reason, str):
+            raise ConfigurationError(f"{self.path}: 'reason' must be a string or null")
+        return Evaluation(
+            self.get("fitness", float, data),
+            self.get("raw_fitness", float, data),
+            self.get("feasible", bool, data),
+            reason,
+            numbers("margins"),
+            self.get("steps", int, data),
+            numbers("violations"),
+        )
+
+
+def _rebuild_config(reader: _Reader, scenario: Scenario | None, controller: Controller | None) -> RunConfig:
+    raw = reader.get("config", dict)
+    name = reader.get("scenario", str, raw)
+    if scenario is None:
+        try:
+            scenario = make_scenario(name)
+        except SoftPrioError as exc:
+            raise ConfigurationError(f"{exc}; a run of a scenario built in Python resumes with scenario=") from None
+        horizon = reader.get("horizon", float, raw)
+        if not math.isclose(horizon, scenario.horizon):
+            scenario = scenario.with_horizon(horizon)
+    if jsonable(scenario.summary()) != reader.get("scenario_summary", dict, raw):
+        raise ConfigurationError(f"{reader.path}: the scenario {name!r} is not the one this run learned on")
+    controller_name = reader.get("controller", str, raw)
+    if controller is None:
+        controller = for_scenario(scenario, controller_name, reader.get("controller_options", dict, raw))
+    init = raw.get("init")
+    if not isinstance(init, str):
+        if not isinstance(init, list) or not all(isinstance(v, (int, float)) for v in init):
+            raise ConfigurationError(f"{reader.path}: 'init' must be a name or a list of numbers")
+        init = np.asarray(init, dtype=float)
+    popsize = raw.get("popsize")
+    if popsize is not None and (not isinstance(popsize, int) or isinstance(popsize, bool)):
+        raise ConfigurationError(f"{reader.path}: 'popsize' must be an integer or null")
+    return RunConfig(
+        scenario,
+        controller,
+        controller_name,
+        reader.get("optimizer", str, raw),
+        reader.get("generations", int, raw),
+        popsize,
+        reader.get("sigma0", float, raw),
+        reader.get("seed", int, raw),
+        init,
+        reader.get("optimizer_options", dict, raw),
+        reader.get("backend", str, raw),
+    )
+
+
+def load_checkpoint(
+    folder: str | Path, scenario: Scenario | None = None, controller: Controller | None = None
+) -> RunState:
+    """The run saved in ``folder`` by ``checkpoint=folder``, its optimiser rebuilt by replay.
+
+    Args:
+        folder: The checkpoint folder.
+        scenario: The scenario, for a run of one that is not registered (else by name).
+        controller: The controller, for one that is not registered (else by name and options).
 
     Raises:
-        ConfigurationError: If there is no checkpoint there, or it is not one of this version.
+        ConfigurationError: If there is no checkpoint there, a file is malformed (naming what),
+            or the recorded generations do not replay.
     """
-    path = Path(folder) / CHECKPOINT
+    folder = Path(folder)
+    path = folder / CHECKPOINT
     if not path.is_file():
         raise ConfigurationError(f"no checkpoint to resume in {folder} (expected {path})")
-    state = pickle.loads(path.read_bytes())
-    if not isinstance(state, RunState) or not isinstance(state.config, RunConfig):
-        raise ConfigurationError(f"{path} is not a checkpoint of this softprio_qp version")
-    return state
+    try:
+        data = json.loads(path.read_text())
+        with np.load(folder / ARRAYS, allow_pickle=False) as archive:
+            arrays = {key: np.array(archive[key]) for key in archive.files}
+    except (OSError, ValueError, UnicodeDecodeError) as exc:
+        raise ConfigurationError(f"{folder} holds no readable softprio_qp checkpoint: {exc}") from None
+    reader = _Reader(path, data)
+    if not isinstance(data, dict) or data.get("format") != FORMAT:
+        raise ConfigurationError(f"{path} is not a checkpoint of this softprio_qp version (format {FORMAT!r})")
+    config = _rebuild_config(reader, scenario, controller)
+    told = [[reader.evaluation(e) for e in generation] for generation in reader.get("told", list)]
+    names = [f"generation{g}" for g in range(len(told))]
+    done = reader.get("done", int)
+    if any(n not in arrays for n in names) or done != len(told) or "best_params" not in arrays:
+        raise ConfigurationError(f"{folder}: the checkpoint's arrays and its record do not match")
+    asked = [arrays[n] for n in names]
+    optimizer = config.build_optimizer()
+    for g, (candidates, evaluations) in enumerate(zip(asked, told)):
+        again = np.asarray(optimizer.ask(), dtype=float)
+        if again.shape != candidates.shape or not np.array_equal(again, candidates):
+            raise ConfigurationError(f"{folder}: generation {g + 1} does not replay (another version or seed?)")
+        optimizer.tell(list(again), evaluations)
+    manual = data.get("manual_fitness")
+    return RunState(
+        config,
+        optimizer,
+        arrays["best_params"],
+        reader.evaluation(reader.get("best_eval", dict)),
+        reader.get("evaluations", int),
+        reader.get("history", list),
+        done,
+        reader.get("initial_fitness", float),
+        None if manual is None else float(manual),
+        reader.get("elapsed_s", float),
+        [np.asarray(a, dtype=float) for a in asked],
+        told,
+    )

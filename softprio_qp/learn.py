@@ -78,7 +78,8 @@ def learn(
             ``concurrent.futures.Executor`` (numpy backend).
         scheduler: Dask scheduler address for ``executor="dask"`` (else a local cluster).
         checkpoint: Folder to save the run's state to after every generation.
-        resume: Folder of a checkpoint to continue (its configuration and backend).
+        resume: Folder of a checkpoint to continue (its configuration and backend; pass
+            ``scenario``/``controller`` again when they are not registered ones).
 
     Returns:
         The best parameters found and the run's record. Ctrl-C ends the run early with what
@@ -86,7 +87,7 @@ def learn(
     """
     state: RunState | None = None
     if resume is not None:
-        state = load_checkpoint(resume)
+        state = _resumed(resume, scenario, controller)
         config, checkpoint = state.config, resume if checkpoint is None else checkpoint
         backend = config.backend if backend == "auto" else backend
     else:
@@ -112,6 +113,13 @@ def learn(
     if out is not None:
         result.save(out)
     return result
+
+
+def _resumed(folder: str | Path, scenario: Any, controller: Any) -> RunState:
+    """The checkpointed run in ``folder``; a scenario or controller given as an object is the one
+    it ran with (for those that are not registered)."""
+    given_scenario = scenario if isinstance(scenario, Scenario) else None
+    return load_checkpoint(folder, given_scenario, controller if isinstance(controller, Controller) else None)
 
 
 def _loop(opt: Optimizer, evaluator: CandidateEvaluator, book: _Book, total: int) -> bool:
@@ -206,6 +214,8 @@ class _Book:
         """Book one generation; ``False`` when the callback asks to stop."""
         state = self.state
         state.evaluations += passes * len(results)
+        state.asked.append(np.array(candidates, dtype=float))
+        state.told.append(list(results))
         fitnesses = np.array([r.fitness for r in results])
         i = int(np.argmax(fitnesses))
         if fitnesses[i] > state.best_eval.fitness:

@@ -98,7 +98,7 @@ def test_ctrl_c_during_learn_writes_the_best_so_far(tmp_path):
     # interrupt once learning is under way (a first generation checkpointed), however long
     # imports and the first compilation take on this machine
     deadline = time.monotonic() + 180.0
-    while not (tmp_path / "checkpoint" / "checkpoint.pkl").exists() and time.monotonic() < deadline:
+    while not (tmp_path / "checkpoint" / "checkpoint.json").exists() and time.monotonic() < deadline:
         assert process.poll() is None, process.communicate()[1]
         time.sleep(0.2)
     time.sleep(0.5)

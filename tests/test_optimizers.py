@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 import signal
 from concurrent.futures import Executor
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -106,7 +107,7 @@ def test_constrained_cmaes_moves_towards_feasibility():
     assert x[0] >= 1.0 and value == pytest.approx(0.1, abs=0.002)
 
 
-@pytest.mark.parametrize("name", ["cmaes", "nevergrad:TBPSA"])
+@pytest.mark.parametrize("name", ["cmaes", "nevergrad:TBPSA", "cmaes-constrained"])
 def test_resumed_run_ends_where_the_uninterrupted_run_ends(jaco_wall, tmp_path, name):
     short = jaco_wall.with_horizon(1.0)
     kwargs = dict(optimizer=name, generations=6, popsize=6, seed=4, init="random", backend="numpy")
@@ -164,3 +165,58 @@ def test_a_killed_dask_worker_does_not_lose_evaluations(jaco_wall):
     assert result.generations == 4 and result.evaluations == 1 + 4 * 8 and len(result.history) == 4
     np.testing.assert_array_equal(result.params, serial.params)
     assert [h["best"] for h in result.history] == [h["best"] for h in serial.history]
+
+
+class _Planted:
+    """What an attacker pickles: unpickling it would create a file."""
+
+    def __init__(self, target):
+        self.target = target
+
+    def __reduce__(self):
+        return (Path.touch, (Path(self.target),))
+
+
+def _checkpointed_run(jaco_wall, folder):
+    short = jaco_wall.with_horizon(0.5)
+    learn(short, generations=2, popsize=4, seed=1, init="random", backend="numpy", checkpoint=folder)
+    return short
+
+
+def test_a_checkpoint_is_data_and_a_planted_pickle_never_runs(jaco_wall, tmp_path):
+    import pickle
+
+    planted = tmp_path / "planted"
+    (tmp_path / "checkpoint.pkl").write_bytes(pickle.dumps(_Planted(tmp_path / "executed")))
+    with pytest.raises(ConfigurationError, match="no checkpoint"):
+        learn(resume=tmp_path)
+    assert not (tmp_path / "executed").exists()
+    # the npz of a real checkpoint holds only arrays: a pickled object in it is refused
+    _checkpointed_run(jaco_wall, planted)
+    arrays = dict(np.load(planted / "checkpoint.npz"))
+    arrays["generation0"] = np.array([_Planted(tmp_path / "executed")], dtype=object)
+    np.savez(planted / "checkpoint.npz", **arrays)
+    with pytest.raises(ConfigurationError, match="no readable softprio_qp checkpoint"):
+        learn(resume=planted)
+    assert not (tmp_path / "executed").exists()
+
+
+def test_a_tampered_or_malformed_checkpoint_is_refused_naming_what(jaco_wall, tmp_path):
+    import json
+
+    _checkpointed_run(jaco_wall, tmp_path)
+    assert load_checkpoint(tmp_path).done == 2
+    arrays = dict(np.load(tmp_path / "checkpoint.npz"))
+    arrays["generation1"] = arrays["generation1"] + 1e-12  # candidates the optimiser never asked
+    np.savez(tmp_path / "checkpoint.npz", **arrays)
+    with pytest.raises(ConfigurationError, match="generation 2 does not replay"):
+        load_checkpoint(tmp_path)
+    content = json.loads((tmp_path / "checkpoint.json").read_text())
+    content["config"]["seed"] = "four"
+    (tmp_path / "checkpoint.json").write_text(json.dumps(content))
+    with pytest.raises(ConfigurationError, match="'seed' has the wrong type"):
+        load_checkpoint(tmp_path)
+    del content["config"]
+    (tmp_path / "checkpoint.json").write_text(json.dumps(content))
+    with pytest.raises(ConfigurationError, match="no 'config'"):
+        load_checkpoint(tmp_path)

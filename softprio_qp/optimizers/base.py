@@ -66,8 +66,9 @@ class Optimizer(ABC):
 
     Implementations take ``(start: Start, **options)`` in their constructor; what a
     :class:`Start` holds beyond the start itself (the budget, the constraints) may be ignored.
-    An optimiser must be picklable: checkpoints pickle it, and a resumed run must continue
-    exactly where it stopped (keep random state inside it).
+    An optimiser must be deterministic given its ``Start`` and what it was told: a resumed run
+    rebuilds it and tells it the recorded generations again, then continues exactly where it
+    stopped (keep the random state inside the object, seeded from ``start.seed``).
 
     Attributes:
         uses_constraints: Whether :meth:`tell` reads the margins and the raw fitness; the

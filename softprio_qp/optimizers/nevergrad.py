@@ -1,8 +1,8 @@
 """Any nevergrad optimiser by its registry name: ``nevergrad:NGOpt``, ``nevergrad:TBPSA``, ...
 
 The parameters are one ``ng.p.Array`` started at ``x0`` with mutation scale ``sigma0``; its
-random state is seeded from ``seed``, so a run is reproducible and the optimiser (with its
-random state) pickles for checkpoints. A generation is ``popsize`` asks, told together.
+random state is seeded from ``seed``, so a run is reproducible and a resumed run (which
+tells a fresh optimiser the recorded generations again) continues it exactly. A generation is ``popsize`` asks, told together.
 """
 
 from __future__ import annotations
