@@ -2,7 +2,8 @@
 
 The parameters are one ``ng.p.Array`` started at ``x0`` with mutation scale ``sigma0``; its
 random state is seeded from ``seed``, so a run is reproducible and a resumed run (which
-tells a fresh optimiser the recorded generations again) continues it exactly. A generation is ``popsize`` asks, told together.
+tells a fresh optimiser the recorded generations again) continues it exactly. A generation
+is ``popsize`` asks, told together.
 """
 
 from __future__ import annotations
