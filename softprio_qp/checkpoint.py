@@ -19,7 +19,6 @@ from __future__ import annotations
 import io
 import json
 import math
-import os
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -29,7 +28,7 @@ import numpy as np
 from .controllers import Controller, for_scenario
 from .errors import ConfigurationError, SoftPrioError
 from .optimizers import GradientOptimizer
-from .records import Evaluation, jsonable
+from .records import Evaluation, jsonable, write_atomically
 from .run_config import RunConfig
 from .scenarios import Scenario
 from .scenarios import make as make_scenario
@@ -89,15 +88,6 @@ def _config_dict(config: RunConfig) -> dict[str, Any]:
     }
 
 
-def _write(path: Path, payload: bytes) -> None:
-    partial = path.with_name(f".{path.name}.{os.getpid()}")
-    with open(partial, "wb") as handle:
-        handle.write(payload)
-        handle.flush()
-        os.fsync(handle.fileno())
-    os.replace(partial, path)  # atomic: a crash never leaves half a checkpoint
-
-
 def save_checkpoint(folder: Path, state: RunState) -> None:
     """Write ``state`` to ``folder`` as data: the arrays, then the JSON that refers to them."""
     if isinstance(state.optimizer, GradientOptimizer):
@@ -107,7 +97,7 @@ def save_checkpoint(folder: Path, state: RunState) -> None:
     arrays = {f"generation{g}": np.asarray(a, dtype=float) for g, a in enumerate(state.asked)}
     arrays["best_params"] = np.asarray(state.best_params, dtype=float)
     np.savez(buffer, **arrays)  # type: ignore[arg-type]
-    _write(folder / ARRAYS, buffer.getvalue())
+    write_atomically(folder / ARRAYS, buffer.getvalue())
     content = {
         "format": FORMAT,
         "config": _config_dict(state.config),
@@ -122,7 +112,7 @@ def save_checkpoint(folder: Path, state: RunState) -> None:
     }
     # non-finite numbers as JSON's NaN / Infinity tokens: a margin of inf and one of NaN are
     # told differently to constraint-aware optimisers, so both must survive
-    _write(folder / CHECKPOINT, json.dumps(content, indent=1, allow_nan=True).encode())
+    write_atomically(folder / CHECKPOINT, json.dumps(content, indent=1, allow_nan=True).encode())
 
 
 class _Reader:

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import signal
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -417,10 +418,37 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, handled like Ctrl-C: the run ends with the best found so far (exit 143)."""
+
+
+_TERMINATED = [False]
+
+
+def _terminate(signum: int, frame: object) -> None:
+    _TERMINATED[0] = True
+    raise Terminated
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of the ``softprio`` console script."""
+    """Entry point of the ``softprio`` console script.
+
+    Exit codes: 0 done, 1 a regression found by ``bench --check``, 2 bad input (or a file that
+    cannot be written), 130 interrupted by Ctrl-C, 143 by SIGTERM (the best result so far is
+    written in both cases); anything else is a bug.
+    """
     parser = build_parser()
     args = parser.parse_args(argv)
+    _TERMINATED[0] = False
+    previous = signal.signal(signal.SIGTERM, _terminate)
+    try:
+        code = _run(args)
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+    return 143 if _TERMINATED[0] and code == 130 else code
+
+
+def _run(args: argparse.Namespace) -> int:
     try:
         if getattr(args, "workers", 1) < 1:
             raise SoftPrioError("--workers must be >= 1")
@@ -431,6 +459,9 @@ def main(argv: Sequence[str] | None = None) -> int:
             raise SoftPrioError("--generations must be >= 0")
         return int(args.func(args))
     except SoftPrioError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:  # a file that cannot be written (a full disk, a read-only folder)
         print(f"error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

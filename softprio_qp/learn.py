@@ -14,6 +14,8 @@ and checkpoints (:mod:`.checkpoint`), where candidates are evaluated (:mod:`.eva
 from __future__ import annotations
 
 import contextlib
+import signal
+import threading
 import time
 from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
@@ -97,21 +99,22 @@ def learn(
         )  # fmt: skip
     start = time.perf_counter()
     opt = state.optimizer if state is not None else config.build_optimizer()
-    with _evaluator(config, opt, backend, workers, executor, scheduler) as evaluator:
+    with _Shield() as shield, _evaluator(config, opt, backend, workers, executor, scheduler) as evaluator:
         if state is None:
             state = _first_state(config, opt, evaluator.engine)
         book = _Book(state, callback, None if checkpoint is None else Path(checkpoint), start)
-        interrupted = _loop(opt, evaluator, book, config.generations)
-    best = evaluator.engine.run(state.best_params, detail=True)
-    result = LearnResult(
-        config.scenario.name, config.controller_name, config.controller.options(), config.optimizer,
-        config.seed, config.init if isinstance(config.init, str) else "vector", config.sigma0,
-        int(opt.popsize), state.done, state.evaluations, state.best_params, float(best.fitness),
-        bool(best.feasible), best.reason, state.initial_fitness, state.manual_fitness, book.elapsed(),
-        state.history, interrupted, best, best.margins, evaluator.backend, evaluator.notice, __version__,
-    )  # fmt: skip
-    if out is not None:
-        result.save(out)
+        interrupted = _loop(opt, evaluator, book, config.generations, shield)
+        shield.arm()  # from here on a further Ctrl-C or SIGTERM waits: the best result is written
+        best = evaluator.engine.run(state.best_params, detail=True)
+        result = LearnResult(
+            config.scenario.name, config.controller_name, config.controller.options(), config.optimizer,
+            config.seed, config.init if isinstance(config.init, str) else "vector", config.sigma0,
+            int(opt.popsize), state.done, state.evaluations, state.best_params, float(best.fitness),
+            bool(best.feasible), best.reason, state.initial_fitness, state.manual_fitness, book.elapsed(),
+            state.history, interrupted, best, best.margins, evaluator.backend, evaluator.notice, __version__,
+        )  # fmt: skip
+        if out is not None:
+            result.save(out)
     return result
 
 
@@ -122,8 +125,9 @@ def _resumed(folder: str | Path, scenario: Any, controller: Any) -> RunState:
     return load_checkpoint(folder, given_scenario, controller if isinstance(controller, Controller) else None)
 
 
-def _loop(opt: Optimizer, evaluator: CandidateEvaluator, book: _Book, total: int) -> bool:
-    """Generations until ``total`` or the callback says stop; ``True`` when Ctrl-C ended it."""
+def _loop(opt: Optimizer, evaluator: CandidateEvaluator, book: _Book, total: int, shield: _Shield) -> bool:
+    """Generations until ``total`` or the callback says stop; ``True`` when Ctrl-C (or SIGTERM,
+    which the command line turns into one) ended it."""
     try:
         if isinstance(opt, GradientOptimizer):
             _gradient_loop(opt, evaluator, book, total)
@@ -135,6 +139,7 @@ def _loop(opt: Optimizer, evaluator: CandidateEvaluator, book: _Book, total: int
             if not book.record(candidates, evaluations):
                 break
     except KeyboardInterrupt:
+        shield.arm()
         return True
     return False
 
@@ -192,6 +197,32 @@ def _first_state(config: RunConfig, opt: Optimizer, engine: RolloutEngine) -> Ru
     return RunState(
         config, opt, np.array(x0, dtype=float), first, 1, [], 0, float(initial.fitness), manual_fitness, 0.0
     )
+
+
+class _Shield:
+    """Once armed, Ctrl-C and SIGTERM are held (not raised) until the block ends: a second
+    interrupt while the best result is replayed and written does not lose it. Only the main
+    thread receives signals; elsewhere it does nothing."""
+
+    def __init__(self) -> None:
+        self._previous: dict[int, Any] = {}
+
+    def _hold(self, signum: int, frame: Any) -> None:
+        pass  # the run is already ending with what it found
+
+    def arm(self) -> None:
+        if self._previous or threading.current_thread() is not threading.main_thread():
+            return
+        for signum in (signal.SIGINT, signal.SIGTERM):
+            self._previous[signum] = signal.signal(signum, self._hold)
+
+    def __enter__(self) -> _Shield:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        for signum, handler in self._previous.items():
+            signal.signal(signum, handler)
+        self._previous = {}
 
 
 class _Book:

@@ -6,8 +6,11 @@ The ground floor of the package: this module imports nothing of it. Arrays of a
 
 from __future__ import annotations
 
+import contextlib
+import io
 import json
 import math
+import os
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any, NamedTuple
@@ -65,11 +68,13 @@ class Rollout:
     clearance: np.ndarray = field(default_factory=lambda: np.zeros(0))
     violations: dict[str, float] = field(default_factory=dict)
 
-    def save(self, path: str) -> None:
-        """Write the arrays and scalars to an ``.npz`` file."""
+    def save(self, path: str | Path) -> None:
+        """Write the arrays and scalars to an ``.npz`` file (``.npz`` added when missing),
+        atomically (:func:`write_atomically`)."""
         margins = {f"margin_{k}": np.float64(v) for k, v in self.margins.items()}
+        buffer = io.BytesIO()
         np.savez_compressed(
-            path,
+            buffer,
             t=self.t,
             q=self.q,
             qd=self.qd,
@@ -85,6 +90,10 @@ class Rollout:
             steps=self.steps,
             clearance=self.clearance,
             **margins,  # type: ignore[arg-type]
+        )
+        target = Path(path)
+        write_atomically(
+            target if target.suffix == ".npz" else target.with_name(target.name + ".npz"), buffer.getvalue()
         )
 
 
@@ -186,9 +195,29 @@ class LearnResult:
         """Write ``result.json`` and ``rollout.npz`` into folder ``out``; returns the folder."""
         out = Path(out)
         out.mkdir(parents=True, exist_ok=True)
-        (out / "result.json").write_text(json.dumps(self.to_dict(), indent=2) + "\n")
-        self.rollout.save(str(out / "rollout.npz"))
+        self.rollout.save(out / "rollout.npz")  # the rollout first: result.json refers to it
+        write_atomically(out / "result.json", (json.dumps(self.to_dict(), indent=2) + "\n").encode())
         return out
+
+
+def write_atomically(path: Path, payload: bytes) -> None:
+    """Write ``payload`` to ``path`` through a temporary file beside it, fsync'ed and renamed:
+    a crash, a signal or a full disk leaves the previous file (or none), never a truncated one.
+
+    Raises:
+        OSError: When the file cannot be written (the temporary file is removed).
+    """
+    partial = path.with_name(f".{path.name}.{os.getpid()}.partial")
+    try:
+        with open(partial, "wb") as handle:
+            handle.write(payload)
+            handle.flush()
+            os.fsync(handle.fileno())
+        os.replace(partial, path)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            partial.unlink()
+        raise
 
 
 def jsonable(value: Any) -> Any:

@@ -74,7 +74,12 @@ def test_learn_writes_results_and_evaluate_reads_them(tmp_path, capsys):
     assert main(["evaluate", "jaco-wall", "--params", str(out / "result.json")]) == 0
 
 
-def test_ctrl_c_during_learn_writes_the_best_so_far(tmp_path):
+@pytest.mark.parametrize(
+    "signals, code",
+    [((signal.SIGINT,), 130), ((signal.SIGTERM,), 143), ((signal.SIGINT, signal.SIGINT), 130)],
+    ids=["ctrl-c", "sigterm", "double-ctrl-c"],
+)
+def test_an_interrupted_learn_writes_the_best_so_far(tmp_path, signals, code):
     out = tmp_path / "interrupted"
     process = subprocess.Popen(
         [
@@ -91,6 +96,8 @@ def test_ctrl_c_during_learn_writes_the_best_so_far(tmp_path):
             str(tmp_path / "checkpoint"),
             "--quiet",
         ],
+        # a shell's background job inherits SIGINT ignored: give the child the default back
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
@@ -102,9 +109,11 @@ def test_ctrl_c_during_learn_writes_the_best_so_far(tmp_path):
         assert process.poll() is None, process.communicate()[1]
         time.sleep(0.2)
     time.sleep(0.5)
-    process.send_signal(signal.SIGINT)
+    for signum in signals:  # a second one right behind the first, while the result is written
+        process.send_signal(signum)
+        time.sleep(0.05)
     stdout, stderr = process.communicate(timeout=60)
-    assert process.returncode == 130, stderr
+    assert process.returncode == code, stderr
     content = json.loads((out / "result.json").read_text())
     assert content["interrupted"] is True and content["evaluations"] >= 1
     assert "interrupted" in stdout

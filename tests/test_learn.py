@@ -124,3 +124,23 @@ def test_jaco_wall_40_generations_beats_the_manual_profile(jaco_wall, seed):
     result = learn(jaco_wall, generations=40, seed=seed)
     assert result.feasible
     assert result.fitness > result.manual_fitness
+
+
+def test_a_full_disk_leaves_the_previous_result_whole(jaco_wall, tmp_path, monkeypatch):
+    import errno
+    import json
+    import os
+
+    short = jaco_wall.with_horizon(0.5)
+    result = learn(short, generations=1, popsize=4, seed=0, init="random", backend="numpy", out=tmp_path)
+    before = {name: (tmp_path / name).read_bytes() for name in ("result.json", "rollout.npz")}
+
+    def full(fd):
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(os, "fsync", full)
+    with pytest.raises(OSError, match="No space left"):
+        result.save(tmp_path)
+    assert {name: (tmp_path / name).read_bytes() for name in before} == before
+    assert json.loads(before["result.json"])["generations"] == 1
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["result.json", "rollout.npz"]  # no partial file
