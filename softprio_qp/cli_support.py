@@ -38,24 +38,41 @@ def console():  # type: ignore[no-untyped-def]
     return Console(stderr=False, highlight=False, width=max(100, Console().width))
 
 
+#: Words an option value may use for a boolean (``bool("no")`` would be True).
+BOOLEANS = {"true": True, "yes": True, "on": True, "false": False, "no": False, "off": False}
+
+
+def option_value(raw: str) -> object:
+    """An ``--option`` value: JSON (numbers, lists, ``null``), a boolean word, else the string."""
+    if raw.strip().lower() in BOOLEANS:
+        return BOOLEANS[raw.strip().lower()]
+    try:
+        return json.loads(raw)
+    except json.JSONDecodeError:
+        return raw
+
+
 def controller_options(args: argparse.Namespace) -> dict[str, object]:
     options: dict[str, object] = {}
     for item in args.option or []:
         if "=" not in item:
             raise SoftPrioError(f"--option must look like KEY=VALUE, got {item!r}")
         key, raw = item.split("=", 1)
-        try:
-            options[key] = json.loads(raw)
-        except json.JSONDecodeError:
-            options[key] = raw
+        options[key] = option_value(raw)
     return options
 
 
 def make_controller(scenario: scenarios.Scenario, name: str, extra: dict[str, object]) -> controllers.Controller:
+    """The controller for the command line: a bad ``--option`` key or value is one line that
+    names it and lists the controller's options."""
     try:
         return controllers.for_scenario(scenario, name, extra)
-    except TypeError as exc:
-        raise SoftPrioError(f"bad option for controller {name!r}: {exc}") from None
+    except (TypeError, ValueError) as exc:
+        if isinstance(exc, SoftPrioError):
+            raise
+        valid = ", ".join(sorted(controllers.for_scenario(scenario, name).options()))
+        given = ", ".join(f"{k}={v!r}" for k, v in extra.items())
+        raise SoftPrioError(f"bad --option for controller {name!r} ({given}): {exc}. Its options: {valid}") from None
 
 
 def progress_bar(out, quiet: bool):  # type: ignore[no-untyped-def]

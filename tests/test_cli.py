@@ -45,6 +45,8 @@ def test_evaluate_manual(capsys, tmp_path):
         (["evaluate", "jaco-wall", "--params", "missing.json"], "missing.json not found"),
         (["evaluate", "jaco-wall", "--option", "metric=kinetic"], "unknown UF metric 'kinetic'"),
         (["learn", "jaco-wall", "--workers", "0"], "--workers must be >= 1"),
+        (["evaluate", "jaco-wall", "--option", "lamm=3"], "Its options: adaptive, damping, epsilon, lam, metric"),
+        (["evaluate", "jaco-wall", "--option", "lam=abc"], "bad --option for controller 'uf' (lam='abc')"),
     ],
 )
 def test_bad_input_is_one_line_and_exit_code_2(args, message):
@@ -118,3 +120,19 @@ def test_an_interrupted_learn_writes_the_best_so_far(tmp_path, signals, code):
     assert content["interrupted"] is True and content["evaluations"] >= 1
     assert "interrupted" in stdout
     assert os.path.isfile(out / "rollout.npz")
+
+
+def test_option_values_parse_as_a_user_means_them():
+    from argparse import Namespace
+
+    from softprio_qp.cli_support import controller_options
+
+    given = ["adaptive=no", "joint_limits=Off", "lam=1000", "lam_list=[1, 2]", "metric=M^-1", "dt=null"]
+    assert controller_options(Namespace(option=given)) == {
+        "adaptive": False,
+        "joint_limits": False,
+        "lam": 1000,
+        "lam_list": [1, 2],
+        "metric": "M^-1",
+        "dt": None,
+    }
