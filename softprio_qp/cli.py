@@ -14,6 +14,7 @@ from pathlib import Path
 
 from . import controllers, optimizers, robots, scenarios
 from .bench import suite_names as bench_suite_names
+from .bench.report import plus_minus
 from .cli_support import console as new_console
 from .cli_support import controller_options, load_params, make_controller, progress_bar
 from .errors import SoftPrioError
@@ -137,6 +138,11 @@ def cmd_learn(args: argparse.Namespace) -> int:
             )
     if result.notice:
         console.print(f"note: {escape(result.notice)}")
+    if not args.resume and args.init == "auto" and result.init == "random":
+        console.print(
+            f"note: {escape(scenario.name)} has no manual profile for {escape(controller_name)}: "
+            "learned from a seeded random start (--init random)"
+        )
     table = Table(title=f"softprio learn {scenario.name}" + (" (interrupted)" if result.interrupted else ""))
     for column in ("seed", "learned fitness", "feasible", "manual fitness", "gens", "rollouts", "wall [s]", "backend"):
         table.add_column(escape(column), justify="right")
@@ -191,8 +197,8 @@ def _learn_restarts(args, console, scenario, controller, out, common, learn_rest
         table.add_column(escape(column), justify="right")
     table.add_row(
         str(summary["restarts"]),
-        f"{summary['fitness_mean']:.4f} +- {summary['fitness_std']:.4f}",
-        f"{summary['feasible_fitness_mean']:.4f} +- {summary['feasible_fitness_std']:.4f}",
+        plus_minus(summary["fitness_mean"], summary["fitness_std"]),
+        plus_minus(summary["feasible_fitness_mean"], summary["feasible_fitness_std"]),
         f"{summary['feasible_fraction']:.0%}",
         f"{summary['wall_time_mean_s']:.1f}",
         f"{summary['evaluations_mean']:.0f}",
@@ -318,7 +324,11 @@ def build_parser() -> argparse.ArgumentParser:
     )
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
-    p_list = sub.add_parser("list", help="list robots, scenarios, controllers and optimisers")
+    def command(name: str, text: str) -> argparse.ArgumentParser:
+        """A subcommand whose ``--help`` opens with the same sentence ``softprio --help`` lists."""
+        return sub.add_parser(name, help=text, description=text[0].upper() + text[1:] + ".")
+
+    p_list = command("list", "list robots, scenarios, controllers and optimisers")
     p_list.set_defaults(func=cmd_list)
 
     def controller_arguments(p: argparse.ArgumentParser) -> None:
@@ -334,7 +344,7 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("scenario", help="scenario name (see 'softprio list')")
         controller_arguments(p)
 
-    p_eval = sub.add_parser("evaluate", help="run one rollout and print fitness and margins")
+    p_eval = command("evaluate", "run one rollout and print fitness and margins")
     common(p_eval)
     p_eval.add_argument(
         "--params", default="manual", help="'manual' (default) or a result.json / .json list / .npy file"
@@ -342,7 +352,7 @@ def build_parser() -> argparse.ArgumentParser:
     p_eval.add_argument("--out", help="write the rollout to this .npz file")
     p_eval.set_defaults(func=cmd_evaluate)
 
-    p_learn = sub.add_parser("learn", help="learn the priority profiles with an optimiser")
+    p_learn = command("learn", "learn the priority profiles with an optimiser")
     p_learn.add_argument("scenario", nargs="?", help="scenario name (see 'softprio list'); omit with --resume")
     controller_arguments(p_learn)
     p_learn.add_argument(
@@ -356,9 +366,10 @@ def build_parser() -> argparse.ArgumentParser:
     p_learn.add_argument("--seed", type=int, default=0, help="seed fixing the run (default: 0)")
     p_learn.add_argument(
         "--init",
-        choices=("manual", "random"),
-        default="manual",
-        help="start from the manual profile (default) or a seeded random vector",
+        choices=("auto", "manual", "random"),
+        default="auto",
+        help="start from the manual profile, a seeded random vector, or (auto, the default) the manual "
+        "profile when the scenario has one for the controller, else random",
     )
     p_learn.add_argument(
         "--workers",
@@ -386,8 +397,8 @@ def build_parser() -> argparse.ArgumentParser:
     p_learn.add_argument("--quiet", action="store_true", help="no progress bar")
     p_learn.set_defaults(func=cmd_learn)
 
-    p_bench = sub.add_parser("bench", help="benchmark controllers: restarts of a suite, a table, a baseline check")
-    p_bench.add_argument("suite", help="suite: " + ", ".join(bench_suite_names()))
+    p_bench = command("bench", "benchmark controllers: restarts of a suite, a table, a baseline check")
+    p_bench.add_argument("suite", help="a built-in suite (" + ", ".join(bench_suite_names()) + ") or a suite JSON file")
     p_bench.add_argument("--restarts", type=int, default=None, help="seeds per entry (default: the suite's)")
     p_bench.add_argument("--generations", type=int, default=None, help="generations per run (default: the suite's)")
     p_bench.add_argument("--seed", type=int, default=0, help="first seed (default: 0)")
@@ -404,12 +415,12 @@ def build_parser() -> argparse.ArgumentParser:
     p_bench.add_argument("--quiet", action="store_true", help="no line per finished run")
     p_bench.set_defaults(func=cmd_bench)
 
-    p_plot = sub.add_parser("plot", help="PNG figures of a learning run (Fig. 5 panels) or of a bench folder")
+    p_plot = command("plot", "PNG figures of a learning run (Fig. 5 panels) or of a bench folder")
     p_plot.add_argument("folder", help="a 'softprio learn' or 'softprio bench' output folder")
     p_plot.add_argument("--out", help="folder for the PNGs (default: the input folder)")
     p_plot.set_defaults(func=cmd_plot)
 
-    p_replay = sub.add_parser("replay", help="replay a learned profile in pybullet and compare with Pinocchio")
+    p_replay = command("replay", "replay a learned profile in pybullet and compare with Pinocchio")
     p_replay.add_argument("folder", help="a 'softprio learn' output folder")
     p_replay.add_argument("--sim", default="pybullet", help="validation simulator (pybullet)")
     p_replay.add_argument("--substeps", type=int, default=4, help="pybullet steps per control period (default: 4)")

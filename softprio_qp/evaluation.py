@@ -127,7 +127,18 @@ class CandidateEvaluator:
         self.workers = int(workers)
         if self.workers < 1:
             raise ConfigurationError(f"workers must be >= 1, got {workers}")
+        if executor is not None and backend != "numpy":
+            # the compiled backend maps a population on this process's threads: an executor
+            # (Dask, a pool) evaluates on the numpy backend, never silently not at all
+            if backend == "casadi":
+                raise ConfigurationError(
+                    "the casadi backend evaluates in this process (threads); an executor needs backend='numpy'"
+                )
+            backend, executor_notice = "numpy", "an executor was given: evaluating on the numpy backend"
+        else:
+            executor_notice = None
         self.backend, self.notice = resolve_backend(backend, scenario, controller)
+        self.notice = self.notice or executor_notice
         self.compiled = None
         self._executor: Executor | None = None
         self._own_executor = False

@@ -46,7 +46,7 @@ def learn(
     popsize: int | None = None,
     sigma0: float = 0.5,
     seed: int = 0,
-    init: str | np.ndarray = "manual",
+    init: str | np.ndarray = "auto",
     callback: Callable[[GenerationReport], bool | None] | None = None,
     *,
     workers: int = 1,
@@ -70,7 +70,8 @@ def learn(
         popsize: Candidates per generation (the optimiser's default when omitted).
         sigma0: Initial exploration (CMA-ES step size).
         seed: Fixes the run: the random initial mean and the optimiser's sampling.
-        init: ``"manual"`` (the scenario's hand-tuned profile), ``"random"``, or a vector.
+        init: ``"manual"`` (the scenario's hand-tuned profile), ``"random"``, a vector, or
+            ``"auto"``: the manual profile when the scenario has one for the controller, else random.
         callback: Called after every generation; returning ``False`` stops the run.
         workers: Processes (numpy backend) or threads (casadi backend) evaluating candidates.
         out: Folder to write ``result.json`` and ``rollout.npz`` into.

@@ -28,7 +28,8 @@ class RunConfig:
         popsize: Candidates per generation, or ``None`` for the optimiser's default.
         sigma0: Initial exploration.
         seed: Seed of the random start and of the optimiser.
-        init: ``"manual"``, ``"random"`` or a parameter vector.
+        init: ``"manual"``, ``"random"`` or a parameter vector (``"auto"`` is resolved to one of
+            the first two by :meth:`create`).
         optimizer_options: Extra options of the optimiser.
         backend: Rollout backend asked for.
     """
@@ -77,6 +78,9 @@ class RunConfig:
             name, controller = controller, for_scenario(scenario, controller, controller_options)
         else:
             name = controller.name
+        if isinstance(init, str) and init == "auto":  # the manual profile when there is one
+            n_params = scenario.priorities_for(controller.profiles(len(scenario.tasks))).n_params
+            init = "manual" if scenario.manual_for(controller.name, n_params) is not None else "random"
         return cls(
             scenario, controller, name, optimizer, int(generations), popsize, float(sigma0), int(seed), init,
             dict(optimizer_options or {}), backend,

@@ -136,3 +136,11 @@ def test_option_values_parse_as_a_user_means_them():
         "metric": "M^-1",
         "dt": None,
     }
+
+
+def test_learn_starts_at_random_when_the_controller_has_no_manual_profile(tmp_path):
+    # jaco-wall's manual profile is uf's: uf-qp learns from a seeded random start, and says so
+    result = run("learn", "jaco-wall", "--controller", "uf-qp", "--generations", "1", "--out", str(tmp_path))
+    assert result.returncode == 0, result.stderr
+    assert "no manual profile for uf-qp" in result.stdout
+    assert json.loads((tmp_path / "result.json").read_text())["init"] == "random"

@@ -144,3 +144,16 @@ def test_a_full_disk_leaves_the_previous_result_whole(jaco_wall, tmp_path, monke
     assert {name: (tmp_path / name).read_bytes() for name in before} == before
     assert json.loads(before["result.json"])["generations"] == 1
     assert sorted(p.name for p in tmp_path.iterdir()) == ["result.json", "rollout.npz"]  # no partial file
+
+
+def test_an_executor_is_never_silently_ignored(jaco_wall):
+    from concurrent.futures import ThreadPoolExecutor
+
+    from softprio_qp import ConfigurationError
+    from softprio_qp.evaluation import CandidateEvaluator
+
+    with ThreadPoolExecutor(2) as pool:
+        auto = CandidateEvaluator(jaco_wall, "uf", executor=pool, backend="auto")
+        assert auto.backend == "numpy" and "executor" in auto.notice
+        with pytest.raises(ConfigurationError, match="needs backend='numpy'"):
+            CandidateEvaluator(jaco_wall, "uf", executor=pool, backend="casadi")

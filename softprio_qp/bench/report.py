@@ -153,7 +153,8 @@ _COLUMNS = (
 )
 
 
-def _pm(mean: float, std: float) -> str:
+def plus_minus(mean: float, std: float) -> str:
+    """``mean +- std`` to 4 decimals, or ``-`` when there is nothing to average (NaN)."""
     return "-" if math.isnan(mean) else f"{mean:.4f} +- {std:.4f}"
 
 
@@ -168,8 +169,8 @@ def _cells(row: dict[str, Any]) -> list[str]:
         row["optimizer"],
         row["init"],
         str(row["restarts"]),
-        _pm(row["feasible_fitness_mean"], row["feasible_fitness_std"]),
-        _pm(row["fitness_mean"], row["fitness_std"]),
+        plus_minus(row["feasible_fitness_mean"], row["feasible_fitness_std"]),
+        plus_minus(row["fitness_mean"], row["fitness_std"]),
         f"{row['feasible_fraction']:.0%}",
         _percent(row.get("collision_free_fraction", float("nan"))),
         f"{row['wall_time_mean_s']:.1f} +- {row['wall_time_std_s']:.1f}",
