@@ -74,8 +74,10 @@ class BenchResult:
 
     @classmethod
     def load(cls, path: str | Path) -> BenchResult:
-        """Read a ``results.json`` (or a baseline in that format)."""
+        """Read a ``results.json`` (or a baseline in that format), or the one in a bench folder."""
         path = Path(path)
+        if path.is_dir():
+            path = path / "results.json"
         if not path.is_file():
             raise ConfigurationError(f"no bench results at {path}")
         try:
