@@ -90,6 +90,15 @@ def main() -> None:
     scenario = sp.scenarios.make("jaco-wall").with_horizon(args.horizon)
     mine = sp.learn(scenario, "weighted-pinv", generations=args.generations, seed=0, init="random")
     print(f"weighted-pinv + cmaes: fitness {mine.fitness:.4f} (feasible {mine.feasible}, {mine.reason})")
+    if not mine.feasible:
+        # -1 is the paper's score of any infeasible rollout, not a crash: say what held it back
+        depth = -mine.margins.get("collision", 0.0) * 100
+        print(
+            f"  no feasible profile in {mine.generations} generations: the best one still ends in "
+            f"{mine.reason}"
+            + (f" ({depth:.1f} cm into an obstacle)" if mine.reason == "collision" else "")
+            + "; learning longer or from another start may find a feasible one"
+        )
     es = sp.learn(scenario, "uf", optimizer="one-plus-one", generations=args.generations, seed=0)
     print(f"uf + one-plus-one: fitness {es.fitness:.4f} from {es.initial_fitness:.4f} ({es.evaluations} rollouts)")
 
