@@ -215,7 +215,11 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=7)
     parser.add_argument("--generations", type=int, default=80)
-    parser.add_argument("--json", default="benchmarks/compiled.json")
+    parser.add_argument(
+        "--json",
+        default="runs/benchmarks/compiled.json",
+        help="where to write the figures (benchmarks/compiled.json is the committed record: pass it to refresh)",
+    )
     args = parser.parse_args()
     report: dict[str, object] = {
         "machine": {"python": platform.python_version(), "processor": platform.processor() or platform.machine()}
@@ -269,6 +273,7 @@ def main() -> None:
         f"(learning starts after {run['fresh_cache_start_s']:.1f} s), cached {run['cached_wall_s']:.1f} s "
         f"(starts after {run['cached_start_s']:.2f} s); fitness {run['cached_fitness']:.4f}"
     )
+    Path(args.json).parent.mkdir(parents=True, exist_ok=True)
     Path(args.json).write_text(json.dumps(report, indent=2) + "\n")
     print(f"wrote {args.json}")
 

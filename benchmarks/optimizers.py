@@ -91,7 +91,11 @@ def main() -> None:
     parser.add_argument("--iterations", type=int, default=100)
     parser.add_argument("--seeds", type=int, default=10)
     parser.add_argument("--skip-feasibility", action="store_true")
-    parser.add_argument("--json", default="benchmarks/optimizers.json")
+    parser.add_argument(
+        "--json",
+        default="runs/benchmarks/optimizers.json",
+        help="where to write the figures (benchmarks/optimizers.json is the committed record: pass it to refresh)",
+    )
     args = parser.parse_args()
     warnings.filterwarnings("ignore", module="cma")
     report: dict[str, object] = {
@@ -118,6 +122,7 @@ def main() -> None:
             print(
                 f"{name:<18s} feasible {row['feasible']}/{row['runs']}, feasible fitness {row['feasible_fitness_mean']}"
             )
+    Path(args.json).parent.mkdir(parents=True, exist_ok=True)
     Path(args.json).write_text(json.dumps(report, indent=2) + "\n")
     print(f"wrote {args.json}")
 

@@ -96,7 +96,11 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=15)
     parser.add_argument("--learn", type=int, default=0, metavar="GENERATIONS", help="also time a learning run")
     parser.add_argument("--workers", type=int, default=2)
-    parser.add_argument("--json", default="benchmarks/speed.json")
+    parser.add_argument(
+        "--json",
+        default="runs/benchmarks/speed.json",
+        help="where to write the figures (benchmarks/speed.json is the committed record: pass it to refresh)",
+    )
     args = parser.parse_args()
 
     scenario = scenarios.make("jaco-wall")

@@ -55,6 +55,7 @@ class RunState:
     elapsed_s: float
     asked: list[np.ndarray] = field(default_factory=list)  # per generation (pop, n_params)
     told: list[list[Evaluation]] = field(default_factory=list)
+    out: str | None = None  # where the run writes its result (a resumed run writes there too)
 
 
 def _evaluation_dict(e: Evaluation) -> dict[str, Any]:
@@ -108,6 +109,7 @@ def save_checkpoint(folder: Path, state: RunState) -> None:
         "initial_fitness": state.initial_fitness,
         "manual_fitness": state.manual_fitness,
         "elapsed_s": state.elapsed_s,
+        "out": state.out,
         "told": [[_evaluation_dict(e) for e in generation] for generation in state.told],
     }
     # non-finite numbers as JSON's NaN / Infinity tokens: a margin of inf and one of NaN are
@@ -234,6 +236,9 @@ def load_checkpoint(
             raise ConfigurationError(f"{folder}: generation {g + 1} does not replay (another version or seed?)")
         optimizer.tell(list(again), evaluations)
     manual = data.get("manual_fitness")
+    out = data.get("out")
+    if out is not None and not isinstance(out, str):
+        raise ConfigurationError(f"{path}: 'out' must be a folder name or null")
     return RunState(
         config,
         optimizer,
@@ -247,4 +252,5 @@ def load_checkpoint(
         reader.get("elapsed_s", float),
         [np.asarray(a, dtype=float) for a in asked],
         told,
+        out,
     )

@@ -18,6 +18,7 @@ from .bench.report import plus_minus
 from .cli_support import console as new_console
 from .cli_support import controller_options, load_params, make_controller, progress_bar
 from .errors import SoftPrioError
+from .replay import REPLAY_SUBSTEPS
 
 
 def cmd_list(args: argparse.Namespace) -> int:
@@ -82,10 +83,11 @@ def cmd_learn(args: argparse.Namespace) -> int:
     from .restarts import learn_restarts
 
     if args.resume:
-        config = load_checkpoint(args.resume).config
+        state = load_checkpoint(args.resume)
+        config = state.config
         scenario, controller_name, controller = config.scenario, config.controller_name, config.controller
         generations, seed = config.generations, config.seed
-        out = Path(args.out) if args.out else Path(args.resume)
+        out = Path(args.out) if args.out else Path(state.out or args.resume)  # where the run wrote
     else:
         if not args.scenario:
             raise SoftPrioError("learn needs a SCENARIO (or --resume DIR)")
@@ -423,7 +425,12 @@ def build_parser() -> argparse.ArgumentParser:
     p_replay = command("replay", "replay a learned profile in pybullet and compare with Pinocchio")
     p_replay.add_argument("folder", help="a 'softprio learn' output folder")
     p_replay.add_argument("--sim", default="pybullet", help="validation simulator (pybullet)")
-    p_replay.add_argument("--substeps", type=int, default=4, help="pybullet steps per control period (default: 4)")
+    p_replay.add_argument(
+        "--substeps",
+        type=int,
+        default=REPLAY_SUBSTEPS,
+        help=f"pybullet steps per control period (default: {REPLAY_SUBSTEPS})",
+    )
     p_replay.add_argument("--render", metavar="FILE.gif|FILE.png", help="draw frames offscreen (TinyRenderer)")
     p_replay.set_defaults(func=cmd_replay)
     return parser

@@ -81,7 +81,7 @@ def learn(
             ``concurrent.futures.Executor`` (numpy backend).
         scheduler: Dask scheduler address for ``executor="dask"`` (else a local cluster).
         checkpoint: Folder to save the run's state to after every generation.
-        resume: Folder of a checkpoint to continue (its configuration and backend; pass
+        resume: Folder of a checkpoint to continue (its configuration, backend and ``out``; pass
             ``scenario``/``controller`` again when they are not registered ones).
 
     Returns:
@@ -103,20 +103,30 @@ def learn(
     with _Shield() as shield, _evaluator(config, opt, backend, workers, executor, scheduler) as evaluator:
         if state is None:
             state = _first_state(config, opt, evaluator.engine)
+            state.out = None if out is None else str(out)
+        out = state.out if out is None else out  # a resumed run writes where the run did
         book = _Book(state, callback, None if checkpoint is None else Path(checkpoint), start)
         interrupted = _loop(opt, evaluator, book, config.generations, shield)
         shield.arm()  # from here on a further Ctrl-C or SIGTERM waits: the best result is written
-        best = evaluator.engine.run(state.best_params, detail=True)
-        result = LearnResult(
-            config.scenario.name, config.controller_name, config.controller.options(), config.optimizer,
-            config.seed, config.init if isinstance(config.init, str) else "vector", config.sigma0,
-            int(opt.popsize), state.done, state.evaluations, state.best_params, float(best.fitness),
-            bool(best.feasible), best.reason, state.initial_fitness, state.manual_fitness, book.elapsed(),
-            state.history, interrupted, best, best.margins, evaluator.backend, evaluator.notice, __version__,
-        )  # fmt: skip
+        result = _result(state, opt, evaluator, book.elapsed(), interrupted)
         if out is not None:
             result.save(out)
     return result
+
+
+def _result(
+    state: RunState, opt: Optimizer, evaluator: CandidateEvaluator, wall_s: float, interrupted: bool
+) -> LearnResult:
+    """The run's record, with its best parameters replayed once in detail (numpy backend)."""
+    config = state.config
+    best = evaluator.engine.run(state.best_params, detail=True)
+    return LearnResult(
+        config.scenario.name, config.controller_name, config.controller.options(), config.optimizer,
+        config.seed, config.init if isinstance(config.init, str) else "vector", config.sigma0,
+        int(opt.popsize), state.done, state.evaluations, state.best_params, float(best.fitness),
+        bool(best.feasible), best.reason, state.initial_fitness, state.manual_fitness, wall_s,
+        state.history, interrupted, best, best.margins, evaluator.backend, evaluator.notice, __version__,
+    )  # fmt: skip
 
 
 def _resumed(folder: str | Path, scenario: Any, controller: Any) -> RunState:

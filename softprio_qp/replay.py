@@ -23,6 +23,9 @@ from .rollout import Rollout, RolloutEngine
 from .scenarios import Scenario
 from .scenarios import make as make_scenario
 
+#: pybullet steps per control period of a replay (the CLI's default too).
+REPLAY_SUBSTEPS = 4
+
 
 @dataclass(frozen=True)
 class ReplayReport:
@@ -85,7 +88,7 @@ def replay(
     params: np.ndarray | str = "manual",
     *,
     controller_options: dict[str, Any] | None = None,
-    substeps: int = 10,
+    substeps: int = REPLAY_SUBSTEPS,
     render: str | Path | None = None,
     frames: int = 40,
 ) -> ReplayReport:

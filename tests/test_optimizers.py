@@ -220,3 +220,15 @@ def test_a_tampered_or_malformed_checkpoint_is_refused_naming_what(jaco_wall, tm
     (tmp_path / "checkpoint.json").write_text(json.dumps(content))
     with pytest.raises(ConfigurationError, match="no 'config'"):
         load_checkpoint(tmp_path)
+
+
+def test_a_resumed_run_writes_its_result_where_the_run_did(jaco_wall, tmp_path):
+    import json
+
+    short = jaco_wall.with_horizon(0.5)
+    kwargs = dict(generations=4, popsize=4, seed=2, init="random", backend="numpy")
+    learn(short, checkpoint=tmp_path / "ck", out=tmp_path / "run", callback=lambda r: r.generation < 2, **kwargs)
+    assert json.loads((tmp_path / "run" / "result.json").read_text())["generations"] == 2
+    learn(resume=tmp_path / "ck")
+    assert json.loads((tmp_path / "run" / "result.json").read_text())["generations"] == 4
+    assert not (tmp_path / "ck" / "result.json").exists()

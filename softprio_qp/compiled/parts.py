@@ -6,6 +6,7 @@ and the fitness into; :func:`first_index` keeps the first step at which somethin
 
 from __future__ import annotations
 
+import os
 import signal
 import threading
 from collections.abc import Sequence
@@ -64,32 +65,50 @@ class Packer:
 
 
 class DeferredInterrupt:
-    """Holds a Ctrl-C that arrives while CasADi runs (SWIG would turn it into an unrelated
-    error mid-conversion) and raises it as ``KeyboardInterrupt`` at the next :meth:`check`,
-    between two calls. Only the main thread receives signals; elsewhere it does nothing."""
+    """Holds a Ctrl-C or SIGTERM that arrives while CasADi runs (SWIG would turn the exception
+    into an unrelated error mid-conversion) and delivers it at the next :meth:`check`, between
+    two calls, through the handler that was in place (``KeyboardInterrupt`` for Ctrl-C, the
+    command line's for SIGTERM). Only the main thread receives signals; elsewhere it does
+    nothing."""
+
+    SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
     def __init__(self) -> None:
-        self.pending = False
-        self._previous: Any = None
+        self.pending: int | None = None
+        self._previous: dict[int, Any] = {}
 
     def __enter__(self) -> DeferredInterrupt:
         if threading.current_thread() is threading.main_thread():
-            self._previous = signal.signal(signal.SIGINT, self._hold)
+            self._previous = {signum: signal.signal(signum, self._hold) for signum in self.SIGNALS}
         return self
 
     def _hold(self, signum: int, frame: Any) -> None:
-        self.pending = True
+        if self.pending is None:
+            self.pending = signum
 
     def check(self) -> None:
-        if self.pending:
-            self.pending = False
-            raise KeyboardInterrupt
+        signum, self.pending = self.pending, None
+        if signum is None:
+            return
+        handler = self._previous.get(signum, signal.SIG_DFL)
+        if handler == signal.SIG_IGN:
+            return  # the process ignores it
+        if callable(handler):
+            handler(signum, None)  # raises (KeyboardInterrupt, the CLI's Terminated, ...)
+        if signum == signal.SIGTERM:  # the default action: end the process
+            signal.signal(signum, signal.SIG_DFL)
+            os.kill(os.getpid(), signum)
+        raise KeyboardInterrupt
 
     def __exit__(self, *exc: object) -> None:
-        if self._previous is not None:
-            signal.signal(signal.SIGINT, self._previous)
-            self._previous = None
-        self.check()
+        previous, self._previous = self._previous, {}
+        for signum, handler in previous.items():
+            signal.signal(signum, handler)
+        self._previous = previous  # check() still delivers through them
+        try:
+            self.check()
+        finally:
+            self._previous = {}
 
 
 def call(fn: ca.Function, *args: Any) -> np.ndarray:
