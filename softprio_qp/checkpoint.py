@@ -32,6 +32,7 @@ from .records import Evaluation, jsonable, write_atomically
 from .run_config import RunConfig
 from .scenarios import Scenario
 from .scenarios import make as make_scenario
+from .userfiles import read_arrays, read_json
 
 #: File names of a checkpoint in its folder.
 CHECKPOINT = "checkpoint.json"
@@ -213,12 +214,8 @@ def load_checkpoint(
     path = folder / CHECKPOINT
     if not path.is_file():
         raise ConfigurationError(f"no checkpoint to resume in {folder} (expected {path})")
-    try:
-        data = json.loads(path.read_text())
-        with np.load(folder / ARRAYS, allow_pickle=False) as archive:
-            arrays = {key: np.array(archive[key]) for key in archive.files}
-    except (OSError, ValueError, UnicodeDecodeError) as exc:
-        raise ConfigurationError(f"{folder} holds no readable softprio_qp checkpoint: {exc}") from None
+    data = read_json(path, "softprio_qp checkpoint")
+    arrays = read_arrays(folder / ARRAYS, "softprio_qp checkpoint's arrays")
     reader = _Reader(path, data)
     if not isinstance(data, dict) or data.get("format") != FORMAT:
         raise ConfigurationError(f"{path} is not a checkpoint of this softprio_qp version (format {FORMAT!r})")

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import signal
 import sys
 from collections.abc import Sequence
@@ -15,9 +16,11 @@ from pathlib import Path
 from . import controllers, optimizers, robots, scenarios
 from .bench import suite_names as bench_suite_names
 from .bench.report import plus_minus
+from .cli_figures import cmd_bench, cmd_plot, cmd_replay
+from .cli_support import check_out, controller_options, load_params, make_controller, progress_bar
 from .cli_support import console as new_console
-from .cli_support import controller_options, load_params, make_controller, progress_bar
 from .errors import SoftPrioError
+from .records import jsonable, write_atomically
 from .replay import REPLAY_SUBSTEPS
 
 
@@ -73,6 +76,21 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     return 0
 
 
+#: What a checkpoint fixes, ``(flag, argument)``: ``--resume`` refuses a value other than the default.
+RESUME_FIXED = (
+    ("SCENARIO", "scenario"),
+    ("--controller", "controller"),
+    ("--option", "option"),
+    ("--optimizer", "optimizer"),
+    ("--generations", "generations"),
+    ("--popsize", "popsize"),
+    ("--sigma0", "sigma0"),
+    ("--seed", "seed"),
+    ("--init", "init"),
+    ("--restarts", "restarts"),
+)
+
+
 def cmd_learn(args: argparse.Namespace) -> int:
     """Learn the priorities with a live progress bar and a summary table."""
     from rich.markup import escape
@@ -83,6 +101,10 @@ def cmd_learn(args: argparse.Namespace) -> int:
     from .restarts import learn_restarts
 
     if args.resume:
+        defaults = vars(build_parser().parse_args(["learn", "--resume", args.resume]))
+        conflicting = [flag for flag, name in RESUME_FIXED if getattr(args, name) != defaults[name]]
+        if conflicting:  # the checkpoint fixes these: refuse rather than silently ignore them
+            raise SoftPrioError(f"--resume continues the run as it was: {', '.join(conflicting)} cannot be changed")
         state = load_checkpoint(args.resume)
         config = state.config
         scenario, controller_name, controller = config.scenario, config.controller_name, config.controller
@@ -97,6 +119,7 @@ def cmd_learn(args: argparse.Namespace) -> int:
         optimizers.resolve(args.optimizer)  # fail early, with the valid names
         generations, seed = args.generations, args.seed
         out = Path(args.out) if args.out else Path("runs") / f"{scenario.name}-{args.controller}-seed{seed}"
+        check_out(out, "restarts.json" if args.restarts > 1 else "result.json", args.overwrite)
     console = new_console()
     common = {
         "workers": args.workers,
@@ -207,114 +230,13 @@ def _learn_restarts(args, console, scenario, controller, out, common, learn_rest
     )
     console.print(table)
     out.mkdir(parents=True, exist_ok=True)
-    (out / "restarts.json").write_text(
-        json.dumps({"summary": summary, "runs": [str(out / f"seed{r.seed}") for r in result.runs]}, indent=2) + "\n"
-    )
+    runs = [{"folder": str(out / f"seed{r.seed}"), "interrupted": r.interrupted} for r in result.runs]
+    content = {"summary": jsonable(summary), "interrupted": result.interrupted, "runs": runs}
+    write_atomically(out / "restarts.json", (json.dumps(content, indent=2) + "\n").encode())
     console.print(f"wrote {out}/seedK/result.json and {out / 'restarts.json'}")
-    return 0
-
-
-def cmd_bench(args: argparse.Namespace) -> int:
-    """Run a benchmark suite, print and write its table; with ``--check``, compare to a baseline."""
-    from rich.markup import escape
-
-    from . import bench
-    from .bench import baseline as baseline_check
-
-    suite = bench.get_suite(args.suite)
-    baseline = bench.BenchResult.load(args.check) if args.check else None
-    restarts, generations = args.restarts, args.generations
-    if baseline is not None:  # a check reruns the baseline's configuration unless told otherwise
-        restarts = baseline.restarts if restarts is None else restarts
-        generations = baseline.generations if generations is None else generations
-    console = new_console()
-    out = Path(args.out) if args.out else Path("runs") / f"bench-{suite.name}"
-
-    def on_run(done: int, total: int, entry: bench.Entry, record: dict) -> None:  # type: ignore[type-arg]
-        if not args.quiet:
-            state = "feasible" if record["feasible"] else f"infeasible ({record['reason']})"
-            console.print(
-                escape(
-                    f"[{done:>3}/{total}] {entry.key} seed {record['seed']}: fitness {record['fitness']:.4f}, "
-                    f"{state}, {record['wall_time_s']:.1f} s"
-                )
-            )
-
-    result = bench.run(
-        suite,
-        restarts,
-        generations,
-        seed=args.seed,
-        workers=args.workers,
-        backend=args.backend,
-        controller_options=controller_options(args),
-        out=out,
-        progress=on_run,
-    )
-    print(result.markdown(), end="")
-    console.print(f"wrote {out / 'table.md'}, {out / 'table.csv'} and {out / 'results.json'}")
-    if args.save_baseline:
-        path = Path(args.save_baseline)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(json.dumps(result.to_dict(), indent=2) + "\n")
-        console.print(f"wrote baseline {path}")
-    if baseline is not None:
-        diffs = baseline_check.check(result, baseline)
-        failed = [d for d in diffs if not d.ok]
-        print(baseline_check.diff_table(diffs))
-        if failed:
-            print(f"regression: {len(failed)} of {len(diffs)} checks failed against {args.check}", file=sys.stderr)
-            return 1
-        print(f"no regression against {args.check} ({len(diffs)} checks)")
-    return 0
-
-
-def cmd_plot(args: argparse.Namespace) -> int:
-    """Write the PNGs of a learning run or a benchmark folder."""
-    from .plots import write_plots
-
-    paths = write_plots(args.folder, args.out)
-    print(f"wrote {len(paths)} figures: " + ", ".join(str(p) for p in paths))
-    return 0
-
-
-def cmd_replay(args: argparse.Namespace) -> int:
-    """Replay a learned profile in pybullet beside Pinocchio and compare."""
-    from rich.markup import escape
-    from rich.table import Table
-
-    from .replay import replay_run
-
-    if args.sim != "pybullet":
-        raise SoftPrioError(f"--sim must be 'pybullet', got {args.sim!r}")
-    report = replay_run(args.folder, substeps=args.substeps, render=args.render)
-    ref, rep = report.reference, report.replay
-    table = Table(title=escape(f"replay of {args.folder}: Pinocchio vs pybullet"))
-    table.add_column("quantity")
-    table.add_column("Pinocchio", justify="right")
-    table.add_column("pybullet", justify="right")
-    table.add_row("fitness", f"{ref.fitness:.4f}", f"{rep.fitness:.4f}")
-    table.add_row("feasible", str(ref.feasible), str(rep.feasible))
-    table.add_row("reason", ref.reason or "-", rep.reason or "-")
-    table.add_row(
-        escape("collision (sphere cover), worst margin [m]"),
-        f"{ref.margins['collision']:.4f}",
-        f"{rep.margins['collision']:.4f}",
-    )
-    for name, value in report.mesh_distance_m.items():
-        shown = f">= {report.query_distance_m:.4f}" if value >= report.query_distance_m else f"{value:.4f}"
-        table.add_row(escape(f"link meshes to {name}, closest [m] (pybullet)"), "-", shown)
-    contact = report.mesh_contact_time_s
-    table.add_row("mesh contact (pybullet)", "-", "none" if contact is None else f"at {contact:.2f} s")
-    table.add_row(
-        escape("end-effector path difference, RMS / max [m]"), "", f"{report.path_rms_m:.4f} / {report.path_max_m:.4f}"
-    )
-    new_console().print(table)
-    out = Path(args.folder) / "replay.json"
-    from .records import jsonable
-
-    out.write_text(json.dumps(jsonable(report.to_dict()), indent=2) + "\n")
-    print(f"wrote {out}" + (f" and {args.render}" if args.render else ""))
+    if result.interrupted:
+        print("interrupted: the summary counts only the runs that completed", file=sys.stderr)
+        return 130
     return 0
 
 
@@ -396,6 +318,8 @@ def build_parser() -> argparse.ArgumentParser:
     p_learn.add_argument("--resume", help="continue the run checkpointed in this folder")
     p_learn.add_argument("--restarts", type=int, default=1, help="run this many seeds from --seed on (default: 1)")
     p_learn.add_argument("--out", help="output folder (default: runs/SCENARIO-CONTROLLER-seedK)")
+    p_learn.add_argument("--overwrite", action="store_true", help="replace a run already in --out")
+    p_learn.add_argument("--oversubscribe", action="store_true", help="allow more --workers than cores")
     p_learn.add_argument("--quiet", action="store_true", help="no progress bar")
     p_learn.set_defaults(func=cmd_learn)
 
@@ -412,6 +336,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--option", action="append", metavar="KEY=VALUE", help="controller option applied to every entry (repeatable)"
     )
     p_bench.add_argument("--out", help="output folder (default: runs/bench-SUITE)")
+    p_bench.add_argument("--overwrite", action="store_true", help="replace a bench already in --out")
+    p_bench.add_argument("--oversubscribe", action="store_true", help="allow more --workers than cores")
     p_bench.add_argument("--check", metavar="BASELINE.json", help="compare with a baseline; exit 1 on regression")
     p_bench.add_argument("--save-baseline", metavar="FILE", help="also write the results as a baseline file")
     p_bench.add_argument("--quiet", action="store_true", help="no line per finished run")
@@ -470,6 +396,13 @@ def _run(args: argparse.Namespace) -> int:
     try:
         if getattr(args, "workers", 1) < 1:
             raise SoftPrioError("--workers must be >= 1")
+        cores = os.cpu_count() or 1
+        if getattr(args, "workers", 1) > cores:
+            if not getattr(args, "oversubscribe", False):
+                print(f"note: --workers {args.workers} capped at the {cores} cores (--oversubscribe keeps it)")
+                args.workers = cores
+            else:
+                print(f"warning: {args.workers} workers on {cores} cores: they compete for them", file=sys.stderr)
         restarts = getattr(args, "restarts", 1)
         if restarts is not None and restarts < 1:
             raise SoftPrioError("--restarts must be >= 1")

@@ -5,12 +5,14 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 from pathlib import Path
 
 import numpy as np
 
 from . import controllers, scenarios
 from .errors import SoftPrioError
+from .userfiles import number_vector, read_array, read_json
 
 
 def load_params(value: str) -> np.ndarray | str:
@@ -20,16 +22,13 @@ def load_params(value: str) -> np.ndarray | str:
     if not path.is_file():
         raise SoftPrioError(f"--params must be 'manual' or a file (result.json, .json list or .npy): {value} not found")
     if path.suffix == ".npy":
-        return np.load(path)
-    try:
-        content = json.loads(path.read_text())
-    except json.JSONDecodeError as exc:
-        raise SoftPrioError(f"--params file {path} is not valid JSON: {exc}") from None
+        return number_vector(read_array(path, "--params array (.npy)").tolist(), f"--params file {path}")
+    content = read_json(path, "--params file (result.json or a JSON list)")
     if isinstance(content, dict):
         if "params" not in content:
             raise SoftPrioError(f"--params file {path} has no 'params' key")
         content = content["params"]
-    return np.asarray(content, dtype=float)
+    return number_vector(content, f"--params file {path}")
 
 
 def console():  # type: ignore[no-untyped-def]
@@ -90,3 +89,19 @@ def progress_bar(out, quiet: bool):  # type: ignore[no-untyped-def]
         transient=False,
         disable=quiet,
     )
+
+
+def check_out(out: Path, marker: str, overwrite: bool) -> None:
+    """Refuse, before any work, an output folder that is a file, already holds a run (its
+    ``marker`` file) unless ``overwrite``, or cannot be written."""
+    if out.exists() and not out.is_dir():
+        raise SoftPrioError(f"--out {out} is a file, not a folder")
+    if (out / marker).exists() and not overwrite:
+        raise SoftPrioError(
+            f"--out {out} already holds a run ({marker}): pass --overwrite to replace it, or another --out"
+        )
+    existing = out
+    while not existing.exists() and existing != existing.parent:
+        existing = existing.parent
+    if not os.access(existing, os.W_OK):
+        raise SoftPrioError(f"--out {out} cannot be written ({existing} is not writable)")

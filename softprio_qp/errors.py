@@ -5,6 +5,8 @@ from __future__ import annotations
 import difflib
 from collections.abc import Iterable
 
+import numpy as np
+
 
 class SoftPrioError(Exception):
     """Root of every error raised on purpose by softprio_qp."""
@@ -73,3 +75,15 @@ def check_choice(kind: str, value: str, choices: Iterable[str]) -> str:
     if value not in choices:
         raise UnknownChoiceError(kind, value, choices)
     return value
+
+
+def check_flag(name: str, value: object) -> bool:
+    """``value`` as a bool when it is one (``True``/``False``, NumPy's too), else an error: an
+    option like ``adaptive="no"`` must not silently mean True.
+
+    Raises:
+        ConfigurationError: Naming the option.
+    """
+    if isinstance(value, (bool, np.bool_)):
+        return bool(value)
+    raise ConfigurationError(f"{name} must be true or false, got {value!r}")

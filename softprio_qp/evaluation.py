@@ -25,6 +25,7 @@ import os
 import pickle
 from collections.abc import Sequence
 from concurrent.futures import Executor
+from concurrent.futures.process import BrokenProcessPool
 from typing import NamedTuple
 
 import numpy as np
@@ -158,14 +159,18 @@ class CandidateEvaluator:
         if executor is not None:
             self._executor = executor
         elif self.workers > 1:
-            self._executor = spawn_pool(self.workers)
+            self._executor = self._start_pool()
             self._own_executor = True
-            # start the workers and build their engines while this process does its own setup;
-            # each worker keeps its linear algebra on one thread (the matrices are 6x6 to
-            # 40x40: a second BLAS thread per worker only competes with the other worker)
-            with single_threaded_children():
-                for _ in range(self.workers):
-                    self._executor.submit(_evaluate_chunk, self._key, self._spec, [])
+
+    def _start_pool(self) -> Executor:
+        """A spawn pool of ``workers`` processes, started and building their engines now (each
+        worker keeps its linear algebra on one thread: the matrices are 6x6 to 40x40, and a second
+        BLAS thread per worker only competes with the other worker)."""
+        pool = spawn_pool(self.workers)
+        with single_threaded_children():
+            for _ in range(self.workers):
+                pool.submit(_evaluate_chunk, self._key, self._spec, [])
+        return pool
 
     @property
     def parallel_slots(self) -> int:
@@ -185,15 +190,22 @@ class CandidateEvaluator:
         n_chunks = len(candidates) if per_worker is None else min(len(candidates), self.workers * per_worker)
         n_chunks = max(1, n_chunks)
         bounds = np.linspace(0, len(candidates), n_chunks + 1).astype(int)
-        futures = [
-            self._executor.submit(_evaluate_chunk, self._key, self._spec, candidates[a:b])
-            for a, b in zip(bounds[:-1], bounds[1:])
-            if b > a
-        ]
-        results: list[Evaluation] = []
-        for future in futures:
-            results.extend(future.result())
-        return results
+        chunks = [candidates[a:b] for a, b in zip(bounds[:-1], bounds[1:]) if b > a]
+        for attempt in range(3):
+            try:
+                futures = [self._executor.submit(_evaluate_chunk, self._key, self._spec, c) for c in chunks]
+                results: list[Evaluation] = []
+                for future in futures:
+                    results.extend(future.result())
+                return results
+            except BrokenProcessPool:
+                # a worker process died (killed, out of memory): a fresh pool evaluates the whole
+                # generation again; evaluations are pure, so the results are the same
+                if not self._own_executor or attempt == 2:
+                    raise
+                self._executor.shutdown(wait=False, cancel_futures=True)
+                self._executor = self._start_pool()
+        raise AssertionError("unreachable")
 
     def close(self) -> None:
         """Shut down the worker pool this evaluator started (a given executor stays open)."""

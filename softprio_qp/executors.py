@@ -49,6 +49,10 @@ def spawn_pool(workers: int) -> ProcessPoolExecutor:
     )
 
 
+#: How long to wait for a Dask scheduler to answer [s].
+SCHEDULER_TIMEOUT_S = 5.0
+
+
 def dask_executor(scheduler: str | None = None, workers: int = 2) -> tuple[Executor, Any]:
     """A ``concurrent.futures`` executor on a Dask cluster.
 
@@ -77,7 +81,12 @@ def dask_executor(scheduler: str | None = None, workers: int = 2) -> tuple[Execu
         )
         client = Client(cluster)
     else:
-        client = Client(scheduler)
+        try:  # fail fast on an address nobody answers at (distributed waits 30 s by default)
+            client = Client(scheduler, timeout=SCHEDULER_TIMEOUT_S)
+        except (OSError, TimeoutError) as exc:
+            raise ConfigurationError(
+                f"no Dask scheduler answered at {scheduler} within {SCHEDULER_TIMEOUT_S:g} s: {exc}"
+            ) from None
     return client.get_executor(), client
 
 

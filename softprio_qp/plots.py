@@ -11,13 +11,13 @@ Matplotlib runs on its non-interactive ``Agg`` backend: no display is needed.
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from .errors import ConfigurationError
+from .userfiles import read_arrays, read_json
 
 
 def _pyplot() -> Any:
@@ -67,8 +67,11 @@ def run_figures(folder: str | Path) -> dict[str, Any]:
         raise ConfigurationError(
             f"{folder} holds no learning run (expected result.json and rollout.npz from 'softprio learn')"
         )
-    result = json.loads(result_path.read_text())
-    data = np.load(rollout_path)
+    result = read_json(result_path, "learning result (result.json)")
+    data = read_arrays(rollout_path, "rollout (rollout.npz)")
+    missing = [k for k in ("t", "q", "u", "alpha", "task_errors", "end_effector") if k not in data]
+    if not isinstance(result, dict) or missing:
+        raise ConfigurationError(f"{folder} holds no readable learning run (rollout.npz lacks {missing})")
     plt = _pyplot()
     scenario = None
     try:

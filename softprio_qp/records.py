@@ -240,25 +240,40 @@ class RestartsResult:
     """Several seeded runs of one configuration and their summary."""
 
     runs: list[LearnResult]
+    interrupted: bool = False  # Ctrl-C cut the restarts: the summary counts the complete runs
+
+    @property
+    def complete(self) -> list[LearnResult]:
+        """The runs that were not cut by Ctrl-C (the only ones the summary counts)."""
+        return [r for r in self.runs if not r.interrupted]
 
     @property
     def fitness(self) -> np.ndarray:
-        """Final fitness of every run."""
-        return np.array([r.fitness for r in self.runs])
+        """Final fitness of every complete run."""
+        return np.array([r.fitness for r in self.complete])
 
     def summary(self) -> dict[str, float]:
-        """Mean and standard deviation of the fitness (all runs and feasible ones) and the
-        feasible fraction."""
+        """Mean and standard deviation of the fitness (all complete runs and feasible ones), the
+        feasible fraction, and how many runs were cut by Ctrl-C (listed, not counted)."""
+        runs = self.complete
         fit = self.fitness
-        feasible = np.array([r.feasible for r in self.runs])
-        ok = fit[feasible]
+        feasible = np.array([r.feasible for r in runs], dtype=bool)
+        ok = fit[feasible] if len(runs) else fit
+
+        def mean(values: Any) -> float:
+            return float(np.mean(values)) if len(values) else float("nan")
+
+        def std(values: Any) -> float:
+            return float(np.std(values)) if len(values) else float("nan")
+
         return {
-            "restarts": len(self.runs),
-            "fitness_mean": float(fit.mean()),
-            "fitness_std": float(fit.std()),
-            "feasible_fitness_mean": float(ok.mean()) if len(ok) else float("nan"),
-            "feasible_fitness_std": float(ok.std()) if len(ok) else float("nan"),
-            "feasible_fraction": float(feasible.mean()),
-            "wall_time_mean_s": float(np.mean([r.wall_time_s for r in self.runs])),
-            "evaluations_mean": float(np.mean([r.evaluations for r in self.runs])),
+            "restarts": len(runs),
+            "interrupted_runs": len(self.runs) - len(runs),
+            "fitness_mean": mean(fit),
+            "fitness_std": std(fit),
+            "feasible_fitness_mean": mean(ok),
+            "feasible_fitness_std": std(ok),
+            "feasible_fraction": mean(feasible),
+            "wall_time_mean_s": mean([r.wall_time_s for r in runs]),
+            "evaluations_mean": mean([r.evaluations for r in runs]),
         }

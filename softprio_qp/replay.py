@@ -10,7 +10,6 @@ links' own collision meshes and the obstacles. ``render`` draws frames offscreen
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -22,6 +21,7 @@ from .errors import ConfigurationError
 from .rollout import Rollout, RolloutEngine
 from .scenarios import Scenario
 from .scenarios import make as make_scenario
+from .userfiles import field, number_vector, read_json
 
 #: pybullet steps per control period of a replay (the CLI's default too).
 REPLAY_SUBSTEPS = 4
@@ -137,12 +137,15 @@ def replay_run(folder: str | Path, **kwargs: Any) -> ReplayReport:
     path = Path(folder) / "result.json"
     if not path.is_file():
         raise ConfigurationError(f"{folder} holds no learning run (expected {path})")
-    result = json.loads(path.read_text())
+    result = read_json(path, "learning result (result.json)")
+    options = result.get("controller_options") if isinstance(result, dict) else None
+    if options is not None and not isinstance(options, dict):
+        raise ConfigurationError(f"{path}: 'controller_options' must be an object")
     return replay(
-        result["scenario"],
-        result["controller"],
-        np.asarray(result["params"], dtype=float),
-        controller_options=result.get("controller_options") or None,
+        field(result, "scenario", str, str(path)),
+        field(result, "controller", str, str(path)),
+        number_vector(field(result, "params", list, str(path)), f"{path}: 'params'"),
+        controller_options=options or None,
         **kwargs,
     )
 

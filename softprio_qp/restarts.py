@@ -51,14 +51,24 @@ def learn_restarts(
     parallel = workers > 1 and kwargs.get("backend", "auto") == "numpy" and kwargs.get("executor") is None
     if parallel:
         with ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn")) as pool:
-            for k, run in enumerate(pool.map(_learn_one, [dict(j, workers=1) for j in jobs])):
-                runs.append(run)
-                if callback is not None:
-                    callback(k, run)
+            futures = [pool.submit(_learn_one, dict(j, workers=1)) for j in jobs]
+            try:
+                for k, future in enumerate(futures):
+                    runs.append(future.result())
+                    if callback is not None:
+                        callback(k, runs[-1])
+                    if runs[-1].interrupted:
+                        break
+            except KeyboardInterrupt:
+                for future in futures:
+                    future.cancel()  # the queued seeds never start
+                return RestartsResult(runs, interrupted=True)
     else:
         for k, job in enumerate(jobs):
             run = learn(**job, workers=workers)
             runs.append(run)
             if callback is not None:
                 callback(k, run)
-    return RestartsResult(runs)
+            if run.interrupted:  # Ctrl-C reached this run: the later seeds do not start
+                break
+    return RestartsResult(runs, interrupted=any(r.interrupted for r in runs))

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -73,11 +74,18 @@ class RunConfig:
             scenario = make_scenario(scenario)
         if generations < 0:
             raise ConfigurationError(f"generations must be >= 0, got {generations}")
+        if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+            raise ConfigurationError(f"seed must be a non-negative integer, got {seed!r}")
+        if popsize is not None and (
+            isinstance(popsize, bool) or not isinstance(popsize, (int, np.integer)) or popsize < 1
+        ):
+            raise ConfigurationError(f"popsize must be a positive integer, got {popsize!r}")
         resolve_optimizer(optimizer)  # fail early, listing the valid names
         if isinstance(controller, str):
             name, controller = controller, for_scenario(scenario, controller, controller_options)
         else:
             name = controller.name
+        check_memory(popsize, scenario.priorities_for(controller.profiles(len(scenario.tasks))).n_params)
         if isinstance(init, str) and init == "auto":  # the manual profile when there is one
             n_params = scenario.priorities_for(controller.profiles(len(scenario.tasks))).n_params
             init = "manual" if scenario.manual_for(controller.name, n_params) is not None else "random"
@@ -104,6 +112,31 @@ class RunConfig:
             x0, self.sigma0, self.seed, self.popsize, self.generations * pop, tuple(self.scenario.constraints)
         )
         return resolve_optimizer(self.optimizer)(start, **self.optimizer_options)
+
+
+#: Bytes one candidate of a generation holds while it is evaluated (its vector, its evaluation,
+#: the optimiser's bookkeeping): a generous upper bound.
+BYTES_PER_CANDIDATE = 4096
+
+
+def check_memory(popsize: int | None, n_params: int) -> None:
+    """Refuse a population whose generation would not fit in a quarter of the machine's memory.
+
+    Raises:
+        ConfigurationError: Naming the population and the memory.
+    """
+    if popsize is None:
+        return
+    try:
+        memory = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    except (ValueError, OSError, AttributeError):  # not a POSIX system: no check
+        return
+    needed = popsize * (8 * n_params + BYTES_PER_CANDIDATE)
+    if needed > memory / 4:
+        raise ConfigurationError(
+            f"popsize {popsize} needs about {needed / 2**30:.1f} GiB per generation, more than a quarter "
+            f"of this machine's {memory / 2**30:.0f} GiB"
+        )
 
 
 def initial_mean(

@@ -151,3 +151,57 @@ def test_timing_ratio_outside_the_factor_is_a_regression():
     noisy = bench.BenchResult("x", 1, 1, 0, [dict(same, step_ratio=3.9)], [], 0.0, {})
     base_same = bench.BenchResult("x", 1, 1, 0, [same], [], 0.0, {})
     assert [d.quantity for d in baseline.check(noisy, base_same)] == ["fitness mean", "feasible fraction"]
+
+
+def test_an_interrupted_bench_is_marked_and_counts_only_complete_runs(tmp_path):
+    import json
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    out = tmp_path / "bench"
+    process = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "softprio_qp.cli",
+            "bench",
+            "ci",
+            "--restarts",
+            "4",
+            "--generations",
+            "20",
+            "--workers",
+            "2",
+            "--quiet",
+            "--out",
+            str(out),
+        ],  # fmt: skip
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+    )
+    deadline = time.monotonic() + 180.0
+    while not list(out.glob("*/seed*/result.json")) and time.monotonic() < deadline:
+        assert process.poll() is None, process.communicate()[1]
+        time.sleep(0.1)
+    process.send_signal(signal.SIGINT)
+    _, stderr = process.communicate(timeout=120)
+    assert process.returncode == 130, stderr
+    content = json.loads((out / "results.json").read_text())
+    assert content["interrupted"] is True
+    total = sum(len(row["runs"]) for row in content["rows"])
+    assert 1 <= total < 3 * 4  # the queued runs never started
+    for row in content["rows"]:
+        complete = [r for r in row["runs"] if not r["interrupted"]]
+        assert row["restarts"] == len(complete) and row["interrupted_runs"] == len(row["runs"]) - len(complete)
+    with pytest.raises(ConfigurationError, match="interrupted bench"):
+        baseline.check(bench.BenchResult.load(out), bench.BenchResult.load(out))
+
+
+def test_an_option_that_does_not_apply_to_an_entry_says_which(tmp_path):
+    with pytest.raises(ConfigurationError, match="do not apply to entry kuka-table/ghc/cmaes/manual.*Options of 'ghc'"):
+        bench.run("ci", controller_options={"lam": 10}, out=tmp_path)
+    assert not any(tmp_path.iterdir())  # refused before any run

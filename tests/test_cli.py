@@ -47,6 +47,10 @@ def test_evaluate_manual(capsys, tmp_path):
         (["learn", "jaco-wall", "--workers", "0"], "--workers must be >= 1"),
         (["evaluate", "jaco-wall", "--option", "lamm=3"], "Its options: adaptive, damping, epsilon, lam, metric"),
         (["evaluate", "jaco-wall", "--option", "lam=abc"], "bad --option for controller 'uf' (lam='abc')"),
+        (["evaluate", "jaco-wall", "--option", "adaptive=maybe"], "adaptive must be true or false"),
+        (["learn", "jaco-wall", "--seed", "-1"], "seed must be a non-negative integer"),
+        (["learn", "jaco-wall", "--popsize", "1"], "a population of at least 2"),
+        (["learn", "jaco-wall", "--popsize", "100000000"], "more than a quarter of this machine's"),
     ],
 )
 def test_bad_input_is_one_line_and_exit_code_2(args, message):
@@ -144,3 +148,31 @@ def test_learn_starts_at_random_when_the_controller_has_no_manual_profile(tmp_pa
     assert result.returncode == 0, result.stderr
     assert "no manual profile for uf-qp" in result.stdout
     assert json.loads((tmp_path / "result.json").read_text())["init"] == "random"
+
+
+def test_work_is_refused_before_it_starts_on_a_bad_output_or_resume(tmp_path):
+    (tmp_path / "file").write_text("x")
+    code, err = _run_main(["learn", "kuka-table", "--generations", "0", "--out", str(tmp_path / "file")])
+    assert code == 2 and "is a file" in err
+    run_dir = tmp_path / "run"
+    assert _run_main(["learn", "kuka-table", "--generations", "0", "--quiet", "--out", str(run_dir)])[0] == 0
+    code, err = _run_main(["learn", "kuka-table", "--generations", "0", "--quiet", "--out", str(run_dir)])
+    assert code == 2 and "--overwrite" in err
+    assert (
+        _run_main(["learn", "kuka-table", "--generations", "0", "--quiet", "--overwrite", "--out", str(run_dir)])[0]
+        == 0
+    )
+    code, err = _run_main(["learn", "--resume", str(run_dir), "--generations", "5", "--seed", "3"])
+    assert code == 2 and "--generations, --seed cannot be changed" in err
+    code, err = _run_main(["bench", "ci", "--check", str(tmp_path / "file"), "--out", str(tmp_path / "b")])
+    assert code == 2 and "not a readable softprio bench results file" in err and not (tmp_path / "b").exists()
+
+
+def _run_main(argv):
+    import contextlib
+    import io
+
+    err = io.StringIO()
+    with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):
+        code = main(argv)
+    return code, err.getvalue()

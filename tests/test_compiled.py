@@ -329,3 +329,30 @@ def test_code_generation_keeps_the_working_directory(tmp_path, monkeypatch):
     scenario = scenarios.make("kuka-table").with_horizon(0.2)
     CasadiRollout(scenario, controllers.for_scenario(scenario, "uf"), cache=tmp_path / "cache")
     assert Path.cwd() == tmp_path and sorted(p.name for p in tmp_path.iterdir()) == ["cache"]
+
+
+def test_a_foreign_or_writable_cache_is_not_used_and_builds_leave_no_orphans(tmp_path):
+    import os
+    import stat
+    import warnings
+
+    from softprio_qp.compiled.build import usable_cache
+
+    shared = tmp_path / "shared"
+    shared.mkdir()
+    shared.chmod(0o777)  # anyone could plant a library here
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        private = usable_cache(shared)
+    assert private != shared and "not usable" in str(caught[0].message)
+    assert private.stat().st_uid == os.getuid() and not private.stat().st_mode & (stat.S_IWGRP | stat.S_IWOTH)
+    # a build killed earlier left its temporary files: the next build removes them
+    scenario = scenarios.make("kuka-table").with_horizon(0.2)
+    controller = controllers.for_scenario(scenario, "uf")
+    first = CasadiRollout(scenario, controller, cache=tmp_path / "own")
+    orphan = first.library.parent / "softprio_rollout.999999999.1.c"
+    orphan.write_text("/* left by a killed build */")
+    first.library.unlink()
+    CasadiRollout(scenario, controller, cache=tmp_path / "own")
+    assert not orphan.exists()
+    assert sorted(p.suffix for p in first.library.parent.iterdir()) == [".c", ".sha256", ".so"]

@@ -157,3 +157,58 @@ def test_an_executor_is_never_silently_ignored(jaco_wall):
         assert auto.backend == "numpy" and "executor" in auto.notice
         with pytest.raises(ConfigurationError, match="needs backend='numpy'"):
             CandidateEvaluator(jaco_wall, "uf", executor=pool, backend="casadi")
+
+
+def test_a_killed_pool_worker_is_replaced_and_loses_nothing(jaco_wall, tmp_path):
+    import os
+    import signal
+
+    from softprio_qp.evaluation import CandidateEvaluator
+
+    short = jaco_wall.with_horizon(0.5)
+    kwargs = dict(generations=3, popsize=6, seed=7, init="random", backend="numpy")
+    serial = learn(short, **kwargs)
+    evaluators = []
+    original = CandidateEvaluator.__init__
+
+    def remember(self, *args, **kw):
+        original(self, *args, **kw)
+        evaluators.append(self)
+
+    pools = []
+
+    def kill_a_worker(report):
+        pools.append(evaluators[-1]._executor)
+        if report.generation == 1:  # before generation 2: one of the pool's processes dies
+            os.kill(next(iter(pools[0]._processes)), signal.SIGKILL)
+
+    CandidateEvaluator.__init__ = remember
+    try:
+        pooled = learn(short, workers=2, executor="process", callback=kill_a_worker, out=tmp_path, **kwargs)
+    finally:
+        CandidateEvaluator.__init__ = original
+    np.testing.assert_array_equal(pooled.params, serial.params)
+    assert pooled.evaluations == serial.evaluations and pooled.generations == 3
+    assert json.loads((tmp_path / "result.json").read_text())["generations"] == 3
+    assert pools[1] is not pools[0] and pools[2] is pools[1]  # a fresh pool took over, once
+
+
+def test_ctrl_c_during_restarts_stops_the_later_seeds_and_counts_only_complete_runs(jaco_wall, monkeypatch):
+    from softprio_qp import learn_restarts, restarts
+
+    short = jaco_wall.with_horizon(0.5)
+
+    def ctrl_c_in_seed_1(**job):
+        def interrupt(report):
+            if job["seed"] == 1:
+                raise KeyboardInterrupt
+
+        return learn(**job, callback=interrupt)
+
+    monkeypatch.setattr(restarts, "learn", ctrl_c_in_seed_1)
+    result = learn_restarts(short, "uf", restarts=4, seed=0, generations=2, popsize=4, init="random", backend="numpy")
+    assert result.interrupted and [r.seed for r in result.runs] == [0, 1]  # seeds 2 and 3 never started
+    assert result.runs[1].interrupted and not result.runs[0].interrupted
+    summary = result.summary()
+    assert summary["restarts"] == 1 and summary["interrupted_runs"] == 1
+    assert summary["fitness_mean"] == result.runs[0].fitness

@@ -196,7 +196,7 @@ def test_a_checkpoint_is_data_and_a_planted_pickle_never_runs(jaco_wall, tmp_pat
     arrays = dict(np.load(planted / "checkpoint.npz"))
     arrays["generation0"] = np.array([_Planted(tmp_path / "executed")], dtype=object)
     np.savez(planted / "checkpoint.npz", **arrays)
-    with pytest.raises(ConfigurationError, match="no readable softprio_qp checkpoint"):
+    with pytest.raises(ConfigurationError, match="not a readable softprio_qp checkpoint"):
         learn(resume=planted)
     assert not (tmp_path / "executed").exists()
 
@@ -232,3 +232,15 @@ def test_a_resumed_run_writes_its_result_where_the_run_did(jaco_wall, tmp_path):
     learn(resume=tmp_path / "ck")
     assert json.loads((tmp_path / "run" / "result.json").read_text())["generations"] == 4
     assert not (tmp_path / "ck" / "result.json").exists()
+
+
+def test_an_unreachable_dask_scheduler_fails_fast(monkeypatch):
+    import time
+
+    from softprio_qp import executors
+
+    monkeypatch.setattr(executors, "SCHEDULER_TIMEOUT_S", 1.0)
+    start = time.monotonic()
+    with pytest.raises(ConfigurationError, match="no Dask scheduler answered at tcp://127.0.0.1:9"):
+        executors.dask_executor("tcp://127.0.0.1:9")
+    assert time.monotonic() - start < 10.0

@@ -131,3 +131,14 @@ def test_kuka_lwr_follows_the_specification():
     data = lwr.model.createData()
     pin.framesForwardKinematics(lwr.model, data, np.zeros(7))
     np.testing.assert_allclose(data.oMf[lwr.frame_id("lwr_flange")].translation, [0, 0, 1.1785], atol=1e-12)
+
+
+def test_a_urdf_pinocchio_cannot_read_is_a_clear_error(tmp_path):
+    from softprio_qp import ConfigurationError
+
+    broken = tmp_path / "broken.urdf"
+    broken.write_text(
+        '<robot name="x"><link name="a"/><joint name="j" type="revolute"><parent link="a"/></joint></robot>'
+    )
+    with pytest.raises(ConfigurationError, match="cannot read the URDF .*broken.urdf"):
+        robots.from_urdf(str(broken))

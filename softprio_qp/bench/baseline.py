@@ -26,8 +26,11 @@ def check(result: BenchResult, baseline: BenchResult) -> list[Difference]:
     """Compare ``result`` with ``baseline``; every compared quantity, failed ones with ``ok`` False.
 
     Raises:
-        ConfigurationError: When the two are not comparable (other restarts or generations).
+        ConfigurationError: When the two are not comparable (other restarts or generations), or
+            either was cut short by Ctrl-C.
     """
+    if result.interrupted or baseline.interrupted:
+        raise ConfigurationError("an interrupted bench is neither checked nor a baseline: run it to the end")
     if (result.restarts, result.generations, result.seed) != (baseline.restarts, baseline.generations, baseline.seed):
         raise ConfigurationError(
             f"baseline ran {baseline.restarts} restarts x {baseline.generations} generations from seed "

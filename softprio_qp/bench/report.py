@@ -17,6 +17,7 @@ import numpy as np
 
 from ..errors import ConfigurationError
 from ..records import jsonable
+from ..userfiles import read_json
 from .suites import Entry
 
 #: Tolerances of :func:`~softprio_qp.bench.baseline.check` when the baseline does not state its own.
@@ -47,6 +48,7 @@ class BenchResult:
     wall_time_s: float
     machine: dict[str, Any]
     tolerances: dict[str, float] = field(default_factory=lambda: dict(DEFAULT_TOLERANCES))
+    interrupted: bool = False  # Ctrl-C cut the suite: its rows count only the complete runs
 
     def to_dict(self) -> dict[str, Any]:
         """Content of ``results.json``: every field, non-finite numbers as ``null``."""
@@ -59,7 +61,16 @@ class BenchResult:
         def nan(value: Any) -> Any:
             return float("nan") if value is None else value
 
+        if not isinstance(data["rows"], list):
+            raise TypeError("'rows' must be a list")
         rows = [{k: (nan(v) if k in _NUMERIC else v) for k, v in row.items()} for row in data["rows"]]
+        for i, row in enumerate(rows):  # what a check reads of every row
+            for key in ("key", "scenario", "controller"):
+                if not isinstance(row.get(key), str):
+                    raise ValueError(f"row {i} has no {key!r}")
+            for key in ("fitness_mean", "feasible_fraction", "step_ratio"):
+                if isinstance(row.get(key), bool) or not isinstance(row.get(key), (int, float)):
+                    raise ValueError(f"row {i} ({row['key']}) has no number {key!r}")
         return cls(
             data["suite"],
             int(data["restarts"]),
@@ -70,6 +81,7 @@ class BenchResult:
             float(data.get("wall_time_s", 0.0)),
             dict(data.get("machine", {})),
             {**DEFAULT_TOLERANCES, **data.get("tolerances", {})},
+            bool(data.get("interrupted", False)),
         )
 
     @classmethod
@@ -80,16 +92,18 @@ class BenchResult:
             path = path / "results.json"
         if not path.is_file():
             raise ConfigurationError(f"no bench results at {path}")
+        data = read_json(path, "softprio bench results file")
         try:
-            return cls.from_dict(json.loads(path.read_text()))
-        except (json.JSONDecodeError, KeyError, TypeError) as exc:
+            return cls.from_dict(data)
+        except (KeyError, TypeError, ValueError, AttributeError) as exc:
             raise ConfigurationError(f"{path} is not a softprio bench results file: {exc}") from None
 
     def markdown(self) -> str:
         """The table (and the K-S tests) as Markdown."""
         lines = [
             f"softprio bench {self.suite}: {self.restarts} restarts x {self.generations} generations, "
-            f"{self.wall_time_s:.0f} s on {self.machine.get('cpus', '?')} cores",
+            f"{self.wall_time_s:.0f} s on {self.machine.get('cpus', '?')} cores"
+            + (" — INTERRUPTED: the rows count only the runs that completed" if self.interrupted else ""),
             "",
             "| " + " | ".join(_COLUMNS) + " |",
             "|" + "|".join("---" if c in _TEXT_COLUMNS else "---:" for c in _COLUMNS) + "|",
@@ -173,10 +187,10 @@ def _cells(row: dict[str, Any]) -> list[str]:
         str(row["restarts"]),
         plus_minus(row["feasible_fitness_mean"], row["feasible_fitness_std"]),
         plus_minus(row["fitness_mean"], row["fitness_std"]),
-        f"{row['feasible_fraction']:.0%}",
+        _percent(row["feasible_fraction"]),
         _percent(row.get("collision_free_fraction", float("nan"))),
         f"{row['wall_time_mean_s']:.1f} +- {row['wall_time_std_s']:.1f}",
-        f"{row['step_us']:.1f}",
+        "-" if math.isnan(row["step_us"]) else f"{row['step_us']:.1f}",
         "-" if math.isnan(row["step_ratio"]) else f"{row['step_ratio']:.2f}",
         f"{row['rollouts_mean']:.0f}",
     ]
@@ -191,7 +205,9 @@ def _machine() -> dict[str, Any]:
     }
 
 
-def _summarise(entry: Entry, runs: list[dict[str, Any]], step_us: float) -> dict[str, Any]:
+def _summarise(entry: Entry, all_runs: list[dict[str, Any]], step_us: float) -> dict[str, Any]:
+    """The row of an entry; a run cut by Ctrl-C (``interrupted``) is listed, never counted."""
+    runs = [r for r in all_runs if not r.get("interrupted", False)]
     fitness = [r["fitness"] for r in runs]
     feasible = [r["fitness"] for r in runs if r["feasible"]]
     walls = [r["wall_time_s"] for r in runs]
@@ -211,15 +227,18 @@ def _summarise(entry: Entry, runs: list[dict[str, Any]], step_us: float) -> dict
         "fitness_std": fs,
         "feasible_fitness_mean": gm,
         "feasible_fitness_std": gs,
-        "feasible_fraction": float(np.mean([r["feasible"] for r in runs])),
-        "collision_free_fraction": float(np.mean([r.get("collision_free", np.nan) for r in runs])),
+        "feasible_fraction": float(np.mean([r["feasible"] for r in runs])) if runs else float("nan"),
+        "collision_free_fraction": (
+            float(np.mean([r.get("collision_free", np.nan) for r in runs])) if runs else float("nan")
+        ),
         "wall_time_mean_s": wm,
         "wall_time_std_s": ws,
         "step_us": step_us,
         "step_ratio": float("nan"),
-        "rollouts_mean": float(np.mean([r["evaluations"] for r in runs])),
-        "backend": runs[0]["backend"],
-        "runs": runs,
+        "rollouts_mean": float(np.mean([r["evaluations"] for r in runs])) if runs else float("nan"),
+        "backend": all_runs[0]["backend"] if all_runs else "-",
+        "interrupted_runs": len(all_runs) - len(runs),
+        "runs": all_runs,
     }
 
 
@@ -231,8 +250,10 @@ def _ks_tests(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
         for b in rows[i + 1 :]:
             if a["scenario"] != b["scenario"] or a["restarts"] < 2 or b["restarts"] < 2:
                 continue
-            fa = [r["fitness"] for r in a["runs"]]
-            fb = [r["fitness"] for r in b["runs"]]
+            fa = [r["fitness"] for r in a["runs"] if not r.get("interrupted", False)]
+            fb = [r["fitness"] for r in b["runs"] if not r.get("interrupted", False)]
+            if len(fa) < 2 or len(fb) < 2:
+                continue
             res = ks_2samp(fa, fb)
             tests.append(
                 {

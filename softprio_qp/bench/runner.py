@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import multiprocessing
 import statistics
 import time
@@ -76,6 +77,7 @@ def _job(entry: Entry, seed: int, generations: int, backend: str, out: str | Non
         "curve": [float(h["best_so_far"]) for h in run.history],
         "params": [float(v) for v in run.params],
         "backend": run.backend,
+        "interrupted": bool(run.interrupted),
     }
 
 
@@ -161,6 +163,8 @@ def run(
         raise ConfigurationError(f"generations must be >= 0, got {generations}")
     if workers < 1:
         raise ConfigurationError(f"workers must be >= 1, got {workers}")
+    if seed < 0:
+        raise ConfigurationError(f"seed must be >= 0, got {seed}")
     entries = [
         replace(e, controller_options={**e.controller_options, **(controller_options or {})}) for e in suite.entries
     ]
@@ -172,32 +176,16 @@ def run(
             if out is not None and entry.optimizer != "none":
                 run_out = str(Path(out) / entry.key.replace("/", "-") / f"seed{seed + k}")
             jobs.append((i, (entry, seed + k, generations, backend, run_out)))
-    records: dict[int, list[dict[str, Any]]] = {i: [] for i in range(len(entries))}
     start = time.perf_counter()
-    done = 0
-    if workers > 1 and len(jobs) > 1:
-        context = multiprocessing.get_context("spawn")
-        with ProcessPoolExecutor(max_workers=workers, mp_context=context) as pool:
-            futures = {pool.submit(_job_star, args): i for i, args in jobs}
-            for future in as_completed(futures):
-                i = futures[future]
-                record = future.result()
-                records[i].append(record)
-                done += 1
-                if progress is not None:
-                    progress(done, len(jobs), entries[i], record)
-    else:
-        for i, args in jobs:
-            record = _job(*args)
-            records[i].append(record)
-            done += 1
-            if progress is not None:
-                progress(done, len(jobs), entries[i], record)
+    records, interrupted = _run_jobs(jobs, entries, workers, progress)
     rows = []
     for i, entry in enumerate(entries):
         runs = sorted(records[i], key=lambda r: r["seed"])
-        best = max(runs, key=lambda r: r["fitness"])
-        cost = step_cost_us(entry, best["params"], timing_repeats, backend=runs[0]["backend"])
+        complete = [r for r in runs if not r.get("interrupted", False)]
+        cost = float("nan")
+        if complete and not interrupted:
+            best = max(complete, key=lambda r: r["fitness"])
+            cost = step_cost_us(entry, best["params"], timing_repeats, backend=complete[0]["backend"])
         rows.append(_summarise(entry, runs, cost))
     reference: dict[str, dict[str, Any]] = {}
     for row in rows:  # the first entry of a scenario is its reference for per-step cost ratios
@@ -205,24 +193,78 @@ def run(
         row["step_ratio"] = row["step_us"] / ref["step_us"]
         row["step_reference"] = ref["controller"]
     result = BenchResult(
-        suite.name, restarts, generations, seed, rows, _ks_tests(rows), time.perf_counter() - start, _machine()
-    )
+        suite.name, restarts, generations, seed, rows, _ks_tests(rows), time.perf_counter() - start, _machine(),
+        interrupted=interrupted,
+    )  # fmt: skip
     if out is not None:
         result.save(out)
     return result
 
 
+def _run_jobs(
+    jobs: list[tuple[int, tuple[Any, ...]]],
+    entries: Sequence[Entry],
+    workers: int,
+    progress: Callable[[int, int, Entry, dict[str, Any]], None] | None,
+) -> tuple[dict[int, list[dict[str, Any]]], bool]:
+    """Every job's record by entry, and whether Ctrl-C cut the suite short. On Ctrl-C the
+    queued runs never start, the running ones end (with what they found, marked
+    ``interrupted`` when the signal reached them too) and are collected; a second Ctrl-C drops
+    them."""
+    records: dict[int, list[dict[str, Any]]] = {i: [] for i in range(len(entries))}
+
+    def book(i: int, record: dict[str, Any]) -> None:
+        records[i].append(record)
+        if progress is not None:
+            progress(sum(len(r) for r in records.values()), len(jobs), entries[i], record)
+
+    if workers <= 1 or len(jobs) <= 1:
+        for i, args in jobs:
+            try:
+                record = _job(*args)
+            except KeyboardInterrupt:
+                return records, True
+            book(i, record)
+            if record.get("interrupted"):  # the Ctrl-C arrived inside the learning run
+                return records, True
+        return records, False
+    pool = ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"))
+    futures = {pool.submit(_job_star, args): i for i, args in jobs}
+    pending = set(futures)
+    try:
+        for future in as_completed(futures):
+            pending.discard(future)
+            book(futures[future], future.result())
+        return records, False
+    except KeyboardInterrupt:
+        for future in pending:
+            future.cancel()  # the queued runs never start (a running one cannot be cancelled)
+        with contextlib.suppress(KeyboardInterrupt):
+            for future in as_completed([f for f in pending if not f.cancelled()]):
+                if future.exception() is None:
+                    book(futures[future], future.result())
+        return records, True
+    finally:
+        pool.shutdown(wait=False, cancel_futures=True)
+
+
 def _validate(entries: Iterable[Entry]) -> None:
-    """Fail before any run on a name that does not exist."""
+    """Fail before any run on a name that does not exist or an option that does not apply to an
+    entry's controller (naming the entry and listing that controller's options)."""
     from .. import controllers, scenarios
     from ..optimizers import resolve
 
     for entry in entries:
-        scenarios.make(entry.scenario)
-        if entry.controller not in controllers.names():
+        scenario = scenarios.make(entry.scenario)
+        check_choice("controller", entry.controller, controllers.names())
+        try:
+            controllers.for_scenario(scenario, entry.controller, entry.controller_options)
+        except (TypeError, ValueError) as exc:
+            valid = ", ".join(sorted(controllers.for_scenario(scenario, entry.controller).options()))
             raise ConfigurationError(
-                f"unknown controller {entry.controller!r}; valid controllers: {', '.join(controllers.names())}"
-            )
+                f"the options {entry.controller_options} do not apply to entry {entry.key}: {exc}. "
+                f"Options of {entry.controller!r}: {valid}"
+            ) from None
         if entry.optimizer != "none":
             resolve(entry.optimizer)
         check_choice("init", entry.init, ("manual", "random"))

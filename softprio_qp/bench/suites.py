@@ -6,12 +6,12 @@ a controller comparison and a reduced suite for CI, and a suite can be a JSON fi
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from ..errors import ConfigurationError
+from ..userfiles import read_json
 
 #: Exploration rate per scenario for suites that do not fix one (the paper's values).
 _SIGMA = {"jaco-wall": 0.5, "kuka-table": 0.1}
@@ -123,8 +123,8 @@ def load_suite(path: str | Path) -> Suite:
     """A suite from a JSON file: ``{"name", "restarts", "generations", "entries": [{"scenario",
     "controller", "optimizer", "init", "sigma0", "controller_options"}, ...]}``."""
     path = Path(path)
+    data = read_json(path, "bench suite (JSON)")
     try:
-        data = json.loads(path.read_text())
         entries = tuple(Entry(**item) for item in data["entries"])
         return Suite(
             str(data.get("name", path.stem)),
@@ -133,7 +133,7 @@ def load_suite(path: str | Path) -> Suite:
             int(data.get("restarts", 3)),
             int(data.get("generations", 20)),
         )
-    except (OSError, json.JSONDecodeError, KeyError, TypeError, ValueError) as exc:
+    except (KeyError, TypeError, ValueError, AttributeError) as exc:
         raise ConfigurationError(
             f"cannot read bench suite {path}: {exc} (expected JSON with 'entries': a list of "
             "{'scenario', 'controller', 'optimizer', 'init', 'sigma0', 'controller_options'})"

@@ -12,10 +12,12 @@ import hashlib
 import os
 import re
 import shutil
+import stat
 import subprocess
 import tempfile
 import threading
 import time
+import warnings
 from pathlib import Path
 
 import casadi as ca
@@ -128,27 +130,76 @@ def build_library(
     key = hashlib.sha256(
         "\n".join([str(GRAPH_VERSION), ca.CasadiMeta.version(), cc, " ".join(flags), source]).encode()
     ).hexdigest()[:20]
-    folder = cache / "casadi" / key
+    folder = usable_cache(cache) / "casadi" / key
     library = folder / f"{stem}.so"
-    if library.exists() and _intact(library):
+    if library.exists() and _trusted(library) and _intact(library):
         return library, True, 0.0
     start = time.perf_counter()
     folder.mkdir(parents=True, exist_ok=True)
+    _remove_orphans(folder)
     tag = f"{os.getpid()}.{threading.get_ident()}"  # concurrent builds never share a file
     c_file = folder / f"{stem}.{tag}.c"
-    c_file.write_text(source)
     partial = folder / f"{stem}.{tag}.so"
-    result = subprocess.run(
-        [cc, *flags, str(c_file), "-o", str(partial), *libraries], capture_output=True, text=True, check=False
-    )
-    if result.returncode != 0:
-        raise ConfigurationError(f"compiling the rollout with {cc} failed:\n{result.stderr[-2000:]}")
     checksum = folder / f"{stem}.{tag}.sha256"
-    checksum.write_text(_digest(partial))
-    os.replace(checksum, library.with_suffix(".sha256"))  # the checksum first, then the library
-    os.replace(partial, library)  # atomic: concurrent runs never load a half-written file
-    os.replace(c_file, folder / f"{stem}.c")  # the source, kept beside the library
+    try:
+        c_file.write_text(source)
+        result = subprocess.run(
+            [cc, *flags, str(c_file), "-o", str(partial), *libraries], capture_output=True, text=True, check=False
+        )
+        if result.returncode != 0:
+            raise ConfigurationError(f"compiling the rollout with {cc} failed:\n{result.stderr[-2000:]}")
+        checksum.write_text(_digest(partial))
+        os.replace(checksum, library.with_suffix(".sha256"))  # the checksum first, then the library
+        os.replace(partial, library)  # atomic: concurrent runs never load a half-written file
+        os.replace(c_file, folder / f"{stem}.c")  # the source, kept beside the library
+    finally:
+        for leftover in (c_file, partial, checksum):  # an error or a signal leaves nothing behind
+            leftover.unlink(missing_ok=True)
     return library, False, time.perf_counter() - start
+
+
+def usable_cache(cache: Path) -> Path:
+    """``cache``, or a private one when it cannot be written or is not this user's: a
+    read-only, foreign or group/world-writable cache is never built into or loaded from."""
+    try:
+        cache.mkdir(parents=True, exist_ok=True)
+        if os.access(cache, os.W_OK) and _trusted(cache):
+            return cache
+    except OSError:
+        pass
+    private = Path(tempfile.gettempdir()) / f"softprio_qp-cache-{os.getuid()}"
+    private.mkdir(mode=0o700, parents=True, exist_ok=True)
+    if not _trusted(private):
+        raise ConfigurationError(f"neither {cache} nor {private} is a cache this user alone can write")
+    warnings.warn(f"compile cache {cache} is not usable (read-only or not yours): using {private}", stacklevel=3)
+    return private
+
+
+def _trusted(path: Path) -> bool:
+    """Owned by this user and not writable by others (what a library is loaded from must be)."""
+    try:
+        info = path.stat()
+    except OSError:
+        return False
+    return info.st_uid == os.getuid() and not info.st_mode & (stat.S_IWGRP | stat.S_IWOTH)
+
+
+def _remove_orphans(folder: Path) -> None:
+    """Remove the temporary files of builds whose process is gone (a killed build)."""
+    for leftover in folder.glob("*.*.*.*"):  # stem.PID.THREAD.suffix
+        parts = leftover.name.split(".")
+        if len(parts) >= 4 and parts[-3].isdigit() and not _alive(int(parts[-3])):
+            leftover.unlink(missing_ok=True)
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
 
 
 def _digest(path: Path) -> str:

@@ -25,7 +25,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from ..errors import ConfigurationError, check_choice
+from ..errors import ConfigurationError, check_choice, check_flag
 from ..kinematics import Kinematics
 from ..robots import Robot
 from ..stack import TaskStack
@@ -70,7 +70,7 @@ class GHCController(QPController):
             raise ConfigurationError("regularization must be positive")
         super().__init__(**{"eps_abs": 1e-6, **limits})
         self.metric = metric
-        self.activations = bool(activations)
+        self.activations = check_flag("activations", activations)
         self.regularization = float(regularization)
         self.rank_tol = float(rank_tol)
 

@@ -13,7 +13,7 @@ import casadi as ca
 import numpy as np
 
 from ..constraints import BIG
-from ..errors import ConfigurationError, check_choice
+from ..errors import ConfigurationError, check_choice, check_flag
 from ..kinematics import Kinematics
 from ..robots import Robot
 from .base import Controller, Torques
@@ -56,15 +56,15 @@ class QPController(Controller):
         if horizon < 1 or (dt is not None and not dt > 0.0):
             raise ConfigurationError("horizon must be >= 1 and dt positive (or None: the rollout's period)")
         check_choice("qp_solver", qp_solver, QP_SOLVERS)
-        self.joint_limits = bool(joint_limits)
-        self.velocity_limits = bool(velocity_limits)
+        self.joint_limits = check_flag("joint_limits", joint_limits)
+        self.velocity_limits = check_flag("velocity_limits", velocity_limits)
         self.horizon = int(horizon)
         self.dt = None if dt is None else float(dt)
         self.period = self.dt if self.dt is not None else 0.01
         self.eps_abs = float(eps_abs)
         self.max_iter = int(max_iter)
         self.qp_solver = qp_solver
-        self.reuse_active_set = bool(reuse_active_set)
+        self.reuse_active_set = check_flag("reuse_active_set", reuse_active_set)
 
     def options(self) -> dict[str, Any]:
         names = (*self.own_options, "joint_limits", "velocity_limits", "horizon", "dt", "eps_abs", "max_iter")

@@ -29,7 +29,7 @@ import casadi as ca
 import numpy as np
 from scipy.linalg import lapack
 
-from ..errors import ConfigurationError, check_choice
+from ..errors import ConfigurationError, check_choice, check_flag
 from ..kinematics import Kinematics
 from ..robots import Robot
 from ..stack import TaskStack
@@ -82,7 +82,7 @@ class UFController(Controller):
         if epsilon <= 0.0 or damping < 0.0:
             raise ConfigurationError("epsilon must be positive and damping non-negative")
         self.lam = lam_array
-        self.adaptive = bool(adaptive)
+        self.adaptive = check_flag("adaptive", adaptive)
         self.epsilon = float(epsilon)
         self.damping = float(damping)
         self._mask = np.zeros((0, 0))

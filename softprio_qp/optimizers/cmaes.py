@@ -51,6 +51,8 @@ class PycmaStrategy(Optimizer):
 
     def _start(self, start: Start, options: dict[str, Any]) -> None:
         x0 = check_start(start.x0, start.sigma0, self.name)
+        if start.popsize is not None and start.popsize < 2:
+            raise ConfigurationError(f"{self.name} needs a population of at least 2, got {start.popsize}")
         self._es = cma.CMAEvolutionStrategy(x0, float(start.sigma0), cma_options(start.seed, start.popsize, options))
         self._best = BestTracker(x0)
 

@@ -245,8 +245,11 @@ def from_urdf(
     dirs = [str(p) for p in package_dirs]
     # relative mesh paths ("meshes/link_0.stl") resolve against the URDF's own folder
     search = [*dirs, str(path.resolve().parent)]
-    model = pin.buildModelFromUrdf(str(path))
-    geometry_model = pin.buildGeomFromUrdf(model, str(path), pin.COLLISION, package_dirs=search)
+    try:
+        model = pin.buildModelFromUrdf(str(path))
+        geometry_model = pin.buildGeomFromUrdf(model, str(path), pin.COLLISION, package_dirs=search)
+    except (RuntimeError, ValueError) as exc:  # what Pinocchio raises on a file it cannot parse
+        raise ConfigurationError(f"Pinocchio cannot read the URDF {path}: {str(exc).strip()[:300]}") from None
     if locked_joints:
         ids = []
         for joint in locked_joints:

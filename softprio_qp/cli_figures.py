@@ -1,0 +1,139 @@
+"""The ``softprio`` commands that compare and show: ``bench``, ``plot`` and ``replay``."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from .cli_support import check_out, controller_options
+from .cli_support import console as new_console
+from .errors import SoftPrioError
+
+
+def cmd_bench(args: argparse.Namespace) -> int:
+    """Run a benchmark suite, print and write its table; with ``--check``, compare to a baseline."""
+    from rich.markup import escape
+
+    from . import bench
+    from .bench import baseline as baseline_check
+
+    suite = bench.get_suite(args.suite)
+    if args.check and args.save_baseline and Path(args.check).resolve() == Path(args.save_baseline).resolve():
+        raise SoftPrioError("--save-baseline would overwrite the baseline --check reads: name another file")
+    baseline = bench.BenchResult.load(args.check) if args.check else None
+    if baseline is not None:  # refuse a baseline this run cannot be compared with, before running
+        if not baseline.rows:
+            raise SoftPrioError(f"baseline {args.check} has no rows")
+        if baseline.interrupted:
+            raise SoftPrioError(f"baseline {args.check} is an interrupted bench: not a baseline")
+        if args.seed != baseline.seed:
+            raise SoftPrioError(
+                f"baseline {args.check} ran from seed {baseline.seed}, this run from --seed {args.seed}"
+            )
+        for name, given, recorded in (
+            ("--restarts", args.restarts, baseline.restarts),
+            ("--generations", args.generations, baseline.generations),
+        ):
+            if given is not None and given != recorded:
+                raise SoftPrioError(f"baseline {args.check} ran {name} {recorded}, this run asks for {given}")
+    out = Path(args.out) if args.out else Path("runs") / f"bench-{suite.name}"
+    check_out(out, "results.json", args.overwrite)
+    restarts, generations = args.restarts, args.generations
+    if baseline is not None:  # a check reruns the baseline's configuration unless told otherwise
+        restarts = baseline.restarts if restarts is None else restarts
+        generations = baseline.generations if generations is None else generations
+    console = new_console()
+
+    def on_run(done: int, total: int, entry: bench.Entry, record: dict) -> None:  # type: ignore[type-arg]
+        if not args.quiet:
+            state = "feasible" if record["feasible"] else f"infeasible ({record['reason']})"
+            console.print(
+                escape(
+                    f"[{done:>3}/{total}] {entry.key} seed {record['seed']}: fitness {record['fitness']:.4f}, "
+                    f"{state}, {record['wall_time_s']:.1f} s"
+                )
+            )
+
+    result = bench.run(
+        suite,
+        restarts,
+        generations,
+        seed=args.seed,
+        workers=args.workers,
+        backend=args.backend,
+        controller_options=controller_options(args),
+        out=out,
+        progress=on_run,
+    )
+    print(result.markdown(), end="")
+    console.print(f"wrote {out / 'table.md'}, {out / 'table.csv'} and {out / 'results.json'}")
+    if result.interrupted:
+        print(
+            "interrupted: the table counts only the runs that completed; no baseline saved or checked", file=sys.stderr
+        )
+        return 130
+    if args.save_baseline:
+        path = Path(args.save_baseline)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps(result.to_dict(), indent=2) + "\n")
+        console.print(f"wrote baseline {path}")
+    if baseline is not None:
+        diffs = baseline_check.check(result, baseline)
+        failed = [d for d in diffs if not d.ok]
+        print(baseline_check.diff_table(diffs))
+        if failed:
+            print(f"regression: {len(failed)} of {len(diffs)} checks failed against {args.check}", file=sys.stderr)
+            return 1
+        print(f"no regression against {args.check} ({len(diffs)} checks)")
+    return 0
+
+
+def cmd_plot(args: argparse.Namespace) -> int:
+    """Write the PNGs of a learning run or a benchmark folder."""
+    from .plots import write_plots
+
+    paths = write_plots(args.folder, args.out)
+    print(f"wrote {len(paths)} figures: " + ", ".join(str(p) for p in paths))
+    return 0
+
+
+def cmd_replay(args: argparse.Namespace) -> int:
+    """Replay a learned profile in pybullet beside Pinocchio and compare."""
+    from rich.markup import escape
+    from rich.table import Table
+
+    from .replay import replay_run
+
+    if args.sim != "pybullet":
+        raise SoftPrioError(f"--sim must be 'pybullet', got {args.sim!r}")
+    report = replay_run(args.folder, substeps=args.substeps, render=args.render)
+    ref, rep = report.reference, report.replay
+    table = Table(title=escape(f"replay of {args.folder}: Pinocchio vs pybullet"))
+    table.add_column("quantity")
+    table.add_column("Pinocchio", justify="right")
+    table.add_column("pybullet", justify="right")
+    table.add_row("fitness", f"{ref.fitness:.4f}", f"{rep.fitness:.4f}")
+    table.add_row("feasible", str(ref.feasible), str(rep.feasible))
+    table.add_row("reason", ref.reason or "-", rep.reason or "-")
+    table.add_row(
+        escape("collision (sphere cover), worst margin [m]"),
+        f"{ref.margins['collision']:.4f}",
+        f"{rep.margins['collision']:.4f}",
+    )
+    for name, value in report.mesh_distance_m.items():
+        shown = f">= {report.query_distance_m:.4f}" if value >= report.query_distance_m else f"{value:.4f}"
+        table.add_row(escape(f"link meshes to {name}, closest [m] (pybullet)"), "-", shown)
+    contact = report.mesh_contact_time_s
+    table.add_row("mesh contact (pybullet)", "-", "none" if contact is None else f"at {contact:.2f} s")
+    table.add_row(
+        escape("end-effector path difference, RMS / max [m]"), "", f"{report.path_rms_m:.4f} / {report.path_max_m:.4f}"
+    )
+    new_console().print(table)
+    out = Path(args.folder) / "replay.json"
+    from .records import jsonable
+
+    out.write_text(json.dumps(jsonable(report.to_dict()), indent=2) + "\n")
+    print(f"wrote {out}" + (f" and {args.render}" if args.render else ""))
+    return 0
