@@ -96,13 +96,20 @@ def run_figures(folder: str | Path) -> dict[str, Any]:
     ax.legend(loc="best", fontsize=8)
     figures["priorities"] = fig
 
-    fig, ax = plt.subplots(figsize=(7, 4), dpi=110)
-    if errors.size:
-        for k in range(errors.shape[1]):
+    # one axis per unit: a posture error of radians beside Cartesian errors of centimetres hides them
+    units = _task_units(scenario, errors.shape[1] if errors.ndim == 2 else 0)
+    groups = list(dict.fromkeys(units)) or ["m or rad"]
+    fig, axes = plt.subplots(len(groups), 1, figsize=(7, 2.6 + 1.8 * len(groups)), dpi=110, sharex=True, squeeze=False)
+    for ax, unit in zip(axes[:, 0], groups):
+        for k in [k for k, u in enumerate(units) if u == unit]:
             name = task_names[k] if k < len(task_names) else f"task {k + 1}"
             ax.plot(t[: len(errors)], errors[:, k], label=name)
-    ax.set(xlabel="time [s]", ylabel="error to the final target [m or rad]", title="task errors")
-    ax.legend(loc="best", fontsize=8)
+        ax.set(ylabel=f"error to the final target [{unit}]")
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(loc="best", fontsize=8)
+    axes[0, 0].set_title("task errors")
+    axes[-1, 0].set_xlabel("time [s]")
+    fig.tight_layout()
     figures["task_errors"] = fig
 
     fig, axes = plt.subplots(1, 3, figsize=(15, 4.5), dpi=110)
@@ -114,6 +121,7 @@ def run_figures(folder: str | Path) -> dict[str, Any]:
             _draw_obstacles(ax, list(scenario.obstacles), (i, j))
         ax.plot(ee[:, i], ee[:, j], color="C0", label="end-effector path")
         ax.plot(ee[0, i], ee[0, j], "o", color="C2", label="start")
+        ax.plot(ee[-1, i], ee[-1, j], "s", color="C1", markersize=7, label=f"end (t = {t[-1]:.1f} s)")
         if goal is not None:
             ax.plot(goal[i], goal[j], "*", color="C3", markersize=12, label="goal")
         plane = f"{names[i]}-{names[j]} plane"
@@ -126,8 +134,11 @@ def run_figures(folder: str | Path) -> dict[str, Any]:
     angles = scenario.robot.joint_angles_trajectory(q) if scenario is not None else q
     fig, ax = plt.subplots(figsize=(7, 4), dpi=110)
     for k in range(angles.shape[1]):
-        ax.plot(t, angles[:, k], label=f"joint {k + 1}")
-    ax.set(xlabel="time [s]", ylabel="joint position [rad]", title="joint positions")
+        line = ax.plot(t, angles[:, k], label=f"joint {k + 1}")[0]
+        if scenario is not None and scenario.robot.bounded[k]:
+            for bound in (scenario.robot.lower[k], scenario.robot.upper[k]):
+                ax.axhline(float(bound), color=line.get_color(), linestyle=":", linewidth=0.8)
+    ax.set(xlabel="time [s]", ylabel="joint position [rad] (dotted: limits)", title="joint positions")
     ax.legend(loc="best", fontsize=8, ncol=2)
     figures["joints"] = fig
 
@@ -146,15 +157,42 @@ def run_figures(folder: str | Path) -> dict[str, Any]:
     fig, ax = plt.subplots(figsize=(7, 4), dpi=110)
     if history:
         gens = [h["generation"] for h in history]
-        ax.plot(gens, [h["best"] for h in history], label="best of the generation")
+        ax.plot(gens, [h["best_so_far"] for h in history], label="best so far", linewidth=3, alpha=0.35)
         ax.plot(gens, [h["mean"] for h in history], label="mean of the generation", alpha=0.7)
-        ax.plot(gens, [h["best_so_far"] for h in history], label="best so far", linewidth=2)
+        # markers on top: the best of each generation stays visible where it is the best so far
+        ax.plot(gens, [h["best"] for h in history], "o", markersize=3, label="best of the generation", zorder=3)
+        ax.xaxis.set_major_locator(_integer_ticks())
     if result.get("manual_fitness") is not None:
         ax.axhline(result["manual_fitness"], color="0.4", linestyle="--", label="manual profile")
     ax.set(xlabel="generation", ylabel="fitness [-]", title="fitness per generation")
     ax.legend(loc="best", fontsize=8)
     figures["fitness"] = fig
     return figures
+
+
+def _integer_ticks() -> Any:
+    from matplotlib.ticker import MaxNLocator
+
+    return MaxNLocator(integer=True)
+
+
+def _task_units(scenario: Any, n_tasks: int) -> list[str]:
+    """The unit of each task's error norm: metres for positions, radians for postures."""
+    if scenario is None:
+        return ["m or rad"] * n_tasks
+    from .tasks import FramePoseTask, FramePositionTask, PostureTask
+
+    units = []
+    for task in scenario.tasks[:n_tasks]:
+        if isinstance(task, PostureTask):
+            units.append("rad")
+        elif isinstance(task, FramePositionTask):
+            units.append("m")
+        elif isinstance(task, FramePoseTask):
+            units.append("m and rad (pose)")
+        else:
+            units.append("task units")
+    return units
 
 
 def bench_figures(folder: str | Path) -> dict[str, Any]:
@@ -199,6 +237,7 @@ def bench_figures(folder: str | Path) -> dict[str, Any]:
             mean, std = stack.mean(axis=0), stack.std(axis=0)
             line = ax.plot(gens, mean, label=f"{label}, mean +- std")[0]
             ax.fill_between(gens, mean - std, mean + std, color=line.get_color(), alpha=0.2)
+        ax.xaxis.set_major_locator(_integer_ticks())
         ax.set(xlabel="generation", ylabel="best fitness so far [-]", title=f"{scenario}: learning curves")
         ax.legend(loc="best", fontsize=8)
     fig.tight_layout()
