@@ -104,11 +104,10 @@ def run_figures(folder: str | Path) -> dict[str, Any]:
         for k in [k for k, u in enumerate(units) if u == unit]:
             name = task_names[k] if k < len(task_names) else f"task {k + 1}"
             ax.plot(t[: len(errors)], errors[:, k], label=name)
-        ax.set(ylabel=f"error to the final target [{unit}]")
+        ax.set(xlabel="time [s]", ylabel=f"error to the final target [{unit}]")
         if ax.get_legend_handles_labels()[0]:
             ax.legend(loc="best", fontsize=8)
     axes[0, 0].set_title("task errors")
-    axes[-1, 0].set_xlabel("time [s]")
     fig.tight_layout()
     figures["task_errors"] = fig
 

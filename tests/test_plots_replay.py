@@ -47,6 +47,8 @@ def test_run_plots_are_labelled_pngs(learned_jaco, tmp_path):
         _assert_labelled(fig)
     legend = [t.get_text() for t in figures["priorities"].axes[0].get_legend().get_texts()]
     assert legend == ["alpha end-effector", "alpha link 4", "alpha posture"]
+    units = [ax.get_ylabel() for ax in figures["task_errors"].axes]  # one axis per unit
+    assert units == ["error to the final target [m]", "error to the final target [rad]"]
     assert main(["plot", str(learned_jaco), "--out", str(tmp_path)]) == 0
     for name in figures:
         _assert_png(tmp_path / f"{name}.png")
