@@ -152,15 +152,22 @@ def replay_run(folder: str | Path, **kwargs: Any) -> ReplayReport:
 
 def _render(sim: Any, scenario: Scenario, rollout: Rollout, path: Path, frames: int) -> None:
     """Pose pybullet's robot along ``rollout`` and draw frames into ``path``."""
-    from PIL import Image
+    from PIL import Image, ImageDraw
 
     count = 6 if path.suffix.lower() == ".png" else max(2, int(frames))
     picks = np.linspace(0, len(rollout.q) - 1, count).astype(int)
-    target = np.asarray(getattr(scenario.fitness, "goal", [0.0, 0.0, 0.8]), dtype=float) * 0.5 + [0.0, 0.0, 0.2]
+    goal = np.asarray(getattr(scenario.fitness, "goal", [0.0, 0.0, 0.8]), dtype=float)
+    sim.add_marker(goal)  # the goal, red
+    target = 0.5 * goal + [0.0, 0.0, 0.2]
+    # the camera looks across the base-to-goal direction, from above: the obstacles between
+    # the arm and its goal (a wall, a table) are then seen edge-on, not in front of the arm
+    yaw = float(np.degrees(np.arctan2(goal[1], goal[0])))
     images = []
     for k in picks:
         sim.reset(rollout.q[k], rollout.qd[k])
-        images.append(sim.render(target=target))
+        frame = Image.fromarray(sim.render(target=target, yaw=yaw, pitch=-35.0, distance=1.9))
+        ImageDraw.Draw(frame).text((8, 6), f"t = {rollout.t[k]:.1f} s  (red: goal)", fill=(0, 0, 0))
+        images.append(np.asarray(frame))
     path.parent.mkdir(parents=True, exist_ok=True)
     if path.suffix.lower() == ".gif":
         first, *rest = [Image.fromarray(img) for img in images]

@@ -251,11 +251,28 @@ class PybulletSimulator(Simulator):
         self.q, self.qd = self.robot.configuration(angles), speeds
         return self.q, self.qd
 
-    def render(self, width: int = 320, height: int = 240, target: Sequence[float] | None = None) -> np.ndarray:
-        """An RGB frame (height, width, 3) of the current state, drawn offscreen by TinyRenderer."""
+    def add_marker(
+        self, position: Sequence[float], radius: float = 0.025, rgba: Sequence[float] = (1, 0, 0, 1)
+    ) -> None:
+        """A small visual sphere (no collision, not in any distance) at ``position`` [m]."""
+        pb, cid = self.pb, self.client
+        shape = pb.createVisualShape(pb.GEOM_SPHERE, radius=radius, rgbaColor=list(rgba), physicsClientId=cid)
+        pb.createMultiBody(0.0, -1, shape, list(position), physicsClientId=cid)
+
+    def render(
+        self,
+        width: int = 480,
+        height: int = 360,
+        target: Sequence[float] | None = None,
+        yaw: float = 50.0,
+        pitch: float = -15.0,
+        distance: float = 1.5,
+    ) -> np.ndarray:
+        """An RGB frame (height, width, 3) of the current state, drawn offscreen by TinyRenderer;
+        the camera looks at ``target`` from ``yaw``/``pitch`` [deg] at ``distance`` [m]."""
         pb, cid = self.pb, self.client
         look_at = list(target) if target is not None else [0.0, 0.0, 0.4]
-        view = pb.computeViewMatrixFromYawPitchRoll(look_at, 1.5, 50.0, -15.0, 0.0, 2, physicsClientId=cid)
+        view = pb.computeViewMatrixFromYawPitchRoll(look_at, distance, yaw, pitch, 0.0, 2, physicsClientId=cid)
         projection = pb.computeProjectionMatrixFOV(55.0, width / height, 0.05, 10.0, physicsClientId=cid)
         image: Any = pb.getCameraImage(
             width, height, view, projection, renderer=pb.ER_TINY_RENDERER, physicsClientId=cid
