@@ -32,6 +32,7 @@ from .records import Evaluation, jsonable, write_atomically
 from .run_config import RunConfig
 from .scenarios import Scenario
 from .scenarios import make as make_scenario
+from .userfiles import field as typed_field
 from .userfiles import read_arrays, read_json
 
 #: File names of a checkpoint in its folder.
@@ -126,15 +127,7 @@ class _Reader:
         self.data = data
 
     def get(self, key: str, kind: type | tuple[type, ...], within: Any = None) -> Any:
-        source = self.data if within is None else within
-        if not isinstance(source, dict) or key not in source:
-            raise ConfigurationError(f"{self.path} is not a softprio_qp checkpoint: no {key!r}")
-        value = source[key]
-        if kind is float and isinstance(value, int) and not isinstance(value, bool):
-            value = float(value)
-        if not isinstance(value, kind) or (isinstance(value, bool) and kind in (int, float)):
-            raise ConfigurationError(f"{self.path}: {key!r} has the wrong type ({type(value).__name__})")
-        return value
+        return typed_field(self.data if within is None else within, key, kind, str(self.path))
 
     def evaluation(self, data: Any) -> Evaluation:
         def numbers(key: str) -> dict[str, float]:

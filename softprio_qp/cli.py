@@ -305,7 +305,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--backend",
         choices=("auto", "casadi", "numpy"),
         default="auto",
-        help="rollouts: compiled CasADi (uf) or numpy/Pinocchio; auto picks casadi when it can (default)",
+        help="rollouts: compiled CasADi or numpy/Pinocchio; auto picks casadi when every part compiles (default)",
     )
     p_learn.add_argument(
         "--executor",

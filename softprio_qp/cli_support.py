@@ -66,12 +66,11 @@ def make_controller(scenario: scenarios.Scenario, name: str, extra: dict[str, ob
     names it and lists the controller's options."""
     try:
         return controllers.for_scenario(scenario, name, extra)
-    except (TypeError, ValueError) as exc:
-        if isinstance(exc, SoftPrioError):
-            raise
-        valid = ", ".join(sorted(controllers.for_scenario(scenario, name).options()))
+    except controllers.ControllerOptionsError as exc:
         given = ", ".join(f"{k}={v!r}" for k, v in extra.items())
-        raise SoftPrioError(f"bad --option for controller {name!r} ({given}): {exc}. Its options: {valid}") from None
+        raise SoftPrioError(
+            f"bad --option for controller {name!r} ({given}): {exc.cause}. Its options: {', '.join(exc.valid)}"
+        ) from None
 
 
 def progress_bar(out, quiet: bool):  # type: ignore[no-untyped-def]

@@ -103,9 +103,11 @@ class CandidateEvaluator:
             the casadi backend, threads of its population map (1: all cores).
         backend: ``"numpy"``, ``"casadi"`` or ``"auto"``.
         executor: A ``concurrent.futures.Executor`` to use instead of the process pool (e.g.
-            a Dask client's executor); not closed here.
+            a Dask client's executor); not closed here. It evaluates on the numpy backend:
+            ``auto`` then picks numpy (with a notice), ``casadi`` refuses.
         full_episodes: Run every episode to the horizon, so margins and raw fitness cover the
-            whole of it (constraint-aware optimisers need this); the casadi backend always does.
+            whole of it (constraint-aware optimisers need this); otherwise both backends stop a
+            candidate at its first failure.
         chunks_per_worker: Chunks a generation is cut into per worker; by default one
             candidate per chunk, which balances best: a rollout that stops at its first violation
             costs a fraction of a feasible one (the per-chunk overhead is about a millisecond).

@@ -14,8 +14,6 @@ and checkpoints (:mod:`.checkpoint`), where candidates are evaluated (:mod:`.eva
 from __future__ import annotations
 
 import contextlib
-import signal
-import threading
 import time
 from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
@@ -33,6 +31,7 @@ from .records import Evaluation, GenerationReport, LearnResult
 from .rollout import RolloutEngine
 from .run_config import RunConfig, initial_mean
 from .scenarios import Scenario
+from .signals import HeldSignals
 from .version import __version__
 
 __all__ = ["CHECKPOINT", "RunConfig", "initial_mean", "learn", "load_checkpoint"]
@@ -100,7 +99,11 @@ def learn(
         )  # fmt: skip
     start = time.perf_counter()
     opt = state.optimizer if state is not None else config.build_optimizer()
-    with _Shield() as shield, _evaluator(config, opt, backend, workers, executor, scheduler) as evaluator:
+    # armed once the loop ends: a further Ctrl-C or SIGTERM then waits, dropped, for the result
+    with (
+        HeldSignals(deliver=False, armed=False) as shield,
+        _evaluator(config, opt, backend, workers, executor, scheduler) as evaluator,
+    ):
         if state is None:
             state = _first_state(config, opt, evaluator.engine)
             state.out = None if out is None else str(out)
@@ -136,7 +139,7 @@ def _resumed(folder: str | Path, scenario: Any, controller: Any) -> RunState:
     return load_checkpoint(folder, given_scenario, controller if isinstance(controller, Controller) else None)
 
 
-def _loop(opt: Optimizer, evaluator: CandidateEvaluator, book: _Book, total: int, shield: _Shield) -> bool:
+def _loop(opt: Optimizer, evaluator: CandidateEvaluator, book: _Book, total: int, shield: HeldSignals) -> bool:
     """Generations until ``total`` or the callback says stop; ``True`` when Ctrl-C (or SIGTERM,
     which the command line turns into one) ended it."""
     try:
@@ -208,32 +211,6 @@ def _first_state(config: RunConfig, opt: Optimizer, engine: RolloutEngine) -> Ru
     return RunState(
         config, opt, np.array(x0, dtype=float), first, 1, [], 0, float(initial.fitness), manual_fitness, 0.0
     )
-
-
-class _Shield:
-    """Once armed, Ctrl-C and SIGTERM are held (not raised) until the block ends: a second
-    interrupt while the best result is replayed and written does not lose it. Only the main
-    thread receives signals; elsewhere it does nothing."""
-
-    def __init__(self) -> None:
-        self._previous: dict[int, Any] = {}
-
-    def _hold(self, signum: int, frame: Any) -> None:
-        pass  # the run is already ending with what it found
-
-    def arm(self) -> None:
-        if self._previous or threading.current_thread() is not threading.main_thread():
-            return
-        for signum in (signal.SIGINT, signal.SIGTERM):
-            self._previous[signum] = signal.signal(signum, self._hold)
-
-    def __enter__(self) -> _Shield:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        for signum, handler in self._previous.items():
-            signal.signal(signum, handler)
-        self._previous = {}
 
 
 class _Book:

@@ -262,10 +262,14 @@ def solve_lower(low: ca.SX, rhs: ca.SX, transpose: bool = False) -> ca.SX:
     return ca.horzcat(*columns)
 
 
+def solve_factored(low: ca.SX, rhs: ca.SX) -> ca.SX:
+    """``(L L^T)^-1 rhs`` from the lower Cholesky factor ``L``: two substitutions."""
+    return solve_lower(low, solve_lower(low, rhs), transpose=True)
+
+
 def cholesky_solve(matrix: ca.SX, rhs: ca.SX) -> ca.SX:
     """``matrix^-1 rhs`` for a symmetric positive definite ``matrix`` by an unrolled Cholesky."""
-    low = cholesky_lower(matrix)
-    return solve_lower(low, solve_lower(low, rhs), transpose=True)
+    return solve_factored(cholesky_lower(matrix), rhs)
 
 
 def smallest_eigenvalue(matrix: ca.SX, sweeps: int | None = None) -> ca.SX:
@@ -383,8 +387,7 @@ class SymbolicKinematics:
 
     def solve_inertia(self, rhs: ca.SX) -> ca.SX:
         """``M^-1 rhs`` through the factor :attr:`cholesky`."""
-        low = self.cholesky.T
-        return solve_lower(low, solve_lower(low, rhs), transpose=True)
+        return solve_factored(self.cholesky.T, rhs)
 
     def frame_position(self, frame_id: int) -> ca.SX:
         """World position of a frame (3,) [m]."""

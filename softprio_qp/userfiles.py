@@ -66,10 +66,13 @@ def number_vector(value: Any, what: str) -> np.ndarray:
 
 
 def field(data: Any, key: str, kind: type | tuple[type, ...], where: str) -> Any:
-    """``data[key]`` checked to be a ``kind``; the error names ``where`` and the key."""
+    """``data[key]`` checked to be a ``kind`` (an integer is a float too, a bool is neither);
+    the error names ``where`` and the key."""
     if not isinstance(data, dict) or key not in data:
         raise ConfigurationError(f"{where} has no {key!r}")
     value = data[key]
+    if kind is float and isinstance(value, int) and not isinstance(value, bool):
+        value = float(value)
     if not isinstance(value, kind) or (isinstance(value, bool) and bool not in _kinds(kind)):
         raise ConfigurationError(f"{where}: {key!r} has the wrong type ({type(value).__name__})")
     return value

@@ -57,6 +57,13 @@ def _check(argv: list[str], workdir: Path, allowed: Path | None = None) -> None:
     assert new == set(), new
 
 
+def _folder(folder: Path, files: dict[str, bytes]) -> Path:
+    folder.mkdir(exist_ok=True)
+    for name, data in files.items():
+        (folder / name).write_bytes(data)
+    return folder
+
+
 @FAST
 @given(data=file_bytes, suffix=st.sampled_from([".json", ".npy"]))
 def test_evaluate_with_any_params_file(workdir, data, suffix):
@@ -68,10 +75,7 @@ def test_evaluate_with_any_params_file(workdir, data, suffix):
 @FAST
 @given(result=file_bytes, rollout=file_bytes)
 def test_plot_and_replay_of_any_run_folder(workdir, result, rollout):
-    folder = workdir / "run"
-    folder.mkdir(exist_ok=True)
-    (folder / "result.json").write_bytes(result)
-    (folder / "rollout.npz").write_bytes(rollout)
+    folder = _folder(workdir / "run", {"result.json": result, "rollout.npz": rollout})
     _check(["plot", str(folder), "--out", str(workdir / "figures")], workdir, allowed=workdir / "figures")
     _check(["replay", str(folder)], workdir)
 
@@ -79,10 +83,7 @@ def test_plot_and_replay_of_any_run_folder(workdir, result, rollout):
 @FAST
 @given(content=file_bytes, arrays=file_bytes)
 def test_resume_from_any_checkpoint(workdir, content, arrays):
-    folder = workdir / "checkpoint"
-    folder.mkdir(exist_ok=True)
-    (folder / "checkpoint.json").write_bytes(content)
-    (folder / "checkpoint.npz").write_bytes(arrays)
+    folder = _folder(workdir / "checkpoint", {"checkpoint.json": content, "checkpoint.npz": arrays})
     _check(["learn", "--resume", str(folder), "--quiet", "--out", str(workdir / "out")], workdir, workdir / "out")
 
 

@@ -146,7 +146,7 @@ def run(
         generations: Generations per run (the suite's default when ``None``).
         seed: First seed.
         workers: Learning runs in parallel, one per process (each run itself serial).
-        backend: Rollout backend of the learning runs (``auto`` compiles ``uf``).
+        backend: Rollout backend of the learning runs (``auto`` compiles whatever has a symbolic form).
         controller_options: Options applied to every entry (a controller gain, ``lam``, ...).
         out: Folder for ``table.md``, ``table.csv``, ``results.json`` and every run's
             ``result.json`` (``ENTRY/seedK``).
@@ -259,11 +259,10 @@ def _validate(entries: Iterable[Entry]) -> None:
         check_choice("controller", entry.controller, controllers.names())
         try:
             controllers.for_scenario(scenario, entry.controller, entry.controller_options)
-        except (TypeError, ValueError) as exc:
-            valid = ", ".join(sorted(controllers.for_scenario(scenario, entry.controller).options()))
+        except controllers.ControllerOptionsError as exc:
             raise ConfigurationError(
-                f"the options {entry.controller_options} do not apply to entry {entry.key}: {exc}. "
-                f"Options of {entry.controller!r}: {valid}"
+                f"the options {entry.controller_options} do not apply to entry {entry.key}: {exc.cause}. "
+                f"Options of {entry.controller!r}: {', '.join(exc.valid)}"
             ) from None
         if entry.optimizer != "none":
             resolve(entry.optimizer)

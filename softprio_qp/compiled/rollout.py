@@ -36,11 +36,12 @@ from ..errors import ConfigurationError
 from ..kinematics import Kinematics
 from ..records import Evaluation
 from ..scenarios import Scenario
+from ..signals import HeldSignals
 from ..simulators import PinocchioSimulator
 from ..stack import SymbolicTaskStack
 from ..symbolic import SymbolicKinematics, SymbolicRobot
 from .build import build_library, cache_dir, compiler
-from .parts import DeferredInterrupt, Layout, Packer, call, first_index
+from .parts import Layout, Packer, call, first_index
 from .qp import SymbolicQP, split_step
 
 __all__ = ["CasadiRollout", "cache_dir", "compiler", "supports"]
@@ -182,13 +183,12 @@ class CasadiRollout:
         u = self.controller.symbolic_torques(skin, SymbolicTaskStack(blocks), alpha, part(controller_part), qp)
         self._account_torques(acc, u, k)
         if qp.used:
-            acc[layout.index["first-qp-failed"] - 2 * nv] = first_index(
-                acc[layout.index["first-qp-failed"] - 2 * nv], qp.failed, k
-            )
+            i_qp = layout.slot("first-qp-failed")
+            acc[i_qp] = first_index(acc[i_qp], qp.failed, k)
 
         # the simulator's step
         theta_next, qd_next, diverged = self.simulator.symbolic_step(skin, u, part(simulator_part))
-        i_div = layout.index["first-diverged"] - 2 * nv
+        i_div = layout.slot("first-diverged")
         acc[i_div] = first_index(acc[i_div], diverged, k)
         outputs = [ca.vertcat(theta_next, qd_next, *acc), u, ee]
         head = [x, d, pi, p]
@@ -277,8 +277,7 @@ class CasadiRollout:
         self._fold(acc, "torque-limit", self.limits.torque(u), k + 1)
 
     def _fold(self, acc: list[ca.SX], name: str, values: ca.SX, index: ca.SX) -> None:
-        base = 2 * self.nv
-        i_m, i_f, i_p = (self.layout.index[f"{w}-{name}"] - base for w in ("margin", "first", "penalty"))
+        i_m, i_f, i_p = (self.layout.slot(f"{w}-{name}") for w in ("margin", "first", "penalty"))
         least = worst(values)
         acc[i_m] = ca.fmin(acc[i_m], least)
         acc[i_f] = first_index(acc[i_f], least < 0, index)
@@ -313,7 +312,7 @@ class CasadiRollout:
         steps = np.zeros(n, dtype=int)
         alive = np.arange(n)
         start = 0
-        with DeferredInterrupt() as interrupt:
+        with HeldSignals() as interrupt:  # a Ctrl-C inside CasADi waits for the next chunk
             for length in self._chunk_lengths():
                 data = self.data[:, start : start + length]
                 fn = self._mapped(self._chunk_names[length], len(alive))

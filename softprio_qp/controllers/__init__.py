@@ -4,7 +4,17 @@
 >>> ctrl = controllers.make("uf", metric="operational-space", lam=100.0)
 """
 
-from .base import REGISTRY, Controller, Torques, as_torques, for_scenario, make, names, register
+from .base import (
+    REGISTRY,
+    Controller,
+    ControllerOptionsError,
+    Torques,
+    as_torques,
+    for_scenario,
+    make,
+    names,
+    register,
+)
 from .ghc import GHCController
 from .projectors import generalized_projectors, pair_priority_matrix
 from .uf import UFController
@@ -13,6 +23,7 @@ from .uf_qp import UFQPController
 __all__ = [
     "REGISTRY",
     "Controller",
+    "ControllerOptionsError",
     "GHCController",
     "UFController",
     "Torques",

@@ -6,10 +6,10 @@ values into joint torques. Register a new one by decorator (or by an entry point
 
     from softprio_qp.controllers import Controller, register
 
-    @register("my-ctrl")
+    @register("my-ctrl")                       # sets MyController.name = "my-ctrl"
     class MyController(Controller):
-        name = "my-ctrl"
         def profiles(self, n_tasks): return n_tasks
+        def reset(self, robot, tasks, dt): ...  # once per rollout
         def torques(self, kin, terms, alpha): ...
 
 The numeric form, :meth:`Controller.torques`, runs on the numpy backend. A controller that also
@@ -27,6 +27,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
+from ..errors import ConfigurationError, SoftPrioError
 from ..forms import missing_symbolic
 from ..kinematics import Kinematics
 from ..registry import Registry
@@ -117,6 +118,21 @@ def make(name: str, **options: Any) -> Controller:
     return REGISTRY.make(name, **options)
 
 
+class ControllerOptionsError(ConfigurationError):
+    """Options a controller does not take, or values it cannot use.
+
+    Attributes:
+        name: The controller.
+        overrides: The options given on top of the scenario's.
+        valid: The controller's options, sorted.
+        cause: What the constructor said.
+    """
+
+    def __init__(self, name: str, overrides: dict[str, Any], valid: list[str], cause: Exception) -> None:
+        self.name, self.overrides, self.valid, self.cause = name, overrides, valid, cause
+        super().__init__(f"bad options {overrides} for controller {name!r}: {cause}. Its options: {', '.join(valid)}")
+
+
 def for_scenario(scenario: Any, name: str, overrides: dict[str, Any] | None = None) -> Controller:
     """The one way to build a controller for a scenario: the controller registered as ``name``
     with the options the scenario is tuned for (``scenario.controller_options[name]``), updated
@@ -124,10 +140,18 @@ def for_scenario(scenario: Any, name: str, overrides: dict[str, Any] | None = No
 
     Raises:
         UnknownNameError: Listing the registered controllers.
+        ControllerOptionsError: When the constructor refuses an option (an unknown key or a value
+            of the wrong kind), listing the controller's options.
     """
     options = dict(scenario.controller_options.get(name, {}))
     options.update(overrides or {})
-    return make(name, **options)
+    try:
+        return make(name, **options)
+    except (TypeError, ValueError) as exc:
+        if isinstance(exc, SoftPrioError):
+            raise
+        valid = sorted(make(name, **scenario.controller_options.get(name, {})).options())
+        raise ControllerOptionsError(name, dict(overrides or {}), valid, exc) from None
 
 
 def names() -> list[str]:

@@ -25,6 +25,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
+from ..constraints import BIG
 from ..errors import ConfigurationError, check_choice, check_flag
 from ..kinematics import Kinematics
 from ..robots import Robot
@@ -153,10 +154,10 @@ class GHCController(QPController):
         H = H + ca.diagcat(*blocks_h)
         g = g + ca.vertcat(*blocks_g)
         lo, hi = self.symbolic_bounds(skin)
-        effort = ca.DM(np.minimum(skin.robot.effort_limit, 1e20))
+        effort = self.symbolic_effort(skin)
         C = ca.vertcat(stacked, torque_map)
         lower = ca.vertcat(lo, -effort - bias)
         upper = ca.vertcat(hi, effort - bias)
-        free = ca.DM.ones(nt * nv) * 1e20
+        free = ca.DM.ones(nt * nv) * BIG  # no box on chi (the QP treats huge bounds as none)
         chi, failed, (tmap,) = qp.solve(H, g, C, lower, upper, -free, free, carry=(torque_map,))
         return self.symbolic_limited(skin, tmap @ chi + bias, failed)

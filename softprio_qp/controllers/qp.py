@@ -60,7 +60,7 @@ class QPController(Controller):
         self.velocity_limits = check_flag("velocity_limits", velocity_limits)
         self.horizon = int(horizon)
         self.dt = None if dt is None else float(dt)
-        self.period = self.dt if self.dt is not None else 0.01
+        self.period = self.dt  # the control period the bounds use; reset() sets it when None
         self.eps_abs = float(eps_abs)
         self.max_iter = int(max_iter)
         self.qp_solver = qp_solver
@@ -84,10 +84,15 @@ class QPController(Controller):
         """The torque applied when the QP fails: gravity compensation clipped to the limits."""
         return Torques(np.clip(kin.bias, -self._effort, self._effort), why or "the QP failed")
 
+    @staticmethod
+    def symbolic_effort(skin: Any) -> ca.DM:
+        """The effort limits as a constant of the symbolic form (an infinite one as :data:`BIG`)."""
+        return ca.DM(np.minimum(skin.robot.effort_limit, BIG))
+
     def symbolic_limited(self, skin: Any, torque: Any, failed: Any) -> Any:
         """The symbolic twin of the numeric ending: ``torque`` clipped to the effort limits, or
         the fallback (gravity compensation clipped) where the QP ``failed``."""
-        effort = ca.DM(np.minimum(skin.robot.effort_limit, BIG))
+        effort = self.symbolic_effort(skin)
 
         def clip(x: Any) -> Any:
             return ca.fmin(ca.fmax(x, -effort), effort)
@@ -95,7 +100,10 @@ class QPController(Controller):
         return ca.if_else(failed, clip(skin.bias), clip(torque))
 
     def symbolic_bounds(self, skin: Any) -> tuple[Any, Any]:
-        """``(lo, hi)`` on ``qdd`` as CasADi expressions (:meth:`AccelerationBounds.symbolic`)."""
+        """``(lo, hi)`` on ``qdd`` as CasADi expressions (:meth:`AccelerationBounds.symbolic`), for
+        the period of the last :meth:`reset`."""
+        if self.period is None:
+            raise ConfigurationError(f"{self.name}: reset(robot, tasks, dt) before building the symbolic form")
         bounds = AccelerationBounds(
             skin.robot, self.period, self.horizon, velocity=self.velocity_limits, position=self.joint_limits
         )

@@ -132,6 +132,6 @@ class UFQPController(QPController):
         H += (2.0 * r) * (mass @ mass)
         g += (2.0 * r) * (mass @ bias)
         lo, hi = self.symbolic_bounds(skin)
-        effort = ca.DM(np.minimum(skin.robot.effort_limit, 1e20))
+        effort = self.symbolic_effort(skin)
         qdd, failed, _ = qp.solve(H, g, mass, -effort - bias, effort - bias, lo, hi)
         return self.symbolic_limited(skin, mass @ qdd + bias, failed)
