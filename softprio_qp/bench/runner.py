@@ -85,13 +85,18 @@ def _job_star(args: tuple[Any, ...]) -> dict[str, Any]:
     return _job(*args)
 
 
+#: Candidates timed together for a compiled entry's per-step cost.
+TIMED_POPULATION = 8
+
+
 def step_cost_us(entry: Entry, params: Sequence[float] | None, repeats: int = 3, backend: str = "numpy") -> float:
     """Median wall time of one control step of ``entry``'s controller [us] on ``backend``.
 
     Runs the scenario with ``params`` (the manual profile when ``None`` or empty) ``repeats``
     times, obstacles kept: on the numpy backend each rollout's time over the steps it ran; on
-    the casadi backend one candidate on one thread over the whole horizon (what a learning
-    run's rollouts cost there).
+    the casadi backend, per robot-step, a population of :data:`TIMED_POPULATION` copies on one
+    thread over the whole horizon (what a learning run's rollouts cost there; one candidate
+    takes a few milliseconds, too short to time on a shared machine), at least five times.
     """
     from ..controllers import for_scenario
     from ..rollout import RolloutEngine
@@ -105,13 +110,14 @@ def step_cost_us(entry: Entry, params: Sequence[float] | None, repeats: int = 3,
         from ..compiled.rollout import CasadiRollout
 
         compiled = CasadiRollout(scenario, controller, threads=1)
-        vector = engine.resolve_params(theta)
-        compiled.evaluate([vector])  # warm-up
+        population = [engine.resolve_params(theta)] * TIMED_POPULATION
+        compiled.evaluate(population)  # warm-up
+        repeats = max(repeats, 5)
 
         def once() -> float:
             start = time.perf_counter()
-            compiled.evaluate([vector])
-            return (time.perf_counter() - start) / scenario.n_steps * 1e6
+            compiled.evaluate(population)
+            return (time.perf_counter() - start) / (scenario.n_steps * len(population)) * 1e6
 
     else:
         engine.run(theta, detail=False)  # warm-up (first-call allocations, QP creation paths)
