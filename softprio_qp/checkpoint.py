@@ -25,6 +25,7 @@ from typing import Any
 
 import numpy as np
 
+from .contexts import ContextLearning
 from .controllers import Controller, for_scenario
 from .errors import ConfigurationError, SoftPrioError
 from .optimizers import GradientOptimizer
@@ -88,6 +89,7 @@ def _config_dict(config: RunConfig) -> dict[str, Any]:
         "init": init,
         "optimizer_options": jsonable(config.optimizer_options),
         "backend": config.backend,
+        "contexts": None if config.contexts is None else config.contexts.as_dict(),
     }
 
 
@@ -186,7 +188,24 @@ def _rebuild_config(reader: _Reader, scenario: Scenario | None, controller: Cont
         init,
         reader.get("optimizer_options", dict, raw),
         reader.get("backend", str, raw),
+        _contexts(reader, raw),
     )
+
+
+def _contexts(reader: _Reader, raw: dict[str, Any]) -> ContextLearning | None:
+    """The run's context learning, checked (``None`` for a run without contexts)."""
+    data = raw.get("contexts")
+    if data is None:
+        return None
+    if not isinstance(data, dict):
+        raise ConfigurationError(f"{reader.path}: 'contexts' must be an object or null")
+    try:
+        return ContextLearning(
+            reader.get("k", int, data), reader.get("mode", str, data), reader.get("aggregate", str, data),
+            reader.get("level", float, data),
+        )  # fmt: skip
+    except ConfigurationError as exc:
+        raise ConfigurationError(f"{reader.path}: {exc}") from None
 
 
 def load_checkpoint(

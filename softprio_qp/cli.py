@@ -13,6 +13,7 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
+from .cli_contexts import add_context_arguments
 from .errors import SoftPrioError
 
 # Everything heavy (NumPy, Pinocchio, CasADi, the registries) is imported by the command that
@@ -51,8 +52,12 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 
     scenario = scenarios.make(args.scenario)
     controller = make_controller(scenario, args.controller, controller_options(args))
-    engine = RolloutEngine(scenario, controller)
     params = load_params(args.params)
+    if args.held_out:
+        from .cli_contexts import evaluate_held_out
+
+        return evaluate_held_out(args, scenario, controller, params)
+    engine = RolloutEngine(scenario, controller)
     result = engine.run(params, detail=True)
     table = Table(title=f"{scenario.name} / {args.controller} / params: {args.params}")
     table.add_column("quantity")
@@ -90,6 +95,10 @@ RESUME_FIXED = (
     ("--seed", "seed"),
     ("--init", "init"),
     ("--restarts", "restarts"),
+    ("--contexts", "contexts"),
+    ("--context-mode", "context_mode"),
+    ("--aggregate", "aggregate"),
+    ("--cvar-level", "cvar_level"),
 )
 
 
@@ -132,6 +141,18 @@ def cmd_learn(args: argparse.Namespace) -> int:
         "executor": args.executor,
         "scheduler": args.scheduler,
     }
+    if args.contexts is None and args.context_mode != "robust":
+        raise SoftPrioError("--context-mode needs --contexts K")
+    if args.contexts is not None and not args.resume:
+        if args.context_mode == "per-context":
+            if args.restarts > 1 or args.checkpoint:
+                raise SoftPrioError("--context-mode per-context cannot be combined with --restarts or --checkpoint")
+            from .cli_contexts import learn_per_context_command
+
+            return learn_per_context_command(args, console, scenario, controller, out, common)
+        from .contexts import ContextLearning
+
+        common["contexts"] = ContextLearning(args.contexts, args.context_mode, args.aggregate, args.cvar_level)
     if args.restarts > 1:
         if args.resume or args.checkpoint:
             raise SoftPrioError("--restarts cannot be combined with --checkpoint or --resume")
@@ -188,6 +209,10 @@ def cmd_learn(args: argparse.Namespace) -> int:
         result.backend,
     )
     console.print(table)
+    if result.contexts is not None:
+        from .cli_contexts import print_contexts
+
+        print_contexts(console, result.contexts)
     console.print(f"wrote {out / 'result.json'} and {out / 'rollout.npz'}")
     del controller_name
     return 130 if result.interrupted else 0
@@ -294,6 +319,11 @@ def build_parser() -> argparse.ArgumentParser:
         "--params", default="manual", help="'manual' (default) or a result.json / .json list / .npy file"
     )
     p_eval.add_argument("--out", help="write the rollout to this .npz file")
+    p_eval.add_argument(
+        "--held-out",
+        action="store_true",
+        help="score the parameters on the scenario's held-out contexts (a contextual result.json as such)",
+    )
     p_eval.set_defaults(func=cmd_evaluate)
 
     p_learn = command("learn", "learn the priority profiles with an optimiser")
@@ -337,6 +367,7 @@ def build_parser() -> argparse.ArgumentParser:
     p_learn.add_argument("--checkpoint", help="save the run's state to this folder after every generation")
     p_learn.add_argument("--resume", help="continue the run checkpointed in this folder")
     p_learn.add_argument("--restarts", type=int, default=1, help="run this many seeds from --seed on (default: 1)")
+    add_context_arguments(p_learn)
     p_learn.add_argument("--out", help="output folder (default: runs/SCENARIO-CONTROLLER-seedK)")
     p_learn.add_argument("--overwrite", action="store_true", help="replace a run already in --out")
     p_learn.add_argument("--oversubscribe", action="store_true", help="allow more --workers than cores")

@@ -16,6 +16,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
+from .errors import UnknownNameError
 from .obstacles import Obstacle
 from .robots import Robot
 
@@ -75,12 +76,23 @@ def worst(margins: Any) -> Any:
 class Limits:
     """The margins of a robot's limits and of its collision cover against obstacles.
 
+    The collision margin covers the obstacles and, for the given pairs of links, the robot's
+    own body: the clearance of two cover spheres is ``|c_a - c_b| - r_a - r_b`` (a lower bound of
+    the links' distance, as against an obstacle).
+
     Args:
         robot: The robot (ranges, speed and effort limits, cover spheres).
         obstacles: The obstacles of the scenario.
+        self_collision: Pairs of link names (as in ``robot.cover.capsules``) whose covers must
+            not overlap.
+
+    Raises:
+        UnknownNameError: For a link with no cover (listing the covered links).
     """
 
-    def __init__(self, robot: Robot, obstacles: Sequence[Obstacle] = ()) -> None:
+    def __init__(
+        self, robot: Robot, obstacles: Sequence[Obstacle] = (), self_collision: Sequence[tuple[str, str]] = ()
+    ) -> None:
         self.robot = robot
         self.obstacles = list(obstacles)
         self.bounded = np.flatnonzero(robot.bounded)
@@ -94,6 +106,36 @@ class Limits:
         self._sphere_slot = np.searchsorted(self.cover_joints, cover.sphere_joint)
         self._sphere_center_h = np.hstack([cover.sphere_center, np.ones((len(cover.sphere_center), 1))])
         self.sphere_radius = np.asarray(cover.sphere_radius, dtype=float)
+        links = [c.link for c in cover.capsules]
+        pair_a: list[int] = []
+        pair_b: list[int] = []
+        for a, b in self_collision:
+            for name in (a, b):
+                if name not in links:
+                    raise UnknownNameError("covered link", name, links)
+            spheres_a = np.flatnonzero(np.asarray(cover.sphere_link) == links.index(a))
+            spheres_b = np.flatnonzero(np.asarray(cover.sphere_link) == links.index(b))
+            for i in spheres_a:
+                for j in spheres_b:
+                    pair_a.append(int(i))
+                    pair_b.append(int(j))
+        #: Sphere indices of the self-collision pairs, (p,) each.
+        self.pair_a, self.pair_b = np.asarray(pair_a, dtype=int), np.asarray(pair_b, dtype=int)
+        self.self_collision = [tuple(p) for p in self_collision]
+
+    @property
+    def checks_collision(self) -> bool:
+        """Whether there is anything to collide with (obstacles or self-collision pairs)."""
+        return bool(self.obstacles) or len(self.pair_a) > 0
+
+    def describe_clearance(self, index: int) -> str:
+        """What clearance ``index`` (of :meth:`clearances`) is between, e.g. ``"l_hand and chest"``."""
+        cover, s = self.robot.cover, len(self.sphere_radius)
+        link = cover.sphere_link
+        if index < s:
+            return f"{cover.capsules[link[index]].link} and an obstacle"
+        k = index - s
+        return f"{cover.capsules[link[self.pair_a[k]]].link} and {cover.capsules[link[self.pair_b[k]]].link}"
 
     # -- one definition for both forms ------------------------------------------------------
     def joint(self, angles: Any) -> Any:
@@ -119,29 +161,45 @@ class Limits:
         return np.einsum("...sij,sj->...si", per_sphere, self._sphere_center_h)
 
     def clearances(self, placements: np.ndarray) -> np.ndarray:
-        """Signed distance of every cover sphere to the nearest obstacle (..., s) [m]."""
+        """Signed distance of every cover sphere to the nearest obstacle (..., s), then of every
+        self-collision sphere pair (..., p) [m]."""
         centres = self.sphere_centres(placements)
         if not self.obstacles:
-            return np.full(centres.shape[:-1], np.inf)
-        distance = self.obstacles[0].signed_distance(centres)
-        for obstacle in self.obstacles[1:]:
-            distance = np.minimum(distance, obstacle.signed_distance(centres))
-        return distance - self.sphere_radius
+            distance = np.full(centres.shape[:-1], np.inf)
+        else:
+            distance = self.obstacles[0].signed_distance(centres)
+            for obstacle in self.obstacles[1:]:
+                distance = np.minimum(distance, obstacle.signed_distance(centres))
+        clear = distance - self.sphere_radius
+        if not len(self.pair_a):
+            return clear
+        gap = np.linalg.norm(centres[..., self.pair_a, :] - centres[..., self.pair_b, :], axis=-1)
+        own = gap - self.sphere_radius[self.pair_a] - self.sphere_radius[self.pair_b]
+        return np.concatenate([clear, own], axis=-1)
 
     # -- ... and symbolic ---------------------------------------------------------------------
     def symbolic_clearances(self, placements: list[tuple[ca.SX, ca.SX]], obstacle_params: list[ca.SX]) -> ca.SX:
-        """The clearance of every cover sphere (s,) [m] from the symbolic world placements of all
-        joints (index 0 the universe) and each obstacle's parameter vector."""
+        """The clearances of :meth:`clearances`, symbolic: every cover sphere (s,) from the world
+        placements of all joints (index 0 the universe) and each obstacle's parameter vector, then
+        the self-collision pairs (p,) [m]."""
         cover = self.robot.cover
         clear = []
+        centres = []
         for s in range(len(self.sphere_radius)):
             rotation, origin = placements[int(cover.sphere_joint[s])]
             centre = origin + rotation @ ca.DM(cover.sphere_center[s])
+            centres.append(centre)
             distance: Any = None
             for obstacle, params in zip(self.obstacles, obstacle_params):
                 value = obstacle.symbolic_signed_distance(centre, params)
                 distance = value if distance is None else ca.fmin(distance, value)
-            clear.append(distance - float(self.sphere_radius[s]))
+            if distance is not None:
+                clear.append(distance - float(self.sphere_radius[s]))
+            else:
+                clear.append(ca.SX(BIG))
+        for a, b in zip(self.pair_a, self.pair_b):
+            gap = ca.norm_2(centres[a] - centres[b])
+            clear.append(gap - float(self.sphere_radius[a] + self.sphere_radius[b]))
         return ca.vertcat(*clear)
 
 
@@ -180,7 +238,7 @@ class ConstraintLog:
         velocity = limits.velocity(qd[states])
         self.velocity[states] = worst(velocity)
         self.squared["velocity-limit"][states] = squared_violation(velocity)
-        if limits.obstacles:
+        if limits.checks_collision:
             clearance = limits.clearances(placements[states])
             self.clearance[states] = worst(clearance)
             self.squared["collision"][states] = squared_violation(clearance)
@@ -223,8 +281,12 @@ class ConstraintLog:
             t = i * self._dt
             if name == "collision":
                 per_sphere = limits.clearances(placements[i])
-                link = robot.cover.capsules[robot.cover.sphere_link[int(np.argmin(per_sphere))]].link
-                text = f"{link} penetrates an obstacle by {-values[i] * 100:.1f} cm at t = {t:.2f} s"
+                what = limits.describe_clearance(int(np.argmin(per_sphere)))
+                if what.endswith(" and an obstacle"):
+                    text = f"{what[: -len(' and an obstacle')]} penetrates an obstacle by {-values[i] * 100:.1f} cm"
+                else:
+                    text = f"the covers of {what} overlap by {-values[i] * 100:.1f} cm"
+                text += f" at t = {t:.2f} s"
             elif name == "joint-limit":
                 angles = q[i, limits.bounded_q]
                 j = int(np.argmin(limits.joint(angles)))

@@ -34,6 +34,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
+from .contexts import ContextPolicy, combine, space_of
 from .controllers import Controller, for_scenario
 from .errors import ConfigurationError, check_choice
 from .executors import single_threaded_children, spawn_pool
@@ -189,6 +190,11 @@ class CandidateEvaluator:
         return pool
 
     @property
+    def executor(self) -> Executor | None:
+        """The executor the candidates go to (``None``: this process)."""
+        return self._executor
+
+    @property
     def parallel_slots(self) -> int:
         """How many candidates are evaluated at once."""
         if self._executor is not None:
@@ -238,3 +244,105 @@ class CandidateEvaluator:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+class ContextEvaluator:
+    """Scores candidates over a set of contexts (the :class:`CandidateEvaluator` interface).
+
+    On the compiled backend in this process, every (candidate, context) pair is one column of
+    the same threaded map (the variants' references, goals and obstacles are inputs of the
+    library). On the numpy backend, or with an executor, one evaluator per context shares the
+    nominal evaluator's executor.
+
+    Args:
+        base: The nominal scenario's evaluator (its backend, threads and executor are used).
+        contexts: The contexts (k, d).
+        policy: The map from a candidate to each context's profile.
+        how, level: The aggregate (:func:`aggregate`).
+    """
+
+    def __init__(
+        self, base: CandidateEvaluator, contexts: np.ndarray, policy: ContextPolicy, how: str = "mean",
+        level: float = 0.25,
+    ) -> None:  # fmt: skip
+        self.base, self.policy, self.how, self.level = base, policy, how, level
+        scenario = base.engine.scenario
+        self.contexts = np.atleast_2d(np.asarray(contexts, dtype=float))
+        self.variants = [policy.space.variant(scenario, c) for c in self.contexts]
+        self.engine, self.controller, self.backend, self.notice = (
+            base.engine,
+            base.controller,
+            base.backend,
+            base.notice,
+        )
+        self.compiled, self.executor_name, self.workers = base.compiled, base.executor_name, base.workers
+        self._inputs = None
+        self._evaluators: list[CandidateEvaluator] = []
+        if base.compiled is not None and base.executor is None:
+            self._inputs = [base.compiled.inputs_for(v) for v in self.variants]
+        else:
+            executor = base.executor
+            self._evaluators = [
+                CandidateEvaluator(
+                    v,
+                    base.controller,
+                    workers=base.workers if executor is not None else 1,
+                    backend=base.backend,
+                    executor=executor,
+                    full_episodes=not base.engine.stop_on_violation,
+                    executor_name=base.executor_name,
+                )  # fmt: skip
+                for v in self.variants
+            ]
+
+    @property
+    def parallel_slots(self) -> int:
+        return self.base.parallel_slots
+
+    def per_context(self, candidates: Sequence[np.ndarray]) -> list[list[Evaluation]]:
+        """For each candidate, its evaluation on every context (k of them)."""
+        k = len(self.variants)
+        thetas = [[self.policy.theta(x, c) for c in self.contexts] for x in candidates]
+        if self._inputs is not None:
+            flat = [t for row in thetas for t in row]
+            evaluations = self.compiled.evaluate(flat, self._inputs * len(candidates)) if flat else []
+            return [evaluations[i * k : (i + 1) * k] for i in range(len(candidates))]
+        columns = [evaluator.map([row[j] for row in thetas]) for j, evaluator in enumerate(self._evaluators)]
+        return [[columns[j][i] for j in range(k)] for i in range(len(candidates))]
+
+    def map(self, candidates: Sequence[np.ndarray]) -> list[Evaluation]:
+        """The aggregated evaluation of each candidate."""
+        return [combine(row, self.how, self.level) for row in self.per_context(candidates)]
+
+    def close(self) -> None:
+        """Close the per-context evaluators (the base evaluator is its owner's to close)."""
+        for evaluator in self._evaluators:
+            evaluator.close()
+
+
+def evaluate_contexts(
+    scenario: Scenario,
+    controller: Any,
+    params: np.ndarray,
+    contexts: np.ndarray | None = None,
+    mode: str = "robust",
+    backend: str = "auto",
+) -> list[Evaluation]:
+    """The evaluation of ``params`` on each context (the scenario's held-out set by default):
+    a profile (``mode="robust"``, any single-goal profile too) or a contextual ``[theta0, W]``.
+
+    Raises:
+        ConfigurationError: When the scenario declares no contexts.
+        ShapeError: On a parameter vector of the wrong length for ``mode``.
+    """
+    from .evaluation import CandidateEvaluator
+
+    space = space_of(scenario)
+    contexts = space.held_out() if contexts is None else np.atleast_2d(np.asarray(contexts, dtype=float))
+    with CandidateEvaluator(scenario, controller, backend=backend) as base:
+        policy = ContextPolicy(space, base.engine.n_params, mode)
+        evaluator = ContextEvaluator(base, contexts, policy)
+        try:
+            return evaluator.per_context([np.asarray(params, dtype=float)])[0]
+        finally:
+            evaluator.close()

@@ -86,10 +86,12 @@ class ReachingFitness(Fitness):
         phi = -1/2 ( sum_t |p_t - p*| / eps_max + max_t |u_t|_inf / u_max )
 
     The sums run over the ``T`` control steps, so ``eps_max`` is in [m x steps] and, for the
-    squared effort, ``u_max`` in [N^2 m^2 x steps]. The result is clipped to [-1, 0].
+    squared effort, ``u_max`` in [N^2 m^2 x steps]. The result is clipped to [-1, 0]. With a
+    goal of ``3 k`` entries the fitness reads ``k`` points (the end effector, then the scenario's
+    ``fitness_frames``) and ``|p_t - p*|`` is the sum of their distances to their goals.
 
     Attributes:
-        goal: Goal position ``p*``, shape (3,) [m].
+        goal: Goal position ``p*``, shape (3,) [m], or one per point read, (3 k,).
         eps_max: Distance scale of the sum of distances.
         u_max: Effort scale.
         effort: ``"sum-squared"`` or ``"max-inf"``.
@@ -101,9 +103,9 @@ class ReachingFitness(Fitness):
     effort: str = "sum-squared"
 
     def __post_init__(self) -> None:
-        goal = np.asarray(self.goal, dtype=float)
-        if goal.shape != (3,):
-            raise ShapeError(f"fitness goal must have 3 entries [m], got shape {goal.shape}")
+        goal = np.asarray(self.goal, dtype=float).reshape(-1)
+        if goal.size == 0 or goal.size % 3:
+            raise ShapeError(f"fitness goal must have 3 entries [m] per point, got shape {goal.shape}")
         object.__setattr__(self, "goal", goal)
         if not (self.eps_max > 0.0 and self.u_max > 0.0):
             raise ConfigurationError("eps_max and u_max must be positive")
@@ -112,7 +114,8 @@ class ReachingFitness(Fitness):
 
     def terms(self, end_effector: np.ndarray, torques: np.ndarray) -> tuple[float, float]:
         """The distance term and the effort term, before the factor -1/2."""
-        distance = float(np.sum(np.linalg.norm(end_effector - self.goal, axis=1)))
+        points = np.asarray(end_effector, dtype=float).reshape(len(end_effector), -1, 3)
+        distance = float(np.sum(np.linalg.norm(points - self.goal.reshape(-1, 3), axis=2)))
         if self.effort == "sum-squared":
             effort = float(np.sum(torques**2))
         else:
@@ -142,7 +145,8 @@ class ReachingFitness(Fitness):
         return self.goal.copy()
 
     def symbolic_state(self, acc: list[Any], end_effector: Any, weight: Any, params: Any) -> None:
-        acc[0] += weight * ca.norm_2(end_effector - params[:3])
+        for i in range(0, self.goal.size, 3):  # one point (3 entries) after the other
+            acc[0] += weight * ca.norm_2(end_effector[i : i + 3] - params[i : i + 3])
 
     def symbolic_control(self, acc: list[Any], torques: Any) -> None:
         if self.effort == "sum-squared":

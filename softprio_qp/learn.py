@@ -22,13 +22,13 @@ from typing import Any
 import numpy as np
 
 from .checkpoint import CHECKPOINT, RunState, load_checkpoint, save_checkpoint
+from .contexts import ContextLearning, ContextPolicy
 from .controllers import Controller
 from .errors import ConfigurationError
-from .evaluation import CandidateEvaluator
+from .evaluation import CandidateEvaluator, ContextEvaluator
 from .executors import resolve_executor
 from .optimizers import GradientOptimizer, Optimizer
 from .records import Evaluation, GenerationReport, LearnResult
-from .rollout import RolloutEngine
 from .run_config import RunConfig, initial_mean
 from .scenarios import Scenario
 from .signals import HeldSignals
@@ -57,13 +57,13 @@ def learn(
     scheduler: str | None = None,
     checkpoint: str | Path | None = None,
     resume: str | Path | None = None,
+    contexts: ContextLearning | int | None = None,
 ) -> LearnResult:
     """Learn the priority parameters of ``scenario`` for ``controller``.
 
     Args:
         scenario: A :class:`Scenario` or a registered name (omit with ``resume``).
-        controller: A controller instance or a registered name (built for the scenario with
-            ``controller_options`` over its tuned ones).
+        controller: A controller or a registered name (with ``controller_options`` over its tuned ones).
         optimizer: ``cmaes``, ``cmaes-constrained``, ``casadi-gradient``, ``nevergrad:<Name>``, ...
         generations: Generations to run (iterations for a gradient optimiser).
         popsize: Candidates per generation (the optimiser's default when omitted).
@@ -76,12 +76,13 @@ def learn(
         out: Folder to write ``result.json`` and ``rollout.npz`` into.
         controller_options, optimizer_options: Options of the controller and the optimiser.
         backend: ``"auto"`` (compiled casadi rollouts when possible), ``"casadi"`` or ``"numpy"``.
-        executor: ``None``/``"serial"``/``"process"`` (by ``workers``), ``"dask"``, or any
-            ``concurrent.futures.Executor`` (numpy backend).
-        scheduler: Dask scheduler address for ``executor="dask"`` (else a local cluster).
+        executor, scheduler: ``None``/``"serial"``/``"process"`` (by ``workers``), ``"dask"`` (at
+            the ``scheduler`` address, else a local cluster), or any ``concurrent.futures.Executor``.
         checkpoint: Folder to save the run's state to after every generation.
         resume: Folder of a checkpoint to continue (its configuration, backend and ``out``; pass
             ``scenario``/``controller`` again when they are not registered ones).
+        contexts: Learn over the scenario's contexts: a :class:`~softprio_qp.contexts.ContextLearning`,
+            or ``K`` (a robust profile, the mean over ``K`` contexts drawn with ``seed``).
 
     Returns:
         The best parameters found and the run's record. Ctrl-C ends the run early with what
@@ -95,7 +96,7 @@ def learn(
     else:
         config = RunConfig.create(
             scenario, controller, optimizer, generations, popsize, sigma0, seed, init,
-            controller_options, optimizer_options, backend,
+            controller_options, optimizer_options, backend, contexts,
         )  # fmt: skip
     start = time.perf_counter()
     opt = state.optimizer if state is not None else config.build_optimizer()
@@ -105,7 +106,7 @@ def learn(
         _evaluator(config, opt, backend, workers, executor, scheduler) as evaluator,
     ):
         if state is None:
-            state = _first_state(config, opt, evaluator.engine)
+            state = _first_state(config, opt, evaluator)
             state.out = None if out is None else str(out)
         out = state.out if out is None else out  # a resumed run writes where the run did
         book = _Book(state, callback, None if checkpoint is None else Path(checkpoint), start)
@@ -118,18 +119,49 @@ def learn(
 
 
 def _result(
-    state: RunState, opt: Optimizer, evaluator: CandidateEvaluator, wall_s: float, interrupted: bool
-) -> LearnResult:
-    """The run's record, with its best parameters replayed once in detail (numpy backend)."""
+    state: RunState, opt: Optimizer, evaluator: CandidateEvaluator | ContextEvaluator, wall_s: float,
+    interrupted: bool,
+) -> LearnResult:  # fmt: skip
+    """The run's record, with its best parameters replayed once in detail (numpy backend); a run
+    over contexts replays its nominal context, and its fitness is the aggregate over its contexts."""
     config = state.config
-    best = evaluator.engine.run(state.best_params, detail=True)
+    policy = config.policy
+    contexts = None
+    if policy is None:
+        best = evaluator.engine.run(state.best_params, detail=True)
+        fitness, feasible, reason, margins = float(best.fitness), bool(best.feasible), best.reason, best.margins
+    else:
+        space = policy.space
+        best = evaluator.engine.run(policy.theta(state.best_params, space.nominal), detail=True)
+        e = state.best_eval
+        fitness, feasible, reason, margins = float(e.fitness), bool(e.feasible), e.reason, dict(e.margins)
+        assert isinstance(evaluator, ContextEvaluator)
+        per = evaluator.per_context([state.best_params])[0]
+        held = ContextEvaluator(evaluator.base, space.held_out(), policy)
+        try:  # the held-out contexts, never drawn while learning: how the result generalises
+            held_out = held.per_context([state.best_params])[0]
+        finally:
+            held.close()
+        contexts = {
+            **config.contexts.as_dict(),  # type: ignore[union-attr]
+            "space": space.as_dict(),
+            "training": evaluator.contexts.tolist(),
+            "fitness": [float(x.fitness) for x in per],
+            "feasible": [bool(x.feasible) for x in per],
+            "n_profile_params": policy.n,
+            "held_out": {
+                "fitness": [float(x.fitness) for x in held_out],
+                "feasible": [bool(x.feasible) for x in held_out],
+                "reason": [x.reason for x in held_out],
+            },
+        }
     return LearnResult(
         config.scenario.name, config.controller_name, config.controller.options(), config.optimizer,
         config.seed, config.init if isinstance(config.init, str) else "vector", config.sigma0,
-        int(opt.popsize), state.done, state.evaluations, state.best_params, float(best.fitness),
-        bool(best.feasible), best.reason, state.initial_fitness, state.manual_fitness, wall_s,
-        state.history, interrupted, best, best.margins, evaluator.backend, evaluator.notice, __version__,
-        evaluator.executor_name,
+        int(opt.popsize), state.done, state.evaluations, state.best_params, fitness,
+        feasible, reason, state.initial_fitness, state.manual_fitness, wall_s,
+        state.history, interrupted, best, margins, evaluator.backend, evaluator.notice, __version__,
+        evaluator.executor_name, contexts,
     )  # fmt: skip
 
 
@@ -140,7 +172,9 @@ def _resumed(folder: str | Path, scenario: Any, controller: Any) -> RunState:
     return load_checkpoint(folder, given_scenario, controller if isinstance(controller, Controller) else None)
 
 
-def _loop(opt: Optimizer, evaluator: CandidateEvaluator, book: _Book, total: int, shield: HeldSignals) -> bool:
+def _loop(
+    opt: Optimizer, evaluator: CandidateEvaluator | ContextEvaluator, book: _Book, total: int, shield: HeldSignals
+) -> bool:
     """Generations until ``total`` or the callback says stop; ``True`` when Ctrl-C (or SIGTERM,
     which the command line turns into one) ended it."""
     try:
@@ -159,7 +193,9 @@ def _loop(opt: Optimizer, evaluator: CandidateEvaluator, book: _Book, total: int
     return False
 
 
-def _gradient_loop(opt: GradientOptimizer, evaluator: CandidateEvaluator, book: _Book, total: int) -> None:
+def _gradient_loop(
+    opt: GradientOptimizer, evaluator: CandidateEvaluator | ContextEvaluator, book: _Book, total: int
+) -> None:
     """The second interface: the optimiser drives its iterations on the compiled gradient."""
     compiled = evaluator.compiled
     if compiled is None:
@@ -178,41 +214,61 @@ def _gradient_loop(opt: GradientOptimizer, evaluator: CandidateEvaluator, book: 
 @contextlib.contextmanager
 def _evaluator(
     config: RunConfig, opt: Optimizer, backend: str, workers: int, executor: Any, scheduler: str | None
-) -> Iterator[CandidateEvaluator]:
-    """The candidate evaluator of the run (and its executor), closed however the run ends."""
+) -> Iterator[CandidateEvaluator | ContextEvaluator]:
+    """The candidate evaluator of the run (and its executor), closed however the run ends; over
+    the run's training contexts when it learns over contexts."""
+    gradient = isinstance(opt, GradientOptimizer)
+    if gradient and config.contexts is not None:
+        raise ConfigurationError(f"{opt.name} follows one episode's gradient; use a sampling optimiser with contexts")
     pool, closer = resolve_executor(executor, workers, scheduler)
     try:
-        evaluator = CandidateEvaluator(
+        evaluator: CandidateEvaluator | ContextEvaluator = CandidateEvaluator(
             config.scenario,
             config.controller,
             workers=workers,
-            backend="casadi" if isinstance(opt, GradientOptimizer) and backend == "auto" else backend,
+            backend="casadi" if gradient and backend == "auto" else backend,
             executor=pool,
             full_episodes=opt.uses_constraints,
             executor_name=executor if isinstance(executor, str) else None,
         )
+        policy = config.policy
+        if policy is not None and config.contexts is not None:
+            evaluator = ContextEvaluator(
+                evaluator, config.training_contexts(), policy, config.contexts.aggregate, config.contexts.level
+            )
         try:
             yield evaluator
         finally:
             evaluator.close()
+            if isinstance(evaluator, ContextEvaluator):
+                evaluator.base.close()
     finally:
         if closer is not None:
             closer.close()
 
 
-def _first_state(config: RunConfig, opt: Optimizer, engine: RolloutEngine) -> RunState:
-    """The state before the first generation: the start evaluated, the manual profile scored."""
+def _first_state(config: RunConfig, opt: Optimizer, evaluator: CandidateEvaluator | ContextEvaluator) -> RunState:
+    """The state before the first generation: the start evaluated, the manual profile scored
+    (over the training contexts, for a run over contexts)."""
     manual_fitness = None
-    if config.scenario.manual_for(config.controller.name, config.n_params) is not None:
-        manual_fitness = engine.run("manual").fitness
     x0 = config.start()
-    initial = engine.run(x0)
-    first = Evaluation(
-        initial.fitness, initial.raw_fitness, initial.feasible, initial.reason, initial.margins, initial.steps
-    )
-    return RunState(
-        config, opt, np.array(x0, dtype=float), first, 1, [], 0, float(initial.fitness), manual_fitness, 0.0
-    )
+    manual = config.scenario.manual_for(config.controller.name, config.n_params)
+    policy: ContextPolicy | None = config.policy
+    if policy is None:
+        engine = evaluator.engine
+        if manual is not None:
+            manual_fitness = engine.run("manual").fitness
+        initial = engine.run(x0)
+        first = Evaluation(
+            initial.fitness, initial.raw_fitness, initial.feasible, initial.reason, initial.margins, initial.steps
+        )
+    else:
+        points = [x0] if manual is None else [x0, policy.start(manual)]
+        evaluations = evaluator.map(points)
+        first = evaluations[0]
+        if manual is not None:
+            manual_fitness = float(evaluations[1].fitness)
+    return RunState(config, opt, np.array(x0, dtype=float), first, 1, [], 0, float(first.fitness), manual_fitness, 0.0)
 
 
 class _Book:

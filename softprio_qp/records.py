@@ -186,6 +186,10 @@ class LearnResult:
     #: What evaluated the candidates: "threads" (compiled, in this process), "serial",
     #: "process pool", "dask", or an executor's type name.
     executor: str = "serial"
+    #: For a run over contexts: the mode, the aggregate, the training contexts and the best
+    #: candidate's fitness on each (``fitness`` is then the aggregate; ``rollout`` is the nominal
+    #: context's); ``None`` otherwise.
+    contexts: dict[str, Any] | None = None
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-friendly content (non-finite numbers become ``null``): every field but the

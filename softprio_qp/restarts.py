@@ -1,13 +1,18 @@
-"""Several seeded learning runs of one configuration, in parallel processes when they can be."""
+"""Several learning runs: seeded restarts of one configuration (in parallel processes when they
+can be), and the per-context baseline (one run per context of a scenario)."""
 
 from __future__ import annotations
 
+import dataclasses
 import multiprocessing
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
+from .contexts import space_of
 from .controllers import Controller
 from .errors import ConfigurationError
 from .learn import learn
@@ -72,3 +77,25 @@ def learn_restarts(
             if run.interrupted:  # Ctrl-C reached this run: the later seeds do not start
                 break
     return RestartsResult(runs, interrupted=any(r.interrupted for r in runs))
+
+
+def learn_per_context(
+    scenario: Scenario, controller: Any = "uf", contexts: np.ndarray | None = None, **options: Any
+) -> list[Any]:
+    """The per-context baseline: one ordinary learning run per context (the scenario's held-out
+    set by default), each on its variant; ``options`` go to :func:`softprio_qp.learn.learn`
+    (``out=DIR`` writes ``DIR/context-I``). Each result's ``contexts`` records its context; its
+    ``rollout`` is the variant's."""
+    space = space_of(scenario)
+    contexts = space.held_out() if contexts is None else np.atleast_2d(np.asarray(contexts, dtype=float))
+    out = options.pop("out", None)
+    results = []
+    for i, c in enumerate(contexts):
+        folder = None if out is None else f"{out}/context-{i}"
+        result = learn(space.variant(scenario, c), controller, **options)
+        record = {"mode": "per-context", "index": i, "context": np.asarray(c).tolist()}
+        result = dataclasses.replace(result, contexts=record)
+        if folder is not None:
+            result.save(folder)
+        results.append(result)
+    return results

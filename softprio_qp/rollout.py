@@ -67,7 +67,7 @@ class RolloutEngine:
         self.priorities: Priorities = scenario.priorities_for(controller.profiles(len(self.tasks)))
         self.stop_on_violation = stop_on_violation
         self.times = scenario.times
-        self.limits = Limits(robot, scenario.obstacles)
+        self.limits = Limits(robot, scenario.obstacles, scenario.self_collision)
         self.cover_joints = self.limits.cover_joints
         self.check_every = 10
 
@@ -119,11 +119,11 @@ class RolloutEngine:
         q_log = np.empty((n_steps + 1, nq))
         qd_log = np.empty((n_steps + 1, nv))
         u_log = np.empty((n_steps, nv))
-        ee_log = np.empty((n_steps + 1, 3))
+        point_ids = [scenario.end_effector_id, *scenario.fitness_frame_ids]
+        ee_log = np.empty((n_steps + 1, 3 * len(point_ids)))  # the end effector, then the fitness' frames
         placements = np.empty((n_steps + 1, len(self.cover_joints), 4, 4))
         err_log = np.empty((n_steps + 1 if detail else 0, n_tasks))
         checker = ConstraintLog(self.limits, scenario.constraints, times, n_steps)
-        ee_id = scenario.end_effector_id
         cover_joints = self.cover_joints
         check_every = self.check_every
         reason: str | None = None
@@ -136,7 +136,7 @@ class RolloutEngine:
             task.reset(kin, times)
         controller.reset(self.robot, tasks, scenario.dt)
         q_log[0], qd_log[0] = q, qd
-        ee_log[0] = kin.frame_position(ee_id)
+        ee_log[0] = _points(kin, point_ids)
         kin.joint_placements(cover_joints, placements[0])
         if detail:
             err_log[0] = [np.linalg.norm(t.error(kin)) for t in tasks]
@@ -160,7 +160,7 @@ class RolloutEngine:
             u_log[k] = u
             steps = k + 1
             q_log[steps], qd_log[steps] = q, qd
-            ee_log[steps] = kin.frame_position(ee_id)
+            ee_log[steps] = _points(kin, point_ids)
             kin.joint_placements(cover_joints, placements[steps])
             if detail:
                 err_log[steps] = [np.linalg.norm(t.error(kin)) for t in tasks]
@@ -225,7 +225,7 @@ class RolloutEngine:
             u=u,
             alpha=alpha[:steps],
             task_errors=err_log[: steps + 1] if len(err_log) else err_log,
-            end_effector=ee,
+            end_effector=np.ascontiguousarray(ee[:, :3]),
             fitness=float(raw) if feasible else -1.0,
             raw_fitness=float(raw),
             feasible=bool(feasible),
@@ -250,6 +250,13 @@ class RolloutEngine:
             result.clearance,
         )
         return result
+
+
+def _points(kin: Kinematics, frame_ids: list[int]) -> np.ndarray:
+    """The positions the fitness reads: the end effector's, then the fitness frames' (3 k,)."""
+    if len(frame_ids) == 1:
+        return kin.frame_position(frame_ids[0])
+    return np.concatenate([kin.frame_position(i) for i in frame_ids])
 
 
 def rollout(

@@ -8,6 +8,7 @@ from typing import Any
 
 import numpy as np
 
+from .contexts import ContextLearning, ContextPolicy, space_of
 from .controllers import Controller, for_scenario
 from .errors import ConfigurationError, check_choice
 from .optimizers import Optimizer, Start, default_popsize
@@ -33,6 +34,8 @@ class RunConfig:
             the first two by :meth:`create`).
         optimizer_options: Extra options of the optimiser.
         backend: Rollout backend asked for.
+        contexts: Learning over contexts (:mod:`softprio_qp.contexts`), or ``None``: the
+            scenario's own mission only.
     """
 
     scenario: Scenario
@@ -46,6 +49,7 @@ class RunConfig:
     init: str | np.ndarray
     optimizer_options: dict[str, Any] = field(default_factory=dict)
     backend: str = "auto"
+    contexts: ContextLearning | None = None
 
     @classmethod
     def create(
@@ -61,6 +65,7 @@ class RunConfig:
         controller_options: dict[str, Any] | None,
         optimizer_options: dict[str, Any] | None,
         backend: str,
+        contexts: ContextLearning | int | None = None,
     ) -> RunConfig:
         """A checked configuration: names resolved, the controller built for the scenario.
 
@@ -85,23 +90,47 @@ class RunConfig:
             name, controller = controller, for_scenario(scenario, controller, controller_options)
         else:
             name = controller.name
+        if isinstance(contexts, (int, np.integer)) and not isinstance(contexts, bool):
+            contexts = ContextLearning(int(contexts))  # K: a robust profile, the mean over K contexts
+        if contexts is not None:
+            space_of(scenario)  # the scenario must declare its contexts
         check_memory(popsize, scenario.priorities_for(controller.profiles(len(scenario.tasks))).n_params)
         if isinstance(init, str) and init == "auto":  # the manual profile when there is one
             n_params = scenario.priorities_for(controller.profiles(len(scenario.tasks))).n_params
             init = "manual" if scenario.manual_for(controller.name, n_params) is not None else "random"
         return cls(
             scenario, controller, name, optimizer, int(generations), popsize, float(sigma0), int(seed), init,
-            dict(optimizer_options or {}), backend,
+            dict(optimizer_options or {}), backend, contexts,
         )  # fmt: skip
 
     @property
     def n_params(self) -> int:
-        """Length of the priority parameter vector."""
+        """Length of one priority parameter vector (one profile)."""
         return self.scenario.priorities_for(self.controller.profiles(len(self.scenario.tasks))).n_params
 
+    @property
+    def policy(self) -> ContextPolicy | None:
+        """The map from the optimiser's vector to a context's profile (``None`` without contexts)."""
+        if self.contexts is None:
+            return None
+        return ContextPolicy(space_of(self.scenario), self.n_params, self.contexts.mode)
+
+    def training_contexts(self) -> np.ndarray:
+        """The run's training contexts (k, d), drawn with its seed."""
+        if self.contexts is None:
+            raise ConfigurationError("this run does not learn over contexts")
+        return space_of(self.scenario).sample(self.contexts.k, self.seed)
+
     def start(self) -> np.ndarray:
-        """The optimiser's starting point (:func:`initial_mean`)."""
-        return initial_mean(self.scenario, self.n_params, self.init, self.seed, self.controller.name)
+        """The optimiser's starting point (:func:`initial_mean`; for a contextual run,
+        ``[theta0, W = 0]``)."""
+        policy = self.policy
+        if policy is not None and not isinstance(self.init, str):
+            x0 = np.asarray(self.init, dtype=float)
+            if x0.shape == (policy.n_outer,):
+                return x0.copy()
+        theta0 = initial_mean(self.scenario, self.n_params, self.init, self.seed, self.controller.name)
+        return theta0 if policy is None else policy.start(theta0)
 
     def build_optimizer(self) -> Optimizer:
         """The optimiser, told at construction everything it may plan with: the budget

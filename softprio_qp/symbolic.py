@@ -76,8 +76,8 @@ class SymbolicRobot:
     """CasADi expressions of a robot's kinematics and dynamics in its joint angles.
 
     Args:
-        robot: The robot; every moving joint must be a 1-DOF revolute joint about a frame axis
-            (revolute or continuous), which covers the packaged robots.
+        robot: The robot; every moving joint must be a 1-DOF revolute joint (about a frame axis
+            or any fixed axis; revolute or continuous), which covers the packaged robots.
 
     Raises:
         ConfigurationError: Naming a joint of an unsupported type.
@@ -91,10 +91,16 @@ class SymbolicRobot:
         joints: list[_Joint] = []
         for j in range(1, model.njoints):
             kind = model.joints[j].shortname()
-            if kind not in _AXES:
+            if kind in _AXES:
+                axis = np.array(_AXES[kind])
+            elif kind == "JointModelRevoluteUnaligned":  # any axis, e.g. a URDF's (0, -1, 0)
+                axis = np.asarray(model.joints[j].extract().axis, dtype=float).copy()
+                axis[np.abs(axis) < 1e-12] = 0.0  # exact zeros let CasADi drop terms
+                axis /= np.linalg.norm(axis)
+            else:
                 raise ConfigurationError(
-                    f"the casadi backend supports revolute joints about a frame axis "
-                    f"({', '.join(sorted(_AXES))}); joint {model.names[j]!r} is {kind}"
+                    f"the casadi backend supports revolute joints ({', '.join(sorted(_AXES))}, "
+                    f"JointModelRevoluteUnaligned); joint {model.names[j]!r} is {kind}"
                 )
             if model.joints[j].idx_v != j - 1:
                 raise ConfigurationError("the casadi backend needs joints in velocity order")
@@ -103,7 +109,7 @@ class SymbolicRobot:
             joints.append(
                 _Joint(
                     parent=int(model.parents[j]),
-                    axis=np.array(_AXES[kind]),
+                    axis=axis,
                     rotation=_dm_if_constant(placement.rotation),
                     translation=_dm_if_constant(placement.translation),
                     mass=float(inertia.mass),

@@ -7,7 +7,7 @@ and the fitness into; :func:`first_index` keeps the first step at which somethin
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import Any
+from typing import Any, NamedTuple
 
 import casadi as ca
 import numpy as np
@@ -72,3 +72,37 @@ def call(fn: ca.Function, *args: Any) -> np.ndarray:
 
 def first_index(previous: ca.SX, happened: ca.SX, index: ca.SX) -> ca.SX:
     return ca.if_else(previous < 0, ca.if_else(happened, index, -1), previous)
+
+
+class EpisodeInputs(NamedTuple):
+    """The numbers one episode feeds the compiled library (:meth:`CasadiRollout.inputs_for`):
+    the per-step data (references, priorities' step data), the parameter vector (gains,
+    controller, friction, goal, obstacles) and the initial state with its accumulators."""
+
+    data: np.ndarray
+    params: np.ndarray
+    x0: np.ndarray
+
+
+def structure_differs(scenario: Any, variant: Any) -> str | None:
+    """What makes ``variant`` need another compilation than ``scenario`` (``None``: nothing)."""
+    checks = [
+        ("robot", scenario.robot.name, variant.robot.name),
+        ("nv", scenario.robot.nv, variant.robot.nv),
+        ("tasks", [(type(t).__name__, getattr(t, "frame", None)) for t in scenario.tasks],
+         [(type(t).__name__, getattr(t, "frame", None)) for t in variant.tasks]),
+        ("obstacles", [type(o).__name__ for o in scenario.obstacles], [type(o).__name__ for o in variant.obstacles]),
+        ("steps", scenario.n_steps, variant.n_steps),
+        ("dt", scenario.dt, variant.dt),
+        ("substeps", scenario.substeps, variant.substeps),
+        ("constraints", tuple(scenario.constraints), tuple(variant.constraints)),
+        ("end effector", scenario.end_effector, variant.end_effector),
+        ("fitness frames", list(scenario.fitness_frames), list(variant.fitness_frames)),
+        ("fitness", type(scenario.fitness).__name__, type(variant.fitness).__name__),
+        ("basis", scenario.n_basis, variant.n_basis),
+        ("self-collision pairs", list(scenario.self_collision), list(variant.self_collision)),
+    ]  # fmt: skip
+    for what, a, b in checks:
+        if a != b:
+            return f"its {what} differ ({a} vs {b})"
+    return None

@@ -41,10 +41,10 @@ from ..simulators import PinocchioSimulator
 from ..stack import SymbolicTaskStack
 from ..symbolic import SymbolicKinematics, SymbolicRobot
 from .build import build_library, cache_dir, compiler
-from .parts import Layout, Packer, call, first_index
+from .parts import EpisodeInputs, Layout, Packer, call, first_index, structure_differs
 from .qp import SymbolicQP, split_step
 
-__all__ = ["CasadiRollout", "cache_dir", "compiler", "supports"]
+__all__ = ["CasadiRollout", "EpisodeInputs", "cache_dir", "compiler", "supports"]
 
 #: Steps per chunk of the horizon (the last chunk holds the rest).
 CHUNK = 100
@@ -108,7 +108,7 @@ class CasadiRollout:
         self.simulator = PinocchioSimulator(
             self.robot, scenario.dt, scenario.substeps, damping=scenario.joint_damping, max_speed=max_speed
         )
-        self.limits = Limits(self.robot, scenario.obstacles)
+        self.limits = Limits(self.robot, scenario.obstacles, scenario.self_collision)
         self.layout = Layout(self.nv, scenario.fitness.accumulators)
         self.compile_seconds = 0.0
         self.cached = False
@@ -117,11 +117,10 @@ class CasadiRollout:
         self._lock = threading.Lock()
         self._build()
 
-    # -- the data fed per step ---------------------------------------------------------------
-    def _step_data(self) -> tuple[np.ndarray, list[slice], slice]:
+    # -- the inputs of an episode ----------------------------------------------------------------
+    def _step_data(self, scenario: Scenario) -> tuple[np.ndarray, list[slice], slice]:
         """Rows: step index, weight of the state's distance term, the priorities' step data,
         each task's reference; one column per step."""
-        scenario = self.scenario
         times = scenario.times
         kin = Kinematics(self.robot)
         kin.update(scenario.q0, np.asarray(scenario.qd0))
@@ -131,26 +130,73 @@ class CasadiRollout:
         prio_slice = slice(2, 2 + prio.shape[1])
         start = prio_slice.stop
         task_slices = []
-        for task in self.tasks:
+        for task in scenario.tasks:
             ref = task.reference(kin, times)
             rows.append(ref)
             task_slices.append(slice(start, start + ref.shape[1]))
             start += ref.shape[1]
         return np.ascontiguousarray(np.hstack(rows).T), task_slices, prio_slice
 
+    def _parameter_parts(self, scenario: Scenario) -> list[np.ndarray | float]:
+        """The values of the parameter vector, part by part, in the order :meth:`_build` packs them:
+        every task's gains, the controller's numbers, the simulator's, the fitness', the obstacles'."""
+        simulator = PinocchioSimulator(
+            self.robot,
+            scenario.dt,
+            scenario.substeps,
+            damping=scenario.joint_damping,
+            max_speed=self.simulator.max_speed,
+        )
+        parts: list[np.ndarray | float] = []
+        for task in scenario.tasks:
+            parts += [task.kp, task.kd]
+        parts.append(self.controller.parameters(len(scenario.tasks)))
+        parts.append(simulator.parameters())
+        parts.append(scenario.fitness.parameters())
+        parts += [o.parameters() for o in scenario.obstacles]
+        return parts
+
+    def _initial_state(self, scenario: Scenario) -> np.ndarray:
+        return np.concatenate(
+            [
+                self.robot.joint_angles(scenario.q0),
+                np.asarray(scenario.qd0, float),
+                self.layout.initial(scenario.fitness.initial_accumulators()),
+            ]
+        )
+
+    def inputs_for(self, variant: Scenario) -> EpisodeInputs:
+        """What an episode of ``variant`` feeds the compiled library: a scenario of the same
+        structure (robot, task types and frames, obstacle types, horizon, time step, constraints)
+        whose numbers differ — targets, gains, goal, obstacle poses and sizes, initial state,
+        friction. No recompilation.
+
+        Raises:
+            ConfigurationError: When ``variant`` differs in structure (naming what differs).
+        """
+        why = structure_differs(self.scenario, variant)
+        if why is not None:
+            raise ConfigurationError(f"scenario {variant.name!r} cannot run on {self.scenario.name!r}'s library: {why}")
+        data = self._step_data(variant)[0]
+        values = np.concatenate(
+            [np.atleast_1d(np.asarray(v, dtype=float)).ravel() for v in self._parameter_parts(variant)]
+        )
+        return EpisodeInputs(data, values, self._initial_state(variant))
+
     # -- the graph ------------------------------------------------------------------------------
     def _build(self) -> None:
         scenario, robot, layout = self.scenario, self.robot, self.layout
         nv = self.nv
-        self.data, task_slices, prio_slice = self._step_data()
+        self.data, task_slices, prio_slice = self._step_data(scenario)
         n_data = self.data.shape[0]
 
         packer = Packer()
-        gain_parts = [(packer.add(t.kp), packer.add(t.kd)) for t in self.tasks]
-        controller_part = packer.add(self.controller.parameters(len(self.tasks)))
-        simulator_part = packer.add(self.simulator.parameters())
-        fitness_part = packer.add(scenario.fitness.parameters())
-        obstacle_parts = [packer.add(o.parameters()) for o in scenario.obstacles]
+        values = iter(self._parameter_parts(scenario))
+        gain_parts = [(packer.add(next(values)), packer.add(next(values))) for _ in self.tasks]
+        controller_part = packer.add(next(values))
+        simulator_part = packer.add(next(values))
+        fitness_part = packer.add(next(values))
+        obstacle_parts = [packer.add(next(values)) for _ in scenario.obstacles]
         p, self.param_values = packer.finish()
         self.n_p = packer.size
 
@@ -237,13 +283,7 @@ class CasadiRollout:
         )
         self._lean = lean
         self.step_instructions = int(step.n_instructions()) if not qp.used else -1
-        self.x0 = np.concatenate(
-            [
-                robot.joint_angles(scenario.q0),
-                np.asarray(scenario.qd0, float),
-                layout.initial(scenario.fitness.initial_accumulators()),
-            ]
-        )
+        self.x0 = self._initial_state(scenario)
         library, self.cached, seconds = build_library(functions, "softprio_rollout", self.cache, with_qp=qp.used)
         self.library = library
         self.compile_seconds += seconds
@@ -260,12 +300,14 @@ class CasadiRollout:
     ) -> None:
         """Fold one state into the accumulators: the fitness' state term, the state margins."""
         limits = self.limits
-        ee = skin.frame_position(self.scenario.end_effector_id)
-        self.scenario.fitness.symbolic_state(acc, ee, weight, fitness_params)
+        scenario = self.scenario
+        ee = skin.frame_position(scenario.end_effector_id)
+        points = ca.vertcat(ee, *[skin.frame_position(i) for i in scenario.fitness_frame_ids])
+        scenario.fitness.symbolic_state(acc, points, weight, fitness_params)
         margins: dict[str, ca.SX] = {"velocity-limit": limits.velocity(skin.qd)}
         if len(limits.bounded):
             margins["joint-limit"] = limits.joint(skin.theta[limits.bounded.tolist()])
-        if limits.obstacles:
+        if limits.checks_collision:
             margins["collision"] = skin.hold("clearance", limits.symbolic_clearances(skin.placements, obstacle_params))
         for name, values in margins.items():
             self._fold(acc, name, values, index)
@@ -304,19 +346,36 @@ class CasadiRollout:
             failed |= rows[:, index[name]] >= 0
         return failed | ~np.all(np.isfinite(rows[:, : 2 * self.nv]), axis=1)
 
-    def accumulators(self, candidates: Sequence[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
-        """Final state and accumulators of every candidate (len, n_x), and the steps each ran."""
+    def accumulators(
+        self, candidates: Sequence[np.ndarray], inputs: Sequence[EpisodeInputs] | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Final state and accumulators of every candidate (len, n_x), and the steps each ran.
+
+        ``inputs``: one :class:`EpisodeInputs` per candidate (:meth:`inputs_for`: the candidate
+        runs that scenario variant), or ``None`` for this engine's scenario for all.
+        """
         thetas = np.column_stack([self.priorities.check(c) for c in candidates])
         n = thetas.shape[1]
-        states = np.tile(self.x0[:, None], (1, n))
+        if inputs is not None and len(inputs) != n:
+            raise ConfigurationError(f"got {len(inputs)} episode inputs for {n} candidates")
+        if inputs is None:
+            states = np.tile(self.x0[:, None], (1, n))
+            params = self.param_values
+        else:
+            states = np.column_stack([i.x0 for i in inputs])
+            params_all = np.column_stack([i.params for i in inputs])
         steps = np.zeros(n, dtype=int)
         alive = np.arange(n)
         start = 0
         with HeldSignals() as interrupt:  # a Ctrl-C inside CasADi waits for the next chunk
             for length in self._chunk_lengths():
-                data = self.data[:, start : start + length]
+                if inputs is None:
+                    data = self.data[:, start : start + length]
+                else:  # one block of columns per candidate: the map splits them
+                    data = np.hstack([inputs[i].data[:, start : start + length] for i in alive])
+                    params = params_all[:, alive]
                 fn = self._mapped(self._chunk_names[length], len(alive))
-                out = call(fn, states[:, alive], data, thetas[:, alive], self.param_values)
+                out = call(fn, states[:, alive], data, thetas[:, alive], params)
                 states[:, alive] = out.reshape(self.layout.n_x, len(alive))
                 start += length
                 steps[alive] = start
@@ -328,14 +387,18 @@ class CasadiRollout:
             done = steps == self.n_steps
             if done.any():
                 final = self._mapped("softprio_final", int(done.sum()))
-                states[:, done] = call(final, states[:, done], self.param_values).reshape(self.layout.n_x, -1)
+                final_params = self.param_values if inputs is None else params_all[:, done]
+                states[:, done] = call(final, states[:, done], final_params).reshape(self.layout.n_x, -1)
         return states.T, steps
 
-    def evaluate(self, candidates: Sequence[np.ndarray]) -> list[Evaluation]:
-        """The evaluations of ``candidates`` (as :func:`softprio_qp.evaluation.evaluate` gives)."""
+    def evaluate(
+        self, candidates: Sequence[np.ndarray], inputs: Sequence[EpisodeInputs] | None = None
+    ) -> list[Evaluation]:
+        """The evaluations of ``candidates`` (as :func:`softprio_qp.evaluation.evaluate` gives);
+        ``inputs`` as in :meth:`accumulators`."""
         if len(candidates) == 0:
             return []
-        rows, steps = self.accumulators(candidates)
+        rows, steps = self.accumulators(candidates, inputs)
         return [self.summarise(row, int(s)) for row, s in zip(rows, steps)]
 
     def summarise(self, row: np.ndarray, ran: int | None = None) -> Evaluation:

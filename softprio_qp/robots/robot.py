@@ -226,6 +226,7 @@ def from_urdf(
     locked_joints: Sequence[str] = (),
     sphere_spacing: float = 0.03,
     armature: float | Sequence[float] | None = None,
+    cover_segments: Sequence[tuple[str, Sequence[float], Sequence[float], float]] | None = None,
 ) -> Robot:
     """Load any fixed-base URDF as a :class:`Robot`.
 
@@ -239,6 +240,10 @@ def from_urdf(
             ratio ``N``), scalar or one per degree of freedom [kg m^2]; URDF has no field for
             it. It is added to the diagonal of ``M`` (Pinocchio's ``model.armature``), so the
             controllers, both simulators and the compiled code all see it.
+        cover_segments: Cover the links with these capsules ``(joint, a, b, radius)`` — a segment
+            from ``a`` to ``b`` [m] in the joint's frame, swept by ``radius`` [m] — instead of
+            the URDF's collision geometry (:func:`skeleton_geometry`; for a URDF whose collision
+            meshes do not line up with its links). Links without a segment are not covered.
 
     Raises:
         FileNotFoundError: If the URDF does not exist.
@@ -264,6 +269,8 @@ def from_urdf(
         model, geometry_model = pin.buildReducedModel(model, geometry_model, ids, pin.neutral(model))
     if model.nv == 0:
         raise ConfigurationError(f"{path} has no moving joint")
+    if cover_segments is not None:
+        geometry_model = skeleton_geometry(model, cover_segments)
     if armature is not None:
         values = np.asarray(armature, dtype=float)
         if values.ndim == 0:
@@ -283,7 +290,45 @@ def from_urdf(
             "locked_joints": list(locked_joints),
             "sphere_spacing": sphere_spacing,
             "armature": None if armature is None else np.asarray(armature, dtype=float).tolist(),
+            "cover_segments": None
+            if cover_segments is None
+            else [(j, list(map(float, a)), list(map(float, b)), float(r)) for j, a, b, r in cover_segments],
         },
     )
     object.__setattr__(robot, "_recipe", recipe)
     return robot
+
+
+def skeleton_geometry(
+    model: pin.Model, segments: Sequence[tuple[str, Sequence[float], Sequence[float], float]]
+) -> pin.GeometryModel:
+    """A collision geometry of capsules on the kinematic chain: one per ``(joint, a, b, radius)``,
+    the segment ``a -> b`` [m] in the joint's frame swept by a ball of ``radius`` [m].
+
+    Raises:
+        UnknownNameError: For a joint not in the model (listing the joints).
+        ConfigurationError: For a non-positive radius or a non-finite point.
+    """
+    try:
+        import coal as fcl
+    except ImportError:  # pinocchio < 3.3 ships it as hppfcl
+        import hppfcl as fcl  # type: ignore[no-redef]
+
+    geometry = pin.GeometryModel()
+    for k, (joint, a, b, radius) in enumerate(segments):
+        if not model.existJointName(joint):
+            raise UnknownNameError("joint", joint, [str(n) for n in model.names[1:]])
+        a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+        if a.shape != (3,) or b.shape != (3,) or not (np.all(np.isfinite(a)) and np.all(np.isfinite(b))):
+            raise ConfigurationError(f"cover segment {k} on {joint}: a and b must be finite 3-vectors [m]")
+        if not radius > 0.0:
+            raise ConfigurationError(f"cover segment {k} on {joint}: radius must be positive, got {radius}")
+        axis = b - a
+        length = float(np.linalg.norm(axis))
+        z = axis / length if length > 0.0 else np.array([0.0, 0.0, 1.0])
+        rotation = pin.Quaternion.FromTwoVectors(np.array([0.0, 0.0, 1.0]), z).matrix()
+        placement = pin.SE3(rotation, (a + b) / 2.0)
+        joint_id = model.getJointId(joint)
+        shape = fcl.Capsule(float(radius), length)
+        geometry.addGeometryObject(pin.GeometryObject(f"{joint}_cover_{k}", joint_id, placement, shape))
+    return geometry

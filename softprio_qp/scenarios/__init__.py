@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from . import jaco_wall, kuka_table  # noqa: F401  (register "jaco-wall", "kuka-table")
+from . import icub_table, jaco_wall, kuka_table  # noqa: F401  (register "icub-table", "jaco-wall", "kuka-table")
 from .base import Scenario
 from .registry import REGISTRY, make, names, register
 

@@ -9,6 +9,7 @@ from typing import Any
 
 import numpy as np
 
+from ..contexts import ContextSpace
 from ..errors import ConfigurationError, ShapeError
 from ..fitness import CONSTRAINTS, Fitness
 from ..obstacles import Obstacle
@@ -45,6 +46,12 @@ class Scenario:
         joint_damping: Viscous joint friction of the simulated arm, scalar or (nv,)
             [N.m.s/rad]; unknown to the controllers.
         description: What the mission is, and how its constants were chosen.
+        contexts: The goals, obstacle poses or starts the mission may vary over, and its
+            held-out set (:mod:`softprio_qp.contexts`), or ``None``.
+        self_collision: Pairs of covered link names whose covers must not overlap (checked as
+            part of the ``collision`` constraint).
+        fitness_frames: Frames whose positions the fitness reads after the end effector's (a
+            two-handed mission: the other hand); the fitness then sees (T, 3 (1 + k)) positions.
     """
 
     name: str
@@ -64,6 +71,9 @@ class Scenario:
     substeps: int = 1
     joint_damping: float | Sequence[float] | np.ndarray = 0.0
     description: str = ""
+    contexts: ContextSpace | None = None
+    self_collision: Sequence[tuple[str, str]] = ()
+    fitness_frames: Sequence[str] = ()
 
     def __post_init__(self) -> None:
         robot = self.robot
@@ -81,10 +91,26 @@ class Scenario:
             raise ShapeError(f"scenario {self.name!r}: qd0 must have nv = {robot.nv} entries, got {qd0.size}")
         self.qd0 = qd0
         self.end_effector_id = robot.frame_id(self.end_effector)
+        self.fitness_frames = tuple(self.fitness_frames)
+        self.fitness_frame_ids = [robot.frame_id(f) for f in self.fitness_frames]
+        goal = getattr(self.fitness, "goal", None)
+        if goal is not None and np.size(goal) != 3 * (1 + len(self.fitness_frames)):
+            raise ShapeError(
+                f"scenario {self.name!r}: the fitness goal has {np.size(goal)} entries; it needs 3 per point it "
+                f"reads: the end effector and {len(self.fitness_frames)} fitness frame(s)"
+            )
         unknown = [c for c in self.constraints if c not in CONSTRAINTS]
         if unknown:
             raise ConfigurationError(f"unknown constraints {unknown}; choose from {', '.join(CONSTRAINTS)}")
         self.constraints = tuple(self.constraints)
+        self.self_collision = [tuple(pair) for pair in self.self_collision]
+        links = [c.link for c in robot.cover.capsules]
+        for pair in self.self_collision:
+            if len(pair) != 2 or any(name not in links for name in pair):
+                raise ConfigurationError(
+                    f"scenario {self.name!r}: self_collision pair {pair} must name two covered links of "
+                    f"{robot.name}: {', '.join(links)}"
+                )
         if not (self.horizon > 0.0 and self.dt > 0.0 and self.dt <= self.horizon):
             raise ConfigurationError(f"need 0 < dt <= horizon, got dt={self.dt}, horizon={self.horizon}")
         if isinstance(self.manual_params, dict):
@@ -130,7 +156,7 @@ class Scenario:
 
     def summary(self) -> dict[str, Any]:
         """A JSON-friendly description of the mission."""
-        return {
+        summary = {
             "name": self.name,
             "robot": self.robot.name,
             "tasks": [t.name for t in self.tasks],
@@ -142,3 +168,10 @@ class Scenario:
             "fitness": self.fitness.as_dict(),
             "n_basis": self.n_basis,
         }
+        if self.contexts is not None:
+            summary["contexts"] = self.contexts.as_dict()
+        if self.fitness_frames:
+            summary["fitness_frames"] = list(self.fitness_frames)
+        if self.self_collision:
+            summary["self_collision"] = [list(p) for p in self.self_collision]
+        return summary

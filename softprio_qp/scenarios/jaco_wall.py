@@ -84,9 +84,12 @@ Manual profiles (how they were tuned)
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 
 from .. import robots
+from ..contexts import ContextSpace, retarget, variant
 from ..fitness import ReachingFitness
 from ..obstacles import Box, HalfSpace
 from ..tasks import FramePositionTask, PostureTask
@@ -115,6 +118,27 @@ MANUAL_UF_QP = np.concatenate([MANUAL_PARAMS[:10], np.full(5, -6.0)])
 #: ``ghc``: pair priorities alpha_01 (end-effector in link 4's null space), alpha_02
 #: (end-effector in the posture's), alpha_12 (link 4 in the posture's), 5 logits each.
 MANUAL_GHC = np.array([3.0, 2.0, 0.0, -3.0, -4.0, -4.0, -4.0, -4.0, -4.0, -4.0, -2.0, -2.0, -2.0, -2.0, -2.0])
+
+
+#: Contexts (``softprio learn jaco-wall --contexts K``): the goal anywhere in a 20 x 20 x 10 cm
+#: box around ``GOAL`` and the wall shifted by up to 5 cm towards or away from the robot.
+CONTEXT_NAMES = ("goal dx [m]", "goal dy [m]", "goal dz [m]", "wall dy [m]")
+CONTEXT_LOW = np.array([-0.10, -0.10, -0.05, -0.05])
+CONTEXT_HIGH = np.array([0.10, 0.10, 0.05, 0.05])
+
+
+def with_context(scenario: Scenario, c: np.ndarray) -> Scenario:
+    """The mission for context ``c = [goal dx, dy, dz, wall dy]`` [m]: the end-effector task's
+    target and the fitness' goal move by ``(dx, dy, dz)``; the wall moves by ``dy_wall`` along
+    ``y``, and the link-4 target with it (it is placed relative to the wall: 8 cm above its top,
+    9 cm behind its centre plane)."""
+    goal = GOAL + c[:3]
+    shift = np.array([0.0, c[3], 0.0])
+    tasks = [retarget(scenario.tasks[0], goal), retarget(scenario.tasks[1], LINK4_TARGET + shift), scenario.tasks[2]]
+    wall = Box(center=WALL.center + shift, half_extents=WALL.half_extents, name="wall")
+    obstacles = [wall, *[o for o in scenario.obstacles if o.name != "wall"]]
+    fitness = dataclasses.replace(scenario.fitness, goal=goal)
+    return variant(scenario, tasks=tasks, obstacles=obstacles, fitness=fitness)
 
 
 def paper_to_urdf(angles_paper: np.ndarray) -> np.ndarray:
@@ -166,4 +190,5 @@ def jaco_wall() -> Scenario:
             "uf-qp": {"metric": "resolved-acceleration", "lam": LAM},
         },
         description="Kinova Jaco reaching a goal behind a wall (Modugno et al. 2016, Sec. III-A).",
+        contexts=ContextSpace(CONTEXT_NAMES, CONTEXT_LOW, CONTEXT_HIGH, with_context, n_held_out=20),
     )

@@ -1,0 +1,253 @@
+"""Contexts: priorities that generalise over goals, obstacle poses and starts.
+
+A scenario may declare a :class:`ContextSpace`: a box of context vectors ``c`` (e.g. the goal's
+offset and the wall's shift) and how a context turns the scenario into a *variant* of the same
+structure (same robot, tasks, obstacle types, horizon), so the compiled library runs every
+variant without recompiling. The space also fixes a held-out set (its own seed), never drawn
+while learning.
+
+Three ways to learn over contexts (:class:`ContextLearning`, ``learn(..., contexts=...)``,
+``softprio learn SCENARIO --contexts K``):
+
+robust
+    One profile ``theta`` scored on ``K`` training contexts per candidate; the fitness of a
+    candidate is the mean, the worst case or the CVaR (mean of the worst ``level`` fraction) of
+    its ``K`` fitnesses, an infeasible context counting ``-1``.
+contextual
+    The profile is a function of the context: ``theta(c) = theta0 + W f(c)``, with ``f(c)`` the
+    context normalised to ``[-1, 1]`` per feature over the box; the optimiser learns ``theta0``
+    and ``W`` (``n (1 + d)`` numbers), ``W`` starting at zero, aggregated as for robust.
+per-context
+    The baseline: one ordinary learning run per context (``learn`` on ``space.variant(c)``).
+
+The training contexts of a run are drawn from the box with the run's seed
+(:meth:`ContextSpace.sample`), so a seed fixes the run whatever evaluates it.
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from .errors import ConfigurationError, ShapeError, check_choice
+from .records import Evaluation
+
+#: A :class:`~softprio_qp.scenarios.Scenario` (this module sits below the scenarios, which
+#: declare their context space with it).
+Scenario = Any
+
+MODES = ("robust", "contextual")
+AGGREGATES = ("mean", "worst", "cvar")
+#: Words mixed into the run's seed for its training contexts (a stream apart from the optimiser's).
+_TRAINING_STREAM = 0x636F6E74
+
+
+@dataclass(frozen=True, eq=False)
+class ContextSpace:
+    """A box of contexts and how a context makes a variant of the scenario.
+
+    Attributes:
+        names: One label per context feature, with its unit (e.g. ``"goal dx [m]"``).
+        low, high: The box, shape (d,); contexts are drawn uniformly in it.
+        apply: ``apply(scenario, c) -> Scenario``: the variant for context ``c`` (a module-level
+            function, so variants can be rebuilt in worker processes).
+        nominal: The context of the scenario itself (the box's centre by default).
+        held_out_seed: Seed of the held-out set.
+        n_held_out: Size of the held-out set.
+    """
+
+    names: tuple[str, ...]
+    low: np.ndarray
+    high: np.ndarray
+    apply: Callable[[Scenario, np.ndarray], Scenario]
+    nominal: np.ndarray | None = None
+    held_out_seed: int = 2016
+    n_held_out: int = 20
+
+    def __post_init__(self) -> None:
+        low = np.asarray(self.low, dtype=float).reshape(-1)
+        high = np.asarray(self.high, dtype=float).reshape(-1)
+        if low.shape != high.shape or low.size != len(self.names) or low.size == 0:
+            raise ShapeError(f"context box: low and high need one entry per name ({len(self.names)})")
+        if not np.all(high > low):
+            raise ShapeError(f"context box: need high > low in every feature, got low={low}, high={high}")
+        nominal = (low + high) / 2.0 if self.nominal is None else np.asarray(self.nominal, dtype=float)
+        object.__setattr__(self, "names", tuple(self.names))
+        object.__setattr__(self, "low", low)
+        object.__setattr__(self, "high", high)
+        object.__setattr__(self, "nominal", nominal)
+        self.check(nominal, "nominal context")
+        if self.n_held_out < 1:
+            raise ConfigurationError(f"n_held_out must be >= 1, got {self.n_held_out}")
+
+    @property
+    def dim(self) -> int:
+        """Number of context features ``d``."""
+        return len(self.names)
+
+    def check(self, c: Any, what: str = "context") -> np.ndarray:
+        """``c`` as a float vector, checked to be in the box.
+
+        Raises:
+            ShapeError: On a wrong size or a value outside the box (naming the feature and range).
+        """
+        c = np.asarray(c, dtype=float).reshape(-1)
+        if c.shape != (self.dim,):
+            raise ShapeError(f"{what} needs {self.dim} entries ({', '.join(self.names)}), got {c.size}")
+        for name, v, lo, hi in zip(self.names, c, self.low, self.high):
+            if not (lo - 1e-12 <= v <= hi + 1e-12):
+                raise ShapeError(f"{what}: {name} = {v:g} is outside [{lo:g}, {hi:g}]")
+        return c
+
+    def sample(self, n: int, seed: int) -> np.ndarray:
+        """``n`` training contexts (n, d) drawn uniformly with ``seed``."""
+        rng = np.random.default_rng(np.random.SeedSequence([int(seed), _TRAINING_STREAM]))
+        return rng.uniform(self.low, self.high, size=(int(n), self.dim))
+
+    def held_out(self) -> np.ndarray:
+        """The fixed held-out contexts (n_held_out, d), from the space's own seed."""
+        rng = np.random.default_rng(np.random.SeedSequence([int(self.held_out_seed), 0x686F6C64]))
+        return rng.uniform(self.low, self.high, size=(self.n_held_out, self.dim))
+
+    def features(self, c: np.ndarray) -> np.ndarray:
+        """``c`` normalised to ``[-1, 1]`` per feature over the box (the nominal need not be 0)."""
+        return 2.0 * (np.asarray(c, dtype=float) - self.low) / (self.high - self.low) - 1.0
+
+    def variant(self, scenario: Scenario, c: Any) -> Scenario:
+        """The scenario's variant for context ``c`` (checked to be in the box)."""
+        return self.apply(scenario, self.check(c))
+
+    def as_dict(self) -> dict[str, Any]:
+        """A JSON-friendly description."""
+        return {
+            "names": list(self.names),
+            "low": self.low.tolist(),
+            "high": self.high.tolist(),
+            "nominal": np.asarray(self.nominal).tolist(),
+            "held_out_seed": self.held_out_seed,
+            "n_held_out": self.n_held_out,
+        }
+
+
+def variant(scenario: Scenario, **changes: Any) -> Scenario:
+    """A copy of ``scenario`` with some fields replaced (tasks rebound); for ``apply`` functions."""
+    return dataclasses.replace(scenario, **changes)
+
+
+def retarget(task: Any, target: np.ndarray) -> Any:
+    """A shallow copy of ``task`` with another target (same shape, checked)."""
+    target = np.asarray(target, dtype=float)
+    if target.shape != np.shape(task.target) or not np.all(np.isfinite(target)):
+        raise ShapeError(f"{task.name}: new target must be finite with shape {np.shape(task.target)}, got {target}")
+    other = copy.copy(task)
+    other.target = target
+    return other
+
+
+@dataclass(frozen=True)
+class ContextLearning:
+    """How a run learns over contexts.
+
+    Attributes:
+        k: Training contexts, drawn with the run's seed.
+        mode: ``"robust"`` (one profile) or ``"contextual"`` (``theta0 + W f(c)``).
+        aggregate: ``"mean"``, ``"worst"`` or ``"cvar"`` over the ``k`` fitnesses.
+        level: For ``cvar``, the fraction of worst contexts averaged (0 < level <= 1).
+    """
+
+    k: int
+    mode: str = "robust"
+    aggregate: str = "mean"
+    level: float = 0.25
+
+    def __post_init__(self) -> None:
+        if isinstance(self.k, bool) or not isinstance(self.k, (int, np.integer)) or self.k < 1:
+            raise ConfigurationError(f"contexts: K must be a positive integer, got {self.k!r}")
+        check_choice("context mode", self.mode, MODES)
+        check_choice("context aggregate", self.aggregate, AGGREGATES)
+        if not (0.0 < self.level <= 1.0):
+            raise ConfigurationError(f"contexts: the CVaR level must be in (0, 1], got {self.level}")
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"k": int(self.k), "mode": self.mode, "aggregate": self.aggregate, "level": float(self.level)}
+
+
+def aggregate(values: Sequence[float], how: str, level: float = 0.25) -> float:
+    """The mean, the minimum, or the CVaR (mean of the ``ceil(level k)`` lowest) of ``values``."""
+    v = np.sort(np.asarray(values, dtype=float))
+    if how == "mean":
+        return float(v.mean())
+    if how == "worst":
+        return float(v[0])
+    check_choice("context aggregate", how, AGGREGATES)
+    return float(v[: max(1, int(np.ceil(level * v.size)))].mean())
+
+
+def space_of(scenario: Scenario) -> ContextSpace:
+    """The scenario's context space.
+
+    Raises:
+        ConfigurationError: When the scenario declares none (naming the ones that do).
+    """
+    if scenario.contexts is None:
+        raise ConfigurationError(
+            f"scenario {scenario.name!r} declares no contexts (Scenario(contexts=ContextSpace(...)); "
+            "the shipped jaco-wall does)"
+        )
+    return scenario.contexts
+
+
+class ContextPolicy:
+    """The map from the optimiser's vector ``x`` to the profile of a context.
+
+    robust: ``theta(c) = x``; contextual: ``x = [theta0, vec(W)]`` (W row-major, (n, d)) and
+    ``theta(c) = theta0 + W f(c)``.
+    """
+
+    def __init__(self, space: ContextSpace, n_params: int, mode: str) -> None:
+        check_choice("context mode", mode, MODES)
+        self.space, self.n, self.mode = space, int(n_params), mode
+
+    @property
+    def n_outer(self) -> int:
+        """Length of the optimiser's vector."""
+        return self.n if self.mode == "robust" else self.n * (1 + self.space.dim)
+
+    def start(self, theta0: np.ndarray) -> np.ndarray:
+        """The optimiser's start for a profile start ``theta0`` (``W = 0``)."""
+        theta0 = np.asarray(theta0, dtype=float)
+        return theta0.copy() if self.mode == "robust" else np.concatenate([theta0, np.zeros(self.n * self.space.dim)])
+
+    def theta(self, x: np.ndarray, c: np.ndarray) -> np.ndarray:
+        """The profile parameters for context ``c``."""
+        x = np.asarray(x, dtype=float)
+        if x.shape != (self.n_outer,):
+            raise ShapeError(f"{self.mode} context parameters need {self.n_outer} entries, got {x.size}")
+        if self.mode == "robust":
+            return x
+        w = x[self.n :].reshape(self.n, self.space.dim)
+        return x[: self.n] + w @ self.space.features(c)
+
+
+def combine(evaluations: Sequence[Evaluation], how: str = "mean", level: float = 0.25) -> Evaluation:
+    """One evaluation of a candidate over its contexts: the aggregated fitness (an infeasible
+    context counts -1) and raw fitness, feasible when every context is, the first failure's
+    reason with its context's index, the least margin per constraint, the summed violations."""
+    fitness = aggregate([e.fitness for e in evaluations], how, level)
+    raw = aggregate([e.raw_fitness for e in evaluations], how, level)
+    failed = [(i, e) for i, e in enumerate(evaluations) if not e.feasible]
+    reason = None if not failed else f"context {failed[0][0]}: {failed[0][1].reason}"
+    margins: dict[str, float] = {}
+    violations: dict[str, float] = {}
+    for e in evaluations:
+        for name, m in e.margins.items():
+            margins[name] = min(margins.get(name, float("inf")), m)
+        for name, v in (e.violations or {}).items():
+            violations[name] = violations.get(name, 0.0) + v
+    steps = int(sum(e.steps for e in evaluations))
+    return Evaluation(fitness, raw, not failed, reason, margins, steps, violations)

@@ -1,0 +1,214 @@
+"""Tasks a humanoid mission needs beyond the paper's: a subset of joints, and a gaze.
+
+Written like every task of :mod:`softprio_qp.tasks` (error, Jacobian and drift in a numeric and
+a symbolic form; the rows and the PD law are the base class's).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+from .errors import ShapeError, UnknownNameError
+from .kinematics import Kinematics
+from .references import minimum_jerk
+from .robots import Robot
+from .tasks import FrameTask, Task
+
+
+def _is_casadi(value: Any) -> bool:
+    return isinstance(value, (ca.SX, ca.MX, ca.DM))
+
+
+def skew(v: Any) -> Any:
+    """The cross-product matrix ``[v]x`` (``[v]x w = v x w``), numeric or symbolic."""
+    if _is_casadi(v):
+        return ca.vertcat(
+            ca.horzcat(0, -v[2], v[1]), ca.horzcat(v[2], 0, -v[0]), ca.horzcat(-v[1], v[0], 0)
+        )  # fmt: skip
+    return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
+
+
+def axis_rows(rotation: Any, axis: np.ndarray, jac_angular: Any, bias_angular: Any, qd: Any) -> tuple[Any, Any]:
+    """Rows of a frame axis in the world, ``v = R a``: ``vdd = A qdd + drift`` with
+    ``A = -[v]x J_w`` and ``drift = -[v]x (Jdot qd)_w + w x (w x v)``, ``w = J_w qd`` (numeric or
+    symbolic: one definition)."""
+    v = rotation @ (ca.DM(axis) if _is_casadi(rotation) else axis)
+    w = jac_angular @ qd
+    s = skew(v)
+    return -s @ jac_angular, -s @ bias_angular + skew(w) @ (skew(w) @ v)
+
+
+def gaze_error(point: Any, origin: Any, rotation: Any, axis: np.ndarray) -> Any:
+    """Unit direction from ``origin`` to ``point`` minus the frame axis ``R a`` in the world."""
+    symbolic = _is_casadi(origin) or _is_casadi(point)
+    d = point - origin
+    u = d / (ca.norm_2(d) if symbolic else np.linalg.norm(d))
+    return u - rotation @ (ca.DM(axis) if symbolic else axis)
+
+
+class GazeTask(FrameTask):
+    """A frame's axis pointing at a point: a head looking at where a hand is going.
+
+    The error is ``u - R a``: the unit direction ``u`` from the frame's origin to the point minus
+    the frame axis ``a`` in the world (3 rows, rank 2: turning about the gaze line does not
+    change it). The point follows the minimum-jerk path from ``follow``'s initial position to
+    ``target`` over ``duration`` (the path a position task on ``follow`` with the same target
+    and duration tracks), or stays at ``target`` when ``follow`` is ``None``. The direction's
+    reference rates are zero: the PD law damps the axis' motion, and ``u`` is recomputed every
+    step from the current origin (its change with the origin's motion is not differentiated).
+
+    Args:
+        frame: The looking frame (e.g. ``"head"``).
+        axis: Its gaze axis in its own frame, shape (3,) (normalised).
+        target: The point looked at in the end, shape (3,) [m].
+        follow: A frame whose initial position the point starts from, or ``None``.
+        gains: ``kp``, ``kd``, ``duration``, ``name`` (:class:`FrameTask`).
+    """
+
+    dim = 3
+    ref_size = 3
+
+    def __init__(
+        self, frame: str, axis: np.ndarray, target: np.ndarray, *args: Any, follow: str | None = None, **gains: Any
+    ) -> None:
+        super().__init__(frame, "gaze", *args, **gains)
+        axis = np.asarray(axis, dtype=float)
+        target = np.asarray(target, dtype=float)
+        if axis.shape != (3,) or not np.linalg.norm(axis) > 0:
+            raise ShapeError(f"{self.name}: axis must be a non-zero 3-vector, got {axis}")
+        if target.shape != (3,) or not np.all(np.isfinite(target)):
+            raise ShapeError(f"{self.name}: target must have 3 finite entries [m], got {target}")
+        self.axis = axis / np.linalg.norm(axis)
+        self.target = target
+        self.follow = follow
+        self.follow_id = -1
+
+    def bind(self, robot: Robot) -> None:
+        super().bind(robot)
+        if self.follow is not None:
+            self.follow_id = robot.frame_id(self.follow)
+
+    def reference_values(self, kin: Kinematics, times: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        start = self.target if self.follow is None else kin.frame_position(self.follow_id).copy()
+        s, _, _ = minimum_jerk(times, self.duration)
+        zeros = np.zeros((len(times), 3))
+        return start + s[:, None] * (self.target - start), zeros, zeros
+
+    def _rows(self, kin: Kinematics) -> tuple[np.ndarray, np.ndarray]:
+        jac = kin.frame_jacobian(self.frame_id)
+        bias = kin.frame_bias_acceleration(self.frame_id)
+        return axis_rows(kin.frame_rotation(self.frame_id), self.axis, jac[3:], bias[3:], kin.qd)
+
+    def jacobian(self, kin: Kinematics) -> np.ndarray:
+        return self._rows(kin)[0]
+
+    def drift(self, kin: Kinematics) -> np.ndarray:
+        return self._rows(kin)[1]
+
+    def error_to(self, kin: Kinematics, x_ref: np.ndarray, step: int) -> np.ndarray:
+        fid = self.frame_id
+        return gaze_error(x_ref, kin.frame_position(fid), kin.frame_rotation(fid), self.axis)
+
+    def _symbolic_rows(self, skin: Any) -> tuple[Any, Any]:
+        jac = skin.frame_jacobian(self.frame_id)
+        bias = skin.frame_bias_acceleration(self.frame_id)
+        return axis_rows(skin.frame_rotation(self.frame_id), self.axis, jac[3:, :], bias[3:], skin.qd)
+
+    def symbolic_jacobian(self, skin: Any) -> Any:
+        return self._symbolic_rows(skin)[0]
+
+    def symbolic_drift(self, skin: Any) -> Any:
+        return self._symbolic_rows(skin)[1]
+
+    def symbolic_error_to(self, skin: Any, x_ref: Any) -> Any:
+        fid = self.frame_id
+        return gaze_error(x_ref, skin.frame_position(fid), skin.frame_rotation(fid), self.axis)
+
+    def error(self, kin: Kinematics) -> np.ndarray:
+        fid = self.frame_id
+        return gaze_error(self.target, kin.frame_position(fid), kin.frame_rotation(fid), self.axis)
+
+
+class JointTask(Task):
+    """Some joints to target angles (a posture on a subset: torso upright, neck still, ...):
+    ``A`` = the rows of the identity for those joints, ``b`` the PD law on their angles.
+
+    Args:
+        joints: Joint names, in any order.
+        target: Their target angles, shape (k,) [rad].
+        kp, kd, duration, name: As for :class:`Task`.
+    """
+
+    ref_size = 0  # k, set in __init__
+
+    def __init__(
+        self,
+        joints: list[str] | tuple[str, ...],
+        target: np.ndarray,
+        kp: float | np.ndarray = 10.0,
+        kd: float | np.ndarray | None = None,
+        *,
+        duration: float | None = None,
+        name: str | None = None,
+    ) -> None:
+        self.joints = [str(j) for j in joints]
+        target = np.asarray(target, dtype=float).reshape(-1)
+        label = name or "joints " + ", ".join(self.joints)
+        if not self.joints or target.shape != (len(self.joints),) or not np.all(np.isfinite(target)):
+            raise ShapeError(f"{label}: need one finite target angle per joint ({len(self.joints)}), got {target}")
+        self.dim = self.ref_size = len(self.joints)
+        super().__init__(kp, kd, duration, label)
+        self.target = target
+        self.index = np.zeros(0, dtype=int)
+
+    def bind(self, robot: Robot) -> None:
+        super().bind(robot)
+        names = robot.joint_names
+        unknown = [j for j in self.joints if j not in names]
+        if unknown:
+            raise UnknownNameError("joint", unknown[0], names)
+        self.index = np.array([names.index(j) for j in self.joints], dtype=int)
+        self._selection = np.eye(robot.nv)[self.index]
+        self._zeros = np.zeros(self.dim)
+        self._continuous = robot.continuous[self.index]
+
+    def _wrap(self, d: Any) -> Any:
+        if not self._continuous.any():
+            return d
+        if _is_casadi(d):
+            parts = [ca.atan2(ca.sin(d[i]), ca.cos(d[i])) if c else d[i] for i, c in enumerate(self._continuous)]
+            return ca.vertcat(*parts)
+        d = np.array(d, dtype=float)
+        d[self._continuous] = np.arctan2(np.sin(d[self._continuous]), np.cos(d[self._continuous]))
+        return d
+
+    def reference_values(self, kin: Kinematics, times: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        robot = self._require_bound()
+        start = robot.joint_angles(kin.q)[self.index]
+        delta = self._wrap(self.target - start)
+        s, sd, sdd = minimum_jerk(times, self.duration)
+        return start + s[:, None] * delta, sd[:, None] * delta, sdd[:, None] * delta
+
+    def jacobian(self, kin: Kinematics) -> np.ndarray:
+        return self._selection
+
+    def drift(self, kin: Kinematics) -> np.ndarray:
+        return self._zeros
+
+    def error_to(self, kin: Kinematics, x_ref: np.ndarray, step: int) -> np.ndarray:
+        return self._wrap(x_ref - self._require_bound().joint_angles(kin.q)[self.index])
+
+    def symbolic_jacobian(self, skin: Any) -> Any:
+        return ca.DM(self._selection)
+
+    def symbolic_drift(self, skin: Any) -> Any:
+        return ca.SX.zeros(self.dim)
+
+    def symbolic_error_to(self, skin: Any, x_ref: Any) -> Any:
+        return self._wrap(x_ref - skin.theta[self.index.tolist()])
+
+    def error(self, kin: Kinematics) -> np.ndarray:
+        return self._wrap(self.target - self._require_bound().joint_angles(kin.q)[self.index])
