@@ -8,7 +8,7 @@ scenario's 20 held-out contexts (never drawn while learning; an infeasible conte
 * manual — the hand-tuned profile, for reference;
 * single-goal — today's profile, learned on the nominal mission only;
 * robust (mean / CVaR 25 %) — one profile scored over ``--k`` training contexts per candidate;
-* contextual — ``theta(c) = theta0 + W f(c)`` learned over the same ``--k`` contexts;
+* contextual (mean / CVaR 25 %) — ``theta(c) = theta0 + W f(c)`` learned over the same ``--k`` contexts;
 * per-context — one ordinary run per held-out context, on that very context (``--k`` times the
   budget of the single-goal run per context: an upper reference, not a generalising method).
 
@@ -64,6 +64,7 @@ def main() -> None:
         ("robust (mean)", ContextLearning(args.k, "robust", "mean")),
         ("robust (CVaR 25 %)", ContextLearning(args.k, "robust", "cvar", 0.25)),
         ("contextual (mean)", ContextLearning(args.k, "contextual", "mean")),
+        ("contextual (CVaR 25 %)", ContextLearning(args.k, "contextual", "cvar", 0.25)),
     ]:
         result = learn(scenario, "uf", contexts=spec, **common)
         h = result.contexts["held_out"]

@@ -206,7 +206,7 @@ def cmd_learn(args: argparse.Namespace) -> int:
         str(result.generations),
         str(result.evaluations),
         f"{result.wall_time_s:.1f}",
-        result.backend,
+        result.backend + ("" if result.executor in ("threads", "serial") else f" ({result.executor})"),
     )
     console.print(table)
     if result.contexts is not None:

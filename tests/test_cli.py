@@ -203,3 +203,16 @@ def test_help_and_argument_errors_import_nothing_heavy():
     )
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
     assert "HEAVY []" in result.stdout, result.stdout + result.stderr
+
+
+def test_learn_with_a_dask_executor_runs_compiled_and_matches_serial(tmp_path, capsys):
+    pytest.importorskip("distributed")
+    common = ["learn", "jaco-wall", "--generations", "3", "--quiet", "--backend", "casadi"]
+    assert main([*common, "--out", str(tmp_path / "serial")]) == 0
+    assert main([*common, "--executor", "dask", "--workers", "2", "--out", str(tmp_path / "dask")]) == 0
+    out = capsys.readouterr().out
+    assert "casadi (dask)" in out  # the summary names what evaluated the candidates
+    serial = json.loads((tmp_path / "serial" / "result.json").read_text())
+    dask = json.loads((tmp_path / "dask" / "result.json").read_text())
+    assert dask["backend"] == "casadi" and dask["executor"] == "dask" and serial["executor"] == "threads"
+    assert dask["params"] == serial["params"] and dask["history"][-1]["best"] == serial["history"][-1]["best"]

@@ -18,7 +18,7 @@ from softprio_qp.symbolic import SymbolicRobot, cholesky_solve
 pytestmark = pytest.mark.skipif(compiler() is None, reason="needs a C compiler")
 
 
-@pytest.mark.parametrize("name", ["jaco", "kuka_lwr", "panda", "ur5", "iiwa"])
+@pytest.mark.parametrize("name", ["jaco", "kuka_lwr", "panda", "ur5", "iiwa", "icub"])
 def test_symbolic_dynamics_match_pinocchio(name):
     robot = robots.load(name)
     sym = SymbolicRobot(robot)

@@ -1,6 +1,7 @@
 """Generalized projectors (GHC) against classical null-space projectors, by hypothesis."""
 
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -104,3 +105,50 @@ def test_full_deactivation_projects_out_the_task_itself():
     alpha = pair_priority_matrix(np.array([0.0]), 2, activations=np.array([1.0, 0.0]))
     projectors = generalized_projectors(jacobians, alpha)
     np.testing.assert_allclose(jacobians[0] @ projectors[0], 0.0, atol=1e-10)
+
+
+def test_sorted_set_coefficients_equal_the_enumerated_ones_ties_included():
+    from softprio_qp.controllers.projectors import set_coefficients, sorted_set_coefficients, task_sets
+
+    rng = np.random.default_rng(3)
+    for nt in (2, 3, 5, 7):
+        for trial in range(10):
+            a = rng.uniform(0, 1, (nt, nt))
+            if trial % 2:
+                a = np.round(a, 1)  # ties
+            sets = task_sets(nt)
+            enumerated = set_coefficients(a, sets)
+            for i, drops in enumerate(sorted_set_coefficients(a)):
+                expected = {sets[s]: enumerated[i, s] for s in np.flatnonzero(enumerated[i] > 0)}
+                got = dict(drops)
+                assert got.keys() == expected.keys()
+                assert all(abs(got[m] - expected[m]) < 1e-12 for m in got)
+
+
+def test_a_ranking_gives_transitive_complementary_pairs_and_the_same_ghc_as_its_pairs(jaco_wall):
+    from softprio_qp.controllers import for_scenario
+    from softprio_qp.controllers.projectors import ranked_pair_values
+    from softprio_qp.kinematics import Kinematics
+    from softprio_qp.stack import TaskStack
+
+    levels = [0.2, 0.5, 0.9]
+    pairs = ranked_pair_values(levels)  # (0, 1), (0, 2), (1, 2): alpha_ij = priority of j over i
+    assert pairs[0] > 0.5 and pairs[1] > pairs[0] and pairs[2] > 0.5
+    assert ranked_pair_values([0.3, 0.3]) == [pytest.approx(0.5)]
+    # alpha_ij = sigmoid(logit r_j - logit r_i)
+    logit = np.log(np.array(levels) / (1 - np.array(levels)))
+    assert pairs[1] == pytest.approx(1 / (1 + np.exp(-(logit[2] - logit[0]))))
+    ranking = for_scenario(jaco_wall, "ghc", {"pairs": "ranking"})
+    full = for_scenario(jaco_wall, "ghc")
+    assert ranking.profiles(3) == 3 and ranking.profiles(12) == 12 and full.profiles(12) == 66
+    kin = Kinematics(jaco_wall.robot)
+    kin.update(jaco_wall.q0, np.zeros(6))
+    for task in jaco_wall.tasks:
+        task.reset(kin, jaco_wall.times)
+    stack = TaskStack(jaco_wall.tasks, 6)
+    stack.update(kin, 0)
+    for c in (ranking, full):
+        c.reset(jaco_wall.robot, jaco_wall.tasks, jaco_wall.dt)
+    u_rank = ranking.torques(kin, stack, np.array(levels))
+    u_full = full.torques(kin, stack, np.array(pairs))
+    np.testing.assert_allclose(np.asarray(u_rank), np.asarray(u_full), atol=1e-9)

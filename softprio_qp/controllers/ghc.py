@@ -11,7 +11,11 @@ Each task ``i`` gets its own acceleration ``qdd_i`` filtered by its generalized 
 with ``u = M sum_i P_i qdd_i + f`` substituted (the same minimiser, no equality rows), the torque
 limits then reading ``-tau_max - f <= M [P_1 .. P_nt] chi <= tau_max - f``. The learned
 priorities are one RBF profile per task pair for ``alpha_ij(t)`` (``alpha_ji = 1 - alpha_ij``)
-and optionally one activation profile per task for ``alpha_ii(t)``.
+and optionally one activation profile per task for ``alpha_ii(t)``. With ``pairs="ranking"``
+they are one *level* profile ``r_i(t)`` per task instead, and ``alpha_ij = sigmoid(logit r_j -
+logit r_i)`` (:func:`~softprio_qp.controllers.projectors.ranked_pair_values`): ``n`` profiles
+instead of ``n (n - 1) / 2`` — 12 instead of 66 for a dozen tasks — at the price of pair
+priorities that are transitive (a ranking that may change over time, with soft ties).
 
 The symbolic form (:meth:`GHCController.symbolic_torques`) assembles the same QP from the
 symbolic projectors and leaves it to DAQP in the generated code.
@@ -36,6 +40,7 @@ from .projectors import (
     MAX_SYMBOLIC_TASKS,
     generalized_projectors,
     pair_priority_matrix,
+    ranked_pair_values,
     symbolic_generalized_projectors,
     symbolic_pair_priority_matrix,
 )
@@ -52,11 +57,13 @@ class GHCController(QPController):
         regularization: ``w_reg`` on every variable.
         rank_tol: Rank rule of the projectors: a row whose Gram-Schmidt residual is at most
             ``rank_tol`` times its norm is dependent.
+        pairs: ``"all"`` (one profile per task pair, the paper's) or ``"ranking"`` (one level
+            profile per task, the pairs from the levels).
         limits: The QP options of :class:`~softprio_qp.controllers.qp.QPController`
             (``joint_limits``, ``velocity_limits``, ``horizon``, ``dt``, ``eps_abs`` 1e-6 here, ...).
     """
 
-    own_options = ("metric", "activations", "regularization", "rank_tol")
+    own_options = ("metric", "activations", "regularization", "rank_tol", "pairs")
 
     def __init__(
         self,
@@ -64,9 +71,12 @@ class GHCController(QPController):
         activations: bool = False,
         regularization: float = 1e-4,
         rank_tol: float = 1e-6,
+        pairs: str = "all",
         **limits: Any,
     ) -> None:
         check_choice("GHC metric", metric, ("identity", "inertia"))
+        check_choice("GHC pairs", pairs, ("all", "ranking"))
+        self.pairs = pairs
         if not regularization > 0.0:
             raise ConfigurationError("regularization must be positive")
         super().__init__(**{"eps_abs": 1e-6, **limits})
@@ -76,8 +86,16 @@ class GHCController(QPController):
         self.rank_tol = float(rank_tol)
 
     def profiles(self, n_tasks: int) -> int:
-        pairs = n_tasks * (n_tasks - 1) // 2
+        pairs = n_tasks if self.pairs == "ranking" else n_tasks * (n_tasks - 1) // 2
         return pairs + (n_tasks if self.activations else 0)
+
+    def _pair_values(self, alpha: Any, n_tasks: int) -> tuple[Any, Any]:
+        """The pair values and the activations (or ``None``) from one step's profile values."""
+        own = n_tasks if self.pairs == "ranking" else n_tasks * (n_tasks - 1) // 2
+        activations = alpha[own:] if self.activations else None
+        if self.pairs == "ranking":
+            return ranked_pair_values([alpha[k] for k in range(n_tasks)]), activations
+        return alpha[:own], activations
 
     def reset(self, robot: Robot, tasks: Sequence[Task], dt: float) -> None:
         n_tasks = len(tasks)
@@ -85,7 +103,6 @@ class GHCController(QPController):
             raise ConfigurationError("ghc needs at least two tasks (its priorities are per task pair)")
         nv = robot.nv
         self._nt, self._nv = n_tasks, nv
-        self._pairs = n_tasks * (n_tasks - 1) // 2
         size = n_tasks * nv
         self._prepare(robot, size, 2 * nv, dt)
         self._H0 = 2.0 * self.regularization * np.eye(size)
@@ -97,8 +114,8 @@ class GHCController(QPController):
 
     def priority_matrix(self, alpha: np.ndarray) -> np.ndarray:
         """``alpha[i, j]`` of this step from the profile values."""
-        activations = alpha[self._pairs :] if self.activations else None
-        return pair_priority_matrix(alpha[: self._pairs], self._nt, activations)
+        values, activations = self._pair_values(alpha, self._nt)
+        return pair_priority_matrix(np.asarray(values, dtype=float), self._nt, activations)
 
     def torques(self, kin: Kinematics, terms: TaskStack, alpha: np.ndarray) -> Torques | np.ndarray:
         nv = self._nv
@@ -137,9 +154,8 @@ class GHCController(QPController):
         if nt > MAX_SYMBOLIC_TASKS:
             raise ConfigurationError(f"the symbolic ghc is written for at most {MAX_SYMBOLIC_TASKS} tasks, got {nt}")
         nv = skin.theta.shape[0]
-        pairs = nt * (nt - 1) // 2
-        activations = alpha[pairs:] if self.activations else None
-        priorities = symbolic_pair_priority_matrix(alpha[:pairs], nt, activations)
+        values, activations = self._pair_values(alpha, nt)
+        priorities = symbolic_pair_priority_matrix(values, nt, activations)
         chol = skin.cholesky if self.metric == "inertia" else None
         jacobians = [a for a, _ in terms.blocks]
         stacked = ca.horzcat(*symbolic_generalized_projectors(jacobians, priorities, chol, self.rank_tol))

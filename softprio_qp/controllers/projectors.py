@@ -16,8 +16,9 @@ over the sorted weights gives a form with no sorting at all::
 (the maximum over an empty set is 0): ``c_iS`` is positive only for the sets of the ``k``
 highest-weighted tasks, where it is the drop ``alpha_(k) - alpha_(k+1)`` of the sorted weights,
 and it is continuous across ties. The numeric form skips the sets whose coefficients are all
-zero; the symbolic form (for the compiled engine) writes every set, so it is offered up to
-:data:`MAX_SYMBOLIC_TASKS` tasks.
+zero, found by sorting each task's weights (:func:`sorted_set_coefficients`, at most ``n``
+sets per task instead of ``2^n - 1``); the symbolic form (for the compiled engine) writes every
+set, so it is offered up to :data:`MAX_SYMBOLIC_TASKS` tasks.
 
 The rank rule, the same in both forms: the rows of ``S`` are orthonormalised in task order by
 modified Gram-Schmidt, and a row whose residual norm is at most ``rank_tol`` times its own
@@ -48,16 +49,6 @@ def task_sets(n_tasks: int) -> list[tuple[int, ...]]:
     return [s for k in range(1, n_tasks + 1) for s in combinations(range(n_tasks), k)]
 
 
-_SETS: dict[int, list[tuple[int, ...]]] = {}
-
-
-def _sets(n_tasks: int) -> list[tuple[int, ...]]:
-    sets = _SETS.get(n_tasks)
-    if sets is None:
-        sets = _SETS[n_tasks] = task_sets(n_tasks)
-    return sets
-
-
 def set_coefficients(priorities: np.ndarray, sets: Sequence[tuple[int, ...]]) -> np.ndarray:
     """``c[i, s] = max(0, min_{j in S_s} alpha_ij - max_{j not in S_s} alpha_ij)``, (nt, n_sets)."""
     nt = priorities.shape[0]
@@ -68,6 +59,24 @@ def set_coefficients(priorities: np.ndarray, sets: Sequence[tuple[int, ...]]) ->
     low = np.where(mask, rows, np.inf).min(axis=-1)
     high = np.where(mask, -np.inf, rows).max(axis=-1, initial=0.0)
     return np.maximum(low - high, 0.0)
+
+
+def sorted_set_coefficients(priorities: np.ndarray) -> list[list[tuple[tuple[int, ...], float]]]:
+    """The positive ``c_iS`` of :func:`set_coefficients` found by sorting, not by enumerating the
+    ``2^n - 1`` sets: for task ``i``, with its weights sorted ``a_(1) >= ... >= a_(n)`` (and
+    ``a_(n+1) = 0``), ``S`` is the set of the ``k`` highest and ``c = a_(k) - a_(k+1)`` (the
+    identity of the module note). Per task, the ``(members, c)`` with ``c > 0``, members sorted."""
+    out = []
+    for row in priorities:
+        order = np.argsort(-row, kind="stable")
+        sorted_row = np.append(row[order], 0.0)
+        drops = []
+        for k in range(len(row)):
+            c = float(sorted_row[k] - sorted_row[k + 1])
+            if c > 0.0:
+                drops.append((tuple(sorted(int(j) for j in order[: k + 1])), c))
+        out.append(drops)
+    return out
 
 
 def symbolic_set_coefficient(weights: Sequence[Any], members: Sequence[int]) -> Any:
@@ -134,24 +143,27 @@ def generalized_projectors(
         ``P_i``, each (n, n).
     """
     n = jacobians[0].shape[1]
-    nt = len(jacobians)
     if inertia_cholesky is not None:
         # rows J L with L = R^-1:  (J R^-1)^T = R^-T J^T
         rows = [solve_triangular(inertia_cholesky, J.T, trans="T").T for J in jacobians]
     else:
         rows = list(jacobians)
     spans: dict[tuple[int, ...], np.ndarray] = {}
-    sets = _sets(nt)
-    coefficients = set_coefficients(np.asarray(priorities, dtype=float), sets)
+    # a task whose rows are the identity spans everything: every set holding it has Q_S = I
+    # (the symbolic form's shortcut for constant rows of full rank, in the identity metric)
+    whole = [inertia_cholesky is None and J.shape == (n, n) and np.array_equal(J, np.eye(n)) for J in jacobians]
     projectors = []
-    for i in range(nt):
+    for drops in sorted_set_coefficients(np.asarray(priorities, dtype=float)):
         projector = np.eye(n)
-        for s in np.flatnonzero(coefficients[i] > 0.0):
-            members = sets[s]
+        for members, c in drops:
             span = spans.get(members)
             if span is None:
-                span = spans[members] = span_projector(np.vstack([rows[k] for k in members]), rank_tol)
-            projector -= coefficients[i, s] * span
+                if any(whole[k] for k in members):
+                    span = np.eye(n)
+                else:
+                    span = span_projector(np.vstack([rows[k] for k in members]), rank_tol)
+                spans[members] = span
+            projector -= c * span
         if inertia_cholesky is not None:
             # P = L (I - ...) L^-1 = R^-1 (I - ...) R
             projector = solve_triangular(inertia_cholesky, projector @ inertia_cholesky)
@@ -214,6 +226,20 @@ def pair_priority_matrix(pair_values: np.ndarray, n_tasks: int, activations: np.
     if activations is not None:
         alpha[np.diag_indices(n_tasks)] = activations
     return alpha
+
+
+def ranked_pair_values(levels: Sequence[Any]) -> list[Any]:
+    """Pair values ``alpha_ij`` (``i < j``, in :func:`pair_priority_matrix`'s order) from one level
+    ``r_k`` in (0, 1) per task: ``alpha_ij = r_j (1 - r_i) / (r_j (1 - r_i) + r_i (1 - r_j))``,
+    i.e. ``sigmoid(logit r_j - logit r_i)`` (a Bradley-Terry ranking: the higher level dominates,
+    ``alpha_ji = 1 - alpha_ij``, equal levels give 1/2). Plain arithmetic: numeric or symbolic."""
+    n = len(levels)
+    values = []
+    for i in range(n):
+        for j in range(i + 1, n):
+            over, under = levels[j] * (1.0 - levels[i]), levels[i] * (1.0 - levels[j])
+            values.append(over / (over + under))
+    return values
 
 
 def symbolic_pair_priority_matrix(pair_values: Any, n_tasks: int, activations: Any = None) -> list[list[Any]]:

@@ -44,8 +44,21 @@ Fitness
     table, the ground plane under the feet, or self), a joint out of its range or a torque
     above its limit.
 
-Controller (``uf``)
-    ``N = M^-2``, ``lambda = 1000``, as for jaco-wall.
+Controllers
+    ``uf``: ``N = M^-2``, ``lambda = 1000``, as for jaco-wall, but with the bias forces cancelled
+    once (``bias="once"``) instead of per task (eq. 8): with a dozen tasks whose weights fade,
+    eq. 8 leaves the joints that no active task holds to fall under gravity (the neck pitched
+    to 1.9 rad, outside its range, with the gaze task at 0.95 and the others near 0).
+    ``uf-qp``: the same metric and lambda. ``ghc``: the ranking parametrisation (``pairs=
+    "ranking"``: 12 level profiles instead of 66 pair profiles); its symbolic form stops at 6
+    tasks, so it runs on the numpy backend.
+
+Manual profile (``uf`` and ``uf-qp``, 5 logits per task in ``TASK_NAMES`` order)
+    Tuned by hand with ``softprio evaluate icub-table``: both hands ramped in, the elbows out
+    early and fading, gaze, neck, wrists and head steadiness weak, the posture weak (its target
+    is the start), the joint-limit margin at half weight (below, the right shoulder pitch,
+    which starts 0.2 rad from its lower limit, leaves its range). The same logits as ``ghc``
+    levels make its right forearm touch the table at 2.5 s: ``ghc`` learns from a random start.
 """
 
 from __future__ import annotations
@@ -176,6 +189,7 @@ def icub_table_scenario(n_tasks: int = 12, horizon: float = HORIZON) -> Scenario
         controller_options={
             "uf": {"metric": "resolved-acceleration", "lam": LAM, "bias": "once"},
             "uf-qp": {"metric": "resolved-acceleration", "lam": LAM},
+            "ghc": {"pairs": "ranking"},
         },
         description="iCub (20 joints, legs locked): right hand on a table, left hand under it, 12 tasks.",
     )

@@ -1,0 +1,176 @@
+"""The humanoid's parts: gaze and joint-subset tasks, self-collision, the skeleton cover, the
+two-point fitness, and the icub-table mission on both backends."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from softprio_qp import learn, robots, scenarios
+from softprio_qp.compiled.rollout import CasadiRollout, compiler
+from softprio_qp.constraints import Limits
+from softprio_qp.controllers import for_scenario
+from softprio_qp.errors import ShapeError, UnknownNameError
+from softprio_qp.fitness import ReachingFitness
+from softprio_qp.kinematics import Kinematics
+from softprio_qp.rollout import RolloutEngine
+from softprio_qp.scenarios import icub_table as it
+from softprio_qp.tasks_humanoid import GazeTask, JointTask
+
+from .conftest import random_state
+
+
+@pytest.fixture(scope="module")
+def icub() -> robots.Robot:
+    return robots.load("icub")
+
+
+@pytest.fixture(scope="module")
+def mission() -> scenarios.Scenario:
+    return scenarios.make("icub-table")
+
+
+def test_the_icub_is_the_20_joint_upper_body(icub):
+    assert icub.nv == 20
+    assert not any(name.split("_", 1)[1] in ("hip_pitch", "knee", "ankle_roll") for name in icub.joint_names)
+    assert {"torso_pitch", "neck_yaw", "l_wrist_yaw", "r_elbow"} <= set(icub.joint_names)
+    assert np.all(icub.model.armature > 0)
+
+
+def test_the_skeleton_cover_lies_along_the_links(icub, rng):
+    # each arm capsule's segment runs between the joint origins it was built from, at any posture
+    kin = Kinematics(icub)
+    q, _ = random_state(icub, rng)
+    kin.update(q, np.zeros(20))
+    cover = icub.cover
+    for side in ("l", "r"):
+        i = [c.link for c in cover.capsules].index(f"{side}_forearm")
+        cap = cover.capsules[i]
+        placement = kin.data.oMi[cap.joint_id]
+        ends = sorted([placement.act(cap.a), placement.act(cap.b)], key=lambda p: float(np.linalg.norm(p)))
+        elbow = kin.frame_position(icub.frame_id(f"{side}_forearm"))
+        wrist = kin.frame_position(icub.frame_id(f"{side}_hand"))
+        assert min(np.linalg.norm(e - elbow) for e in ends) < 0.02
+        assert min(np.linalg.norm(e - wrist) for e in ends) < 0.02
+        assert cap.radius == pytest.approx(0.03)
+
+
+def test_gaze_rows_against_finite_differences(icub, rng):
+    task = GazeTask("head", [-1.0, 0.0, 0.0], [-0.3, 0.2, 0.2], kp=10.0)
+    task.bind(icub)
+    for _ in range(3):
+        q, qd = random_state(icub, rng)
+
+        def axis(x):
+            k = Kinematics(icub)
+            k.update(x, np.zeros(20))
+            return k.frame_rotation(task.frame_id) @ task.axis
+
+        kin = Kinematics(icub)
+        kin.update(q, qd)
+        h = 1e-5
+        np.testing.assert_allclose(task.jacobian(kin) @ qd, (axis(q + h * qd) - axis(q - h * qd)) / (2 * h), atol=1e-7)
+        h = 1e-4
+        second = (axis(q + h * qd) - 2 * axis(q) + axis(q - h * qd)) / h**2
+        np.testing.assert_allclose(task.drift(kin), second, atol=1e-4)
+
+
+def test_the_gaze_error_vanishes_when_the_axis_points_at_the_point(icub):
+    task = GazeTask("head", [-1.0, 0.0, 0.0], [0.0, 0.0, 0.0])
+    task.bind(icub)
+    kin = Kinematics(icub)
+    kin.update(np.zeros(20), np.zeros(20))
+    point = kin.frame_position(task.frame_id) + 0.7 * (kin.frame_rotation(task.frame_id) @ task.axis)
+    np.testing.assert_allclose(task.error_to(kin, point, 0), 0.0, atol=1e-12)
+    away = kin.frame_position(task.frame_id) - 0.7 * (kin.frame_rotation(task.frame_id) @ task.axis)
+    assert np.linalg.norm(task.error_to(kin, away, 0)) == pytest.approx(2.0)
+    with pytest.raises(ShapeError, match="axis must be a non-zero 3-vector"):
+        GazeTask("head", [0, 0, 0], [0, 0, 0])
+
+
+def test_a_joint_task_selects_its_joints(icub, rng):
+    task = JointTask(["neck_roll", "torso_pitch"], [0.1, -0.2], kp=4.0)
+    task.bind(icub)
+    q, qd = random_state(icub, rng)
+    kin = Kinematics(icub)
+    kin.update(q, qd)
+    names = icub.joint_names
+    rows = task.jacobian(kin)
+    assert rows.shape == (2, 20) and rows[0, names.index("neck_roll")] == 1 and rows[1, names.index("torso_pitch")] == 1
+    assert rows.sum() == 2
+    expected = [0.1 - q[names.index("neck_roll")], -0.2 - q[names.index("torso_pitch")]]
+    np.testing.assert_allclose(task.error(kin), expected)
+    with pytest.raises(UnknownNameError, match="unknown joint 'nek_roll'.*Did you mean 'neck_roll'"):
+        JointTask(["nek_roll"], [0.0]).bind(icub)
+
+
+def test_self_collision_clearance_is_the_sphere_gap(icub, rng):
+    limits = Limits(icub, (), [("l_hand", "r_hand")])
+    cover = icub.cover
+    links = [c.link for c in cover.capsules]
+    left = np.flatnonzero(cover.sphere_link == links.index("l_hand"))
+    right = np.flatnonzero(cover.sphere_link == links.index("r_hand"))
+    assert len(limits.pair_a) == len(left) * len(right)
+    q, _ = random_state(icub, rng)
+    kin = Kinematics(icub)
+    kin.update(q, np.zeros(20))
+    placements = kin.joint_placements(limits.cover_joints)
+    centres = limits.sphere_centres(placements)
+    clear = limits.clearances(placements)
+    expected = [
+        np.linalg.norm(centres[i] - centres[j]) - cover.sphere_radius[i] - cover.sphere_radius[j]
+        for i in left
+        for j in right
+    ]
+    np.testing.assert_allclose(clear[len(cover.sphere_radius) :], expected)
+    assert np.all(np.isinf(clear[: len(cover.sphere_radius)]))  # no obstacle
+    assert limits.describe_clearance(len(cover.sphere_radius)) == "l_hand and r_hand"
+    with pytest.raises(UnknownNameError, match="unknown covered link 'l_foot'"):
+        Limits(icub, (), [("l_foot", "r_hand")])
+
+
+def test_hands_that_meet_collide_with_a_message_naming_both(mission):
+    # both hands driven to the same point: the self-collision pair stops the episode
+    tasks = it.icub_tasks(mission.robot, 2)
+    tasks[0].target = tasks[1].target = np.array([-0.2, 0.0, 0.15])
+    bumping = scenarios.Scenario(
+        "hands-meet", mission.robot, tasks, mission.q0, ReachingFitness(np.zeros(3), 800.0, 1e6),
+        "r_hand", horizon=3.0, self_collision=[("l_hand", "r_hand")], n_basis=2, constraints=("collision",),
+        controller_options={"uf": {"metric": "resolved-acceleration", "lam": 1000.0, "bias": "once"}},
+    )  # fmt: skip
+    result = RolloutEngine(bumping, for_scenario(bumping, "uf")).run(np.full(4, 4.0))
+    assert result.reason == "collision"
+    assert "the covers of l_hand and r_hand overlap by" in result.message
+
+
+def test_a_two_point_fitness_sums_both_distances(mission):
+    f = ReachingFitness(np.array([0, 0, 0, 1, 0, 0.0]), eps_max=2.0, u_max=1.0)
+    points = np.array([[0, 0, 1, 1, 0, 0.0], [0, 3, 4, 1, 0, 0.0]])  # distances (1, 0) then (5, 0)
+    assert f.terms(points, np.zeros((2, 1)))[0] == pytest.approx(6.0 / 2.0)
+    with pytest.raises(ShapeError, match="the fitness goal has 3 entries; it needs 3 per point"):
+        scenarios.Scenario(
+            "x", mission.robot, it.icub_tasks(mission.robot, 1), mission.q0,
+            ReachingFitness(np.zeros(3), 1.0, 1.0), "r_hand", fitness_frames=("l_hand",),
+        )  # fmt: skip
+
+
+@pytest.mark.skipif(compiler() is None, reason="needs a C compiler")
+def test_icub_table_manual_is_feasible_and_both_backends_agree(mission):
+    assert len(mission.tasks) >= 10 and mission.robot.nv >= 15
+    controller = for_scenario(mission, "uf")
+    manual = mission.manual_for("uf")
+    numpy = RolloutEngine(mission, controller, stop_on_violation=False).run(manual)
+    compiled = CasadiRollout(mission, controller, threads=2).evaluate([manual])[0]
+    assert numpy.feasible and compiled.feasible
+    assert compiled.fitness == pytest.approx(numpy.fitness, abs=1e-9)
+    for name in ("collision", "joint-limit", "torque-limit"):
+        assert compiled.margins[name] == pytest.approx(numpy.margins[name], abs=1e-7)
+    # the self-collision pairs are in the margin: at the start, hands and chest are apart
+    assert numpy.margins["collision"] > 0
+
+
+@pytest.mark.skipif(compiler() is None, reason="needs a C compiler")
+def test_icub_table_learns_past_its_manual_profile(mission):
+    result = learn(mission, "uf", generations=12, seed=0)
+    assert result.backend == "casadi" and result.feasible
+    assert result.fitness > result.manual_fitness + 0.005
