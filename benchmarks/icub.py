@@ -105,17 +105,32 @@ def learning(generations: int, ghc_generations: int) -> list[dict[str, object]]:
     for controller, kwargs in (
         ("uf", {"generations": generations}),
         ("uf-qp", {"generations": generations}),
-        ("ghc", {"generations": ghc_generations, "backend": "numpy", "workers": 2, "popsize": 8,
-                 "controller_options": {"pairs": "ranking"}, "init": "random"}),  # fmt: skip
+        (
+            "ghc",
+            {
+                "generations": ghc_generations,
+                "backend": "numpy",
+                "workers": 2,
+                "popsize": 8,
+                "controller_options": {"pairs": "ranking"},
+                "init": "random",
+            },
+        ),  # fmt: skip
     ):
         start = time.perf_counter()
         result = learn("icub-table", controller, seed=0, **kwargs)
         rows.append(
             {
-                "controller": controller, "backend": result.backend, "generations": result.generations,
-                "rollouts": result.evaluations, "wall_s": time.perf_counter() - start,
-                "manual": result.manual_fitness, "initial": result.initial_fitness, "learned": result.fitness,
-                "feasible": result.feasible, "reason": result.reason,
+                "controller": controller,
+                "backend": result.backend,
+                "generations": result.generations,
+                "rollouts": result.evaluations,
+                "wall_s": time.perf_counter() - start,
+                "manual": result.manual_fitness,
+                "initial": result.initial_fitness,
+                "learned": result.fitness,
+                "feasible": result.feasible,
+                "reason": result.reason,
             }  # fmt: skip
         )
         print(rows[-1], flush=True)
