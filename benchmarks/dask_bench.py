@@ -6,7 +6,7 @@ worker); the cluster is a ``LocalCluster`` on loopback, started before the timin
 time of each bench, the 2-vs-1 ratios, and whether every run's fitness equals the local serial
 bench's (``--no-replay``: the pybullet replays are not what is measured).
 
-    python benchmarks/dask_bench.py [--suite ci] [--restarts 4]
+    python benchmarks/dask_bench.py [--suite paper-kuka] [--restarts 4] [--generations 40]
 """
 
 from __future__ import annotations
@@ -22,11 +22,12 @@ from pathlib import Path
 from softprio_qp.cli import main as softprio
 
 
-def bench(suite: str, restarts: int, extra: list[str]) -> tuple[float, list[float]]:
+def bench(suite: str, restarts: int, generations: int, extra: list[str]) -> tuple[float, list[float]]:
     with tempfile.TemporaryDirectory() as out:
         start = time.perf_counter()
         with contextlib.redirect_stdout(io.StringIO()):
-            argv = ["bench", suite, "--restarts", str(restarts), "--out", out, "--no-replay", "--quiet", *extra]
+            argv = ["bench", suite, "--restarts", str(restarts), "--generations", str(generations), "--out", out]
+            argv += ["--no-replay", "--quiet", *extra]
             code = softprio(argv)
         wall = time.perf_counter() - start
         assert code == 0, code
@@ -38,21 +39,23 @@ def bench(suite: str, restarts: int, extra: list[str]) -> tuple[float, list[floa
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--suite", default="ci")
+    parser.add_argument("--suite", default="paper-kuka")
     parser.add_argument("--restarts", type=int, default=4)
+    parser.add_argument("--generations", type=int, default=40)
     args = parser.parse_args()
     from distributed import LocalCluster
 
     walls = {}
     reference = None
     for workers in (1, 2):
-        wall, fitness = bench(args.suite, args.restarts, ["--workers", str(workers)])
+        wall, fitness = bench(args.suite, args.restarts, args.generations, ["--workers", str(workers)])
         reference = fitness if reference is None else reference
         walls[("local", workers)] = wall
         print(f"local pool, {workers} worker(s): {wall:.1f} s, same fitness: {fitness == reference}", flush=True)
     for workers in (1, 2):
         with LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
-            wall, fitness = bench(args.suite, args.restarts, ["--scheduler", cluster.scheduler_address])
+            address = ["--scheduler", cluster.scheduler_address]
+            wall, fitness = bench(args.suite, args.restarts, args.generations, address)
         walls[("dask", workers)] = wall
         print(f"dask scheduler, {workers} worker(s): {wall:.1f} s, same fitness: {fitness == reference}", flush=True)
     for kind in ("local", "dask"):
