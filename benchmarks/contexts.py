@@ -13,6 +13,7 @@ scenario's 20 held-out contexts (never drawn while learning; an infeasible conte
   budget of the single-goal run per context: an upper reference, not a generalising method).
 
     python benchmarks/contexts.py --json benchmarks/contexts.json
+    python benchmarks/contexts.py --k 16 --only-cvar --json benchmarks/contexts_k16.json
 """
 
 from __future__ import annotations
@@ -49,32 +50,40 @@ def main() -> None:
     parser.add_argument("--generations", type=int, default=80)
     parser.add_argument("--k", type=int, default=8, help="training contexts of robust and contextual")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument(
+        "--only-cvar", action="store_true", help="only the two CVaR rows (robust, contextual): the --k study"
+    )
     parser.add_argument("--json", type=Path)
     args = parser.parse_args()
     scenario = scenarios.make("jaco-wall")
     rows = []
-    manual = evaluate_contexts(scenario, "uf", scenario.manual_for("uf"))
-    rows.append(row("manual", [e.fitness for e in manual], [e.feasible for e in manual], 0, 0.0))
     common = {"generations": args.generations, "seed": args.seed}
-    single = learn(scenario, "uf", **common)
-    held = evaluate_contexts(scenario, "uf", single.params)
-    rows.append(row("single-goal", [e.fitness for e in held], [e.feasible for e in held], single.evaluations,
-                    single.wall_time_s))  # fmt: skip
-    for name, spec in [
+    if not args.only_cvar:
+        manual = evaluate_contexts(scenario, "uf", scenario.manual_for("uf"))
+        rows.append(row("manual", [e.fitness for e in manual], [e.feasible for e in manual], 0, 0.0))
+        single = learn(scenario, "uf", **common)
+        held = evaluate_contexts(scenario, "uf", single.params)
+        rows.append(row("single-goal", [e.fitness for e in held], [e.feasible for e in held], single.evaluations,
+                        single.wall_time_s))  # fmt: skip
+    methods = [
         ("robust (mean)", ContextLearning(args.k, "robust", "mean")),
         ("robust (CVaR 25 %)", ContextLearning(args.k, "robust", "cvar", 0.25)),
         ("contextual (mean)", ContextLearning(args.k, "contextual", "mean")),
         ("contextual (CVaR 25 %)", ContextLearning(args.k, "contextual", "cvar", 0.25)),
-    ]:
+    ]
+    if args.only_cvar:
+        methods = [m for m in methods if "CVaR" in m[0]]
+    for name, spec in methods:
         result = learn(scenario, "uf", contexts=spec, **common)
         h = result.contexts["held_out"]
         rows.append(row(name, h["fitness"], h["feasible"], result.evaluations * args.k, result.wall_time_s))
         print(rows[-1]["method"], rows[-1]["held_out_feasible"], rows[-1]["held_out_mean_fitness"], flush=True)
-    start = time.perf_counter()
-    per = learn_per_context(scenario, "uf", **common)
-    wall = time.perf_counter() - start
-    rows.append(row("per-context", [r.fitness for r in per], [r.feasible for r in per],
-                    sum(r.evaluations for r in per), wall))  # fmt: skip
+    if not args.only_cvar:
+        start = time.perf_counter()
+        per = learn_per_context(scenario, "uf", **common)
+        wall = time.perf_counter() - start
+        rows.append(row("per-context", [r.fitness for r in per], [r.feasible for r in per],
+                        sum(r.evaluations for r in per), wall))  # fmt: skip
     print(f"{'method':22s} {'feasible':>9s} {'mean':>8s} {'mean(feas.)':>12s} {'rollouts':>9s} {'wall [s]':>9s}")
     for r in rows:
         mf = r["held_out_mean_fitness_feasible"]

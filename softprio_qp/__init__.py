@@ -50,8 +50,14 @@ _EXPORTS = {
     "PostureTask": "tasks",
     "Task": "tasks",
     "TaskTerms": "tasks",
+    "GazeTask": "tasks_humanoid",
+    "JointTask": "tasks_humanoid",
+    "ContextSpace": "contexts",
+    "ContextLearning": "contexts",
+    "evaluate_contexts": "evaluation",
     "learn": "learn",
     "learn_restarts": "restarts",
+    "learn_per_context": "restarts",
 }
 #: Subpackages reachable as attributes (``softprio_qp.controllers``) without an import statement.
 _SUBPACKAGES = ("controllers", "optimizers", "robots", "scenarios")
@@ -88,6 +94,7 @@ sys.modules[__name__].__class__ = _Package
 
 if TYPE_CHECKING:  # what the names are, for type checkers and editors
     from . import controllers, optimizers, robots, scenarios
+    from .contexts import ContextLearning, ContextSpace
     from .errors import (
         ConfigurationError,
         InvalidParametersError,
@@ -96,14 +103,16 @@ if TYPE_CHECKING:  # what the names are, for type checkers and editors
         SoftPrioError,
         UnknownNameError,
     )
+    from .evaluation import evaluate_contexts
     from .fitness import CONSTRAINTS, REASONS, Fitness, ReachingFitness
     from .kinematics import Kinematics
     from .learn import learn
     from .obstacles import Box, HalfSpace, Obstacle
     from .priorities import ConstantPriorities, Priorities, RBFPriorities, logit
     from .records import Evaluation, GenerationReport, LearnResult, RestartsResult, Rollout
-    from .restarts import learn_restarts
+    from .restarts import learn_per_context, learn_restarts
     from .robots import Robot, from_urdf
     from .rollout import RolloutEngine, rollout
     from .scenarios import Scenario
     from .tasks import FramePoseTask, FramePositionTask, PostureTask, Task, TaskTerms
+    from .tasks_humanoid import GazeTask, JointTask

@@ -57,6 +57,11 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         from .cli_contexts import evaluate_held_out
 
         return evaluate_held_out(args, scenario, controller, params)
+    if not isinstance(params, str):  # a run over contexts: its nominal profile (or its own variant)
+        from .cli_support import contexts_record
+        from .contexts import replayed_problem
+
+        scenario, params = replayed_problem(scenario, params, contexts_record(args.params), args.params)
     engine = RolloutEngine(scenario, controller)
     result = engine.run(params, detail=True)
     table = Table(title=f"{scenario.name} / {args.controller} / params: {args.params}")

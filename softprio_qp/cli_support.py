@@ -35,15 +35,20 @@ def load_params(value: str) -> np.ndarray | str:
     return number_vector(content, f"--params file {path}")
 
 
+def contexts_record(value: str) -> object:
+    """The ``contexts`` entry of a ``--params`` result.json (``None`` for any other file)."""
+    path = Path(value)
+    if value == "manual" or path.suffix != ".json":
+        return None
+    content = read_json(path, "--params file (result.json or a JSON list)")
+    return content.get("contexts") if isinstance(content, dict) else None
+
+
 def context_mode_of(value: str) -> str:
     """How ``--params`` maps to a context's profile: ``contextual`` for the result.json of a
     contextual run, else ``robust`` (one profile for every context)."""
-    path = Path(value)
-    if value == "manual" or path.suffix != ".json":
-        return "robust"
-    content = read_json(path, "--params file (result.json or a JSON list)")
-    contexts = content.get("contexts") if isinstance(content, dict) else None
-    mode = contexts.get("mode") if isinstance(contexts, dict) else None
+    record = contexts_record(value)
+    mode = record.get("mode") if isinstance(record, dict) else None
     return "contextual" if mode == "contextual" else "robust"
 
 

@@ -251,3 +251,31 @@ def combine(evaluations: Sequence[Evaluation], how: str = "mean", level: float =
             violations[name] = violations.get(name, 0.0) + v
     steps = int(sum(e.steps for e in evaluations))
     return Evaluation(fitness, raw, not failed, reason, margins, steps, violations)
+
+
+def replayed_problem(scenario: Scenario, params: np.ndarray, record: Any, where: str) -> tuple[Scenario, np.ndarray]:
+    """The mission and the profile a ``result.json`` of a run over contexts stands for: a
+    per-context run's own variant; a contextual run's profile at the nominal context; a robust
+    run's profile on the nominal mission. ``record`` is the file's ``contexts`` entry (checked
+    here: it is a user's file).
+
+    Raises:
+        ConfigurationError: On a malformed record (naming the file ``where`` and the key).
+    """
+    if record is None:
+        return scenario, params
+    mode = record.get("mode") if isinstance(record, dict) else None
+    if mode not in ("robust", "contextual", "per-context"):
+        raise ConfigurationError(f"{where}: 'contexts' must hold a 'mode' of robust, contextual or per-context")
+    space = space_of(scenario)
+    if mode == "per-context":
+        context = record.get("context")
+        if not isinstance(context, list) or not all(isinstance(v, (int, float)) for v in context):
+            raise ConfigurationError(f"{where}: 'contexts.context' must be a list of numbers")
+        return space.variant(scenario, context), params
+    if mode == "contextual":
+        n = record.get("n_profile_params")
+        if isinstance(n, bool) or not isinstance(n, int) or n < 1:
+            raise ConfigurationError(f"{where}: 'contexts.n_profile_params' must be a positive integer")
+        return scenario, ContextPolicy(space, n, "contextual").theta(params, np.asarray(space.nominal))
+    return scenario, params

@@ -291,7 +291,7 @@ class ContextEvaluator:
                     executor=executor,
                     full_episodes=not base.engine.stop_on_violation,
                     executor_name=base.executor_name,
-                )  # fmt: skip
+                )
                 for v in self.variants
             ]
 
@@ -335,8 +335,6 @@ def evaluate_contexts(
         ConfigurationError: When the scenario declares no contexts.
         ShapeError: On a parameter vector of the wrong length for ``mode``.
     """
-    from .evaluation import CandidateEvaluator
-
     space = space_of(scenario)
     contexts = space.held_out() if contexts is None else np.atleast_2d(np.asarray(contexts, dtype=float))
     with CandidateEvaluator(scenario, controller, backend=backend) as base:

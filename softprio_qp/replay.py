@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from .contexts import replayed_problem
 from .controllers import for_scenario
 from .errors import ConfigurationError
 from .rollout import Rollout, RolloutEngine
@@ -150,10 +151,14 @@ def replay_run(folder: str | Path, **kwargs: Any) -> ReplayReport:
     options = result.get("controller_options") if isinstance(result, dict) else None
     if options is not None and not isinstance(options, dict):
         raise ConfigurationError(f"{path}: 'controller_options' must be an object")
+    scenario = make_scenario(field(result, "scenario", str, str(path)))
+    params = number_vector(field(result, "params", list, str(path)), f"{path}: 'params'")
+    # a run over contexts: its own variant (per-context) or its profile at the nominal context
+    scenario, params = replayed_problem(scenario, params, result.get("contexts"), str(path))
     return replay(
-        field(result, "scenario", str, str(path)),
+        scenario,
         field(result, "controller", str, str(path)),
-        number_vector(field(result, "params", list, str(path)), f"{path}: 'params'"),
+        params,
         controller_options=options or None,
         **kwargs,
     )

@@ -167,7 +167,45 @@ def test_the_command_line_learns_over_contexts_and_scores_the_held_out_set(tmp_p
     assert main(["evaluate", "jaco-wall", "--params", str(out / "result.json"), "--held-out"]) == 0
     text = capsys.readouterr().out
     assert "held-out: feasible on" in text and "goal dx [m]" in text
+    contextual = tmp_path / "ctxc"
+    assert main(["learn", "jaco-wall", "--contexts", "2", "--context-mode", "contextual", "--generations", "1",
+                 "--out", str(contextual), "--quiet"]) == 0  # fmt: skip
+    capsys.readouterr()
+    # a contextual result (75 numbers) evaluates as its profile at the nominal context
+    assert main(["evaluate", "jaco-wall", "--params", str(contextual / "result.json")]) == 0
+    assert "fitness" in capsys.readouterr().out
     assert main(["learn", "jaco-wall", "--context-mode", "contextual", "--generations", "1"]) == 2
     assert "--context-mode needs --contexts K" in capsys.readouterr().err
     assert main(["learn", "kuka-table", "--contexts", "2", "--generations", "1", "--out", str(tmp_path / "k")]) == 2
     assert "declares no contexts" in capsys.readouterr().err
+
+
+def test_a_context_runs_result_replays_its_own_problem(jaco_wall):
+    from softprio_qp.contexts import replayed_problem
+
+    space = jaco_wall.contexts
+    x = np.random.default_rng(2).normal(size=75)
+    record = {"mode": "contextual", "n_profile_params": 15}
+    same, theta = replayed_problem(jaco_wall, x, record, "r.json")
+    assert same is jaco_wall
+    np.testing.assert_allclose(theta, x[:15] + x[15:].reshape(15, 4) @ space.features(space.nominal))
+    c = [0.05, 0.0, -0.02, 0.01]
+    variant, p = replayed_problem(jaco_wall, x[:15], {"mode": "per-context", "context": c}, "r.json")
+    np.testing.assert_allclose(variant.fitness.goal, jw.GOAL + c[:3])
+    assert replayed_problem(jaco_wall, x[:15], None, "r.json")[1] is not None
+    with pytest.raises(ConfigurationError, match="r.json: 'contexts' must hold a 'mode'"):
+        replayed_problem(jaco_wall, x, {"mode": "other"}, "r.json")
+    with pytest.raises(ConfigurationError, match="'contexts.context' must be a list of numbers"):
+        replayed_problem(jaco_wall, x, {"mode": "per-context", "context": "x"}, "r.json")
+
+
+def test_a_checkpointed_run_over_contexts_resumes_with_its_contexts(short, tmp_path):
+    from softprio_qp.learn import load_checkpoint
+
+    spec = ContextLearning(2, "robust", "worst")
+    whole = learn(short, "uf", generations=3, seed=1, contexts=spec)
+    learn(short, "uf", generations=3, seed=1, contexts=spec, checkpoint=tmp_path, callback=lambda r: r.generation < 2)
+    assert load_checkpoint(tmp_path, short).config.contexts == spec
+    resumed = learn(short, resume=tmp_path)
+    np.testing.assert_array_equal(resumed.params, whole.params)
+    assert resumed.contexts["aggregate"] == "worst"

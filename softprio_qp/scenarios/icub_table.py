@@ -35,7 +35,10 @@ Self-collision
     each other (cover spheres, as for obstacles; links fixed to the world — the locked legs —
     are not covered). Not the forearms against the chest: the chest's capsule (radius 12.7 cm,
     the cover of a wide, flat mesh) already reaches the forearms in the start posture, where
-    the meshes are centimetres apart.
+    the meshes are centimetres apart. The cover is built from the kinematic chain
+    (:func:`softprio_qp.robots._icub_segments`), not from the URDF's meshes, which do not line up
+    with the links in this model; for the same reason ``softprio replay`` of this mission compares
+    the paths in pybullet, but its mesh contacts are not meaningful.
 
 Fitness
     ``phi = -1/2 (sum_t (|p_r - p_r*| + |p_l - p_l*|) / eps_max + sum_t |u_t|^2 / (2 u_max))``
