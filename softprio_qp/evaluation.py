@@ -303,7 +303,7 @@ class ContextEvaluator:
         """For each candidate, its evaluation on every context (k of them)."""
         k = len(self.variants)
         thetas = [[self.policy.theta(x, c) for c in self.contexts] for x in candidates]
-        if self._inputs is not None:
+        if self._inputs is not None and self.compiled is not None:
             flat = [t for row in thetas for t in row]
             evaluations = self.compiled.evaluate(flat, self._inputs * len(candidates)) if flat else []
             return [evaluations[i * k : (i + 1) * k] for i in range(len(candidates))]

@@ -132,7 +132,7 @@ def _result(
         fitness, feasible, reason, margins = float(best.fitness), bool(best.feasible), best.reason, best.margins
     else:
         space = policy.space
-        best = evaluator.engine.run(policy.theta(state.best_params, space.nominal), detail=True)
+        best = evaluator.engine.run(policy.theta(state.best_params, np.asarray(space.nominal)), detail=True)
         e = state.best_eval
         fitness, feasible, reason, margins = float(e.fitness), bool(e.feasible), e.reason, dict(e.margins)
         assert isinstance(evaluator, ContextEvaluator)
@@ -222,7 +222,7 @@ def _evaluator(
         raise ConfigurationError(f"{opt.name} follows one episode's gradient; use a sampling optimiser with contexts")
     pool, closer = resolve_executor(executor, workers, scheduler)
     try:
-        evaluator: CandidateEvaluator | ContextEvaluator = CandidateEvaluator(
+        base = CandidateEvaluator(
             config.scenario,
             config.controller,
             workers=workers,
@@ -231,10 +231,11 @@ def _evaluator(
             full_episodes=opt.uses_constraints,
             executor_name=executor if isinstance(executor, str) else None,
         )
+        evaluator: CandidateEvaluator | ContextEvaluator = base
         policy = config.policy
         if policy is not None and config.contexts is not None:
             evaluator = ContextEvaluator(
-                evaluator, config.training_contexts(), policy, config.contexts.aggregate, config.contexts.level
+                base, config.training_contexts(), policy, config.contexts.aggregate, config.contexts.level
             )
         try:
             yield evaluator

@@ -100,7 +100,7 @@ class RunConfig:
             init = "manual" if scenario.manual_for(controller.name, n_params) is not None else "random"
         return cls(
             scenario, controller, name, optimizer, int(generations), popsize, float(sigma0), int(seed), init,
-            dict(optimizer_options or {}), backend, contexts,
+            dict(optimizer_options or {}), backend, contexts if isinstance(contexts, ContextLearning) else None,
         )  # fmt: skip
 
     @property

@@ -372,7 +372,7 @@ class CasadiRollout:
                 if inputs is None:
                     data = self.data[:, start : start + length]
                 else:  # one block of columns per candidate: the map splits them
-                    data = np.hstack([inputs[i].data[:, start : start + length] for i in alive])
+                    data = np.hstack([inputs[int(i)].data[:, start : start + length] for i in alive])
                     params = params_all[:, alive]
                 fn = self._mapped(self._chunk_names[length], len(alive))
                 out = call(fn, states[:, alive], data, thetas[:, alive], params)

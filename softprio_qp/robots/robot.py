@@ -318,16 +318,16 @@ def skeleton_geometry(
     for k, (joint, a, b, radius) in enumerate(segments):
         if not model.existJointName(joint):
             raise UnknownNameError("joint", joint, [str(n) for n in model.names[1:]])
-        a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
-        if a.shape != (3,) or b.shape != (3,) or not (np.all(np.isfinite(a)) and np.all(np.isfinite(b))):
+        start, end = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+        if start.shape != (3,) or end.shape != (3,) or not (np.all(np.isfinite(start)) and np.all(np.isfinite(end))):
             raise ConfigurationError(f"cover segment {k} on {joint}: a and b must be finite 3-vectors [m]")
         if not radius > 0.0:
             raise ConfigurationError(f"cover segment {k} on {joint}: radius must be positive, got {radius}")
-        axis = b - a
+        axis = end - start
         length = float(np.linalg.norm(axis))
         z = axis / length if length > 0.0 else np.array([0.0, 0.0, 1.0])
         rotation = pin.Quaternion.FromTwoVectors(np.array([0.0, 0.0, 1.0]), z).matrix()
-        placement = pin.SE3(rotation, (a + b) / 2.0)
+        placement = pin.SE3(rotation, (start + end) / 2.0)
         joint_id = model.getJointId(joint)
         shape = fcl.Capsule(float(radius), length)
         geometry.addGeometryObject(pin.GeometryObject(f"{joint}_cover_{k}", joint_id, placement, shape))

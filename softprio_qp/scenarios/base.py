@@ -103,10 +103,10 @@ class Scenario:
         if unknown:
             raise ConfigurationError(f"unknown constraints {unknown}; choose from {', '.join(CONSTRAINTS)}")
         self.constraints = tuple(self.constraints)
-        self.self_collision = [tuple(pair) for pair in self.self_collision]
+        self.self_collision = [(str(pair[0]), str(pair[1])) for pair in self.self_collision]
         links = [c.link for c in robot.cover.capsules]
         for pair in self.self_collision:
-            if len(pair) != 2 or any(name not in links for name in pair):
+            if any(name not in links for name in pair):
                 raise ConfigurationError(
                     f"scenario {self.name!r}: self_collision pair {pair} must name two covered links of "
                     f"{robot.name}: {', '.join(links)}"

@@ -137,7 +137,7 @@ def with_context(scenario: Scenario, c: np.ndarray) -> Scenario:
     tasks = [retarget(scenario.tasks[0], goal), retarget(scenario.tasks[1], LINK4_TARGET + shift), scenario.tasks[2]]
     wall = Box(center=WALL.center + shift, half_extents=WALL.half_extents, name="wall")
     obstacles = [wall, *[o for o in scenario.obstacles if o.name != "wall"]]
-    fitness = dataclasses.replace(scenario.fitness, goal=goal)
+    fitness = dataclasses.replace(scenario.fitness, goal=goal)  # type: ignore[type-var]
     return variant(scenario, tasks=tasks, obstacles=obstacles, fitness=fitness)
 
 
