@@ -16,6 +16,7 @@ Learning: ``softprio learn icub-table`` with ``uf`` (compiled), ``uf-qp`` (compi
 symbolic form stops at 6 tasks) for ``--ghc-generations`` on 2 worker processes.
 
     python benchmarks/icub.py --json benchmarks/icub.json
+    python benchmarks/icub.py --learning-only --controllers ghc --ghc-generations 20 --json benchmarks/icub_ghc.json
 """
 
 from __future__ import annotations
@@ -100,7 +101,7 @@ def costs(scenario: Scenario, repeats: int) -> dict[str, float]:
     }  # fmt: skip
 
 
-def learning(generations: int, ghc_generations: int) -> list[dict[str, object]]:
+def learning(generations: int, ghc_generations: int, controllers: list[str]) -> list[dict[str, object]]:
     rows = []
     for controller, kwargs in (
         ("uf", {"generations": generations}),
@@ -117,6 +118,8 @@ def learning(generations: int, ghc_generations: int) -> list[dict[str, object]]:
             },
         ),  # fmt: skip
     ):
+        if controller not in controllers:
+            continue
         start = time.perf_counter()
         result = learn("icub-table", controller, seed=0, **kwargs)
         rows.append(
@@ -142,19 +145,28 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--generations", type=int, default=80)
     parser.add_argument("--ghc-generations", type=int, default=4)
+    parser.add_argument("--controllers", nargs="+", default=["uf", "uf-qp", "ghc"], help="who learns")
+    parser.add_argument("--learning-only", action="store_true", help="skip the cost tables")
     parser.add_argument("--json", type=Path)
     args = parser.parse_args()
     icub = robots.load("icub")
-    by_tasks = []
+    by_tasks: list[dict[str, float]] = []
+    by_dof: list[dict[str, float]] = []
+    if args.learning_only:
+        learned = learning(args.generations, args.ghc_generations, args.controllers)
+        if args.json:
+            args.json.write_text(
+                json.dumps({"args": vars(args) | {"json": str(args.json)}, "learning": learned}, indent=2)
+            )
+        return
     for n in range(6, 13):
         by_tasks.append(costs(scenario_with(icub, it.TASK_NAMES[:n], it.HORIZON), args.repeats))
         print(by_tasks[-1], flush=True)
-    by_dof = []
     for locked in ((), NECK, NECK + TORSO):
         robot = icub if not locked else icub_variant(locked)
         by_dof.append(costs(scenario_with(robot, ARM_TASKS, it.HORIZON), args.repeats))
         print(by_dof[-1], flush=True)
-    learned = learning(args.generations, args.ghc_generations)
+    learned = learning(args.generations, args.ghc_generations, args.controllers)
     if args.json:
         payload = {"args": vars(args) | {"json": str(args.json)}, "by_tasks": by_tasks, "by_dof": by_dof,
                    "learning": learned}  # fmt: skip
