@@ -50,13 +50,15 @@ def print_contexts(console, contexts: dict) -> None:  # type: ignore[no-untyped-
     training, held = np.asarray(contexts["fitness"]), contexts["held_out"]
     held_fitness = np.asarray(held["fitness"])
     how = contexts["aggregate"] + (f" {contexts['level']:.0%}" if contexts["aggregate"] == "cvar" else "")
+    k = len(training)
+    console.print(f"fitness columns: the {how} over {k} training contexts; rollouts: candidates, each run on all {k}")
     console.print(
-        f"{contexts['mode']} over {len(training)} training contexts ({how}): feasible on "
-        f"{sum(contexts['feasible'])}/{len(training)}, mean fitness {training.mean():.4f}"
+        f"{contexts['mode']} profile on its {k} training contexts: feasible on {sum(contexts['feasible'])}/{k}, "
+        f"mean fitness {training.mean():.4f}"
     )
     console.print(
-        f"held-out ({len(held_fitness)} contexts never drawn while learning): feasible on "
-        f"{sum(held['feasible'])}/{len(held_fitness)}, mean fitness {held_fitness.mean():.4f} (infeasible = -1)"
+        f"held-out ({len(held_fitness)} contexts, never drawn while learning): feasible on "
+        f"{sum(held['feasible'])}/{len(held_fitness)}, mean fitness {held_fitness.mean():.4f}"
     )
 
 

@@ -163,7 +163,7 @@ def test_the_command_line_learns_over_contexts_and_scores_the_held_out_set(tmp_p
     code = main(["learn", "jaco-wall", "--contexts", "2", "--aggregate", "worst", "--generations", "1",
                  "--out", str(out), "--quiet"])  # fmt: skip
     text = capsys.readouterr().out
-    assert code == 0 and "robust over 2 training contexts (worst)" in text and "held-out (20 contexts" in text
+    assert code == 0 and "the worst over 2 training contexts" in text and "held-out (20 contexts" in text
     assert main(["evaluate", "jaco-wall", "--params", str(out / "result.json"), "--held-out"]) == 0
     text = capsys.readouterr().out
     assert "held-out: feasible on" in text and "goal dx [m]" in text
