@@ -209,3 +209,17 @@ def test_a_checkpointed_run_over_contexts_resumes_with_its_contexts(short, tmp_p
     resumed = learn(short, resume=tmp_path)
     np.testing.assert_array_equal(resumed.params, whole.params)
     assert resumed.contexts["aggregate"] == "worst"
+
+
+def test_a_start_posture_variant_runs_on_the_nominal_library_too(short):
+    # contexts may move the start: x0 is an input of the compiled library like goals and obstacles
+    from softprio_qp.contexts import variant
+
+    controller = for_scenario(short, "uf")
+    nominal = CasadiRollout(short, controller, threads=1)
+    moved = variant(short, q0=short.robot.configuration(short.robot.joint_angles(short.q0) + 0.05))
+    params = short.manual_for("uf")
+    shared = nominal.evaluate([params], [nominal.inputs_for(moved)])[0]
+    numpy = RolloutEngine(moved, controller, stop_on_violation=False).run(params)
+    assert shared.raw_fitness == pytest.approx(numpy.raw_fitness, abs=1e-9)
+    assert shared.raw_fitness != pytest.approx(nominal.evaluate([params])[0].raw_fitness, abs=1e-6)
