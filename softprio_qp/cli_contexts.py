@@ -109,8 +109,9 @@ def add_context_arguments(p_learn: argparse.ArgumentParser) -> None:
         "--contexts",
         type=int,
         metavar="K",
-        help="learn over K contexts of the scenario (goals, obstacle poses), drawn with --seed; "
-        "the result is also scored on the scenario's held-out contexts",
+        help="learn over K contexts of the scenario (goals, obstacle poses), drawn with --seed, and "
+        "score the result on its held-out contexts; with --context-mode per-context, one run on each "
+        "of the first K held-out contexts",
     )
     p_learn.add_argument(
         "--context-mode",

@@ -128,14 +128,20 @@ class Limits:
         """Whether there is anything to collide with (obstacles or self-collision pairs)."""
         return bool(self.obstacles) or len(self.pair_a) > 0
 
-    def describe_clearance(self, index: int) -> str:
-        """What clearance ``index`` (of :meth:`clearances`) is between, e.g. ``"l_hand and chest"``."""
+    def clearance_links(self, index: int) -> tuple[str, str | None]:
+        """The link of clearance ``index`` (of :meth:`clearances`) and the other link of a
+        self-collision pair (``None`` for an obstacle clearance)."""
         cover, s = self.robot.cover, len(self.sphere_radius)
         link = cover.sphere_link
         if index < s:
-            return f"{cover.capsules[link[index]].link} and an obstacle"
+            return cover.capsules[link[index]].link, None
         k = index - s
-        return f"{cover.capsules[link[self.pair_a[k]]].link} and {cover.capsules[link[self.pair_b[k]]].link}"
+        return cover.capsules[link[self.pair_a[k]]].link, cover.capsules[link[self.pair_b[k]]].link
+
+    def describe_clearance(self, index: int) -> str:
+        """What clearance ``index`` is between, e.g. ``"l_hand and chest"``."""
+        link, other = self.clearance_links(index)
+        return f"{link} and {other or 'an obstacle'}"
 
     # -- one definition for both forms ------------------------------------------------------
     def joint(self, angles: Any) -> Any:
@@ -281,12 +287,12 @@ class ConstraintLog:
             t = i * self._dt
             if name == "collision":
                 per_sphere = limits.clearances(placements[i])
-                what = limits.describe_clearance(int(np.argmin(per_sphere)))
-                if what.endswith(" and an obstacle"):
-                    text = f"{what[: -len(' and an obstacle')]} penetrates an obstacle by {-values[i] * 100:.1f} cm"
+                link, other = limits.clearance_links(int(np.argmin(per_sphere)))
+                depth = f"{-values[i] * 100:.1f} cm at t = {t:.2f} s"
+                if other is None:
+                    text = f"{link} penetrates an obstacle by {depth}"
                 else:
-                    text = f"the covers of {what} overlap by {-values[i] * 100:.1f} cm"
-                text += f" at t = {t:.2f} s"
+                    text = f"the covers of {link} and {other} overlap by {depth}"
             elif name == "joint-limit":
                 angles = q[i, limits.bounded_q]
                 j = int(np.argmin(limits.joint(angles)))

@@ -269,13 +269,6 @@ class ContextEvaluator:
         scenario = base.engine.scenario
         self.contexts = np.atleast_2d(np.asarray(contexts, dtype=float))
         self.variants = [policy.space.variant(scenario, c) for c in self.contexts]
-        self.engine, self.controller, self.backend, self.notice = (
-            base.engine,
-            base.controller,
-            base.backend,
-            base.notice,
-        )
-        self.compiled, self.executor_name, self.workers = base.compiled, base.executor_name, base.workers
         self._inputs = None
         self._evaluators: list[CandidateEvaluator] = []
         if base.compiled is not None and base.executor is None:
@@ -295,9 +288,15 @@ class ContextEvaluator:
                 for v in self.variants
             ]
 
-    @property
-    def parallel_slots(self) -> int:
-        return self.base.parallel_slots
+    # what the learning loop reads of an evaluator: the base evaluator's
+    engine = property(lambda self: self.base.engine)
+    controller = property(lambda self: self.base.controller)
+    backend = property(lambda self: self.base.backend)
+    notice = property(lambda self: self.base.notice)
+    compiled = property(lambda self: self.base.compiled)
+    executor_name = property(lambda self: self.base.executor_name)
+    workers = property(lambda self: self.base.workers)
+    parallel_slots = property(lambda self: self.base.parallel_slots)
 
     def per_context(self, candidates: Sequence[np.ndarray]) -> list[list[Evaluation]]:
         """For each candidate, its evaluation on every context (k of them)."""

@@ -264,11 +264,13 @@ def _first_state(config: RunConfig, opt: Optimizer, evaluator: CandidateEvaluato
             initial.fitness, initial.raw_fitness, initial.feasible, initial.reason, initial.margins, initial.steps
         )
     else:
-        points = [x0] if manual is None else [x0, policy.start(manual)]
-        evaluations = evaluator.map(points)
+        start_manual = None if manual is None else policy.start(manual)
+        same = start_manual is not None and np.array_equal(start_manual, x0)
+        points = [x0] if start_manual is None or same else [x0, start_manual]
+        evaluations = evaluator.map(points)  # the start and the manual profile over the contexts
         first = evaluations[0]
-        if manual is not None:
-            manual_fitness = float(evaluations[1].fitness)
+        if start_manual is not None:
+            manual_fitness = float(evaluations[-1].fitness)
     return RunState(config, opt, np.array(x0, dtype=float), first, 1, [], 0, float(first.fitness), manual_fitness, 0.0)
 
 

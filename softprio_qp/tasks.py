@@ -175,6 +175,12 @@ class Task(ABC):
         """``x* (-) x``, symbolic."""
         raise NotImplementedError(f"task {type(self).__name__} has no symbolic form")
 
+    def structure(self) -> tuple[Any, ...]:
+        """What of this task the compiled code holds as constants (its type, frames, selected
+        joints, ...): two tasks of equal structure run on one compiled library, their targets,
+        references and gains being its inputs."""
+        return (type(self).__name__,)
+
     def symbolic_form(self) -> str | None:
         """Why this task cannot be compiled (``None`` when every part has a symbolic form)."""
         methods = ["symbolic_jacobian", "symbolic_drift", "symbolic_error_to"]
@@ -237,6 +243,9 @@ class FrameTask(Task):
     def bind(self, robot: Robot) -> None:
         super().bind(robot)
         self.frame_id = robot.frame_id(self.frame)
+
+    def structure(self) -> tuple[Any, ...]:
+        return (*super().structure(), self.frame)
 
 
 class FramePositionTask(FrameTask):

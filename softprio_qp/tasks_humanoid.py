@@ -86,6 +86,9 @@ class GazeTask(FrameTask):
         self.follow = follow
         self.follow_id = -1
 
+    def structure(self) -> tuple[Any, ...]:
+        return (*super().structure(), tuple(self.axis.tolist()), self.follow)
+
     def bind(self, robot: Robot) -> None:
         super().bind(robot)
         if self.follow is not None:
@@ -163,6 +166,9 @@ class JointTask(Task):
         super().__init__(kp, kd, duration, label)
         self.target = target
         self.index = np.zeros(0, dtype=int)
+
+    def structure(self) -> tuple[Any, ...]:
+        return (*super().structure(), tuple(self.joints))
 
     def bind(self, robot: Robot) -> None:
         super().bind(robot)

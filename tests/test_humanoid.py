@@ -174,3 +174,19 @@ def test_icub_table_learns_past_its_manual_profile(mission):
     result = learn(mission, "uf", generations=12, seed=0)
     assert result.backend == "casadi" and result.feasible
     assert result.fitness > result.manual_fitness + 0.005
+
+
+def test_the_joints_and_gaze_axis_are_structure_a_variant_cannot_change(mission):
+    # a JointTask's joints and a GazeTask's axis are constants of the compiled code: a variant
+    # that changes them needs its own compilation, however equal the task types and frames
+    from softprio_qp.compiled.parts import structure_differs
+    from softprio_qp.contexts import variant
+
+    tasks = list(mission.tasks)
+    assert structure_differs(mission, variant(mission, tasks=tasks)) is None
+    joints = tasks.copy()
+    joints[5] = JointTask(["neck_pitch", "neck_roll", "neck_yaw"], np.zeros(3), name="torso upright")
+    assert "its tasks differ" in structure_differs(mission, variant(mission, tasks=joints))
+    gaze = tasks.copy()
+    gaze[4] = GazeTask("head", np.array([0.0, 0.0, 1.0]), it.R_GOAL, follow="r_hand", name="gaze")
+    assert "its tasks differ" in structure_differs(mission, variant(mission, tasks=gaze))

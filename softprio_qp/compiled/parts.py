@@ -89,8 +89,7 @@ def structure_differs(scenario: Any, variant: Any) -> str | None:
     checks = [
         ("robot", scenario.robot.name, variant.robot.name),
         ("nv", scenario.robot.nv, variant.robot.nv),
-        ("tasks", [(type(t).__name__, getattr(t, "frame", None)) for t in scenario.tasks],
-         [(type(t).__name__, getattr(t, "frame", None)) for t in variant.tasks]),
+        ("tasks", [t.structure() for t in scenario.tasks], [t.structure() for t in variant.tasks]),
         ("obstacles", [type(o).__name__ for o in scenario.obstacles], [type(o).__name__ for o in variant.obstacles]),
         ("steps", scenario.n_steps, variant.n_steps),
         ("dt", scenario.dt, variant.dt),
