@@ -127,9 +127,9 @@ def cmd_replay(args: argparse.Namespace) -> int:
     )
     for name, value in report.mesh_distance_m.items():
         shown = f">= {report.query_distance_m:.4f}" if value >= report.query_distance_m else f"{value:.4f}"
-        table.add_row(escape(f"link meshes to {name}, closest [m] (pybullet)"), "-", shown)
+        table.add_row(escape(f"link shapes to {name}, closest [m] (pybullet)"), "-", shown)
     contact = report.mesh_contact_time_s
-    table.add_row("mesh contact (pybullet)", "-", "none" if contact is None else f"at {contact:.2f} s")
+    table.add_row("link contact (pybullet)", "-", "none" if contact is None else f"at {contact:.2f} s")
     table.add_row(
         escape("end-effector path difference, RMS / max [m]"), "", f"{report.path_rms_m:.4f} / {report.path_max_m:.4f}"
     )

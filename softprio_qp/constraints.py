@@ -17,7 +17,7 @@ import casadi as ca
 import numpy as np
 
 from .errors import UnknownNameError
-from .obstacles import Obstacle
+from .obstacles import HalfSpace, Obstacle
 from .robots import Robot
 
 #: Constraints a scenario may enforce; each has a per-rollout worst margin (>= 0 satisfied).
@@ -80,6 +80,11 @@ class Limits:
     own body: the clearance of two cover spheres is ``|c_a - c_b| - r_a - r_b`` (a lower bound of
     the links' distance, as against an obstacle).
 
+    A cover sphere whose clearance to a half-space is the same in every configuration is not
+    checked against it (:func:`invariant_clearances`): a link turned only about the floor's
+    normal by the joints below it (a UR5's shoulder on the floor it is bolted to) touches that
+    floor in every motion or in none, so the margin would say nothing of the motion.
+
     Args:
         robot: The robot (ranges, speed and effort limits, cover spheres).
         obstacles: The obstacles of the scenario.
@@ -122,6 +127,9 @@ class Limits:
         #: Sphere indices of the self-collision pairs, (p,) each.
         self.pair_a, self.pair_b = np.asarray(pair_a, dtype=int), np.asarray(pair_b, dtype=int)
         self.self_collision = [tuple(p) for p in self_collision]
+        #: ``exempt[s, k]``: sphere ``s`` is not checked against obstacle ``k`` (its clearance to it
+        #: does not depend on the configuration), (s, n_obstacles).
+        self.exempt = invariant_clearances(robot, self.obstacles)
 
     @property
     def checks_collision(self) -> bool:
@@ -170,12 +178,12 @@ class Limits:
         """Signed distance of every cover sphere to the nearest obstacle (..., s), then of every
         self-collision sphere pair (..., p) [m]."""
         centres = self.sphere_centres(placements)
-        if not self.obstacles:
-            distance = np.full(centres.shape[:-1], np.inf)
-        else:
-            distance = self.obstacles[0].signed_distance(centres)
-            for obstacle in self.obstacles[1:]:
-                distance = np.minimum(distance, obstacle.signed_distance(centres))
+        distance = np.full(centres.shape[:-1], np.inf)
+        for k, obstacle in enumerate(self.obstacles):
+            to_obstacle = obstacle.signed_distance(centres)
+            if self.exempt[:, k].any():
+                to_obstacle = np.where(self.exempt[:, k], np.inf, to_obstacle)
+            distance = np.minimum(distance, to_obstacle)
         clear = distance - self.sphere_radius
         if not len(self.pair_a):
             return clear
@@ -196,7 +204,9 @@ class Limits:
             centre = origin + rotation @ ca.DM(cover.sphere_center[s])
             centres.append(centre)
             distance: Any = None
-            for obstacle, params in zip(self.obstacles, obstacle_params):
+            for k, (obstacle, params) in enumerate(zip(self.obstacles, obstacle_params)):
+                if self.exempt[s, k]:
+                    continue
                 value = obstacle.symbolic_signed_distance(centre, params)
                 distance = value if distance is None else ca.fmin(distance, value)
             if distance is not None:
@@ -207,6 +217,37 @@ class Limits:
             gap = ca.norm_2(centres[a] - centres[b])
             clear.append(gap - float(self.sphere_radius[a] + self.sphere_radius[b]))
         return ca.vertcat(*clear)
+
+
+#: Configurations sampled to find the clearances that do not depend on the configuration.
+INVARIANCE_SAMPLES = 16
+
+
+def invariant_clearances(robot: Robot, obstacles: Sequence[Obstacle]) -> np.ndarray:
+    """``exempt[s, k]``: the height of cover sphere ``s`` above half-space ``k`` is the same in
+    every configuration (within 1e-9 m over :data:`INVARIANCE_SAMPLES` seeded random ones and
+    the neutral one): the joints that carry the sphere only turn it about the half-space's
+    normal. Boxes are never exempt. Shape (s, n_obstacles)."""
+    import pinocchio as pin
+
+    cover = robot.cover
+    exempt = np.zeros((len(cover.sphere_radius), len(obstacles)), dtype=bool)
+    planes = [k for k, o in enumerate(obstacles) if isinstance(o, HalfSpace)]
+    if not planes or not len(cover.sphere_radius):
+        return exempt
+    model, data = robot.model, robot.model.createData()
+    rng = np.random.default_rng(0)
+    low = np.where(robot.bounded, robot.lower, -np.pi)
+    high = np.where(robot.bounded, robot.upper, np.pi)
+    centres = []
+    for angles in [np.zeros(robot.nv), *rng.uniform(low, high, (INVARIANCE_SAMPLES, robot.nv))]:
+        pin.forwardKinematics(model, data, robot.configuration(angles))
+        centres.append([data.oMi[int(j)].act(c) for j, c in zip(cover.sphere_joint, cover.sphere_center)])
+    points = np.asarray(centres)  # (samples, s, 3)
+    for k in planes:
+        heights = points @ obstacles[k].normal  # type: ignore[attr-defined]
+        exempt[:, k] = np.ptp(heights, axis=0) <= 1e-9
+    return exempt
 
 
 class ConstraintLog:

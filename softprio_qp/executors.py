@@ -77,7 +77,7 @@ def dask_executor(scheduler: str | None = None, workers: int = 2) -> tuple[Execu
             threads_per_worker=1,
             processes=True,
             host="127.0.0.1",
-            dashboard_address=None,
+            dashboard_address=":0",  # any free port: the default 8787 warns when another cluster holds it
         )
         client = Client(cluster)
     else:

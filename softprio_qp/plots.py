@@ -115,8 +115,7 @@ def run_figures(folder: str | Path) -> dict[str, Any]:
     figures["task_errors"] = fig
 
     fig, axes = plt.subplots(1, 3, figsize=(15, 4.5), dpi=110)
-    goal_value = getattr(scenario.fitness, "goal", None) if scenario is not None else None
-    goal = None if goal_value is None else np.asarray(goal_value, dtype=float)
+    goals = scenario.goal_points if scenario is not None else None
     for ax, (i, j) in zip(axes, ((0, 1), (0, 2), (1, 2))):
         names = "xyz"
         if scenario is not None:
@@ -124,8 +123,9 @@ def run_figures(folder: str | Path) -> dict[str, Any]:
         ax.plot(ee[:, i], ee[:, j], color="C0", label="end-effector path")
         ax.plot(ee[0, i], ee[0, j], "o", color="C2", label="start")
         ax.plot(ee[-1, i], ee[-1, j], "s", color="C1", markersize=7, label=f"end (t = {t[-1]:.1f} s)")
-        if goal is not None:
-            ax.plot(goal[i], goal[j], "*", color="C3", markersize=12, label="goal")
+        for k, point in enumerate([] if goals is None else goals):  # the end effector's, then the others'
+            label = "goal" if k == 0 else f"goal of {scenario.fitness_frames[k - 1]}"
+            ax.plot(point[i], point[j], "*" if k == 0 else "x", color="C3", markersize=12 if k == 0 else 8, label=label)
         plane = f"{names[i]}-{names[j]} plane"
         ax.set(xlabel=f"{names[i]} [m]", ylabel=f"{names[j]} [m]", title=f"end-effector path, {plane}")
         ax.set_aspect("equal", adjustable="datalim")
@@ -185,9 +185,9 @@ def _summary_figure(
     ax.set(xlabel="time [s]", ylabel="priority alpha(t) [-]", title="priorities", ylim=(-0.05, 1.05))
     ax.legend(loc="best", fontsize=8)
     ax = axes[0, 1]
-    goal = getattr(scenario.fitness, "goal", None) if scenario is not None else None
-    if goal is not None:
-        distance = np.linalg.norm(ee - np.asarray(goal, dtype=float), axis=1)
+    goals = scenario.goal_points if scenario is not None else None
+    if goals is not None:
+        distance = np.linalg.norm(ee - goals[0], axis=1)
         ax.plot(t[: len(distance)], 100.0 * distance, label="end-effector to goal")
         ax.annotate(f"{100.0 * distance[-1]:.1f} cm at {t[-1]:.1f} s", (t[len(distance) - 1], 100.0 * distance[-1]),
                     textcoords="offset points", xytext=(-90, 12), fontsize=8)  # fmt: skip
@@ -312,7 +312,7 @@ def _mean_paths_figure(result: Any, scenario_name: str) -> Any:
     scenario = make_scenario(scenario_name)
     plt = _pyplot()
     fig, axes = plt.subplots(len(batches), 2, figsize=(12, 3.6 * len(batches)), dpi=110, squeeze=False)
-    goal = getattr(scenario.fitness, "goal", None)
+    goals = scenario.goal_points
     for (row, runs), (ax_path, ax_torque) in zip(batches, axes):
         built = for_scenario(scenario, row["controller"], row["controller_options"])
         engine = RolloutEngine(scenario, built, stop_on_violation=False)
@@ -324,8 +324,8 @@ def _mean_paths_figure(result: Any, scenario_name: str) -> Any:
             mean, std = paths[:, :, k].mean(axis=0), paths[:, :, k].std(axis=0)
             line = ax_path.plot(t, mean, label=f"{axis} mean +- std")[0]
             ax_path.fill_between(t, mean - std, mean + std, color=line.get_color(), alpha=0.25)
-            if goal is not None:
-                ax_path.axhline(goal[k], color=line.get_color(), linestyle=":", linewidth=1)
+            if goals is not None:
+                ax_path.axhline(goals[0, k], color=line.get_color(), linestyle=":", linewidth=1)
         ax_path.set(
             xlabel="time [s]",
             ylabel="end-effector position [m]",

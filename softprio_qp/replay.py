@@ -170,8 +170,10 @@ def _render(sim: Any, scenario: Scenario, rollout: Rollout, path: Path, frames: 
 
     count = 6 if path.suffix.lower() == ".png" else max(2, int(frames))
     picks = np.linspace(0, len(rollout.q) - 1, count).astype(int)
-    goal = np.asarray(getattr(scenario.fitness, "goal", [0.0, 0.0, 0.8]), dtype=float)
-    sim.add_marker(goal)  # the goal, red
+    goals = scenario.goal_points
+    goal = np.array([0.0, 0.0, 0.8]) if goals is None else goals[0]
+    for point in [] if goals is None else goals:
+        sim.add_marker(point)  # the goals, red
     target = 0.5 * goal + [0.0, 0.0, 0.2]
     # the camera looks across the base-to-goal direction, from above: the obstacles between
     # the arm and its goal (a wall, a table) are then seen edge-on, not in front of the arm

@@ -135,6 +135,8 @@ def write_html(scenario: Scenario, rollout: Rollout, path: str | Path, title: st
     for k, obj in enumerate(geometry.geometryObjects):
         shape, local = _geometry(mc, obj)
         colour = np.asarray(getattr(obj, "meshColor", (0.8, 0.8, 0.8, 1.0)), dtype=float)
+        if np.max(colour[:3]) < 0.15:  # a black material (the iCub's) would vanish in the shadows
+            colour[:3] = 0.4
         material = g.MeshLambertMaterial(color=_colour(colour), opacity=float(colour[3]) if len(colour) > 3 else 1.0)
         links.append((scene.add(f"robot/{k:02d}_{obj.name}", shape, material), local))
     for k, obstacle in enumerate(o for o in scenario.obstacles if isinstance(o, Box)):
@@ -142,11 +144,13 @@ def write_html(scenario: Scenario, rollout: Rollout, path: str | Path, title: st
         transform[:3, :3], transform[:3, 3] = obstacle.rotation, obstacle.center
         material = g.MeshLambertMaterial(color=_colour(OBSTACLE_RGB), opacity=0.8, transparent=True)
         scene.add(f"obstacles/{k}_{obstacle.name}", g.Box(list(2.0 * obstacle.half_extents)), material, transform)
-    goal = getattr(scenario.fitness, "goal", None)
-    if goal is not None:
+    goals = scenario.goal_points
+    for k, point in enumerate([] if goals is None else goals):  # the end effector's, then the others'
         marker = np.eye(4)
-        marker[:3, 3] = goal
-        scene.add("goal", g.Sphere(0.02), g.MeshLambertMaterial(color=_colour(GOAL_RGB)), marker)
+        marker[:3, 3] = point
+        scene.add(
+            "goal" if k == 0 else f"goal{k}", g.Sphere(0.02), g.MeshLambertMaterial(color=_colour(GOAL_RGB)), marker
+        )
     trail = np.asarray(rollout.end_effector, dtype=float)
     if len(trail) > 1:
         points = g.PointsGeometry(trail.T.astype(np.float32))
@@ -174,7 +178,7 @@ def write_html(scenario: Scenario, rollout: Rollout, path: str | Path, title: st
     from meshcat.commands import SetProperty
 
     # the camera: across the base-to-goal line, a little above (three.js frame: y up, z = -y_world)
-    target = np.asarray(goal if goal is not None else [0.0, 0.5, 0.5], dtype=float)
+    target = goals[0] if goals is not None else np.array([0.0, 0.5, 0.5])
     side = np.array([-target[1], target[0], 0.0])
     side = side / (np.linalg.norm(side) or 1.0)
     eye = 0.5 * target + 1.8 * side + np.array([0.0, 0.0, 0.9])

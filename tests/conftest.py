@@ -1,11 +1,24 @@
-"""Shared fixtures: robots and scenarios are built once per test session."""
+"""Shared fixtures: robots and scenarios are built once per test session; every test runs in a
+fresh folder of its own, so what a user ran in the checkout before (``runs/`` of the quick start)
+or what another test wrote cannot change its outcome."""
 
 from __future__ import annotations
+
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from softprio_qp import robots, scenarios
+
+#: The checkout: tests read the project's own files from here, never from the current folder.
+ROOT = Path(__file__).resolve().parent.parent
+
+
+@pytest.fixture(autouse=True)
+def _in_a_folder_of_its_own(tmp_path_factory: pytest.TempPathFactory, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Run the test in an empty folder (default output folders such as ``runs/`` land there)."""
+    monkeypatch.chdir(tmp_path_factory.mktemp("cwd"))
 
 
 @pytest.fixture(scope="session")

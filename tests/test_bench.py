@@ -225,3 +225,25 @@ def test_bench_restarts_run_on_a_dask_scheduler():
         remote = bench.run(suite, scheduler=cluster.scheduler_address, replay=False, timing_repeats=1)
     assert [r["fitness"] for r in remote.rows[0]["runs"]] == [r["fitness"] for r in local.rows[0]["runs"]]
     assert [r["params"] for r in remote.rows[0]["runs"]] == [r["params"] for r in local.rows[0]["runs"]]
+
+
+def test_per_step_costs_are_the_fastest_of_interleaved_rounds():
+    """A load burst slows one round of every entry alike, and only ever adds time: the costs are
+    each entry's fastest round, measured round-robin, so their ratios survive a busy machine."""
+    from softprio_qp.bench.runner import step_costs_us
+
+    calls: list[str] = []
+
+    def timer(name: str, values: list[float]):
+        samples = iter(values)
+
+        def once() -> float:
+            calls.append(name)
+            return next(samples)
+
+        return once
+
+    # round 2 ran while the machine was busy (3x slower for both entries)
+    costs = step_costs_us([timer("uf", [10.0, 30.0, 10.5]), timer("ghc", [25.0, 75.0, 24.0])], rounds=3)
+    assert costs == [10.0, 24.0]
+    assert calls == ["uf", "ghc"] * 3  # interleaved: one of each per round

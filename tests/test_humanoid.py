@@ -6,13 +6,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from softprio_qp import learn, robots, scenarios
+from softprio_qp import learn, plots, robots, scenarios
 from softprio_qp.compiled.rollout import CasadiRollout, compiler
 from softprio_qp.constraints import Limits
 from softprio_qp.controllers import for_scenario
 from softprio_qp.errors import ShapeError, UnknownNameError
 from softprio_qp.fitness import ReachingFitness
 from softprio_qp.kinematics import Kinematics
+from softprio_qp.replay import replay_run
 from softprio_qp.rollout import RolloutEngine
 from softprio_qp.scenarios import icub_table as it
 from softprio_qp.tasks_humanoid import GazeTask, JointTask
@@ -170,10 +171,18 @@ def test_icub_table_manual_is_feasible_and_both_backends_agree(mission):
 
 
 @pytest.mark.skipif(compiler() is None, reason="needs a C compiler")
-def test_icub_table_learns_past_its_manual_profile(mission):
-    result = learn(mission, "uf", generations=12, seed=0)
+def test_icub_table_learns_past_its_manual_profile_and_can_be_looked_at(mission, tmp_path):
+    result = learn(mission, "uf", generations=12, seed=0, out=tmp_path / "run")
     assert result.backend == "casadi" and result.feasible
     assert result.fitness > result.manual_fitness + 0.005
+    # its figures (a two-handed goal), its pybullet replay (the legs locked, the skeleton cover as
+    # pybullet's collision shapes) and its HTML page
+    written = plots.write_plots(tmp_path / "run")
+    assert {p.name for p in written} >= {"summary.png", "end_effector_path.png"}
+    report = replay_run(tmp_path / "run", html=tmp_path / "run" / "replay.html")
+    assert report.replay.feasible and not report.replay_collides
+    assert report.path_rms_m < 0.005
+    assert (tmp_path / "run" / "replay.html").stat().st_size > 100_000
 
 
 def test_the_joints_and_gaze_axis_are_structure_a_variant_cannot_change(mission):

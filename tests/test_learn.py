@@ -1,4 +1,7 @@
+import contextlib
 import json
+import socket
+import warnings
 
 import numpy as np
 import pytest
@@ -67,7 +70,13 @@ def test_serial_process_pool_and_dask_give_the_same_run(short):
     kwargs = dict(generations=2, popsize=6, seed=5, init="random", backend="numpy")
     serial = learn(tiny, **kwargs)
     pooled = learn(tiny, workers=2, executor="process", **kwargs)
-    dask = learn(tiny, workers=2, executor="dask", **kwargs)
+    with socket.socket() as taken, warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        with contextlib.suppress(OSError):  # Dask's default port, held (another cluster): no warning
+            taken.bind(("127.0.0.1", 8787))
+            taken.listen()
+        dask = learn(tiny, workers=2, executor="dask", **kwargs)
+    assert not [w for w in caught if "already in use" in str(w.message)]
     for other in (pooled, dask):
         np.testing.assert_array_equal(serial.params, other.params)
         assert serial.fitness == other.fitness

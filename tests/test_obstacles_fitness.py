@@ -55,3 +55,25 @@ def test_reaching_fitness_formulas():
         ReachingFitness(goal, eps_max=0.0, u_max=1.0)
     with pytest.raises(ConfigurationError, match="effort"):
         ReachingFitness(goal, eps_max=1.0, u_max=1.0, effort="l1")
+
+
+def test_a_link_turned_only_about_the_floor_normal_is_not_checked_against_that_floor():
+    """A UR5's shoulder on the floor it is bolted to: its cover reaches below the floor in every
+    configuration, so the pair is exempt; every other link, and a box, is still checked."""
+    from softprio_qp import robots
+    from softprio_qp.constraints import Limits
+
+    robot = robots.load("ur5")
+    limits = Limits(robot, [HalfSpace([0.0, 0.0, 1.0], 0.0, "floor"), Box([1.0, 0.0, 0.0], [0.1, 0.1, 0.1])])
+    links = np.array([robot.cover.capsules[i].link for i in robot.cover.sphere_link])
+    assert set(links[limits.exempt[:, 0]]) == {"shoulder_link"}
+    assert not limits.exempt[:, 1].any()
+    # the exempt spheres' heights are the same whatever the joints do (an independent check)
+    model, data = robot.model, robot.model.createData()
+    rng = np.random.default_rng(7)
+    heights = []
+    for _ in range(5):
+        pin.forwardKinematics(model, data, robot.configuration(rng.uniform(-3.0, 3.0, robot.nv)))
+        heights.append([data.oMi[int(j)].act(c)[2] for j, c in zip(robot.cover.sphere_joint, robot.cover.sphere_center)])
+    spread = np.ptp(np.array(heights), axis=0)
+    assert np.all(spread[limits.exempt[:, 0]] < 1e-9) and np.all(spread[~limits.exempt[:, 0]] > 1e-6)

@@ -76,6 +76,8 @@ def test_every_optimizer_improves_a_short_jaco_wall_run(jaco_wall, name):
     result = learn(short, optimizer=name, generations=8, popsize=8, sigma0=0.5, seed=0)
     assert result.fitness > result.initial_fitness, name
     assert result.feasible
+    # no optimiser writes into the folder it runs in (pycma's loggers would make outcmaes/)
+    assert not list(Path.cwd().iterdir()), f"{name} wrote {sorted(p.name for p in Path.cwd().iterdir())}"
 
 
 def test_unknown_nevergrad_name_lists_close_ones():

@@ -61,3 +61,19 @@ def test_divergence_is_detected(jaco):
     sim.reset(jaco.configuration([0.0, 2.9, 1.3, -2.07, 1.4, 0.0]), np.zeros(6))
     with pytest.raises(SimulationDiverged, match="non-finite"):
         sim.step(np.full(6, np.nan))
+
+
+def test_pybullet_prints_nothing_into_the_output(tmp_path):
+    """pybullet prints its build time on import and warnings on loading a URDF, straight to the
+    file descriptors: a replay's table or a pipe would get them."""
+    import subprocess
+    import sys
+
+    code = (
+        "from softprio_qp import robots\n"
+        "from softprio_qp.simulators.pybullet_sim import PybulletSimulator\n"
+        "PybulletSimulator(robots.load('icub'), 0.01).close()\n"
+    )
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, cwd=tmp_path)
+    assert result.returncode == 0, result.stderr
+    assert result.stdout == "" and "b3Warning" not in result.stderr and "build time" not in result.stderr

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import contextlib
 import multiprocessing
-import statistics
 import time
 from collections.abc import Callable, Iterable, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -42,9 +41,9 @@ def _job(
             checks.update(record)
         else:
             episode = whole.run(params)
-        goal = getattr(scenario.fitness, "goal", None)
-        if goal is not None:
-            checks["final_distance_m"] = float(np.linalg.norm(episode.end_effector[-1] - goal))
+        goals = scenario.goal_points
+        if goals is not None:
+            checks["final_distance_m"] = float(np.linalg.norm(episode.end_effector[-1] - goals[0]))
         return bool(episode.margins.get("collision", np.inf) >= 0.0)
 
     if entry.optimizer == "none":
@@ -117,14 +116,14 @@ def _job_star(args: tuple[Any, ...]) -> dict[str, Any]:
 TIMED_POPULATION = 8
 
 
-def step_cost_us(entry: Entry, params: Sequence[float] | None, repeats: int = 3, backend: str = "numpy") -> float:
-    """Median wall time of one control step of ``entry``'s controller [us] on ``backend``.
+def step_timer(entry: Entry, params: Sequence[float] | None, backend: str = "numpy") -> Callable[[], float]:
+    """A function timing one measurement of ``entry``'s control step [us] on ``backend``.
 
-    Runs the scenario with ``params`` (the manual profile when ``None`` or empty) ``repeats``
-    times, obstacles kept: on the numpy backend each rollout's time over the steps it ran; on
-    the casadi backend, per robot-step, a population of :data:`TIMED_POPULATION` copies on one
+    Each call runs the scenario with ``params`` (the manual profile when ``None`` or empty),
+    obstacles kept: on the numpy backend one rollout, timed over the steps it ran; on the
+    casadi backend, per robot-step, a population of :data:`TIMED_POPULATION` copies on one
     thread over the whole horizon (what a learning run's rollouts cost there; one candidate
-    takes a few milliseconds, too short to time on a shared machine), at least five times.
+    takes a few milliseconds, too short to time on a shared machine). The timer is warmed up.
     """
     from ..controllers import for_scenario
     from ..rollout import RolloutEngine
@@ -139,8 +138,6 @@ def step_cost_us(entry: Entry, params: Sequence[float] | None, repeats: int = 3,
 
         compiled = CasadiRollout(scenario, controller, threads=1)
         population = [engine.resolve_params(theta)] * TIMED_POPULATION
-        compiled.evaluate(population)  # warm-up
-        repeats = max(repeats, 5)
 
         def once() -> float:
             start = time.perf_counter()
@@ -148,14 +145,31 @@ def step_cost_us(entry: Entry, params: Sequence[float] | None, repeats: int = 3,
             return (time.perf_counter() - start) / (scenario.n_steps * len(population)) * 1e6
 
     else:
-        engine.run(theta, detail=False)  # warm-up (first-call allocations, QP creation paths)
 
         def once() -> float:
             start = time.perf_counter()
             result = engine.run(theta, detail=False)
             return (time.perf_counter() - start) / max(result.steps, 1) * 1e6
 
-    return float(statistics.median([once() for _ in range(repeats)]))
+    once()  # warm-up (first-call allocations, QP creation paths, the library's first load)
+    return once
+
+
+def step_costs_us(timers: Sequence[Callable[[], float]], rounds: int = 5) -> list[float]:
+    """The per-step cost of every timer [us]: the fastest of ``rounds`` interleaved rounds (one
+    measurement of each timer per round). A busy machine only ever adds time, and it adds it to
+    every entry of a round alike, so the minimum over interleaved rounds — and the ratios between
+    entries, which the regression check compares — stay put while the machine is loaded."""
+    samples: list[list[float]] = [[] for _ in timers]
+    for _ in range(max(1, int(rounds))):
+        for k, timer in enumerate(timers):
+            samples[k].append(timer())
+    return [min(s) for s in samples]
+
+
+def step_cost_us(entry: Entry, params: Sequence[float] | None, repeats: int = 3, backend: str = "numpy") -> float:
+    """The per-step cost of ``entry`` alone (:func:`step_timer`, fastest of ``repeats``) [us]."""
+    return step_costs_us([step_timer(entry, params, backend)], repeats)[0]
 
 
 def run(
@@ -169,7 +183,7 @@ def run(
     controller_options: dict[str, Any] | None = None,
     out: str | Path | None = None,
     progress: Callable[[int, int, Entry, dict[str, Any]], None] | None = None,
-    timing_repeats: int = 3,
+    timing_repeats: int = 5,
     replay: bool = True,
     scheduler: str | None = None,
 ) -> BenchResult:
@@ -187,7 +201,7 @@ def run(
         out: Folder for ``table.md``, ``table.csv``, ``results.json`` and every run's
             ``result.json`` (``ENTRY/seedK``).
         progress: Called as ``progress(done, total, entry, record)`` after each run.
-        timing_repeats: Timed rollouts per entry for the per-step cost.
+        timing_repeats: Interleaved timing rounds for the per-step costs (the fastest counts).
         replay: Replay every run's final profile in pybullet (a few seconds each) for the
             columns "pybullet feasible" and "pybullet path RMS".
         scheduler: Address of a Dask scheduler (``tcp://host:8786``): the restarts run on its
@@ -218,15 +232,8 @@ def run(
             jobs.append((i, (entry, seed + k, generations, backend, run_out, replay)))
     start = time.perf_counter()
     records, interrupted = _run_jobs(jobs, entries, workers, progress, scheduler)
-    rows = []
-    for i, entry in enumerate(entries):
-        runs = sorted(records[i], key=lambda r: r["seed"])
-        complete = [r for r in runs if not r.get("interrupted", False)]
-        cost = float("nan")
-        if complete and not interrupted:
-            best = max(complete, key=lambda r: r["fitness"])
-            cost = step_cost_us(entry, best["params"], timing_repeats, backend=complete[0]["backend"])
-        rows.append(_summarise(entry, runs, cost))
+    costs = _step_costs(entries, records, timing_repeats, interrupted)
+    rows = [_summarise(entry, sorted(records[i], key=lambda r: r["seed"]), costs[i]) for i, entry in enumerate(entries)]
     reference: dict[str, dict[str, Any]] = {}
     for row in rows:  # the first entry of a scenario is its reference for per-step cost ratios
         ref = reference.setdefault(row["scenario"], row)
@@ -239,6 +246,26 @@ def run(
     if out is not None:
         result.save(out)
     return result
+
+
+def _step_costs(
+    entries: Sequence[Entry], records: dict[int, list[dict[str, Any]]], rounds: int, interrupted: bool
+) -> list[float]:
+    """Per entry, the per-step cost of its best run's profile on its backend [us], all entries
+    timed in interleaved rounds (:func:`step_costs_us`); NaN for an entry without complete runs."""
+    costs = [float("nan")] * len(entries)
+    if interrupted:
+        return costs
+    timed, timers = [], []
+    for i, entry in enumerate(entries):
+        complete = [r for r in records[i] if not r.get("interrupted", False)]
+        if complete:
+            best = max(complete, key=lambda r: r["fitness"])
+            timed.append(i)
+            timers.append(step_timer(entry, best["params"], backend=complete[0]["backend"]))
+    for i, cost in zip(timed, step_costs_us(timers, rounds)):
+        costs[i] = cost
+    return costs
 
 
 def _run_jobs(

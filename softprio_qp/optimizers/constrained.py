@@ -61,6 +61,16 @@ def constraint_values(evaluation: Evaluation, names: Sequence[str]) -> list[floa
     return values
 
 
+class _SilentAugmentedLagrangian(cma.constraints_handler.AugmentedLagrangian):  # type: ignore[misc]
+    """pycma's augmented Lagrangian without its data loggers: pycma 4.x builds them in the
+    constructor, before ``ConstrainedFitnessAL(logging=0)`` can switch them off, and they create
+    an ``outcmaes/`` folder in the current directory."""
+
+    def _init_(self) -> None:
+        self.logging = 0
+        super()._init_()
+
+
 @register("cmaes-constrained")
 class ConstrainedCMAES(PycmaStrategy):
     """CMA-ES with augmented-Lagrangian handling of the per-constraint margins.
@@ -86,6 +96,7 @@ class ConstrainedCMAES(PycmaStrategy):
             archives=False,
             logging=0,  # pycma would write outcmaes/ logs into the working directory
         )
+        self._al._al = _SilentAugmentedLagrangian(self._es.N)  # ... and its own loggers too
 
     # ConstrainedFitnessAL evaluates f and g itself; here they are read from the rollouts.
     def _objective(self, x: np.ndarray) -> float:

@@ -32,6 +32,11 @@ class Robot:
         cover: Capsules and spheres containing each moving link's collision geometry.
         geometry_model: The collision geometry the cover was built from.
         package_dirs: Folders that resolve ``package://`` URIs of the URDF.
+        locked_joints: Joints of the URDF the model holds fixed at their neutral position
+            (zero angle or displacement): not degrees of freedom, and fixed in every simulator.
+        cover_segments: The capsules ``(joint, a, b, radius)`` the links are covered with instead
+            of the URDF's collision geometry (:func:`skeleton_geometry`), or ``None``; a physics
+            engine replaying the robot collides with these capsules too.
     """
 
     name: str
@@ -44,6 +49,8 @@ class Robot:
     cover: CollisionCover
     geometry_model: pin.GeometryModel | None = None
     package_dirs: tuple[str, ...] = ()
+    locked_joints: tuple[str, ...] = ()
+    cover_segments: tuple[tuple[str, tuple[float, ...], tuple[float, ...], float], ...] | None = None
     _angle_q_index: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=int), repr=False)
     _angle_kind: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=int), repr=False)
     _recipe: tuple[Any, ...] = field(default=(), repr=False)
@@ -185,6 +192,7 @@ def build_robot(
     urdf: str,
     package_dirs: Sequence[str] = (),
     sphere_spacing: float = 0.03,
+    locked_joints: Sequence[str] = (),
 ) -> Robot:
     """Assemble a :class:`Robot` from a model and its collision geometry."""
     q_index, kind = _angle_indices(model)
@@ -213,6 +221,7 @@ def build_robot(
         cover=cover,
         geometry_model=geometry_model,
         package_dirs=tuple(str(p) for p in package_dirs),
+        locked_joints=tuple(str(j) for j in locked_joints),
         _angle_q_index=q_index,
         _angle_kind=kind,
     )
@@ -280,7 +289,12 @@ def from_urdf(
                 f"armature must be one non-negative value or nv = {model.nv} of them [kg m^2], got {armature}"
             )
         model.armature[:] = values
-    robot = build_robot(name or path.stem, model, geometry_model, str(path), dirs, sphere_spacing)
+    robot = build_robot(name or path.stem, model, geometry_model, str(path), dirs, sphere_spacing, locked_joints)
+    if cover_segments is not None:
+        segments = tuple(
+            (str(j), tuple(map(float, a)), tuple(map(float, b)), float(r)) for j, a, b, r in cover_segments
+        )
+        object.__setattr__(robot, "cover_segments", segments)
     recipe = (
         "urdf",
         str(path),

@@ -128,6 +128,13 @@ class Scenario:
         """Times of the control steps, shape (n_steps,) [s]."""
         return np.arange(self.n_steps) * self.dt
 
+    @property
+    def goal_points(self) -> np.ndarray | None:
+        """The fitness' goal as points (k, 3) [m] — the end effector's first, then one per
+        ``fitness_frames`` entry — or ``None`` when the fitness has no goal."""
+        goal = getattr(self.fitness, "goal", None)
+        return None if goal is None else np.asarray(goal, dtype=float).reshape(-1, 3)
+
     def manual_for(self, controller: str, n_params: int | None = None) -> np.ndarray | None:
         """The hand-tuned parameters for ``controller`` (``None`` when there are none that fit)."""
         manual = self.manual_params

@@ -21,9 +21,12 @@ collision meshes, as pybullet's convex hulls) and each obstacle is recorded in
 
 from __future__ import annotations
 
+import contextlib
+import os
 import re
+import sys
 import tempfile
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -36,6 +39,34 @@ from ..robots import Robot
 from .base import Simulator, check_speed
 
 
+@contextlib.contextmanager
+def _c_output_silenced() -> Iterator[None]:
+    """Drop what C code prints to the process's stdout and stderr meanwhile: pybullet prints its
+    build time on import and a ``b3Warning`` per odd link on every ``loadURDF``, straight to the
+    file descriptors, past Python's streams (and into a user's tables and pipes)."""
+    sys.stdout.flush()
+    sys.stderr.flush()
+    saved = [os.dup(1), os.dup(2)]
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(devnull, 1)
+        os.dup2(devnull, 2)
+        yield
+    finally:
+        os.dup2(saved[0], 1)
+        os.dup2(saved[1], 2)
+        for fd in (*saved, devnull):
+            os.close(fd)
+
+
+def import_pybullet() -> Any:
+    """The ``pybullet`` module, imported without its banner."""
+    if "pybullet" not in sys.modules:
+        with _c_output_silenced():
+            import pybullet  # noqa: F401
+    return sys.modules["pybullet"]
+
+
 def _quaternion(rotation: np.ndarray) -> list[float]:
     """``[x, y, z, w]`` of a rotation matrix."""
     import pinocchio as pin
@@ -45,8 +76,11 @@ def _quaternion(rotation: np.ndarray) -> list[float]:
 
 
 def resolved_urdf(robot: Robot, folder: str | Path) -> Path:
-    """A copy of the robot's URDF in ``folder`` with ``package://`` URIs made absolute paths."""
-    text = Path(robot.urdf).read_text()
+    """A copy of the robot's URDF in ``folder`` with ``package://`` URIs made absolute paths and
+    the joints the model locks made ``fixed`` (at their neutral position, zero, as in the model)."""
+    text = _with_fixed_joints(Path(robot.urdf).read_text(), robot.locked_joints)
+    if robot.cover_segments is not None:
+        text = _with_capsule_collisions(text, robot.cover_segments)
 
     def resolve(match: re.Match[str]) -> str:
         relative = match.group(1)
@@ -72,6 +106,55 @@ def resolved_urdf(robot: Robot, folder: str | Path) -> Path:
     path = Path(folder) / Path(robot.urdf).name
     path.write_text(text)
     return path
+
+
+def _with_fixed_joints(text: str, names: Sequence[str]) -> str:
+    """The URDF text with the joints ``names`` declared ``type="fixed"``.
+
+    Raises:
+        ConfigurationError: When a name is not a joint of the URDF.
+    """
+    for name in names:
+        pattern = re.compile(r"(<joint\b[^>]*\bname=[\"']" + re.escape(name) + r"[\"'][^>]*>)")
+        match = pattern.search(text)
+        if match is None:
+            raise ConfigurationError(f"the locked joint {name!r} is not a joint of the URDF")
+        head = re.sub(r"\btype=([\"'])[a-z]+\1", 'type="fixed"', match.group(1))
+        text = text[: match.start()] + head + text[match.end() :]
+    return text
+
+
+def _with_capsule_collisions(text: str, segments: Sequence[tuple[str, Any, Any, float]]) -> str:
+    """The URDF text with its ``<collision>`` elements replaced by the cover's capsules: each
+    segment ``(joint, a, b, radius)`` [m], in the joint's frame (its child link's frame in URDF),
+    becomes a capsule collision of that child link (pybullet's capsules lie along their z axis)."""
+    import pinocchio as pin
+
+    text = re.sub(r"<collision\b.*?</collision>", "", text, flags=re.S)
+    for joint, a, b, radius in segments:
+        match = re.search(r"<joint\b[^>]*\bname=[\"']" + re.escape(joint) + r"[\"'].*?</joint>", text, re.S)
+        child = None if match is None else re.search(r"<child\s+link=[\"']([^\"']+)[\"']", match.group(0))
+        if child is None:
+            raise ConfigurationError(f"the cover segment's joint {joint!r} has no child link in the URDF")
+        start, end = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+        axis = end - start
+        length = float(np.linalg.norm(axis))
+        z = axis / length if length > 0.0 else np.array([0.0, 0.0, 1.0])
+        rpy = pin.rpy.matrixToRpy(pin.Quaternion.FromTwoVectors(np.array([0.0, 0.0, 1.0]), z).matrix())
+        xyz, angles = " ".join(repr(float(v)) for v in (start + end) / 2.0), " ".join(repr(float(v)) for v in rpy)
+        collision = (
+            f'<collision><origin xyz="{xyz}" rpy="{angles}"/>'
+            f'<geometry><capsule radius="{float(radius)!r}" length="{length!r}"/></geometry></collision>'
+        )
+        link = re.compile(r"(<link\b[^>]*\bname=[\"']" + re.escape(child.group(1)) + r"[\"'][^>]*?)(/?)>")
+        found = link.search(text)
+        if found is None:
+            raise ConfigurationError(f"the link {child.group(1)!r} of joint {joint!r} is not in the URDF")
+        if found.group(2):  # <link name="..."/>: open it
+            text = text[: found.start()] + f"{found.group(1)}>{collision}</link>" + text[found.end() :]
+        else:
+            text = text[: found.end()] + collision + text[found.end() :]
+    return text
 
 
 #: What a link without ``<inertial>`` gets in pybullet's copy of the URDF. Pinocchio treats such
@@ -123,8 +206,7 @@ class PybulletSimulator(Simulator):
         max_speed: float = 50.0,
         query_distance: float = 0.1,
     ) -> None:
-        import pybullet as pb
-
+        pb = import_pybullet()
         super().__init__(robot, dt, substeps, damping, max_speed)
         self.pb = pb
         self.query_distance = float(query_distance)
@@ -138,9 +220,10 @@ class PybulletSimulator(Simulator):
         pb.setTimeStep(self.dt / self.substeps, physicsClientId=cid)
         with tempfile.TemporaryDirectory() as folder:
             urdf = resolved_urdf(robot, folder)
-            self.body = pb.loadURDF(
-                str(urdf), useFixedBase=True, flags=pb.URDF_USE_INERTIA_FROM_FILE, physicsClientId=cid
-            )
+            with _c_output_silenced():  # its warnings about the URDF's inertias would clutter the output
+                self.body = pb.loadURDF(
+                    str(urdf), useFixedBase=True, flags=pb.URDF_USE_INERTIA_FROM_FILE, physicsClientId=cid
+                )
         by_name = {}
         parent = {}
         for j in range(pb.getNumJoints(self.body, physicsClientId=cid)):
