@@ -12,9 +12,15 @@ Measures, medians over repeats (the machine is shared and noisy: compare ratios 
   (500-8000 steps);
 * ``softprio learn jaco-wall --generations 80`` in-process: with an empty compile cache
   (compilation included) and again with the cache filled (time until the first generation
-  starts, and the whole run).
+  starts, and the whole run);
+* one rollout at a time on one core (what a gradient run, a per-context run and an exported
+  controller do): compiled ``uf``, ``uf-qp`` and ``ghc`` on jaco-wall without obstacles, in
+  interleaved rounds with the same ``uf`` loop hand-written in C++ on Pinocchio when its binary
+  is given (``--anchor``, built from the project's speed reference, ``shared/anchors/cpp_loop``);
+* with ``--icub``: the 12-task icub-table, compiled ``ghc`` against compiled ``uf`` per
+  robot-step, and ``softprio learn icub-table --controller ghc --generations G``.
 
-    python benchmarks/compiled.py            # writes benchmarks/compiled.json
+    python benchmarks/compiled.py --json benchmarks/compiled.json --anchor ../anchor/uf_loop --icub
 """
 
 from __future__ import annotations
@@ -211,6 +217,79 @@ def learning_run(generations: int) -> dict[str, float]:
     return out
 
 
+def _pinned(core: int = 0) -> set[int]:
+    """Pin this process to one core (returns the previous set, for restoring)."""
+    import os
+
+    before = os.sched_getaffinity(0)
+    os.sched_setaffinity(0, {core})
+    return before
+
+
+def one_rollout(repeats: int, cache: Path, anchor: str | None, anchor_model: str | None) -> dict[str, object]:
+    """us per step of one rollout at a time on one core (jaco-wall, obstacles removed): the
+    compiled uf / uf-qp / ghc and the C++ anchor, interleaved rounds (the median of each)."""
+    import os
+    import subprocess
+
+    free = scenarios.make("jaco-wall")
+    free.obstacles = []
+    engines = {}
+    for ctrl in ("uf", "uf-qp", "ghc"):
+        controller = controllers.for_scenario(free, ctrl)
+        compiled = CasadiRollout(free, controller, threads=1, cache=cache)
+        theta = _start(free, ctrl, compiled.n_params)
+        compiled.evaluate([theta])
+        engines[ctrl] = (compiled, theta)
+    before = _pinned(0)
+    samples: dict[str, list[float]] = {name: [] for name in (*engines, "anchor_cpp")}
+    try:
+        for _ in range(repeats):
+            for ctrl, (compiled, theta) in engines.items():
+                seconds = median_time(lambda c=compiled, t=theta: c.evaluate([t]), 5)
+                samples[ctrl].append(seconds / free.n_steps * 1e6)
+            if anchor and anchor_model:
+                out = subprocess.run(["taskset", "-c", "0", anchor, anchor_model], capture_output=True, text=True)
+                samples["anchor_cpp"].append(json.loads(out.stdout)["floor_cpp_uf_step_us_median"])
+    finally:
+        os.sched_setaffinity(0, before)
+    result: dict[str, object] = {k: (float(np.median(v)) if v else None) for k, v in samples.items()}
+    result["ghc_over_uf_qp"] = result["ghc"] / result["uf-qp"]  # type: ignore[operator]
+    if result["anchor_cpp"] is not None:
+        result["uf_over_anchor"] = result["uf"] / result["anchor_cpp"]  # type: ignore[operator]
+    result["rounds"] = samples
+    return result
+
+
+def icub_ghc(repeats: int, generations: int) -> dict[str, object]:
+    """icub-table (12 tasks, 20 joints): compiled ghc and uf per robot-step (16 candidates on 2
+    threads, interleaved), the compile time of ghc, and a whole ghc learning run (cache filled)."""
+    scenario = scenarios.make("icub-table")
+    engines, compile_s = {}, {}
+    for ctrl in ("uf", "ghc"):
+        controller = controllers.for_scenario(scenario, ctrl)
+        start = time.perf_counter()
+        compiled = CasadiRollout(scenario, controller, threads=2)
+        compile_s[ctrl] = compiled.compile_seconds if not compiled.cached else time.perf_counter() - start
+        population = candidates(_start(scenario, ctrl, compiled.n_params), 16)
+        compiled.evaluate(population)
+        engines[ctrl] = (compiled, population)
+    samples: dict[str, list[float]] = {c: [] for c in engines}
+    for _ in range(repeats):
+        for ctrl, (compiled, population) in engines.items():
+            seconds = median_time(lambda c=compiled, p=population: c.evaluate(p), 1)
+            samples[ctrl].append(seconds / scenario.n_steps / len(population) * 1e6)
+    per_step = {c: float(np.median(v)) for c, v in samples.items()}
+    run = learn_wall("icub-table", "ghc", generations)
+    return {
+        "us_per_robot_step": per_step,
+        "ghc_over_uf": per_step["ghc"] / per_step["uf"],
+        "compile_s": compile_s,
+        "learn_generations": generations,
+        "learn": run,
+    }
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=7)
@@ -220,7 +299,23 @@ def main() -> None:
         default="runs/benchmarks/compiled.json",
         help="where to write the figures (benchmarks/compiled.json is the committed record: pass it to refresh)",
     )
+    parser.add_argument("--anchor", help="the C++ uf loop's binary (shared/anchors/cpp_loop), for the one-rollout row")
+    parser.add_argument("--anchor-model", default="jaco.txt", help="the model file the anchor reads")
+    parser.add_argument("--icub", action="store_true", help="also the icub-table ghc rows (compiles for minutes)")
+    parser.add_argument("--only", choices=("one-rollout", "icub"), help="run only this section")
     args = parser.parse_args()
+    if args.only:
+        report_only: dict[str, object] = {}
+        with tempfile.TemporaryDirectory() as tmp:
+            if args.only == "one-rollout":
+                report_only["one_rollout_us_per_step"] = one_rollout(
+                    args.repeats, Path(tmp), args.anchor, args.anchor_model
+                )
+            else:
+                report_only["icub_ghc"] = icub_ghc(args.repeats, args.generations)
+        print(json.dumps(report_only, indent=2))
+        _merge(args.json, report_only)
+        return
     report: dict[str, object] = {
         "machine": {"python": platform.python_version(), "processor": platform.processor() or platform.machine()}
     }
@@ -260,6 +355,15 @@ def main() -> None:
         horizons = horizon_scaling(args.repeats, cache)
         report["casadi_uf_horizon_us_per_robot_step"] = horizons
         print("casadi uf, jaco-wall, by horizon [steps]: " + ", ".join(f"{n}: {v:.2f}" for n, v in horizons.items()))
+        single = one_rollout(args.repeats, cache, args.anchor, args.anchor_model)
+        report["one_rollout_us_per_step"] = single
+        print(
+            "one rollout on one core, us per step: "
+            + ", ".join(f"{k} {v:.2f}" for k, v in single.items() if isinstance(v, float))
+        )
+    if args.icub:
+        report["icub_ghc"] = icub_ghc(args.repeats, args.generations)
+        print(f"icub-table: {json.dumps(report['icub_ghc'])}")
     ghc = learn_wall("kuka-table", "ghc", args.generations)
     report["learn_kuka_table_ghc"] = {"generations": args.generations, **ghc}
     print(
@@ -276,6 +380,16 @@ def main() -> None:
     Path(args.json).parent.mkdir(parents=True, exist_ok=True)
     Path(args.json).write_text(json.dumps(report, indent=2) + "\n")
     print(f"wrote {args.json}")
+
+
+def _merge(path: str, part: dict[str, object]) -> None:
+    """Write ``part`` into the JSON record at ``path``, keeping its other sections."""
+    target = Path(path)
+    record = json.loads(target.read_text()) if target.is_file() else {}
+    record.update(part)
+    target.parent.mkdir(parents=True, exist_ok=True)
+    target.write_text(json.dumps(record, indent=2) + "\n")
+    print(f"wrote {path}")
 
 
 if __name__ == "__main__":

@@ -25,7 +25,6 @@ Executors
 from __future__ import annotations
 
 import hashlib
-import os
 import pickle
 from collections.abc import Sequence
 from concurrent.futures import Executor
@@ -37,7 +36,7 @@ import numpy as np
 from .contexts import ContextPolicy, combine, space_of
 from .controllers import Controller, for_scenario
 from .errors import ConfigurationError, check_choice
-from .executors import single_threaded_children, spawn_pool
+from .executors import available_cores, single_threaded_children, spawn_pool
 from .records import Evaluation
 from .rollout import RolloutEngine
 from .scenarios import Scenario
@@ -158,7 +157,7 @@ class CandidateEvaluator:
         if self.backend == "casadi":
             from .compiled.rollout import CasadiRollout
 
-            threads = self.workers if self.workers > 1 else (os.cpu_count() or 1)
+            threads = self.workers if self.workers > 1 else available_cores()
             # built here in any case: it fills the cache the workers load from, and a gradient
             # optimiser runs on it
             self.compiled = CasadiRollout(scenario, controller, threads=threads, early_stop=not full_episodes)

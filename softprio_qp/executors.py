@@ -36,6 +36,36 @@ def single_threaded_children() -> Iterator[None]:
                 os.environ.pop(name, None)
 
 
+def available_cores() -> int:
+    """The cores this process may run on (its CPU affinity, e.g. under ``taskset`` or a pinned
+    pool worker), else the machine's."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except (AttributeError, OSError):  # not Linux
+        return os.cpu_count() or 1
+
+
+def _one_core(counter: Any) -> None:
+    """Pool initializer: pin this worker to a core of its own (the k-th worker to the k-th of
+    the parent's cores, round robin), and leave Ctrl-C to the parent."""
+    _init_worker()
+    with counter.get_lock():
+        k = counter.value
+        counter.value += 1
+    with contextlib.suppress(AttributeError, OSError):
+        cores = sorted(os.sched_getaffinity(0))
+        os.sched_setaffinity(0, {cores[k % len(cores)]})
+
+
+def one_core_pool(workers: int) -> ProcessPoolExecutor:
+    """A spawn pool of ``workers`` processes each pinned to one core: a learning run per worker,
+    its compiled population map on that core alone (no two runs' threads compete)."""
+    counter = multiprocessing.get_context("spawn").Value("i", 0)
+    return ProcessPoolExecutor(
+        max_workers=workers, mp_context=multiprocessing.get_context("spawn"), initializer=_one_core, initargs=(counter,)
+    )
+
+
 def _init_worker() -> None:
     # Ctrl-C is the parent's business: it stops the run and keeps the best result so far.
     signal.signal(signal.SIGINT, signal.SIG_IGN)

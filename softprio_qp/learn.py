@@ -255,14 +255,12 @@ def _first_state(config: RunConfig, opt: Optimizer, evaluator: CandidateEvaluato
     x0 = config.start()
     manual = config.scenario.manual_for(config.controller.name, config.n_params)
     policy: ContextPolicy | None = config.policy
-    if policy is None:
-        engine = evaluator.engine
+    if policy is None:  # the start and the manual profile, on the run's own backend
+        same = manual is not None and np.array_equal(manual, x0)
+        evaluations = evaluator.map([x0] if manual is None or same else [x0, manual])
+        first = evaluations[0]
         if manual is not None:
-            manual_fitness = engine.run("manual").fitness
-        initial = engine.run(x0)
-        first = Evaluation(
-            initial.fitness, initial.raw_fitness, initial.feasible, initial.reason, initial.margins, initial.steps
-        )
+            manual_fitness = float(evaluations[-1].fitness)
     else:
         start_manual = None if manual is None else policy.start(manual)
         same = start_manual is not None and np.array_equal(start_manual, x0)

@@ -38,6 +38,11 @@ class Obstacle(ABC):
         """Signed distance of one symbolic point (3,) [m], the obstacle given by ``params``."""
         raise NotImplementedError(f"obstacle {type(self).__name__} has no symbolic form")
 
+    def structure(self) -> tuple[object, ...]:
+        """What of this obstacle the compiled code holds as constants (its kind): two obstacles
+        of equal structure run on one compiled library, their poses and sizes being inputs."""
+        return (type(self).__name__,)
+
     def symbolic_form(self) -> str | None:
         """Why this obstacle cannot be compiled (``None`` when it can)."""
         label = f"obstacle {self.name!r} ({type(self).__name__})"
@@ -79,13 +84,23 @@ class Box(Obstacle):
         inside = np.minimum(excess.max(axis=-1), 0.0)
         return outside + inside
 
+    @property
+    def axis_aligned(self) -> bool:
+        """Whether the box's axes are the world's (its compiled distance then skips the rotation)."""
+        return bool(np.array_equal(self.rotation, np.eye(3)))
+
+    def structure(self) -> tuple[object, ...]:
+        return ("Box", self.axis_aligned)
+
     def parameters(self) -> np.ndarray:
         return np.concatenate([self.center, self.rotation.ravel(), self.half_extents])
 
     def symbolic_signed_distance(self, point: ca.SX, params: ca.SX) -> ca.SX:
         center, half = params[:3], params[12:15]
-        rotation = ca.reshape(params[3:12], 3, 3).T  # row-major back to the matrix
-        excess = ca.fabs(rotation.T @ (point - center)) - half
+        local = point - center
+        if not self.axis_aligned:  # an axis-aligned box (the structure) needs no rotation
+            local = ca.reshape(params[3:12], 3, 3) @ local  # rotation^T (row-major parameters)
+        excess = ca.fabs(local) - half
         # exact signed distance, with a derivative that stays finite at the surface
         squared = ca.sumsqr(ca.fmax(excess, 0))
         positive = squared > 0

@@ -124,7 +124,7 @@ def run_figures(folder: str | Path) -> dict[str, Any]:
         ax.plot(ee[0, i], ee[0, j], "o", color="C2", label="start")
         ax.plot(ee[-1, i], ee[-1, j], "s", color="C1", markersize=7, label=f"end (t = {t[-1]:.1f} s)")
         for k, point in enumerate([] if goals is None else goals):  # the end effector's, then the others'
-            label = "goal" if k == 0 else f"goal of {scenario.fitness_frames[k - 1]}"
+            label = "goal" if k == 0 or scenario is None else f"goal of {scenario.fitness_frames[k - 1]}"
             ax.plot(point[i], point[j], "*" if k == 0 else "x", color="C3", markersize=12 if k == 0 else 8, label=label)
         plane = f"{names[i]}-{names[j]} plane"
         ax.set(xlabel=f"{names[i]} [m]", ylabel=f"{names[j]} [m]", title=f"end-effector path, {plane}")

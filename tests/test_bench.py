@@ -48,8 +48,6 @@ def test_builtin_suites_follow_the_paper():
     assert [(e.scenario, e.controller) for e in kuka.entries] == [
         ("kuka-table-paper", "uf"),
         ("kuka-table-paper", "ghc"),
-        ("kuka-table", "uf"),
-        ("kuka-table", "ghc"),
     ]
     assert all(e.sigma0 == 0.1 and e.init == "random" for e in kuka.entries)
     assert (kuka.restarts, kuka.generations) == (20, 80)

@@ -15,11 +15,12 @@ files hold, and how each is compared:
 
 The tolerances come from a measurement: the nine runs were repeated on one machine with NumPy's
 OpenBLAS forced onto other kernels (``OPENBLAS_CORETYPE=Haswell`` and ``=Sandybridge``, which
-stand for other CPUs) and compared with the files (written on another machine): the
-parameters (size 0.03-3.5) differed by up to 1.0e-10, the fitness (about -0.12) by up to
-1.4e-14, and every exact quantity was equal. The tolerances are 1000 times those, still far
-below what a real change moves (a gain changed by 0.1 % moves the fitness by 6e-7; CMA-ES
-ranks its candidates, so a change that small can leave the parameters as they were). A change
+stand for other CPUs) and compared with the files: every exact quantity was equal, the
+parameters (size 0.03-4) differed by up to 1.0e-10 and the fitness (about -0.1 to -0.3) by up to
+6.1e-13 (the files of 2026-12-15, written on another machine, and those of the rebuilt
+kuka-table, 2026-12-17). The tolerances are more than 1000 times those, far below what a real
+change moves (a gain changed by 0.1 % moves the fitness by 5e-5; CMA-ES ranks its candidates,
+so a change that small can leave the parameters as they were). A change
 that is *meant* to move numbers regenerates the files, and says why in its commit:
 
     SOFTPRIO_REGENERATE_GOLDEN=1 python -m pytest tests/test_golden.py
@@ -41,7 +42,7 @@ from softprio_qp.run_config import RunConfig
 GOLDEN = Path(__file__).parent / "golden"
 REGENERATE = os.environ.get("SOFTPRIO_REGENERATE_GOLDEN") == "1"
 #: Absolute (and relative, times the value) tolerance of each rounded quantity (see the module note).
-TOLERANCE = {"params": 1e-7, "fitness": 1e-11}
+TOLERANCE = {"params": 1e-7, "fitness": 1e-9}
 
 # (name, controller, optimizer, backend, extra learn options)
 RUNS = [
@@ -114,4 +115,4 @@ def test_the_tolerance_sees_a_real_change():
     options = {"generations": 3, "popsize": 6, "seed": 3, "init": "random", "sigma0": 0.5}
     changed = learn(scenario, "uf", optimizer="cmaes", backend="casadi", **options)
     expected = float.fromhex(json.loads((GOLDEN / "uf-cmaes-casadi.json").read_text())["rounded"]["fitness"])
-    assert abs(changed.fitness - expected) > 1000 * TOLERANCE["fitness"] * (1.0 + abs(expected))
+    assert abs(changed.fitness - expected) > 1000 * TOLERANCE["fitness"] * (1.0 + abs(expected))  # 5e-5 measured

@@ -34,12 +34,29 @@ def test_the_kuka_paper_rule_counts_collisions_only():
     paper, limits = scenarios.make("kuka-table-paper"), scenarios.make("kuka-table")
     assert paper.constraints == ("collision",)
     assert set(limits.constraints) == {"collision", "joint-limit", "torque-limit"}
-    # the flange task alone from the start drives joint 2 past its range before touching the
-    # table's edge: the two rules fail it for different reasons
-    flange = np.concatenate([np.full(5, 20.0), np.full(5, -20.0)])
-    assert rollout(limits, "uf", flange).reason == "joint-limit"
-    under_paper = rollout(paper, "uf", flange)
-    assert under_paper.reason == "collision" and under_paper.failure_step > rollout(limits, "uf", flange).failure_step
+    # the posture alone lays the upper arm on the plate (under both rules); the flange alone
+    # passes above it and gets there
+    posture = rollout(paper, "uf", np.concatenate([np.full(5, -20.0), np.full(5, 20.0)]))
+    assert posture.reason == "collision" and "lwr_link" in posture.message
+    flange = rollout(limits, "uf", np.concatenate([np.full(5, 20.0), np.full(5, -20.0)]))
+    assert flange.feasible and np.linalg.norm(flange.end_effector[-1] - limits.fitness.goal) <= 0.02
+    # a profile that takes joint 4 out of its range at 1.47 s: kuka-table stops it there,
+    # kuka-table-paper lets it run on until link 7 touches the plate at 2.26 s
+    wrist = np.array([-1.4, -2.9, 2.4, 3.2, -2.5, -2.4, -3.5, -1.9, -6.2, -2.3])
+    assert rollout(limits, "uf", wrist).reason == "joint-limit"
+    under_paper = rollout(paper, "uf", wrist)
+    assert under_paper.reason == "collision" and under_paper.failure_step > rollout(limits, "uf", wrist).failure_step
+
+
+def test_the_kuka_mission_is_reached_by_learning_from_the_manual_profile():
+    # `softprio learn kuka-table --generations 80 --seed 0`
+    scenario = scenarios.make("kuka-table")
+    manual = rollout(scenario, "uf", "manual")
+    assert manual.feasible and np.linalg.norm(manual.end_effector[-1] - scenario.fitness.goal) > 0.05
+    result = learn(scenario, "uf", generations=80, seed=0)
+    assert result.init == "manual" and result.backend == "casadi"
+    assert result.feasible and result.fitness > manual.fitness
+    assert np.linalg.norm(result.rollout.end_effector[-1] - scenario.fitness.goal) <= 0.02
 
 
 @pytest.mark.parametrize("controller", ["uf-qp", "ghc"])

@@ -74,6 +74,8 @@ def test_a_link_turned_only_about_the_floor_normal_is_not_checked_against_that_f
     heights = []
     for _ in range(5):
         pin.forwardKinematics(model, data, robot.configuration(rng.uniform(-3.0, 3.0, robot.nv)))
-        heights.append([data.oMi[int(j)].act(c)[2] for j, c in zip(robot.cover.sphere_joint, robot.cover.sphere_center)])
+        heights.append(
+            [data.oMi[int(j)].act(c)[2] for j, c in zip(robot.cover.sphere_joint, robot.cover.sphere_center)]
+        )
     spread = np.ptp(np.array(heights), axis=0)
     assert np.all(spread[limits.exempt[:, 0]] < 1e-9) and np.all(spread[~limits.exempt[:, 0]] > 1e-6)

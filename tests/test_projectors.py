@@ -107,22 +107,69 @@ def test_full_deactivation_projects_out_the_task_itself():
     np.testing.assert_allclose(jacobians[0] @ projectors[0], 0.0, atol=1e-10)
 
 
-def test_sorted_set_coefficients_equal_the_enumerated_ones_ties_included():
-    from softprio_qp.controllers.projectors import set_coefficients, sorted_set_coefficients, task_sets
+def _enumerated_projector(rows, weights, n):
+    """``P_i = I - sum_S c_iS Q_S`` over every task set ``S``, ``c_iS = max(0, min_{j in S} a_ij -
+    max_{j not in S} a_ij)``: the definition summed by parts, written without any sorting (an
+    independent derivation; ``Q_S`` by an SVD, not by Gram-Schmidt)."""
+    from itertools import combinations
 
+    nt = len(rows)
+    projector = np.eye(n)
+    for k in range(1, nt + 1):
+        for members in combinations(range(nt), k):
+            low = min(weights[j] for j in members)
+            high = max([weights[j] for j in range(nt) if j not in members], default=0.0)
+            c = max(0.0, low - high)
+            if c > 0.0:
+                stacked = np.vstack([rows[j] for j in members])
+                _, sv, vt = np.linalg.svd(stacked)
+                basis = vt[: int(np.sum(sv > 1e-9 * sv.max()))]
+                projector -= c * basis.T @ basis
+    return projector
+
+
+@pytest.mark.parametrize("posture", [False, True])
+def test_sorted_projectors_equal_the_sum_over_task_sets_ties_included(posture):
     rng = np.random.default_rng(3)
-    for nt in (2, 3, 5, 7):
-        for trial in range(10):
+    n = 7
+    for nt in (2, 3, 5, 6):
+        for trial in range(6):
+            jacobians = [rng.normal(size=(int(m), n)) for m in rng.integers(1, 4, nt)]
+            if posture:
+                jacobians[trial % nt] = np.eye(n)  # a task that spans everything
             a = rng.uniform(0, 1, (nt, nt))
             if trial % 2:
                 a = np.round(a, 1)  # ties
-            sets = task_sets(nt)
-            enumerated = set_coefficients(a, sets)
-            for i, drops in enumerate(sorted_set_coefficients(a)):
-                expected = {sets[s]: enumerated[i, s] for s in np.flatnonzero(enumerated[i] > 0)}
-                got = dict(drops)
-                assert got.keys() == expected.keys()
-                assert all(abs(got[m] - expected[m]) < 1e-12 for m in got)
+            projectors = generalized_projectors(jacobians, a)
+            for i in range(nt):
+                np.testing.assert_allclose(projectors[i], _enumerated_projector(jacobians, a[i], n), atol=1e-9)
+
+
+@pytest.mark.parametrize("metric", ["identity", "inertia"])
+def test_symbolic_projectors_equal_the_numeric_ones_at_a_dozen_tasks(metric):
+    """The symbolic form sorts by comparisons, for any number of tasks: 12 tasks, ties, two tasks
+    that span everything, both metrics."""
+    import casadi as ca
+
+    from softprio_qp.controllers.projectors import symbolic_generalized_projectors
+
+    rng = np.random.default_rng(12)
+    n, nt = 9, 12
+    jacobians = [rng.normal(size=(int(m), n)) for m in rng.integers(1, 4, nt)]
+    jacobians[4] = jacobians[9] = np.eye(n)
+    a = np.round(rng.uniform(0, 1, (nt, nt)), 1)
+    B = rng.normal(size=(n, n))
+    inertia = B @ B.T + n * np.eye(n)
+    chol = np.linalg.cholesky(inertia).T if metric == "inertia" else None
+    expected = generalized_projectors(jacobians, a, chol)
+    alpha = ca.SX.sym("alpha", nt, nt)
+    chol_sym = ca.SX(ca.DM(chol)) if chol is not None else None
+    symbolic = symbolic_generalized_projectors(
+        [ca.SX(ca.DM(J)) for J in jacobians], [[alpha[i, j] for j in range(nt)] for i in range(nt)], chol_sym
+    )
+    value = ca.Function("p", [alpha], symbolic)(a)
+    for p, q in zip(value, expected):
+        np.testing.assert_allclose(np.asarray(p), q, atol=1e-9)
 
 
 def test_a_ranking_gives_transitive_complementary_pairs_and_the_same_ghc_as_its_pairs(jaco_wall):

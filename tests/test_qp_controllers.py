@@ -117,16 +117,35 @@ def test_ghc_needs_pairs_and_valid_options():
         controllers.make("ghc", metric="kinetic")
 
 
-def test_qp_failure_gives_a_reason_and_a_defined_fallback(jaco_wall):
-    short = jaco_wall.with_horizon(0.5)
-    # one iteration at an unreachable accuracy: ProxSuite cannot converge (and is called every
-    # step, not only when the previous active set fails)
-    starved = controllers.make(
-        "uf-qp", metric="resolved-acceleration", max_iter=1, eps_abs=1e-14, reuse_active_set=False
-    )
-    result = RolloutEngine(short, starved).run(np.zeros(15))
+@pytest.mark.parametrize("solver", ["proxsuite", "daqp"])
+def test_qp_failure_gives_a_reason_and_a_defined_fallback(solver):
+    """An infeasible QP: joint 2 inside its range's margin, so its bound asks for an acceleration
+    away from the limit, and drives of 1 N.m that cannot hold the arm against gravity."""
+    import dataclasses
+
+    from softprio_qp import scenarios
+    from softprio_qp.scenarios.base import Scenario
+
+    base = scenarios.make("kuka-table")
+    robot = dataclasses.replace(base.robot, effort_limit=np.full(7, 1.0))
+    q0 = np.zeros(7)
+    q0[1] = robot.lower[1] + 0.005
+    weak = Scenario("weak", robot, base.tasks, q0, base.fitness, "lwr_flange", horizon=0.5, constraints=("collision",))
+    controller = controllers.make("uf-qp", qp_solver=solver)
+    result = RolloutEngine(weak, controller).run(np.zeros(10))
     assert result.reason == "qp-failed" and result.fitness == -1.0
-    assert "ProxSuite" in result.message
+    assert ("ProxSuite" in result.message and "DAQP did not solve it either" in result.message) or solver == "daqp"
+    assert "DAQP" in result.message
+    # the fallback: gravity compensation clipped to the limits
+    kin = Kinematics(robot)
+    kin.update(weak.q0, np.zeros(7))
+    for task in weak.tasks:
+        task.reset(kin, weak.times)
+    stack = TaskStack(weak.tasks, 7)
+    stack.update(kin, 0)
+    controller.reset(robot, weak.tasks, weak.dt)
+    u, why = controller.torques(kin, stack, np.full(2, 0.5))
+    assert why and np.array_equal(u, np.clip(kin.bias, -1.0, 1.0))
 
 
 @pytest.mark.parametrize("name", ["uf-qp", "ghc"])
@@ -218,3 +237,65 @@ def test_ghc_reused_active_sets_are_as_optimal_as_proxsuite(stiffness, monkeypat
     for mine, reference, violation, scale in qp.records:
         assert violation <= 1e-8 * scale
         assert mine <= reference + 1e-7 * (1.0 + abs(reference))
+
+
+def _full_ghc_torques(controller, kin, stack, alpha):
+    """GHC as Liu et al. pose it: one QP over chi = (qdd_1..qdd_nt) with the torques and the
+    joint bounds on z = sum_i P_i qdd_i as general rows, solved by DAQP directly (an independent
+    derivation of what ghc computes over z alone)."""
+    import daqp
+
+    from softprio_qp.controllers.projectors import generalized_projectors
+
+    nv, w = kin.robot.nv, controller.regularization
+    jacobians = [stack.A[s] for s in stack.slices]
+    chol = kin.cholesky if controller.metric == "inertia" else None
+    projectors = generalized_projectors(jacobians, controller.priority_matrix(alpha), chol, controller.rank_tol)
+    stacked = np.hstack(projectors)  # z = stacked @ chi
+    torque_map = kin.inertia @ stacked  # u - f
+    size = len(projectors) * nv
+    H = 2.0 * w * np.eye(size) + 2.0 * w * torque_map.T @ torque_map
+    g = 2.0 * w * torque_map.T @ kin.bias
+    for i, s in enumerate(stack.slices):
+        A, b = stack.A[s], stack.b[s]
+        block = slice(i * nv, (i + 1) * nv)
+        H[block, block] += 2.0 * A.T @ A
+        g[block] -= 2.0 * A.T @ b
+    lo, hi = controller._bounds(kin)
+    effort = kin.robot.effort_limit
+    C = np.vstack([stacked, torque_map])
+    upper = np.concatenate([np.full(size, 1e30), hi, effort - kin.bias])
+    lower = np.concatenate([np.full(size, -1e30), lo, -effort - kin.bias])
+    chi, _, flag, _ = daqp.solve(H, g, C, upper, lower, np.zeros(len(upper), dtype=np.int32))
+    assert flag >= 1
+    return torque_map @ chi + kin.bias
+
+
+@pytest.mark.parametrize("scenario_name", ["jaco-wall", "kuka-table"])
+@pytest.mark.parametrize("metric", ["identity", "inertia"])
+def test_ghc_over_z_alone_equals_the_qp_over_every_tasks_acceleration(scenario_name, metric, rng):
+    from softprio_qp import scenarios
+
+    from .conftest import random_state
+
+    scenario = scenarios.make(scenario_name)
+    robot = scenario.robot
+    controller = controllers.for_scenario(scenario, "ghc", {"metric": metric})
+    kin = Kinematics(robot)
+    stack = TaskStack(scenario.tasks, robot.nv)
+    controller.reset(robot, scenario.tasks, scenario.dt)
+    bound_active = 0
+    for trial in range(12):
+        q, qd = random_state(robot, rng)
+        kin.update(q, 0.3 * qd)
+        for task in scenario.tasks:
+            task.reset(kin, scenario.times)
+        stack.update(kin, 0)
+        if trial % 2:
+            stack.b[:] *= 50.0  # stiff: the torque limits become active
+        alpha = rng.uniform(0.0, 1.0, controller.profiles(len(scenario.tasks)))
+        u = controller.torques(kin, stack, alpha)
+        expected = _full_ghc_torques(controller, kin, stack, alpha)
+        bound_active += int(np.any(np.isclose(np.abs(expected), robot.effort_limit, rtol=1e-9)))
+        np.testing.assert_allclose(np.asarray(u), np.clip(expected, -robot.effort_limit, robot.effort_limit), atol=1e-6)
+    assert bound_active >= 1  # some trials have a torque limit active

@@ -164,6 +164,8 @@ _NUMERIC = (
     "final_distance_median_m",
     "pybullet_feasible_fraction",
     "pybullet_path_rms_max_m",
+    "reached_fraction",
+    "pybullet_reached_fraction",
 )
 
 _TEXT_COLUMNS = ("scenario", "controller", "optimizer", "init")
@@ -177,6 +179,8 @@ _COLUMNS = (
     "fitness (all runs)",
     "feasible",
     "collision-free",
+    "reached",
+    "reached in pybullet",
     "final miss [cm]",
     "pybullet feasible",
     "pybullet path RMS [mm]",
@@ -211,6 +215,8 @@ def _cells(row: dict[str, Any]) -> list[str]:
         plus_minus(row["fitness_mean"], row["fitness_std"]),
         _percent(row["feasible_fraction"]),
         _percent(row.get("collision_free_fraction", float("nan"))),
+        _percent(row.get("reached_fraction", float("nan"))),
+        _percent(row.get("pybullet_reached_fraction", float("nan"))),
         _scaled(row.get("final_distance_median_m", float("nan")), 100.0, 1),
         _percent(row.get("pybullet_feasible_fraction", float("nan"))),
         _scaled(row.get("pybullet_path_rms_max_m", float("nan")), 1000.0, 2),
@@ -261,6 +267,9 @@ def _summarise(entry: Entry, all_runs: list[dict[str, Any]], step_us: float) -> 
             [r["final_distance_m"] for r in runs if r["feasible"] and "final_distance_m" in r]
         ),
         "pybullet_feasible_fraction": _mean([r["pybullet_feasible"] for r in runs if "pybullet_feasible" in r]),
+        # the mission's success test (feasible, the end effector within its tolerance at the end)
+        "reached_fraction": _mean([r["reached"] for r in runs if "reached" in r]),
+        "pybullet_reached_fraction": _mean([r["pybullet_reached"] for r in runs if "pybullet_reached" in r]),
         # over the runs feasible in Pinocchio (a colliding one is pushed away by pybullet's contacts)
         "pybullet_path_rms_max_m": _max(
             [r["pybullet_path_rms_m"] for r in runs if r["feasible"] and "pybullet_path_rms_m" in r]

@@ -3,10 +3,9 @@
 from __future__ import annotations
 
 import contextlib
-import multiprocessing
 import time
 from collections.abc import Callable, Iterable, Sequence
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import as_completed
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
@@ -41,9 +40,9 @@ def _job(
             checks.update(record)
         else:
             episode = whole.run(params)
-        goals = scenario.goal_points
-        if goals is not None:
-            checks["final_distance_m"] = float(np.linalg.norm(episode.end_effector[-1] - goals[0]))
+        if scenario.goal_points is not None:
+            checks["final_distance_m"] = scenario.miss(episode.end_effector)
+            checks["reached"] = scenario.reached(episode.feasible, episode.end_effector)
         return bool(episode.margins.get("collision", np.inf) >= 0.0)
 
     if entry.optimizer == "none":
@@ -100,10 +99,12 @@ def _replay_record(scenario: Any, entry: Entry, params: Any) -> tuple[dict[str, 
     from ..replay import replay
 
     report = replay(scenario, entry.controller, params, controller_options=dict(entry.controller_options))
+    feasible = bool(report.replay.feasible and not report.replay_collides)
     record = {
-        "pybullet_feasible": bool(report.replay.feasible and not report.replay_collides),
+        "pybullet_feasible": feasible,
         "pybullet_reason": report.replay.reason or ("mesh contact" if report.replay_collides else None),
         "pybullet_path_rms_m": report.path_rms_m,
+        "pybullet_reached": scenario.reached(feasible, report.replay.end_effector),
     }
     return record, report.reference
 
@@ -302,7 +303,9 @@ def _run_jobs(
 
         pool, client = dask_executor(scheduler)
     else:
-        pool = ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"))
+        from ..executors import one_core_pool
+
+        pool = one_core_pool(workers)  # each run on one core, as the table's wall times say
     futures = {pool.submit(_job_star, args): i for i, args in jobs}
     pending = set(futures)
     try:

@@ -90,14 +90,12 @@ def _paper_suites() -> dict[str, Suite]:
     )
     kuka = Suite(
         "paper-kuka",
-        "paper Sec. III-D: uf vs ghc, both learned from random initialisation (CMA-ES, "
-        "exploration 0.1, 80 generations), under the paper's rule (kuka-table-paper: -1 on a "
-        "collision only) and under all the robot's limits (kuka-table)",
+        "paper Sec. III-D: uf vs ghc on the authors' scene under the paper's rule (kuka-table-paper: "
+        "-1 on a collision only), both learned from random initialisation (CMA-ES, exploration 0.1, "
+        "80 generations); kuka-table under all the robot's limits is in the 'standard' suite",
         (
             Entry("kuka-table-paper", "uf", "cmaes", "random", 0.1),
             Entry("kuka-table-paper", "ghc", "cmaes", "random", 0.1),
-            Entry("kuka-table", "uf", "cmaes", "random", 0.1),
-            Entry("kuka-table", "ghc", "cmaes", "random", 0.1),
         ),
         restarts=20,
         generations=80,

@@ -90,7 +90,7 @@ def structure_differs(scenario: Any, variant: Any) -> str | None:
         ("robot", scenario.robot.name, variant.robot.name),
         ("nv", scenario.robot.nv, variant.robot.nv),
         ("tasks", [t.structure() for t in scenario.tasks], [t.structure() for t in variant.tasks]),
-        ("obstacles", [type(o).__name__ for o in scenario.obstacles], [type(o).__name__ for o in variant.obstacles]),
+        ("obstacles", [o.structure() for o in scenario.obstacles], [o.structure() for o in variant.obstacles]),
         ("steps", scenario.n_steps, variant.n_steps),
         ("dt", scenario.dt, variant.dt),
         ("substeps", scenario.substeps, variant.substeps),

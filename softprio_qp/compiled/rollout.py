@@ -30,7 +30,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from ..constraints import BIG, CONSTRAINTS, SCALES, Limits, first_failure, squared_violation, worst
+from ..constraints import BIG, CONSTRAINTS, Limits, first_failure, squared_violation, worst
 from ..controllers import Controller
 from ..errors import ConfigurationError
 from ..kinematics import Kinematics
@@ -284,6 +284,12 @@ class CasadiRollout:
         self._lean = lean
         self.step_instructions = int(step.n_instructions()) if not qp.used else -1
         self.x0 = self._initial_state(scenario)
+        # the nominal episode's per-step data and parameters as CasADi matrices, converted once:
+        # converting a chunk's data from NumPy cost more than running its 100 steps (350 us vs
+        # 200 us on jaco-wall)
+        starts = np.cumsum([0, *self._chunk_lengths()])
+        self._data_chunks = [ca.DM(self.data[:, a:b]) for a, b in zip(starts[:-1], starts[1:])]
+        self._param_dm = ca.DM(self.param_values)
         library, self.cached, seconds = build_library(functions, "softprio_rollout", self.cache, with_qp=qp.used)
         self.library = library
         self.compile_seconds += seconds
@@ -360,7 +366,7 @@ class CasadiRollout:
             raise ConfigurationError(f"got {len(inputs)} episode inputs for {n} candidates")
         if inputs is None:
             states = np.tile(self.x0[:, None], (1, n))
-            params = self.param_values
+            params = self._param_dm
         else:
             states = np.column_stack([i.x0 for i in inputs])
             params_all = np.column_stack([i.params for i in inputs])
@@ -368,9 +374,9 @@ class CasadiRollout:
         alive = np.arange(n)
         start = 0
         with HeldSignals() as interrupt:  # a Ctrl-C inside CasADi waits for the next chunk
-            for length in self._chunk_lengths():
+            for chunk, length in enumerate(self._chunk_lengths()):
                 if inputs is None:
-                    data = self.data[:, start : start + length]
+                    data = self._data_chunks[chunk]
                 else:  # one block of columns per candidate: the map splits them
                     data = np.hstack([inputs[int(i)].data[:, start : start + length] for i in alive])
                     params = params_all[:, alive]
@@ -387,7 +393,7 @@ class CasadiRollout:
             done = steps == self.n_steps
             if done.any():
                 final = self._mapped("softprio_final", int(done.sum()))
-                final_params = self.param_values if inputs is None else params_all[:, done]
+                final_params = self._param_dm if inputs is None else params_all[:, done]
                 states[:, done] = call(final, states[:, done], final_params).reshape(self.layout.n_x, -1)
         return states.T, steps
 
@@ -440,51 +446,13 @@ class CasadiRollout:
             "final": xs[-1],
         }
 
-    # -- smooth fitness and its gradient ------------------------------------------------------
-    def smooth_loss(self, final: ca.MX, weights: ca.MX) -> ca.MX:
-        """A differentiable loss of the accumulators: ``-phi`` without its -1 cliff, plus
-        ``weights[c] / T`` times the summed squared violations of each enforced constraint
-        (in units of :data:`~softprio_qp.constraints.SCALES`)."""
-        index, base = self.layout.index, 2 * self.nv
-        loss = -self.scenario.fitness.from_accumulators([final[base + i] for i in range(self.layout.n_fitness)])
-        for i, name in enumerate(CONSTRAINTS):
-            if name in self.scenario.constraints:
-                loss += weights[i] / self.n_steps * final[index[f"penalty-{name}"]] / SCALES[name] ** 2
-        return loss
-
+    # -- smooth fitness and its gradient (compiled/gradient.py) --------------------------------
     def value_and_gradient(self, params: np.ndarray, weights: Sequence[float]) -> tuple[float, np.ndarray, Evaluation]:
-        """The smooth loss, its exact gradient (reverse mode through the whole episode) and the
-        real evaluation of the same forward pass. Compiles the gradient on first use.
+        """The smooth loss, its exact gradient and the real evaluation of the same forward pass
+        (:func:`softprio_qp.compiled.gradient.value_and_gradient`)."""
+        from .gradient import value_and_gradient
 
-        Raises:
-            ConfigurationError: For a controller with a QP (DAQP's solution is not differentiated).
-        """
-        if self.with_qp:
-            raise ConfigurationError(
-                f"the gradient goes through closed forms only; {self.controller.name!r} solves a QP per step"
-            )
-        theta = self.priorities.check(params)
-        if self._gradient is None:
-            self._gradient = self._compile_gradient()
-        loss, grad, final = self._gradient(theta, self.x0, self.data, self.param_values, np.asarray(weights, float))
-        row = np.asarray(final, dtype=float).ravel()
-        return float(loss), np.asarray(grad, dtype=float).ravel(), self.summarise(row)
-
-    def _compile_gradient(self) -> ca.Function:
-        pi = ca.MX.sym("pi", self.n_params)
-        x0 = ca.MX.sym("x0", self.layout.n_x)
-        data = ca.MX.sym("data", self.data.shape[0], self.n_steps)
-        p = ca.MX.sym("p", self.n_p)
-        weights = ca.MX.sym("w", len(CONSTRAINTS))
-        x_last = self._lean.fold(self.n_steps)(x0, data, pi, p)
-        final = self._terminal_sx(x_last, p)[0]
-        loss = self.smooth_loss(final, weights)
-        fn = ca.Function("softprio_gradient", [pi, x0, data, p, weights], [loss, ca.gradient(loss, pi), final])
-        # -O1: the adjoint code is 4x the forward one; -O3 took 2.3x longer to compile here for
-        # no faster code (6.7 vs 7.6 ms per 300-step gradient, jaco-wall)
-        library, _, seconds = build_library([fn], "softprio_gradient", self.cache, optimise="-O1")
-        self.compile_seconds += seconds
-        return ca.external("softprio_gradient", str(library))
+        return value_and_gradient(self, params, weights)
 
     def describe(self) -> dict[str, Any]:
         """What was compiled, for logs and benchmarks."""

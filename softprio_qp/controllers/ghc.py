@@ -2,14 +2,27 @@
 
 Each task ``i`` gets its own acceleration ``qdd_i`` filtered by its generalized projector
 ``P_i`` (:mod:`softprio_qp.controllers.projectors`); the robot's acceleration is
-``qdd = sum_i P_i qdd_i``. One QP over ``chi = (qdd_1, ..., qdd_nt, u)`` per step::
+``qdd = sum_i P_i qdd_i``. One QP over ``chi = (qdd_1, ..., qdd_nt)`` per step::
 
-    min  sum_i |A_i qdd_i - b_i|^2 + w_reg |chi|^2
-    s.t. M sum_i P_i qdd_i + f = u,   -tau_max <= u <= tau_max,   qdd_lo <= sum_i P_i qdd_i <= qdd_hi
+    min  sum_i |A_i qdd_i - b_i|^2 + w_reg |chi|^2 + w_reg |u|^2
+    s.t. u = M sum_i P_i qdd_i + f,   -tau_max <= u <= tau_max,   qdd_lo <= sum_i P_i qdd_i <= qdd_hi
 
-(``A_i qdd = b_i`` already holds ``Jdot qd`` and the reference, SPEC section 2). It is solved
-with ``u = M sum_i P_i qdd_i + f`` substituted (the same minimiser, no equality rows), the torque
-limits then reading ``-tau_max - f <= M [P_1 .. P_nt] chi <= tau_max - f``. The learned
+(``A_i qdd = b_i`` already holds ``Jdot qd`` and the reference, SPEC section 2). Only ``z =
+sum_i P_i qdd_i`` meets the bounds and the torque, so the QP is solved over ``z`` alone (the same
+minimiser, ``nv`` variables instead of ``nt nv``): for a given ``z`` the per-task part
+``sum_i |A_i qdd_i - b_i|^2 + w |qdd_i|^2`` under ``sum_i P_i qdd_i = z`` is least at the cost
+``(z - c)^T S^-1 (z - c)`` plus a constant, with::
+
+    H_i = A_i^T A_i + w I,   S = sum_i P_i H_i^-1 P_i^T,   c = sum_i P_i H_i^-1 A_i^T b_i
+
+(the unconstrained ``qdd_i = H_i^-1 A_i^T b_i`` give ``c``; moving the sum to ``z`` costs
+``(z - c)^T S^-1 (z - c)``), so the QP is::
+
+    min_z  (z - c)^T S^-1 (z - c) + w |M z + f|^2   s.t.  qdd_lo <= z <= qdd_hi,  -tau - f <= M z <= tau - f
+
+the same shape as ``uf-qp``'s. ``S`` is positive definite unless every projector loses a common
+direction (priorities saturated at exactly 1); a ridge of :data:`S_RIDGE` times its mean
+eigenvalue keeps it invertible there and moves nothing measurable elsewhere. The learned
 priorities are one RBF profile per task pair for ``alpha_ij(t)`` (``alpha_ji = 1 - alpha_ij``)
 and optionally one activation profile per task for ``alpha_ii(t)``. With ``pairs="ranking"``
 they are one *level* profile ``r_i(t)`` per task instead, and ``alpha_ij = sigmoid(logit r_j -
@@ -18,7 +31,7 @@ instead of ``n (n - 1) / 2`` — 12 instead of 66 for a dozen tasks — at the p
 priorities that are transitive (a ranking that may change over time, with soft ties).
 
 The symbolic form (:meth:`GHCController.symbolic_torques`) assembles the same QP from the
-symbolic projectors and leaves it to DAQP in the generated code.
+symbolic projectors (for any number of tasks) and leaves it to DAQP in the generated code.
 """
 
 from __future__ import annotations
@@ -28,23 +41,27 @@ from typing import Any
 
 import casadi as ca
 import numpy as np
+from scipy.linalg import lapack
 
-from ..constraints import BIG
 from ..errors import ConfigurationError, check_choice, check_flag
 from ..kinematics import Kinematics
 from ..robots import Robot
 from ..stack import TaskStack
+from ..symbolic import cholesky_solve
 from ..tasks import Task
 from .base import Torques, register
 from .projectors import (
-    MAX_SYMBOLIC_TASKS,
     generalized_projectors,
     pair_priority_matrix,
     ranked_pair_values,
+    spans_everything,
     symbolic_generalized_projectors,
     symbolic_pair_priority_matrix,
 )
 from .qp import QPController
+
+#: Ridge on ``S`` relative to its mean eigenvalue (the module note).
+S_RIDGE = 1e-12
 
 
 @register("ghc")
@@ -103,13 +120,8 @@ class GHCController(QPController):
             raise ConfigurationError("ghc needs at least two tasks (its priorities are per task pair)")
         nv = robot.nv
         self._nt, self._nv = n_tasks, nv
-        size = n_tasks * nv
-        self._prepare(robot, size, 2 * nv, dt)
-        self._H0 = 2.0 * self.regularization * np.eye(size)
-        self._C = np.zeros((2 * nv, size))
-        self._l = np.zeros(2 * nv)
-        self._u = np.zeros(2 * nv)
-        self._free = np.full(size, np.inf)
+        self._prepare(robot, nv, nv, dt)
+        self._eye = np.eye(nv)
         self.last_projectors: list[np.ndarray] = []
 
     def priority_matrix(self, alpha: np.ndarray) -> np.ndarray:
@@ -117,63 +129,75 @@ class GHCController(QPController):
         values, activations = self._pair_values(alpha, self._nt)
         return pair_priority_matrix(np.asarray(values, dtype=float), self._nt, activations)
 
-    def torques(self, kin: Kinematics, terms: TaskStack, alpha: np.ndarray) -> Torques | np.ndarray:
-        nv = self._nv
-        jacobians = [terms.A[s] for s in terms.slices]
+    def reduced_qp(self, kin: Kinematics, terms: TaskStack, alpha: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The Hessian and gradient of the QP over ``z`` (the module note): ``2 (S^-1 + w M^2)``
+        and ``2 (w M f - S^-1 c)``."""
+        w, eye = self.regularization, self._eye
         chol = kin.cholesky if self.metric == "inertia" else None
+        jacobians = [terms.A[s] for s in terms.slices]
         projectors = generalized_projectors(jacobians, self.priority_matrix(alpha), chol, self.rank_tol)
         self.last_projectors = projectors
-        stacked = np.hstack(projectors)  # [P_1 .. P_nt], qdd = stacked @ chi, (nv, nt nv)
-        mass, bias, w = kin.inertia, kin.bias, self.regularization
-        torque_map = mass @ stacked  # u - f = M [P_1 .. P_nt] chi
-        H = self._H0 + 2.0 * w * (torque_map.T @ torque_map)  # w |chi|^2 + w |u|^2
-        g = 2.0 * w * (torque_map.T @ bias)
-        for i, s in enumerate(terms.slices):
+        S, c = np.zeros_like(eye), np.zeros(self._nv)
+        for P, s in zip(projectors, terms.slices):
             A, b = terms.A[s], terms.b[s]
-            block = slice(i * nv, (i + 1) * nv)
-            H[block, block] += 2.0 * (A.T @ A)  # |A_i qdd_i - b_i|^2
-            g[block] -= 2.0 * (A.T @ b)
+            rhs = np.column_stack([P.T, A.T @ b])
+            if spans_everything(A):  # H_i = (1 + w) I
+                solved = rhs / (1.0 + w)
+            else:
+                solved = lapack.dposv(A.T @ A + w * eye, rhs)[1]  # H_i^-1 [P_i^T | A_i^T b_i]
+            S += P @ solved[:, :-1]
+            c += P @ solved[:, -1]
+        S = 0.5 * (S + S.T) + (S_RIDGE * np.trace(S) / len(S)) * eye
+        s_inv = lapack.dposv(S, eye)[1]
+        mass, bias = kin.inertia, kin.bias
+        H = 2.0 * (s_inv + w * (mass @ mass))
+        g = 2.0 * (w * kin.inertia_times(bias) - s_inv @ c)
+        return 0.5 * (H + H.T), g
+
+    def torques(self, kin: Kinematics, terms: TaskStack, alpha: np.ndarray) -> Torques | np.ndarray:
+        H, g = self.reduced_qp(kin, terms, alpha)
         lo, hi = self._bounds(kin)
-        C, lower, upper = self._C, self._l, self._u
-        C[:nv], lower[:nv], upper[:nv] = stacked, lo, hi
-        C[nv:], lower[nv:], upper[nv:] = torque_map, -self._effort - bias, self._effort - bias
-        chi, why = self._qp.solve(H, g, C, lower, upper, -self._free, self._free)
-        if chi is None:
+        bias = kin.bias
+        z, why = self._qp.solve(H, g, kin.inertia, -self._effort - bias, self._effort - bias, lo, hi)
+        if z is None:
             return self._fallback(kin, why)
         # the QP holds the torque bounds to its tolerance; clipping removes that residue
-        return np.clip(torque_map @ chi + bias, -self._effort, self._effort)
+        return np.clip(kin.inertia_times(z) + bias, -self._effort, self._effort)
 
     # -- symbolic form ---------------------------------------------------------------------------
-    def symbolic_form(self, n_tasks: int | None = None) -> str | None:
-        if n_tasks is not None and n_tasks > MAX_SYMBOLIC_TASKS:
-            return f"the symbolic ghc is written for at most {MAX_SYMBOLIC_TASKS} tasks, not {n_tasks}"
-        return None
-
     def symbolic_torques(self, skin: Any, terms: Any, alpha: Any, params: Any, qp: Any) -> Any:
         nt = len(terms)
-        if nt > MAX_SYMBOLIC_TASKS:
-            raise ConfigurationError(f"the symbolic ghc is written for at most {MAX_SYMBOLIC_TASKS} tasks, got {nt}")
         nv = skin.theta.shape[0]
+        w = self.regularization
         values, activations = self._pair_values(alpha, nt)
         priorities = symbolic_pair_priority_matrix(values, nt, activations)
         chol = skin.cholesky if self.metric == "inertia" else None
         jacobians = [a for a, _ in terms.blocks]
-        stacked = ca.horzcat(*symbolic_generalized_projectors(jacobians, priorities, chol, self.rank_tol))
-        mass, bias, w = skin.inertia, skin.bias, self.regularization
-        torque_map = mass @ stacked  # u - f = M [P_1 .. P_nt] chi
-        H = 2.0 * w * ca.SX.eye(nt * nv) + 2.0 * w * (torque_map.T @ torque_map)
-        g = 2.0 * w * (torque_map.T @ bias)
-        blocks_h, blocks_g = [], []
-        for a_i, b_i in terms.blocks:
-            blocks_h.append(2.0 * (a_i.T @ a_i))
-            blocks_g.append(-2.0 * (a_i.T @ b_i))
-        H = H + ca.diagcat(*blocks_h)
-        g = g + ca.vertcat(*blocks_g)
+        projectors = symbolic_generalized_projectors(jacobians, priorities, chol, self.rank_tol)
+        S, c = ca.SX.zeros(nv, nv), ca.SX.zeros(nv)
+        for P, (a_i, b_i) in zip(projectors, terms.blocks):
+            solved = _symbolic_task_solve(a_i, w, ca.horzcat(P.T, a_i.T @ b_i))  # H_i^-1 [P_i^T | A_i^T b_i]
+            S = S + P @ solved[:, :nv]
+            c = c + P @ solved[:, nv]
+        S = 0.5 * (S + S.T) + (S_RIDGE * ca.trace(S) / nv) * ca.SX.eye(nv)
+        s_inv = cholesky_solve(S, ca.SX.eye(nv))
+        mass, bias = skin.inertia, skin.bias
+        H = 2.0 * (s_inv + w * (mass @ mass))
+        g = 2.0 * (w * (mass @ bias) - s_inv @ c)
         lo, hi = self.symbolic_bounds(skin)
         effort = self.symbolic_effort(skin)
-        C = ca.vertcat(stacked, torque_map)
-        lower = ca.vertcat(lo, -effort - bias)
-        upper = ca.vertcat(hi, effort - bias)
-        free = ca.DM.ones(nt * nv) * BIG  # no box on chi (the QP treats huge bounds as none)
-        chi, failed, (tmap,) = qp.solve(H, g, C, lower, upper, -free, free, carry=(torque_map,))
-        return self.symbolic_limited(skin, tmap @ chi + bias, failed)
+        z, failed, _ = qp.solve(0.5 * (H + H.T), g, mass, -effort - bias, effort - bias, lo, hi)
+        return self.symbolic_limited(skin, mass @ z + bias, failed)
+
+
+def _symbolic_task_solve(a: ca.SX, w: float, rhs: ca.SX) -> ca.SX:
+    """``(A^T A + w I)^-1 rhs`` symbolic: ``rhs / (1 + w)`` for identity rows, else by the
+    Woodbury identity ``(rhs - A^T (w I + A A^T)^-1 A rhs) / w`` (an ``m x m`` system for ``m``
+    rows, cheaper than the ``nv x nv`` one when ``m < nv``)."""
+    m, n = a.shape
+    if a.is_constant() and m == n and np.array_equal(np.asarray(ca.DM(a)), np.eye(n)):
+        return rhs / (1.0 + w)
+    if m >= n:
+        return cholesky_solve(a.T @ a + w * ca.SX.eye(n), rhs)
+    small = cholesky_solve(w * ca.SX.eye(m) + a @ a.T, a @ rhs)
+    return (rhs - a.T @ small) / w

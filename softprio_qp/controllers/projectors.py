@@ -1,37 +1,39 @@
-"""Generalized projectors of the GHC (Liu, Tan, Padois 2016; SPEC section 2).
+"""Generalized projectors of the GHC (Liu, Tan, Padois 2016; SPEC section 2), in both forms.
 
 For task ``i`` with priorities ``alpha_ij`` (how strictly task ``j`` dominates task ``i``;
-``alpha_ii`` deactivates task ``i`` itself), stack the rows of every task, sort them by
-``alpha_ij`` in decreasing order, orthonormalise them in that order (Gram-Schmidt, dropping rows
-that depend on earlier ones) into ``U`` with the matching weights ``A~``, and
+``alpha_ii`` deactivates task ``i`` itself), sort the tasks by ``alpha_ij`` in decreasing order
+(ties by task index), orthonormalise their rows in that order (modified Gram-Schmidt, dropping a
+row whose residual is at most ``rank_tol`` times its own norm) into ``U``, give each row the
+weight of its task (``A~``), and
 
     P_i = I - U^T A~ U.
 
-Rows of one task share one weight, so only the subspaces matter, not the basis. With ``Q_S``
-the orthogonal projector onto the span of the rows of a set ``S`` of tasks, summing by parts
-over the sorted weights gives a form with no sorting at all::
+A task whose rows span the whole space (a posture task's identity rows: :func:`spans_everything`)
+ends the orthonormalisation: every direction the tasks above it left gets its weight ``a_F``.
+With ``a_F`` the largest weight of such a task (0 when there is none) and ``U`` from the other
+tasks alone, the same projector reads
 
-    P_i = I - sum_S c_iS Q_S,   c_iS = max(0, min_{j in S} alpha_ij - max_{j not in S} alpha_ij)
+    P_i = (1 - a_F) I - U^T max(A~ - a_F, 0) U,
 
-(the maximum over an empty set is 0): ``c_iS`` is positive only for the sets of the ``k``
-highest-weighted tasks, where it is the drop ``alpha_(k) - alpha_(k+1)`` of the sorted weights,
-and it is continuous across ties. The numeric form skips the sets whose coefficients are all
-zero, found by sorting each task's weights (:func:`sorted_set_coefficients`, at most ``n``
-sets per task instead of ``2^n - 1``); the symbolic form (for the compiled engine) writes every
-set, so it is offered up to :data:`MAX_SYMBOLIC_TASKS` tasks.
+which is the form both the numeric and the symbolic code compute: rows of the tasks below the
+first spanning one get a zero coefficient, and the spanning tasks' ``n`` rows are never
+orthonormalised. With all priorities in {0, 1} this is the ordinary null-space projector of the
+strictly higher tasks; it is continuous in the priorities across ties (a tie's rows enter with
+equal weights in either order).
 
-The rank rule, the same in both forms: the rows of ``S`` are orthonormalised in task order by
-modified Gram-Schmidt, and a row whose residual norm is at most ``rank_tol`` times its own
-norm counts as dependent and is dropped.
+The symbolic form (for the compiled engine) cannot branch on the order: it finds each task's
+rank among the others by comparisons, gathers the rows rank by rank (each task's rows padded to
+the longest with zero rows, which the rank rule drops) and orthonormalises them in that order,
+so it is written for any number of tasks.
 
 The dynamically consistent variant works in the metric of ``M^-1 = L L^T``: it orthonormalises
-``J L`` and maps back, ``P_i = L (I - ...) L^-1``.
+``J L`` and maps back, ``P_i = L (...) L^-1``.
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
-from itertools import combinations
 from typing import Any
 
 import casadi as ca
@@ -40,87 +42,35 @@ from scipy.linalg import solve_triangular
 
 from ..symbolic import solve_lower
 
-#: Most tasks the symbolic projectors are written for (2^n - 1 task sets).
-MAX_SYMBOLIC_TASKS = 6
+
+def spans_everything(jacobian: Any) -> bool:
+    """Whether a task's rows span the whole space whatever the state: numerically the identity
+    (a posture task), symbolically a constant matrix of full column rank."""
+    if isinstance(jacobian, (ca.SX, ca.MX, ca.DM)):
+        n = jacobian.shape[1]
+        constant = bool(jacobian.is_constant())
+        return constant and int(np.linalg.matrix_rank(np.asarray(ca.DM(jacobian)))) == n  # type: ignore[arg-type]
+    n = jacobian.shape[1]
+    return jacobian.shape == (n, n) and bool(np.array_equal(jacobian, np.eye(n)))
 
 
-def task_sets(n_tasks: int) -> list[tuple[int, ...]]:
-    """Every non-empty set of task indices, smallest first."""
-    return [s for k in range(1, n_tasks + 1) for s in combinations(range(n_tasks), k)]
-
-
-def set_coefficients(priorities: np.ndarray, sets: Sequence[tuple[int, ...]]) -> np.ndarray:
-    """``c[i, s] = max(0, min_{j in S_s} alpha_ij - max_{j not in S_s} alpha_ij)``, (nt, n_sets)."""
-    nt = priorities.shape[0]
-    mask = np.zeros((len(sets), nt), dtype=bool)
-    for s, members in enumerate(sets):
-        mask[s, list(members)] = True
-    rows = priorities[:, None, :]  # (nt, 1, nt)
-    low = np.where(mask, rows, np.inf).min(axis=-1)
-    high = np.where(mask, -np.inf, rows).max(axis=-1, initial=0.0)
-    return np.maximum(low - high, 0.0)
-
-
-def sorted_set_coefficients(priorities: np.ndarray) -> list[list[tuple[tuple[int, ...], float]]]:
-    """The positive ``c_iS`` of :func:`set_coefficients` found by sorting, not by enumerating the
-    ``2^n - 1`` sets: for task ``i``, with its weights sorted ``a_(1) >= ... >= a_(n)`` (and
-    ``a_(n+1) = 0``), ``S`` is the set of the ``k`` highest and ``c = a_(k) - a_(k+1)`` (the
-    identity of the module note). Per task, the ``(members, c)`` with ``c > 0``, members sorted."""
-    out = []
-    for row in priorities:
-        order = np.argsort(-row, kind="stable")
-        sorted_row = np.append(row[order], 0.0)
-        drops = []
-        for k in range(len(row)):
-            c = float(sorted_row[k] - sorted_row[k + 1])
-            if c > 0.0:
-                drops.append((tuple(sorted(int(j) for j in order[: k + 1])), c))
-        out.append(drops)
-    return out
-
-
-def symbolic_set_coefficient(weights: Sequence[Any], members: Sequence[int]) -> Any:
-    """One ``c_S`` of :func:`set_coefficients` for a row of symbolic weights."""
-    low = weights[members[0]]
-    for j in members[1:]:
-        low = ca.fmin(low, weights[j])
-    high: Any = 0.0
-    for j in range(len(weights)):
-        if j not in members:
-            high = ca.fmax(high, weights[j])
-    return ca.fmax(low - high, 0.0)
-
-
-def span_projector(rows: np.ndarray, rank_tol: float = 1e-6) -> np.ndarray:
-    """Orthogonal projector onto the row space of ``rows`` (k, n), with the Gram-Schmidt rank rule."""
+def _orthonormalised(rows: Sequence[np.ndarray], rank_tol: float, limit: int) -> tuple[np.ndarray, list[int]]:
+    """Modified Gram-Schmidt of ``rows`` in order, with the rank rule: the basis (k, n) and, for
+    each basis vector, the index of the row it came from (at most ``limit`` vectors)."""
     basis: list[np.ndarray] = []
-    for row in rows:
-        norm = float(np.linalg.norm(row))
-        v = row.astype(float).copy()
+    origin: list[int] = []
+    for k, row in enumerate(rows):
+        norm = math.sqrt(float(row @ row))
+        v = np.array(row, dtype=float)
         for u in basis:
-            v -= (u @ v) * u
-        residual = float(np.linalg.norm(v))
+            v -= float(u @ v) * u
+        residual = math.sqrt(float(v @ v))
         if norm > 0.0 and residual > rank_tol * norm:
             basis.append(v / residual)
-    if not basis:
-        return np.zeros((rows.shape[1], rows.shape[1]))
-    U = np.array(basis)
-    return U.T @ U
-
-
-def symbolic_span_projector(rows: ca.SX, rank_tol: float = 1e-6) -> ca.SX:
-    """The same projector of symbolic ``rows`` (k, n): the rank decision is an ``if_else``."""
-    n = rows.shape[1]
-    basis: list[ca.SX] = []
-    for r in range(rows.shape[0]):
-        row = rows[r, :].T
-        v = row
-        for u in basis:
-            v = v - ca.dot(u, v) * u
-        residual = ca.norm_2(v)
-        keep = residual > rank_tol * ca.norm_2(row)
-        basis.append(ca.if_else(keep, v / ca.if_else(keep, residual, 1.0), ca.SX.zeros(n)))
-    return sum((u @ u.T for u in basis), ca.SX.zeros(n, n))
+            origin.append(k)
+            if len(basis) == limit:
+                break
+    return (np.array(basis) if basis else np.zeros((0, len(rows[0]) if rows else 0))), origin
 
 
 def generalized_projectors(
@@ -143,32 +93,81 @@ def generalized_projectors(
         ``P_i``, each (n, n).
     """
     n = jacobians[0].shape[1]
+    full = [spans_everything(J) for J in jacobians]
     if inertia_cholesky is not None:
         # rows J L with L = R^-1:  (J R^-1)^T = R^-T J^T
         rows = [solve_triangular(inertia_cholesky, J.T, trans="T").T for J in jacobians]
     else:
         rows = list(jacobians)
-    spans: dict[tuple[int, ...], np.ndarray] = {}
-    # a task whose rows are the identity spans everything: every set holding it has Q_S = I
-    # (the symbolic form's shortcut for constant rows of full rank, in the identity metric)
-    whole = [inertia_cholesky is None and J.shape == (n, n) and np.array_equal(J, np.eye(n)) for J in jacobians]
+    alpha = np.asarray(priorities, dtype=float)
     projectors = []
-    for drops in sorted_set_coefficients(np.asarray(priorities, dtype=float)):
-        projector = np.eye(n)
-        for members, c in drops:
-            span = spans.get(members)
-            if span is None:
-                if any(whole[k] for k in members):
-                    span = np.eye(n)
-                else:
-                    span = span_projector(np.vstack([rows[k] for k in members]), rank_tol)
-                spans[members] = span
-            projector -= c * span
+    done: dict[tuple[int, ...], tuple[np.ndarray, list[int], list[int]]] = {}  # one Gram-Schmidt per order
+    for i in range(len(jacobians)):
+        weights = alpha[i]
+        a_full = max([float(weights[j]) for j in range(len(rows)) if full[j]], default=0.0)
+        order = tuple(sorted((j for j in range(len(rows)) if not full[j]), key=lambda j: (-weights[j], j)))
+        if order not in done:
+            stacked = [row for j in order for row in rows[j]]
+            owner = [j for j in order for _ in range(rows[j].shape[0])]
+            done[order] = (*_orthonormalised(stacked, rank_tol, n), owner)
+        basis, origin, owner = done[order]
+        coefficients = np.array([max(float(weights[owner[k]]) - a_full, 0.0) for k in origin])
+        projector = (1.0 - a_full) * np.eye(n)
+        if len(origin):
+            projector -= basis.T @ (coefficients[:, None] * basis)
         if inertia_cholesky is not None:
-            # P = L (I - ...) L^-1 = R^-1 (I - ...) R
+            # P = L (...) L^-1 = R^-1 (...) R
             projector = solve_triangular(inertia_cholesky, projector @ inertia_cholesky)
         projectors.append(projector)
     return projectors
+
+
+def _symbolic_ranks(weights: ca.SX) -> list[list[Any]]:
+    """For each entry of ``weights``, its 0/1 indicators of holding rank 0, 1, ... in decreasing
+    weight (ties by index), as symbolic expressions."""
+    count = weights.shape[0]
+    indicators = []
+    for j in range(count):
+        rank: Any = 0.0
+        for k in range(count):
+            if k != j:
+                above = weights[k] > weights[j] if k > j else weights[k] >= weights[j]
+                rank = rank + ca.if_else(above, 1.0, 0.0)
+        indicators.append([ca.if_else(rank == r, 1.0, 0.0) for r in range(count)])
+    return indicators
+
+
+def _sorted_projector_function(n: int, heights: Sequence[int], rank_tol: float) -> ca.Function:
+    """``(rows, weights, a_F) -> (1 - a_F) I - U^T max(A~ - a_F, 0) U`` as one CasADi function
+    (called once per task, never inlined: its code is written once). ``rows`` (n, sum heights)
+    holds each task's rows as columns, ``weights`` one weight per task."""
+    rows = ca.SX.sym("rows", n, int(sum(heights)))
+    weights = ca.SX.sym("weights", len(heights))
+    a_full = ca.SX.sym("a_full")
+    offsets = np.concatenate([[0], np.cumsum(heights)]).astype(int)
+    height = max(heights)
+    indicators = _symbolic_ranks(weights) if len(heights) > 1 else [[ca.SX(1.0)]]
+    projector = (1.0 - a_full) * ca.SX.eye(n)
+    basis: list[ca.SX] = []
+    for r in range(len(heights)):  # the task of rank r: its rows and its weight, gathered
+        weight: Any = 0.0
+        gathered = [ca.SX.zeros(n) for _ in range(height)]
+        for j in range(len(heights)):
+            pick = indicators[j][r]
+            weight = weight + pick * weights[j]
+            for k in range(heights[j]):
+                gathered[k] = gathered[k] + pick * rows[:, int(offsets[j]) + k]
+        coefficient = ca.fmax(weight - a_full, 0.0)
+        for row in gathered:
+            v = row
+            for u in basis:
+                v = v - ca.dot(u, v) * u
+            residual = ca.norm_2(v)
+            keep = residual > rank_tol * ca.norm_2(row)
+            u = ca.if_else(keep, v / ca.if_else(keep, residual, 1.0), ca.SX.zeros(n))
+            basis.append(u)
+            projector = projector - coefficient * (u @ u.T)
+    return ca.Function("softprio_ghc_projector", [rows, weights, a_full], [projector], {"never_inline": True})
 
 
 def symbolic_generalized_projectors(
@@ -177,33 +176,31 @@ def symbolic_generalized_projectors(
     inertia_cholesky: ca.SX | None = None,
     rank_tol: float = 1e-6,
 ) -> list[ca.SX]:
-    """:func:`generalized_projectors` as CasADi expressions (``priorities`` a nested list).
-
-    A task whose rows are constant and of full column rank (a posture task's identity) spans
-    everything: every set holding it has ``Q_S = I`` without a Gram-Schmidt.
-    """
+    """:func:`generalized_projectors` as CasADi expressions (``priorities`` a nested list), for
+    any number of tasks: the order is found by comparisons (see the module note)."""
     n = jacobians[0].shape[1]
-    nt = len(jacobians)
+    full = [spans_everything(J) for J in jacobians]
     if inertia_cholesky is not None:
         low = inertia_cholesky.T  # L_chol with M = L_chol L_chol^T; rows J R^-1 = (L_chol^-1 J^T)^T
         rows = [solve_lower(low, J.T).T for J in jacobians]
     else:
-        rows = list(jacobians)
-    full = [
-        bool(J.is_constant() and np.linalg.matrix_rank(np.asarray(ca.DM(J))) == n) and inertia_cholesky is None
-        for J in jacobians
-    ]
-    spans = {}
-    for members in task_sets(nt):
-        if any(full[k] for k in members):
-            spans[members] = ca.SX.eye(n)
-        else:
-            spans[members] = symbolic_span_projector(ca.vertcat(*[rows[k] for k in members]), rank_tol)
+        rows = [ca.SX(J) for J in jacobians]
+    members = [j for j in range(len(rows)) if not full[j]]
+    function = None
+    if members:
+        function = _sorted_projector_function(n, [rows[j].shape[0] for j in members], rank_tol)
+        columns = ca.horzcat(*[rows[j].T for j in members])
     projectors = []
-    for i in range(nt):
-        projector = ca.SX.eye(n)
-        for members, span in spans.items():
-            projector = projector - symbolic_set_coefficient(priorities[i], members) * span
+    for i in range(len(jacobians)):
+        weights = [ca.SX(w) for w in priorities[i]]
+        a_full: Any = 0.0
+        for j in range(len(rows)):
+            if full[j]:
+                a_full = ca.fmax(a_full, weights[j])
+        if function is None:
+            projector = (1.0 - a_full) * ca.SX.eye(n)
+        else:
+            projector = function(columns, ca.vertcat(*[weights[j] for j in members]), a_full)
         if inertia_cholesky is not None:
             projector = solve_lower(inertia_cholesky.T, projector @ inertia_cholesky, transpose=True)
         projectors.append(projector)

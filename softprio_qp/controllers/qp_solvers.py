@@ -24,9 +24,11 @@ class WarmQP:
     again with LAPACK. ProxSuite's vectorised kernels round differently with where its own
     buffers land in memory, so the same QP could differ in its last bits between two processes
     and a learning run would not repeat across executors; the polished solution depends only on
-    the inputs and the (discrete) active set, and is exact to machine precision. When the
-    reduced system is singular, or its solution leaves the feasible set, ProxSuite's solution
-    is kept.
+    the inputs and the (discrete) active set, and is exact to machine precision. A polished
+    point is accepted only when it is the optimum (primal feasible, multipliers of the right
+    signs); when it is not — a warm start can stop ProxSuite short of the optimum with its
+    tolerances met (2.6e-4 away on 32 of 300 stiff kuka-table steps) — or ProxSuite fails, DAQP
+    solves the QP from scratch (its dual active set is exact); the step fails only when both do.
 
     Args:
         n: Variables.
@@ -40,6 +42,7 @@ class WarmQP:
         self, n: int, n_in: int, eps_abs: float = 1e-7, max_iter: int = 1000, reuse_active_set: bool = True
     ) -> None:
         self.reuse_active_set = bool(reuse_active_set)
+        self.max_iter = int(max_iter)
         self.qp = proxsuite.proxqp.dense.QP(n, 0, n_in, True)
         settings = self.qp.settings
         settings.eps_abs = eps_abs
@@ -50,6 +53,8 @@ class WarmQP:
         self.iterations = 0
         self.polished = 0
         self.shortcuts = 0  # steps solved from the previous active set, without ProxSuite
+        self.exact = 0  # steps where ProxSuite's point could not be polished and DAQP solved
+        self._fallback: DaqpQP | None = None
         self._last: tuple[np.ndarray, np.ndarray] | None = None
         self._none_eq = np.zeros((0, n)), np.zeros(0)
 
@@ -96,14 +101,50 @@ class WarmQP:
             qp.solve()
         info = qp.results.info
         self.iterations = int(info.iter)
-        if info.status != _SOLVED:
-            self._last = None
-            return None, f"ProxSuite ended with {info.status.name} after {info.iter} iterations"
         x = qp.results.x
-        if not np.all(np.isfinite(x)):
-            self._last = None
-            return None, "ProxSuite returned a non-finite solution"
-        return self._polish(H, g, G, lower, upper, x), None
+        failure = None
+        if info.status != _SOLVED:
+            failure = f"ProxSuite ended with {info.status.name} after {info.iter} iterations"
+        elif not np.all(np.isfinite(x)):
+            failure = "ProxSuite returned a non-finite solution"
+        if failure is not None:  # DAQP, before the step is given up
+            exact = self._exact(H, g, C, l, u, l_box, u_box, G, lower, upper)
+            if exact is None:
+                self._last = None
+                return None, f"{failure}; DAQP did not solve it either"
+            return exact, None
+        polished = self._polish(H, g, G, lower, upper, x)
+        if polished is None:  # ProxSuite stopped short of the optimum (a warm start can): DAQP's exact one
+            polished = self._exact(H, g, C, l, u, l_box, u_box, G, lower, upper)
+        return (x if polished is None else polished), None
+
+    def _exact(
+        self,
+        H: np.ndarray,
+        g: np.ndarray,
+        C: np.ndarray,
+        l: np.ndarray,  # noqa: E741
+        u: np.ndarray,
+        l_box: np.ndarray,
+        u_box: np.ndarray,
+        G: np.ndarray,
+        lower: np.ndarray,
+        upper: np.ndarray,
+    ) -> np.ndarray | None:
+        """The optimum from DAQP's dual active set, remembered for the next step; ``None`` when
+        DAQP fails too."""
+        if self._fallback is None:
+            self._fallback = DaqpQP(len(g), C.shape[0], max_iter=self.max_iter)
+        x, _ = self._fallback.solve(H, g, C, l, u, l_box, u_box)
+        if x is None:
+            return None
+        gx = G @ x
+        near_upper = np.abs(gx - upper) <= 1e-9 * (1.0 + np.abs(upper))
+        active = near_upper | (np.abs(gx - lower) <= 1e-9 * (1.0 + np.abs(lower)))
+        last = (np.flatnonzero(active), near_upper[active])
+        self._last = last if self._try_active_set(H, g, G, lower, upper, *last) is not None else None
+        self.exact += 1
+        return x
 
     @staticmethod
     def _kkt_system(H: np.ndarray, g: np.ndarray, Ga: np.ndarray, bound: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -159,7 +200,7 @@ class WarmQP:
 
     def _polish(
         self, H: np.ndarray, g: np.ndarray, G: np.ndarray, lower: np.ndarray, upper: np.ndarray, x: np.ndarray
-    ) -> np.ndarray:
+    ) -> np.ndarray | None:
         # All constraints as rows G x in [lower, upper]: C first, then the box (ProxSuite's order
         # of the multipliers z). The active set comes from the multipliers (strict
         # complementarity), robust to ProxSuite's primal tolerance; each active row takes the
@@ -175,7 +216,7 @@ class WarmQP:
         bound = np.where(at_upper, upper[active], lower[active])
         self._last = None
         if not np.all(np.isfinite(bound)):
-            return x  # a multiplier on an infinite bound: nothing sensible to polish
+            return None  # a multiplier on an infinite bound: nothing sensible to polish
         solved = self._kkt(H, g, G[active], bound)
         if solved is None and active.any():
             # dependent active rows: the primal part is still unique (H is positive definite),
@@ -183,17 +224,20 @@ class WarmQP:
             kkt, rhs = self._kkt_system(H, g, G[active], bound)
             polished = np.linalg.lstsq(kkt, rhs, rcond=None)[0][: H.shape[0]]
         elif solved is None:
-            return x
+            return None
         else:
             polished = solved[0]
+            # the optimum only when its multipliers have the right signs too
+            if self._try_active_set(H, g, G, lower, upper, np.flatnonzero(active), at_upper) is None:
+                return None
             self._last = (np.flatnonzero(active), at_upper)
         gp = G @ polished
         scale = 1.0 + float(np.abs(gp).max())
         violation = max(float((lower - gp).max()), float((gp - upper).max()))
-        # not finite, infeasible, or far from ProxSuite's point: keep ProxSuite's solution
+        # not finite, infeasible, or far from ProxSuite's point: not its optimum
         if not (violation <= 1e-6 * scale) or not (float(np.abs(polished - x).max()) <= 1e-3 * scale):
             self._last = None
-            return x
+            return None
         self.polished += 1
         return polished
 

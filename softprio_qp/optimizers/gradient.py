@@ -2,7 +2,7 @@
 
 The compiled closed loop (:mod:`softprio_qp.compiled`) is differentiated by CasADi in reverse
 mode through all the steps of the episode, giving the gradient of a *smooth* variant of the
-fitness (:meth:`~softprio_qp.compiled.rollout.CasadiRollout.smooth_loss`: the paper's cost
+fitness (:func:`~softprio_qp.compiled.gradient.smooth_loss`: the paper's cost
 without its -1 cliff, plus penalties ``mu / T sum_t (violation / scale)^2`` of the enforced
 constraints). SciPy's L-BFGS-B minimises it; every point it evaluates also gives the real,
 non-smooth fitness from the same forward pass, and the best real fitness is the result.

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -55,6 +56,11 @@ class Robot:
     _angle_kind: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=int), repr=False)
     _recipe: tuple[Any, ...] = field(default=(), repr=False)
 
+    @functools.cached_property
+    def _neutral(self) -> np.ndarray:
+        """The model's neutral configuration (computed once)."""
+        return np.asarray(pin.neutral(self.model), dtype=float)
+
     @property
     def nq(self) -> int:
         """Size of the configuration vector ``q``."""
@@ -103,7 +109,7 @@ class Robot:
         angles = np.atleast_2d(np.asarray(angles, dtype=float))
         if angles.shape[1] != self.nv:
             raise ShapeError(f"joint angles must have {self.nv} entries for {self.name}, got {angles.shape[1]}")
-        q = np.tile(pin.neutral(self.model), (len(angles), 1))
+        q = np.tile(self._neutral, (len(angles), 1))
         cont = self.continuous
         idx = self._angle_q_index
         q[:, idx[~cont]] = angles[:, ~cont]
@@ -153,7 +159,7 @@ class Robot:
         angles = np.asarray(angles, dtype=float).reshape(-1)
         if angles.shape != (self.nv,):
             raise ShapeError(f"joint angles must have {self.nv} entries for {self.name}, got {angles.size}")
-        q = pin.neutral(self.model).copy()
+        q = self._neutral.copy()
         for k in range(self.nv):
             i = self._angle_q_index[k]
             if self._angle_kind[k] == 1:

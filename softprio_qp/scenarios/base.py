@@ -52,6 +52,8 @@ class Scenario:
             part of the ``collision`` constraint).
         fitness_frames: Frames whose positions the fitness reads after the end effector's (a
             two-handed mission: the other hand); the fitness then sees (T, 3 (1 + k)) positions.
+        reach_tolerance: The mission's success test: a feasible episode whose end effector ends
+            within this distance of its goal [m] accomplished it.
     """
 
     name: str
@@ -74,6 +76,7 @@ class Scenario:
     contexts: ContextSpace | None = None
     self_collision: Sequence[tuple[str, str]] = ()
     fitness_frames: Sequence[str] = ()
+    reach_tolerance: float = 0.02
 
     def __post_init__(self) -> None:
         robot = self.robot
@@ -111,6 +114,8 @@ class Scenario:
                     f"scenario {self.name!r}: self_collision pair {pair} must name two covered links of "
                     f"{robot.name}: {', '.join(links)}"
                 )
+        if not (np.isfinite(self.reach_tolerance) and self.reach_tolerance > 0.0):
+            raise ConfigurationError(f"reach_tolerance must be a positive distance [m], got {self.reach_tolerance}")
         if not (self.horizon > 0.0 and self.dt > 0.0 and self.dt <= self.horizon):
             raise ConfigurationError(f"need 0 < dt <= horizon, got dt={self.dt}, horizon={self.horizon}")
         if isinstance(self.manual_params, dict):
@@ -134,6 +139,16 @@ class Scenario:
         ``fitness_frames`` entry — or ``None`` when the fitness has no goal."""
         goal = getattr(self.fitness, "goal", None)
         return None if goal is None else np.asarray(goal, dtype=float).reshape(-1, 3)
+
+    def miss(self, end_effector: np.ndarray) -> float:
+        """Distance of the end effector's last position (of a path (T, 3)) to its goal [m]
+        (``nan`` when the fitness has no goal)."""
+        goals = self.goal_points
+        return float("nan") if goals is None else float(np.linalg.norm(np.asarray(end_effector)[-1, :3] - goals[0]))
+
+    def reached(self, feasible: bool, end_effector: np.ndarray) -> bool:
+        """The success test: feasible, and the end effector ends within :attr:`reach_tolerance`."""
+        return bool(feasible) and self.miss(end_effector) <= self.reach_tolerance
 
     def manual_for(self, controller: str, n_params: int | None = None) -> np.ndarray | None:
         """The hand-tuned parameters for ``controller`` (``None`` when there are none that fit)."""
@@ -174,6 +189,7 @@ class Scenario:
             "constraints": list(self.constraints),
             "fitness": self.fitness.as_dict(),
             "n_basis": self.n_basis,
+            "reach_tolerance": self.reach_tolerance,
         }
         if self.contexts is not None:
             summary["contexts"] = self.contexts.as_dict()

@@ -1,31 +1,52 @@
-"""``kuka-table``: the paper's UF-vs-GHC comparison (Sec. III-D) — reach under a table top.
+"""``kuka-table``: the paper's UF-vs-GHC comparison (Sec. III-D) — reach beneath a plate.
 
-The 7-DOF KUKA LWR 4+ (``robots.load("kuka_lwr")``, our URDF from KUKA's specification) starts
-in the posture ``[0, 90, 0, -90, 0, 90, 0]`` deg — upper arm horizontal, forearm up, hand above
-the table's front edge — and must bring its flange to ``p* = [0.6, 0, 0.15]`` m, 10 cm under a
-rectangular table top parallel to the ground whose underside is at ``z = 0.25`` m, touching
-neither the top nor the ground. Two tasks: the flange position and the start posture, which
-pulls the hand back up: learning must find when to let the posture go.
+The scene is the authors' own (their MATLAB toolbox ``serena-ivaldi/learnOptimWBC``: the setup
+files ``matlab/TestResults/scenarios/lbr_scenario5.1.txt``, ``matlab/TestResults/back_data/
+LBR4p9.0.m`` and ``matlab/Exe/AllRuntimeParameters.m``; facts read from them, no code): the
+7-DOF KUKA LWR 4+ (``robots.load("kuka_lwr")``, our URDF from KUKA's specification) starts at
+rest in its zero configuration, the arm straight up, and must bring its flange to
+``p* = [0.6, 0, 0.15]`` m, 0.20 m beyond the far edge of a horizontal plate at ``z = 0.25`` m
+(``x = 0.15..0.40`` m, ``y = -0.20..0.20`` m) and 0.10 m below it, touching neither the plate
+nor the ground. Two tasks, both set-point *regulation* (PD attractors, no tracked path): the
+flange to ``p*`` and the posture ``[0, 90, 0, -90, 0, 90, 0]`` deg. 10 s; 5 RBFs per profile.
 
-Constants (the paper gives none of them):
+The authors test collisions of the end effector (and penalise the elbow) only; we test every
+link's cover, which is stricter and changes the mission: the posture target lays the upper arm
+horizontal at the shoulder's height, 6 cm above the plate, so that link 2 and link 3 (6.5 cm in
+radius) rest *in* the plate. A posture that wins at the end collides; learning must find when
+to let it go.
 
-* table top: 0.5 m (x) by 0.8 m (y), 2 cm thick, from x = 0.50 m to 1.00 m, underside at 0.25 m;
-* references: minimum-jerk over 4 s; Kp = 30 (flange) and 50 (posture) 1/s^2, Kd = 4 sqrt(Kp);
-* horizon 10 s at 10 ms (1000 steps); viscous joint friction 2 N.m.s/rad (an assumption);
+Constants the paper and the files leave open, and why:
+
+* plate: 1 cm thick, centred on ``z = 0.25`` m (the files' plate has no thickness; a solid is
+  what the cover's signed distance needs, and 5 mm either side keeps the surface where the
+  files put it);
+* gains: Kp = 20 (flange) and 3 (posture) 1/s^2, Kd = 2 sqrt(Kp) (critical damping, as in the
+  files). The files' posture gain is twice the flange's; with every link checked, a posture as
+  strong as the flange task pulls the upper arm into the plate from every random start (0 of 40
+  random profiles feasible at a posture Kp of 10 to 50, 36 of 40 at 3), a weak one leaves it the
+  redundancy to shape;
+* horizon 10 s at 10 ms (1000 steps; the files integrate at 1 ms); viscous joint friction
+  2 N.m.s/rad (an assumption, unknown to the controllers);
 * fitness ``phi = -1/2 (sum_t |p_t - p*| / eps_max + max_t |u_t|_inf / u_max)`` with
-  ``eps_max = 1000 x 1 m`` and ``u_max = 176 N.m`` (the largest joint torque limit); -1 on a
-  collision, a joint out of range or a torque above its limit in ``kuka-table``, on a collision
-  only in ``kuka-table-paper`` (the paper's rule for this experiment: "-1 on collision");
-* ``uf``: resolved acceleration (``N = M^-2``), lambda = 1000; ``ghc``: identity metric, the
-  pair priority ``alpha_01`` is the posture's priority over the flange task (``alpha_10 =
-  1 - alpha_01``), no activation profiles.
+  ``eps_max = 1000 x 1 m`` (the mean distance [m]) and ``u_max = 176 N.m`` (the largest joint
+  torque limit); -1 on a collision, a joint out of range or a torque above its limit in
+  ``kuka-table``, on a collision only in ``kuka-table-paper`` (the paper's rule for this
+  experiment: "-1 on collision");
+* ``uf``: resolved acceleration (``N = M^-2``), lambda = 1000, and the bias forces cancelled
+  once (``bias="once"``). Under eq. 8's per-task cancellation (``--option bias=per-task``) the
+  weighted sum compensates gravity by ``sum_i alpha_i`` of it, and with the weak posture the arm
+  sags: from random starts at exploration 0.1, 4 of 10 runs reached ``p*`` within 2 cm against
+  9 of 10 with ``once`` (measured while choosing these constants);
+* ``ghc``: identity metric; its pair priority ``alpha_01`` is the posture's priority over the
+  flange task (``alpha_10 = 1 - alpha_01``), no activation profiles.
 
-Manual profiles (tuned by hand with ``softprio evaluate kuka-table --controller ...``): for
-``uf`` (and ``uf-qp``, where the same profile is feasible too, fitness -0.3301), the flange task
-ramped in over the first 4 s with the posture at half weight throughout
-(the flange task alone drives joint 2 past its 120 deg limit); for ``ghc``, equal priority
-(``alpha_01 = 0.5``) throughout — every profile we tried that gives the flange task the upper
-hand after the first seconds cuts the table's front edge with link 4.
+Manual profiles (tuned by hand with ``softprio evaluate kuka-table --controller ...``), each
+feasible and each leaving the hand short, so that learning has work to do: ``uf``, the flange
+task ramped in over the first 2.5 s with the posture at half weight (logit 0) throughout (the
+hand 10 cm short); ``uf-qp``, the flange at logit 0 and the posture at -4 (only the weights'
+ratio matters in its least-squares objective; 7.7 cm short); ``ghc``, equal priority
+(``alpha_01 = 0.5``) throughout (9.9 cm short).
 """
 
 from __future__ import annotations
@@ -41,13 +62,14 @@ from .registry import register
 
 GOAL = np.array([0.6, 0.0, 0.15])  # [m]
 POSTURE_DEG = np.array([0.0, 90.0, 0.0, -90.0, 0.0, 90.0, 0.0])  # [deg]
-TABLE_TOP = Box(center=[0.75, 0.0, 0.26], half_extents=[0.25, 0.40, 0.01], name="table top")
-KP_FLANGE, KP_POSTURE = 30.0, 50.0  # [1/s^2]
-DURATION = 4.0  # [s]
+#: The authors' plate (x 0.15..0.40, y -0.2..0.2 m at z = 0.25 m), 1 cm thick.
+PLATE = Box(center=[0.275, 0.0, 0.25], half_extents=[0.125, 0.20, 0.005], name="plate")
+KP_FLANGE, KP_POSTURE = 20.0, 3.0  # [1/s^2]
 JOINT_DAMPING = 2.0  # [N.m.s/rad]
-LAM = 1000.0  # uf / uf-qp regularisation (the flange alone: 1.6 cm short at 100, 0.8 cm at 1000)
-#: RBF logits, 5 per profile over 10 s (centres 0, 2.5, 5, 7.5, 10 s).
-MANUAL_UF = np.array([-2.0, 1.0, 2.0, 2.0, 2.0, 0.0, 0.0, 0.0, 0.0, 0.0])
+LAM = 1000.0  # uf / uf-qp regularisation
+#: RBF logits, 5 per profile over 10 s (centres 0, 2.5, 5, 7.5, 10 s): flange, then posture.
+MANUAL_UF = np.array([-2.0, 1.0, 1.0, 1.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0])
+MANUAL_UF_QP = np.array([0.0, 0.0, 0.0, 0.0, 0.0, -4.0, -4.0, -4.0, -4.0, -4.0])
 MANUAL_GHC = np.zeros(5)
 
 
@@ -69,32 +91,30 @@ def _kuka_table(name: str, constraints: tuple[str, ...]) -> Scenario:
     robot = robots.load("kuka_lwr")
     horizon, dt = 10.0, 0.01
     n_steps = int(round(horizon / dt))
-    posture = np.deg2rad(POSTURE_DEG)
     tasks = [
-        FramePositionTask(
-            "lwr_flange", GOAL, kp=KP_FLANGE, kd=4.0 * np.sqrt(KP_FLANGE), duration=DURATION, name="flange"
-        ),
-        PostureTask(posture, kp=KP_POSTURE, kd=4.0 * np.sqrt(KP_POSTURE), duration=DURATION, name="posture"),
+        FramePositionTask("lwr_flange", GOAL, kp=KP_FLANGE, kd=2.0 * np.sqrt(KP_FLANGE), name="flange"),
+        PostureTask(np.deg2rad(POSTURE_DEG), kp=KP_POSTURE, kd=2.0 * np.sqrt(KP_POSTURE), name="posture"),
     ]
     fitness = ReachingFitness(GOAL, eps_max=n_steps * 1.0, u_max=float(np.max(robot.effort_limit)), effort="max-inf")
     return Scenario(
         name=name,
         robot=robot,
         tasks=tasks,
-        q0=posture,
+        q0=np.zeros(robot.nv),
         fitness=fitness,
         end_effector="lwr_flange",
         horizon=horizon,
         dt=dt,
-        obstacles=[TABLE_TOP, HalfSpace([0.0, 0.0, 1.0], 0.0, "ground")],
+        obstacles=[PLATE, HalfSpace([0.0, 0.0, 1.0], 0.0, "ground")],
         constraints=constraints,
         n_basis=5,
-        manual_params={"uf": MANUAL_UF, "uf-qp": MANUAL_UF, "ghc": MANUAL_GHC},
+        manual_params={"uf": MANUAL_UF, "uf-qp": MANUAL_UF_QP, "ghc": MANUAL_GHC},
         joint_damping=JOINT_DAMPING,
         controller_options={
-            "uf": {"metric": "resolved-acceleration", "lam": LAM},
+            "uf": {"metric": "resolved-acceleration", "lam": LAM, "bias": "once"},
             "uf-qp": {"metric": "resolved-acceleration", "lam": LAM},
             "ghc": {"metric": "identity"},
         },
-        description="KUKA LWR 4+ reaching under a table top (Modugno et al. 2016, Sec. III-D).",
+        description="KUKA LWR 4+ from straight up to a goal beneath a plate (Modugno et al. 2016, Sec. III-D; "
+        "the authors' scene).",
     )

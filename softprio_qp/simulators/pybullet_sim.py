@@ -261,7 +261,6 @@ class PybulletSimulator(Simulator):
         )
         self.obstacles = list(obstacles)
         self.obstacle_bodies = [self._add(o) for o in self.obstacles]
-        self.distances = np.zeros((0, len(self.obstacles)))
         self._log: list[list[float]] = []
         self.q = np.zeros(robot.nq)
         self.qd = np.zeros(robot.nv)
@@ -310,8 +309,7 @@ class PybulletSimulator(Simulator):
 
     def _read(self) -> tuple[np.ndarray, np.ndarray]:
         states = self.pb.getJointStates(self.body, self.joints, physicsClientId=self.client)
-        angles = np.array([s[0] for s in states])
-        speeds = np.array([s[1] for s in states])
+        angles, speeds = np.array([s[:2] for s in states]).T
         return angles, speeds
 
     def _record_distances(self) -> None:
@@ -321,18 +319,24 @@ class PybulletSimulator(Simulator):
             own = [p[8] for p in points if p[3] in self.moving_links]
             row.append(min(own) if own else self.query_distance)
         self._log.append(row)
-        self.distances = np.asarray(self._log, dtype=float).reshape(-1, len(self.obstacle_bodies))
+
+    @property
+    def distances(self) -> np.ndarray:
+        """Per recorded state, the smallest distance of the moving links to each obstacle [m],
+        shape (states, obstacles)."""
+        return np.asarray(self._log, dtype=float).reshape(-1, len(self.obstacle_bodies))
 
     def _implicit_velocity(self, angles: np.ndarray, speeds: np.ndarray, u: np.ndarray, h: float) -> np.ndarray:
         """``qd+`` of ``(M + h D) qd+ = M qd + h (u - f)`` at pybullet's state (Pinocchio's M with
         the armature, f)."""
         import pinocchio as pin
+        from scipy.linalg import blas, lapack
 
-        q = self.robot.configuration(angles)
-        inertia = pin.crba(self.robot.model, self._data, q)
-        inertia = np.triu(inertia) + np.triu(inertia, 1).T
+        q = self.robot.configurations(angles[None])[0]
+        upper = pin.crba(self.robot.model, self._data, q)  # the upper triangle of M is filled
         bias = pin.nonLinearEffects(self.robot.model, self._data, q, speeds)
-        return np.linalg.solve(inertia + self._h_damping, inertia @ speeds + h * (u - bias))
+        rhs = blas.dsymv(1.0, upper, speeds, lower=0) + h * (u - bias)  # M qd + h (u - f)
+        return lapack.dposv(upper + self._h_damping, rhs, lower=0)[1]  # (M + h D)^-1 rhs
 
     def reset(self, q0: np.ndarray, qd0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Set the state (pinocchio coordinates); returns copies of ``(q, qd)``."""
