@@ -208,7 +208,9 @@ def _gradient_loop(
         # a gradient evaluation is two rollouts: one forward and one backward pass
         return not evaluations or (book.record(points, evaluations, passes=2) and book.state.done < total)
 
-    opt.run(lambda x: compiled.value_and_gradient(x, weights), total, on_iteration)
+    from .compiled.gradient import value_and_gradient
+
+    opt.run(lambda x: value_and_gradient(compiled, x, weights), total, on_iteration)
 
 
 @contextlib.contextmanager

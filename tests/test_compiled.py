@@ -10,6 +10,7 @@ import pinocchio as pin
 import pytest
 
 from softprio_qp import ConfigurationError, controllers, learn, robots, scenarios
+from softprio_qp.compiled.gradient import value_and_gradient
 from softprio_qp.compiled.rollout import CasadiRollout, compiler
 from softprio_qp.evaluation import CandidateEvaluator, resolve_backend
 from softprio_qp.rollout import RolloutEngine
@@ -175,13 +176,13 @@ def test_gradient_matches_finite_differences(jaco_wall):
     compiled = CasadiRollout(short, controller)
     x = short.manual_for("uf") + 0.3
     weights = [10.0] * 4
-    loss, grad, evaluation = compiled.value_and_gradient(x, weights)
+    loss, grad, evaluation = value_and_gradient(compiled, x, weights)
     assert np.isfinite(loss) and evaluation.fitness == compiled.evaluate([x])[0].fitness
     for i in (0, 5, 12):
         step = np.zeros_like(x)
         step[i] = 1e-5
-        plus = compiled.value_and_gradient(x + step, weights)[0]
-        minus = compiled.value_and_gradient(x - step, weights)[0]
+        plus = value_and_gradient(compiled, x + step, weights)[0]
+        minus = value_and_gradient(compiled, x - step, weights)[0]
         assert grad[i] == pytest.approx((plus - minus) / 2e-5, rel=1e-4, abs=1e-9)
 
 

@@ -446,14 +446,6 @@ class CasadiRollout:
             "final": xs[-1],
         }
 
-    # -- smooth fitness and its gradient (compiled/gradient.py) --------------------------------
-    def value_and_gradient(self, params: np.ndarray, weights: Sequence[float]) -> tuple[float, np.ndarray, Evaluation]:
-        """The smooth loss, its exact gradient and the real evaluation of the same forward pass
-        (:func:`softprio_qp.compiled.gradient.value_and_gradient`)."""
-        from .gradient import value_and_gradient
-
-        return value_and_gradient(self, params, weights)
-
     def describe(self) -> dict[str, Any]:
         """What was compiled, for logs and benchmarks."""
         return {
