@@ -36,6 +36,7 @@ autodoc_typehints = "description"
 autodoc_default_options = {"members": True, "undoc-members": False, "show-inheritance": True}
 napoleon_google_docstring = True
 napoleon_numpy_docstring = False
+napoleon_use_ivar = True  # dataclass attributes once, as fields of their class
 nitpicky = False
 
 html_theme = "furo"

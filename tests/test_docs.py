@@ -1,11 +1,13 @@
-"""Every code block of the README is checked against the code, so the README cannot drift.
+"""Every code block of the README and of the documentation runs as written, so neither can drift.
 
-* ``console`` blocks: every ``$ command`` runs and exits 0, from a scratch folder, with the
-  sizes the README calls long reduced (``--generations``, ``--restarts``);
-* the command synopsis: every option it lists is in that command's ``--help``;
-* Python blocks: the Python API block runs as a script (``test_readme.py``); the others are
-  excerpts of the examples, which ``test_examples.py`` runs, and must appear there verbatim;
-* the ``toml`` block names the entry-point group the registries scan.
+* ``console`` blocks: every ``$ command`` runs and exits 0, in one scratch folder (README first,
+  then Getting started, then the other pages, so ``plot runs/j`` finds the run ``learn`` wrote),
+  with the sizes the pages call long reduced (``--generations``, ``--restarts``, ``--contexts``);
+* ``python`` blocks: each is a whole script and runs, in the same kind of folder;
+* the command synopsis (``docs/cli.md``): every option it lists is in that command's ``--help``;
+* the ``toml`` block names the entry-point group the registries scan; the README's quick start
+  is the project's own test command; the architecture sketch names classes that exist;
+* (``.ci/run`` builds the documentation with warnings as errors.)
 """
 
 from __future__ import annotations
@@ -19,22 +21,32 @@ from pathlib import Path
 
 import pytest
 
-ROOT = Path(__file__).resolve().parent.parent
-TEXT = (ROOT / "README.md").read_text()
-BLOCKS = re.findall(r"```(\w*)\n(.*?)```", TEXT, re.DOTALL)
+from .conftest import ROOT
+
+PAGES = [ROOT / "README.md", ROOT / "docs" / "getting-started.md"]
+PAGES += [p for p in sorted((ROOT / "docs").rglob("*.md")) if p not in PAGES and "_build" not in p.parts]
+BLOCK = re.compile(r"```(\w*)\n(.*?)```", re.DOTALL)
 #: Long runs, made short: (pattern, replacement) on each command.
 REDUCED = [
     (r"--generations \d+", "--generations 2"),
     (r"--restarts \d+", "--restarts 1"),
     (r"--workers \d+", "--workers 1"),
+    (r"--contexts \d+", "--contexts 2"),
 ]
 
 
+def _blocks(language: str) -> list[tuple[Path, str]]:
+    return [(page, body) for page in PAGES for lang, body in BLOCK.findall(page.read_text()) if lang == language]
+
+
 def _commands() -> list[str]:
-    commands = []
-    for language, body in BLOCKS:
-        if language == "console":
-            commands += [line[2:].split("  #")[0].strip() for line in body.splitlines() if line.startswith("$ ")]
+    commands: list[str] = []
+    for _, body in _blocks("console"):
+        for line in body.splitlines():
+            if line.startswith("$ "):
+                command = line[2:].split("  #")[0].strip()
+                if command not in commands:
+                    commands.append(command)
     return commands
 
 
@@ -50,16 +62,23 @@ def _reduced(command: str) -> str:
     return command
 
 
-def test_the_readme_has_the_blocks_this_file_checks():
-    assert len(_commands()) >= 8
-    assert {language for language, _ in BLOCKS} >= {"console", "python", "bash", "toml"}
-
-
-def test_every_console_command_runs(tmp_path):
+def _scratch(tmp_path: Path) -> Path:
+    """A folder with what the pages' commands and scripts read by relative paths."""
     work = tmp_path / "work"
     work.mkdir()
     shutil.copytree(ROOT / "examples", work / "examples")
-    # the commands run in README order: `plot runs/j` and `replay runs/j` use the run `learn` wrote
+    (work / "benchmarks").mkdir()
+    shutil.copytree(ROOT / "benchmarks" / "baselines", work / "benchmarks" / "baselines")
+    return work
+
+
+def test_the_pages_have_the_blocks_this_file_checks():
+    assert len(_commands()) >= 12
+    assert len(_blocks("python")) >= 6 and _blocks("bash") and _blocks("toml")
+
+
+def test_every_console_command_runs(tmp_path):
+    work = _scratch(tmp_path)
     for command in _commands():
         argv = shlex.split(_reduced(command))
         if argv[0] == "softprio":
@@ -71,8 +90,22 @@ def test_every_console_command_runs(tmp_path):
     assert (work / "runs" / "j" / "replay.html").is_file() and (work / "runs" / "j" / "summary.png").is_file()
 
 
+@pytest.mark.parametrize(
+    "page, source", _blocks("python"), ids=[f"{p.relative_to(ROOT)}-{k}" for k, (p, _) in enumerate(_blocks("python"))]
+)
+def test_every_python_block_runs_as_a_script(tmp_path, page, source):
+    work = _scratch(tmp_path)
+    script = work / "block.py"
+    script.write_text(source)
+    result = subprocess.run([sys.executable, str(script)], cwd=work, capture_output=True, text=True, timeout=600)
+    assert result.returncode == 0, f"{page}:\n{source[:400]}\n{result.stderr[-3000:]}"
+    if page.name == "getting-started.md":  # the API tour: the reduced suite did not regress
+        assert "[]" in result.stdout.splitlines()
+        assert (work / "runs" / "j" / "result.json").is_file() and (work / "runs" / "j" / "replay.gif").is_file()
+
+
 def test_the_command_synopsis_matches_every_help():
-    [synopsis] = [body for language, body in BLOCKS if language == "" and body.startswith("softprio list")]
+    [synopsis] = [body for _, body in _blocks("text") if body.startswith("softprio list")]
     from softprio_qp.cli import build_parser
 
     parser = build_parser()
@@ -88,30 +121,15 @@ def test_the_command_synopsis_matches_every_help():
         assert options <= known, (command, options - known)
 
 
-@pytest.mark.parametrize("heading, example", [
-    ("### Your own mission", "custom_scenario.py"),
-    ("### Add a controller", "extend.py"),
-    ("### Add an optimiser", "extend.py"),
-])  # fmt: skip
-def test_python_excerpts_are_in_the_examples_that_run(heading, example):
-    start = TEXT.index(heading)
-    block = re.compile(r"```python\n(.*?)```", re.DOTALL).search(TEXT, start)
-    assert block is not None
-    source = (ROOT / "examples" / example).read_text()
-    lines = [line.split("#")[0].strip() for line in block.group(1).splitlines()]
-    missing = [line for line in lines if line and line != "..." and line not in source]
-    assert not missing, f"{heading}: not in examples/{example}: {missing}"
-
-
 def test_the_entry_point_block_names_the_scanned_groups():
-    [toml] = [body for language, body in BLOCKS if language == "toml"]
+    [(_, toml)] = _blocks("toml")
     from softprio_qp.controllers import REGISTRY
 
     assert f'"{REGISTRY.entry_point_group}"' in toml
 
 
 def test_the_quick_start_commands_are_the_projects_own():
-    [bash] = [body for language, body in BLOCKS if language == "bash"]
+    bash = [body for page, body in _blocks("bash") if page.name == "README.md"][0]
     assert 'pip install -e ".[dev]" && pytest' in bash  # the test command CI runs (.ci/run)
     assert "python -m pytest -q" in (ROOT / ".ci" / "run").read_text()
     assert "softprio learn jaco-wall" in bash
@@ -119,11 +137,18 @@ def test_the_quick_start_commands_are_the_projects_own():
     assert helped.returncode == 0
 
 
+def test_the_readme_is_a_front_door():
+    lines = (ROOT / "README.md").read_text().splitlines()
+    assert len(lines) <= 300
+    linked = set(re.findall(r"\]\((docs/[^)#]+)", "\n".join(lines)))
+    assert linked and all((ROOT / target).is_file() for target in linked), linked
+
+
 def test_the_architecture_sketch_names_classes_that_exist():
     import ast
 
-    start = TEXT.index("## Architecture")
-    block = re.compile(r"```\n(.*?)```", re.DOTALL).search(TEXT, start)
+    text = (ROOT / "docs" / "architecture.md").read_text()
+    block = re.compile(r"```\n(.*?)```", re.DOTALL).search(text)
     assert block is not None
     defined = set()
     for path in (ROOT / "softprio_qp").rglob("*.py"):
