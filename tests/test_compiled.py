@@ -188,7 +188,15 @@ def test_gradient_matches_finite_differences(jaco_wall):
 
 @pytest.fixture(
     scope="module",
-    params=[("jaco-wall", "uf-qp"), ("kuka-table", "uf-qp"), ("jaco-wall", "ghc"), ("kuka-table", "ghc")],
+    params=[
+        ("jaco-wall", "uf-qp"),
+        ("kuka-table", "uf-qp"),
+        ("jaco-wall", "ghc"),
+        ("kuka-table", "ghc"),
+        ("jaco-wall", "hqp"),  # two orders: a switch between two cascades of three QPs
+        ("kuka-table", "hqp"),
+    ],
+    ids=lambda pair: "-".join(pair),
 )
 def qp_pair(request):
     name, controller_name = request.param

@@ -299,3 +299,77 @@ def test_ghc_over_z_alone_equals_the_qp_over_every_tasks_acceleration(scenario_n
         bound_active += int(np.any(np.isclose(np.abs(expected), robot.effort_limit, rtol=1e-9)))
         np.testing.assert_allclose(np.asarray(u), np.clip(expected, -robot.effort_limit, robot.effort_limit), atol=1e-6)
     assert bound_active >= 1  # some trials have a torque limit active
+
+
+def _free_state(scenario):
+    """A state at rest in the middle of the joint ranges, the scenario's rows at step 0."""
+    robot = scenario.robot
+    kin = Kinematics(robot)
+    kin.update(scenario.q0, np.zeros(robot.nv))
+    for task in scenario.tasks:
+        task.reset(kin, scenario.times)
+    stack = TaskStack(scenario.tasks, robot.nv)
+    stack.update(kin, 0)
+    return kin, stack
+
+
+def test_a_two_level_stack_is_the_null_space_projected_solution_when_no_bound_is_active(kuka_table):
+    """qdd = A1^+ b1 + (A2 N1)^+ (b2 - A2 A1^+ b1), N1 = I - A1^+ A1 (Siciliano & Slotine): the
+    classic strict hierarchy, derived independently of the QPs."""
+    controller = controllers.make("hqp", orders=[["flange", "posture"]], regularization=1e-12)
+    kin, stack = _free_state(kuka_table)
+    stack.b[:] *= 0.01  # gentle: no torque or joint bound is active
+    controller.reset(kuka_table.robot, kuka_table.tasks, kuka_table.dt)
+    u = np.asarray(controller.torques(kin, stack, np.array([0.5])))
+    A1, b1 = stack[0]
+    A2, b2 = stack[1]
+    pinv1 = np.linalg.pinv(A1)
+    N1 = np.eye(7) - pinv1 @ A1
+    qdd = pinv1 @ b1 + np.linalg.pinv(A2 @ N1) @ (b2 - A2 @ pinv1 @ b1)
+    expected = kin.inertia @ qdd + kin.bias
+    assert np.all(np.abs(expected) < kuka_table.robot.effort_limit)  # the bounds were not active
+    np.testing.assert_allclose(u, expected, atol=1e-6)
+
+
+@pytest.mark.parametrize("stiffness", [1.0, 50.0])
+def test_a_higher_level_is_never_degraded_by_a_lower_one(jaco_wall, stiffness, rng):
+    """Level 1's task acceleration is the same whether the stack ends there or goes on (with
+    torque bounds active under stiff tasks); level 2 holds level 1's exactly."""
+    from .conftest import random_state
+
+    order = ["end-effector", "link 4", "posture"]
+    full = controllers.make("hqp", orders=[order])
+    robot = jaco_wall.robot
+    kin = Kinematics(robot)
+    stack = TaskStack(jaco_wall.tasks, robot.nv)
+    full.reset(robot, jaco_wall.tasks, jaco_wall.dt)
+    active = 0
+    for _ in range(8):
+        q, qd = random_state(robot, rng)
+        kin.update(q, 0.2 * qd)
+        for task in jaco_wall.tasks:
+            task.reset(kin, jaco_wall.times)
+        stack.update(kin, 0)
+        stack.b[:] *= stiffness
+        u = np.asarray(full.torques(kin, stack, np.array([0.5])))
+        qdd = kin.solve_inertia(u - kin.bias)
+        active += int(np.any(np.isclose(np.abs(u), robot.effort_limit)))
+        # the top level alone: the same QP with nothing below it
+        alone = controllers.make("hqp", orders=[order[:1]])
+        alone.reset(robot, jaco_wall.tasks[:1], jaco_wall.dt)
+        top = TaskStack(jaco_wall.tasks[:1], robot.nv)
+        top.update(kin, 0)
+        top.b[:] *= stiffness
+        u_top = np.asarray(alone.torques(kin, top, np.array([0.5])))
+        qdd_top = kin.solve_inertia(u_top - kin.bias)
+        A1 = stack[0].A
+        np.testing.assert_allclose(A1 @ qdd, A1 @ qdd_top, atol=1e-6 * (1 + np.abs(A1 @ qdd_top).max()))
+    if stiffness > 1.0:
+        assert active >= 1  # torque bounds were active
+
+
+def test_hqp_orders_must_rank_every_task_once(jaco_wall):
+    controller = controllers.make("hqp", orders="end-effector>posture")
+    with pytest.raises(ConfigurationError, match="must rank every task once; the tasks are: end-effector, link 4"):
+        controller.reset(jaco_wall.robot, jaco_wall.tasks, jaco_wall.dt)
+    assert controllers.make("hqp", orders="a>b;b>a").orders == [["a", "b"], ["b", "a"]]

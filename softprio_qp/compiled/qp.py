@@ -1,15 +1,22 @@
-"""One QP inside a compiled control step, solved by DAQP in the generated code.
+"""QPs inside a compiled control step, solved by DAQP in the generated code.
 
-A controller's symbolic form calls :meth:`SymbolicQP.solve` with the QP's matrices as CasADi
+A controller's symbolic form calls :meth:`SymbolicQP.solve` with a QP's matrices as CasADi
 expressions and gets back a *symbol* for the solution, a symbol saying whether the QP failed,
-and symbols for any expressions it wants to reuse after the QP (``carry``). The engine then
-cuts the step in two SX functions around the QP — before it (assemble the QP, compute the
-kinematics once) and after it (torques, integration, accounting) — and joins them in one MX
-function through ``casadi.conic(..., "daqp", ...)``:
+and symbols for any expressions it wants to reuse after the QP (``carry``). It may call it
+again with a QP built from earlier solutions (a strict hierarchy solves one QP per level). The
+engine then cuts the step into SX functions around the QPs — the first stage computes the
+kinematics once and the first QP's data, each later stage the next QP's data from the
+solutions so far, the last one the torques, the integration and the accounting — and joins
+them in one MX function through ``casadi.conic(..., "daqp", ...)``:
 
-    before(x) -> H, g, C, l, u, lbx, ubx, carry, kinematics
-    x_qp = DAQP(H, g, C, l, u, lbx, ubx)
-    after(x, kinematics, x_qp, failed, carry) -> next state
+    stage0(x) -> QP_0 data, carry_0, kinematics
+    x_0 = DAQP(QP_0 data)
+    stage1(x, kinematics, x_0, carry_0) -> QP_1 data, carry_1          (and so on)
+    after(x, kinematics, x_0 .. x_k, failed_0 .. failed_k, carries) -> next state
+
+A controller with alternatives that each hold QPs (a strict hierarchy that switches between
+orders) asks for a *selection* (:meth:`SymbolicQP.select`): each alternative becomes a function
+with its own chain of QPs, and a switch on the alternative's index runs only that one.
 
 A QP has *failed* when its point is not finite or violates a bound by more than
 :data:`FEASIBILITY_TOL` (relative): the numeric QP controllers fail on the solver's status; here
@@ -18,7 +25,8 @@ the generated code has no status to read, and an infeasible QP's point is the on
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
 from typing import Any
 
 import casadi as ca
@@ -31,20 +39,95 @@ FEASIBILITY_TOL = 1e-6
 INFINITE = 1e20
 
 
+@dataclass
+class _Problem:
+    """One QP of a step: its data (SX), and the symbols standing for its results."""
+
+    inputs: list[ca.SX]
+    solution: ca.SX
+    failed: ca.SX
+    carry: list[ca.SX] = field(default_factory=list)
+    carried: list[ca.SX] = field(default_factory=list)
+
+    def solver(self, index: int) -> ca.Function:
+        """The DAQP conic of this QP's dimensions (dense)."""
+        H, _, C = self.inputs[:3]
+        return ca.conic(
+            f"softprio_qp{index}", "daqp", {"h": ca.Sparsity.dense(*H.shape), "a": ca.Sparsity.dense(*C.shape)}
+        )
+
+    def solve_mx(self, inputs: Sequence[ca.MX], index: int) -> tuple[ca.MX, ca.MX]:
+        """The solution and the failure flag in an MX graph, from the QP's data."""
+        H, g, C, lower, upper, lbx, ubx = inputs
+        x = self.solver(index)(h=H, g=g, a=C, lba=lower, uba=upper, lbx=lbx, ubx=ubx)["x"]
+        cx = ca.mtimes(C, x)
+        violation = ca.mmax(ca.vertcat(lbx - x, x - ubx, lower - cx, cx - upper))
+        scale = 1 + ca.mmax(ca.fabs(ca.vertcat(x, cx)))
+        failed = ca.logic_not(violation <= FEASIBILITY_TOL * scale)  # NaN fails too
+        return x, failed
+
+
+@dataclass
+class _Selection:
+    """A choice between alternatives of the step, each with QPs of its own: only the alternative
+    ``index`` picks runs (a switch in the generated code)."""
+
+    index: ca.SX
+    branches: list[tuple[SymbolicQP, list[ca.SX]]]
+    symbols: list[ca.SX]
+
+
 class SymbolicQP:
-    """Records the QP a controller's symbolic form asks for (at most one per step)."""
+    """Records the QPs a controller's symbolic form asks for, in the order it asks."""
 
     def __init__(self) -> None:
-        self.inputs: list[ca.SX] | None = None
-        self.solution: ca.SX | None = None
-        self.failed: ca.SX | None = None
-        self.carry: list[ca.SX] = []
-        self.carried: list[ca.SX] = []
+        self.events: list[_Problem | _Selection] = []
+        self._reported: Any = None
+
+    @property
+    def problems(self) -> list[_Problem]:
+        """The QPs asked for outside any selection."""
+        return [e for e in self.events if isinstance(e, _Problem)]
 
     @property
     def used(self) -> bool:
-        """Whether the step holds a QP."""
-        return self.inputs is not None
+        """Whether the step holds a QP (in a selection's alternatives too)."""
+        return any(isinstance(e, _Problem) or any(b.used for b, _ in e.branches) for e in self.events)
+
+    def select(self, index: Any, branches: Sequence[Callable[[SymbolicQP], list[ca.SX]]]) -> list[ca.SX]:
+        """Alternatives of which only one runs per step: each ``branch(qp)`` builds its outputs
+        (its own QPs through the ``qp`` it is given, from the step's inputs and kinematics); the
+        returned symbols stand for the outputs of alternative ``index`` (an expression of the
+        step's inputs, 0 .. len - 1). Every alternative must give outputs of the same shapes."""
+        recorded = []
+        for build in branches:
+            sub = SymbolicQP()
+            recorded.append((sub, [ca.densify(ca.SX(o)) for o in build(sub)]))
+        shapes = [[o.shape for o in outs] for _, outs in recorded]
+        if any(shape != shapes[0] for shape in shapes):
+            raise ConfigurationError(f"the alternatives of a selection give outputs of other shapes: {shapes}")
+        k = len(self.events)
+        symbols = [ca.SX.sym(f"selected{k}_{i}", *shape) for i, shape in enumerate(shapes[0])]
+        self.events.append(_Selection(ca.densify(ca.SX(index)), recorded, symbols))
+        return symbols
+
+    def report(self, failed: Any) -> None:
+        """Say which failure the step reports (an expression of the failure symbols), when not
+        every QP counts (a controller that solves several alternatives and uses one)."""
+        self._reported = failed
+
+    @property
+    def failed(self) -> Any:
+        """True when the step failed: what :meth:`report` said, else when any QP failed."""
+        if self._reported is not None:
+            return self._reported
+        flags = [p.failed for p in self.problems]
+        if not flags:
+            return ca.SX(0)
+        result: Any = flags[0]
+        for flag in flags[1:]:
+            result = ca.logic_or(result, flag)
+        return result
 
     def solve(
         self,
@@ -59,70 +142,72 @@ class SymbolicQP:
     ) -> tuple[ca.SX, ca.SX, list[ca.SX]]:
         """``argmin 1/2 x'Hx + g'x  s.t.  lower <= C x <= upper, lbx <= x <= ubx``.
 
+        The data may depend on the solutions of the QPs asked for before.
+
         Returns:
             ``(x, failed, carry)``: symbols standing for the solution, for its failure flag, and
             for each expression of ``carry`` (use them after the QP instead of the expressions).
         """
-        if self.used:
-            raise ConfigurationError("a compiled control step holds at most one QP")
-        n = int(g.shape[0])
+        k = len(self.events)
 
         def clip(v: ca.SX) -> ca.SX:
             return ca.fmin(ca.fmax(ca.densify(ca.SX(v)), -INFINITE), INFINITE)
 
-        self.inputs = [
-            ca.densify(ca.SX(H)),
-            ca.densify(ca.SX(g)),
-            ca.densify(ca.SX(C)),
-            clip(lower),
-            clip(upper),
-            clip(lbx),
-            clip(ubx),
-        ]
-        self.solution = ca.SX.sym("x_qp", n)
-        self.failed = ca.SX.sym("qp_failed")
-        self.carry = [ca.densify(ca.SX(c)) for c in carry]
-        self.carried = [ca.SX.sym(f"carry{i}", *c.shape) for i, c in enumerate(self.carry)]
-        return self.solution, self.failed, list(self.carried)
-
-    def solver(self) -> ca.Function:
-        """The DAQP conic of this QP's dimensions (dense)."""
-        assert self.inputs is not None
-        H, _, C = self.inputs[:3]
-        return ca.conic("softprio_qp", "daqp", {"h": ca.Sparsity.dense(*H.shape), "a": ca.Sparsity.dense(*C.shape)})
-
-    def solve_mx(self, inputs: list[ca.MX]) -> tuple[ca.MX, ca.MX]:
-        """The solution and the failure flag in an MX graph, from the QP's inputs."""
-        H, g, C, lower, upper, lbx, ubx = inputs
-        x = self.solver()(h=H, g=g, a=C, lba=lower, uba=upper, lbx=lbx, ubx=ubx)["x"]
-        cx = ca.mtimes(C, x)
-        violation = ca.mmax(ca.vertcat(lbx - x, x - ubx, lower - cx, cx - upper))
-        scale = 1 + ca.mmax(ca.fabs(ca.vertcat(x, cx)))
-        failed = ca.logic_not(violation <= FEASIBILITY_TOL * scale)  # NaN fails too
-        return x, failed
+        inputs = [ca.densify(ca.SX(H)), ca.densify(ca.SX(g)), ca.densify(ca.SX(C))]
+        inputs += [clip(v) for v in (lower, upper, lbx, ubx)]
+        carried = [ca.densify(ca.SX(c)) for c in carry]
+        problem = _Problem(
+            inputs,
+            ca.SX.sym(f"x_qp{k}", int(g.shape[0])),
+            ca.SX.sym(f"qp_failed{k}"),
+            carried,
+            [ca.SX.sym(f"carry{k}_{i}", *c.shape) for i, c in enumerate(carried)],
+        )
+        self.events.append(problem)
+        return problem.solution, problem.failed, list(problem.carried)
 
 
 def split_step(qp: SymbolicQP, skin: Any, head: list[ca.SX], outputs: list[ca.SX], name: str) -> ca.Function:
-    """The MX step function around ``qp`` (see the module text).
+    """The MX step function around the QPs of ``qp`` (see the module text).
 
     Args:
-        qp: The recorded QP.
+        qp: The recorded QPs (and selections between alternatives).
         skin: The step's :class:`~softprio_qp.symbolic.SymbolicKinematics`.
         head: The step's inputs (state, data, priority parameters, parameters).
-        outputs: The step's outputs, in terms of the inputs, the kinematics placeholders, the QP's
-            solution and failure symbols and the carried symbols.
+        outputs: The step's outputs, in terms of the inputs, the kinematics placeholders, the QPs'
+            solution and failure symbols, the carried and the selected symbols.
         name: Function name.
     """
-    assert qp.inputs is not None and qp.solution is not None and qp.failed is not None
-    holders = skin.placeholders
-    before_out = skin.substitute(qp.inputs + qp.carry) + skin.expressions
-    before = ca.Function(f"{name}_before", head, before_out, {"cse": True})
-    after = ca.Function(f"{name}_after", head + holders + [qp.solution, qp.failed] + qp.carried, outputs, {"cse": True})
     mx_head = [ca.MX.sym(f"in{i}", *h.shape) for i, h in enumerate(head)]
-    values = before(*mx_head)
-    n_qp, n_carry = len(qp.inputs), len(qp.carry)
-    x, failed = qp.solve_mx(list(values[:n_qp]))
-    carried = list(values[n_qp : n_qp + n_carry])
-    kinematics = list(values[n_qp + n_carry :])
-    result = after(*mx_head, *kinematics, x, failed, *carried)
-    return ca.Function(name, mx_head, list(result))
+    stage0 = ca.Function(f"{name}_kinematics", head, skin.expressions, {"cse": True})
+    kinematics = list(stage0(*mx_head)) if skin.expressions else []
+    known, known_mx = _chain(qp, [*head, *skin.placeholders], [*mx_head, *kinematics], name)
+    after = ca.Function(f"{name}_after", known, outputs, {"cse": True})
+    return ca.Function(name, mx_head, list(after(*known_mx)))
+
+
+def _chain(qp: SymbolicQP, known: list[ca.SX], known_mx: list[ca.MX], name: str) -> tuple[list[ca.SX], list[ca.MX]]:
+    """Append every event of ``qp`` to the graph: a QP's data from what is known, then its
+    solution; a selection's alternatives as functions of what is known, switched by its index.
+    Returns what is known after them, as symbols and as their MX values."""
+    known, known_mx = list(known), list(known_mx)
+    for k, event in enumerate(qp.events):
+        tag = f"{name}_{k}"
+        if isinstance(event, _Problem):
+            stage = ca.Function(f"{tag}_data", known, event.inputs + event.carry, {"cse": True})
+            out = stage(*known_mx)
+            x, failed = event.solve_mx(list(out[: len(event.inputs)]), k)
+            known += [event.solution, event.failed, *event.carried]
+            known_mx += [x, failed, *out[len(event.inputs) :]]
+            continue
+        index = ca.Function(f"{tag}_index", known, [event.index])(*known_mx)
+        alternatives = []
+        for b, (sub, outs) in enumerate(event.branches):
+            inputs = [ca.MX.sym(f"k{i}", *s.shape) for i, s in enumerate(known)]
+            sub_known, sub_mx = _chain(sub, known, inputs, f"{tag}_alt{b}")
+            result = ca.Function(f"{tag}_alt{b}_out", sub_known, outs, {"cse": True})(*sub_mx)
+            alternatives.append(ca.Function(f"{tag}_alt{b}", inputs, list(result)))
+        switch = ca.Function.conditional(f"{tag}_switch", alternatives[:-1], alternatives[-1])
+        known += event.symbols
+        known_mx += list(switch(index, *known_mx))
+    return known, known_mx

@@ -16,6 +16,7 @@ from .base import (
     register,
 )
 from .ghc import GHCController
+from .hqp import HQPController
 from .projectors import generalized_projectors, pair_priority_matrix
 from .uf import UFController
 from .uf_qp import UFQPController
@@ -25,7 +26,7 @@ __all__ = [
     "Controller",
     "ControllerOptionsError",
     "GHCController",
-    "UFController",
+    "HQPController",
     "Torques",
     "UFController",
     "UFQPController",

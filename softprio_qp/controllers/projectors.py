@@ -54,7 +54,7 @@ def spans_everything(jacobian: Any) -> bool:
     return jacobian.shape == (n, n) and bool(np.array_equal(jacobian, np.eye(n)))
 
 
-def _orthonormalised(rows: Sequence[np.ndarray], rank_tol: float, limit: int) -> tuple[np.ndarray, list[int]]:
+def orthonormalised(rows: Sequence[np.ndarray], rank_tol: float, limit: int) -> tuple[np.ndarray, list[int]]:
     """Modified Gram-Schmidt of ``rows`` in order, with the rank rule: the basis (k, n) and, for
     each basis vector, the index of the row it came from (at most ``limit`` vectors)."""
     basis: list[np.ndarray] = []
@@ -109,7 +109,7 @@ def generalized_projectors(
         if order not in done:
             stacked = [row for j in order for row in rows[j]]
             owner = [j for j in order for _ in range(rows[j].shape[0])]
-            done[order] = (*_orthonormalised(stacked, rank_tol, n), owner)
+            done[order] = (*orthonormalised(stacked, rank_tol, n), owner)
         basis, origin, owner = done[order]
         coefficients = np.array([max(float(weights[owner[k]]) - a_full, 0.0) for k in origin])
         projector = (1.0 - a_full) * np.eye(n)
@@ -120,6 +120,24 @@ def generalized_projectors(
             projector = solve_triangular(inertia_cholesky, projector @ inertia_cholesky)
         projectors.append(projector)
     return projectors
+
+
+def symbolic_orthonormalised(basis: Sequence[ca.SX], rows: Sequence[ca.SX], rank_tol: float) -> list[ca.SX]:
+    """The new basis vectors of ``rows`` (columns (n, 1)) orthonormalised against ``basis`` and
+    each other, in order, by modified Gram-Schmidt with the rank rule of :func:`orthonormalised`:
+    a dependent row gives a zero vector (symbolic code cannot drop it)."""
+    done = list(basis)
+    new: list[ca.SX] = []
+    for row in rows:
+        v = row
+        for u in done:
+            v = v - ca.dot(u, v) * u
+        residual = ca.norm_2(v)
+        keep = residual > rank_tol * ca.norm_2(row)
+        u = ca.if_else(keep, v / ca.if_else(keep, residual, 1.0), ca.SX.zeros(row.shape[0]))
+        done.append(u)
+        new.append(u)
+    return new
 
 
 def _symbolic_ranks(weights: ca.SX) -> list[list[Any]]:
@@ -158,13 +176,7 @@ def _sorted_projector_function(n: int, heights: Sequence[int], rank_tol: float) 
             for k in range(heights[j]):
                 gathered[k] = gathered[k] + pick * rows[:, int(offsets[j]) + k]
         coefficient = ca.fmax(weight - a_full, 0.0)
-        for row in gathered:
-            v = row
-            for u in basis:
-                v = v - ca.dot(u, v) * u
-            residual = ca.norm_2(v)
-            keep = residual > rank_tol * ca.norm_2(row)
-            u = ca.if_else(keep, v / ca.if_else(keep, residual, 1.0), ca.SX.zeros(n))
+        for u in symbolic_orthonormalised(basis, gathered, rank_tol):
             basis.append(u)
             projector = projector - coefficient * (u @ u.T)
     return ca.Function("softprio_ghc_projector", [rows, weights, a_full], [projector], {"never_inline": True})

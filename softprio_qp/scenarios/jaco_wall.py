@@ -118,6 +118,10 @@ MANUAL_UF_QP = np.concatenate([MANUAL_PARAMS[:10], np.full(5, -6.0)])
 #: ``ghc``: pair priorities alpha_01 (end-effector in link 4's null space), alpha_02
 #: (end-effector in the posture's), alpha_12 (link 4 in the posture's), 5 logits each.
 MANUAL_GHC = np.array([3.0, 2.0, 0.0, -3.0, -4.0, -4.0, -4.0, -4.0, -4.0, -4.0, -2.0, -2.0, -2.0, -2.0, -2.0])
+#: ``hqp``: its two orders — link 4 above the end effector while the forearm passes the wall,
+#: then the end effector first and link 4 last — and the schedule that switches at 4.5 s.
+HQP_ORDERS = [["link 4", "end-effector", "posture"], ["end-effector", "posture", "link 4"]]
+MANUAL_HQP = np.array([-6.0, 0.0, 6.0, 6.0, 6.0])
 
 
 #: Contexts (``softprio learn jaco-wall --contexts K``): the goal anywhere in a 20 x 20 x 10 cm
@@ -183,11 +187,12 @@ def jaco_wall() -> Scenario:
         obstacles=[WALL, HalfSpace([0.0, 0.0, 1.0], 0.0, "ground")],
         constraints=("collision", "joint-limit", "torque-limit"),
         n_basis=5,
-        manual_params={"uf": MANUAL_PARAMS, "uf-qp": MANUAL_UF_QP, "ghc": MANUAL_GHC},
+        manual_params={"uf": MANUAL_PARAMS, "uf-qp": MANUAL_UF_QP, "ghc": MANUAL_GHC, "hqp": MANUAL_HQP},
         joint_damping=JOINT_DAMPING,
         controller_options={
             "uf": {"metric": "resolved-acceleration", "lam": LAM},
             "uf-qp": {"metric": "resolved-acceleration", "lam": LAM},
+            "hqp": {"orders": HQP_ORDERS},
         },
         description="Kinova Jaco reaching a goal behind a wall (Modugno et al. 2016, Sec. III-A).",
         contexts=ContextSpace(CONTEXT_NAMES, CONTEXT_LOW, CONTEXT_HIGH, with_context, n_held_out=20),

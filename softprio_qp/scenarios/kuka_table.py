@@ -108,12 +108,13 @@ def _kuka_table(name: str, constraints: tuple[str, ...]) -> Scenario:
         obstacles=[PLATE, HalfSpace([0.0, 0.0, 1.0], 0.0, "ground")],
         constraints=constraints,
         n_basis=5,
-        manual_params={"uf": MANUAL_UF, "uf-qp": MANUAL_UF_QP, "ghc": MANUAL_GHC},
+        manual_params={"uf": MANUAL_UF, "uf-qp": MANUAL_UF_QP, "ghc": MANUAL_GHC, "hqp": np.zeros(5)},
         joint_damping=JOINT_DAMPING,
         controller_options={
             "uf": {"metric": "resolved-acceleration", "lam": LAM, "bias": "once"},
             "uf-qp": {"metric": "resolved-acceleration", "lam": LAM},
             "ghc": {"metric": "identity"},
+            "hqp": {"orders": [["flange", "posture"]]},
         },
         description="KUKA LWR 4+ from straight up to a goal beneath a plate (Modugno et al. 2016, Sec. III-D; "
         "the authors' scene).",
