@@ -46,12 +46,13 @@ _EXPORTS = {
     "rollout": "rollout",
     "Scenario": "scenarios",
     "FramePoseTask": "tasks",
+    "FrameOrientationTask": "tasks",
     "FramePositionTask": "tasks",
     "PostureTask": "tasks",
     "Task": "tasks",
     "TaskTerms": "tasks",
-    "GazeTask": "tasks_humanoid",
-    "JointTask": "tasks_humanoid",
+    "GazeTask": "tasks",
+    "JointTask": "tasks",
     "ContextSpace": "contexts",
     "ContextLearning": "contexts",
     "evaluate_contexts": "evaluation",
@@ -114,5 +115,13 @@ if TYPE_CHECKING:  # what the names are, for type checkers and editors
     from .robots import Robot, from_urdf
     from .rollout import RolloutEngine, rollout
     from .scenarios import Scenario
-    from .tasks import FramePoseTask, FramePositionTask, PostureTask, Task, TaskTerms
-    from .tasks_humanoid import GazeTask, JointTask
+    from .tasks import (
+        FrameOrientationTask,
+        FramePoseTask,
+        FramePositionTask,
+        GazeTask,
+        JointTask,
+        PostureTask,
+        Task,
+        TaskTerms,
+    )

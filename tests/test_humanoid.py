@@ -16,7 +16,7 @@ from softprio_qp.kinematics import Kinematics
 from softprio_qp.replay import replay_run
 from softprio_qp.rollout import RolloutEngine
 from softprio_qp.scenarios import icub_table as it
-from softprio_qp.tasks_humanoid import GazeTask, JointTask
+from softprio_qp.tasks import GazeTask, JointTask
 
 from .conftest import random_state
 

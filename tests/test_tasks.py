@@ -4,6 +4,7 @@ import pytest
 
 from softprio_qp import (
     ConfigurationError,
+    FrameOrientationTask,
     FramePoseTask,
     FramePositionTask,
     Kinematics,
@@ -24,6 +25,7 @@ def _tasks(robot):
         FramePositionTask("j2s6s200_link_4", [-0.31, -0.47, 0.58], kp=15.0),
         FramePoseTask(EE, [0.1, -0.5, 0.6], rotation, kp=[20, 20, 20, 10, 10, 10], duration=3.0),
         PostureTask(robot.configuration([1.0, 2.9, 1.3, -2.0, 1.4, 0.5]), kp=30.0, duration=1.5),
+        FrameOrientationTask(EE, rotation, kp=10.0, duration=2.0),
     ]
     for task in tasks:
         task.bind(robot)
@@ -37,7 +39,7 @@ def _task_value(task, kin):
     return kin.frame_position(task.frame_id).copy()
 
 
-@pytest.mark.parametrize("index", range(4))
+@pytest.mark.parametrize("index", range(5))
 def test_task_jacobian_against_finite_differences(jaco, rng, index):
     task = _tasks(jaco)[index]
     kin = Kinematics(jaco)
@@ -50,15 +52,17 @@ def test_task_jacobian_against_finite_differences(jaco, rng, index):
         v = rng.normal(size=6)
         kin.update(pin.integrate(jaco.model, q, h * v), qd)
         plus = _task_value(task, kin)
-        rot_plus = kin.frame_rotation(task.frame_id).copy() if isinstance(task, FramePoseTask) else None
+        rotates = isinstance(task, (FramePoseTask, FrameOrientationTask))
+        rot_plus = kin.frame_rotation(task.frame_id).copy() if rotates else None
         kin.update(pin.integrate(jaco.model, q, -h * v), qd)
         minus = _task_value(task, kin)
-        rot_minus = kin.frame_rotation(task.frame_id).copy() if isinstance(task, FramePoseTask) else None
-        linear = A[:3] @ v if isinstance(task, FramePoseTask) else A @ v
-        np.testing.assert_allclose((plus - minus) / (2 * h), linear, atol=1e-6)
+        rot_minus = kin.frame_rotation(task.frame_id).copy() if rotates else None
+        if not isinstance(task, FrameOrientationTask):
+            linear = A[:3] @ v if isinstance(task, FramePoseTask) else A @ v
+            np.testing.assert_allclose((plus - minus) / (2 * h), linear, atol=1e-6)
         if rot_plus is not None:
             omega = pin.log3(rot_plus @ rot_minus.T) / (2 * h)  # world-frame angular velocity
-            np.testing.assert_allclose(omega, A[3:] @ v, atol=1e-6)
+            np.testing.assert_allclose(omega, A[-3:] @ v, atol=1e-6)
 
 
 @pytest.mark.parametrize("index", [0, 1, 3])

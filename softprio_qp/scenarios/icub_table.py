@@ -71,8 +71,7 @@ import numpy as np
 from .. import robots
 from ..fitness import ReachingFitness
 from ..obstacles import Box, HalfSpace
-from ..tasks import FramePositionTask, PostureTask
-from ..tasks_humanoid import GazeTask, JointTask
+from ..tasks import FramePositionTask, GazeTask, JointTask, PostureTask
 from .base import Scenario
 from .registry import register
 

@@ -1,0 +1,36 @@
+"""Elementary tasks ``A_i(q, qd, t) qdd = b_i(q, qd, t)`` (paper eq. 2, SPEC section 1), one per module.
+
+Every task gives its error to a reference, its Jacobian and its drift ``Jdot qd``, each in a
+numeric form (NumPy, from a :class:`~softprio_qp.kinematics.Kinematics`) and a symbolic one
+(CasADi, from a :class:`~softprio_qp.symbolic.SymbolicKinematics`, same method names with
+``symbolic_``); the rows ``A = J`` and the PD law ``b = xdd* + Kd (xd* - J qd) + Kp e - Jdot qd``
+are written once, in :func:`~softprio_qp.tasks.base.pd_law` and the base class, for both forms.
+The reference over the horizon is one array (:meth:`Task.reference`) that the numeric form
+indexes per step and the compiled engine feeds to the symbolic form as per-step data. A target
+with a ``duration`` is approached along a minimum-jerk path from the initial value;
+``duration=None`` gives a step target (regulation).
+"""
+
+from .base import FrameTask, Task, TaskTerms, gain, pd_law
+from .frame_orientation import FrameOrientationTask
+from .frame_pose import FramePoseTask
+from .frame_position import FramePositionTask
+from .gaze import GazeTask
+from .joint import JointTask
+from .posture import PostureTask
+from .rotations import symbolic_log3
+
+__all__ = [
+    "FrameOrientationTask",
+    "FramePoseTask",
+    "FramePositionTask",
+    "FrameTask",
+    "GazeTask",
+    "JointTask",
+    "PostureTask",
+    "Task",
+    "TaskTerms",
+    "gain",
+    "pd_law",
+    "symbolic_log3",
+]

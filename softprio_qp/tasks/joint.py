@@ -1,0 +1,100 @@
+"""A subset of joints to their targets."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+from ..errors import ShapeError, UnknownNameError
+from ..kinematics import Kinematics
+from ..references import minimum_jerk
+from ..robots import Robot
+from .base import Task
+from .rotations import _is_casadi
+
+
+class JointTask(Task):
+    """Some joints to target angles (a posture on a subset: torso upright, neck still, ...):
+    ``A`` = the rows of the identity for those joints, ``b`` the PD law on their angles.
+
+    Args:
+        joints: Joint names, in any order.
+        target: Their target angles, shape (k,) [rad].
+        kp, kd, duration, name: As for :class:`Task`.
+    """
+
+    ref_size = 0  # k, set in __init__
+
+    def __init__(
+        self,
+        joints: list[str] | tuple[str, ...],
+        target: np.ndarray,
+        kp: float | np.ndarray = 10.0,
+        kd: float | np.ndarray | None = None,
+        *,
+        duration: float | None = None,
+        name: str | None = None,
+    ) -> None:
+        self.joints = [str(j) for j in joints]
+        target = np.asarray(target, dtype=float).reshape(-1)
+        label = name or "joints " + ", ".join(self.joints)
+        if not self.joints or target.shape != (len(self.joints),) or not np.all(np.isfinite(target)):
+            raise ShapeError(f"{label}: need one finite target angle per joint ({len(self.joints)}), got {target}")
+        self.dim = self.ref_size = len(self.joints)
+        super().__init__(kp, kd, duration, label)
+        self.target = target
+        self.index = np.zeros(0, dtype=int)
+
+    def structure(self) -> tuple[Any, ...]:
+        return (*super().structure(), tuple(self.joints))
+
+    def bind(self, robot: Robot) -> None:
+        super().bind(robot)
+        names = robot.joint_names
+        unknown = [j for j in self.joints if j not in names]
+        if unknown:
+            raise UnknownNameError("joint", unknown[0], names)
+        self.index = np.array([names.index(j) for j in self.joints], dtype=int)
+        self._selection = np.eye(robot.nv)[self.index]
+        self._zeros = np.zeros(self.dim)
+        self._continuous = robot.continuous[self.index]
+
+    def _wrap(self, d: Any) -> Any:
+        if not self._continuous.any():
+            return d
+        if _is_casadi(d):
+            parts = [ca.atan2(ca.sin(d[i]), ca.cos(d[i])) if c else d[i] for i, c in enumerate(self._continuous)]
+            return ca.vertcat(*parts)
+        d = np.array(d, dtype=float)
+        d[self._continuous] = np.arctan2(np.sin(d[self._continuous]), np.cos(d[self._continuous]))
+        return d
+
+    def reference_values(self, kin: Kinematics, times: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        robot = self._require_bound()
+        start = robot.joint_angles(kin.q)[self.index]
+        delta = self._wrap(self.target - start)
+        s, sd, sdd = minimum_jerk(times, self.duration)
+        return start + s[:, None] * delta, sd[:, None] * delta, sdd[:, None] * delta
+
+    def jacobian(self, kin: Kinematics) -> np.ndarray:
+        return self._selection
+
+    def drift(self, kin: Kinematics) -> np.ndarray:
+        return self._zeros
+
+    def error_to(self, kin: Kinematics, x_ref: np.ndarray, step: int) -> np.ndarray:
+        return self._wrap(x_ref - self._require_bound().joint_angles(kin.q)[self.index])
+
+    def symbolic_jacobian(self, skin: Any) -> Any:
+        return ca.DM(self._selection)
+
+    def symbolic_drift(self, skin: Any) -> Any:
+        return ca.SX.zeros(self.dim)
+
+    def symbolic_error_to(self, skin: Any, x_ref: Any) -> Any:
+        return self._wrap(x_ref - skin.theta[self.index.tolist()])
+
+    def error(self, kin: Kinematics) -> np.ndarray:
+        return self._wrap(self.target - self._require_bound().joint_angles(kin.q)[self.index])

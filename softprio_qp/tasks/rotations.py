@@ -1,0 +1,48 @@
+"""Rotation helpers of the frame tasks, numeric and symbolic side by side: ``log3``, the
+cross-product matrix, the rows of a frame axis."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+
+def symbolic_log3(rotation: ca.SX) -> ca.SX:
+    """``log3`` of a symbolic rotation matrix: the rotation vector (3,) [rad], like ``pin.log3``.
+
+    ``theta = atan2(|w|, (tr R - 1) / 2)`` with ``w`` the axial vector of ``(R - R^T) / 2``; the
+    result is ``theta / sin(theta) w`` (its series ``1 + theta^2 / 6`` near 0). Accurate away
+    from half turns, where ``w`` vanishes with the angle near pi.
+    """
+    r = rotation
+    w = 0.5 * ca.vertcat(r[2, 1] - r[1, 2], r[0, 2] - r[2, 0], r[1, 0] - r[0, 1])
+    squared = ca.sumsqr(w)
+    small = squared < 1e-16
+    sine = ca.sqrt(ca.if_else(small, 1.0, squared))
+    angle = ca.atan2(sine, 0.5 * (r[0, 0] + r[1, 1] + r[2, 2] - 1.0))
+    return ca.if_else(small, 1.0 + squared / 6.0, angle / sine) * w
+
+
+def _is_casadi(value: Any) -> bool:
+    return isinstance(value, (ca.SX, ca.MX, ca.DM))
+
+
+def skew(v: Any) -> Any:
+    """The cross-product matrix ``[v]x`` (``[v]x w = v x w``), numeric or symbolic."""
+    if _is_casadi(v):
+        return ca.vertcat(
+            ca.horzcat(0, -v[2], v[1]), ca.horzcat(v[2], 0, -v[0]), ca.horzcat(-v[1], v[0], 0)
+        )  # fmt: skip
+    return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
+
+
+def axis_rows(rotation: Any, axis: np.ndarray, jac_angular: Any, bias_angular: Any, qd: Any) -> tuple[Any, Any]:
+    """Rows of a frame axis in the world, ``v = R a``: ``vdd = A qdd + drift`` with
+    ``A = -[v]x J_w`` and ``drift = -[v]x (Jdot qd)_w + w x (w x v)``, ``w = J_w qd`` (numeric or
+    symbolic: one definition)."""
+    v = rotation @ (ca.DM(axis) if _is_casadi(rotation) else axis)
+    w = jac_angular @ qd
+    s = skew(v)
+    return -s @ jac_angular, -s @ bias_angular + skew(w) @ (skew(w) @ v)
