@@ -40,7 +40,7 @@ def test_evaluate_manual(capsys, tmp_path):
     "args, message",
     [
         (["evaluate", "jaco-wal"], "unknown scenario 'jaco-wal'. Did you mean 'jaco-wall'?"),
-        (["evaluate", "jaco-wall", "--controller", "ufq"], "Valid controllers: ghc, uf, uf-qp"),
+        (["evaluate", "jaco-wall", "--controller", "ufq"], "Valid controllers: ghc, hqp, uf, uf-qp"),
         (["learn", "jaco-wall", "--optimizer", "cma"], "Valid optimizers: casadi-gradient, cmaes"),
         (["evaluate", "jaco-wall", "--params", "missing.json"], "missing.json not found"),
         (["evaluate", "jaco-wall", "--option", "metric=kinetic"], "unknown UF metric 'kinetic'"),
