@@ -21,6 +21,7 @@ _EXPORTS = {
     "REASONS": "fitness",
     "Fitness": "fitness",
     "ReachingFitness": "fitness",
+    "ViaPointFitness": "fitness",
     "ConfigurationError": "errors",
     "InvalidParametersError": "errors",
     "ShapeError": "errors",
@@ -30,6 +31,7 @@ _EXPORTS = {
     "Kinematics": "kinematics",
     "Box": "obstacles",
     "HalfSpace": "obstacles",
+    "MovingSphere": "obstacles",
     "Obstacle": "obstacles",
     "ConstantPriorities": "priorities",
     "Priorities": "priorities",
@@ -49,6 +51,7 @@ _EXPORTS = {
     "FrameOrientationTask": "tasks",
     "FramePositionTask": "tasks",
     "PostureTask": "tasks",
+    "RepellerTask": "tasks",
     "Task": "tasks",
     "TaskTerms": "tasks",
     "GazeTask": "tasks",
@@ -105,10 +108,10 @@ if TYPE_CHECKING:  # what the names are, for type checkers and editors
         UnknownNameError,
     )
     from .evaluation import evaluate_contexts
-    from .fitness import CONSTRAINTS, REASONS, Fitness, ReachingFitness
+    from .fitness import CONSTRAINTS, REASONS, Fitness, ReachingFitness, ViaPointFitness
     from .kinematics import Kinematics
     from .learn import learn
-    from .obstacles import Box, HalfSpace, Obstacle
+    from .obstacles import Box, HalfSpace, MovingSphere, Obstacle
     from .priorities import ConstantPriorities, Priorities, RBFPriorities, logit
     from .records import Evaluation, GenerationReport, LearnResult, RestartsResult, Rollout
     from .restarts import learn_per_context, learn_restarts
@@ -122,6 +125,7 @@ if TYPE_CHECKING:  # what the names are, for type checkers and editors
         GazeTask,
         JointTask,
         PostureTask,
+        RepellerTask,
         Task,
         TaskTerms,
     )

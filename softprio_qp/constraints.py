@@ -146,6 +146,18 @@ class Limits:
         k = index - s
         return cover.capsules[link[self.pair_a[k]]].link, cover.capsules[link[self.pair_b[k]]].link
 
+    def nearest_obstacle(self, placements: np.ndarray, index: int, t: float | None = None) -> str:
+        """Name of the obstacle nearest to cover sphere ``index`` (of :meth:`clearances`) at one
+        state's placements, at time ``t`` [s]."""
+        centre = self.sphere_centres(placements)[index]
+        gaps = [
+            np.inf
+            if self.exempt[index, k]
+            else float(obstacle.signed_distance_at(centre[None, :], None if t is None else [t])[0])
+            for k, obstacle in enumerate(self.obstacles)
+        ]
+        return self.obstacles[int(np.argmin(gaps))].name
+
     def describe_clearance(self, index: int) -> str:
         """What clearance ``index`` is between, e.g. ``"l_hand and chest"``."""
         link, other = self.clearance_links(index)
@@ -174,13 +186,16 @@ class Limits:
         per_sphere = placements[..., self._sphere_slot, :3, :]  # (..., s, 3, 4)
         return np.einsum("...sij,sj->...si", per_sphere, self._sphere_center_h)
 
-    def clearances(self, placements: np.ndarray) -> np.ndarray:
+    def clearances(self, placements: np.ndarray, times: Any = None) -> np.ndarray:
         """Signed distance of every cover sphere to the nearest obstacle (..., s), then of every
-        self-collision sphere pair (..., p) [m]."""
+        self-collision sphere pair (..., p) [m]; ``times`` [s] (broadcast to the placements'
+        leading shape) place the moving obstacles."""
         centres = self.sphere_centres(placements)
         distance = np.full(centres.shape[:-1], np.inf)
+        if times is not None:
+            times = np.asarray(times, dtype=float).reshape(np.shape(times) + (1,))  # over the spheres
         for k, obstacle in enumerate(self.obstacles):
-            to_obstacle = obstacle.signed_distance(centres)
+            to_obstacle = obstacle.signed_distance_at(centres, times)
             if self.exempt[:, k].any():
                 to_obstacle = np.where(self.exempt[:, k], np.inf, to_obstacle)
             distance = np.minimum(distance, to_obstacle)
@@ -192,10 +207,12 @@ class Limits:
         return np.concatenate([clear, own], axis=-1)
 
     # -- ... and symbolic ---------------------------------------------------------------------
-    def symbolic_clearances(self, placements: list[tuple[ca.SX, ca.SX]], obstacle_params: list[ca.SX]) -> ca.SX:
+    def symbolic_clearances(
+        self, placements: list[tuple[ca.SX, ca.SX]], obstacle_params: list[ca.SX], t: Any = 0.0
+    ) -> ca.SX:
         """The clearances of :meth:`clearances`, symbolic: every cover sphere (s,) from the world
         placements of all joints (index 0 the universe) and each obstacle's parameter vector, then
-        the self-collision pairs (p,) [m]."""
+        the self-collision pairs (p,) [m], the moving obstacles placed at time ``t`` [s]."""
         cover = self.robot.cover
         clear = []
         centres = []
@@ -207,7 +224,7 @@ class Limits:
             for k, (obstacle, params) in enumerate(zip(self.obstacles, obstacle_params)):
                 if self.exempt[s, k]:
                     continue
-                value = obstacle.symbolic_signed_distance(centre, params)
+                value = obstacle.symbolic_signed_distance_at(centre, params, t)
                 distance = value if distance is None else ca.fmin(distance, value)
             if distance is not None:
                 clear.append(distance - float(self.sphere_radius[s]))
@@ -286,7 +303,7 @@ class ConstraintLog:
         self.velocity[states] = worst(velocity)
         self.squared["velocity-limit"][states] = squared_violation(velocity)
         if limits.checks_collision:
-            clearance = limits.clearances(placements[states])
+            clearance = limits.clearances(placements[states], np.arange(k0, k1 + 1) * self._dt)
             self.clearance[states] = worst(clearance)
             self.squared["collision"][states] = squared_violation(clearance)
         if k1 > k0:
@@ -327,11 +344,12 @@ class ConstraintLog:
                 continue
             t = i * self._dt
             if name == "collision":
-                per_sphere = limits.clearances(placements[i])
-                link, other = limits.clearance_links(int(np.argmin(per_sphere)))
-                depth = f"{-values[i] * 100:.1f} cm at t = {t:.2f} s"
+                per_sphere = limits.clearances(placements[i], t)
+                index = int(np.argmin(per_sphere))
+                link, other = limits.clearance_links(index)
+                depth = f"{-values[i] * 1000:.1f} mm at t = {t:.2f} s"
                 if other is None:
-                    text = f"{link} penetrates an obstacle by {depth}"
+                    text = f"{link} penetrates the {limits.nearest_obstacle(placements[i], index, t)} by {depth}"
                 else:
                     text = f"the covers of {link} and {other} overlap by {depth}"
             elif name == "joint-limit":

@@ -1,4 +1,4 @@
-"""Obstacles: boxes and half-spaces, with signed distances to points in two forms.
+"""Obstacles: boxes, half-spaces and moving spheres, with signed distances to points in two forms.
 
 ``signed_distance`` is the numeric form (NumPy, vectorised over points);
 ``symbolic_signed_distance`` the CasADi form of one point, with the obstacle's pose and size
@@ -15,16 +15,24 @@ from numpy.typing import ArrayLike
 
 from .errors import ShapeError
 from .forms import missing_symbolic
+from .references import minimum_jerk, symbolic_minimum_jerk_phase
 
 
 class Obstacle(ABC):
-    """A rigid obstacle fixed in the world."""
+    """A rigid obstacle, fixed in the world unless ``moving``."""
 
     name: str
+    #: Whether the obstacle moves (its distances then depend on the time).
+    moving: bool = False
 
     @abstractmethod
     def signed_distance(self, points: np.ndarray) -> np.ndarray:
         """Signed distance of points (k, 3) to the surface [m]: negative inside."""
+
+    def signed_distance_at(self, points: np.ndarray, times: ArrayLike | None) -> np.ndarray:
+        """Signed distance of points (..., 3) at ``times`` (broadcast to ``points.shape[:-1]``)
+        [m]; a fixed obstacle ignores the time."""
+        return self.signed_distance(points)
 
     @abstractmethod
     def as_dict(self) -> dict[str, object]:
@@ -37,6 +45,10 @@ class Obstacle(ABC):
     def symbolic_signed_distance(self, point: ca.SX, params: ca.SX) -> ca.SX:
         """Signed distance of one symbolic point (3,) [m], the obstacle given by ``params``."""
         raise NotImplementedError(f"obstacle {type(self).__name__} has no symbolic form")
+
+    def symbolic_signed_distance_at(self, point: ca.SX, params: ca.SX, t: ca.SX) -> ca.SX:
+        """:meth:`symbolic_signed_distance` at time ``t`` [s]; a fixed obstacle ignores it."""
+        return self.symbolic_signed_distance(point, params)
 
     def structure(self) -> tuple[object, ...]:
         """What of this obstacle the compiled code holds as constants (its kind): two obstacles
@@ -146,3 +158,77 @@ class HalfSpace(Obstacle):
 
     def as_dict(self) -> dict[str, object]:
         return {"type": "half-space", "name": self.name, "normal": self.normal.tolist(), "offset": self.offset}
+
+
+class MovingSphere(Obstacle):
+    """A sphere that moves through the workspace: at rest at ``start`` until ``t_start``, then
+    along the straight line to ``end`` on a minimum-jerk schedule, at rest at ``end`` from
+    ``t_end`` on. Its signed distance depends on the time (:meth:`signed_distance_at`); both
+    forms read the same motion (:func:`~softprio_qp.references.minimum_jerk`).
+
+    Args:
+        start, end: Centre at the beginning and at the end of the motion, shape (3,) [m].
+        radius: Radius [m].
+        t_start, t_end: When the motion begins and ends [s].
+        name: Label.
+    """
+
+    moving = True
+
+    def __init__(
+        self, start: ArrayLike, end: ArrayLike, radius: float, t_start: float, t_end: float, name: str = "ball"
+    ) -> None:
+        self.start = np.asarray(start, dtype=float)
+        self.end = np.asarray(end, dtype=float)
+        if self.start.shape != (3,) or self.end.shape != (3,):
+            raise ShapeError(f"moving sphere {name!r}: start and end must have 3 entries [m]")
+        if not (np.isfinite(radius) and radius > 0.0):
+            raise ShapeError(f"moving sphere {name!r}: radius must be positive [m], got {radius}")
+        if not (np.isfinite(t_start) and np.isfinite(t_end) and 0.0 <= t_start < t_end):
+            raise ShapeError(f"moving sphere {name!r}: need 0 <= t_start < t_end [s], got {t_start}, {t_end}")
+        self.radius, self.t_start, self.t_end = float(radius), float(t_start), float(t_end)
+        self.name = name
+
+    def motion(self, times: ArrayLike) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Centre, velocity and acceleration at ``times`` (T,): three (T, 3) arrays [m, m/s, m/s^2]."""
+        s, sd, sdd = minimum_jerk(np.asarray(times, dtype=float) - self.t_start, self.t_end - self.t_start)
+        delta = self.end - self.start
+        return self.start + s[:, None] * delta, sd[:, None] * delta, sdd[:, None] * delta
+
+    def centre_at(self, times: ArrayLike) -> np.ndarray:
+        """Centre at ``times`` (any shape): (..., 3) [m]."""
+        times = np.asarray(times, dtype=float)
+        return self.motion(times.reshape(-1))[0].reshape(*times.shape, 3)
+
+    def signed_distance(self, points: np.ndarray) -> np.ndarray:
+        """Distance to the sphere where it starts (at rest before ``t_start``)."""
+        return self.signed_distance_at(points, np.zeros(np.shape(points)[:-1]))
+
+    def signed_distance_at(self, points: np.ndarray, times: ArrayLike | None) -> np.ndarray:
+        points = np.asarray(points, dtype=float)
+        if times is None:
+            raise ShapeError(f"moving sphere {self.name!r}: its distance needs the time")
+        centre = self.centre_at(np.broadcast_to(np.asarray(times, dtype=float), points.shape[:-1]))
+        return np.linalg.norm(points - centre, axis=-1) - self.radius
+
+    def parameters(self) -> np.ndarray:
+        return np.concatenate([self.start, self.end, [self.radius, self.t_start, self.t_end]])
+
+    def symbolic_signed_distance(self, point: ca.SX, params: ca.SX) -> ca.SX:
+        return self.symbolic_signed_distance_at(point, params, ca.SX(0.0))
+
+    def symbolic_signed_distance_at(self, point: ca.SX, params: ca.SX, t: ca.SX) -> ca.SX:
+        start, end, radius, t_start, t_end = params[:3], params[3:6], params[6], params[7], params[8]
+        centre = start + symbolic_minimum_jerk_phase(t - t_start, t_end - t_start) * (end - start)
+        return ca.norm_2(point - centre) - radius
+
+    def as_dict(self) -> dict[str, object]:
+        return {
+            "type": "moving-sphere",
+            "name": self.name,
+            "start": self.start.tolist(),
+            "end": self.end.tolist(),
+            "radius": self.radius,
+            "t_start": self.t_start,
+            "t_end": self.t_end,
+        }

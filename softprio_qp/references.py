@@ -5,6 +5,9 @@ Each reference is sampled once per rollout over the whole time grid.
 
 from __future__ import annotations
 
+from typing import Any
+
+import casadi as ca
 import numpy as np
 
 
@@ -22,7 +25,17 @@ def minimum_jerk(times: np.ndarray, duration: float | None) -> tuple[np.ndarray,
         return np.ones_like(times), np.zeros_like(times), np.zeros_like(times)
     tau = np.clip(times / duration, 0.0, 1.0)
     active = (times >= 0.0) & (times <= duration)
-    s = tau**3 * (10.0 - 15.0 * tau + 6.0 * tau**2)
+    s = _phase(tau)
     sd = np.where(active, 30.0 * tau**2 * (1.0 - tau) ** 2 / duration, 0.0)
     sdd = np.where(active, 60.0 * tau * (1.0 - tau) * (1.0 - 2.0 * tau) / duration**2, 0.0)
     return s, sd, sdd
+
+
+def symbolic_minimum_jerk_phase(t: ca.SX, duration: ca.SX) -> ca.SX:
+    """The phase ``s(t)`` of :func:`minimum_jerk` as a CasADi expression (``duration > 0``)."""
+    return _phase(ca.fmin(ca.fmax(t / duration, 0.0), 1.0))
+
+
+def _phase(tau: Any) -> Any:
+    """``10 tau^3 - 15 tau^4 + 6 tau^5``, plain arithmetic for both forms."""
+    return tau**3 * (10.0 - 15.0 * tau + 6.0 * tau**2)

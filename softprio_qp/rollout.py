@@ -90,9 +90,10 @@ class RolloutEngine:
             raise ConfigurationError(f"params must be a vector or 'manual', got {params!r}")
         return self.priorities.check(params)
 
-    def collision_distances(self, kin: Kinematics) -> np.ndarray:
-        """Signed distance of every cover sphere to the nearest obstacle at ``kin``'s state [m]."""
-        return self.limits.clearances(kin.joint_placements(self.cover_joints))
+    def collision_distances(self, kin: Kinematics, t: float = 0.0) -> np.ndarray:
+        """Signed distance of every cover sphere to the nearest obstacle at ``kin``'s state and
+        time ``t`` [s] (where the moving obstacles are) [m]."""
+        return self.limits.clearances(kin.joint_placements(self.cover_joints), t)
 
     def run(self, params: np.ndarray | str | None = "manual", detail: bool = False) -> Rollout:
         """Run one episode.

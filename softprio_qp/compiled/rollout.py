@@ -314,7 +314,9 @@ class CasadiRollout:
         if len(limits.bounded):
             margins["joint-limit"] = limits.joint(skin.theta[limits.bounded.tolist()])
         if limits.checks_collision:
-            margins["collision"] = skin.hold("clearance", limits.symbolic_clearances(skin.placements, obstacle_params))
+            t = index * scenario.dt  # the state's time places the moving obstacles
+            clearances = limits.symbolic_clearances(skin.placements, obstacle_params, t)
+            margins["collision"] = skin.hold("clearance", clearances)
         for name, values in margins.items():
             self._fold(acc, name, values, index)
 

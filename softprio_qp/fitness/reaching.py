@@ -1,76 +1,15 @@
-"""Mission fitness functions (higher is better, in [-1, 0]) and the constraint names.
-
-A fitness sees the recorded trajectory of a rollout. Constraint violations are not its
-business: the rollout sets the fitness to -1 with a reason when an enforced constraint is
-violated (paper Sec. III-A), and keeps the value the fitness would have had as
-``raw_fitness`` for optimisers that handle constraints themselves.
-
-A fitness the compiled engine can run also has a symbolic form: a few *accumulators* carried
-through the episode (updated per state and per torque), and the value computed from them by
-the same formula the numeric form uses.
-"""
+"""Reaching a goal with little effort: the paper's fitness (Sec. III-A and III-D)."""
 
 from __future__ import annotations
 
-from abc import ABC, abstractmethod
 from dataclasses import dataclass
 from typing import Any
 
 import casadi as ca
 import numpy as np
 
-from .constraints import CONSTRAINTS, REASONS
-from .errors import ConfigurationError, ShapeError
-
-__all__ = ["CONSTRAINTS", "REASONS", "Fitness", "ReachingFitness"]
-
-
-class Fitness(ABC):
-    """A mission fitness ``phi(q_1..T, u_1..T)``."""
-
-    @abstractmethod
-    def __call__(self, end_effector: np.ndarray, torques: np.ndarray, dt: float) -> float:
-        """Fitness of a trajectory.
-
-        Args:
-            end_effector: End-effector positions, shape (T, 3) [m].
-            torques: Joint torques, shape (T, nv) [N.m].
-            dt: Control period [s].
-        """
-
-    def as_dict(self) -> dict[str, object]:
-        """A JSON-friendly description."""
-        return {"type": type(self).__name__}
-
-    # -- symbolic form (optional) -------------------------------------------------------------
-    #: Names of the accumulators of the symbolic form.
-    accumulators: tuple[str, ...] = ()
-
-    def symbolic_form(self) -> str | None:
-        """Why this fitness cannot be compiled (``None`` when it can)."""
-        if not self.accumulators:
-            return f"fitness {type(self).__name__} has no symbolic form"
-        return None
-
-    def initial_accumulators(self) -> np.ndarray:
-        """The accumulators before the first state."""
-        raise NotImplementedError
-
-    def parameters(self) -> np.ndarray:
-        """What the symbolic form reads as parameters (a goal, ...)."""
-        return np.zeros(0)
-
-    def symbolic_state(self, acc: list[Any], end_effector: Any, weight: Any, params: Any) -> None:
-        """Update ``acc`` in place with one state (``weight`` 0 for the initial one)."""
-        raise NotImplementedError
-
-    def symbolic_control(self, acc: list[Any], torques: Any) -> None:
-        """Update ``acc`` in place with one step's torques."""
-        raise NotImplementedError
-
-    def from_accumulators(self, acc: Any) -> Any:
-        """The fitness (numeric, clipped) or its smooth part (symbolic: ``phi`` unclipped)."""
-        raise NotImplementedError
+from ..errors import ConfigurationError, ShapeError
+from .base import Fitness
 
 
 @dataclass(frozen=True)
@@ -136,7 +75,10 @@ class ReachingFitness(Fitness):
         return self._clipped(-0.5 * (distance + effort))
 
     # -- symbolic form: two accumulators ---------------------------------------------------------
-    accumulators = ("distance", "effort")  # sum_t |p_t - p*| [m]; sum |u|^2 [N^2 m^2] or max |u|_inf [N.m]
+    accumulators: tuple[str, ...] = (
+        "distance",
+        "effort",
+    )  # sum_t |p_t - p*| [m]; sum |u|^2 [N^2 m^2] or max |u|_inf [N.m]
 
     def initial_accumulators(self) -> np.ndarray:
         return np.zeros(2)

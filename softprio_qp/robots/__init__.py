@@ -104,15 +104,22 @@ def _jaco() -> Robot:
     return from_urdf(urdf, name="jaco", package_dirs=[example_robot_data_dir()], armature=JACO_ARMATURE)
 
 
+#: Rotor inertia of the Panda's drives [kg m^2], 0.1 per joint: the value MuJoCo Menagerie's
+#: Panda model (``franka_emika_panda``) declares for every arm joint.
+PANDA_ARMATURE = (0.1,) * 7
+
+
 @register("panda")
 def _panda() -> Robot:
-    """Franka Emika Panda, 7-DOF, fingers fixed (from example-robot-data)."""
+    """Franka Emika Panda, 7-DOF, fingers fixed (from example-robot-data); the drives' rotor
+    inertia :data:`PANDA_ARMATURE` added (the URDF has none)."""
     urdf = example_robot_urdf("panda_description/urdf/panda.urdf")
     return from_urdf(
         urdf,
         name="panda",
         package_dirs=[example_robot_data_dir()],
         locked_joints=["panda_finger_joint1", "panda_finger_joint2"],
+        armature=PANDA_ARMATURE,
     )
 
 

@@ -140,6 +140,12 @@ class Scenario:
         goal = getattr(self.fitness, "goal", None)
         return None if goal is None else np.asarray(goal, dtype=float).reshape(-1, 3)
 
+    @property
+    def via_points(self) -> np.ndarray:
+        """The points the end effector must pass on the way, in order (k, 3) [m]; (0, 3) when
+        the fitness has none."""
+        return np.asarray(getattr(self.fitness, "via", np.zeros((0, 3))), dtype=float).reshape(-1, 3)
+
     def miss(self, end_effector: np.ndarray) -> float:
         """Distance of the end effector's last position (of a path (T, 3)) to its goal [m]
         (``nan`` when the fitness has no goal)."""
@@ -147,8 +153,10 @@ class Scenario:
         return float("nan") if goals is None else float(np.linalg.norm(np.asarray(end_effector)[-1, :3] - goals[0]))
 
     def reached(self, feasible: bool, end_effector: np.ndarray) -> bool:
-        """The success test: feasible, and the end effector ends within :attr:`reach_tolerance`."""
-        return bool(feasible) and self.miss(end_effector) <= self.reach_tolerance
+        """The success test: feasible, the end effector ends within :attr:`reach_tolerance` of its
+        goal, and the path did what the fitness asks on the way (its via points, in order)."""
+        path = np.asarray(end_effector)
+        return bool(feasible) and self.miss(path) <= self.reach_tolerance and self.fitness.completed(path[1:])
 
     def manual_for(self, controller: str, n_params: int | None = None) -> np.ndarray | None:
         """The hand-tuned parameters for ``controller`` (``None`` when there are none that fit)."""

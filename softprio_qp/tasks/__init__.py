@@ -18,6 +18,7 @@ from .frame_position import FramePositionTask
 from .gaze import GazeTask
 from .joint import JointTask
 from .posture import PostureTask
+from .repeller import RepellerTask
 from .rotations import symbolic_log3
 
 __all__ = [
@@ -28,6 +29,7 @@ __all__ = [
     "GazeTask",
     "JointTask",
     "PostureTask",
+    "RepellerTask",
     "Task",
     "TaskTerms",
     "gain",
