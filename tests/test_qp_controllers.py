@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from softprio_qp import ConfigurationError, FramePositionTask, Kinematics, PostureTask, RolloutEngine, controllers
-from softprio_qp.controllers.qp_solvers import WarmQP
+from softprio_qp.controllers.qp_solvers import WarmQP, qp_solver_names
 from softprio_qp.stack import TaskStack
 
 from .test_uf import _argmin_eq5, _metric_matrix
@@ -161,7 +161,7 @@ def test_proxsuite_and_daqp_agree_and_repeat(jaco_wall, name):
         np.testing.assert_array_equal(results[solver].u, again.u)  # bit for bit
     np.testing.assert_allclose(results["proxsuite"].u, results["daqp"].u, atol=1e-6)
     with pytest.raises(ConfigurationError, match="daqp"):
-        controllers.make(name, qp_solver="osqp")
+        controllers.make(name, qp_solver="no-such-solver")
 
 
 def _stiff_kuka(stiffness):
@@ -373,3 +373,22 @@ def test_hqp_orders_must_rank_every_task_once(jaco_wall):
     with pytest.raises(ConfigurationError, match="must rank every task once; the tasks are: end-effector, link 4"):
         controller.reset(jaco_wall.robot, jaco_wall.tasks, jaco_wall.dt)
     assert controllers.make("hqp", orders="a>b;b>a").orders == [["a", "b"], ["b", "a"]]
+
+
+@pytest.mark.parametrize("solver", qp_solver_names())
+def test_every_installed_qp_solver_gives_proxsuites_torques(kuka_table, solver):
+    """`softprio evaluate kuka-table --controller uf-qp --option qp_solver=S`: every solver
+    qpsolvers has installed (and the two driven directly) gives ProxSuite's torques."""
+    short = kuka_table.with_horizon(1.5)
+
+    def torques(name):
+        built = controllers.for_scenario(short, "uf-qp", {"qp_solver": name})
+        return RolloutEngine(short, built).run("manual", detail=True).u
+
+    np.testing.assert_allclose(torques(solver), torques("proxsuite"), atol=1e-6, rtol=0.0)
+
+
+def test_an_unknown_qp_solver_names_the_installed_ones(kuka_table):
+    with pytest.raises(ConfigurationError, match="proxsuite") as info:
+        controllers.for_scenario(kuka_table, "uf-qp", {"qp_solver": "no-such-solver"})
+    assert all(name in str(info.value) for name in qp_solver_names())

@@ -12,7 +12,9 @@ the null space of their rows, level ``k`` solves, over ``y`` (nv variables)::
 
 and ``x_{k+1} = x_k + N_k y``: every level above keeps its task acceleration exactly
 (``A_j N_k = 0``), and ``y = 0`` is feasible (the level above's solution), so no level can be
-made infeasible by the ones below. ``N_k = I - U^T U`` with ``U`` the rows of the levels above
+made infeasible by the ones below. (The bounds of ``N_k y`` are widened to include 0 where
+rounding put ``x_k`` a hair outside them: with an empty null space, ``N_k ~ 0``, an exact solver
+would otherwise call the level infeasible.) ``N_k = I - U^T U`` with ``U`` the rows of the levels above
 orthonormalised by the projectors' Gram-Schmidt rule
 (:func:`~softprio_qp.controllers.projectors.orthonormalised`); a task whose rows span everything
 (a posture) leaves nothing to the levels below it.
@@ -70,7 +72,12 @@ class HQPController(QPController):
         regularization: ``eps``, the weight of ``|y|^2`` in every level (strict convexity; the
             smallest change that serves the level).
         rank_tol: Gram-Schmidt rank rule of the levels' null spaces.
-        limits: The QP options of :class:`~softprio_qp.controllers.qp.QPController`.
+        limits: The QP options of :class:`~softprio_qp.controllers.qp.QPController`, but
+            ``qp_solver`` defaults to ``"daqp"``: a level's constraints ``[N; M N]`` are rank
+            deficient by construction (``N`` a projector), and on such QPs ProxSuite 0.x can
+            loop without returning (a learned ``jaco-wall`` profile's replay hung for minutes
+            inside ``solve``, its iteration limit notwithstanding; DAQP replays it in 4.7 s). DAQP
+            is also the solver of the generated code, so both forms solve the same QPs.
     """
 
     own_options = ("orders", "regularization", "rank_tol")
@@ -84,7 +91,7 @@ class HQPController(QPController):
     ) -> None:
         if not regularization > 0.0:
             raise ConfigurationError("regularization must be positive")
-        super().__init__(**limits)
+        super().__init__(**{"qp_solver": "daqp", **limits})
         self.orders = parse_orders(orders)
         self.regularization = float(regularization)
         self.rank_tol = float(rank_tol)
@@ -142,8 +149,9 @@ class HQPController(QPController):
             g = 2.0 * AN.T @ (A @ x - b)
             C = np.vstack([N, mass @ N])
             mx = mass @ x
-            lower = np.concatenate([lo - x, -self._effort - bias - mx])
-            upper = np.concatenate([hi - x, self._effort - bias - mx])
+            # y = 0 is feasible (x met every bound above): rounding must not make it look otherwise
+            lower = np.minimum(np.concatenate([lo - x, -self._effort - bias - mx]), 0.0)
+            upper = np.maximum(np.concatenate([hi - x, self._effort - bias - mx]), 0.0)
             y, why = self._level_qps[k][level].solve(H, g, C, lower, upper, -self._free, self._free)
             if y is None:
                 return self._fallback(kin, f"level {level + 1} ({terms.tasks[task].name}): {why}")
@@ -183,8 +191,8 @@ class HQPController(QPController):
             H = 2.0 * (AN.T @ AN + w * eye)
             g = 2.0 * AN.T @ (a_k @ x - b_k)
             mx = mass @ x
-            lower = ca.vertcat(lo - x, -effort - bias - mx)
-            upper = ca.vertcat(hi - x, effort - bias - mx)
+            lower = ca.fmin(ca.vertcat(lo - x, -effort - bias - mx), 0.0)  # y = 0 stays feasible
+            upper = ca.fmax(ca.vertcat(hi - x, effort - bias - mx), 0.0)
             y, level_failed, _ = qp.solve(H, g, ca.vertcat(N, mass @ N), lower, upper, -free, free)
             x = x + N @ y
             failed = ca.logic_or(failed, level_failed)

@@ -18,7 +18,7 @@ from ..kinematics import Kinematics
 from ..robots import Robot
 from .base import Controller, Torques
 from .bounds import AccelerationBounds
-from .qp_solvers import QP_SOLVERS, make_qp
+from .qp_solvers import make_qp, qp_solver_names
 
 
 class QPController(Controller):
@@ -33,7 +33,10 @@ class QPController(Controller):
         dt: Control period the bounds assume [s]; ``None``: the rollout's.
         eps_abs: ProxSuite accuracy.
         max_iter: ProxSuite iteration limit; a step that needs more counts as a QP failure.
-        qp_solver: ``"proxsuite"`` (dense ProxQP, the default) or ``"daqp"`` (dual active set).
+        qp_solver: ``"proxsuite"`` (dense ProxQP, the default), ``"daqp"`` (dual active set), or
+            any other solver qpsolvers has installed (``clarabel``, ``osqp``, ``piqp``, ...:
+            :func:`~softprio_qp.controllers.qp_solvers.qp_solver_names`), on the numpy path;
+            the generated code always solves with DAQP.
         reuse_active_set: With ProxSuite, first try the previous step's active set (a KKT
             solve, accepted only when it satisfies every optimality condition) and call
             ProxSuite only when it does not.
@@ -55,7 +58,7 @@ class QPController(Controller):
     ) -> None:
         if horizon < 1 or (dt is not None and not dt > 0.0):
             raise ConfigurationError("horizon must be >= 1 and dt positive (or None: the rollout's period)")
-        check_choice("qp_solver", qp_solver, QP_SOLVERS)
+        check_choice("qp_solver", qp_solver, qp_solver_names())
         self.joint_limits = check_flag("joint_limits", joint_limits)
         self.velocity_limits = check_flag("velocity_limits", velocity_limits)
         self.horizon = int(horizon)

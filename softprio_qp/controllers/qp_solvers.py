@@ -1,7 +1,11 @@
 """The QP solvers of the numpy QP controllers: ProxSuite warm-started, polished, with active-set
-reuse (the default), and DAQP; :func:`make_qp` picks one by name."""
+reuse (the default), DAQP, and any other solver `qpsolvers <https://qpsolvers.github.io>`_ has
+installed (its point polished the same way); :func:`make_qp` picks one by name."""
 
 from __future__ import annotations
+
+import warnings
+from typing import Any
 
 import numpy as np
 import proxsuite
@@ -9,12 +13,82 @@ from scipy.linalg import lapack
 
 from ..errors import UnknownChoiceError
 
+#: The solvers driven directly (warm starts, active-set reuse); every other name goes to qpsolvers.
 QP_SOLVERS = ("proxsuite", "daqp")
 
 _SOLVED = proxsuite.proxqp.QPSolverOutput.PROXQP_SOLVED
 
 
-class WarmQP:
+class ActiveSets:
+    """The exact optimum of a strictly convex QP from an active set: the KKT system of the rows
+    held at their bounds, solved with LAPACK, and the test that it is the optimum (primal
+    feasible, multipliers of the right signs). The solvers share it to polish their points."""
+
+    @staticmethod
+    def _kkt_system(H: np.ndarray, g: np.ndarray, Ga: np.ndarray, bound: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``[[H, Ga'], [Ga, 0]]`` and ``[-g; bound]``: the KKT system of the active rows."""
+        n, m = H.shape[0], Ga.shape[0]
+        kkt = np.zeros((n + m, n + m))
+        kkt[:n, :n] = H
+        kkt[:n, n:] = Ga.T
+        kkt[n:, :n] = Ga
+        return kkt, np.concatenate([-g, bound])
+
+    def _kkt(
+        self, H: np.ndarray, g: np.ndarray, Ga: np.ndarray, bound: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray] | None:
+        """``(x, multipliers)`` of ``min 1/2 x'Hx + g'x  s.t.  Ga x = bound``, or ``None``."""
+        n = H.shape[0]
+        if Ga.shape[0] == 0:
+            x, info = lapack.dposv(H, -g)[1:]
+            return (x, np.zeros(0)) if info == 0 else None
+        solution, info = lapack.dgesv(*self._kkt_system(H, g, Ga, bound))[2:]
+        if info != 0:
+            return None
+        return solution[:n], solution[n:]
+
+    def _try_active_set(
+        self,
+        H: np.ndarray,
+        g: np.ndarray,
+        G: np.ndarray,
+        lower: np.ndarray,
+        upper: np.ndarray,
+        active: np.ndarray,
+        at_upper: np.ndarray,
+    ) -> np.ndarray | None:
+        """The optimum when ``active`` (rows at their upper bound where ``at_upper``) is the
+        optimal active set: KKT solution primal feasible, multipliers of the right sign."""
+        bound = np.where(at_upper, upper[active], lower[active])
+        if not np.all(np.isfinite(bound)):
+            return None
+        solved = self._kkt(H, g, G[active], bound)
+        if solved is None:
+            return None
+        x, lam = solved
+        gx = G @ x
+        scale = 1.0 + float(np.abs(gx).max())
+        if not max(float((lower - gx).max()), float((gx - upper).max())) <= 1e-9 * scale:
+            return None
+        # L = f + lam'(Ga x - bound): lam >= 0 at an upper bound, <= 0 at a lower one
+        signed = np.where(at_upper, lam, -lam)
+        if len(signed) and not float(signed.min()) >= -1e-9 * (1.0 + float(np.abs(lam).max())):
+            return None
+        return x
+
+    def polish_point(
+        self, H: np.ndarray, g: np.ndarray, G: np.ndarray, lower: np.ndarray, upper: np.ndarray, x: np.ndarray
+    ) -> np.ndarray | None:
+        """The optimum of the active set of a solver's point ``x`` (rows within a relative 1e-7
+        of a bound), or ``None`` when that set's KKT point is not the optimum."""
+        gx = G @ x
+        tol = 1e-7 * (1.0 + float(np.abs(gx).max()))
+        near_upper, near_lower = np.abs(gx - upper) <= tol, np.abs(gx - lower) <= tol
+        active = near_upper | near_lower
+        return self._try_active_set(H, g, G, lower, upper, np.flatnonzero(active), near_upper[active])
+
+
+class WarmQP(ActiveSets):
     """A ProxSuite dense QP, initialised on the first step and updated + warm-started after,
     skipped when the previous step's active set still solves the QP.
 
@@ -146,58 +220,6 @@ class WarmQP:
         self.exact += 1
         return x
 
-    @staticmethod
-    def _kkt_system(H: np.ndarray, g: np.ndarray, Ga: np.ndarray, bound: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """``[[H, Ga'], [Ga, 0]]`` and ``[-g; bound]``: the KKT system of the active rows."""
-        n, m = H.shape[0], Ga.shape[0]
-        kkt = np.zeros((n + m, n + m))
-        kkt[:n, :n] = H
-        kkt[:n, n:] = Ga.T
-        kkt[n:, :n] = Ga
-        return kkt, np.concatenate([-g, bound])
-
-    def _kkt(
-        self, H: np.ndarray, g: np.ndarray, Ga: np.ndarray, bound: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray] | None:
-        """``(x, multipliers)`` of ``min 1/2 x'Hx + g'x  s.t.  Ga x = bound``, or ``None``."""
-        n = H.shape[0]
-        if Ga.shape[0] == 0:
-            x, info = lapack.dposv(H, -g)[1:]
-            return (x, np.zeros(0)) if info == 0 else None
-        solution, info = lapack.dgesv(*self._kkt_system(H, g, Ga, bound))[2:]
-        if info != 0:
-            return None
-        return solution[:n], solution[n:]
-
-    def _try_active_set(
-        self,
-        H: np.ndarray,
-        g: np.ndarray,
-        G: np.ndarray,
-        lower: np.ndarray,
-        upper: np.ndarray,
-        active: np.ndarray,
-        at_upper: np.ndarray,
-    ) -> np.ndarray | None:
-        """The optimum when ``active`` (rows at their upper bound where ``at_upper``) is the
-        optimal active set: KKT solution primal feasible, multipliers of the right sign."""
-        bound = np.where(at_upper, upper[active], lower[active])
-        if not np.all(np.isfinite(bound)):
-            return None
-        solved = self._kkt(H, g, G[active], bound)
-        if solved is None:
-            return None
-        x, lam = solved
-        gx = G @ x
-        scale = 1.0 + float(np.abs(gx).max())
-        if not max(float((lower - gx).max()), float((gx - upper).max())) <= 1e-9 * scale:
-            return None
-        # L = f + lam'(Ga x - bound): lam >= 0 at an upper bound, <= 0 at a lower one
-        signed = np.where(at_upper, lam, -lam)
-        if len(signed) and not float(signed.min()) >= -1e-9 * (1.0 + float(np.abs(lam).max())):
-            return None
-        return x
-
     def _polish(
         self, H: np.ndarray, g: np.ndarray, G: np.ndarray, lower: np.ndarray, upper: np.ndarray, x: np.ndarray
     ) -> np.ndarray | None:
@@ -300,12 +322,86 @@ class DaqpQP:
         return np.asarray(x, dtype=float), None
 
 
+class QpsolversQP(ActiveSets):
+    """The same QP through qpsolvers with one of the solvers it has installed (``clarabel``,
+    ``osqp``, ``piqp``, ``quadprog``, ...), the two-sided rows ``l <= C x <= u`` given as
+    ``G x <= h`` (infinite sides left out). Its point is polished like ProxSuite's: the KKT system
+    of its active set solved again with LAPACK, so that every solver that finds the optimum's
+    active set returns the optimum to machine precision (an interior-point or ADMM point is only
+    near it); the point stays as the solver gave it when that set is not the optimum's.
+
+    Args:
+        solver: A name in ``qpsolvers.available_solvers``.
+        n: Variables.
+        n_in: Inequality rows of ``C``.
+    """
+
+    def __init__(self, solver: str, n: int, n_in: int) -> None:
+        import qpsolvers
+        import qpsolvers.warnings
+
+        self._qpsolvers, self.solver = qpsolvers, solver
+        self.iterations = 0
+        self.polished = 0
+
+    def solve(
+        self,
+        H: np.ndarray,
+        g: np.ndarray,
+        C: np.ndarray,
+        l: np.ndarray,  # noqa: E741
+        u: np.ndarray,
+        l_box: np.ndarray,
+        u_box: np.ndarray,
+    ) -> tuple[np.ndarray | None, str | None]:
+        """The (polished) solution, or ``None`` with the reason it failed."""
+        upper, lower = np.isfinite(u), np.isfinite(l)
+        G = np.vstack([C[upper], -C[lower]])
+        h = np.concatenate([u[upper], -l[lower]])
+        problem = self._qpsolvers.Problem(H, g, G, h, lb=l_box, ub=u_box)
+        with warnings.catch_warnings():  # dense on purpose (a sparse solver's conversion note),
+            warnings.simplefilter("ignore", self._qpsolvers.warnings.SparseConversionWarning)
+            warnings.simplefilter("ignore", PendingDeprecationWarning)  # OSQP's about its own API
+            solution = self._qpsolvers.solve_problem(problem, solver=self.solver, **_ACCURACY.get(self.solver, {}))
+        x = solution.x
+        if not solution.found or x is None or not np.all(np.isfinite(x)):
+            return None, f"{self.solver} (through qpsolvers) found no solution"
+        stacked = np.vstack([C, np.eye(len(g))])
+        polished = self.polish_point(
+            H, g, stacked, np.concatenate([l, l_box]), np.concatenate([u, u_box]), np.asarray(x, dtype=float)
+        )
+        if polished is None:
+            return np.asarray(x, dtype=float), None
+        self.polished += 1
+        return polished, None
+
+
+#: Accuracy options of the solvers qpsolvers forwards them to (their own names): tight, so that
+#: the polish finds the optimum's active set; a solver not listed runs with its defaults.
+_ACCURACY: dict[str, dict[str, Any]] = {
+    "clarabel": {"tol_gap_abs": 1e-10, "tol_gap_rel": 1e-10, "tol_feas": 1e-10},
+    "osqp": {"eps_abs": 1e-10, "eps_rel": 1e-10, "max_iter": 100000},
+    "piqp": {"eps_abs": 1e-10, "eps_rel": 1e-10},
+    "proxqp": {"eps_abs": 1e-10, "eps_rel": 0.0},
+}
+
+
+def qp_solver_names() -> list[str]:
+    """Every ``qp_solver`` this machine has: the two driven directly, then qpsolvers' others."""
+    import qpsolvers
+
+    return [*QP_SOLVERS, *sorted(s for s in qpsolvers.available_solvers if s != "daqp")]
+
+
 def make_qp(
     solver: str, n: int, n_in: int, eps_abs: float, max_iter: int, reuse_active_set: bool = True
-) -> WarmQP | DaqpQP:
-    """The QP backend named ``solver``: ``"proxsuite"`` (default) or ``"daqp"``."""
+) -> WarmQP | DaqpQP | QpsolversQP:
+    """The QP backend named ``solver``: ``"proxsuite"`` (default), ``"daqp"``, or any other
+    solver qpsolvers has installed (:func:`qp_solver_names`)."""
     if solver == "proxsuite":
         return WarmQP(n, n_in, eps_abs=eps_abs, max_iter=max_iter, reuse_active_set=reuse_active_set)
     if solver == "daqp":
         return DaqpQP(n, n_in, eps_abs=eps_abs, max_iter=max_iter)
-    raise UnknownChoiceError("qp_solver", solver, QP_SOLVERS)
+    if solver in qp_solver_names():
+        return QpsolversQP(solver, n, n_in)
+    raise UnknownChoiceError("qp_solver", solver, qp_solver_names())
