@@ -168,7 +168,10 @@ class MovingSphere(Obstacle):
 
     Args:
         start, end: Centre at the beginning and at the end of the motion, shape (3,) [m].
-        radius: Radius [m].
+        radius: Radius [m] (of the body the pybullet and HTML replays move).
+        clearance: Distance the robot's cover must keep from the ball besides [m]: its signed
+            distance is to a sphere of ``radius + clearance`` (a safety margin: a replay that
+            follows the path within a few millimetres does not touch the ball).
         t_start, t_end: When the motion begins and ends [s].
         name: Label.
     """
@@ -176,7 +179,14 @@ class MovingSphere(Obstacle):
     moving = True
 
     def __init__(
-        self, start: ArrayLike, end: ArrayLike, radius: float, t_start: float, t_end: float, name: str = "ball"
+        self,
+        start: ArrayLike,
+        end: ArrayLike,
+        radius: float,
+        t_start: float,
+        t_end: float,
+        name: str = "ball",
+        clearance: float = 0.0,
     ) -> None:
         self.start = np.asarray(start, dtype=float)
         self.end = np.asarray(end, dtype=float)
@@ -186,7 +196,10 @@ class MovingSphere(Obstacle):
             raise ShapeError(f"moving sphere {name!r}: radius must be positive [m], got {radius}")
         if not (np.isfinite(t_start) and np.isfinite(t_end) and 0.0 <= t_start < t_end):
             raise ShapeError(f"moving sphere {name!r}: need 0 <= t_start < t_end [s], got {t_start}, {t_end}")
+        if not (np.isfinite(clearance) and clearance >= 0.0):
+            raise ShapeError(f"moving sphere {name!r}: clearance must be >= 0 [m], got {clearance}")
         self.radius, self.t_start, self.t_end = float(radius), float(t_start), float(t_end)
+        self.clearance = float(clearance)
         self.name = name
 
     def motion(self, times: ArrayLike) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -209,10 +222,10 @@ class MovingSphere(Obstacle):
         if times is None:
             raise ShapeError(f"moving sphere {self.name!r}: its distance needs the time")
         centre = self.centre_at(np.broadcast_to(np.asarray(times, dtype=float), points.shape[:-1]))
-        return np.linalg.norm(points - centre, axis=-1) - self.radius
+        return np.linalg.norm(points - centre, axis=-1) - (self.radius + self.clearance)
 
     def parameters(self) -> np.ndarray:
-        return np.concatenate([self.start, self.end, [self.radius, self.t_start, self.t_end]])
+        return np.concatenate([self.start, self.end, [self.radius + self.clearance, self.t_start, self.t_end]])
 
     def symbolic_signed_distance(self, point: ca.SX, params: ca.SX) -> ca.SX:
         return self.symbolic_signed_distance_at(point, params, ca.SX(0.0))
@@ -229,6 +242,7 @@ class MovingSphere(Obstacle):
             "start": self.start.tolist(),
             "end": self.end.tolist(),
             "radius": self.radius,
+            "clearance": self.clearance,
             "t_start": self.t_start,
             "t_end": self.t_end,
         }

@@ -46,10 +46,17 @@ def _profile_labels(n_profiles: int, task_names: list[str]) -> list[str]:
 
 
 def _draw_obstacles(ax: Any, obstacles: list[Any], dims: tuple[int, int]) -> None:
-    """Boxes as their axis-aligned footprint on the plane ``dims`` (labelled once)."""
-    from matplotlib.patches import Rectangle
+    """Boxes as their axis-aligned footprint on the plane ``dims`` (labelled once), moving
+    spheres as the band they sweep."""
+    from matplotlib.patches import Circle, Rectangle
 
-    from .obstacles import Box
+    from .obstacles import Box, MovingSphere
+
+    for k, ball in enumerate(o for o in obstacles if isinstance(o, MovingSphere)):
+        ends = np.array([ball.start, ball.end])[:, list(dims)]
+        ax.plot(*ends.T, color="C3", alpha=0.6, linestyle="--", label="moving ball's centre" if k == 0 else None)
+        for end in ends:  # the ball where it starts and where it stops
+            ax.add_patch(Circle(tuple(end), ball.radius, color="C3", alpha=0.25, zorder=0))
 
     for k, box in enumerate(o for o in obstacles if isinstance(o, Box)):
         signs = np.array(np.meshgrid([-1, 1], [-1, 1], [-1, 1])).reshape(3, -1).T
@@ -240,57 +247,61 @@ def _task_units(scenario: Any, n_tasks: int) -> list[str]:
 
 
 def bench_figures(folder: str | Path) -> dict[str, Any]:
-    """Fitness distributions and learning curves of the benchmark in ``folder``, by file stem."""
+    """The figures of the benchmark in ``folder``, by file stem: per mission ``mission_NAME``
+    (its entries' final fitness distributions and learning curves) and ``paths_NAME`` (Fig. 4,
+    when it has feasible learned runs)."""
     from .bench import BenchResult
 
     result = BenchResult.load(Path(folder) / "results.json")
     plt = _pyplot()
-    scenarios = list(dict.fromkeys(row["scenario"] for row in result.rows))
     figures: dict[str, Any] = {}
-
-    fig, axes = plt.subplots(1, len(scenarios), figsize=(5.5 * len(scenarios), 4.5), dpi=110, squeeze=False)
-    for ax, scenario in zip(axes[0], scenarios):
+    for scenario in dict.fromkeys(row["scenario"] for row in result.rows):
         rows = [r for r in result.rows if r["scenario"] == scenario]
-        samples = [[run["fitness"] for run in r["runs"]] for r in rows]
-        labels = [f"{r['controller']}\n{r['optimizer']}, {r['init']}" for r in rows]
-        ax.boxplot(samples, showfliers=False)
-        rng = np.random.default_rng(0)  # jitter for the points only
-        for k, values in enumerate(samples):
-            feasible = np.array([run["feasible"] for run in rows[k]["runs"]])
-            x = k + 1 + rng.uniform(-0.12, 0.12, len(values))
-            y = np.asarray(values, dtype=float)
-            ax.plot(x[feasible], y[feasible], "o", color="C0", alpha=0.7, label="feasible run" if k == 0 else None)
-            ax.plot(x[~feasible], y[~feasible], "x", color="C3", label="infeasible run (-1)" if k == 0 else None)
-        ax.set_xticks(range(1, len(rows) + 1), labels, fontsize=8)
-        ax.set(xlabel="entry", ylabel="final fitness [-]", title=f"{scenario}: {result.restarts} restarts")
-        ax.legend(loc="best", fontsize=8)
-    fig.tight_layout()
-    figures["fitness_distributions"] = fig
-
-    fig, axes = plt.subplots(1, len(scenarios), figsize=(5.5 * len(scenarios), 4.5), dpi=110, squeeze=False)
-    for ax, scenario in zip(axes[0], scenarios):
-        for row in (r for r in result.rows if r["scenario"] == scenario):
-            curves = [run["curve"] for run in row["runs"] if run["curve"]]
-            label = f"{row['controller']} ({row['optimizer']}, {row['init']})"
-            if not curves:  # the manual profile: a level
-                ax.axhline(row["fitness_mean"], color="0.4", linestyle="--", label=label)
-                continue
-            length = min(len(c) for c in curves)
-            stack = np.array([c[:length] for c in curves])
-            gens = np.arange(1, length + 1)
-            mean, std = stack.mean(axis=0), stack.std(axis=0)
-            line = ax.plot(gens, mean, label=f"{label}, mean +- std")[0]
-            ax.fill_between(gens, mean - std, mean + std, color=line.get_color(), alpha=0.2)
-        ax.xaxis.set_major_locator(_integer_ticks())
-        ax.set(xlabel="generation", ylabel="best fitness so far [-]", title=f"{scenario}: learning curves")
-        ax.legend(loc="best", fontsize=8)
-    fig.tight_layout()
-    figures["learning_curves"] = fig
-    for scenario in scenarios:
-        fig = _mean_paths_figure(result, scenario)
-        if fig is not None:
-            figures[f"paths_{scenario}"] = fig
+        fig, (ax_fitness, ax_curves) = plt.subplots(1, 2, figsize=(6.0 + 0.7 * len(rows), 4.8), dpi=110)
+        _fitness_distributions(ax_fitness, rows, scenario)
+        _learning_curves(ax_curves, rows, scenario)
+        fig.tight_layout()
+        figures[f"mission_{scenario}"] = fig
+        paths = _mean_paths_figure(result, scenario)
+        if paths is not None:
+            figures[f"paths_{scenario}"] = paths
     return figures
+
+
+def _fitness_distributions(ax: Any, rows: list[dict[str, Any]], scenario: str) -> None:
+    """Box plots of the entries' final fitness, every run a point (crosses: infeasible)."""
+    samples = [[run["fitness"] for run in r["runs"]] for r in rows]
+    labels = [f"{r['controller']}\n{r['init']}" for r in rows]
+    ax.boxplot(samples, showfliers=False)
+    rng = np.random.default_rng(0)  # jitter for the points only
+    for k, values in enumerate(samples):
+        feasible = np.array([run["feasible"] for run in rows[k]["runs"]], dtype=bool)
+        x = k + 1 + rng.uniform(-0.12, 0.12, len(values))
+        y = np.asarray(values, dtype=float)
+        ax.plot(x[feasible], y[feasible], "o", color="C0", alpha=0.7, label="feasible run" if k == 0 else None)
+        ax.plot(x[~feasible], y[~feasible], "x", color="C3", label="infeasible run (-1)" if k == 0 else None)
+    ax.set_xticks(range(1, len(rows) + 1), labels, fontsize=8)
+    ax.set(xlabel="entry", ylabel="final fitness [-]", title=f"{scenario}: final fitness per run")
+    ax.legend(loc="best", fontsize=8)
+
+
+def _learning_curves(ax: Any, rows: list[dict[str, Any]], scenario: str) -> None:
+    """Mean +- std over the runs of each entry's best fitness so far, per generation."""
+    for row in rows:
+        curves = [run["curve"] for run in row["runs"] if run["curve"]]
+        label = f"{row['controller']} ({row['optimizer']}, {row['init']})"
+        if not curves:  # the manual profile: a level
+            ax.axhline(row["fitness_mean"], color="0.4", linestyle="--", label=label)
+            continue
+        length = min(len(c) for c in curves)
+        stack = np.array([c[:length] for c in curves])
+        gens = np.arange(1, length + 1)
+        mean, std = stack.mean(axis=0), stack.std(axis=0)
+        line = ax.plot(gens, mean, label=f"{label}, mean +- std")[0]
+        ax.fill_between(gens, mean - std, mean + std, color=line.get_color(), alpha=0.2)
+    ax.xaxis.set_major_locator(_integer_ticks())
+    ax.set(xlabel="generation", ylabel="best fitness so far [-]", title=f"{scenario}: learning curves")
+    ax.legend(loc="best", fontsize=7)
 
 
 def _mean_paths_figure(result: Any, scenario_name: str) -> Any:

@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 
 from .errors import ConfigurationError
-from .obstacles import Box
+from .obstacles import Box, MovingSphere
 from .records import Rollout, write_atomically
 from .scenarios import Scenario
 
@@ -110,6 +110,17 @@ class _Scene:
         )
 
 
+def _add_moving_obstacles(scene: Any, g: Any, scenario: Scenario) -> list[tuple[Any, MovingSphere]]:
+    """A sphere per moving obstacle, where it starts; its path and the obstacle, for the animation."""
+    balls = []
+    for k, ball in enumerate(o for o in scenario.obstacles if isinstance(o, MovingSphere)):
+        material = g.MeshLambertMaterial(color=_colour(OBSTACLE_RGB), opacity=0.8, transparent=True)
+        at_start = np.eye(4)
+        at_start[:3, 3] = ball.start
+        balls.append((scene.add(f"obstacles/moving{k}_{ball.name}", g.Sphere(ball.radius), material, at_start), ball))
+    return balls
+
+
 def write_html(scenario: Scenario, rollout: Rollout, path: str | Path, title: str = "") -> Path:
     """Write the animated replay of ``rollout`` (a run of ``scenario``) to ``path`` (``.html``).
 
@@ -144,6 +155,7 @@ def write_html(scenario: Scenario, rollout: Rollout, path: str | Path, title: st
         transform[:3, :3], transform[:3, 3] = obstacle.rotation, obstacle.center
         material = g.MeshLambertMaterial(color=_colour(OBSTACLE_RGB), opacity=0.8, transparent=True)
         scene.add(f"obstacles/{k}_{obstacle.name}", g.Box(list(2.0 * obstacle.half_extents)), material, transform)
+    balls = _add_moving_obstacles(scene, g, scenario)  # animated with the robot
     goals = scenario.goal_points
     for k, point in enumerate([] if goals is None else goals):  # the end effector's, then the others'
         marker = np.eye(4)
@@ -168,6 +180,10 @@ def write_html(scenario: Scenario, rollout: Rollout, path: str | Path, title: st
         for k, (link_path, local) in enumerate(links):
             at = mc.animation.AnimationFrameVisualizer(animation, link_path, frame)
             at.set_transform(geom_data.oMg[k].homogeneous @ local)
+        for ball_path, ball in balls:
+            placed = np.eye(4)
+            placed[:3, 3] = ball.centre_at(np.array([t]))[0]
+            mc.animation.AnimationFrameVisualizer(animation, ball_path, frame).set_transform(placed)
     from meshcat.commands import SetAnimation, SetTransform
 
     pin.forwardKinematics(model, data, rollout.q[0])  # the start pose, before the animation plays

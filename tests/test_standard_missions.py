@@ -15,6 +15,7 @@ from softprio_qp import (
     RepellerTask,
     ShapeError,
     controllers,
+    replay,
     rollout,
     scenarios,
 )
@@ -71,7 +72,7 @@ def _fitness_bad_radius():
     return ViaPointFitness(GOAL, eps_max=1.0, u_max=1.0, via=VIA, pass_radius=0.0)
 
 
-@pytest.mark.parametrize("name", ["panda-shelf", "ur5-via"])
+@pytest.mark.parametrize("name", ["panda-shelf", "ur5-via", "iiwa-ball"])
 def test_the_new_missions_are_listed_with_a_description(name):
     assert name in scenarios.names()
     scenario = scenarios.make(name)
@@ -87,6 +88,10 @@ CLAIMS = {
     ("ur5-via", "uf-qp"): (True, True),
     ("ur5-via", "ghc"): (True, False),
     ("ur5-via", "hqp"): (True, True),
+    ("iiwa-ball", "uf"): (True, True),
+    ("iiwa-ball", "uf-qp"): (True, True),
+    ("iiwa-ball", "ghc"): (True, True),
+    ("iiwa-ball", "hqp"): (True, True),
 }
 
 
@@ -147,11 +152,17 @@ def test_a_moving_sphere_has_one_distance_in_both_forms():
     symbolic = [float(f(p, s)) for p, s in zip(points, times)]
     np.testing.assert_allclose(symbolic, numeric, atol=1e-12)
     np.testing.assert_allclose(numeric, np.linalg.norm(points - BALL.centre_at(times), axis=1) - 0.08, atol=1e-12)
+    # a clearance widens the sphere the robot is checked against, in both forms, not the ball
+    kept = MovingSphere(BALL.start, BALL.end, 0.08, 1.0, 3.0, clearance=0.01)
+    g = ca.Function("g", [point, t], [kept.symbolic_signed_distance_at(point, ca.DM(kept.parameters()), t)])
+    np.testing.assert_allclose(kept.signed_distance_at(points, times), numeric - 0.01, atol=1e-12)
+    np.testing.assert_allclose([float(g(p, s)) for p, s in zip(points, times)], numeric - 0.01, atol=1e-12)
+    assert kept.radius == 0.08 and kept.as_dict()["clearance"] == 0.01
 
 
 @pytest.mark.parametrize("pushes", [True, False])
 def test_the_repeller_imposes_its_rectified_law_on_the_distance(jaco, rng, pushes):
-    """If A qdd = b, the distance to the moving centre has d'' = max(Kp (d_s - d) - Kd d', 0)
+    """If A qdd = b, the distance to the moving centre has d'' = Kp max(d_s - d, 0) - Kd d'
     (finite differences along the motion, the ball moving too)."""
     kin = Kinematics(jaco)
     q, qd = random_state(jaco, rng)
@@ -174,6 +185,42 @@ def test_the_repeller_imposes_its_rectified_law_on_the_distance(jaco, rng, pushe
 
     d0, dp, dm = distance_at(0.0), distance_at(h), distance_at(-h)
     velocity, acceleration = (dp - dm) / (2 * h), (dp - 2 * d0 + dm) / h**2
-    desired = max(50.0 * (task.safe_distance - d0) - 10.0 * velocity, 0.0)
-    assert (desired > 0.0) == pushes
+    spring = 50.0 * max(task.safe_distance - d0, 0.0)
+    assert (spring > 0.0) == pushes
+    desired = spring - 10.0 * velocity
     assert acceleration == pytest.approx(desired, abs=2e-3 * max(1.0, desired))
+
+
+def test_the_ball_hits_the_arm_unless_the_repeller_acts_and_pybullet_agrees():
+    scenario = scenarios.make("iiwa-ball")
+    held = np.r_[np.full(5, 4.0), np.full(5, -2.0), np.full(5, -8.0)]  # hand and posture, no repeller
+    hit = rollout(scenario, "uf", held)
+    assert hit.reason == "collision" and "the ball" in hit.message
+    assert 2.3 < hit.failure_step * scenario.dt < 2.75  # as the ball arrives, not before it moves
+    report = replay.replay(scenario, "uf", held)
+    # pybullet's ball, moved along the same path, meets the arm's meshes too (its contact then
+    # pushes the arm: a touch, where Pinocchio's conservative capsules already overlap)
+    assert report.mesh_distance_m["ball"] < 1e-3
+    manual = replay.replay(scenario, "uf", "manual")
+    assert manual.replay.feasible and not manual.replay_collides
+    assert manual.mesh_distance_m["ball"] > 0.01
+    assert scenario.reached(True, manual.replay.end_effector)
+
+
+@pytest.mark.skipif(compiler() is None, reason="needs a C compiler")
+@pytest.mark.parametrize("controller", ["uf", "hqp"])
+def test_the_repeller_and_the_moving_ball_compile_and_follow_numpy(controller):
+    scenario = scenarios.make("iiwa-ball")
+    built = controllers.for_scenario(scenario, controller)
+    compiled, engine = CasadiRollout(scenario, built), RolloutEngine(scenario, built)
+    manual = scenario.manual_for(controller)
+    reference = engine.run(manual, detail=True)
+    traj = compiled.trajectory(manual)
+    np.testing.assert_allclose(traj["end_effector"], reference.end_effector, atol=1e-6)
+    np.testing.assert_allclose(traj["u"], reference.u, atol=1e-6)
+    rng = np.random.default_rng(1)
+    candidates = [manual + rng.normal(0.0, 1.5, manual.size) for _ in range(4)]
+    for candidate, evaluation in zip(candidates, compiled.evaluate(candidates)):
+        expected = engine.run(candidate)
+        assert evaluation.feasible == expected.feasible and evaluation.reason == expected.reason
+        assert evaluation.fitness == pytest.approx(expected.fitness, abs=1e-6)

@@ -117,5 +117,6 @@ def _kuka_table(name: str, constraints: tuple[str, ...]) -> Scenario:
             "hqp": {"orders": [["flange", "posture"]]},
         },
         description="KUKA LWR 4+ from straight up to a goal beneath a plate (Modugno et al. 2016, Sec. III-D; "
-        "the authors' scene).",
+        "the authors' scene), "
+        + ("-1 on a collision only (the paper's rule)." if constraints == ("collision",) else "every limit enforced."),
     )

@@ -58,6 +58,7 @@ from ..obstacles import Box, HalfSpace
 from ..tasks import FramePoseTask, PostureTask
 from .base import Scenario
 from .registry import register
+from .tuning import controller_options, squared_effort
 
 #: The Panda's ``ready`` posture (franka_ros) [rad].
 READY = np.array([0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785])
@@ -97,7 +98,7 @@ def panda_shelf() -> Scenario:
         ),
         PostureTask(READY, kp=KP_POSTURE, kd=2.0 * np.sqrt(KP_POSTURE), name="posture"),
     ]
-    effort = float(np.sum(np.asarray(robot.effort_limit) ** 2))
+    effort = squared_effort(robot)
     return Scenario(
         name="panda-shelf",
         robot=robot,
@@ -112,11 +113,7 @@ def panda_shelf() -> Scenario:
         manual_params={"uf": MANUAL_UF, "uf-qp": MANUAL_UF_QP, "ghc": MANUAL_GHC, "hqp": MANUAL_HQP},
         joint_damping=JOINT_DAMPING,
         reach_tolerance=0.01,
-        controller_options={
-            "uf": {"metric": "resolved-acceleration", "lam": LAM, "bias": "once"},
-            "uf-qp": {"metric": "resolved-acceleration", "lam": LAM},
-            "hqp": {"orders": [["hand pose", "posture"], ["posture", "hand pose"]]},
-        },
+        controller_options=controller_options(LAM, [["hand pose", "posture"], ["posture", "hand pose"]]),
         description="Franka Panda turns its hand from pointing down to pointing into a shelf slot, between two "
         "boards (a 6-D pose task against the posture).",
     )

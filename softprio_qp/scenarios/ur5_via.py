@@ -56,6 +56,7 @@ from ..obstacles import Box
 from ..tasks import FramePositionTask, PostureTask
 from .base import Scenario
 from .registry import register
+from .tuning import controller_options, squared_effort
 
 Q0 = np.array([-0.629, -1.079, 1.516, -2.155, -1.555, 0.0])  # [rad]
 VIA = np.array([0.42, -0.05, 0.23])  # [m]
@@ -85,7 +86,7 @@ def ur5_via() -> Scenario:
         FramePositionTask("tool0", GOAL, kp=KP_HAND, kd=kd, name="goal"),
         PostureTask(Q0, kp=KP_POSTURE, kd=2.0 * np.sqrt(KP_POSTURE), name="posture"),
     ]
-    effort = float(np.sum(np.asarray(robot.effort_limit) ** 2))
+    effort = squared_effort(robot)
     fitness = ViaPointFitness(
         GOAL, eps_max=n_steps * 1.0, u_max=n_steps * effort / 2.0, via=VIA[None, :], pass_radius=PASS_RADIUS
     )
@@ -103,10 +104,6 @@ def ur5_via() -> Scenario:
         manual_params={"uf": MANUAL_UF, "uf-qp": MANUAL_UF_QP, "ghc": MANUAL_GHC, "hqp": MANUAL_HQP},
         joint_damping=JOINT_DAMPING,
         reach_tolerance=0.02,
-        controller_options={
-            "uf": {"metric": "resolved-acceleration", "lam": LAM, "bias": "once"},
-            "uf-qp": {"metric": "resolved-acceleration", "lam": LAM},
-            "hqp": {"orders": [["via", "goal", "posture"], ["goal", "via", "posture"]]},
-        },
+        controller_options=controller_options(LAM, [["via", "goal", "posture"], ["goal", "via", "posture"]]),
         description="UR5 passes a via point in front of a pole, then reaches a goal behind it (task sequencing).",
     )

@@ -34,7 +34,7 @@ import numpy as np
 
 from ..errors import ConfigurationError
 from ..kinematics import Kinematics
-from ..obstacles import Box, HalfSpace, Obstacle
+from ..obstacles import Box, HalfSpace, MovingSphere, Obstacle
 from ..robots import Robot
 from .base import Simulator, check_speed
 
@@ -261,6 +261,7 @@ class PybulletSimulator(Simulator):
         )
         self.obstacles = list(obstacles)
         self.obstacle_bodies = [self._add(o) for o in self.obstacles]
+        self._time = 0.0  # [s], what places the moving obstacles
         self._log: list[list[float]] = []
         self.q = np.zeros(robot.nq)
         self.qd = np.zeros(robot.nv)
@@ -294,7 +295,26 @@ class PybulletSimulator(Simulator):
                     0.0, shape, basePosition=(obstacle.normal * obstacle.offset).tolist(), physicsClientId=cid
                 )
             )
-        raise ConfigurationError(f"pybullet replay knows boxes and half-spaces, not {type(obstacle).__name__}")
+        if isinstance(obstacle, MovingSphere):  # a kinematic body, moved along its path every substep
+            shape = pb.createCollisionShape(pb.GEOM_SPHERE, radius=obstacle.radius, physicsClientId=cid)
+            visual = pb.createVisualShape(
+                pb.GEOM_SPHERE, radius=obstacle.radius, rgbaColor=[0.8, 0.3, 0.2, 1], physicsClientId=cid
+            )
+            start = obstacle.start.tolist()
+            return int(pb.createMultiBody(0.0, shape, visual, basePosition=start, physicsClientId=cid))
+        raise ConfigurationError(
+            f"pybullet replay knows boxes, half-spaces and moving spheres, not {type(obstacle).__name__}"
+        )
+
+    def _place_moving(self, t: float) -> None:
+        """Put every moving obstacle where it is at time ``t`` [s], with its velocity."""
+        for obstacle, body in zip(self.obstacles, self.obstacle_bodies):
+            if isinstance(obstacle, MovingSphere):
+                centre, velocity, _ = obstacle.motion(np.array([t]))
+                self.pb.resetBasePositionAndOrientation(
+                    body, centre[0].tolist(), [0, 0, 0, 1], physicsClientId=self.client
+                )
+                self.pb.resetBaseVelocity(body, velocity[0].tolist(), [0, 0, 0], physicsClientId=self.client)
 
     def close(self) -> None:
         """Disconnect from pybullet."""
@@ -343,6 +363,8 @@ class PybulletSimulator(Simulator):
         angles = self.robot.joint_angles(np.asarray(q0, dtype=float))
         for joint, angle, speed in zip(self.joints, angles, np.asarray(qd0, dtype=float)):
             self.pb.resetJointState(self.body, joint, float(angle), float(speed), physicsClientId=self.client)
+        self._time = 0.0
+        self._place_moving(0.0)
         self._log = []
         self._record_distances()
         self.q, self.qd = np.array(q0, dtype=float), np.array(qd0, dtype=float)
@@ -357,7 +379,8 @@ class PybulletSimulator(Simulator):
         pb, cid = self.pb, self.client
         u = np.asarray(u, dtype=float)
         h = self.dt / self.substeps
-        for _ in range(self.substeps):
+        for k in range(self.substeps):
+            self._place_moving(self._time + k * h)
             torque = u
             if self._implicit:
                 angles, speeds = self._read()
@@ -369,6 +392,8 @@ class PybulletSimulator(Simulator):
             pb.stepSimulation(physicsClientId=cid)
         angles, speeds = self._read()
         check_speed(speeds, self.max_speed, step)
+        self._time += self.dt
+        self._place_moving(self._time)
         self._record_distances()
         self.q, self.qd = self.robot.configuration(angles), speeds
         return self.q, self.qd

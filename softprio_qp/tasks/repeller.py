@@ -18,8 +18,8 @@ EPS = 1e-9
 def repeller_rhs(kp: Any, kd: Any, safe: Any, dist: Any, ddot: Any, bend: Any, fmax: Any) -> Any:
     """The repeller's desired acceleration of the control point along the direction away from
     the centre, less what the motion gives by itself (``bend``: the drift of the distance),
-    plain arithmetic for both forms: ``max(Kp (d_s - d) - Kd d', 0) - bend``."""
-    return fmax(pd_law(kp, kd, 0.0, 0.0, safe - dist, ddot, 0.0), 0.0) - bend
+    plain arithmetic for both forms: ``Kp max(d_s - d, 0) - Kd d' - bend``."""
+    return pd_law(kp, kd, 0.0, 0.0, fmax(safe - dist, 0.0), ddot, 0.0) - bend
 
 
 class RepellerTask(FrameTask):
@@ -29,10 +29,13 @@ class RepellerTask(FrameTask):
     the control point ``p``: ``A = n^T J_p``, and a rectified PD law on the centre distance
     ``d = |p - c|``::
 
-        d'' = max(Kp (d_s - d) - Kd d', 0)
+        d'' = Kp max(d_s - d, 0) - Kd d'
 
-    so the point is pushed away while it is inside the safety distance ``d_s`` (or approaching
-    it fast) and never pulled toward the obstacle. ``b`` subtracts the distance's drift,
+    a one-sided spring (a linear repulsive potential) with damping: inside the safety distance
+    ``d_s`` the point is pushed out, everywhere its speed toward or away from the centre is
+    damped, and it is never pulled toward the obstacle from rest. (Leaving out the damping
+    outside ``d_s`` would ask ``d'' = 0`` there: the point would keep receding at whatever speed
+    the push gave it.) ``b`` subtracts the distance's drift,
     ``n^T (Jdot qd - c'') + |(I - n n^T)(p' - c')|^2 / d``, so that ``A qdd = b`` gives that
     ``d''`` exactly. The obstacle's motion (``motion(times)``: centre, velocity, acceleration,
     e.g. a :class:`~softprio_qp.obstacles.MovingSphere`) is the task's reference, sampled over
