@@ -4,7 +4,7 @@ Measures, medians over repeats (the machine is shared and noisy: compare ratios 
 
 * ``uf`` per robot-step on jaco-wall and kuka-table: numpy (Pinocchio), casadi for one
   candidate on one thread, and casadi for a population of 15 mapped over 2 threads;
-* the per-step cost of ``uf``, ``uf-qp`` and ``ghc`` on both backends, and each compiled one's
+* the per-step cost of ``uf``, ``uf-qp``, ``ghc`` and ``hqp`` on both backends, and each compiled one's
   ratio to the compiled ``uf`` of the same run;
 * early stop: a population from random starts on jaco-wall with and without it;
 * ``softprio learn kuka-table --controller ghc --generations 80`` (cache filled);
@@ -14,7 +14,7 @@ Measures, medians over repeats (the machine is shared and noisy: compare ratios 
   (compilation included) and again with the cache filled (time until the first generation
   starts, and the whole run);
 * one rollout at a time on one core (what a gradient run, a per-context run and an exported
-  controller do): compiled ``uf``, ``uf-qp`` and ``ghc`` on jaco-wall without obstacles, in
+  controller do): compiled ``uf``, ``uf-qp``, ``ghc`` and ``hqp`` on jaco-wall without obstacles, in
   interleaved rounds with the same ``uf`` loop hand-written in C++ on Pinocchio when its binary
   is given (``--anchor``, built from the project's speed reference, ``shared/anchors/cpp_loop``);
 * with ``--icub``: the 12-task icub-table, compiled ``ghc`` against compiled ``uf`` per
@@ -86,7 +86,7 @@ def controllers_speed(name: str, repeats: int, cache: Path) -> dict[str, dict[st
     free.obstacles = []  # every controller runs the whole horizon
     out: dict[str, dict[str, float]] = {}
     runs = {}
-    for ctrl in ("uf", "uf-qp", "ghc"):
+    for ctrl in ("uf", "uf-qp", "ghc", "hqp"):
         controller = controllers.for_scenario(free, ctrl)
         engine = RolloutEngine(free, controller)
         compiled = CasadiRollout(free, controller, threads=2, cache=cache)
@@ -228,14 +228,14 @@ def _pinned(core: int = 0) -> set[int]:
 
 def one_rollout(repeats: int, cache: Path, anchor: str | None, anchor_model: str | None) -> dict[str, object]:
     """us per step of one rollout at a time on one core (jaco-wall, obstacles removed): the
-    compiled uf / uf-qp / ghc and the C++ anchor, interleaved rounds (the median of each)."""
+    compiled uf / uf-qp / ghc / hqp and the C++ anchor, interleaved rounds (the median of each)."""
     import os
     import subprocess
 
     free = scenarios.make("jaco-wall")
     free.obstacles = []
     engines = {}
-    for ctrl in ("uf", "uf-qp", "ghc"):
+    for ctrl in ("uf", "uf-qp", "ghc", "hqp"):
         controller = controllers.for_scenario(free, ctrl)
         compiled = CasadiRollout(free, controller, threads=1, cache=cache)
         theta = _start(free, ctrl, compiled.n_params)
@@ -255,6 +255,7 @@ def one_rollout(repeats: int, cache: Path, anchor: str | None, anchor_model: str
         os.sched_setaffinity(0, before)
     result: dict[str, object] = {k: (float(np.median(v)) if v else None) for k, v in samples.items()}
     result["ghc_over_uf_qp"] = result["ghc"] / result["uf-qp"]  # type: ignore[operator]
+    result["hqp_over_ghc"] = result["hqp"] / result["ghc"]  # type: ignore[operator]
     if result["anchor_cpp"] is not None:
         result["uf_over_anchor"] = result["uf"] / result["anchor_cpp"]  # type: ignore[operator]
     result["rounds"] = samples

@@ -27,6 +27,7 @@ def cmd_list(args: argparse.Namespace) -> int:
     from . import controllers, optimizers, robots, scenarios
     from .bench import suite_names as bench_suite_names
     from .cli_support import console as new_console
+    from .cli_support import scenario_table
 
     table = Table(title="softprio_qp registry", show_lines=False)
     table.add_column("kind")
@@ -36,7 +37,9 @@ def cmd_list(args: argparse.Namespace) -> int:
     table.add_row("controllers", ", ".join(controllers.names()))
     table.add_row("optimizers", ", ".join(optimizers.names()))
     table.add_row("bench suites", ", ".join(bench_suite_names()))
-    new_console().print(table)
+    console = new_console()
+    console.print(table)
+    console.print(scenario_table())
     return 0
 
 
@@ -397,6 +400,7 @@ def build_parser() -> argparse.ArgumentParser:
     p_bench.add_argument("--check", metavar="BASELINE.json", help="compare with a baseline; exit 1 on regression")
     p_bench.add_argument("--save-baseline", metavar="FILE", help="also write the results as a baseline file")
     p_bench.add_argument("--quiet", action="store_true", help="no line per finished run")
+    p_bench.add_argument("--missions", metavar="NAME[,NAME...]", help="run only the suite's entries on these scenarios")
     p_bench.add_argument(
         "--scheduler",
         metavar="ADDRESS",

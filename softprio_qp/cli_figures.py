@@ -68,6 +68,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
         progress=on_run,
         replay=not args.no_replay,
         scheduler=args.scheduler,
+        missions=args.missions.split(",") if args.missions else None,
     )
     print(result.markdown(), end="")
     console.print(f"wrote {out / 'table.md'}, {out / 'table.csv'} and {out / 'results.json'}")

@@ -7,7 +7,7 @@ import argparse
 import json
 import os
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -127,3 +127,17 @@ def check_out(out: Path, marker: str, overwrite: bool) -> None:
         existing = existing.parent
     if not os.access(existing, os.W_OK):
         raise SoftPrioError(f"--out {out} cannot be written ({existing} is not writable)")
+
+
+def scenario_table() -> Any:
+    """The registered scenarios and their descriptions, as a rich table."""
+    from rich.table import Table
+
+    from . import scenarios
+
+    table = Table(title="scenarios (softprio evaluate NAME)", show_lines=False)
+    table.add_column("scenario")
+    table.add_column("description")
+    for name in scenarios.names():
+        table.add_row(name, scenarios.make(name).description)
+    return table

@@ -245,3 +245,72 @@ def test_per_step_costs_are_the_fastest_of_interleaved_rounds():
     costs = step_costs_us([timer("uf", [10.0, 30.0, 10.5]), timer("ghc", [25.0, 75.0, 24.0])], rounds=3)
     assert costs == [10.0, 24.0]
     assert calls == ["uf", "ghc"] * 3  # interleaved: one of each per round
+
+
+def test_the_standard_suite_is_every_mission_by_every_controller_from_both_starts():
+    standard = bench.get_suite("standard")
+    missions = {e.scenario for e in standard.entries}
+    assert missions == {"jaco-wall", "kuka-table", "icub-table", "panda-shelf", "ur5-via", "iiwa-ball"}
+    for mission in missions - {"icub-table"}:
+        mine = [e for e in standard.entries if e.scenario == mission]
+        assert {e.controller for e in mine} == {"uf", "uf-qp", "ghc", "hqp"}
+        assert sorted((e.init, e.restarts) for e in mine if e.controller == "hqp") == [("manual", 5), ("random", 10)]
+    assert standard.generations == 80 and all(e.optimizer == "cmaes" for e in standard.entries)
+    ci = bench.get_suite("standard-ci")
+    assert ci.generations <= 5 and all(e.restarts == 1 and e.init == "manual" for e in ci.entries)
+
+
+def test_entries_run_their_own_restarts_unless_the_run_says_otherwise(tmp_path):
+    suite = bench.Suite(
+        "own",
+        "two entries with their own seed counts",
+        (
+            bench.Entry("kuka-table", "uf", "cmaes", "manual", 0.1, restarts=2),
+            bench.Entry("kuka-table", "uf", "cmaes", "random", 0.1, restarts=1),
+        ),
+        restarts=5,
+        generations=1,
+    )
+    result = bench.run(suite, backend="numpy", replay=False, timing_repeats=1)
+    assert [row["restarts"] for row in result.rows] == [2, 1]
+    assert "restarts as in the tables" in result.markdown()
+    again = bench.run(suite, restarts=1, backend="numpy", replay=False, timing_repeats=1)
+    assert [row["restarts"] for row in again.rows] == [1, 1]
+    with pytest.raises(ConfigurationError, match="its missions: kuka-table"):
+        bench.run(suite, missions=["ur5-via"], replay=False)
+    bad = bench.Suite("bad", "", (bench.Entry("kuka-table", restarts=0),), restarts=1, generations=1)
+    with pytest.raises(ConfigurationError, match="restarts must be a whole number"):
+        bench.run(bad, replay=False)
+
+
+def _row(mission, controller, init, outcomes):
+    """A result row of ``(fitness, reached)`` runs."""
+    runs = [{"fitness": f, "feasible": f > -1.0, "reached": r, "pybullet_reached": r} for f, r in outcomes]
+    key = f"{mission}/{controller}/cmaes/{init}"
+    return {"key": key, "scenario": mission, "controller": controller, "optimizer": "cmaes", "init": init, "runs": runs}
+
+
+def test_the_summary_ranks_by_missions_accomplished_then_fitness():
+    from softprio_qp.bench.summary import pairwise_p_values, standings, summary_markdown
+
+    rows = [
+        _row("m", "uf", "random", [(-0.1, True), (-1.0, False)]),
+        _row("m", "uf", "manual", [(-0.1, True)]),
+        _row("m", "ghc", "random", [(-0.05, True), (-0.06, True)]),
+        _row("m", "hqp", "random", [(-0.2, True), (-0.3, True)]),
+    ]
+    ranked = standings(rows)["m"]
+    # ghc and hqp accomplished 2/2, uf 2/3; between the first two the fitness decides
+    assert [s.controller for s in ranked] == ["ghc", "hqp", "uf"]
+    assert ranked[2].by_init == {"random": (1, 2), "manual": (1, 1)} and ranked[2].reached == 2
+    ks = [
+        {"scenario": "m", "a": "uf (cmaes, random)", "b": "ghc (cmaes, random)", "statistic": 1.0, "p_value": 0.3},
+        {"scenario": "m", "a": "uf (cmaes, manual)", "b": "hqp (cmaes, random)", "statistic": 1.0, "p_value": 0.9},
+    ]
+    assert pairwise_p_values(rows, ks, "m") == {"uf vs ghc (random)": 0.3}  # like with like only
+    table = summary_markdown(rows, ks)
+    assert "| m | ghc 2/2 (random 2/2), -0.0550 | hqp 2/2 (random 2/2), -0.2500 |" in table
+    assert "| mission | uf vs ghc |" in table and "| m | 0.3 |" in table
+    # a run reached in Pinocchio but not in its pybullet replay did not accomplish the mission
+    rows[2]["runs"][0]["pybullet_reached"] = False
+    assert standings(rows)["m"][0].controller == "hqp"

@@ -77,14 +77,15 @@ def test_bench_plots_are_labelled_pngs(tmp_path):
     results = {"suite": "x", "restarts": 4, "generations": 3, "rows": [row, other]}
     (tmp_path / "results.json").write_text(json.dumps(results))
     figures = bench_figures(tmp_path)
-    assert set(figures) == {"fitness_distributions", "learning_curves"}  # no parameters: no Fig. 4
+    assert set(figures) == {"mission_kuka-table"}  # no parameters: no Fig. 4
+    assert len(figures["mission_kuka-table"].axes) == 2  # distributions and learning curves
     # with the runs' parameters, the mean paths and torques over the feasible runs (Fig. 4)
     manual = scenarios.make("kuka-table").manual_for("uf").tolist()
     row["runs"] = [dict(run, params=manual) for run in runs]
     row["controller_options"] = {}
     (tmp_path / "results.json").write_text(json.dumps(dict(results, rows=[row])))
     figures = bench_figures(tmp_path)
-    assert set(figures) == {"fitness_distributions", "learning_curves", "paths_kuka-table"}
+    assert set(figures) == {"mission_kuka-table", "paths_kuka-table"}
     assert len(figures["paths_kuka-table"].axes) == 2
     for fig in figures.values():
         _assert_labelled(fig)

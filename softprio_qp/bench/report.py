@@ -19,6 +19,7 @@ from ..errors import ConfigurationError
 from ..records import jsonable
 from ..userfiles import read_json
 from .suites import Entry
+from .summary import label, summary_markdown
 
 #: Tolerances of :func:`~softprio_qp.bench.baseline.check` when the baseline does not state its own.
 DEFAULT_TOLERANCES = {
@@ -111,23 +112,37 @@ class BenchResult:
             raise ConfigurationError(f"{path} is not a softprio bench results file: {exc}") from None
 
     def markdown(self) -> str:
-        """The table (and the K-S tests) as Markdown."""
+        """The tables as Markdown: one per mission (its rows, its K-S tests), then, for more
+        than one mission, the summary (:mod:`~softprio_qp.bench.summary`)."""
+        counts = sorted({row["restarts"] for row in self.rows})
+        runs = f"{self.restarts} restarts" if counts in ([], [self.restarts]) else "restarts as in the tables"
         lines = [
-            f"softprio bench {self.suite}: {self.restarts} restarts x {self.generations} generations, "
+            f"softprio bench {self.suite}: {runs} x {self.generations} generations, "
             f"{self.wall_time_s:.0f} s on {self.machine.get('cpus', '?')} cores"
             + (" — INTERRUPTED: the rows count only the runs that completed" if self.interrupted else ""),
-            "",
+        ]
+        missions = list(dict.fromkeys(row["scenario"] for row in self.rows))
+        for mission in missions:
+            if len(missions) > 1:
+                lines += ["", f"### {mission}"]
+            lines += ["", *self._mission_table(mission)]
+        if len(missions) > 1:
+            lines += ["", "### summary", "", summary_markdown(self.rows, self.ks).rstrip("\n")]
+        return "\n".join(lines) + "\n"
+
+    def _mission_table(self, mission: str) -> list[str]:
+        lines = [
             "| " + " | ".join(_COLUMNS) + " |",
             "|" + "|".join("---" if c in _TEXT_COLUMNS else "---:" for c in _COLUMNS) + "|",
         ]
-        for row in self.rows:
-            lines.append("| " + " | ".join(_cells(row)) + " |")
-        if self.ks:
+        lines += ["| " + " | ".join(_cells(row)) + " |" for row in self.rows if row["scenario"] == mission]
+        tests = [t for t in self.ks if t["scenario"] == mission]
+        if tests:
             lines += ["", "| scenario | a | b | K-S statistic | p-value |", "|---|---|---|---:|---:|"]
-            for test in self.ks:
+            for test in tests:
                 cells = (test["scenario"], test["a"], test["b"], f"{test['statistic']:.3f}", f"{test['p_value']:.3g}")
                 lines.append("| " + " | ".join(cells) + " |")
-        return "\n".join(lines) + "\n"
+        return lines
 
     def csv(self) -> str:
         """One line per row, raw numbers."""
@@ -301,14 +316,10 @@ def _ks_tests(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
             tests.append(
                 {
                     "scenario": a["scenario"],
-                    "a": _label(a),
-                    "b": _label(b),
+                    "a": label(a),
+                    "b": label(b),
                     "statistic": float(res.statistic),
                     "p_value": float(res.pvalue),
                 }
             )
     return tests
-
-
-def _label(row: dict[str, Any]) -> str:
-    return f"{row['controller']} ({row['optimizer']}, {row['init']})"

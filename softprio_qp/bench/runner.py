@@ -187,13 +187,14 @@ def run(
     timing_repeats: int = 5,
     replay: bool = True,
     scheduler: str | None = None,
+    missions: Sequence[str] | None = None,
 ) -> BenchResult:
     """Run every entry of ``suite`` ``restarts`` times and summarise.
 
     Args:
         suite: A :class:`Suite` or a built-in name (:func:`suite_names`).
-        restarts: Seeds per entry (the suite's default when ``None``); an entry that only
-            evaluates the manual profile runs once.
+        restarts: Seeds per entry (when ``None``: an entry's own number, else the suite's
+            default); an entry that only evaluates the manual profile runs once.
         generations: Generations per run (the suite's default when ``None``).
         seed: First seed.
         workers: Learning runs in parallel, one per process (each run itself serial).
@@ -207,9 +208,11 @@ def run(
             columns "pybullet feasible" and "pybullet path RMS".
         scheduler: Address of a Dask scheduler (``tcp://host:8786``): the restarts run on its
             workers, as many at a time as it has, instead of ``workers`` local processes.
+        missions: Run only the suite's entries on these scenarios (``None``: all of them).
     """
     if isinstance(suite, str):
         suite = get_suite(suite)
+    given = restarts is not None
     restarts = suite.restarts if restarts is None else int(restarts)
     generations = suite.generations if generations is None else int(generations)
     if restarts < 1:
@@ -221,12 +224,13 @@ def run(
     if seed < 0:
         raise ConfigurationError(f"seed must be >= 0, got {seed}")
     entries = [
-        replace(e, controller_options={**e.controller_options, **(controller_options or {})}) for e in suite.entries
+        replace(e, controller_options={**e.controller_options, **(controller_options or {})})
+        for e in _of_missions(suite, missions)
     ]
     _validate(entries)
     jobs: list[tuple[int, tuple[Any, ...]]] = []
     for i, entry in enumerate(entries):
-        for k in range(1 if entry.optimizer == "none" else restarts):
+        for k in range(_entry_restarts(entry, restarts, given)):
             run_out = None
             if out is not None and entry.optimizer != "none":
                 run_out = str(Path(out) / entry.key.replace("/", "-") / f"seed{seed + k}")
@@ -328,6 +332,28 @@ def _run_jobs(
             pool.shutdown(wait=False, cancel_futures=True)
 
 
+def _of_missions(suite: Suite, missions: Sequence[str] | None) -> tuple[Entry, ...]:
+    """The suite's entries on ``missions`` (all of them for ``None``)."""
+    if missions is None:
+        return suite.entries
+    present = list(dict.fromkeys(e.scenario for e in suite.entries))
+    unknown = [m for m in missions if m not in present]
+    if unknown or not missions:
+        raise ConfigurationError(
+            f"suite {suite.name!r} has no mission {', '.join(map(repr, unknown)) or '(none given)'}; "
+            f"its missions: {', '.join(present)}"
+        )
+    return tuple(e for e in suite.entries if e.scenario in missions)
+
+
+def _entry_restarts(entry: Entry, restarts: int, given: bool) -> int:
+    """Seeds of an entry: one to evaluate a manual profile; else the entry's own number unless
+    the run was given ``restarts``."""
+    if entry.optimizer == "none":
+        return 1
+    return restarts if given or entry.restarts is None else entry.restarts
+
+
 def _validate(entries: Iterable[Entry]) -> None:
     """Fail before any run on a name that does not exist or an option that does not apply to an
     entry's controller (naming the entry and listing that controller's options)."""
@@ -335,6 +361,8 @@ def _validate(entries: Iterable[Entry]) -> None:
     from ..optimizers import resolve
 
     for entry in entries:
+        if entry.restarts is not None and (not isinstance(entry.restarts, int) or entry.restarts < 1):
+            raise ConfigurationError(f"entry {entry.key}: restarts must be a whole number >= 1, got {entry.restarts!r}")
         scenario = scenarios.make(entry.scenario)
         check_choice("controller", entry.controller, controllers.names())
         try:

@@ -13,8 +13,32 @@ from typing import Any
 from ..errors import ConfigurationError
 from ..userfiles import read_json
 
-#: Exploration rate per scenario for suites that do not fix one (the paper's values).
-_SIGMA = {"jaco-wall": 0.5, "kuka-table": 0.1, "kuka-table-paper": 0.1}
+#: Exploration rate per scenario for suites that do not fix one: the paper's values for its two
+#: missions; for ours, the rate at which random starts found the missions most often (4 seeds x
+#: 80 generations, sigma0 0.5 against 1.5: ur5-via uf reached 2/4 against 4/4, panda-shelf uf
+#: 0/4 against 3/4).
+_SIGMA = {
+    "jaco-wall": 0.5,
+    "kuka-table": 0.1,
+    "kuka-table-paper": 0.1,
+    "icub-table": 0.5,
+    "panda-shelf": 1.5,
+    "ur5-via": 1.5,
+    "iiwa-ball": 0.5,
+}
+#: The standard benchmark's missions and their controllers (``softprio bench standard``). The
+#: iCub runs the two controllers it has manual profiles for: its ``ghc`` (66 pair priorities)
+#: costs 1305 s per 80-generation learn compiled (``benchmarks/icub_ghc.json``), 15 of them
+#: alone 5.4 core-hours, and no strict order of its 12 tasks is designed for ``hqp``.
+STANDARD_CONTROLLERS = ("uf", "uf-qp", "ghc", "hqp")
+STANDARD_MISSIONS: dict[str, tuple[str, ...]] = {
+    "jaco-wall": STANDARD_CONTROLLERS,
+    "kuka-table": STANDARD_CONTROLLERS,
+    "icub-table": ("uf", "uf-qp"),
+    "panda-shelf": STANDARD_CONTROLLERS,
+    "ur5-via": STANDARD_CONTROLLERS,
+    "iiwa-ball": STANDARD_CONTROLLERS,
+}
 
 
 @dataclass(frozen=True)
@@ -28,6 +52,7 @@ class Entry:
         init: ``"manual"`` or ``"random"`` initial mean.
         sigma0: Initial exploration rate.
         controller_options: Options over the scenario's tuned ones.
+        restarts: Seeds of this entry (``None``: the suite's, or the run's ``restarts``).
     """
 
     scenario: str
@@ -36,6 +61,7 @@ class Entry:
     init: str = "random"
     sigma0: float = 0.5
     controller_options: dict[str, Any] = field(default_factory=dict)
+    restarts: int | None = None
 
     @property
     def key(self) -> str:
@@ -115,14 +141,48 @@ def _paper_suites() -> dict[str, Suite]:
     return {s.name: s for s in (jaco, kuka, ci)}
 
 
+def _standard_entries(missions: tuple[str, ...], random: int, manual: int) -> tuple[Entry, ...]:
+    """Every controller on every mission, learned ``random`` times from random starts and
+    ``manual`` times from the mission's manual profile (an entry of no seeds is left out)."""
+    entries = []
+    for mission in missions:
+        sigma = _SIGMA.get(mission, 0.5)
+        for controller in STANDARD_MISSIONS[mission]:
+            for init, seeds in (("random", random), ("manual", manual)):
+                if seeds:
+                    entries.append(Entry(mission, controller, "cmaes", init, sigma, restarts=seeds))
+    return tuple(entries)
+
+
+def _standard_suites() -> dict[str, Suite]:
+    standard = Suite(
+        "standard",
+        "the standard benchmark: jaco-wall, kuka-table, panda-shelf, ur5-via and iiwa-ball x uf, "
+        "uf-qp, ghc and hqp (icub-table x uf, uf-qp), each learned from 10 random starts and 5 "
+        "times from its manual profile (CMA-ES, 80 generations, compiled)",
+        _standard_entries(tuple(STANDARD_MISSIONS), random=10, manual=5),
+        restarts=10,
+        generations=80,
+    )
+    ci = Suite(
+        "standard-ci",
+        "the standard benchmark reduced for CI: ur5-via and iiwa-ball x the four controllers, "
+        "from their manual profiles, 1 seed x 4 generations",
+        _standard_entries(("ur5-via", "iiwa-ball"), random=0, manual=1),
+        restarts=1,
+        generations=4,
+    )
+    return {s.name: s for s in (standard, ci)}
+
+
 def suite_names() -> list[str]:
     """Names of the built-in suites."""
-    return sorted([*_paper_suites(), "controllers"])
+    return sorted([*_paper_suites(), *_standard_suites(), "controllers"])
 
 
 def load_suite(path: str | Path) -> Suite:
     """A suite from a JSON file: ``{"name", "restarts", "generations", "entries": [{"scenario",
-    "controller", "optimizer", "init", "sigma0", "controller_options"}, ...]}``."""
+    "controller", "optimizer", "init", "sigma0", "controller_options", "restarts"}, ...]}``."""
     path = Path(path)
     data = read_json(path, "bench suite (JSON)")
     try:
@@ -151,7 +211,7 @@ def get_suite(name: str) -> Suite:
         return load_suite(name)
     if name == "controllers":
         return _controllers_suite()
-    suites = _paper_suites()
+    suites = {**_paper_suites(), **_standard_suites()}
     if name not in suites:
         raise ConfigurationError(
             f"unknown bench suite {name!r}; valid suites: {', '.join(suite_names())} (or a suite .json file)"
