@@ -261,6 +261,7 @@ class PybulletSimulator(Simulator):
         )
         self.obstacles = list(obstacles)
         self.obstacle_bodies = [self._add(o) for o in self.obstacles]
+        self._moving = [(o, b) for o, b in zip(self.obstacles, self.obstacle_bodies) if isinstance(o, MovingSphere)]
         self._time = 0.0  # [s], what places the moving obstacles
         self._log: list[list[float]] = []
         self.q = np.zeros(robot.nq)
@@ -308,13 +309,10 @@ class PybulletSimulator(Simulator):
 
     def _place_moving(self, t: float) -> None:
         """Put every moving obstacle where it is at time ``t`` [s], with its velocity."""
-        for obstacle, body in zip(self.obstacles, self.obstacle_bodies):
-            if isinstance(obstacle, MovingSphere):
-                centre, velocity, _ = obstacle.motion(np.array([t]))
-                self.pb.resetBasePositionAndOrientation(
-                    body, centre[0].tolist(), [0, 0, 0, 1], physicsClientId=self.client
-                )
-                self.pb.resetBaseVelocity(body, velocity[0].tolist(), [0, 0, 0], physicsClientId=self.client)
+        for obstacle, body in self._moving:  # found once, at construction: nothing to do without any
+            centre, velocity, _ = obstacle.motion(np.array([t]))
+            self.pb.resetBasePositionAndOrientation(body, centre[0].tolist(), [0, 0, 0, 1], physicsClientId=self.client)
+            self.pb.resetBaseVelocity(body, velocity[0].tolist(), [0, 0, 0], physicsClientId=self.client)
 
     def close(self) -> None:
         """Disconnect from pybullet."""
