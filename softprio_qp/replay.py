@@ -93,6 +93,7 @@ def replay(
     render: str | Path | None = None,
     frames: int = 40,
     html: str | Path | None = None,
+    reference: Rollout | None = None,
 ) -> ReplayReport:
     """Run ``params`` with ``controller`` in Pinocchio and in pybullet and compare.
 
@@ -106,6 +107,13 @@ def replay(
         frames: Frames of the GIF.
         html: Also write the pybullet run as an interactive 3D scene to this ``.html`` file
             (:func:`softprio_qp.viewer.write_html`).
+        reference: The Pinocchio rollout of these ``params`` when the caller already ran it
+            (a whole episode, in detail: a learning run's ``rollout`` when it reached the
+            horizon), used instead of running it again.
+
+    Raises:
+        ConfigurationError: For a ``render`` or ``html`` file of another kind, or a
+            ``reference`` that is not a whole detailed episode of ``params``.
     """
     from .simulators.pybullet_sim import PybulletSimulator
 
@@ -116,7 +124,10 @@ def replay(
     if html is not None and Path(html).suffix.lower() not in (".html", ".htm"):
         raise ConfigurationError(f"--html takes a .html file, got {html}")
     built = for_scenario(scenario, controller, controller_options)
-    reference = RolloutEngine(scenario, built, stop_on_violation=False).run(params, detail=True)
+    if reference is None:
+        reference = RolloutEngine(scenario, built, stop_on_violation=False).run(params, detail=True)
+    else:
+        _check_reference(reference, scenario, params)
     sim = PybulletSimulator(
         scenario.robot, scenario.dt, substeps=substeps, damping=scenario.joint_damping, obstacles=scenario.obstacles
     )
@@ -140,6 +151,21 @@ def replay(
     gap = np.linalg.norm(reference.end_effector[:n] - replayed.end_effector[:n], axis=1)
     rms, worst = float(np.sqrt(np.mean(gap**2))), float(gap.max())
     return ReplayReport(reference, replayed, rms, worst, mesh, contact_time, sim.query_distance)
+
+
+def _check_reference(reference: Rollout, scenario: Scenario, params: np.ndarray | str) -> None:
+    """A given reference rollout must be a whole detailed episode of ``params``."""
+    whole = reference.steps == scenario.n_steps and len(reference.end_effector) == reference.steps + 1
+    if not whole:
+        raise ConfigurationError(
+            f"the reference rollout must be a whole episode in detail ({scenario.n_steps} steps, "
+            f"{scenario.n_steps + 1} end-effector positions); got {reference.steps} steps and "
+            f"{len(reference.end_effector)} positions"
+        )
+    if not isinstance(params, str):
+        given = np.asarray(params, dtype=float).ravel()
+        if given.shape != reference.params.shape or not np.array_equal(given, reference.params):
+            raise ConfigurationError("the reference rollout was run with other priority parameters than params")
 
 
 class LearnedRun(NamedTuple):

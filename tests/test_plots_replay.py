@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 
 import matplotlib.image
@@ -14,6 +15,7 @@ from softprio_qp.cli import main
 from softprio_qp.errors import ConfigurationError
 from softprio_qp.plots import bench_figures, run_figures, write_plots
 from softprio_qp.replay import replay, replay_run
+from softprio_qp.rollout import RolloutEngine
 
 
 @pytest.fixture(scope="module")
@@ -127,6 +129,21 @@ def test_pybullet_replay_flags_the_same_collision():
 def test_replay_rejects_an_unknown_render_format(tmp_path):
     with pytest.raises(ConfigurationError, match="gif or .png"):
         replay("jaco-wall", "uf", "manual", render=tmp_path / "x.mp4")
+
+
+def test_replay_reuses_a_whole_reference_and_refuses_a_partial_or_foreign_one():
+    scenario = scenarios.make("ur5-via")
+    engine = RolloutEngine(scenario, stop_on_violation=False)
+    theta = engine.resolve_params("manual")
+    whole = engine.run(theta, detail=True)
+    given = replay(scenario, "uf", theta, substeps=1, reference=whole)
+    assert given.reference is whole
+    assert given.path_rms_m == replay(scenario, "uf", theta, substeps=1).path_rms_m  # same as running it
+    stopped = dataclasses.replace(whole, steps=10, end_effector=whole.end_effector[:11])  # as if it stopped early
+    with pytest.raises(ConfigurationError, match="whole episode"):
+        replay(scenario, "uf", theta, reference=stopped)
+    with pytest.raises(ConfigurationError, match="other priority parameters"):
+        replay(scenario, "uf", theta + 1.0, reference=whole)
 
 
 def test_links_without_inertial_are_massless_in_pybullet_too():

@@ -31,15 +31,18 @@ def _job(
     whole = RolloutEngine(scenario, for_scenario(scenario, entry.controller, entry.controller_options), False)
     checks: dict[str, Any] = {}
 
-    def collision_free(params: Any) -> bool:
+    def collision_free(params: Any, done: Any = None) -> bool:
         """No contact over the whole episode, whatever else the profile violates (the paper's
         "collision-free" count); also books the final distance to the goal and, with
-        ``replay``, the pybullet replay of the profile."""
+        ``replay``, the pybullet replay of the profile. ``done``: the learning run's detailed
+        rollout of ``params``, reused when it reached the horizon (it is then the whole episode)."""
+        if done is not None and done.steps < scenario.n_steps:
+            done = None  # stopped at a violation: the rest of the episode is still to run
         if replay:  # its Pinocchio run is the whole episode: no second rollout for the checks
-            record, episode = _replay_record(scenario, entry, params)
+            record, episode = _replay_record(scenario, entry, params, done)
             checks.update(record)
         else:
-            episode = whole.run(params)
+            episode = whole.run(params) if done is None else done
         if scenario.goal_points is not None:
             checks["final_distance_m"] = scenario.miss(episode.end_effector)
             checks["reached"] = scenario.reached(episode.feasible, episode.end_effector)
@@ -81,7 +84,7 @@ def _job(
         "fitness": float(run.fitness),
         "feasible": bool(run.feasible),
         "reason": run.reason,
-        "collision_free": collision_free(run.params),
+        "collision_free": collision_free(run.params, run.rollout),
         "wall_time_s": float(run.wall_time_s),
         "evaluations": int(run.evaluations),
         "curve": [float(h["best_so_far"]) for h in run.history],
@@ -92,13 +95,14 @@ def _job(
     }
 
 
-def _replay_record(scenario: Any, entry: Entry, params: Any) -> tuple[dict[str, Any], Any]:
+def _replay_record(scenario: Any, entry: Entry, params: Any, reference: Any = None) -> tuple[dict[str, Any], Any]:
     """The pybullet replay of ``params`` — feasible there (the scenario's constraints on
     pybullet's states, and no contact of the link meshes), and the end-effector path gap — and
     the whole-episode Pinocchio rollout it was compared with."""
     from ..replay import replay
 
-    report = replay(scenario, entry.controller, params, controller_options=dict(entry.controller_options))
+    options = dict(entry.controller_options)
+    report = replay(scenario, entry.controller, params, controller_options=options, reference=reference)
     feasible = bool(report.replay.feasible and not report.replay_collides)
     record = {
         "pybullet_feasible": feasible,

@@ -61,6 +61,11 @@ class Robot:
         """The model's neutral configuration (computed once)."""
         return np.asarray(pin.neutral(self.model), dtype=float)
 
+    @functools.cached_property
+    def _plain_angles(self) -> bool:
+        """``q`` is the joint angles themselves (no continuous joint, one coordinate each, in order)."""
+        return self.nq == self.nv and bool(np.array_equal(self._angle_q_index, np.arange(self.nv)))
+
     @property
     def nq(self) -> int:
         """Size of the configuration vector ``q``."""
@@ -109,6 +114,8 @@ class Robot:
         angles = np.atleast_2d(np.asarray(angles, dtype=float))
         if angles.shape[1] != self.nv:
             raise ShapeError(f"joint angles must have {self.nv} entries for {self.name}, got {angles.shape[1]}")
+        if self._plain_angles:
+            return angles.copy()
         q = np.tile(self._neutral, (len(angles), 1))
         cont = self.continuous
         idx = self._angle_q_index
