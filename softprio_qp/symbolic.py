@@ -251,6 +251,21 @@ def cholesky_lower(matrix: ca.SX) -> ca.SX:
     return ca.vertcat(*[ca.horzcat(*row) for row in low])
 
 
+def symmetric_product(left: ca.SX, right: ca.SX) -> ca.SX:
+    """``left @ right`` when the product is known to be symmetric (``P X P^T``, ``U C U^T``,
+    ``M M``): its upper triangle computed once and mirrored, about half the arithmetic."""
+    n = left.shape[0]
+    product = ca.SX.zeros(n, n)
+    for a in range(n):
+        row = left[a, :]
+        for b in range(a, n):
+            entry = ca.dot(row.T, right[:, b])
+            product[a, b] = entry
+            if b != a:
+                product[b, a] = entry
+    return product
+
+
 def solve_lower(low: ca.SX, rhs: ca.SX, transpose: bool = False) -> ca.SX:
     """``L^-1 rhs`` (or ``L^-T rhs``) for a lower triangular ``L``, by substitution."""
     n = low.shape[0]

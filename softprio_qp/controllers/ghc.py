@@ -47,7 +47,7 @@ from ..errors import ConfigurationError, check_choice, check_flag
 from ..kinematics import Kinematics
 from ..robots import Robot
 from ..stack import TaskStack
-from ..symbolic import cholesky_solve
+from ..symbolic import cholesky_solve, symmetric_product
 from ..tasks import Task
 from .base import Torques, register
 from .projectors import (
@@ -177,12 +177,12 @@ class GHCController(QPController):
         S, c = ca.SX.zeros(nv, nv), ca.SX.zeros(nv)
         for P, (a_i, b_i) in zip(projectors, terms.blocks):
             solved = _symbolic_task_solve(a_i, w, ca.horzcat(P.T, a_i.T @ b_i))  # H_i^-1 [P_i^T | A_i^T b_i]
-            S = S + P @ solved[:, :nv]
+            S = S + symmetric_product(P, solved[:, :nv])  # P H^-1 P^T
             c = c + P @ solved[:, nv]
-        S = 0.5 * (S + S.T) + (S_RIDGE * ca.trace(S) / nv) * ca.SX.eye(nv)
+        S = S + (S_RIDGE * ca.trace(S) / nv) * ca.SX.eye(nv)
         s_inv = cholesky_solve(S, ca.SX.eye(nv))
         mass, bias = skin.inertia, skin.bias
-        H = 2.0 * (s_inv + w * (mass @ mass))
+        H = 2.0 * (s_inv + w * symmetric_product(mass, mass))
         g = 2.0 * (w * (mass @ bias) - s_inv @ c)
         lo, hi = self.symbolic_bounds(skin)
         effort = self.symbolic_effort(skin)

@@ -40,7 +40,7 @@ import casadi as ca
 import numpy as np
 from scipy.linalg import solve_triangular
 
-from ..symbolic import solve_lower
+from ..symbolic import solve_lower, symmetric_product
 
 
 def spans_everything(jacobian: Any) -> bool:
@@ -165,8 +165,8 @@ def _sorted_projector_function(n: int, heights: Sequence[int], rank_tol: float) 
     offsets = np.concatenate([[0], np.cumsum(heights)]).astype(int)
     height = max(heights)
     indicators = _symbolic_ranks(weights) if len(heights) > 1 else [[ca.SX(1.0)]]
-    projector = (1.0 - a_full) * ca.SX.eye(n)
     basis: list[ca.SX] = []
+    coefficients: list[Any] = []
     for r in range(len(heights)):  # the task of rank r: its rows and its weight, gathered
         weight: Any = 0.0
         gathered = [ca.SX.zeros(n) for _ in range(height)]
@@ -178,8 +178,19 @@ def _sorted_projector_function(n: int, heights: Sequence[int], rank_tol: float) 
         coefficient = ca.fmax(weight - a_full, 0.0)
         for u in symbolic_orthonormalised(basis, gathered, rank_tol):
             basis.append(u)
-            projector = projector - coefficient * (u @ u.T)
+            coefficients.append(coefficient)
+    projector = _identity_minus_weighted_gram(n, a_full, basis, coefficients)
     return ca.Function("softprio_ghc_projector", [rows, weights, a_full], [projector], {"never_inline": True})
+
+
+def _identity_minus_weighted_gram(n: int, a_full: Any, basis: Sequence[ca.SX], coefficients: Sequence[Any]) -> ca.SX:
+    """``(1 - a_F) I - U^T diag(c) U`` for the basis vectors ``u_k`` (the rows of ``U``),
+    computed as the symmetric matrix it is."""
+    identity = (1.0 - a_full) * ca.SX.eye(n)
+    if not basis:
+        return identity
+    scaled = ca.horzcat(*[c * u for c, u in zip(coefficients, basis)])  # (n, k): U^T diag(c)
+    return identity - symmetric_product(scaled, ca.horzcat(*basis).T)
 
 
 def symbolic_generalized_projectors(

@@ -53,8 +53,9 @@ Controllers
     eq. 8 leaves the joints that no active task holds to fall under gravity (the neck pitched
     to 1.9 rad, outside its range, with the gaze task at 0.95 and the others near 0).
     ``uf-qp``: the same metric and lambda. ``ghc``: the ranking parametrisation (``pairs=
-    "ranking"``: 12 level profiles instead of 66 pair profiles); its symbolic form stops at 6
-    tasks, so it runs on the numpy backend.
+    "ranking"``: 12 level profiles instead of 66 pair profiles). Its symbolic form sorts by
+    comparisons for any number of tasks, so it compiles, but a 12-task control step costs about
+    35x ``uf``'s (``docs/speed.md``): the standard benchmark leaves it out of this mission.
 
 Manual profile (``uf`` and ``uf-qp``, 5 logits per task in ``TASK_NAMES`` order)
     Tuned by hand with ``softprio evaluate icub-table``: both hands ramped in, the elbows out
