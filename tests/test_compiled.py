@@ -373,3 +373,19 @@ def test_bias_once_compiles_and_follows_numpy(jaco_wall):
     reference = _agree(short, controller, short.manual_for("uf"))
     plain = RolloutEngine(short, controllers.for_scenario(short, "uf"), stop_on_violation=False)
     assert np.abs(plain.run(short.manual_for("uf")).u - reference.u).max() > 1e-2  # another law
+
+
+@pytest.mark.slow
+def test_compiled_ghc_follows_the_numpy_trajectory_at_a_dozen_tasks():
+    """icub-table: 12 tasks on 20 joints, the looped projector form (about 100 s to compile)."""
+    scenario = scenarios.make("icub-table")
+    controller = controllers.for_scenario(scenario, "ghc")
+    engine = RolloutEngine(scenario, controller, stop_on_violation=False)
+    compiled = CasadiRollout(scenario, controller)
+    levels = np.random.default_rng(5).normal(0.0, 0.5, engine.n_params)
+    reference = engine.run(levels, detail=True)
+    traj = compiled.trajectory(levels)
+    steps = reference.steps
+    angles = np.unwrap(scenario.robot.joint_angles_trajectory(reference.q), axis=0)
+    np.testing.assert_allclose(traj["theta"][: steps + 1], angles, atol=1e-6)
+    np.testing.assert_allclose(traj["u"][:steps], reference.u, atol=1e-6)

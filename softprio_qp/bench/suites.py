@@ -34,9 +34,9 @@ _SIGMA = {
 }
 #: The standard benchmark's missions and their controllers (``softprio bench standard``). The
 #: iCub runs the two controllers it has manual profiles for: its ``ghc`` (12 level profiles)
-#: costs 1305 s per 80-generation learn compiled (``benchmarks/compiled.json``, ``icub_ghc``;
-#: bound by the generated code's size, ``docs/speed.md``), 15 of them alone 5.4 core-hours, and
-#: no strict order of its 12 tasks is designed for ``hqp``.
+#: costs 289 s per 80-generation learn compiled (``benchmarks/compiled.json``, ``icub_ghc``;
+#: ``docs/speed.md``), 15 of them 72 core-minutes, and no strict order of its 12 tasks is
+#: designed for ``hqp``.
 STANDARD_CONTROLLERS = ("uf", "uf-qp", "ghc", "hqp")
 STANDARD_MISSIONS: dict[str, tuple[str, ...]] = {
     "jaco-wall": STANDARD_CONTROLLERS,

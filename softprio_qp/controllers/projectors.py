@@ -24,7 +24,9 @@ equal weights in either order).
 The symbolic form (for the compiled engine) cannot branch on the order: it finds each task's
 rank among the others by comparisons, gathers the rows rank by rank (each task's rows padded to
 the longest with zero rows, which the rank rule drops) and orthonormalises them in that order,
-so it is written for any number of tasks.
+so it is written for any number of tasks. It is written as loops (a sparse gather product,
+folds of one Gram-Schmidt step, one weighted product), not unrolled: unrolled, a dozen tasks
+made a megabyte of machine code per call (``docs/speed.md``).
 
 The dynamically consistent variant works in the metric of ``M^-1 = L L^T``: it orthonormalises
 ``J L`` and maps back, ``P_i = L (...) L^-1``.
@@ -40,7 +42,7 @@ import casadi as ca
 import numpy as np
 from scipy.linalg import solve_triangular
 
-from ..symbolic import solve_lower, symmetric_product
+from ..symbolic import solve_lower
 
 
 def spans_everything(jacobian: Any) -> bool:
@@ -155,42 +157,87 @@ def _symbolic_ranks(weights: ca.SX) -> list[list[Any]]:
     return indicators
 
 
-def _sorted_projector_function(n: int, heights: Sequence[int], rank_tol: float) -> ca.Function:
-    """``(rows, weights, a_F) -> (1 - a_F) I - U^T max(A~ - a_F, 0) U`` as one CasADi function
-    (called once per task, never inlined: its code is written once). ``rows`` (n, sum heights)
-    holds each task's rows as columns, ``weights`` one weight per task."""
-    rows = ca.SX.sym("rows", n, int(sum(heights)))
+def _rank_selection_function(heights: Sequence[int]) -> ca.Function:
+    """``(weights, a_F) -> (S, c)``: the 0/1 matrix ``S`` (sum heights, tasks x max height) that
+    gathers the rows rank by rank (``rows @ S``: rank ``r``'s task's rows in columns ``r h .. r h
+    + h_j``, zero columns below a shorter task) and each column's coefficient ``max(w - a_F, 0)``."""
     weights = ca.SX.sym("weights", len(heights))
     a_full = ca.SX.sym("a_full")
     offsets = np.concatenate([[0], np.cumsum(heights)]).astype(int)
     height = max(heights)
     indicators = _symbolic_ranks(weights) if len(heights) > 1 else [[ca.SX(1.0)]]
-    basis: list[ca.SX] = []
-    coefficients: list[Any] = []
-    for r in range(len(heights)):  # the task of rank r: its rows and its weight, gathered
+    selection = ca.SX(int(offsets[-1]), len(heights) * height)
+    coefficients = []
+    for r in range(len(heights)):  # the task of rank r: its rows and its weight
         weight: Any = 0.0
-        gathered = [ca.SX.zeros(n) for _ in range(height)]
         for j in range(len(heights)):
-            pick = indicators[j][r]
-            weight = weight + pick * weights[j]
+            weight = weight + indicators[j][r] * weights[j]
             for k in range(heights[j]):
-                gathered[k] = gathered[k] + pick * rows[:, int(offsets[j]) + k]
-        coefficient = ca.fmax(weight - a_full, 0.0)
-        for u in symbolic_orthonormalised(basis, gathered, rank_tol):
-            basis.append(u)
-            coefficients.append(coefficient)
-    projector = _identity_minus_weighted_gram(n, a_full, basis, coefficients)
+                selection[int(offsets[j]) + k, r * height + k] = indicators[j][r]
+        coefficients += [ca.fmax(weight - a_full, 0.0)] * height
+    return ca.Function("softprio_ghc_ranks", [weights, a_full], [selection, ca.vertcat(*coefficients)])
+
+
+#: Gathered rows orthonormalised per loop (:func:`_orthonormalised_columns`).
+GRAM_SCHMIDT_BLOCK = 6
+
+
+def _gram_schmidt_step_function(n: int, done: int, width: int, rank_tol: float) -> ca.Function:
+    """``(U, v, e, D) -> U + u e^T``: ``v`` orthonormalised against the ``done`` columns of ``D``
+    and then the columns of ``U`` (n, width), in order (modified Gram-Schmidt; columns not yet
+    filled are zero and change nothing), with the rank rule of :func:`orthonormalised` (a
+    dependent ``v`` gives ``u = 0``), written into the column of ``U`` that the unit vector ``e``
+    selects. One step of a loop over a block of rows."""
+    block = ca.SX.sym("block", n, width)
+    row = ca.SX.sym("row", n)
+    unit = ca.SX.sym("unit", width)
+    before = ca.SX.sym("before", n, done)
+    v = row
+    for c in range(done):
+        v = v - ca.dot(before[:, c], v) * before[:, c]
+    for c in range(width):
+        v = v - ca.dot(block[:, c], v) * block[:, c]
+    residual = ca.norm_2(v)
+    keep = residual > rank_tol * ca.norm_2(row)
+    u = ca.if_else(keep, v / ca.if_else(keep, residual, 1.0), ca.SX.zeros(n))
+    return ca.Function("softprio_ghc_gram_schmidt", [block, row, unit, before], [block + u @ unit.T])
+
+
+def _orthonormalised_columns(rows: ca.MX, rank_tol: float) -> ca.MX:
+    """The columns of ``rows`` (n, k) orthonormalised in order, as :func:`symbolic_orthonormalised`
+    (a dependent one gives a zero column), written as loops: blocks of
+    :data:`GRAM_SCHMIDT_BLOCK` columns, each a ``fold`` of one step over its columns against the
+    blocks before it (so a step never runs over columns that are still empty)."""
+    n, k = rows.shape
+    blocks: list[ca.MX] = []
+    for first in range(0, k, GRAM_SCHMIDT_BLOCK):
+        width = min(GRAM_SCHMIDT_BLOCK, k - first)
+        step = _gram_schmidt_step_function(n, first, width, rank_tol).fold(width)
+        before = ca.horzcat(*blocks) if blocks else ca.MX(n, 0)
+        blocks.append(step(ca.MX.zeros(n, width), rows[:, first : first + width], ca.DM.eye(width), before))
+    return ca.horzcat(*blocks)
+
+
+def _sorted_projector_function(n: int, heights: Sequence[int], rank_tol: float) -> ca.Function:
+    """``(rows, weights, a_F) -> (1 - a_F) I - U^T max(A~ - a_F, 0) U`` as one CasADi function
+    (called once per task, never inlined: its code is written once). ``rows`` (n, sum heights)
+    holds each task's rows as columns, ``weights`` one weight per task.
+
+    Written as loops, not unrolled: the gather is one (sparse) matrix product, the
+    orthonormalisation folds of one Gram-Schmidt step over blocks of the gathered rows
+    (:func:`_orthonormalised_columns`), the weighted sum one product. At a dozen tasks the
+    unrolled form was 1.2 MB of machine code per call, and a control step streamed its
+    instructions from L3 (``docs/speed.md``); the loops run 3.2x faster there, and about 10 %
+    slower at the Jaco's three tasks."""
+    rows = ca.MX.sym("rows", n, int(sum(heights)))
+    weights = ca.MX.sym("weights", len(heights))
+    a_full = ca.MX.sym("a_full")
+    selection, coefficients = _rank_selection_function(heights)(weights, a_full)
+    gathered = ca.mtimes(rows, selection)  # (n, tasks x max height): the rows rank by rank
+    basis = _orthonormalised_columns(gathered, rank_tol)  # U^T
+    weighted = basis * ca.repmat(coefficients.T, n, 1)
+    projector = (1.0 - a_full) * ca.MX.eye(n) - ca.mtimes(weighted, basis.T)
     return ca.Function("softprio_ghc_projector", [rows, weights, a_full], [projector], {"never_inline": True})
-
-
-def _identity_minus_weighted_gram(n: int, a_full: Any, basis: Sequence[ca.SX], coefficients: Sequence[Any]) -> ca.SX:
-    """``(1 - a_F) I - U^T diag(c) U`` for the basis vectors ``u_k`` (the rows of ``U``),
-    computed as the symmetric matrix it is."""
-    identity = (1.0 - a_full) * ca.SX.eye(n)
-    if not basis:
-        return identity
-    scaled = ca.horzcat(*[c * u for c, u in zip(coefficients, basis)])  # (n, k): U^T diag(c)
-    return identity - symmetric_product(scaled, ca.horzcat(*basis).T)
 
 
 def symbolic_generalized_projectors(
