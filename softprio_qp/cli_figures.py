@@ -109,28 +109,30 @@ def cmd_plot(args: argparse.Namespace) -> int:
 
 
 def cmd_replay(args: argparse.Namespace) -> int:
-    """Replay a learned profile in pybullet beside Pinocchio and compare."""
+    """Replay a learned profile in pybullet (or MuJoCo) beside Pinocchio and compare."""
     from rich.markup import escape
     from rich.table import Table
 
     from .cli_support import console as new_console
-    from .replay import REPLAY_SUBSTEPS, replay_run
+    from .replay import REPLAY_SUBSTEPS, SIMULATORS, replay_run
 
-    if args.sim != "pybullet":
-        raise SoftPrioError(f"--sim must be 'pybullet', got {args.sim!r}")
+    if args.sim not in SIMULATORS:
+        raise SoftPrioError(f"--sim must be one of {', '.join(SIMULATORS)}, got {args.sim!r}")
+    sim = args.sim
     substeps = REPLAY_SUBSTEPS if args.substeps is None else args.substeps
     from .outputs import check_file
 
     for option, target in (("--render", args.render), ("--html", args.html)):
         if target:  # checked before the replay, not after it
             check_file(target, option)
-    check_file(Path(args.folder) / "replay.json", "the replay's record")
-    report = replay_run(args.folder, substeps=substeps, render=args.render, html=args.html)
+    record = Path(args.folder) / ("replay.json" if sim == "pybullet" else f"replay-{sim}.json")
+    check_file(record, "the replay's record")
+    report = replay_run(args.folder, substeps=substeps, render=args.render, html=args.html, sim=sim)
     ref, rep = report.reference, report.replay
-    table = Table(title=escape(f"replay of {args.folder}: Pinocchio vs pybullet"))
+    table = Table(title=escape(f"replay of {args.folder}: Pinocchio vs {sim}"))
     table.add_column("quantity")
     table.add_column("Pinocchio", justify="right")
-    table.add_column("pybullet", justify="right")
+    table.add_column(sim, justify="right")
     table.add_row("fitness", f"{ref.fitness:.4f}", f"{rep.fitness:.4f}")
     table.add_row("feasible", str(ref.feasible), str(rep.feasible))
     table.add_row("reason", ref.reason or "-", rep.reason or "-")
@@ -139,16 +141,21 @@ def cmd_replay(args: argparse.Namespace) -> int:
         f"{ref.margins['collision']:.4f}",
         f"{rep.margins['collision']:.4f}",
     )
+    shapes = "link shapes" if sim == "pybullet" else "cover spheres"
     for name, value in report.mesh_distance_m.items():
-        shown = f">= {report.query_distance_m:.4f}" if value >= report.query_distance_m else f"{value:.4f}"
-        table.add_row(escape(f"link shapes to {name}, closest [m] (pybullet)"), "-", shown)
+        if sim == "pybullet":
+            shown = f">= {report.query_distance_m:.4f}" if value >= report.query_distance_m else f"{value:.4f}"
+            table.add_row(escape(f"link shapes to {name}, closest [m] (pybullet)"), "-", shown)
+        else:  # MuJoCo reports contacts, not distances apart
+            shown = "no contact" if value >= report.query_distance_m else f"{value:.4f}"
+            table.add_row(escape(f"cover spheres into {name}, deepest [m] ({sim})"), "-", shown)
     contact = report.mesh_contact_time_s
-    table.add_row("link contact (pybullet)", "-", "none" if contact is None else f"at {contact:.2f} s")
+    table.add_row(f"{shapes} contact ({sim})", "-", "none" if contact is None else f"at {contact:.2f} s")
     table.add_row(
         escape("end-effector path difference, RMS / max [m]"), "", f"{report.path_rms_m:.4f} / {report.path_max_m:.4f}"
     )
     new_console().print(table)
-    out = Path(args.folder) / "replay.json"
+    out = record
     from .records import jsonable
 
     out.write_text(json.dumps(jsonable(report.to_dict()), indent=2) + "\n")
@@ -164,14 +171,16 @@ def add_figure_commands(command: Callable[[str, str], argparse.ArgumentParser]) 
     p_plot.add_argument("--out", help="folder for the PNGs (default: the input folder)")
     p_plot.set_defaults(func=cmd_plot)
 
-    p_replay = command("replay", "replay a learned profile in pybullet and compare with Pinocchio")
+    p_replay = command("replay", "replay a learned profile in pybullet or MuJoCo and compare with Pinocchio")
     p_replay.add_argument("folder", help="a 'softprio learn' output folder")
-    p_replay.add_argument("--sim", default="pybullet", help="validation simulator (pybullet)")
+    p_replay.add_argument(
+        "--sim", default="pybullet", help="validation simulator: pybullet (default) or mujoco (no --render)"
+    )
     p_replay.add_argument(
         "--substeps",
         type=int,
         default=None,
-        help="pybullet steps per control period (default: replay.REPLAY_SUBSTEPS, 4)",
+        help="simulator steps per control period (default: replay.REPLAY_SUBSTEPS, 4)",
     )
     p_replay.add_argument("--render", metavar="FILE.gif|FILE.png", help="draw frames offscreen (TinyRenderer)")
     p_replay.add_argument(

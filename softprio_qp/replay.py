@@ -24,8 +24,10 @@ from .scenarios import Scenario
 from .scenarios import make as make_scenario
 from .userfiles import field, number_vector, read_json
 
-#: pybullet steps per control period of a replay (the CLI's default too).
+#: pybullet (or MuJoCo) steps per control period of a replay (the CLI's default too).
 REPLAY_SUBSTEPS = 4
+#: The validation simulators a profile replays in.
+SIMULATORS = ("pybullet", "mujoco")
 
 
 @dataclass(frozen=True)
@@ -50,6 +52,7 @@ class ReplayReport:
     mesh_distance_m: dict[str, float]
     mesh_contact_time_s: float | None
     query_distance_m: float = 0.1
+    simulator: str = "pybullet"
 
     @property
     def reference_collides(self) -> bool:
@@ -70,7 +73,7 @@ class ReplayReport:
                 "reason": self.reference.reason,
                 "margins": self.reference.margins,
             },
-            "pybullet": {
+            self.simulator: {
                 "fitness": self.replay.fitness,
                 "feasible": self.replay.feasible,
                 "reason": self.replay.reason,
@@ -94,31 +97,38 @@ def replay(
     frames: int = 40,
     html: str | Path | None = None,
     reference: Rollout | None = None,
+    sim: str = "pybullet",
 ) -> ReplayReport:
-    """Run ``params`` with ``controller`` in Pinocchio and in pybullet and compare.
+    """Run ``params`` with ``controller`` in Pinocchio and in pybullet (or MuJoCo) and compare.
 
     Args:
         scenario: The mission (or its registered name).
         controller: Controller name (built with the scenario's tuned options).
         params: Priority parameters or ``"manual"``.
         controller_options: Options over the scenario's tuned ones.
-        substeps: pybullet steps per control period.
-        render: ``.gif`` (an animation of ``frames`` frames) or ``.png`` (a sheet of 6).
+        substeps: The validation simulator's steps per control period.
+        render: ``.gif`` (an animation of ``frames`` frames) or ``.png`` (a sheet of 6); pybullet only.
         frames: Frames of the GIF.
         html: Also write the pybullet run as an interactive 3D scene to this ``.html`` file
             (:func:`softprio_qp.viewer.write_html`).
         reference: The Pinocchio rollout of these ``params`` when the caller already ran it
             (a whole episode, in detail: a learning run's ``rollout`` when it reached the
             horizon), used instead of running it again.
+        sim: ``"pybullet"`` (the links' own collision shapes) or ``"mujoco"``
+            (:class:`~softprio_qp.simulators.mujoco_sim.MujocoSimulator`: MuJoCo's reading of the
+            URDF, colliding through the package's cover spheres).
 
     Raises:
         ConfigurationError: For a ``render`` or ``html`` file of another kind, or a
-            ``reference`` that is not a whole detailed episode of ``params``.
+            ``reference`` that is not a whole detailed episode of ``params``, an unknown ``sim``,
+            or ``render`` with MuJoCo.
     """
-    from .simulators.pybullet_sim import PybulletSimulator
-
     if isinstance(scenario, str):
         scenario = make_scenario(scenario)
+    if sim not in SIMULATORS:
+        raise ConfigurationError(f"the replay's simulator must be one of {list(SIMULATORS)}, got {sim!r}")
+    if render is not None and sim != "pybullet":
+        raise ConfigurationError("--render draws pybullet's frames: replay with --sim pybullet (or use --html)")
     if render is not None and Path(render).suffix.lower() not in (".gif", ".png"):
         raise ConfigurationError(f"--render takes a .gif or .png file, got {render}")
     if html is not None and Path(html).suffix.lower() not in (".html", ".htm"):
@@ -128,29 +138,37 @@ def replay(
         reference = RolloutEngine(scenario, built, stop_on_violation=False).run(params, detail=True)
     else:
         _check_reference(reference, scenario, params)
-    sim = PybulletSimulator(
-        scenario.robot, scenario.dt, substeps=substeps, damping=scenario.joint_damping, obstacles=scenario.obstacles
-    )
+    simulator = _validation_simulator(sim, scenario, substeps)
     try:
-        engine = RolloutEngine(scenario, built, stop_on_violation=False, simulator=sim)
+        engine = RolloutEngine(scenario, built, stop_on_violation=False, simulator=simulator)
         replayed = engine.run(params, detail=True)
-        distances = sim.distances[: replayed.steps + 1]
+        distances = simulator.distances[: replayed.steps + 1]
         names = [o.name for o in scenario.obstacles]
         mesh = {name: float(distances[:, k].min()) for k, name in enumerate(names)} if len(names) else {}
         contact_rows = np.flatnonzero((distances < 0.0).any(axis=1)) if len(names) else np.zeros(0, dtype=int)
         contact_time = float(replayed.t[contact_rows[0]]) if len(contact_rows) else None
         if render is not None:
-            _render(sim, scenario, replayed, Path(render), frames)
+            _render(simulator, scenario, replayed, Path(render), frames)
         if html is not None:
             from .viewer import write_html
 
             write_html(scenario, replayed, html)
     finally:
-        sim.close()
+        simulator.close()
     n = min(len(reference.end_effector), len(replayed.end_effector))
     gap = np.linalg.norm(reference.end_effector[:n] - replayed.end_effector[:n], axis=1)
     rms, worst = float(np.sqrt(np.mean(gap**2))), float(gap.max())
-    return ReplayReport(reference, replayed, rms, worst, mesh, contact_time, sim.query_distance)
+    return ReplayReport(reference, replayed, rms, worst, mesh, contact_time, simulator.query_distance, sim)
+
+
+def _validation_simulator(sim: str, scenario: Scenario, substeps: int) -> Any:
+    """The pybullet or MuJoCo simulator of ``scenario``'s robot and obstacles."""
+    if sim == "mujoco":
+        from .simulators.mujoco_sim import MujocoSimulator as Kind
+    else:
+        from .simulators.pybullet_sim import PybulletSimulator as Kind  # type: ignore[assignment]
+    robot, dt, damping = scenario.robot, scenario.dt, scenario.joint_damping
+    return Kind(robot, dt, substeps=substeps, damping=damping, obstacles=scenario.obstacles)
 
 
 def _check_reference(reference: Rollout, scenario: Scenario, params: np.ndarray | str) -> None:

@@ -1,0 +1,250 @@
+"""MuJoCo as a third simulator: same step API as :class:`PinocchioSimulator`.
+
+The robot is read from its URDF by MuJoCo's own importer (``package://`` URIs resolved and the
+joints the model locks made fixed by :func:`~softprio_qp.simulators.pybullet_sim.resolved_urdf`,
+the same copy pybullet loads), so its masses, inertias, joint axes and placements are MuJoCo's
+reading of the file, not Pinocchio's. Its visual and collision meshes are dropped (MuJoCo does not
+read COLLADA ``.dae``, the Jaco's format): the robot collides through the spheres of the
+package's collision cover instead, attached to the links they cover, and the scenario's obstacles
+are geoms (a box, a plane, a sphere moved along its path as a mocap body). Joint ranges are not
+stops (a range is a constraint the fitness checks, in every simulator). Torques are applied as
+generalised forces, held over ``substeps`` Euler steps per control period; MuJoCo's Euler
+integrator treats joint damping implicitly, so the joint friction ``D`` is ``dof_damping``, and
+the drives' rotor inertia ``model.armature`` is ``dof_armature``, as Pinocchio adds both.
+
+After every control step the deepest contact of the cover spheres with each obstacle is recorded
+in :attr:`MujocoSimulator.distances`: a negative value is a contact's penetration,
+``query_distance`` no contact (MuJoCo reports contacts, not the distance of bodies apart; the
+distances of the cover on MuJoCo's states are the rollout's own collision margins).
+"""
+
+from __future__ import annotations
+
+import re
+import tempfile
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from ..errors import ConfigurationError
+from ..kinematics import Kinematics
+from ..obstacles import Box, HalfSpace, MovingSphere, Obstacle
+from ..robots import Robot
+from .base import Simulator, check_speed
+from .pybullet_sim import resolved_urdf
+
+#: Contact bits: robot spheres touch obstacles, never each other; obstacles never each other.
+ROBOT_BITS, OBSTACLE_BITS = 2, 1
+
+
+def import_mujoco() -> Any:
+    """The ``mujoco`` module, or a clear error when it is not installed."""
+    try:
+        import mujoco
+    except ImportError as error:  # pragma: no cover - a dependency of the package
+        raise ConfigurationError("the MuJoCo replay needs the 'mujoco' package (pip install mujoco)") from error
+    return mujoco
+
+
+def mujoco_urdf(robot: Robot) -> str:
+    """The robot's URDF as MuJoCo reads it here: resolved and locked joints fixed (the copy
+    pybullet loads), without its visual and collision geometry."""
+    with tempfile.TemporaryDirectory() as folder:
+        text = resolved_urdf(robot, folder).read_text()
+    return re.sub(r"<visual\b.*?</visual>|<collision\b.*?</collision>", "", text, flags=re.S)
+
+
+class MujocoSimulator(Simulator):
+    """The robot in MuJoCo, stepped at the control period.
+
+    Args:
+        robot: The robot.
+        dt: Control period [s].
+        obstacles: Boxes, half-spaces and moving spheres, as geoms.
+        substeps: MuJoCo steps per control period (torques held).
+        damping: Joint viscous friction ``D`` [N.m.s/rad] (``dof_damping``).
+        max_speed: A joint speed above this counts as divergence [rad/s].
+        query_distance: What :attr:`distances` holds for an obstacle without contact [m].
+
+    Raises:
+        ConfigurationError: On a bad period, substeps or friction, an obstacle of another kind, or a
+            model whose movable joints MuJoCo's reading of the URDF does not match.
+    """
+
+    def __init__(
+        self,
+        robot: Robot,
+        dt: float,
+        *,
+        obstacles: Sequence[Obstacle] = (),
+        substeps: int = 4,
+        damping: float | Sequence[float] | np.ndarray = 0.0,
+        max_speed: float = 50.0,
+        query_distance: float = 0.1,
+    ) -> None:
+        super().__init__(robot, dt, substeps, damping, max_speed)
+        mujoco = import_mujoco()
+        self.mujoco = mujoco
+        self.query_distance = float(query_distance)
+        spec = mujoco.MjSpec.from_string(mujoco_urdf(robot))
+        spec.option.timestep = self.dt / self.substeps
+        spec.option.gravity = np.asarray(robot.model.gravity.linear, dtype=float)
+        for joint in spec.joints:
+            joint.limited = mujoco.mjtLimited.mjLIMITED_FALSE
+        self._add_cover(spec)
+        self.obstacles = list(obstacles)
+        for k, obstacle in enumerate(self.obstacles):
+            self._add_obstacle(spec, obstacle, k)
+        self.model = spec.compile()
+        self.data = mujoco.MjData(self.model)
+        self._map_joints()
+        self.model.dof_damping[self._dofs] = self.damping
+        self.model.dof_armature[self._dofs] = np.asarray(robot.model.armature, dtype=float)
+        self._moving = [
+            (o, int(self.model.body(f"obstacle{k}").mocapid[0]))
+            for k, o in enumerate(self.obstacles)
+            if isinstance(o, MovingSphere)
+        ]
+        self._geoms = [self.model.geom(f"obstacle{k}").id for k in range(len(self.obstacles))]
+        self._time = 0.0
+        self._log: list[list[float]] = []
+        self.q = np.zeros(robot.nq)
+        self.qd = np.zeros(robot.nv)
+
+    def _map_joints(self) -> None:
+        """The MuJoCo joint of each of the model's joints, by name; nothing else may move."""
+        names = [self.model.joint(i).name for i in range(self.model.njnt)]
+        missing = [name for name in self.robot.joint_names if name not in names]
+        if missing or len(names) != self.robot.nv:
+            raise ConfigurationError(
+                f"MuJoCo's reading of {self.robot.urdf} moves joints {names}; the model's are "
+                f"{self.robot.joint_names}"
+            )
+        joints = [self.model.joint(name) for name in self.robot.joint_names]
+        self._qpos = np.array([int(j.qposadr[0]) for j in joints])
+        self._dofs = np.array([int(j.dofadr[0]) for j in joints])
+
+    def _add_cover(self, spec: Any) -> None:
+        """The cover's spheres as geoms of the links they move with (a joint's frame is its child
+        link's frame in URDF)."""
+        cover = self.robot.cover
+        model = self.robot.model
+        child = {j.name: j.parent for j in spec.joints}  # joint name -> the body it moves (its child link)
+        for k, (joint, centre, radius) in enumerate(zip(cover.sphere_joint, cover.sphere_center, cover.sphere_radius)):
+            name = str(model.names[int(joint)])
+            if name not in child:
+                raise ConfigurationError(f"the cover moves with joint {name!r}, which MuJoCo's model does not have")
+            body = child[name]
+            body.add_geom(
+                name=f"cover{k}",
+                type=self.mujoco.mjtGeom.mjGEOM_SPHERE,
+                size=[float(radius), 0.0, 0.0],
+                pos=np.asarray(centre, dtype=float),
+                contype=ROBOT_BITS,
+                conaffinity=OBSTACLE_BITS,
+                mass=0.0,
+                density=0.0,
+            )
+
+    def _add_obstacle(self, spec: Any, obstacle: Obstacle, k: int) -> None:
+        """``obstacle`` as the geom ``obstacleK`` (a moving sphere in a mocap body of that name)."""
+        geom = self.mujoco.mjtGeom
+        common = {"name": f"obstacle{k}", "contype": OBSTACLE_BITS, "conaffinity": ROBOT_BITS}
+        world = spec.worldbody
+        if isinstance(obstacle, Box):
+            world.add_geom(
+                type=geom.mjGEOM_BOX, size=obstacle.half_extents, pos=obstacle.center,
+                quat=_quaternion(obstacle.rotation), **common,
+            )  # fmt: skip
+        elif isinstance(obstacle, HalfSpace):  # a plane's normal is its z axis
+            world.add_geom(
+                type=geom.mjGEOM_PLANE, size=[0.0, 0.0, 1.0], pos=obstacle.normal * obstacle.offset,
+                quat=_quaternion(_frame_with_z(obstacle.normal)), **common,
+            )  # fmt: skip
+        elif isinstance(obstacle, MovingSphere):
+            body = world.add_body(name=f"obstacle{k}", mocap=True, pos=obstacle.start)
+            body.add_geom(type=geom.mjGEOM_SPHERE, size=[obstacle.radius, 0.0, 0.0], **common)
+        else:
+            raise ConfigurationError(
+                f"the MuJoCo replay knows boxes, half-spaces and moving spheres, not {type(obstacle).__name__}"
+            )
+
+    @property
+    def distances(self) -> np.ndarray:
+        """Per recorded state, the deepest contact of the cover spheres with each obstacle [m]
+        (negative), or ``query_distance`` without contact; shape (states, obstacles)."""
+        return np.asarray(self._log, dtype=float).reshape(-1, len(self.obstacles))
+
+    def _record_distances(self) -> None:
+        row = [self.query_distance] * len(self.obstacles)
+        index = {geom: k for k, geom in enumerate(self._geoms)}
+        for contact in self.data.contact[: self.data.ncon]:
+            for geom in contact.geom:
+                k = index.get(int(geom))
+                if k is not None:
+                    row[k] = min(row[k], float(contact.dist))
+        self._log.append(row)
+
+    def _place_moving(self, t: float) -> None:
+        """Put every moving obstacle where it is at time ``t`` [s]."""
+        for obstacle, mocap in self._moving:
+            self.data.mocap_pos[mocap] = obstacle.centre_at(np.array([t]))[0]
+
+    def _read(self) -> tuple[np.ndarray, np.ndarray]:
+        return self.data.qpos[self._qpos].copy(), self.data.qvel[self._dofs].copy()
+
+    def reset(self, q0: np.ndarray, qd0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Set the state (pinocchio coordinates); returns copies of ``(q, qd)``."""
+        mujoco = self.mujoco
+        mujoco.mj_resetData(self.model, self.data)
+        self.data.qpos[self._qpos] = self.robot.joint_angles(np.asarray(q0, dtype=float))
+        self.data.qvel[self._dofs] = np.asarray(qd0, dtype=float)
+        self._time = 0.0
+        self._place_moving(0.0)
+        mujoco.mj_forward(self.model, self.data)
+        self._log = []
+        self._record_distances()
+        self.q, self.qd = np.array(q0, dtype=float), np.array(qd0, dtype=float)
+        return self.q.copy(), self.qd.copy()
+
+    def step(self, u: np.ndarray, kin: Kinematics | None = None, step: int = -1) -> tuple[np.ndarray, np.ndarray]:
+        """Advance one control period under torques ``u`` (nv,) [N.m]; ``kin`` is not needed.
+
+        Raises:
+            SimulationDiverged: On a non-finite state or a joint speed above ``max_speed``.
+        """
+        self.data.qfrc_applied[:] = 0.0
+        self.data.qfrc_applied[self._dofs] = np.asarray(u, dtype=float)
+        h = self.dt / self.substeps
+        for k in range(self.substeps):
+            self._place_moving(self._time + k * h)
+            self.mujoco.mj_step(self.model, self.data)
+        angles, speeds = self._read()
+        check_speed(speeds, self.max_speed, step)
+        self._time += self.dt
+        self._place_moving(self._time)
+        self.mujoco.mj_forward(self.model, self.data)  # the contacts of the state reached
+        self._record_distances()
+        self.q, self.qd = self.robot.configuration(angles), speeds
+        return self.q, self.qd
+
+    def close(self) -> None:
+        """Nothing to release (kept for the simulators' common use)."""
+
+
+def _quaternion(rotation: np.ndarray) -> np.ndarray:
+    """``[w, x, y, z]`` (MuJoCo's order) of a rotation matrix."""
+    import pinocchio as pin
+
+    quat = pin.Quaternion(np.asarray(rotation, dtype=float))
+    return np.array([quat.w, quat.x, quat.y, quat.z])
+
+
+def _frame_with_z(normal: np.ndarray) -> np.ndarray:
+    """A rotation whose z axis is ``normal`` (unit)."""
+    z = np.asarray(normal, dtype=float)
+    helper = np.array([1.0, 0.0, 0.0]) if abs(z[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    x = np.cross(helper, z)
+    x /= np.linalg.norm(x)
+    return np.column_stack([x, np.cross(z, x), z])
