@@ -203,18 +203,29 @@ def _gram_schmidt_step_function(n: int, done: int, width: int, rank_tol: float) 
     return ca.Function("softprio_ghc_gram_schmidt", [block, row, unit, before], [block + u @ unit.T])
 
 
-def _orthonormalised_columns(rows: ca.MX, rank_tol: float) -> ca.MX:
+def _orthonormalised_columns(rows: Any, rank_tol: float) -> Any:
     """The columns of ``rows`` (n, k) orthonormalised in order, as :func:`symbolic_orthonormalised`
-    (a dependent one gives a zero column), written as loops: blocks of
-    :data:`GRAM_SCHMIDT_BLOCK` columns, each a ``fold`` of one step over its columns against the
-    blocks before it (so a step never runs over columns that are still empty)."""
+    (a dependent one gives a zero column), by blocks of :data:`GRAM_SCHMIDT_BLOCK` columns, each
+    orthonormalised against the blocks before it, one step per column. ``rows`` of ``ca.MX``: a
+    ``fold`` of the step over each block (a loop in the generated code); of ``ca.SX``: the steps
+    inlined one after the other (straight-line code, the work against still-empty columns
+    simplified away)."""
+    kind = type(rows)
     n, k = rows.shape
-    blocks: list[ca.MX] = []
+    blocks: list[Any] = []
     for first in range(0, k, GRAM_SCHMIDT_BLOCK):
         width = min(GRAM_SCHMIDT_BLOCK, k - first)
-        step = _gram_schmidt_step_function(n, first, width, rank_tol).fold(width)
-        before = ca.horzcat(*blocks) if blocks else ca.MX(n, 0)
-        blocks.append(step(ca.MX.zeros(n, width), rows[:, first : first + width], ca.DM.eye(width), before))
+        step = _gram_schmidt_step_function(n, first, width, rank_tol)
+        before = ca.horzcat(*blocks) if blocks else kind(n, 0)
+        columns, units = rows[:, first : first + width], ca.DM.eye(width)
+        block: Any
+        if kind is ca.MX:
+            block = step.fold(width)(ca.MX.zeros(n, width), columns, units, before)
+        else:
+            block = ca.SX.zeros(n, width)
+            for c in range(width):
+                block = step(block, columns[:, c], units[:, c], before)
+        blocks.append(block)
     return ca.horzcat(*blocks)
 
 
@@ -223,20 +234,22 @@ def _sorted_projector_function(n: int, heights: Sequence[int], rank_tol: float) 
     (called once per task, never inlined: its code is written once). ``rows`` (n, sum heights)
     holds each task's rows as columns, ``weights`` one weight per task.
 
-    Written as loops, not unrolled: the gather is one (sparse) matrix product, the
-    orthonormalisation folds of one Gram-Schmidt step over blocks of the gathered rows
-    (:func:`_orthonormalised_columns`), the weighted sum one product. At a dozen tasks the
-    unrolled form was 1.2 MB of machine code per call, and a control step streamed its
-    instructions from L3 (``docs/speed.md``); the loops run 3.2x faster there, and about 10 %
-    slower at the Jaco's three tasks."""
-    rows = ca.MX.sym("rows", n, int(sum(heights)))
-    weights = ca.MX.sym("weights", len(heights))
-    a_full = ca.MX.sym("a_full")
+    The gather is one (sparse) matrix product, the orthonormalisation blocks of Gram-Schmidt steps
+    (:func:`_orthonormalised_columns`), the weighted sum one product. Past one block of rows
+    they are written as loops (CasADi ``MX``: its products and folds are loops in the generated
+    code): at a dozen tasks the unrolled form was 1.2 MB of machine code per call, and a control
+    step streamed its instructions from L3 (``docs/speed.md``); the loops run 3.2x faster there.
+    Within one block (the arms' two or three tasks) the same steps are unrolled (``SX``), which
+    is faster at that size."""
+    kind: Any = ca.MX if len(heights) * max(heights) > GRAM_SCHMIDT_BLOCK else ca.SX
+    rows = kind.sym("rows", n, int(sum(heights)))
+    weights = kind.sym("weights", len(heights))
+    a_full = kind.sym("a_full")
     selection, coefficients = _rank_selection_function(heights)(weights, a_full)
     gathered = ca.mtimes(rows, selection)  # (n, tasks x max height): the rows rank by rank
     basis = _orthonormalised_columns(gathered, rank_tol)  # U^T
     weighted = basis * ca.repmat(coefficients.T, n, 1)
-    projector = (1.0 - a_full) * ca.MX.eye(n) - ca.mtimes(weighted, basis.T)
+    projector = (1.0 - a_full) * kind.eye(n) - ca.mtimes(weighted, basis.T)
     return ca.Function("softprio_ghc_projector", [rows, weights, a_full], [projector], {"never_inline": True})
 
 
