@@ -5,7 +5,8 @@ state of the simulator it runs in, closed loop); both run to the horizon whateve
 The report gives the two fitnesses, the end-effector path difference (RMS and worst), the
 collisions our sphere cover sees in each, and the collisions pybullet sees between the
 links' own collision meshes and the obstacles. ``render`` draws frames offscreen
-(TinyRenderer) into a GIF or a PNG contact sheet.
+(TinyRenderer) into a GIF or a PNG contact sheet. ``sim="mujoco"`` replays in MuJoCo instead
+(:mod:`softprio_qp.simulators.mujoco_sim`).
 """
 
 from __future__ import annotations
@@ -32,7 +33,7 @@ SIMULATORS = ("pybullet", "mujoco")
 
 @dataclass(frozen=True)
 class ReplayReport:
-    """Pinocchio and pybullet runs of one profile, compared.
+    """Pinocchio and pybullet (or MuJoCo) runs of one profile, compared.
 
     Attributes:
         reference: The Pinocchio rollout.
@@ -42,7 +43,10 @@ class ReplayReport:
         mesh_distance_m: Smallest distance of pybullet's link meshes to each obstacle, by
             obstacle name [m] (negative: contact; capped at the query distance).
         mesh_contact_time_s: Time of pybullet's first mesh contact, or ``None``.
-        query_distance_m: Distances at or above this were not resolved further [m].
+        query_distance_m: Distances at or above this were not resolved further [m] (MuJoCo:
+            the value of an obstacle without contact).
+        simulator: ``"pybullet"`` or ``"mujoco"``. With MuJoCo the "mesh" figures are its
+            contacts of the cover spheres (it reports penetrations, not distances apart).
     """
 
     reference: Rollout
@@ -109,7 +113,7 @@ def replay(
         substeps: The validation simulator's steps per control period.
         render: ``.gif`` (an animation of ``frames`` frames) or ``.png`` (a sheet of 6); pybullet only.
         frames: Frames of the GIF.
-        html: Also write the pybullet run as an interactive 3D scene to this ``.html`` file
+        html: Also write the replayed run as an interactive 3D scene to this ``.html`` file
             (:func:`softprio_qp.viewer.write_html`).
         reference: The Pinocchio rollout of these ``params`` when the caller already ran it
             (a whole episode, in detail: a learning run's ``rollout`` when it reached the
