@@ -24,8 +24,8 @@ equal weights in either order).
 The symbolic form (for the compiled engine) cannot branch on the order: it finds each task's
 rank among the others by comparisons, gathers the rows rank by rank (each task's rows padded to
 the longest with zero rows, which the rank rule drops) and orthonormalises them in that order,
-so it is written for any number of tasks. It is written as loops (a sparse gather product,
-folds of one Gram-Schmidt step, one weighted product), not unrolled: unrolled, a dozen tasks
+so it is written for any number of tasks. Past a few tasks it is written as loops (a sparse
+gather product, folds of one Gram-Schmidt step, one weighted product): unrolled, a dozen tasks
 made a megabyte of machine code per call (``docs/speed.md``).
 
 The dynamically consistent variant works in the metric of ``M^-1 = L L^T``: it orthonormalises
@@ -127,19 +127,18 @@ def generalized_projectors(
 def symbolic_orthonormalised(basis: Sequence[ca.SX], rows: Sequence[ca.SX], rank_tol: float) -> list[ca.SX]:
     """The new basis vectors of ``rows`` (columns (n, 1)) orthonormalised against ``basis`` and
     each other, in order, by modified Gram-Schmidt with the rank rule of :func:`orthonormalised`:
-    a dependent row gives a zero vector (symbolic code cannot drop it)."""
-    done = list(basis)
-    new: list[ca.SX] = []
-    for row in rows:
-        v = row
-        for u in done:
-            v = v - ca.dot(u, v) * u
-        residual = ca.norm_2(v)
-        keep = residual > rank_tol * ca.norm_2(row)
-        u = ca.if_else(keep, v / ca.if_else(keep, residual, 1.0), ca.SX.zeros(row.shape[0]))
-        done.append(u)
-        new.append(u)
-    return new
+    a dependent row gives a zero vector (symbolic code cannot drop it). The steps of
+    :func:`_gram_schmidt_step_function`, inlined."""
+    if not rows:
+        return []
+    n = rows[0].shape[0]
+    before = ca.horzcat(*basis) if basis else ca.SX(n, 0)
+    step = _gram_schmidt_step_function(n, len(basis), len(rows), rank_tol)
+    units = ca.DM.eye(len(rows))
+    block = ca.SX.zeros(n, len(rows))
+    for c, row in enumerate(rows):
+        block = step(block, row, units[:, c], before)
+    return [block[:, c] for c in range(len(rows))]
 
 
 def _symbolic_ranks(weights: ca.SX) -> list[list[Any]]:
@@ -215,17 +214,15 @@ def _orthonormalised_columns(rows: Any, rank_tol: float) -> Any:
     blocks: list[Any] = []
     for first in range(0, k, GRAM_SCHMIDT_BLOCK):
         width = min(GRAM_SCHMIDT_BLOCK, k - first)
-        step = _gram_schmidt_step_function(n, first, width, rank_tol)
         before = ca.horzcat(*blocks) if blocks else kind(n, 0)
-        columns, units = rows[:, first : first + width], ca.DM.eye(width)
-        block: Any
+        columns = rows[:, first : first + width]
         if kind is ca.MX:
-            block = step.fold(width)(ca.MX.zeros(n, width), columns, units, before)
+            step = _gram_schmidt_step_function(n, first, width, rank_tol).fold(width)
+            blocks.append(step(ca.MX.zeros(n, width), columns, ca.DM.eye(width), before))
         else:
-            block = ca.SX.zeros(n, width)
-            for c in range(width):
-                block = step(block, columns[:, c], units[:, c], before)
-        blocks.append(block)
+            done = [before[:, c] for c in range(before.shape[1])]
+            new = symbolic_orthonormalised(done, [columns[:, c] for c in range(width)], rank_tol)
+            blocks.append(ca.horzcat(*new))
     return ca.horzcat(*blocks)
 
 
