@@ -16,7 +16,7 @@ import platform
 import time
 from pathlib import Path
 
-from softprio_qp import learn
+from softprio_qp import learn, scenarios
 from softprio_qp.replay import replay
 
 MISSIONS = ("jaco-wall", "kuka-table")
@@ -26,28 +26,22 @@ REPLAYS = (("pybullet", 4), ("mujoco", 1), ("mujoco", 4))
 
 def agreement(mission: str, generations: int) -> dict[str, object]:
     """The learned profile of ``mission`` in Pinocchio and in every replay of :data:`REPLAYS`."""
-    run = learn(mission, "uf", generations=generations, seed=0)
+    scenario = scenarios.make(mission)
+    run = learn(scenario, "uf", generations=generations, seed=0)
     out: dict[str, object] = {"fitness": float(run.fitness), "feasible": bool(run.feasible)}
     for sim, substeps in REPLAYS:
         start = time.perf_counter()
-        report = replay(mission, "uf", run.params, sim=sim, substeps=substeps, reference=run.rollout)
-        scenario = report.reference  # the Pinocchio rollout
+        report = replay(scenario, "uf", run.params, sim=sim, substeps=substeps, reference=run.rollout)
         out[f"{sim}_{substeps}"] = {
             "path_rms_mm": 1e3 * report.path_rms_m,
             "path_max_mm": 1e3 * report.path_max_m,
-            "final_miss_cm": 1e2 * _miss(mission, report.replay.end_effector),
-            "pinocchio_final_miss_cm": 1e2 * _miss(mission, scenario.end_effector),
+            "final_miss_cm": 1e2 * scenario.miss(report.replay.end_effector),
+            "pinocchio_final_miss_cm": 1e2 * scenario.miss(report.reference.end_effector),
             "feasible": bool(report.replay.feasible and not report.replay_collides),
             "reason": report.replay.reason,
             "wall_s": time.perf_counter() - start,
         }
     return out
-
-
-def _miss(mission: str, path) -> float:  # type: ignore[no-untyped-def]
-    from softprio_qp import scenarios
-
-    return float(scenarios.make(mission).miss(path))
 
 
 def main() -> None:

@@ -32,6 +32,7 @@ from ..kinematics import Kinematics
 from ..obstacles import Box, HalfSpace, MovingSphere, Obstacle
 from ..robots import Robot
 from .base import Simulator, check_speed
+from .pybullet_sim import _quaternion as _xyzw
 from .pybullet_sim import resolved_urdf
 
 #: Contact bits: robot spheres touch obstacles, never each other; obstacles never each other.
@@ -106,7 +107,8 @@ class MujocoSimulator(Simulator):
             for k, o in enumerate(self.obstacles)
             if isinstance(o, MovingSphere)
         ]
-        self._geoms = [self.model.geom(f"obstacle{k}").id for k in range(len(self.obstacles))]
+        #: obstacle index of each obstacle geom's id
+        self._obstacle_of = {self.model.geom(f"obstacle{k}").id: k for k in range(len(self.obstacles))}
         self._time = 0.0
         self._log: list[list[float]] = []
         self.q = np.zeros(robot.nq)
@@ -178,10 +180,9 @@ class MujocoSimulator(Simulator):
 
     def _record_distances(self) -> None:
         row = [self.query_distance] * len(self.obstacles)
-        index = {geom: k for k, geom in enumerate(self._geoms)}
         for contact in self.data.contact[: self.data.ncon]:
             for geom in contact.geom:
-                k = index.get(int(geom))
+                k = self._obstacle_of.get(int(geom))
                 if k is not None:
                     row[k] = min(row[k], float(contact.dist))
         self._log.append(row)
@@ -224,7 +225,9 @@ class MujocoSimulator(Simulator):
         check_speed(speeds, self.max_speed, step)
         self._time += self.dt
         self._place_moving(self._time)
-        self.mujoco.mj_forward(self.model, self.data)  # the contacts of the state reached
+        if self.obstacles:  # the contacts of the state reached (the next step recomputes the rest)
+            self.mujoco.mj_kinematics(self.model, self.data)
+            self.mujoco.mj_collision(self.model, self.data)
         self._record_distances()
         self.q, self.qd = self.robot.configuration(angles), speeds
         return self.q, self.qd
@@ -235,10 +238,8 @@ class MujocoSimulator(Simulator):
 
 def _quaternion(rotation: np.ndarray) -> np.ndarray:
     """``[w, x, y, z]`` (MuJoCo's order) of a rotation matrix."""
-    import pinocchio as pin
-
-    quat = pin.Quaternion(np.asarray(rotation, dtype=float))
-    return np.array([quat.w, quat.x, quat.y, quat.z])
+    x, y, z, w = _xyzw(rotation)
+    return np.array([w, x, y, z])
 
 
 def _frame_with_z(normal: np.ndarray) -> np.ndarray:
