@@ -37,6 +37,9 @@ from ..errors import ConfigurationError
 FEASIBILITY_TOL = 1e-6
 #: Bounds beyond this magnitude are infinite for DAQP.
 INFINITE = 1e20
+#: Proximal weight of the KKT system that differentiates a QP's solution (its relative effect
+#: on the derivative is of this order).
+KKT_REGULARISATION = 1e-10
 
 
 @dataclass
@@ -56,15 +59,51 @@ class _Problem:
             f"softprio_qp{index}", "daqp", {"h": ca.Sparsity.dense(*H.shape), "a": ca.Sparsity.dense(*C.shape)}
         )
 
-    def solve_mx(self, inputs: Sequence[ca.MX], index: int) -> tuple[ca.MX, ca.MX]:
-        """The solution and the failure flag in an MX graph, from the QP's data."""
+    def solve_mx(self, inputs: Sequence[ca.MX], index: int, differentiable: bool = False) -> tuple[ca.MX, ca.MX]:
+        """The solution and the failure flag in an MX graph, from the QP's data; with
+        ``differentiable``, a solution whose derivative is the implicit one at its active set
+        (:func:`differentiable_solution`)."""
         H, g, C, lower, upper, lbx, ubx = inputs
-        x = self.solver(index)(h=H, g=g, a=C, lba=lower, uba=upper, lbx=lbx, ubx=ubx)["x"]
+        solution = self.solver(index)(h=H, g=g, a=C, lba=lower, uba=upper, lbx=lbx, ubx=ubx)
+        x = solution["x"]
+        if differentiable:
+            x = differentiable_solution(inputs, x, solution["lam_a"], solution["lam_x"])
         cx = ca.mtimes(C, x)
         violation = ca.mmax(ca.vertcat(lbx - x, x - ubx, lower - cx, cx - upper))
         scale = 1 + ca.mmax(ca.fabs(ca.vertcat(x, cx)))
         failed = ca.logic_not(violation <= FEASIBILITY_TOL * scale)  # NaN fails too
         return x, failed
+
+
+def differentiable_solution(inputs: Sequence[ca.MX], x: ca.MX, lam_a: ca.MX, lam_x: ca.MX) -> ca.MX:
+    """DAQP's solution ``x`` with the derivative of the QP's solution with respect to its data.
+
+    Held at the active set DAQP found (the bounds whose multipliers are not zero, and every
+    equality row), the solution is that of an equality-constrained QP, a linear KKT system
+    whose solution is differentiable in the data; its derivative is the implicit derivative of
+    the QP's solution wherever the active set does not change under a small change of the data
+    (strictly complementary, linearly independent active rows). The value returned is DAQP's
+    ``x`` itself (``x + (k - stop_diff(k))`` with ``k`` the KKT solution), so a differentiable step
+    computes exactly what the plain one does. At an active-set switch the derivative is a
+    one-sided one: the fitness is continuous there but has a kink. A tiny proximal term
+    (:data:`KKT_REGULARISATION`) keeps the system solvable when active rows are dependent.
+    """
+    H, g, C, lower, upper, lbx, ubx = inputs
+    n = int(g.shape[0])
+    rows = ca.vertcat(C, ca.MX.eye(n))
+    low, up = ca.vertcat(lower, lbx), ca.vertcat(upper, ubx)
+    held = ca.stop_diff(ca.vertcat(x, lam_a, lam_x), 1)  # one call: DAQP's outputs are read together
+    point, lam = held[:n], held[n:]
+    active = ca.logic_or(ca.fabs(lam) > 0, low == up)
+    bound = ca.if_else(active, ca.if_else(lam < 0, low, up), 0)
+    kkt = ca.blockcat(
+        [
+            [H + KKT_REGULARISATION * ca.MX.eye(n), rows.T],
+            [ca.mtimes(ca.diag(active), rows), ca.diag(1 - active) - KKT_REGULARISATION * ca.diag(active)],
+        ]
+    )
+    solved = ca.solve(kkt, ca.vertcat(-g + KKT_REGULARISATION * point, bound))[:n]
+    return point + (solved - ca.stop_diff(solved, 1))  # exactly DAQP's point, in value
 
 
 @dataclass
@@ -167,7 +206,9 @@ class SymbolicQP:
         return problem.solution, problem.failed, list(problem.carried)
 
 
-def split_step(qp: SymbolicQP, skin: Any, head: list[ca.SX], outputs: list[ca.SX], name: str) -> ca.Function:
+def split_step(
+    qp: SymbolicQP, skin: Any, head: list[ca.SX], outputs: list[ca.SX], name: str, differentiable: bool = False
+) -> ca.Function:
     """The MX step function around the QPs of ``qp`` (see the module text).
 
     Args:
@@ -177,16 +218,20 @@ def split_step(qp: SymbolicQP, skin: Any, head: list[ca.SX], outputs: list[ca.SX
         outputs: The step's outputs, in terms of the inputs, the kinematics placeholders, the QPs'
             solution and failure symbols, the carried and the selected symbols.
         name: Function name.
+        differentiable: Give every QP's solution its derivative (:func:`differentiable_solution`;
+            for the gradient, it costs a KKT solve per QP).
     """
     mx_head = [ca.MX.sym(f"in{i}", *h.shape) for i, h in enumerate(head)]
     stage0 = ca.Function(f"{name}_kinematics", head, skin.expressions, {"cse": True})
     kinematics = list(stage0(*mx_head)) if skin.expressions else []
-    known, known_mx = _chain(qp, [*head, *skin.placeholders], [*mx_head, *kinematics], name)
+    known, known_mx = _chain(qp, [*head, *skin.placeholders], [*mx_head, *kinematics], name, differentiable)
     after = ca.Function(f"{name}_after", known, outputs, {"cse": True})
     return ca.Function(name, mx_head, list(after(*known_mx)))
 
 
-def _chain(qp: SymbolicQP, known: list[ca.SX], known_mx: list[ca.MX], name: str) -> tuple[list[ca.SX], list[ca.MX]]:
+def _chain(
+    qp: SymbolicQP, known: list[ca.SX], known_mx: list[ca.MX], name: str, differentiable: bool
+) -> tuple[list[ca.SX], list[ca.MX]]:
     """Append every event of ``qp`` to the graph: a QP's data from what is known, then its
     solution; a selection's alternatives as functions of what is known, switched by its index.
     Returns what is known after them, as symbols and as their MX values."""
@@ -196,7 +241,7 @@ def _chain(qp: SymbolicQP, known: list[ca.SX], known_mx: list[ca.MX], name: str)
         if isinstance(event, _Problem):
             stage = ca.Function(f"{tag}_data", known, event.inputs + event.carry, {"cse": True})
             out = stage(*known_mx)
-            x, failed = event.solve_mx(list(out[: len(event.inputs)]), k)
+            x, failed = event.solve_mx(list(out[: len(event.inputs)]), k, differentiable)
             known += [event.solution, event.failed, *event.carried]
             known_mx += [x, failed, *out[len(event.inputs) :]]
             continue
@@ -204,7 +249,7 @@ def _chain(qp: SymbolicQP, known: list[ca.SX], known_mx: list[ca.MX], name: str)
         alternatives = []
         for b, (sub, outs) in enumerate(event.branches):
             inputs = [ca.MX.sym(f"k{i}", *s.shape) for i, s in enumerate(known)]
-            sub_known, sub_mx = _chain(sub, known, inputs, f"{tag}_alt{b}")
+            sub_known, sub_mx = _chain(sub, known, inputs, f"{tag}_alt{b}", differentiable)
             result = ca.Function(f"{tag}_alt{b}_out", sub_known, outs, {"cse": True})(*sub_mx)
             alternatives.append(ca.Function(f"{tag}_alt{b}", inputs, list(result)))
         switch = ca.Function.conditional(f"{tag}_switch", alternatives[:-1], alternatives[-1])

@@ -81,7 +81,7 @@ class CasadiRollout(ControlGraph):
         self.layout = Layout(self.nv, scenario.fitness.accumulators)
         self.compile_seconds = 0.0
         self.cached = False
-        self._gradient: ca.Function | None = None
+        self._gradients: dict[bool, ca.Function] = {}  # without and with the smooth effort
         self._maps: dict[tuple[str, int], ca.Function] = {}
         self._lock = threading.Lock()
         self._build()
@@ -155,6 +155,7 @@ class CasadiRollout(ControlGraph):
             step = ca.Function("softprio_step", head, skin.substitute(outputs), {"cse": True})
         self.with_qp = qp.used
         self.step = step
+        self._step_parts = (qp, skin, head, outputs)  # the gradient's differentiable step
 
         # terminal state T: distance term and margins
         xt = ca.SX.sym("xT", layout.n_x)

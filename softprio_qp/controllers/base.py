@@ -52,6 +52,10 @@ class Controller(ABC):
     """Torque controller combining elementary tasks with soft priorities."""
 
     name: str = "controller"
+    #: Whether the torques change smoothly with the priority parameters, so that a fitness's
+    #: gradient says something (``False`` for a controller that only reads them through a step
+    #: function, as ``hqp``'s switching times).
+    smooth_in_priorities: bool = True
 
     @property
     def enforces(self) -> frozenset[str]:

@@ -80,6 +80,10 @@ class HQPController(QPController):
             is also the solver of the generated code, so both forms solve the same QPs.
     """
 
+    #: the profile picks an order through ``floor(s n_orders)``: the fitness is piecewise
+    #: constant in the parameters, its gradient zero wherever it exists
+    smooth_in_priorities = False
+
     own_options = ("orders", "regularization", "rank_tol")
 
     def __init__(

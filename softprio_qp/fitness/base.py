@@ -61,3 +61,13 @@ class Fitness(ABC):
     def from_accumulators(self, acc: Any) -> Any:
         """The fitness (numeric, clipped) or its smooth part (symbolic: ``phi`` unclipped)."""
         raise NotImplementedError
+
+    @property
+    def max_norm_effort(self) -> bool:
+        """Whether the effort term is a maximum over the episode (a kink for a gradient)."""
+        return False
+
+    def smoothed(self, acc: Any, effort: Any) -> Any:
+        """The symbolic fitness with ``effort`` (same units, a smooth maximum) in place of a
+        max-norm effort term; :meth:`from_accumulators` when the effort is not one."""
+        return self.from_accumulators(acc)

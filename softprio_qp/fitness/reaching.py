@@ -107,6 +107,16 @@ class ReachingFitness(Fitness):
             return value
         return self._clipped(float(value))
 
+    @property
+    def max_norm_effort(self) -> bool:
+        return self.effort == "max-inf"
+
+    def smoothed(self, acc: Any, effort: Any) -> Any:
+        if not self.max_norm_effort:
+            return self.from_accumulators(acc)
+        distance, scaled = self._scaled(acc[0], effort)
+        return -0.5 * (distance + scaled)
+
     def as_dict(self) -> dict[str, object]:
         return {
             "type": "ReachingFitness",
