@@ -104,7 +104,7 @@ def cmd_learn(args: argparse.Namespace) -> int:
     from rich.table import Table
 
     from . import optimizers, scenarios
-    from .cli_support import check_out, controller_options, make_controller, progress_bar
+    from .cli_support import check_out, controller_options, key_values, make_controller, progress_bar
     from .cli_support import console as new_console
     from .learn import learn, load_checkpoint
     from .outputs import owned_by
@@ -138,6 +138,8 @@ def cmd_learn(args: argparse.Namespace) -> int:
         "executor": args.executor,
         "scheduler": args.scheduler,
     }
+    if args.optimizer_option and not args.resume:  # a resumed run keeps its recorded options
+        common["optimizer_options"] = key_values(args.optimizer_option, "--optimizer-option")
     if args.contexts is None and args.context_mode != "robust":
         raise SoftPrioError("--context-mode needs --contexts K")
     if args.contexts is not None and not args.resume:
@@ -330,7 +332,14 @@ def build_parser() -> argparse.ArgumentParser:
     p_learn.add_argument(
         "--optimizer",
         default="cmaes",
-        help="optimiser: cmaes (default), cmaes-constrained, casadi-gradient, nevergrad:<Name>, ...",
+        help="optimiser: cmaes (default), cmaes-constrained, cmaes-1p1-constrained, casadi-gradient, "
+        "cmaes+gradient, nevergrad:<Name>, ... (softprio list)",
+    )
+    p_learn.add_argument(
+        "--optimizer-option",
+        action="append",
+        metavar="KEY=VALUE",
+        help="optimiser option, e.g. --optimizer-option smooth_effort=0.003 (repeatable)",
     )
     p_learn.add_argument("--generations", type=int, default=40, help="generations (default: 40)")
     p_learn.add_argument("--popsize", type=int, default=None, help="candidates per generation (default: optimiser's)")

@@ -71,14 +71,19 @@ def option_value(raw: str) -> object:
         return raw
 
 
-def controller_options(args: argparse.Namespace) -> dict[str, object]:
+def key_values(items: list[str] | None, flag: str) -> dict[str, object]:
+    """``KEY=VALUE`` arguments of ``flag`` as a dictionary (values by :func:`option_value`)."""
     options: dict[str, object] = {}
-    for item in args.option or []:
+    for item in items or []:
         if "=" not in item:
-            raise SoftPrioError(f"--option must look like KEY=VALUE, got {item!r}")
+            raise SoftPrioError(f"{flag} must look like KEY=VALUE, got {item!r}")
         key, raw = item.split("=", 1)
         options[key] = option_value(raw)
     return options
+
+
+def controller_options(args: argparse.Namespace) -> dict[str, object]:
+    return key_values(args.option, "--option")
 
 
 def make_controller(scenario: Scenario, name: str, extra: dict[str, object]) -> Controller:

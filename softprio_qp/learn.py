@@ -225,13 +225,14 @@ def _gradient_loop(
         raise ConfigurationError(f"{opt.name} runs cannot be resumed")
     weights = opt.weights  # type: ignore[attr-defined]
 
-    def on_iteration(points: list[np.ndarray], evaluations: list[Evaluation]) -> bool:
+    def on_iteration(points: list[np.ndarray], evaluations: list[Evaluation], passes: int = 2) -> bool:
         # a gradient evaluation is two rollouts: one forward and one backward pass
-        return not evaluations or (book.record(points, evaluations, passes=2) and book.state.done < total)
+        return not evaluations or (book.record(points, evaluations, passes=passes) and book.state.done < total)
 
     from .compiled.gradient import value_and_gradient
 
-    opt.run(lambda x: value_and_gradient(compiled, x, weights), total, on_iteration)
+    smooth = float(getattr(opt, "smooth_effort", 0.0))
+    opt.run(lambda x: value_and_gradient(compiled, x, weights, smooth), total, on_iteration, evaluator.map)
 
 
 @contextlib.contextmanager

@@ -51,6 +51,11 @@ def test_evaluate_manual(capsys, tmp_path):
         (["learn", "jaco-wall", "--seed", "-1"], "seed must be a non-negative integer"),
         (["learn", "jaco-wall", "--popsize", "1"], "a population of at least 2"),
         (["learn", "jaco-wall", "--popsize", "100000000"], "more than a quarter of this machine's"),
+        (["learn", "jaco-wall", "--optimizer-option", "smooth_effort"], "--optimizer-option must look like KEY=VALUE"),
+        (
+            ["learn", "kuka-table", "--optimizer", "casadi-gradient", "--optimizer-option", "smooth_effort=-1"],
+            "smooth_effort must be non-negative",
+        ),
     ],
 )
 def test_bad_input_is_one_line_and_exit_code_2(args, message):

@@ -32,7 +32,7 @@ def as_evaluation(value: float) -> Evaluation:
 
 def test_every_packaged_optimizer_is_in_the_contract():
     packaged = {n for n in optimizers.REGISTRY.names() if optimizers.resolve(n).__module__.startswith("softprio_qp.")}
-    assert packaged == {"cmaes", "cmaes-constrained", "casadi-gradient"}
+    assert packaged == {"cmaes", "cmaes-constrained", "cmaes-1p1-constrained", "casadi-gradient"}
     assert "nevergrad:<Name>" in optimizers.names()
 
 
@@ -109,7 +109,55 @@ def test_constrained_cmaes_moves_towards_feasibility():
     assert x[0] >= 1.0 and value == pytest.approx(0.1, abs=0.002)
 
 
-@pytest.mark.parametrize("name", ["cmaes", "nevergrad:TBPSA", "cmaes-constrained"])
+def _constrained_quadratic(c: np.ndarray) -> Evaluation:
+    """Loss |x|^2 / 10 under g(x) = 1 - x0 <= 0 (margin x0 - 1, in cm): optimum (1, 0, ...)."""
+    margin = (c[0] - 1.0) * 0.01  # in metres: the collision scale is 1 cm
+    value = float(np.sum(c**2)) / 10
+    feasible = bool(margin >= 0)
+    return Evaluation(-value if feasible else -1.0, -value, feasible, None, {"collision": margin}, 1)
+
+
+def test_one_plus_one_constrained_finds_the_constrained_optimum_from_an_infeasible_start():
+    opt = optimizers.make("cmaes-1p1-constrained", x0=np.zeros(4), sigma0=0.5, seed=3, constraints=("collision",))
+    assert opt.popsize == 1
+    parents = []
+    for _ in range(1500):
+        candidates = opt.ask()
+        assert len(candidates) == 1
+        opt.tell(candidates, [_constrained_quadratic(candidates[0])])
+        parents.append((opt.feasible, opt.x.copy()))
+    # the start is infeasible: it searched for feasibility first, then never left it
+    assert not parents[0][0]
+    became = next(i for i, (feasible, _) in enumerate(parents) if feasible)
+    assert all(feasible and x[0] >= 1.0 for feasible, x in parents[became:])
+    x, value = opt.best
+    assert x[0] >= 1.0 and value == pytest.approx(0.1, abs=1e-4)
+    np.testing.assert_allclose(x, [1.0, 0.0, 0.0, 0.0], atol=0.03)
+
+
+def test_one_plus_one_shrinks_its_steps_along_a_violated_constraint():
+    """Offspring that cross the constraint shrink the covariance along its normal (the first
+    axis), not across it: the search learns the constraint instead of stepping into it."""
+    opt = optimizers.make("cmaes-1p1-constrained", x0=np.array([1.0, 0, 0, 0]), sigma0=0.5, seed=0,
+                          constraints=("collision",))  # fmt: skip
+    rejected = 0
+    for _ in range(200):
+        candidates = opt.ask()
+        evaluation = _constrained_quadratic(candidates[0])
+        rejected += not evaluation.feasible
+        opt.tell(candidates, [evaluation])
+    covariance = opt.factor @ opt.factor.T
+    assert rejected > 20
+    assert covariance[0, 0] < 0.5 * np.median(np.diag(covariance)[1:])
+
+
+def test_one_plus_one_is_told_one_candidate():
+    opt = optimizers.make("cmaes-1p1-constrained", x0=np.zeros(3), sigma0=0.5, seed=0)
+    with pytest.raises(ConfigurationError, match="one evaluation"):
+        opt.tell([np.zeros(3)], [as_evaluation(0.0)])  # not asked
+
+
+@pytest.mark.parametrize("name", ["cmaes", "nevergrad:TBPSA", "cmaes-constrained", "cmaes-1p1-constrained"])
 def test_resumed_run_ends_where_the_uninterrupted_run_ends(jaco_wall, tmp_path, name):
     short = jaco_wall.with_horizon(1.0)
     kwargs = dict(optimizer=name, generations=6, popsize=6, seed=4, init="random", backend="numpy")
@@ -246,3 +294,18 @@ def test_an_unreachable_dask_scheduler_fails_fast(monkeypatch):
     with pytest.raises(ConfigurationError, match="no Dask scheduler answered at tcp://127.0.0.1:9"):
         executors.dask_executor("tcp://127.0.0.1:9")
     assert time.monotonic() - start < 10.0
+
+
+def test_cmaes_then_gradient_searches_first_and_finishes_on_the_gradient(jaco_wall):
+    short = jaco_wall.with_horizon(2.0)
+    result = learn(short, optimizer="cmaes+gradient", generations=8, popsize=6, seed=1, init="random",
+                   sigma0=0.5, optimizer_options={"population": 2})  # fmt: skip
+    steps = np.diff([h["evaluations"] for h in result.history])  # the first also counts the start
+    # two CMA-ES generations of 6 rollouts, then gradient iterations (2 rollouts per point)
+    assert steps[0] == 6 and len(steps) > 1 and all(s % 2 == 0 and s > 0 for s in steps[1:])
+    phase_one = result.history[1]["best_so_far"]
+    # (the gradient's library is compiled apart, at -O1: the same rollout to the last bits or so)
+    assert result.fitness >= phase_one - 1e-12
+    assert result.history[-1]["best_so_far"] == pytest.approx(result.fitness, rel=1e-12)
+    with pytest.raises(ConfigurationError, match="population"):
+        optimizers.make("cmaes+gradient", x0=np.zeros(3), sigma0=0.5, seed=0, population=0)

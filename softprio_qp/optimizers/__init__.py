@@ -1,22 +1,29 @@
 """Optimisers behind one ask/tell interface, and their registry.
 
 ``cmaes`` (pycma), ``cmaes-constrained`` (CMA-ES with an augmented Lagrangian of the constraint
-margins), ``casadi-gradient`` (L-BFGS on exact gradients of a smooth fitness through the
-compiled rollout) and ``nevergrad:<Name>`` (any nevergrad optimiser).
+margins), ``cmaes-1p1-constrained`` (the (1+1)-CMA-ES with constrained covariance adaptation of
+Arnold & Hansen 2012), ``casadi-gradient`` (L-BFGS on exact gradients of a smooth fitness through the
+compiled rollout), ``cmaes+gradient`` (CMA-ES generations, then ``casadi-gradient`` from their
+best) and ``nevergrad:<Name>`` (any nevergrad optimiser).
 """
 
 from .base import REGISTRY, GradientOptimizer, Optimizer, Start, default_popsize, losses, register
 from .cmaes import CMAES
 from .constrained import ConstrainedCMAES
 from .gradient import CasadiGradient
+from .hybrid import CMAESThenGradient, OnePlusOneThenGradient
 from .lookup import make, names, resolve
+from .one_plus_one import OnePlusOneConstrained
 
 __all__ = [
     "CMAES",
+    "CMAESThenGradient",
     "CasadiGradient",
     "REGISTRY",
     "ConstrainedCMAES",
     "GradientOptimizer",
+    "OnePlusOneConstrained",
+    "OnePlusOneThenGradient",
     "Optimizer",
     "Start",
     "losses",

@@ -103,8 +103,11 @@ class Optimizer(ABC):
 
 #: ``(params) -> (smooth loss, gradient, real evaluation)``
 GradientProblem = Callable[[np.ndarray], "tuple[float, np.ndarray, Evaluation]"]
-#: ``(points, evaluations) -> False to stop``, called after every iteration
-OnIteration = Callable[[list[np.ndarray], "list[Evaluation]"], "bool | None"]
+#: ``(points, evaluations[, passes]) -> False to stop``, called after every iteration; ``passes``
+#: is the rollouts each point cost (2, the default, for a gradient: a forward and a backward pass)
+OnIteration = Callable[..., "bool | None"]
+#: ``(candidates) -> their evaluations``: the learning loop's population evaluator
+Population = Callable[[list[np.ndarray]], "list[Evaluation]"]
 
 
 class GradientOptimizer(Optimizer):
@@ -112,9 +115,13 @@ class GradientOptimizer(Optimizer):
     problem instead of asking for populations. The learning loop calls :meth:`run`."""
 
     @abstractmethod
-    def run(self, problem: GradientProblem, iterations: int, on_iteration: OnIteration) -> None:
+    def run(
+        self, problem: GradientProblem, iterations: int, on_iteration: OnIteration, evaluate: Population | None = None
+    ) -> None:
         """Minimise; after each iteration call ``on_iteration(points, evaluations)`` with the
-        points evaluated since the last call, which may return ``False`` to stop."""
+        points evaluated since the last call (and the rollouts per point, when not 2), which may
+        return ``False`` to stop. ``evaluate`` runs a population of candidates without their
+        gradients (for a method that also samples)."""
 
     def ask(self) -> list[np.ndarray]:
         raise ConfigurationError(f"{self.name} is not a population method: learn() drives it through run()")

@@ -67,6 +67,11 @@ class PycmaStrategy(Optimizer):
         return dict(self._es.stop())
 
     @property
+    def mean(self) -> np.ndarray:
+        """The search distribution's mean."""
+        return np.asarray(self._es.mean, dtype=float)
+
+    @property
     def best(self) -> tuple[np.ndarray, float]:
         return self._best.value
 

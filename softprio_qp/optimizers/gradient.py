@@ -21,7 +21,7 @@ import numpy as np
 from scipy.optimize import minimize
 
 from ..errors import ConfigurationError
-from .base import BestTracker, GradientOptimizer, GradientProblem, OnIteration, Start, register
+from .base import BestTracker, GradientOptimizer, GradientProblem, OnIteration, Population, Start, register
 from .cmaes import check_start
 
 if TYPE_CHECKING:
@@ -37,20 +37,33 @@ class CasadiGradient(GradientOptimizer):
     """L-BFGS-B on the smooth fitness, with CasADi's exact gradients.
 
     Args:
-        start: Starting point and ``sigma0``, the largest change of any parameter from it (box
-            bounds ``x0 +- 20 sigma0`` keep the logits in a sensible range); the seed, the
-            population, the budget and the constraints are not used (the search is deterministic
-            and the penalties cover every enforced constraint of the compiled loss).
+        start: Starting point and ``sigma0``, the unit of ``span``; the seed, the population,
+            the budget and the constraints are not used (the search is deterministic and the
+            penalties cover every enforced constraint of the compiled loss).
         penalty: Weight ``mu`` of the squared constraint violations.
+        smooth_effort: Temperature of the log-sum-exp that stands for a max-norm effort in the
+            smooth loss, a fraction of ``u_max`` (0: the maximum itself, a kink; see
+            :mod:`softprio_qp.compiled.gradient`). The real fitness is still the one reported.
+        span: Box bounds ``x0 +- span sigma0`` on the parameters (logits): a wall for the line
+            search. At the earlier 20 the kuka-table optimum was cut off: its best profile
+            saturates several logits beyond ``x0 +- 10`` (``sigma0 = 0.5``).
         options: Further options of ``scipy.optimize.minimize(method="L-BFGS-B")``.
     """
 
-    def __init__(self, start: Start, penalty: float = 10.0, **options: Any) -> None:
+    def __init__(
+        self, start: Start, penalty: float = 10.0, smooth_effort: float = 0.0, span: float = 60.0, **options: Any
+    ) -> None:
         self.x0 = check_start(start.x0, start.sigma0, "casadi-gradient")
         if not penalty >= 0.0:
             raise ConfigurationError(f"penalty must be non-negative, got {penalty}")
+        if not smooth_effort >= 0.0:
+            raise ConfigurationError(f"smooth_effort must be non-negative (a fraction of u_max), got {smooth_effort}")
         self.sigma0 = float(start.sigma0)
         self.penalty = float(penalty)
+        self.smooth_effort = float(smooth_effort)
+        if not span > 0.0:
+            raise ConfigurationError(f"span must be positive (in units of sigma0), got {span}")
+        self.span = float(span)
         self.options = options
         self._best = BestTracker(self.x0)
         self.forward_passes = 0
@@ -61,9 +74,12 @@ class CasadiGradient(GradientOptimizer):
         """Penalty weight per constraint (collision, joint, torque, velocity)."""
         return [self.penalty] * 4
 
-    def run(self, problem: GradientProblem, iterations: int, on_iteration: OnIteration) -> None:
+    def run(
+        self, problem: GradientProblem, iterations: int, on_iteration: OnIteration, evaluate: Population | None = None
+    ) -> None:
         """Minimise; after each iteration call ``on_iteration(points, evaluations)`` with the
-        points evaluated since the last call, which may return ``False`` to stop."""
+        points evaluated since the last call, which may return ``False`` to stop (``evaluate``
+        is not used)."""
         pending: list[Evaluation] = []
         points: list[np.ndarray] = []
 
@@ -85,7 +101,7 @@ class CasadiGradient(GradientOptimizer):
             if done is False:
                 raise _Stop
 
-        span = 20.0 * self.sigma0
+        span = self.span * self.sigma0
         bounds = [(v - span, v + span) for v in self.x0]
         options = {"maxiter": int(iterations), "maxfun": 4 * int(iterations) + 10}
         options.update(self.options)

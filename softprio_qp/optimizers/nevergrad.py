@@ -70,10 +70,12 @@ class Nevergrad(Optimizer):
             candidates per generation (``num_workers``; CMA-ES's default when ``None``) and the
             evaluations planned (``NGOpt`` chooses its algorithm with them); the constraints are
             not used (infeasible candidates have fitness -1).
+        box: Bound every parameter to ``x0 +- box``: a Bayesian optimiser then models that box
+            instead of the unbounded line (``None``: no bounds).
         options: Further constructor options of the nevergrad optimiser.
     """
 
-    def __init__(self, ng_name: str, start: Start, **options: Any) -> None:
+    def __init__(self, ng_name: str, start: Start, box: float | None = None, **options: Any) -> None:
         import nevergrad as ng
 
         check_name(ng_name)
@@ -84,6 +86,10 @@ class Nevergrad(Optimizer):
         if self._popsize < 1:
             raise ConfigurationError(f"popsize must be >= 1, got {popsize}")
         parametrization = ng.p.Array(init=x0).set_mutation(sigma=float(start.sigma0))
+        if box is not None:
+            if not 0.0 < float(box) < np.inf:
+                raise ConfigurationError(f"box must be a positive half-width, got {box}")
+            parametrization.set_bounds(x0 - float(box), x0 + float(box))
         parametrization.random_state = np.random.RandomState(seed_for(start.seed))
         self._opt = _registry()[ng_name](
             parametrization=parametrization, budget=start.budget, num_workers=self._popsize, **options
