@@ -120,8 +120,7 @@ class MujocoSimulator(Simulator):
         missing = [name for name in self.robot.joint_names if name not in names]
         if missing or len(names) != self.robot.nv:
             raise ConfigurationError(
-                f"MuJoCo's reading of {self.robot.urdf} moves joints {names}; the model's are "
-                f"{self.robot.joint_names}"
+                f"MuJoCo's reading of {self.robot.urdf} moves joints {names}; the model's are {self.robot.joint_names}"
             )
         joints = [self.model.joint(name) for name in self.robot.joint_names]
         self._qpos = np.array([int(j.qposadr[0]) for j in joints])
