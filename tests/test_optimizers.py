@@ -97,14 +97,7 @@ def test_constrained_cmaes_moves_towards_feasibility():
     opt = optimizers.make("cmaes-constrained", x0=np.zeros(4), sigma0=0.5, seed=2, constraints=("collision",))
     for _ in range(150):
         candidates = opt.ask()
-        evaluations = []
-        for c in candidates:
-            margin = (c[0] - 1.0) * 0.01  # in metres: the collision scale is 1 cm
-            value = float(np.sum(c**2)) / 10
-            feasible = margin >= 0
-            margins = {"collision": margin}
-            evaluations.append(Evaluation(-value if feasible else -1.0, -value, feasible, None, margins, 1))
-        opt.tell(candidates, evaluations)
+        opt.tell(candidates, [_constrained_quadratic(c) for c in candidates])
     x, value = opt.best
     assert x[0] >= 1.0 and value == pytest.approx(0.1, abs=0.002)
 
