@@ -32,7 +32,14 @@ def as_evaluation(value: float) -> Evaluation:
 
 def test_every_packaged_optimizer_is_in_the_contract():
     packaged = {n for n in optimizers.REGISTRY.names() if optimizers.resolve(n).__module__.startswith("softprio_qp.")}
-    assert packaged == {"cmaes", "cmaes-constrained", "cmaes-1p1-constrained", "casadi-gradient"}
+    assert packaged == {
+        "cmaes",
+        "cmaes-constrained",
+        "cmaes-1p1-constrained",
+        "casadi-gradient",
+        "cmaes+gradient",
+        "cmaes-1p1-constrained+gradient",
+    }
     assert "nevergrad:<Name>" in optimizers.names()
 
 
