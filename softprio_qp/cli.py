@@ -138,7 +138,7 @@ def cmd_learn(args: argparse.Namespace) -> int:
         "executor": args.executor,
         "scheduler": args.scheduler,
     }
-    if args.optimizer_option and not args.resume:  # a resumed run keeps its recorded options
+    if args.optimizer_option and not args.resume:  # refused with --resume (check_resume_options)
         common["optimizer_options"] = key_values(args.optimizer_option, "--optimizer-option")
     if args.contexts is None and args.context_mode != "robust":
         raise SoftPrioError("--context-mode needs --contexts K")

@@ -15,6 +15,7 @@ RESUME_FIXED = (
     ("--controller", "controller"),
     ("--option", "option"),
     ("--optimizer", "optimizer"),
+    ("--optimizer-option", "optimizer_option"),
     ("--generations", "generations"),
     ("--popsize", "popsize"),
     ("--sigma0", "sigma0"),

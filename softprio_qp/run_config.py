@@ -12,6 +12,7 @@ from .contexts import ContextLearning, ContextPolicy, space_of
 from .controllers import Controller, for_scenario
 from .errors import ConfigurationError, check_choice
 from .optimizers import Optimizer, Start, default_popsize
+from .optimizers import build as build_optimizer
 from .optimizers import resolve as resolve_optimizer
 from .scenarios import Scenario
 from .scenarios import make as make_scenario
@@ -136,7 +137,7 @@ class RunConfig:
         start = Start(
             x0, self.sigma0, self.seed, self.popsize, self.generations * pop, tuple(self.scenario.constraints)
         )
-        return resolve_optimizer(self.optimizer)(start, **self.optimizer_options)
+        return build_optimizer(self.optimizer, start, self.optimizer_options)
 
 
 #: The most generations a run may ask for (a million generations of 10 candidates is already

@@ -56,6 +56,10 @@ def test_evaluate_manual(capsys, tmp_path):
             ["learn", "kuka-table", "--optimizer", "casadi-gradient", "--optimizer-option", "smooth_effort=-1"],
             "smooth_effort must be non-negative",
         ),
+        (
+            ["learn", "kuka-table", "--optimizer", "cmaes-1p1-constrained", "--optimizer-option", "foo=1"],
+            "optimizer 'cmaes-1p1-constrained' has no option 'foo'; its options: min_sigma",
+        ),
     ],
 )
 def test_bad_input_is_one_line_and_exit_code_2(args, message):
@@ -181,6 +185,8 @@ def test_work_is_refused_before_it_starts_on_a_bad_output_or_resume(tmp_path):
     assert _run_main([*argv, "--checkpoint", str(ck), "--out", str(tmp_path / "r")])[0] == 0
     code, err = _run_main(["learn", "--resume", str(ck), "--generations", "5", "--seed", "3"])
     assert code == 2 and "--generations, --seed cannot be changed" in err
+    code, err = _run_main(["learn", "--resume", str(ck), "--optimizer-option", "tolfun=1e-3"])
+    assert code == 2 and "--optimizer-option cannot be changed" in err
     code, err = _run_main(["learn", "--resume", str(run_dir), "--generations", "5"])
     assert code == 2 and "no checkpoint to resume" in err
     code, err = _run_main(["bench", "ci", "--check", str(tmp_path / "file"), "--out", str(tmp_path / "b")])

@@ -151,6 +151,21 @@ def test_one_plus_one_shrinks_its_steps_along_a_violated_constraint():
     assert covariance[0, 0] < 0.5 * np.median(np.diag(covariance)[1:])
 
 
+@pytest.mark.parametrize(
+    ("name", "option", "message"),
+    [
+        ("cmaes", {"smooth_effort": 0.1}, "its options are pycma's"),
+        ("cmaes-constrained", {"tolfunn": 1e-3}, "no option 'tolfunn'"),
+        ("casadi-gradient", {"foo": 1}, "L-BFGS-B options maxcor"),
+        ("cmaes+gradient", {"maxiter": 3}, "its options: population, penalty, smooth_effort, span"),
+        ("nevergrad:NGOpt", {"foo": 1}, "does not take the options"),
+    ],
+)
+def test_an_option_an_optimizer_has_not_got_is_refused(name, option, message):
+    with pytest.raises(ConfigurationError, match=message):
+        optimizers.make(name, x0=np.zeros(3), sigma0=0.5, seed=0, **option)
+
+
 def test_one_plus_one_is_told_one_candidate():
     opt = optimizers.make("cmaes-1p1-constrained", x0=np.zeros(3), sigma0=0.5, seed=0)
     with pytest.raises(ConfigurationError, match="one evaluation"):

@@ -12,7 +12,7 @@ from .cmaes import CMAES
 from .constrained import ConstrainedCMAES
 from .gradient import CasadiGradient
 from .hybrid import CMAESThenGradient, OnePlusOneThenGradient
-from .lookup import make, names, resolve
+from .lookup import build, make, names, resolve
 from .one_plus_one import OnePlusOneConstrained
 
 __all__ = [
@@ -26,6 +26,7 @@ __all__ = [
     "OnePlusOneThenGradient",
     "Optimizer",
     "Start",
+    "build",
     "losses",
     "default_popsize",
     "make",

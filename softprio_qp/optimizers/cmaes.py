@@ -53,6 +53,12 @@ class PycmaStrategy(Optimizer):
         x0 = check_start(start.x0, start.sigma0, self.name)
         if start.popsize is not None and start.popsize < 2:
             raise ConfigurationError(f"{self.name} needs a population of at least 2, got {start.popsize}")
+        unknown = sorted(set(options) - set(cma.CMAOptions()))
+        if unknown:
+            raise ConfigurationError(
+                f"{self.name} has no option {', '.join(map(repr, unknown))}: its options are pycma's "
+                "(cma.CMAOptions(), e.g. 'tolfun', 'CMA_active') and those of its constructor"
+            )
         self._es = cma.CMAEvolutionStrategy(x0, float(start.sigma0), cma_options(start.seed, start.popsize, options))
         self._best = BestTracker(x0)
 

@@ -28,6 +28,10 @@ if TYPE_CHECKING:
     from ..records import Evaluation
 
 
+#: The options of ``scipy.optimize.minimize(method="L-BFGS-B")`` passed through.
+LBFGSB_OPTIONS = ("maxcor", "ftol", "gtol", "eps", "maxfun", "maxiter", "maxls", "finite_diff_rel_step")
+
+
 class _Stop(Exception):
     pass
 
@@ -64,6 +68,12 @@ class CasadiGradient(GradientOptimizer):
         if not span > 0.0:
             raise ConfigurationError(f"span must be positive (in units of sigma0), got {span}")
         self.span = float(span)
+        unknown = sorted(set(options) - set(LBFGSB_OPTIONS))
+        if unknown:
+            raise ConfigurationError(
+                f"casadi-gradient has no option {', '.join(map(repr, unknown))}; its options: penalty, "
+                f"smooth_effort, span and SciPy's L-BFGS-B options {', '.join(LBFGSB_OPTIONS)}"
+            )
         self.options = options
         self._best = BestTracker(self.x0)
         self.forward_passes = 0

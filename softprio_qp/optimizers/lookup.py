@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import inspect
 from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
 
+from ..errors import ConfigurationError
 from .base import REGISTRY, Optimizer, Start
 from .nevergrad import Nevergrad, check_name
 
@@ -30,6 +32,33 @@ def resolve(name: str) -> Callable[..., Optimizer]:
     return REGISTRY.get(name)
 
 
+def build(name: str, start: Start, options: dict[str, Any]) -> Optimizer:
+    """The optimiser ``name`` from a :class:`Start` and its options; an option it does not take
+    is refused, listing those it does.
+
+    Raises:
+        UnknownNameError: Listing the valid names.
+        ConfigurationError: For an option the optimiser has not got.
+    """
+    factory = resolve(name)
+    check_options(name, factory, options)
+    return factory(start, **options)
+
+
+def check_options(name: str, factory: Callable[..., Optimizer], options: dict[str, Any]) -> None:
+    """Refuse ``options`` an optimiser's constructor does not name (one that passes further
+    options on, to pycma or SciPy, checks those itself)."""
+    parameters = inspect.signature(factory).parameters
+    if any(p.kind is inspect.Parameter.VAR_KEYWORD for p in parameters.values()):
+        return
+    own = [n for n, p in parameters.items() if n != "start" and p.kind is not inspect.Parameter.VAR_POSITIONAL]
+    unknown = sorted(set(options) - set(own))
+    if unknown:
+        raise ConfigurationError(
+            f"optimizer {name!r} has no option {', '.join(map(repr, unknown))}; its options: {', '.join(own) or 'none'}"
+        )
+
+
 def make(
     name: str,
     x0: Any,
@@ -47,7 +76,7 @@ def make(
         UnknownNameError: Listing the valid names.
     """
     start = Start(np.asarray(x0, dtype=float), float(sigma0), int(seed), popsize, budget, tuple(constraints))
-    return resolve(name)(start, **options)
+    return build(name, start, options)
 
 
 def names() -> list[str]:

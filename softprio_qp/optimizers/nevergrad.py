@@ -91,9 +91,12 @@ class Nevergrad(Optimizer):
                 raise ConfigurationError(f"box must be a positive half-width, got {box}")
             parametrization.set_bounds(x0 - float(box), x0 + float(box))
         parametrization.random_state = np.random.RandomState(seed_for(start.seed))
-        self._opt = _registry()[ng_name](
-            parametrization=parametrization, budget=start.budget, num_workers=self._popsize, **options
-        )
+        try:
+            self._opt = _registry()[ng_name](
+                parametrization=parametrization, budget=start.budget, num_workers=self._popsize, **options
+            )
+        except TypeError as exc:  # an option the nevergrad optimiser has not got
+            raise ConfigurationError(f"nevergrad:{ng_name} does not take the options {options}: {exc}") from None
         self._pending: list[Any] = []
         self._best = BestTracker(x0)
 
