@@ -125,7 +125,7 @@ def job(scenario_name: str, controller: str, seed: int, budget: float, bo_budget
             rows.append({"scenario": scenario_name, "controller": controller, "optimizer": name, "init": init,
                          "seed": seed, "target": target, "cmaes_rollouts_to_target": target_reach,
                          "rollouts_to_target": first_reach(history, target), **run})  # fmt: skip
-            print({k: v for k, v in rows[-1].items()}, flush=True)
+            print(rows[-1], flush=True)
     return rows
 
 

@@ -14,13 +14,11 @@ evaluation is two). Like ``casadi-gradient`` it needs the compiled backend and c
 
 from __future__ import annotations
 
-from typing import Any
-
 import numpy as np
 
 from ..errors import ConfigurationError
 from .base import BestTracker, GradientOptimizer, GradientProblem, OnIteration, Population, Start, losses, register
-from .cmaes import CMAES, check_start
+from .cmaes import CMAES
 from .gradient import CasadiGradient
 
 
@@ -47,21 +45,18 @@ class CMAESThenGradient(GradientOptimizer):
         smooth_effort: float = 0.0,
         span: float = 60.0,
     ) -> None:
-        check_start(start.x0, start.sigma0, "cmaes+gradient")
         if int(population) < 1:
             raise ConfigurationError(f"population must be at least 1 generation, got {population}")
         self.start = start
         self.population = int(population)
         from .lookup import make  # the registry's names (lookup imports this module's siblings)
 
-        search = self.search
-        self._search = make(search, start.x0, start.sigma0, start.seed, start.popsize, None, start.constraints)
+        self._search = make(self.search, start.x0, start.sigma0, start.seed, start.popsize, None, start.constraints)
         if isinstance(self._search, GradientOptimizer):
-            raise ConfigurationError(f"cmaes+gradient searches with an ask/tell optimiser, not {search!r}")
+            raise ConfigurationError(f"{self.name} searches with an ask/tell optimiser, not {self.search!r}")
         self.uses_constraints = self._search.uses_constraints
         self.gradient_options = {"penalty": penalty, "smooth_effort": smooth_effort, "span": span}
-        CasadiGradient(start, **self.gradient_options)  # checks its options before any rollout
-        self.smooth_effort = float(smooth_effort)
+        self._gradient = CasadiGradient(start, **self.gradient_options)  # its options checked before any rollout
         self._best = BestTracker(np.asarray(start.x0, dtype=float))
         self.forward_passes = 0
         self.backward_passes = 0
@@ -69,13 +64,18 @@ class CMAESThenGradient(GradientOptimizer):
     @property
     def weights(self) -> list[float]:
         """Penalty weight per constraint of the gradient phase."""
-        return [float(self.gradient_options["penalty"])] * 4
+        return self._gradient.weights
+
+    @property
+    def smooth_effort(self) -> float:
+        """The gradient phase's smooth-effort temperature."""
+        return self._gradient.smooth_effort
 
     def run(
         self, problem: GradientProblem, iterations: int, on_iteration: OnIteration, evaluate: Population | None = None
     ) -> None:
         if evaluate is None:
-            raise ConfigurationError("cmaes+gradient evaluates populations: learn() passes it the evaluator")
+            raise ConfigurationError(f"{self.name} evaluates populations: learn() passes it the evaluator")
         search = self._search
         for _ in range(min(self.population, int(iterations))):
             candidates = search.ask()
@@ -102,9 +102,6 @@ class CMAESThenGradient(GradientOptimizer):
     @property
     def best(self) -> tuple[np.ndarray, float]:
         return self._best.value
-
-    def stop(self) -> dict[str, Any]:
-        return {}
 
 
 @register("cmaes-1p1-constrained+gradient")
