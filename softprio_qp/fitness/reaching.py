@@ -74,9 +74,13 @@ class ReachingFitness(Fitness):
     def _clipped(value: float) -> float:
         return float(np.clip(value, -1.0, 0.0)) if np.isfinite(value) else -1.0
 
+    @staticmethod
+    def _phi(terms: tuple[Any, Any]) -> Any:
+        """``phi = -1/2 (distance term + effort term)``, numeric or symbolic, unclipped."""
+        return -0.5 * (terms[0] + terms[1])
+
     def __call__(self, end_effector: np.ndarray, torques: np.ndarray, dt: float) -> float:
-        distance, effort = self.terms(end_effector, torques)
-        return self._clipped(-0.5 * (distance + effort))
+        return self._clipped(self._phi(self.terms(end_effector, torques)))
 
     # -- symbolic form: two accumulators ---------------------------------------------------------
     accumulators: tuple[str, ...] = (
@@ -101,8 +105,7 @@ class ReachingFitness(Fitness):
             acc[1] = ca.fmax(acc[1], ca.mmax(ca.fabs(torques)))
 
     def from_accumulators(self, acc: Any) -> Any:
-        distance, effort = self._scaled(acc[0], acc[1])
-        value = -0.5 * (distance + effort)
+        value = self._phi(self._scaled(acc[0], acc[1]))
         if isinstance(value, (ca.SX, ca.MX)):
             return value
         return self._clipped(float(value))
@@ -112,10 +115,7 @@ class ReachingFitness(Fitness):
         return self.effort == "max-inf"
 
     def smoothed(self, acc: Any, effort: Any) -> Any:
-        if not self.max_norm_effort:
-            return self.from_accumulators(acc)
-        distance, scaled = self._scaled(acc[0], effort)
-        return -0.5 * (distance + scaled)
+        return self._phi(self._scaled(acc[0], effort if self.max_norm_effort else acc[1]))
 
     def as_dict(self) -> dict[str, object]:
         return {

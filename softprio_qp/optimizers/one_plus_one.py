@@ -23,7 +23,8 @@ Constants (``n`` parameters): ``c = 2 / (n + 2)``, ``c_cov+ = 2 / (n^2 + 6)``,
 
 This module was written from the published algorithm as we know it, not from anyone's code, and
 without the paper at hand this session to check every constant against it; a difference would
-be a constant above, each a class attribute.
+be a constant above, each an attribute of the optimiser (``damping``, ``c_path``, ``c_plus``,
+``c_minus``, ``c_constraint``, ``beta``, ``target_success``).
 
 The method assumes a feasible start, which a random profile seldom is (none of jaco-wall's).
 Until a first feasible offspring is seen, the same (1+1)-CMA-ES minimises the summed violation
