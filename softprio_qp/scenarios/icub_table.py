@@ -1,4 +1,4 @@
-"""``icub-table``: a humanoid with a dozen tasks — the iCub's hands on and under a table.
+"""``icub-table``: a humanoid with a dozen tasks — the iCub's hands over and under a table.
 
 The paper closes with scaling up to humanoids that "usually require a dozen of tasks"; this is
 that mission, ours (the paper has none). Every constant is here, with why it was chosen.
@@ -11,13 +11,18 @@ Robot
     hands in front of the chest above the table's front edge.
 
 Table
-    A top 2 cm thick, its upper face at ``z = 0`` (the root link's height), from ``x = -0.26`` m
-    (front edge, 2.6 cm in front of the hands' start) to ``-0.66`` m, 0.9 m wide. The right hand
-    goes on it, the left under it: the left hand has to come down past the front edge, which
-    the straight line to its goal cuts.
+    A top 2 cm thick, its upper face at ``z = 0.09`` m, from ``x = -0.24`` m (front edge, 9 cm
+    in front of the hands' start) to ``-0.64`` m, 0.9 m wide. The right hand goes over it, the
+    left under it: the left hand has to come down past the front edge, which the straight line
+    to its goal cuts. The first design (the top at ``z = 0.21`` m, the right goal 10 cm above it)
+    could not be accomplished: the iCub's forearm points up from the elbow, so a hand 10 cm
+    above the top leaves the forearm in it, and raising the elbow runs ``r_shoulder_pitch``
+    (which starts 0.2 rad from its lower limit) out of its range; none of the standard
+    benchmark's 30 learned runs ended within 2 cm of the goal (median misses 4.5 to 7.9 cm,
+    ``uf`` and ``uf-qp``, the 2026-12-17 run of ``softprio bench standard``).
 
 Tasks (12; minimum-jerk references over ``DURATION``)
-    1. right hand (``r_hand``) to ``R_GOAL``, 6 cm above the table top;
+    1. right hand (``r_hand``) to ``R_GOAL``, 19 cm above the table top;
     2. left hand (``l_hand``) to ``L_GOAL``, 7 cm under the table top's underside;
     3. right elbow out: ``r_elbow_1`` to 7 cm outside its start;
     4. left elbow out, the mirror image;
@@ -58,11 +63,19 @@ Controllers
     35x ``uf``'s (``docs/speed.md``): the standard benchmark leaves it out of this mission.
 
 Manual profile (``uf`` and ``uf-qp``, 5 logits per task in ``TASK_NAMES`` order)
-    Tuned by hand with ``softprio evaluate icub-table``: both hands ramped in, the elbows out
-    early and fading, gaze, neck, wrists and head steadiness weak, the posture weak (its target
-    is the start), the joint-limit margin at half weight (below, the right shoulder pitch,
-    which starts 0.2 rad from its lower limit, leaves its range). The same logits as ``ghc``
-    levels make its right forearm touch the table at 2.5 s: ``ghc`` learns from a random start.
+    Tuned by hand with ``softprio evaluate icub-table``: both hands ramped in; the elbows out,
+    gaze, torso, neck, wrists, posture, joint-limit margin and head steadiness on for the first
+    two centres (the elbows and the margin hold the arms clear of the table and of the limits
+    while the hands set off), then all of them at logit -5 from 4 s on, so that the hands are
+    not pulled off their goals: the right hand ends 0.8 cm from its goal with ``uf``, 3.2 cm
+    with ``uf-qp``. With the late logits at -1 to -2 (this module's first profile) the hands
+    stayed about 5 cm short. The same logits as ``ghc`` levels make a forearm touch the table:
+    ``ghc`` learns from a random start.
+
+Success test
+    The right hand (the end effector) within 2 cm of ``R_GOAL`` at the end of a feasible
+    episode (:meth:`~softprio_qp.scenarios.Scenario.reached`); the left hand's distance is in
+    the fitness, not in the test.
 """
 
 from __future__ import annotations
@@ -81,10 +94,10 @@ HOME = {
     "l_shoulder_pitch": -0.1, "l_shoulder_roll": 0.5, "l_elbow": 0.6,
     "r_shoulder_pitch": -1.45, "r_shoulder_roll": 0.4, "r_elbow": 1.85,
 }  # fmt: skip
-TABLE = Box(center=[-0.44, 0.0, 0.20], half_extents=[0.20, 0.45, 0.01], name="table")
+TABLE = Box(center=[-0.44, 0.0, 0.08], half_extents=[0.20, 0.45, 0.01], name="table")
 GROUND = HalfSpace([0.0, 0.0, 1.0], -0.6, "ground")  # [m] under the locked feet
-R_GOAL = np.array([-0.28, 0.16, 0.31])  # [m] on the table
-L_GOAL = np.array([-0.27, -0.16, 0.11])  # [m] under the table
+R_GOAL = np.array([-0.26, 0.16, 0.28])  # [m] over the table
+L_GOAL = np.array([-0.27, -0.16, 0.0])  # [m] under the table
 ELBOW_OUT = 0.07  # [m] how far out each elbow is asked to go
 KP_HAND, KP_ELBOW, KP_GAZE, KP_JOINT = 30.0, 20.0, 20.0, 20.0  # [1/s^2]
 DAMPING_RATIO = 2.0
@@ -105,16 +118,16 @@ MANUAL_UF = np.array(
     [
         [0.0, 2.0, 3.0, 3.0, 3.0],  # right hand
         [-2.0, 0.0, 2.0, 3.0, 3.0],  # left hand
-        [0.0, 0.0, -1.0, -2.0, -2.0],  # right elbow out
-        [1.0, 1.0, 0.0, -1.0, -2.0],  # left elbow out
-        [-1.0, -1.0, -1.0, -1.0, -1.0],  # gaze
-        [1.0, 0.0, -1.0, -1.0, -1.0],  # torso upright
-        [-1.0, -1.0, -1.0, -1.0, -1.0],  # neck level
-        [-1.0, -1.0, -1.0, -1.0, -1.0],  # right wrist
-        [-1.0, -1.0, -1.0, -1.0, -1.0],  # left wrist
-        [-2.0, -2.0, -2.0, -2.0, -2.0],  # posture
-        [0.0, 0.0, 0.0, 0.0, 0.0],  # joint-limit margin
-        [-2.0, -2.0, -2.0, -2.0, -2.0],  # head steady
+        [0.0, 0.0, -5.0, -5.0, -5.0],  # right elbow out
+        [1.0, 1.0, -5.0, -5.0, -5.0],  # left elbow out
+        [-1.0, -1.0, -5.0, -5.0, -5.0],  # gaze
+        [1.0, 0.0, -5.0, -5.0, -5.0],  # torso upright
+        [-1.0, -1.0, -5.0, -5.0, -5.0],  # neck level
+        [-1.0, -1.0, -5.0, -5.0, -5.0],  # right wrist
+        [-1.0, -1.0, -5.0, -5.0, -5.0],  # left wrist
+        [-2.0, -2.0, -5.0, -5.0, -5.0],  # posture
+        [0.0, 0.0, -5.0, -5.0, -5.0],  # joint-limit margin
+        [-2.0, -2.0, -5.0, -5.0, -5.0],  # head steady
     ]
 ).ravel()
 
@@ -203,7 +216,7 @@ def icub_table_scenario(n_tasks: int = 12, horizon: float = HORIZON) -> Scenario
             "uf-qp": {"metric": "resolved-acceleration", "lam": LAM},
             "ghc": {"pairs": "ranking"},
         },
-        description="iCub (20 joints, legs locked): right hand on a table, left hand under it, 12 tasks.",
+        description="iCub (20 joints, legs locked): right hand over a table, left hand under it, 12 tasks.",
     )
 
 
