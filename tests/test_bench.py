@@ -255,7 +255,8 @@ def test_the_standard_suite_is_every_mission_by_every_controller_from_both_start
         mine = [e for e in standard.entries if e.scenario == mission]
         assert {e.controller for e in mine} == {"uf", "uf-qp", "ghc", "hqp"}
         assert sorted((e.init, e.restarts) for e in mine if e.controller == "hqp") == [("manual", 5), ("random", 10)]
-    assert standard.generations == 80 and all(e.optimizer == "cmaes" for e in standard.entries)
+    assert standard.generations == 80
+    assert {(e.init, e.optimizer) for e in standard.entries} == {("random", "cmaes-constrained"), ("manual", "cmaes")}
     ci = bench.get_suite("standard-ci")
     assert ci.generations <= 5 and all(e.restarts == 1 and e.init == "manual" for e in ci.entries)
 

@@ -202,16 +202,26 @@ def _paper_suites() -> dict[str, Suite]:
     return {s.name: s for s in (jaco, kuka, ci)}
 
 
+#: The standard benchmark's optimiser per start. From a random start, CMA-ES that drops every
+#: infeasible candidate (``cmaes``, the paper's method) spends its budget finding a feasible
+#: region: on jaco-wall it ended feasible in 3 of 20 runs of 80 generations' worth, where the
+#: augmented-Lagrangian ``cmaes-constrained`` did in 20 of 20 (``benchmarks/sample_efficiency.json``),
+#: and the first standard run's random rows (``cmaes``) were accomplished in 1/10 to 4/10 runs
+#: on jaco-wall and in 0/10 for ``uf-qp`` on kuka-table. A manual start is feasible: ``cmaes``.
+STANDARD_OPTIMIZER = {"random": "cmaes-constrained", "manual": "cmaes"}
+
+
 def _standard_entries(missions: tuple[str, ...], random: int, manual: int) -> tuple[Entry, ...]:
     """Every controller on every mission, learned ``random`` times from random starts and
-    ``manual`` times from the mission's manual profile (an entry of no seeds is left out)."""
+    ``manual`` times from the mission's manual profile (an entry of no seeds is left out), each
+    start with its optimiser (:data:`STANDARD_OPTIMIZER`)."""
     entries = []
     for mission in missions:
         sigma = _SIGMA.get(mission, 0.5)
         for controller in STANDARD_MISSIONS[mission]:
             for init, seeds in (("random", random), ("manual", manual)):
                 if seeds:
-                    entries.append(Entry(mission, controller, "cmaes", init, sigma, restarts=seeds))
+                    entries.append(Entry(mission, controller, STANDARD_OPTIMIZER[init], init, sigma, restarts=seeds))
     return tuple(entries)
 
 
@@ -219,8 +229,8 @@ def _standard_suites() -> dict[str, Suite]:
     standard = Suite(
         "standard",
         "the standard benchmark: jaco-wall, kuka-table, panda-shelf, ur5-via and iiwa-ball x uf, "
-        "uf-qp, ghc and hqp (icub-table x uf, uf-qp), each learned from 10 random starts and 5 "
-        "times from its manual profile (CMA-ES, 80 generations, compiled)",
+        "uf-qp, ghc and hqp (icub-table x uf, uf-qp), each learned from 10 random starts "
+        "(cmaes-constrained) and 5 times from its manual profile (cmaes), 80 generations, compiled",
         _standard_entries(tuple(STANDARD_MISSIONS), random=10, manual=5),
         restarts=10,
         generations=80,
