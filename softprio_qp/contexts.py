@@ -139,6 +139,22 @@ def variant(scenario: Scenario, **changes: Any) -> Scenario:
     return dataclasses.replace(scenario, **changes)
 
 
+def retarget_tasks(scenario: Scenario, targets: dict[str, Any]) -> list[Any]:
+    """The scenario's tasks, those named in ``targets`` with their new target (:func:`retarget`).
+
+    Raises:
+        ConfigurationError: For a name that is not one of the scenario's tasks (listing them).
+    """
+    names = [task.name for task in scenario.tasks]
+    unknown = [name for name in targets if name not in names]
+    if unknown:
+        raise ConfigurationError(
+            f"scenario {scenario.name!r} has no task named {', '.join(map(repr, unknown))}; its tasks: "
+            f"{', '.join(map(repr, names))}"
+        )
+    return [retarget(task, targets[task.name]) if task.name in targets else task for task in scenario.tasks]
+
+
 def retarget(task: Any, target: np.ndarray) -> Any:
     """A shallow copy of ``task`` with another target (same shape, checked)."""
     target = np.asarray(target, dtype=float)

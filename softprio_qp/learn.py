@@ -88,29 +88,52 @@ def learn(
     Returns:
         The best parameters and the run's record (Ctrl-C ends it early: ``interrupted``).
     """
-    state: RunState | None = None
     out = _checked_outputs(workers, backend, checkpoint, out)
+    state: RunState | None = None
     if resume is not None:
-        state = _resumed(resume, scenario, controller)
-        config, checkpoint = state.config, resume if checkpoint is None else checkpoint
-        backend = config.backend if backend == "auto" else backend
-        out = _resumed_out(state, resume) if out is None else out
-    else:
-        config = RunConfig.create(
-            scenario, controller, optimizer, generations, popsize, sigma0, seed, init,
-            controller_options, optimizer_options, backend, contexts,
-        )  # fmt: skip
+        state, checkpoint, backend, out = _resume(resume, scenario, controller, checkpoint, backend, out)
+    config = state.config if state is not None else RunConfig.create(
+        scenario, controller, optimizer, generations, popsize, sigma0, seed, init,
+        controller_options, optimizer_options, backend, contexts,
+    )  # fmt: skip
+    where = (backend, workers, executor, scheduler)
+    return _run(config, state, where, callback, None if checkpoint is None else Path(checkpoint), out)
+
+
+def _resume(
+    resume: str | Path, scenario: Any, controller: Any, checkpoint: str | Path | None, backend: str, out: Path | None
+) -> tuple[RunState, str | Path, str, Path | None]:
+    """The state of the run checkpointed in ``resume``, and where it goes on: its checkpoint
+    (``resume`` itself unless told), its backend (unless told) and its output folder."""
+    state = _resumed(resume, scenario, controller)
+    backend = state.config.backend if backend == "auto" else backend
+    return (
+        state,
+        resume if checkpoint is None else checkpoint,
+        backend,
+        _resumed_out(state, resume) if out is None else out,
+    )
+
+
+def _run(
+    config: RunConfig,
+    state: RunState | None,
+    where: tuple[str, int, Any, str | None],
+    callback: Callable[[GenerationReport], bool | None] | None,
+    checkpoint: Path | None,
+    out: Path | None,
+) -> LearnResult:
+    """The learning loop of ``config`` from its start (or from a resumed ``state``), its
+    candidates evaluated ``where`` (backend, workers, executor, scheduler); the result written to
+    ``out`` even when Ctrl-C ends the loop."""
     start = time.perf_counter()
     opt = state.optimizer if state is not None else config.build_optimizer()
     # armed once the loop ends: a further Ctrl-C or SIGTERM then waits, dropped, for the result
-    with (
-        HeldSignals(deliver=False, armed=False) as shield,
-        _evaluator(config, opt, backend, workers, executor, scheduler) as evaluator,
-    ):
+    with HeldSignals(deliver=False, armed=False) as shield, _evaluator(config, opt, *where) as evaluator:
         if state is None:
             state = _first_state(config, opt, evaluator)
             state.out = None if out is None else str(out)  # absolute (checked above)
-        book = _Book(state, callback, None if checkpoint is None else Path(checkpoint), start)
+        book = _Book(state, callback, checkpoint, start)
         interrupted = _loop(opt, evaluator, book, config.generations, shield)
         shield.arm()  # from here on a further Ctrl-C or SIGTERM waits: the best result is written
         result = _result(state, opt, evaluator, book.elapsed(), interrupted, checkpoint)
@@ -277,7 +300,9 @@ def _first_state(config: RunConfig, opt: Optimizer, evaluator: CandidateEvaluato
     (over the training contexts, for a run over contexts)."""
     manual_fitness = None
     x0 = config.start()
-    manual = config.scenario.manual_for(config.controller.name, config.n_params)
+    manual = config.scenario.manual_for(config.controller.name)
+    if manual is not None and len(manual) != config.n_params:
+        manual = None  # a random start under options the manual profile is not for: nothing to score
     policy: ContextPolicy | None = config.policy
     if policy is None:  # the start and the manual profile, on the run's own backend
         same = manual is not None and np.array_equal(manual, x0)

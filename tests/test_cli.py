@@ -8,6 +8,7 @@ import time
 import pytest
 
 from softprio_qp.cli import main
+from softprio_qp.errors import ConfigurationError
 
 
 def run(*args, timeout=120):
@@ -166,6 +167,25 @@ def test_learn_starts_at_random_when_the_controller_has_no_manual_profile(tmp_pa
     assert code == 0
     assert "no manual profile for uf-qp" in capsys.readouterr().out
     assert json.loads((tmp_path / "result.json").read_text())["init"] == "random"
+
+
+def test_a_manual_profile_of_the_wrong_length_is_an_error_naming_both_lengths(tmp_path, capsys):
+    # kuka-table's ghc manual profile is for its one pair priority (5 logits); the ranking
+    # parametrisation takes two level profiles (10)
+    from softprio_qp.scenarios import make as make_scenario
+
+    scenario = make_scenario("kuka-table")
+    with pytest.raises(ConfigurationError, match=r"has 5 parameters, but the controller as configured takes 10"):
+        scenario.manual_for("ghc", 10)
+    assert scenario.manual_for("no-such-controller", 7) is None  # no manual profile at all: a random start
+    # --init auto (the default) under options the manual profile is not for: refused, not a silent random start
+    argv = ["learn", "kuka-table", "--controller", "ghc", "--option", "pairs=ranking", "--generations", "1"]
+    code = main([*argv, "--out", str(tmp_path / "a")])
+    out = capsys.readouterr()
+    assert code != 0 and "has 5 parameters, but the controller as configured takes 10" in out.out + out.err
+    # a random start under those options runs, with no manual profile to score
+    assert main([*argv, "--init", "random", "--backend", "numpy", "--out", str(tmp_path / "b")]) == 0
+    assert json.loads((tmp_path / "b" / "result.json").read_text())["manual_fitness"] is None
 
 
 def test_work_is_refused_before_it_starts_on_a_bad_output_or_resume(tmp_path):

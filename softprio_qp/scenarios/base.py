@@ -176,12 +176,24 @@ class Scenario:
         return bool(feasible) and self.miss(path) <= self.reach_tolerance and self.fitness.completed(path[1:])
 
     def manual_for(self, controller: str, n_params: int | None = None) -> np.ndarray | None:
-        """The hand-tuned parameters for ``controller`` (``None`` when there are none that fit)."""
+        """The hand-tuned parameters for ``controller`` (``None`` when the scenario has none).
+
+        Raises:
+            ConfigurationError: When ``n_params`` is given and the manual profile has another
+                length (the controller's options or the scenario's basis changed the number of
+                parameters): naming both lengths, never a silent random start.
+        """
         manual = self.manual_params
         if isinstance(manual, dict):
             manual = manual.get(controller)
-        if manual is None or (n_params is not None and len(manual) != n_params):
+        if manual is None:
             return None
+        if n_params is not None and len(manual) != n_params:
+            raise ConfigurationError(
+                f"scenario {self.name!r}: the manual profile for controller {controller!r} has {len(manual)} "
+                f"parameters, but the controller as configured takes {n_params}; give it a manual profile of "
+                f"{n_params} (manual_params={{{controller!r}: ...}}) or start at random (init='random')"
+            )
         return np.asarray(manual, dtype=float)
 
     def priorities_for(self, n_profiles: int) -> Priorities:

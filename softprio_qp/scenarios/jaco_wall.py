@@ -89,7 +89,7 @@ import dataclasses
 import numpy as np
 
 from .. import robots
-from ..contexts import ContextSpace, retarget, variant
+from ..contexts import ContextSpace, retarget_tasks, variant
 from ..fitness import ReachingFitness
 from ..obstacles import Box, HalfSpace
 from ..tasks import FramePositionTask, PostureTask
@@ -138,7 +138,7 @@ def with_context(scenario: Scenario, c: np.ndarray) -> Scenario:
     9 cm behind its centre plane)."""
     goal = GOAL + c[:3]
     shift = np.array([0.0, c[3], 0.0])
-    tasks = [retarget(scenario.tasks[0], goal), retarget(scenario.tasks[1], LINK4_TARGET + shift), scenario.tasks[2]]
+    tasks = retarget_tasks(scenario, {"end-effector": goal, "link 4": LINK4_TARGET + shift})
     wall = Box(center=WALL.center + shift, half_extents=WALL.half_extents, name="wall")
     obstacles = [wall, *[o for o in scenario.obstacles if o.name != "wall"]]
     fitness = dataclasses.replace(scenario.fitness, goal=goal)  # type: ignore[type-var]
