@@ -210,6 +210,18 @@ def _contexts(reader: _Reader, raw: dict[str, Any]) -> ContextLearning | None:
         raise ConfigurationError(f"{reader.path}: {exc}") from None
 
 
+def _replayed_optimizer(config: Any, asked: list[np.ndarray], told: list[list[Any]], folder: Path) -> Any:
+    """The run's optimiser, built anew and told every recorded generation again; each
+    generation it asks for must be the one recorded."""
+    optimizer = config.build_optimizer()
+    for g, (candidates, evaluations) in enumerate(zip(asked, told)):
+        again = np.asarray(optimizer.ask(), dtype=float)
+        if again.shape != candidates.shape or not np.array_equal(again, candidates):
+            raise ConfigurationError(f"{folder}: generation {g + 1} does not replay (another version or seed?)")
+        optimizer.tell(list(again), evaluations)
+    return optimizer
+
+
 def load_checkpoint(
     folder: str | Path, scenario: Scenario | None = None, controller: Controller | None = None
 ) -> RunState:
@@ -243,12 +255,7 @@ def load_checkpoint(
     if any(n not in arrays for n in names) or done != len(told) or "best_params" not in arrays:
         raise ConfigurationError(f"{folder}: the checkpoint's arrays and its record do not match")
     asked = [arrays[n] for n in names]
-    optimizer = config.build_optimizer()
-    for g, (candidates, evaluations) in enumerate(zip(asked, told)):
-        again = np.asarray(optimizer.ask(), dtype=float)
-        if again.shape != candidates.shape or not np.array_equal(again, candidates):
-            raise ConfigurationError(f"{folder}: generation {g + 1} does not replay (another version or seed?)")
-        optimizer.tell(list(again), evaluations)
+    optimizer = _replayed_optimizer(config, asked, told, folder)
     manual = data.get("manual_fitness")
     if manual is not None and (
         isinstance(manual, bool) or not isinstance(manual, (int, float)) or not -1e300 < manual < 1e300

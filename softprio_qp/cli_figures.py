@@ -8,6 +8,7 @@ import json
 import sys
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 from .errors import SoftPrioError
 
@@ -17,29 +18,11 @@ def cmd_bench(args: argparse.Namespace) -> int:
     from rich.markup import escape
 
     from . import bench
-    from .bench import baseline as baseline_check
     from .cli_support import check_out, controller_options
     from .cli_support import console as new_console
 
     suite = bench.get_suite(args.suite)
-    if args.check and args.save_baseline and Path(args.check).resolve() == Path(args.save_baseline).resolve():
-        raise SoftPrioError("--save-baseline would overwrite the baseline --check reads: name another file")
-    baseline = bench.BenchResult.load(args.check) if args.check else None
-    if baseline is not None:  # refuse a baseline this run cannot be compared with, before running
-        if not baseline.rows:
-            raise SoftPrioError(f"baseline {args.check} has no rows")
-        if baseline.interrupted:
-            raise SoftPrioError(f"baseline {args.check} is an interrupted bench: not a baseline")
-        if args.seed != baseline.seed:
-            raise SoftPrioError(
-                f"baseline {args.check} ran from seed {baseline.seed}, this run from --seed {args.seed}"
-            )
-        for name, given, recorded in (
-            ("--restarts", args.restarts, baseline.restarts),
-            ("--generations", args.generations, baseline.generations),
-        ):
-            if given is not None and given != recorded:
-                raise SoftPrioError(f"baseline {args.check} ran {name} {recorded}, this run asks for {given}")
+    baseline = _bench_baseline(args)
     out = Path(args.out) if args.out else Path("runs") / f"bench-{suite.name}"
     check_out(out, "results.json", args.overwrite)
     if args.save_baseline:  # checked before the runs, not after them
@@ -63,19 +46,10 @@ def cmd_bench(args: argparse.Namespace) -> int:
             )
 
     result = bench.run(
-        suite,
-        restarts,
-        generations,
-        seed=args.seed,
-        workers=args.workers,
-        backend=args.backend,
-        controller_options=controller_options(args),
-        out=out,
-        progress=on_run,
-        replay=not args.no_replay,
-        scheduler=args.scheduler,
-        missions=args.missions.split(",") if args.missions else None,
-    )
+        suite, restarts, generations, seed=args.seed, workers=args.workers, backend=args.backend,
+        controller_options=controller_options(args), out=out, progress=on_run, replay=not args.no_replay,
+        scheduler=args.scheduler, missions=args.missions.split(",") if args.missions else None,
+    )  # fmt: skip
     print(result.markdown(), end="")
     console.print(f"wrote {out / 'table.md'}, {out / 'table.csv'} and {out / 'results.json'}")
     if result.interrupted:
@@ -88,14 +62,45 @@ def cmd_bench(args: argparse.Namespace) -> int:
         path.parent.mkdir(parents=True, exist_ok=True)
         path.write_text(json.dumps(result.to_dict(), indent=2) + "\n")
         console.print(f"wrote baseline {path}")
-    if baseline is not None:
-        diffs = baseline_check.check(result, baseline)
-        failed = [d for d in diffs if not d.ok]
-        print(baseline_check.diff_table(diffs))
-        if failed:
-            print(f"regression: {len(failed)} of {len(diffs)} checks failed against {args.check}", file=sys.stderr)
-            return 1
-        print(f"no regression against {args.check} ({len(diffs)} checks)")
+    return 0 if baseline is None else _bench_check(result, baseline, args.check)
+
+
+def _bench_baseline(args: argparse.Namespace) -> Any:
+    """The ``--check`` baseline (``None`` without one), refused before any run when this run
+    cannot be compared with it."""
+    from . import bench
+
+    if args.check and args.save_baseline and Path(args.check).resolve() == Path(args.save_baseline).resolve():
+        raise SoftPrioError("--save-baseline would overwrite the baseline --check reads: name another file")
+    baseline = bench.BenchResult.load(args.check) if args.check else None
+    if baseline is None:
+        return None
+    if not baseline.rows:
+        raise SoftPrioError(f"baseline {args.check} has no rows")
+    if baseline.interrupted:
+        raise SoftPrioError(f"baseline {args.check} is an interrupted bench: not a baseline")
+    if args.seed != baseline.seed:
+        raise SoftPrioError(f"baseline {args.check} ran from seed {baseline.seed}, this run from --seed {args.seed}")
+    for name, given, recorded in (
+        ("--restarts", args.restarts, baseline.restarts),
+        ("--generations", args.generations, baseline.generations),
+    ):
+        if given is not None and given != recorded:
+            raise SoftPrioError(f"baseline {args.check} ran {name} {recorded}, this run asks for {given}")
+    return baseline
+
+
+def _bench_check(result: Any, baseline: Any, where: str) -> int:
+    """Print the comparison with the baseline: 0 without a regression, 1 with one."""
+    from .bench import baseline as baseline_check
+
+    diffs = baseline_check.check(result, baseline)
+    failed = [d for d in diffs if not d.ok]
+    print(baseline_check.diff_table(diffs))
+    if failed:
+        print(f"regression: {len(failed)} of {len(diffs)} checks failed against {where}", file=sys.stderr)
+        return 1
+    print(f"no regression against {where} ({len(diffs)} checks)")
     return 0
 
 

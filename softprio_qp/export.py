@@ -82,6 +82,21 @@ class ExportReport:
         return bool(self.check["max_abs_error_Nm"] <= self.check.get("tolerance_Nm", TOLERANCE))
 
 
+def _harness_tolerance(tolerance: float | None, solver: str | None) -> tuple[float, list[str]]:
+    """The torque agreement the harness checks [N.m] and why, when it is not the exact one:
+    :data:`TOLERANCE`, or :data:`ITERATIVE_TOLERANCE` for a run whose QPs another solver than
+    DAQP solved (unless ``tolerance`` is given)."""
+    if tolerance is not None:
+        return float(tolerance), []
+    if solver in (None, "daqp"):
+        return TOLERANCE, []
+    note = (
+        f"the run solved its QPs with {solver}: its torques carry that solver's tolerance, so the harness "
+        f"checks {ITERATIVE_TOLERANCE:.0e} N.m (learn with --option qp_solver=daqp for an exact comparison)"
+    )
+    return ITERATIVE_TOLERANCE, [note]
+
+
 def export_c(
     run: str | Path,
     out: str | Path,
@@ -115,16 +130,7 @@ def export_c(
         raise ConfigurationError(f"tolerance must be a finite number >= 0, got {tolerance!r}")
     folder = _output_folder(Path(out), overwrite)
     learned = learned_run(run)
-    solver = (learned.options or {}).get("qp_solver")
-    notes = []
-    if tolerance is None:
-        tolerance = TOLERANCE
-        if solver not in (None, "daqp"):
-            tolerance = ITERATIVE_TOLERANCE
-            notes.append(
-                f"the run solved its QPs with {solver}: its torques carry that solver's tolerance, so the harness "
-                f"checks {tolerance:.0e} N.m (learn with --option qp_solver=daqp for an exact comparison)"
-            )
+    tolerance, notes = _harness_tolerance(tolerance, (learned.options or {}).get("qp_solver"))
     states = _logged_states(Path(run), learned.scenario.robot)
     controller = for_scenario(learned.scenario, learned.controller, learned.options)
     graph = ControlGraph(learned.scenario, controller)

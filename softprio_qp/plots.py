@@ -100,7 +100,33 @@ def run_figures(folder: str | Path) -> dict[str, Any]:
     Raises:
         ConfigurationError: When ``folder`` has no ``result.json`` / ``rollout.npz``.
     """
-    folder = Path(folder)
+    result, data, scenario = _read_run(Path(folder))
+    plt = _pyplot()
+    t, errors = data["t"], data["task_errors"]
+    if scenario is not None:
+        task_names = [task.name for task in scenario.tasks]
+    else:
+        task_names = [f"task {k + 1}" for k in range(errors.shape[1] if errors.ndim == 2 else 0)]
+    title = f"{result['scenario']} / {result['controller']} / seed {result['seed']}: fitness {result['fitness']:.4f}"
+    figures: dict[str, Any] = {"summary": _summary_figure(plt, result, data, scenario, task_names, title)}
+    fig, ax = plt.subplots(figsize=(7, 4), dpi=110)
+    alpha = data["alpha"]
+    for k, label in enumerate(_profile_labels(alpha.shape[1], task_names)):
+        ax.plot(t[: len(alpha)], alpha[:, k], label=label)
+    ax.set(xlabel="time [s]", ylabel="priority alpha(t) [-]", title=f"priorities: {title}", ylim=(-0.05, 1.05))
+    ax.legend(loc="best", fontsize=8)
+    figures["priorities"] = fig
+    figures["task_errors"] = _task_errors_figure(plt, t, errors, scenario, task_names)
+    figures["end_effector_path"] = _path_figure(plt, t, data["end_effector"], scenario)
+    figures["joints"] = _joints_figure(plt, t, data["q"], scenario)
+    figures["torques"] = _torques_figure(plt, t, data["u"], scenario)
+    figures["fitness"] = _fitness_figure(plt, result)
+    return figures
+
+
+def _read_run(folder: Path) -> tuple[dict[str, Any], dict[str, np.ndarray], Any]:
+    """A learning run's result, its rollout's arrays (both checked) and its scenario, or
+    ``None`` for a scenario built in Python and not registered (generic labels then)."""
     result_path, rollout_path = folder / "result.json", folder / "rollout.npz"
     if not result_path.is_file() or not rollout_path.is_file():
         raise ConfigurationError(
@@ -109,31 +135,17 @@ def run_figures(folder: str | Path) -> dict[str, Any]:
     result = read_json(result_path, "learning result (result.json)")
     data = read_arrays(rollout_path, "rollout (rollout.npz)")
     check_run_files(result, data, folder)
-    plt = _pyplot()
-    scenario = None
     try:
         from .scenarios import make
 
-        scenario = make(result["scenario"])
+        return result, data, make(result["scenario"])
     except Exception:  # a scenario built in Python and not registered: generic labels
-        scenario = None
-    t, q, u, alpha = data["t"], data["q"], data["u"], data["alpha"]
-    errors, ee = data["task_errors"], data["end_effector"]
-    if scenario is not None:
-        task_names = [task.name for task in scenario.tasks]
-    else:
-        task_names = [f"task {k + 1}" for k in range(errors.shape[1] if errors.ndim == 2 else 0)]
-    title = f"{result['scenario']} / {result['controller']} / seed {result['seed']}: fitness {result['fitness']:.4f}"
-    figures: dict[str, Any] = {"summary": _summary_figure(plt, result, data, scenario, task_names, title)}
+        return result, data, None
 
-    fig, ax = plt.subplots(figsize=(7, 4), dpi=110)
-    for k, label in enumerate(_profile_labels(alpha.shape[1], task_names)):
-        ax.plot(t[: len(alpha)], alpha[:, k], label=label)
-    ax.set(xlabel="time [s]", ylabel="priority alpha(t) [-]", title=f"priorities: {title}", ylim=(-0.05, 1.05))
-    ax.legend(loc="best", fontsize=8)
-    figures["priorities"] = fig
 
-    # one axis per unit: a posture error of radians beside Cartesian errors of centimetres hides them
+def _task_errors_figure(plt: Any, t: np.ndarray, errors: np.ndarray, scenario: Any, task_names: list[str]) -> Any:
+    """The task errors, one axis per unit: a posture error of radians beside Cartesian errors of
+    centimetres would hide them."""
     units = _task_units(scenario, errors.shape[1] if errors.ndim == 2 else 0)
     groups = list(dict.fromkeys(units)) or ["m or rad"]
     fig, axes = plt.subplots(len(groups), 1, figsize=(7, 2.6 + 1.8 * len(groups)), dpi=110, sharex=True, squeeze=False)
@@ -146,8 +158,11 @@ def run_figures(folder: str | Path) -> dict[str, Any]:
             ax.legend(loc="best", fontsize=8)
     axes[0, 0].set_title("task errors")
     fig.tight_layout()
-    figures["task_errors"] = fig
+    return fig
 
+
+def _path_figure(plt: Any, t: np.ndarray, ee: np.ndarray, scenario: Any) -> Any:
+    """The end effector's path in the three coordinate planes, with the obstacles and goals."""
     fig, axes = plt.subplots(1, 3, figsize=(15, 4.5), dpi=110)
     goals = scenario.goal_points if scenario is not None else None
     for ax, (i, j) in zip(axes, ((0, 1), (0, 2), (1, 2))):
@@ -165,8 +180,10 @@ def run_figures(folder: str | Path) -> dict[str, Any]:
         ax.set_aspect("equal", adjustable="datalim")
         ax.legend(loc="best", fontsize=8)
     fig.tight_layout()
-    figures["end_effector_path"] = fig
+    return fig
 
+
+def _joints_figure(plt: Any, t: np.ndarray, q: np.ndarray, scenario: Any) -> Any:
     angles = scenario.robot.joint_angles_trajectory(q) if scenario is not None else q
     fig, ax = plt.subplots(figsize=(7, 4), dpi=110)
     for k in range(angles.shape[1]):
@@ -176,8 +193,10 @@ def run_figures(folder: str | Path) -> dict[str, Any]:
                 ax.axhline(float(bound), color=line.get_color(), linestyle=":", linewidth=0.8)
     ax.set(xlabel="time [s]", ylabel="joint position [rad] (dotted: limits)", title="joint positions")
     ax.legend(loc="best", fontsize=8, ncol=2)
-    figures["joints"] = fig
+    return fig
 
+
+def _torques_figure(plt: Any, t: np.ndarray, u: np.ndarray, scenario: Any) -> Any:
     fig, ax = plt.subplots(figsize=(7, 4), dpi=110)
     for k in range(u.shape[1]):
         line = ax.plot(t[: len(u)], u[:, k], label=f"joint {k + 1}")[0]
@@ -187,8 +206,10 @@ def run_figures(folder: str | Path) -> dict[str, Any]:
             ax.axhline(-limit, color=line.get_color(), linestyle=":", linewidth=0.8)
     ax.set(xlabel="time [s]", ylabel="torque [N.m] (dotted: limits)", title="joint torques")
     ax.legend(loc="best", fontsize=8, ncol=2)
-    figures["torques"] = fig
+    return fig
 
+
+def _fitness_figure(plt: Any, result: dict[str, Any]) -> Any:
     history = result.get("history", [])
     fig, ax = plt.subplots(figsize=(7, 4), dpi=110)
     if history:
@@ -202,8 +223,7 @@ def run_figures(folder: str | Path) -> dict[str, Any]:
         ax.axhline(result["manual_fitness"], color="0.4", linestyle="--", label="manual profile")
     ax.set(xlabel="generation", ylabel="fitness [-]", title="fitness per generation")
     ax.legend(loc="best", fontsize=8)
-    figures["fitness"] = fig
-    return figures
+    return fig
 
 
 def _summary_figure(

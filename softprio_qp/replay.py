@@ -115,9 +115,8 @@ def replay(
         frames: Frames of the GIF.
         html: Also write the replayed run as an interactive 3D scene to this ``.html`` file
             (:func:`softprio_qp.viewer.write_html`).
-        reference: The Pinocchio rollout of these ``params`` when the caller already ran it
-            (a whole episode, in detail: a learning run's ``rollout`` when it reached the
-            horizon), used instead of running it again.
+        reference: The Pinocchio rollout of these ``params`` when the caller already ran it (a
+            whole detailed episode: a learning run's ``rollout`` that reached the horizon).
         sim: ``"pybullet"`` (the links' own collision shapes) or ``"mujoco"``
             (:class:`~softprio_qp.simulators.mujoco_sim.MujocoSimulator`: MuJoCo's reading of the
             URDF, colliding through the package's cover spheres).
@@ -129,14 +128,7 @@ def replay(
     """
     if isinstance(scenario, str):
         scenario = make_scenario(scenario)
-    if sim not in SIMULATORS:
-        raise ConfigurationError(f"the replay's simulator must be one of {list(SIMULATORS)}, got {sim!r}")
-    if render is not None and sim != "pybullet":
-        raise ConfigurationError("--render draws pybullet's frames: replay with --sim pybullet (or use --html)")
-    if render is not None and Path(render).suffix.lower() not in (".gif", ".png"):
-        raise ConfigurationError(f"--render takes a .gif or .png file, got {render}")
-    if html is not None and Path(html).suffix.lower() not in (".html", ".htm"):
-        raise ConfigurationError(f"--html takes a .html file, got {html}")
+    _check_outputs(sim, render, html)
     built = for_scenario(scenario, controller, controller_options)
     if reference is None:
         reference = RolloutEngine(scenario, built, stop_on_violation=False).run(params, detail=True)
@@ -146,11 +138,7 @@ def replay(
     try:
         engine = RolloutEngine(scenario, built, stop_on_violation=False, simulator=simulator)
         replayed = engine.run(params, detail=True)
-        distances = simulator.distances[: replayed.steps + 1]
-        names = [o.name for o in scenario.obstacles]
-        mesh = {name: float(distances[:, k].min()) for k, name in enumerate(names)} if len(names) else {}
-        contact_rows = np.flatnonzero((distances < 0.0).any(axis=1)) if len(names) else np.zeros(0, dtype=int)
-        contact_time = float(replayed.t[contact_rows[0]]) if len(contact_rows) else None
+        mesh, contact_time = _mesh_contacts(simulator, scenario, replayed)
         if render is not None:
             _render(simulator, scenario, replayed, Path(render), frames)
         if html is not None:
@@ -159,10 +147,39 @@ def replay(
             write_html(scenario, replayed, html)
     finally:
         simulator.close()
-    n = min(len(reference.end_effector), len(replayed.end_effector))
-    gap = np.linalg.norm(reference.end_effector[:n] - replayed.end_effector[:n], axis=1)
+    gap = _path_gap(reference, replayed)
     rms, worst = float(np.sqrt(np.mean(gap**2))), float(gap.max())
     return ReplayReport(reference, replayed, rms, worst, mesh, contact_time, simulator.query_distance, sim)
+
+
+def _path_gap(reference: Rollout, replayed: Rollout) -> np.ndarray:
+    """The distance between the two end-effector paths at each state both reached [m]."""
+    n = min(len(reference.end_effector), len(replayed.end_effector))
+    return np.asarray(np.linalg.norm(reference.end_effector[:n] - replayed.end_effector[:n], axis=1))
+
+
+def _check_outputs(sim: str, render: str | Path | None, html: str | Path | None) -> None:
+    """Refuse an unknown simulator, or a render or HTML file of another kind, before any work."""
+    if sim not in SIMULATORS:
+        raise ConfigurationError(f"the replay's simulator must be one of {list(SIMULATORS)}, got {sim!r}")
+    if render is not None and sim != "pybullet":
+        raise ConfigurationError("--render draws pybullet's frames: replay with --sim pybullet (or use --html)")
+    if render is not None and Path(render).suffix.lower() not in (".gif", ".png"):
+        raise ConfigurationError(f"--render takes a .gif or .png file, got {render}")
+    if html is not None and Path(html).suffix.lower() not in (".html", ".htm"):
+        raise ConfigurationError(f"--html takes a .html file, got {html}")
+
+
+def _mesh_contacts(simulator: Any, scenario: Scenario, replayed: Rollout) -> tuple[dict[str, float], float | None]:
+    """The smallest mesh distance to each obstacle over the replay [m], and the time of the
+    first contact (``None`` without one)."""
+    distances = simulator.distances[: replayed.steps + 1]
+    names = [o.name for o in scenario.obstacles]
+    if not names:
+        return {}, None
+    mesh = {name: float(distances[:, k].min()) for k, name in enumerate(names)}
+    contact_rows = np.flatnonzero((distances < 0.0).any(axis=1))
+    return mesh, (float(replayed.t[contact_rows[0]]) if len(contact_rows) else None)
 
 
 def _validation_simulator(sim: str, scenario: Scenario, substeps: int) -> Any:

@@ -15,6 +15,7 @@ controller) so a learning run builds them once per process.
 from __future__ import annotations
 
 import copy
+from typing import Any
 
 import numpy as np
 
@@ -116,134 +117,99 @@ class RolloutEngine:
             InvalidParametersError: On parameters of the wrong size or non-finite values.
         """
         theta = self.resolve_params(params)
-        scenario, kin, sim, stack, controller = self.scenario, self.kin, self.simulator, self.stack, self.controller
-        times = self.times
-        n_steps = len(times)
+        scenario, kin, times = self.scenario, self.kin, self.times
         alpha = self.priorities.profile(theta, times)  # (T, P), once per rollout
-        nv, nq = self.robot.nv, self.robot.nq
-        tasks = self.tasks
-        n_tasks = len(tasks)
-        q_log = np.empty((n_steps + 1, nq))
-        qd_log = np.empty((n_steps + 1, nv))
-        u_log = np.empty((n_steps, nv))
         point_ids = [scenario.end_effector_id, *scenario.fitness_frame_ids]
-        ee_log = np.empty((n_steps + 1, 3 * len(point_ids)))  # the end effector, then the fitness' frames
-        placements = np.empty((n_steps + 1, len(self.cover_joints), 4, 4))
-        err_log = np.empty((n_steps + 1 if detail else 0, n_tasks))
-        checker = ConstraintLog(self.limits, scenario.constraints, times, n_steps)
-        cover_joints = self.cover_joints
-        check_every = self.check_every
-        reason: str | None = None
-        message = ""
-        failure_step: int | None = None
-
-        q, qd = sim.reset(scenario.q0, np.asarray(scenario.qd0))
+        logs = _Logs(len(times), self.robot, point_ids, self.cover_joints, self.tasks, detail)
+        checker = ConstraintLog(self.limits, scenario.constraints, times, len(times))
+        q, qd = self.simulator.reset(scenario.q0, np.asarray(scenario.qd0))
         kin.update(q, qd)
-        for task in tasks:
+        for task in self.tasks:
             task.reset(kin, times)
-        controller.reset(self.robot, tasks, scenario.dt)
-        q_log[0], qd_log[0] = q, qd
-        ee_log[0] = _points(kin, point_ids)
-        kin.joint_placements(cover_joints, placements[0])
-        if detail:
-            err_log[0] = [np.linalg.norm(t.error(kin)) for t in tasks]
-
-        steps = 0
-        checked = 0
-        for k in range(n_steps):
-            stack.update(kin, k)
-            u, failure = as_torques(controller.torques(kin, stack, alpha[k]))
-            if failure is not None and failure_step is None:  # the first failure is reported
-                reason, message, failure_step = "qp-failed", failure, k
-                if self.stop_on_violation:
-                    break
-            try:
-                q, qd = sim.step(u, kin, k)
-                kin.update(q, qd)
-            except SimulationDiverged as exc:
-                if failure_step is None:
-                    reason, message, failure_step = "diverged", f"{exc} at t = {times[k]:.2f} s", k
-                break
-            u_log[k] = u
-            steps = k + 1
-            q_log[steps], qd_log[steps] = q, qd
-            ee_log[steps] = _points(kin, point_ids)
-            kin.joint_placements(cover_joints, placements[steps])
-            if detail:
-                err_log[steps] = [np.linalg.norm(t.error(kin)) for t in tasks]
-            if steps - checked >= check_every:
-                checker.check(checked, steps, q_log, qd_log, u_log, placements)
-                checked = steps
-                if self.stop_on_violation and checker.first is not None:
-                    break
-        checker.check(checked, steps, q_log, qd_log, u_log, placements)
-        loop_failure = None if failure_step is None else (failure_step, reason, message)
+        self.controller.reset(self.robot, self.tasks, scenario.dt)
+        logs.record(0, kin)
+        steps, loop_failure = self._steps(alpha, logs, checker)
+        reason: str | None = None
+        message, failure_step = "", None
+        if loop_failure is not None:
+            failure_step, reason, message = loop_failure
         first = first_failure([e for e in (checker.first, loop_failure) if e is not None])
         if first is not None and first is checker.first:
             cut, reason, message = checker.first
             failure_step = cut
             if self.stop_on_violation:
                 steps = min(steps, max(cut, 1))
-        return self._finish(
-            theta,
-            steps,
-            q_log,
-            qd_log,
-            u_log,
-            ee_log,
-            err_log,
-            alpha,
-            checker.margins(steps),
-            reason,
-            message,
-            failure_step,
-            checker.clearance[: steps + 1],
-            checker.violations(steps),
-        )
+        return self._finish(theta, steps, logs, alpha, checker, reason, message, failure_step)
+
+    def _steps(self, alpha: np.ndarray, logs: _Logs, checker: ConstraintLog) -> tuple[int, tuple[int, str, str] | None]:
+        """Run the control loop from the state in ``self.kin``: the steps done, and the loop's
+        first failure ``(step, reason, message)`` (a failed QP, a diverged simulation) or ``None``.
+        The constraints are checked every ``check_every`` steps on the logs, and once at the end."""
+        kin, sim, stack, controller, times = self.kin, self.simulator, self.stack, self.controller, self.times
+        failure: tuple[int, str, str] | None = None
+        steps = checked = 0
+        for k in range(len(times)):
+            stack.update(kin, k)
+            u, why = as_torques(controller.torques(kin, stack, alpha[k]))
+            if why is not None and failure is None:  # the first failure is reported
+                failure = (k, "qp-failed", why)
+                if self.stop_on_violation:
+                    break
+            try:
+                q, qd = sim.step(u, kin, k)
+                kin.update(q, qd)
+            except SimulationDiverged as exc:
+                if failure is None:
+                    failure = (k, "diverged", f"{exc} at t = {times[k]:.2f} s")
+                break
+            logs.u[k] = u
+            steps = k + 1
+            logs.record(steps, kin)
+            if steps - checked >= self.check_every:
+                checker.check(checked, steps, logs.q, logs.qd, logs.u, logs.placements)
+                checked = steps
+                if self.stop_on_violation and checker.first is not None:
+                    break
+        checker.check(checked, steps, logs.q, logs.qd, logs.u, logs.placements)
+        return steps, failure
 
     def _finish(
         self,
         theta: np.ndarray,
         steps: int,
-        q_log: np.ndarray,
-        qd_log: np.ndarray,
-        u_log: np.ndarray,
-        ee_log: np.ndarray,
-        err_log: np.ndarray,
+        logs: _Logs,
         alpha: np.ndarray,
-        margins: dict[str, float],
+        checker: ConstraintLog,
         reason: str | None,
         message: str,
         failure_step: int | None,
-        clearance: np.ndarray,
-        violations: dict[str, float],
     ) -> Rollout:
         scenario = self.scenario
-        ee = ee_log[: steps + 1]
-        u = u_log[:steps]
+        ee = logs.ee[: steps + 1]
+        u = logs.u[:steps]
         raw = scenario.fitness(ee[1:], u, scenario.dt) if steps > 0 else -1.0
         feasible = reason is None and steps == len(self.times)
         if reason is None and not feasible:
             reason, message = "diverged", "episode ended early"
         result = Rollout(
             t=np.arange(steps + 1) * scenario.dt,
-            q=q_log[: steps + 1],
-            qd=qd_log[: steps + 1],
+            q=logs.q[: steps + 1],
+            qd=logs.qd[: steps + 1],
             u=u,
             alpha=alpha[:steps],
-            task_errors=err_log[: steps + 1] if len(err_log) else err_log,
+            task_errors=logs.err[: steps + 1] if len(logs.err) else logs.err,
             end_effector=np.ascontiguousarray(ee[:, :3]),
             fitness=float(raw) if feasible else -1.0,
             raw_fitness=float(raw),
             feasible=bool(feasible),
             reason=reason,
             message=message,
-            margins={k: float(v) for k, v in margins.items()},
+            margins={k: float(v) for k, v in checker.margins(steps).items()},
             steps=steps,
             params=theta.copy(),
             failure_step=failure_step,
-            clearance=clearance.copy(),
-            violations=violations,
+            clearance=checker.clearance[: steps + 1].copy(),
+            violations=checker.violations(steps),
         )
         read_only(
             result.t,
@@ -257,6 +223,31 @@ class RolloutEngine:
             result.clearance,
         )
         return result
+
+
+class _Logs:
+    """An episode's logs, allocated once for the whole horizon and written a state at a time:
+    configurations, velocities, torques, the fitness' points, the cover's joint placements and,
+    with ``detail``, each task's error to its final target."""
+
+    def __init__(
+        self, n_steps: int, robot: Any, point_ids: list[int], cover_joints: Any, tasks: Any, detail: bool
+    ) -> None:
+        self.q = np.empty((n_steps + 1, robot.nq))
+        self.qd = np.empty((n_steps + 1, robot.nv))
+        self.u = np.empty((n_steps, robot.nv))
+        self.ee = np.empty((n_steps + 1, 3 * len(point_ids)))  # the end effector, then the fitness' frames
+        self.placements = np.empty((n_steps + 1, len(cover_joints), 4, 4))
+        self.err = np.empty((n_steps + 1 if detail else 0, len(tasks)))
+        self.point_ids, self.cover_joints, self.tasks, self.detail = point_ids, cover_joints, tasks, detail
+
+    def record(self, k: int, kin: Kinematics) -> None:
+        """State ``k`` from ``kin``."""
+        self.q[k], self.qd[k] = kin.q, kin.qd
+        self.ee[k] = _points(kin, self.point_ids)
+        kin.joint_placements(self.cover_joints, self.placements[k])
+        if self.detail:
+            self.err[k] = [np.linalg.norm(t.error(kin)) for t in self.tasks]
 
 
 def _points(kin: Kinematics, frame_ids: list[int]) -> np.ndarray:

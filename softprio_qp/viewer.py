@@ -127,20 +127,12 @@ def write_html(scenario: Scenario, rollout: Rollout, path: str | Path, title: st
     Raises:
         ConfigurationError: On another suffix, or a geometry the viewer cannot draw.
     """
-    import pinocchio as pin
-
     path = Path(path)
     if path.suffix.lower() not in (".html", ".htm"):
         raise ConfigurationError(f"--html takes a .html file, got {path}")
     mc = _meshcat()
     g = mc.geometry
-    robot = scenario.robot
-    dirs = [*robot.package_dirs, str(Path(robot.urdf).resolve().parent)]
-    geometry = pin.buildGeomFromUrdf(robot.model, robot.urdf, pin.VISUAL, package_dirs=dirs)
-    if not len(geometry.geometryObjects):
-        geometry = robot.geometry_model
-    if geometry is None or not len(geometry.geometryObjects):
-        raise ConfigurationError(f"robot {robot.name!r} has neither visual nor collision geometry to draw")
+    geometry = _drawn_geometry(scenario.robot)
     scene = _Scene(mc)
     links = []
     for k, obj in enumerate(geometry.geometryObjects):
@@ -167,7 +159,33 @@ def write_html(scenario: Scenario, rollout: Rollout, path: str | Path, title: st
     if len(trail) > 1:
         points = g.PointsGeometry(trail.T.astype(np.float32))
         scene.add("trail", g.Line(points, g.LineBasicMaterial(color=_colour(TRAIL_RGB), linewidth=2)))
-    # the animation: every link's world placement at FPS frames per second of the rollout
+    _animate(mc, scene, scenario.robot, geometry, links, balls, rollout)
+    _place_camera(mc, scene, goals)
+    write_atomically(path, scene.html().encode())
+    return path
+
+
+def _drawn_geometry(robot: Any) -> Any:
+    """The robot's visual geometry (its collision geometry when it has none)."""
+    import pinocchio as pin
+
+    dirs = [*robot.package_dirs, str(Path(robot.urdf).resolve().parent)]
+    geometry = pin.buildGeomFromUrdf(robot.model, robot.urdf, pin.VISUAL, package_dirs=dirs)
+    if not len(geometry.geometryObjects):
+        geometry = robot.geometry_model
+    if geometry is None or not len(geometry.geometryObjects):
+        raise ConfigurationError(f"robot {robot.name!r} has neither visual nor collision geometry to draw")
+    return geometry
+
+
+def _animate(
+    mc: Any, scene: _Scene, robot: Any, geometry: Any, links: list[Any], balls: list[Any], rollout: Rollout
+) -> None:
+    """Every link's world placement (and every moving ball's) at ``FPS`` frames per second of the
+    rollout, the robot placed at its start pose before the animation plays."""
+    import pinocchio as pin
+    from meshcat.commands import SetAnimation, SetTransform
+
     model, data = robot.model, robot.model.createData()
     geom_data = geometry.createData()
     animation = mc.animation.Animation(default_framerate=FPS)
@@ -184,21 +202,20 @@ def write_html(scenario: Scenario, rollout: Rollout, path: str | Path, title: st
             placed = np.eye(4)
             placed[:3, 3] = ball.centre_at(np.array([t]))[0]
             mc.animation.AnimationFrameVisualizer(animation, ball_path, frame).set_transform(placed)
-    from meshcat.commands import SetAnimation, SetTransform
-
-    pin.forwardKinematics(model, data, rollout.q[0])  # the start pose, before the animation plays
+    pin.forwardKinematics(model, data, rollout.q[0])
     pin.updateGeometryPlacements(model, data, geometry, geom_data)
     for k, (link_path, local) in enumerate(links):
         scene.send(SetTransform(geom_data.oMg[k].homogeneous @ local, link_path))
     scene.send(SetAnimation(animation, play=True, repetitions=1))
+
+
+def _place_camera(mc: Any, scene: _Scene, goals: np.ndarray | None) -> None:
+    """The camera across the base-to-goal line, a little above (three.js frame: y up, z = -y_world)."""
     from meshcat.commands import SetProperty
 
-    # the camera: across the base-to-goal line, a little above (three.js frame: y up, z = -y_world)
     target = goals[0] if goals is not None else np.array([0.0, 0.5, 0.5])
     side = np.array([-target[1], target[0], 0.0])
     side = side / (np.linalg.norm(side) or 1.0)
     eye = 0.5 * target + 1.8 * side + np.array([0.0, 0.0, 0.9])
     camera = mc.path.Path(("Cameras", "default", "rotated", "<object>"))
     scene.send(SetProperty("position", [float(eye[0]), float(eye[2]), float(-eye[1])], camera))
-    write_atomically(path, scene.html().encode())
-    return path

@@ -86,7 +86,30 @@ def test_no_module_is_over_the_line_limit():
     assert long == {}
 
 
-def test_the_learning_loop_is_short():
-    tree = ast.parse((PACKAGE / "learn.py").read_text())
-    [learn] = [n for n in tree.body if isinstance(n, ast.FunctionDef) and n.name == "learn"]
-    assert learn.end_lineno - learn.lineno + 1 < 80
+#: The longest a function may be, its signature and docstring included [lines].
+MAX_FUNCTION_LINES = 60
+
+
+def long_functions(source: str, limit: int = MAX_FUNCTION_LINES) -> dict[str, int]:
+    """``"name (line k)": length`` of every function (methods and nested ones too) over ``limit``."""
+    long = {}
+    for node in ast.walk(ast.parse(source)):
+        if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+            if (n := node.end_lineno - node.lineno + 1) > limit:
+                long[f"{node.name} (line {node.lineno})"] = n
+    return long
+
+
+def test_no_function_is_over_the_line_limit():
+    long = {
+        f"{name}.{where}": n
+        for name, path in _modules().items()
+        for where, n in long_functions(path.read_text()).items()
+    }
+    assert long == {}
+
+
+def test_a_long_function_is_found():
+    body = "\n".join(f"        x{i} = {i}" for i in range(MAX_FUNCTION_LINES - 1))  # a method of 60 lines fits
+    source = f"class A:\n    def fits(self):\n{body}\n\n    def over(self):\n{body}\n        y = 0\n"
+    assert long_functions(source) == {"over (line 63)": 61}

@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 from ..errors import ConfigurationError
 from .report import DEFAULT_TOLERANCES, BenchResult
@@ -42,47 +43,34 @@ def check(result: BenchResult, baseline: BenchResult) -> list[Difference]:
     diffs = []
     for base in baseline.rows:
         key = base["key"]
-        if key not in now:
+        if key in now:
+            diffs += _row_differences(key, base, now[key], tol)
+        else:
             diffs.append(Difference(key, "row", float("nan"), float("nan"), "present", False))
-            continue
-        row = now[key]
-        delta = abs(row["fitness_mean"] - base["fitness_mean"])
+    return diffs
+
+
+def _row_differences(key: str, base: dict[str, Any], row: dict[str, Any], tol: dict[str, float]) -> list[Difference]:
+    """One row's fitness mean, feasible fraction and (between controllers) step cost ratio
+    against the baseline's."""
+    fitness_ok = abs(row["fitness_mean"] - base["fitness_mean"]) <= tol["fitness_abs"]
+    floor = base["feasible_fraction"] - tol["feasible_drop"]
+    diffs = [
+        Difference(key, "fitness mean", base["fitness_mean"], row["fitness_mean"], f"+- {tol['fitness_abs']:g}",
+                   bool(fitness_ok)),
+        Difference(key, "feasible fraction", base["feasible_fraction"], row["feasible_fraction"], f">= {floor:.2f}",
+                   bool(row["feasible_fraction"] >= floor - 1e-12)),
+    ]  # fmt: skip
+    # a cost ratio says something between two controllers; between two entries of one
+    # controller (other profiles, other optimisers) it is 1 up to the machine's noise
+    other_controller = base.get("step_reference", "") != base.get("controller")
+    if other_controller and base["step_ratio"] != 1.0 and not math.isnan(base["step_ratio"]):
+        factor = tol["timing_factor"]
+        ratio = row["step_ratio"] / base["step_ratio"]
         diffs.append(
-            Difference(
-                key,
-                "fitness mean",
-                base["fitness_mean"],
-                row["fitness_mean"],
-                f"+- {tol['fitness_abs']:g}",
-                bool(delta <= tol["fitness_abs"]),
-            )
-        )
-        diffs.append(
-            Difference(
-                key,
-                "feasible fraction",
-                base["feasible_fraction"],
-                row["feasible_fraction"],
-                f">= {base['feasible_fraction'] - tol['feasible_drop']:.2f}",
-                bool(row["feasible_fraction"] >= base["feasible_fraction"] - tol["feasible_drop"] - 1e-12),
-            )
-        )
-        # a cost ratio says something between two controllers; between two entries of one
-        # controller (other profiles, other optimisers) it is 1 up to the machine's noise
-        other_controller = base.get("step_reference", "") != base.get("controller")
-        if other_controller and base["step_ratio"] != 1.0 and not math.isnan(base["step_ratio"]):
-            factor = tol["timing_factor"]
-            ratio = row["step_ratio"] / base["step_ratio"]
-            diffs.append(
-                Difference(
-                    key,
-                    "step cost / reference",
-                    base["step_ratio"],
-                    row["step_ratio"],
-                    f"x/ {factor:g}",
-                    bool(1.0 / factor <= ratio <= factor),
-                )
-            )
+            Difference(key, "step cost / reference", base["step_ratio"], row["step_ratio"], f"x/ {factor:g}",
+                       bool(1.0 / factor <= ratio <= factor))
+        )  # fmt: skip
     return diffs
 
 

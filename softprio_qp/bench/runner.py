@@ -28,37 +28,18 @@ def _job(
 
     scenario = make_scenario(entry.scenario)
     start = time.perf_counter()
-    whole = RolloutEngine(scenario, for_scenario(scenario, entry.controller, entry.controller_options), False)
-    checks: dict[str, Any] = {}
-
-    def collision_free(params: Any, done: Any = None) -> bool:
-        """No contact over the whole episode, whatever else the profile violates (the paper's
-        "collision-free" count); also books the final distance to the goal and, with
-        ``replay``, the pybullet replay of the profile. ``done``: the learning run's detailed
-        rollout of ``params``, reused when it reached the horizon (it is then the whole episode)."""
-        if done is not None and done.steps < scenario.n_steps:
-            done = None  # stopped at a violation: the rest of the episode is still to run
-        if replay:  # its Pinocchio run is the whole episode: no second rollout for the checks
-            record, episode = _replay_record(scenario, entry, params, done)
-            checks.update(record)
-        else:
-            episode = whole.run(params) if done is None else done
-        if scenario.goal_points is not None:
-            checks["final_distance_m"] = scenario.miss(episode.end_effector)
-            checks["reached"] = scenario.reached(episode.feasible, episode.end_effector)
-        return bool(episode.margins.get("collision", np.inf) >= 0.0)
-
     if entry.optimizer == "none":
         engine = RolloutEngine(scenario, for_scenario(scenario, entry.controller, entry.controller_options))
         result = engine.run("manual", detail=False)
         params = scenario.manual_for(entry.controller)
         elapsed = time.perf_counter() - start
+        collision_free, checks = _episode_checks(scenario, entry, "manual", None, replay)
         return {
             "seed": seed,
             "fitness": float(result.fitness),
             "feasible": bool(result.feasible),
             "reason": result.reason,
-            "collision_free": collision_free("manual"),
+            "collision_free": collision_free,
             "wall_time_s": elapsed,
             "evaluations": 1,
             "curve": [],
@@ -67,24 +48,17 @@ def _job(
             **checks,
         }
     run = learn(
-        scenario,
-        entry.controller,
-        optimizer=entry.optimizer,
-        generations=generations,
-        sigma0=entry.sigma0,
-        seed=seed,
-        init=entry.init,
-        controller_options=dict(entry.controller_options),
-        backend=backend,
-        workers=1,
-        out=out,
-    )
+        scenario, entry.controller, optimizer=entry.optimizer, generations=generations, sigma0=entry.sigma0,
+        seed=seed, init=entry.init, controller_options=dict(entry.controller_options), backend=backend,
+        workers=1, out=out,
+    )  # fmt: skip
+    collision_free, checks = _episode_checks(scenario, entry, run.params, run.rollout, replay)
     return {
         "seed": seed,
         "fitness": float(run.fitness),
         "feasible": bool(run.feasible),
         "reason": run.reason,
-        "collision_free": collision_free(run.params, run.rollout),
+        "collision_free": collision_free,
         "wall_time_s": float(run.wall_time_s),
         "evaluations": int(run.evaluations),
         "curve": [float(h["best_so_far"]) for h in run.history],
@@ -93,6 +67,32 @@ def _job(
         "interrupted": bool(run.interrupted),
         **checks,
     }
+
+
+def _episode_checks(scenario: Any, entry: Entry, params: Any, done: Any, replay: bool) -> tuple[bool, dict[str, Any]]:
+    """Whether the whole episode of ``params`` has no contact, whatever else the profile violates
+    (the paper's "collision-free" count), and the checks booked on the way: the final distance to
+    the goal, whether it is reached and, with ``replay``, the pybullet replay of the profile.
+    ``done``: the learning run's detailed rollout of ``params``, reused when it reached the
+    horizon (it is then the whole episode)."""
+    from ..controllers import for_scenario
+    from ..rollout import RolloutEngine
+
+    checks: dict[str, Any] = {}
+    if done is not None and done.steps < scenario.n_steps:
+        done = None  # stopped at a violation: the rest of the episode is still to run
+    if replay:  # its Pinocchio run is the whole episode: no second rollout for the checks
+        record, episode = _replay_record(scenario, entry, params, done)
+        checks.update(record)
+    elif done is None:
+        whole = RolloutEngine(scenario, for_scenario(scenario, entry.controller, entry.controller_options), False)
+        episode = whole.run(params)
+    else:
+        episode = done
+    if scenario.goal_points is not None:
+        checks["final_distance_m"] = scenario.miss(episode.end_effector)
+        checks["reached"] = scenario.reached(episode.feasible, episode.end_effector)
+    return bool(episode.margins.get("collision", np.inf) >= 0.0), checks
 
 
 def _replay_record(scenario: Any, entry: Entry, params: Any, reference: Any = None) -> tuple[dict[str, Any], Any]:
@@ -219,14 +219,29 @@ def run(
     given = restarts is not None
     restarts = suite.restarts if restarts is None else int(restarts)
     generations = suite.generations if generations is None else int(generations)
-    if restarts < 1:
-        raise ConfigurationError(f"restarts must be >= 1, got {restarts}")
-    if generations < 0:
-        raise ConfigurationError(f"generations must be >= 0, got {generations}")
-    if workers < 1:
-        raise ConfigurationError(f"workers must be >= 1, got {workers}")
-    if seed < 0:
-        raise ConfigurationError(f"seed must be >= 0, got {seed}")
+    checks = (("restarts", restarts, 1), ("generations", generations, 0), ("workers", workers, 1), ("seed", seed, 0))
+    for what, value, least in checks:
+        if value < least:
+            raise ConfigurationError(f"{what} must be >= {least}, got {value}")
+    entries = _entries(suite, missions, controller_options, scheduler)
+    jobs = _jobs(entries, restarts, given, seed, generations, backend, out, replay)
+    start = time.perf_counter()
+    records, interrupted = _run_jobs(jobs, entries, workers, progress, scheduler)
+    rows = _rows(entries, records, _step_costs(entries, records, timing_repeats, interrupted))
+    result = BenchResult(
+        suite.name, restarts, generations, seed, rows, _ks_tests(rows), time.perf_counter() - start, _machine(),
+        interrupted=interrupted,
+    )  # fmt: skip
+    if out is not None:
+        result.save(out)
+    return result
+
+
+def _entries(
+    suite: Suite, missions: Sequence[str] | None, controller_options: dict[str, Any] | None, scheduler: str | None
+) -> list[Entry]:
+    """The suite's entries on ``missions``, with ``controller_options`` over their own, every
+    one checked (and the Dask scheduler's address) before any run."""
     entries = [
         replace(e, controller_options={**e.controller_options, **(controller_options or {})})
         for e in _of_missions(suite, missions)
@@ -236,6 +251,34 @@ def run(
         from ..executors import check_scheduler_address
 
         check_scheduler_address(scheduler)
+    return entries
+
+
+def _rows(
+    entries: Sequence[Entry], records: dict[int, list[dict[str, Any]]], costs: list[float]
+) -> list[dict[str, Any]]:
+    """One summary row per entry, its runs by seed; the first entry of a scenario is the
+    reference of its per-step cost ratios."""
+    rows = [_summarise(entry, sorted(records[i], key=lambda r: r["seed"]), costs[i]) for i, entry in enumerate(entries)]
+    reference: dict[str, dict[str, Any]] = {}
+    for row in rows:
+        ref = reference.setdefault(row["scenario"], row)
+        row["step_ratio"] = row["step_us"] / ref["step_us"]
+        row["step_reference"] = ref["controller"]
+    return rows
+
+
+def _jobs(
+    entries: Sequence[Entry],
+    restarts: int,
+    given: bool,
+    seed: int,
+    generations: int,
+    backend: str,
+    out: str | Path | None,
+    replay: bool,
+) -> list[tuple[int, tuple[Any, ...]]]:
+    """``(entry index, arguments of _job)`` of every restart of every entry, each with its folder."""
     jobs: list[tuple[int, tuple[Any, ...]]] = []
     for i, entry in enumerate(entries):
         for k in range(_entry_restarts(entry, restarts, given)):
@@ -243,22 +286,7 @@ def run(
             if out is not None and entry.optimizer != "none":
                 run_out = str(Path(out) / entry.key.replace("/", "-") / f"seed{seed + k}")
             jobs.append((i, (entry, seed + k, generations, backend, run_out, replay)))
-    start = time.perf_counter()
-    records, interrupted = _run_jobs(jobs, entries, workers, progress, scheduler)
-    costs = _step_costs(entries, records, timing_repeats, interrupted)
-    rows = [_summarise(entry, sorted(records[i], key=lambda r: r["seed"]), costs[i]) for i, entry in enumerate(entries)]
-    reference: dict[str, dict[str, Any]] = {}
-    for row in rows:  # the first entry of a scenario is its reference for per-step cost ratios
-        ref = reference.setdefault(row["scenario"], row)
-        row["step_ratio"] = row["step_us"] / ref["step_us"]
-        row["step_reference"] = ref["controller"]
-    result = BenchResult(
-        suite.name, restarts, generations, seed, rows, _ks_tests(rows), time.perf_counter() - start, _machine(),
-        interrupted=interrupted,
-    )  # fmt: skip
-    if out is not None:
-        result.save(out)
-    return result
+    return jobs
 
 
 def _step_costs(

@@ -116,33 +116,47 @@ class CasadiRollout(ControlGraph):
 
     # -- the graph ------------------------------------------------------------------------------
     def _build(self) -> None:
-        scenario, robot, layout = self.scenario, self.robot, self.layout
-        nv = self.nv
-        n_data = self.data.shape[0]
-        p = self.p
-        sym = SymbolicRobot(robot)
+        sym = SymbolicRobot(self.robot)
+        step, qp_used = self._step_function(sym)
+        terminal = self._terminal_function(sym)
+        functions = self._library_functions(step, terminal)
+        self.step_instructions = int(step.n_instructions()) if not qp_used else -1
+        self.x0 = self._initial_state(self.scenario)
+        # the nominal episode's per-step data and parameters as CasADi matrices, converted once:
+        # converting a chunk's data from NumPy cost more than running its 100 steps (350 us vs
+        # 200 us on jaco-wall)
+        starts = np.cumsum([0, *self._chunk_lengths()])
+        self._data_chunks = [ca.DM(self.data[:, a:b]) for a, b in zip(starts[:-1], starts[1:])]
+        self._param_dm = ca.DM(self.param_values)
+        library, self.cached, seconds = build_library(functions, "softprio_rollout", self.cache, with_qp=qp_used)
+        self.library = library
+        self.compile_seconds += seconds
+        try:
+            self._external = {fn.name(): ca.external(fn.name(), str(library)) for fn in functions}
+        except RuntimeError as exc:  # a compiler that exited 0 but wrote something else
+            message = str(exc).strip().splitlines()[-1] if str(exc).strip() else type(exc).__name__
+            raise ConfigurationError(f"the compiled rollout {library} does not load ({message})") from None
+
+    def _step_function(self, sym: SymbolicRobot) -> tuple[ca.Function, bool]:
+        """``(x, d, pi, p) -> (x_next, u, ee)``: one control step with its fitness and constraint
+        accounting, and whether it calls DAQP."""
+        layout, nv, p = self.layout, self.nv, self.p
         x = ca.SX.sym("x", layout.n_x)
-        d = ca.SX.sym("d", n_data)
+        d = ca.SX.sym("d", self.data.shape[0])
         pi = ca.SX.sym("pi", self.n_params)
-        theta, qd = x[:nv], x[nv : 2 * nv]
         acc = [x[i] for i in range(2 * nv, layout.n_x)]
-        skin = SymbolicKinematics(sym, theta, qd)
+        skin = SymbolicKinematics(sym, x[:nv], x[nv : 2 * nv])
         k = d[0]
         obstacle_params = [self.part(p, b) for b in self.obstacle_parts]
-        fitness_params = self.part(p, self.fitness_part)
-        ee_id = scenario.end_effector_id
-
         # state k: distance term and margins (held, so a QP step computes them before its QP)
-        ee = skin.frame_position(ee_id)
-        self._account_state(acc, skin, d[1], k, fitness_params, obstacle_params)
-
+        ee = skin.frame_position(self.scenario.end_effector_id)
+        self._account_state(acc, skin, d[1], k, self.part(p, self.fitness_part), obstacle_params)
         # control: priorities, task rows, controller
         u, qp = self.symbolic_control(skin, d, pi, p)
         self._account_torques(acc, u, k)
         if qp.used:
             i_qp = layout.slot("first-qp-failed")
             acc[i_qp] = first_index(acc[i_qp], qp.failed, k)
-
         # the simulator's step
         theta_next, qd_next, diverged = self.simulator.symbolic_step(skin, u, self.part(p, self.simulator_part))
         i_div = layout.slot("first-diverged")
@@ -156,19 +170,28 @@ class CasadiRollout(ControlGraph):
         self.with_qp = qp.used
         self.step = step
         self._step_parts = (qp, skin, head, outputs)  # the gradient's differentiable step
+        return step, bool(qp.used)
 
-        # terminal state T: distance term and margins
+    def _terminal_function(self, sym: SymbolicRobot) -> ca.Function:
+        """``(x_T, p) -> (final state, ee)``: the terminal state's distance term and margins."""
+        layout, nv, p = self.layout, self.nv, self.p
         xt = ca.SX.sym("xT", layout.n_x)
         skin_t = SymbolicKinematics(sym, xt[:nv], xt[nv : 2 * nv])
         acc_t = [xt[i] for i in range(2 * nv, layout.n_x)]
-        ee_t = skin_t.frame_position(ee_id)
+        ee_t = skin_t.frame_position(self.scenario.end_effector_id)
+        obstacle_params = [self.part(p, b) for b in self.obstacle_parts]
+        fitness_params = self.part(p, self.fitness_part)
         self._account_state(acc_t, skin_t, ca.SX(1), ca.SX(self.n_steps), fitness_params, obstacle_params)
         final = ca.vertcat(xt[: 2 * nv], *acc_t)
         terminal = ca.Function("softprio_terminal", [xt, p], skin_t.substitute([final, ee_t]))
         self._terminal_sx = terminal
+        return terminal
 
-        # the functions of the library
-        x0 = ca.MX.sym("x0", layout.n_x)
+    def _library_functions(self, step: ca.Function, terminal: ca.Function) -> list[ca.Function]:
+        """The library's functions: the lean chunks of the learning path (the state only), the
+        terminal accounting and the detailed episode."""
+        n_data = self.data.shape[0]
+        x0 = ca.MX.sym("x0", self.layout.n_x)
         pi_mx = ca.MX.sym("pi", self.n_params)
         p_mx = ca.MX.sym("p", self.n_p)
         # the learning path keeps only the state: fold, no per-step columns
@@ -194,22 +217,7 @@ class CasadiRollout(ControlGraph):
             )
         )
         self._lean = lean
-        self.step_instructions = int(step.n_instructions()) if not qp.used else -1
-        self.x0 = self._initial_state(scenario)
-        # the nominal episode's per-step data and parameters as CasADi matrices, converted once:
-        # converting a chunk's data from NumPy cost more than running its 100 steps (350 us vs
-        # 200 us on jaco-wall)
-        starts = np.cumsum([0, *self._chunk_lengths()])
-        self._data_chunks = [ca.DM(self.data[:, a:b]) for a, b in zip(starts[:-1], starts[1:])]
-        self._param_dm = ca.DM(self.param_values)
-        library, self.cached, seconds = build_library(functions, "softprio_rollout", self.cache, with_qp=qp.used)
-        self.library = library
-        self.compile_seconds += seconds
-        try:
-            self._external = {fn.name(): ca.external(fn.name(), str(library)) for fn in functions}
-        except RuntimeError as exc:  # a compiler that exited 0 but wrote something else
-            message = str(exc).strip().splitlines()[-1] if str(exc).strip() else type(exc).__name__
-            raise ConfigurationError(f"the compiled rollout {library} does not load ({message})") from None
+        return functions
 
     def _account_state(
         self,

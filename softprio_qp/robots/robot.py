@@ -272,10 +272,34 @@ def from_urdf(
         UnknownNameError: If a locked joint is not in the model (the joints are listed).
     """
     path = Path(path)
+    dirs = [str(p) for p in package_dirs]
+    model, geometry_model = _read_urdf(path, dirs, locked_joints)
+    if cover_segments is not None:
+        geometry_model = skeleton_geometry(model, cover_segments)
+    if armature is not None:
+        model.armature[:] = _armature(armature, model.nv)
+    robot = build_robot(name or path.stem, model, geometry_model, str(path), dirs, sphere_spacing, locked_joints)
+    segments = None
+    if cover_segments is not None:
+        segments = [(str(j), list(map(float, a)), list(map(float, b)), float(r)) for j, a, b, r in cover_segments]
+        object.__setattr__(robot, "cover_segments", tuple((j, tuple(a), tuple(b), r) for j, a, b, r in segments))
+    options = {
+        "name": name,
+        "package_dirs": dirs,
+        "locked_joints": list(locked_joints),
+        "sphere_spacing": sphere_spacing,
+        "armature": None if armature is None else np.asarray(armature, dtype=float).tolist(),
+        "cover_segments": segments,
+    }
+    object.__setattr__(robot, "_recipe", ("urdf", str(path), options))
+    return robot
+
+
+def _read_urdf(path: Path, dirs: list[str], locked_joints: Sequence[str]) -> tuple[Any, Any]:
+    """The model and collision geometry of the URDF at ``path``, ``locked_joints`` fixed at
+    their neutral position; relative mesh paths resolve against the URDF's own folder."""
     if not path.is_file():
         raise MissingFileError(f"URDF not found: {path}")
-    dirs = [str(p) for p in package_dirs]
-    # relative mesh paths ("meshes/link_0.stl") resolve against the URDF's own folder
     search = [*dirs, str(path.resolve().parent)]
     try:
         model = pin.buildModelFromUrdf(str(path))
@@ -291,39 +315,19 @@ def from_urdf(
         model, geometry_model = pin.buildReducedModel(model, geometry_model, ids, pin.neutral(model))
     if model.nv == 0:
         raise ConfigurationError(f"{path} has no moving joint")
-    if cover_segments is not None:
-        geometry_model = skeleton_geometry(model, cover_segments)
-    if armature is not None:
-        values = np.asarray(armature, dtype=float)
-        if values.ndim == 0:
-            values = np.full(model.nv, float(values))
-        if values.shape != (model.nv,) or not np.all(np.isfinite(values)) or np.any(values < 0.0):
-            raise ConfigurationError(
-                f"armature must be one non-negative value or nv = {model.nv} of them [kg m^2], got {armature}"
-            )
-        model.armature[:] = values
-    robot = build_robot(name or path.stem, model, geometry_model, str(path), dirs, sphere_spacing, locked_joints)
-    if cover_segments is not None:
-        segments = tuple(
-            (str(j), tuple(map(float, a)), tuple(map(float, b)), float(r)) for j, a, b, r in cover_segments
+    return model, geometry_model
+
+
+def _armature(armature: float | Sequence[float], nv: int) -> np.ndarray:
+    """The drives' armature as ``nv`` checked values [kg m^2]."""
+    values = np.asarray(armature, dtype=float)
+    if values.ndim == 0:
+        values = np.full(nv, float(values))
+    if values.shape != (nv,) or not np.all(np.isfinite(values)) or np.any(values < 0.0):
+        raise ConfigurationError(
+            f"armature must be one non-negative value or nv = {nv} of them [kg m^2], got {armature}"
         )
-        object.__setattr__(robot, "cover_segments", segments)
-    recipe = (
-        "urdf",
-        str(path),
-        {
-            "name": name,
-            "package_dirs": dirs,
-            "locked_joints": list(locked_joints),
-            "sphere_spacing": sphere_spacing,
-            "armature": None if armature is None else np.asarray(armature, dtype=float).tolist(),
-            "cover_segments": None
-            if cover_segments is None
-            else [(j, list(map(float, a)), list(map(float, b)), float(r)) for j, a, b, r in cover_segments],
-        },
-    )
-    object.__setattr__(robot, "_recipe", recipe)
-    return robot
+    return values
 
 
 def skeleton_geometry(

@@ -224,33 +224,9 @@ class PybulletSimulator(Simulator):
                 self.body = pb.loadURDF(
                     str(urdf), useFixedBase=True, flags=pb.URDF_USE_INERTIA_FROM_FILE, physicsClientId=cid
                 )
-        by_name = {}
-        parent = {}
-        for j in range(pb.getNumJoints(self.body, physicsClientId=cid)):
-            info = pb.getJointInfo(self.body, j, physicsClientId=cid)
-            by_name[info[1].decode()] = (j, info[2])
-            parent[j] = info[16]
-        missing = [name for name in robot.joint_names if name not in by_name]
-        if missing:
-            raise ConfigurationError(f"joints {missing} of the model are not in pybullet's load of {robot.urdf}")
-        self.joints = [by_name[name][0] for name in robot.joint_names]
-        arm = set(self.joints)
-        others = [j for j, kind in by_name.values() if kind != pb.JOINT_FIXED and j not in arm]
-        if others:
-            raise ConfigurationError(
-                f"{robot.urdf} has movable joints the model locks ({others}); pybullet replay supports "
-                "models whose every movable joint is controlled"
-            )
-
-        def moves(link: int) -> bool:
-            while link >= 0:
-                if link in arm:
-                    return True
-                link = parent[link]
-            return False
-
-        self.moving_links = [j for j in parent if moves(j)]
-        for link in [-1, *parent]:  # pybullet's default link damping is not in the model
+        self.joints, self.moving_links = self._map_joints(robot)
+        for link in [-1, *range(pb.getNumJoints(self.body, physicsClientId=cid))]:
+            # pybullet's default link damping is not in the model
             pb.changeDynamics(
                 self.body, link, linearDamping=0.0, angularDamping=0.0, jointDamping=0.0, physicsClientId=cid
             )
@@ -266,6 +242,42 @@ class PybulletSimulator(Simulator):
         self._log: list[list[float]] = []
         self.q = np.zeros(robot.nq)
         self.qd = np.zeros(robot.nv)
+
+    def _map_joints(self, robot: Robot) -> tuple[list[int], list[int]]:
+        """pybullet's index of each of the model's joints, in the model's order, and the links
+        that move with them.
+
+        Raises:
+            ConfigurationError: For a joint of the model pybullet did not load, or a movable
+                joint of the file that the model locks.
+        """
+        pb, cid = self.pb, self.client
+        by_name = {}
+        parent = {}
+        for j in range(pb.getNumJoints(self.body, physicsClientId=cid)):
+            info = pb.getJointInfo(self.body, j, physicsClientId=cid)
+            by_name[info[1].decode()] = (j, info[2])
+            parent[j] = info[16]
+        missing = [name for name in robot.joint_names if name not in by_name]
+        if missing:
+            raise ConfigurationError(f"joints {missing} of the model are not in pybullet's load of {robot.urdf}")
+        joints = [by_name[name][0] for name in robot.joint_names]
+        arm = set(joints)
+        others = [j for j, kind in by_name.values() if kind != pb.JOINT_FIXED and j not in arm]
+        if others:
+            raise ConfigurationError(
+                f"{robot.urdf} has movable joints the model locks ({others}); pybullet replay supports "
+                "models whose every movable joint is controlled"
+            )
+
+        def moves(link: int) -> bool:
+            while link >= 0:
+                if link in arm:
+                    return True
+                link = parent[link]
+            return False
+
+        return joints, [j for j in parent if moves(j)]
 
     def _add(self, obstacle: Obstacle) -> int:
         pb, cid = self.pb, self.client
