@@ -46,16 +46,7 @@ BACKENDS = ("auto", "numpy", "casadi")
 
 def evaluate(engine: RolloutEngine, params: np.ndarray) -> Evaluation:
     """Run one candidate through ``engine``."""
-    result = engine.run(params, detail=False)
-    return Evaluation(
-        result.fitness,
-        result.raw_fitness,
-        result.feasible,
-        result.reason,
-        result.margins,
-        result.steps,
-        result.violations,
-    )
+    return engine.run(params, detail=False).evaluation()
 
 
 def resolve_backend(backend: str, scenario: Scenario, controller: Controller) -> tuple[str, str | None]:

@@ -68,6 +68,12 @@ class Rollout:
     clearance: np.ndarray = field(default_factory=lambda: np.zeros(0))
     violations: dict[str, float] = field(default_factory=dict)
 
+    def evaluation(self) -> Evaluation:
+        """What the learning loop keeps of this episode."""
+        return Evaluation(
+            self.fitness, self.raw_fitness, self.feasible, self.reason, self.margins, self.steps, self.violations
+        )
+
     def save(self, path: str | Path) -> None:
         """Write the arrays and scalars to an ``.npz`` file (``.npz`` added when missing),
         atomically (:func:`write_atomically`)."""

@@ -106,6 +106,12 @@ def test_stop_on_violation_false_runs_to_the_horizon(jaco_wall):
     assert stopped.steps < full.steps == short.n_steps
     assert full.margins["collision"] <= stopped.margins["collision"]
     np.testing.assert_array_equal(full.q[: stopped.steps + 1], stopped.q)
+    # what the learning loop keeps of it: every scalar field, the violations too
+    kept = full.evaluation()
+    assert (kept.fitness, kept.raw_fitness, kept.feasible, kept.reason, kept.steps) == (
+        full.fitness, full.raw_fitness, full.feasible, full.reason, full.steps
+    )  # fmt: skip
+    assert kept.margins == full.margins and kept.violations == full.violations and kept.violations["collision"] > 0
 
 
 def test_bad_parameters_are_refused(jaco_wall):
