@@ -42,7 +42,7 @@ ARRAYS = "checkpoint.npz"
 FORMAT = "softprio_qp checkpoint 1"
 
 
-@dataclass
+@dataclass(kw_only=True)
 class RunState:
     """The progress of a run (in memory): what a checkpoint records, and the live optimiser."""
 
@@ -265,17 +265,17 @@ def load_checkpoint(
     if out is not None and not isinstance(out, str):
         raise ConfigurationError(f"{path}: 'out' must be a folder name or null")
     return RunState(
-        config,
-        optimizer,
-        arrays["best_params"],
-        reader.evaluation(reader.get("best_eval", dict)),
-        reader.get("evaluations", int),
-        history_entries(reader.get("history", list), str(path)),
-        done,
-        reader.get("initial_fitness", float),
-        None if manual is None else float(manual),
-        reader.get("elapsed_s", float),
-        [np.asarray(a, dtype=float) for a in asked],
-        told,
-        out,
+        config=config,
+        optimizer=optimizer,
+        best_params=arrays["best_params"],
+        best_eval=reader.evaluation(reader.get("best_eval", dict)),
+        evaluations=reader.get("evaluations", int),
+        history=history_entries(reader.get("history", list), str(path)),
+        done=done,
+        initial_fitness=reader.get("initial_fitness", float),
+        manual_fitness=None if manual is None else float(manual),
+        elapsed_s=reader.get("elapsed_s", float),
+        asked=[np.asarray(a, dtype=float) for a in asked],
+        told=told,
+        out=out,
     )

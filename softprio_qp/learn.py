@@ -200,12 +200,16 @@ def _result(
             },
         }
     return LearnResult(
-        config.scenario.name, config.controller_name, config.controller.options(), config.optimizer,
-        config.seed, config.init if isinstance(config.init, str) else "vector", config.sigma0,
-        int(opt.popsize), state.done, state.evaluations, state.best_params, fitness,
-        feasible, reason, state.initial_fitness, state.manual_fitness, wall_s,
-        state.history, interrupted, best, margins, evaluator.backend, evaluator.notice, __version__,
-        evaluator.executor_name, contexts, None if checkpoint is None else str(Path(checkpoint).resolve()),
+        scenario=config.scenario.name, controller=config.controller_name,
+        controller_options=config.controller.options(), optimizer=config.optimizer, seed=config.seed,
+        init=config.init if isinstance(config.init, str) else "vector", sigma0=config.sigma0,
+        popsize=int(opt.popsize), generations=state.done, evaluations=state.evaluations,
+        params=state.best_params, fitness=fitness, feasible=feasible, reason=reason,
+        initial_fitness=state.initial_fitness, manual_fitness=state.manual_fitness, wall_time_s=wall_s,
+        history=state.history, interrupted=interrupted, rollout=best, margins=margins,
+        backend=evaluator.backend, notice=evaluator.notice, version=__version__,
+        executor=evaluator.executor_name, contexts=contexts,
+        checkpoint=None if checkpoint is None else str(Path(checkpoint).resolve()),
     )  # fmt: skip
 
 
@@ -318,7 +322,10 @@ def _first_state(config: RunConfig, opt: Optimizer, evaluator: CandidateEvaluato
         first = evaluations[0]
         if start_manual is not None:
             manual_fitness = float(evaluations[-1].fitness)
-    return RunState(config, opt, np.array(x0, dtype=float), first, 1, [], 0, float(first.fitness), manual_fitness, 0.0)
+    return RunState(
+        config=config, optimizer=opt, best_params=np.array(x0, dtype=float), best_eval=first, evaluations=1,
+        history=[], done=0, initial_fitness=float(first.fitness), manual_fitness=manual_fitness, elapsed_s=0.0,
+    )  # fmt: skip
 
 
 class _Book:

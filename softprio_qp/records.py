@@ -161,7 +161,7 @@ class GenerationReport:
         return self.evaluations / self.elapsed_s if self.elapsed_s > 0 else 0.0
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class LearnResult:
     """What a learning run found. ``to_dict`` gives the content of ``result.json``."""
 
