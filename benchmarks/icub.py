@@ -12,8 +12,10 @@ By tasks: the first 6 to 12 tasks of icub-table on the 20-joint iCub. By DOF: th
 locked (14 joints; the chest is then part of the fixed base).
 
 Learning: ``softprio learn icub-table`` with ``uf`` (compiled), ``uf-qp`` (compiled, DAQP) for
-``--generations``, and ``ghc`` with the ranking parametrisation on the numpy backend (its
-symbolic form stops at 6 tasks) for ``--ghc-generations`` on 2 worker processes.
+``--generations``, and ``ghc`` with the ranking parametrisation on the numpy backend for
+``--ghc-generations`` on 2 worker processes (compiled, its 80-generation learn is
+``python benchmarks/compiled.py --only icub``). ``--learning-only`` into an existing file keeps
+its cost tables and replaces its learning rows.
 
     python benchmarks/icub.py --json benchmarks/icub.json
     python benchmarks/icub.py --learning-only --controllers ghc --ghc-generations 20 --json benchmarks/icub_ghc.json
@@ -152,12 +154,12 @@ def main() -> None:
     icub = robots.load("icub")
     by_tasks: list[dict[str, float]] = []
     by_dof: list[dict[str, float]] = []
-    if args.learning_only:
+    if args.learning_only:  # into an existing file: its cost tables are kept, its learning replaced
         learned = learning(args.generations, args.ghc_generations, args.controllers)
         if args.json:
-            args.json.write_text(
-                json.dumps({"args": vars(args) | {"json": str(args.json)}, "learning": learned}, indent=2)
-            )
+            payload = json.loads(args.json.read_text()) if args.json.exists() else {}
+            payload |= {"learning_args": vars(args) | {"json": str(args.json)}, "learning": learned}
+            args.json.write_text(json.dumps(payload, indent=2) + "\n")
         return
     for n in range(6, 13):
         by_tasks.append(costs(scenario_with(icub, it.TASK_NAMES[:n], it.HORIZON), args.repeats))
