@@ -79,6 +79,7 @@ class CheckReport:
             self.problems.append(f"{self.name}: {check} off by {error:.3g} (allowed {tolerance:g}) {where}")
 
     def finish(self, raise_on_failure: bool) -> CheckReport:
+        """This report, or :class:`ContractError` listing its problems when ``raise_on_failure``."""
         if raise_on_failure and self.problems:
             raise ContractError("\n".join(self.problems))
         return self
