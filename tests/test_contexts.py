@@ -11,7 +11,7 @@ import pytest
 from softprio_qp import learn, scenarios
 from softprio_qp.cli import main
 from softprio_qp.compiled.rollout import CasadiRollout
-from softprio_qp.contexts import ContextLearning, ContextPolicy, aggregate, combine
+from softprio_qp.contexts import ContextLearning, ContextPolicy, aggregate, combine, retarget_tasks
 from softprio_qp.controllers import for_scenario
 from softprio_qp.errors import ConfigurationError, ShapeError
 from softprio_qp.evaluation import CandidateEvaluator, ContextEvaluator, evaluate_contexts
@@ -55,6 +55,12 @@ def test_a_variant_moves_the_goal_the_wall_and_the_link_4_target_and_leaves_the_
         jaco_wall.contexts.variant(jaco_wall, [0, 0, 0, 0.09])
     with pytest.raises(ShapeError, match="needs 4 entries"):
         jaco_wall.contexts.variant(jaco_wall, [0, 0])
+    # tasks by name, not by position: the posture is left as it is, an unknown name is refused
+    moved = retarget_tasks(jaco_wall, {"link 4": jw.LINK4_TARGET + 0.01})
+    assert [t.name for t in moved] == [t.name for t in jaco_wall.tasks] and moved[2] is jaco_wall.tasks[2]
+    np.testing.assert_allclose(moved[1].target, jw.LINK4_TARGET + 0.01)
+    with pytest.raises(ConfigurationError, match="has no task named 'elbow'; its tasks: 'end-effector', 'link 4'"):
+        retarget_tasks(jaco_wall, {"elbow": np.zeros(3)})
 
 
 def test_variants_run_on_the_nominal_library_as_on_their_own_and_on_numpy(short):
