@@ -15,7 +15,7 @@ from numpy.typing import ArrayLike
 
 from .errors import ShapeError
 from .forms import missing_symbolic
-from .references import minimum_jerk, symbolic_minimum_jerk_phase
+from .references import minimum_jerk_path, symbolic_minimum_jerk_phase
 
 
 class Obstacle(ABC):
@@ -210,9 +210,8 @@ class MovingSphere(Obstacle):
 
     def motion(self, times: ArrayLike) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Centre, velocity and acceleration at ``times`` (T,): three (T, 3) arrays [m, m/s, m/s^2]."""
-        s, sd, sdd = minimum_jerk(np.asarray(times, dtype=float) - self.t_start, self.t_end - self.t_start)
-        delta = self.end - self.start
-        return self.start + s[:, None] * delta, sd[:, None] * delta, sdd[:, None] * delta
+        elapsed = np.asarray(times, dtype=float) - self.t_start
+        return minimum_jerk_path(self.start, self.end - self.start, elapsed, self.t_end - self.t_start)
 
     def centre_at(self, times: ArrayLike) -> np.ndarray:
         """Centre at ``times`` (any shape): (..., 3) [m]."""

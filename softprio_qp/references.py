@@ -31,6 +31,15 @@ def minimum_jerk(times: np.ndarray, duration: float | None) -> tuple[np.ndarray,
     return s, sd, sdd
 
 
+def minimum_jerk_path(
+    start: np.ndarray, delta: np.ndarray, times: np.ndarray, duration: float | None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The straight minimum-jerk path from ``start`` by ``delta`` over ``duration``: the value,
+    rate and acceleration at each of ``times``, shapes ``(T, n)`` (:func:`minimum_jerk`)."""
+    s, sd, sdd = minimum_jerk(times, duration)
+    return start + s[:, None] * delta, sd[:, None] * delta, sdd[:, None] * delta
+
+
 def symbolic_minimum_jerk_phase(t: ca.SX, duration: ca.SX) -> ca.SX:
     """The phase ``s(t)`` of :func:`minimum_jerk` as a CasADi expression (``duration > 0``)."""
     return _phase(ca.fmin(ca.fmax(t / duration, 0.0), 1.0))

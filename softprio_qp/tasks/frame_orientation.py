@@ -10,7 +10,7 @@ import pinocchio as pin
 
 from ..errors import ShapeError
 from ..kinematics import Kinematics
-from ..references import minimum_jerk
+from ..references import minimum_jerk_path
 from .base import FrameTask
 from .rotations import symbolic_log3
 
@@ -40,10 +40,9 @@ class FrameOrientationTask(FrameTask):
 
     def reference_values(self, kin: Kinematics, times: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         r0 = kin.frame_rotation(self.frame_id).copy()
-        s, sd, sdd = minimum_jerk(times, self.duration)
-        axis_angle = pin.log3(self.rotation @ r0.T)  # world-frame rotation from R0 to R*
-        rotations = np.stack([(pin.exp3(si * axis_angle) @ r0).ravel() for si in s])
-        return rotations, sd[:, None] * axis_angle, sdd[:, None] * axis_angle
+        # about the world-frame axis from R0 to R*, along the minimum-jerk phase
+        phi, w, wd = minimum_jerk_path(np.zeros(3), pin.log3(self.rotation @ r0.T), times, self.duration)
+        return np.stack([(pin.exp3(angle) @ r0).ravel() for angle in phi]), w, wd
 
     def jacobian(self, kin: Kinematics) -> np.ndarray:
         return kin.frame_jacobian(self.frame_id)[3:]

@@ -10,7 +10,7 @@ import pinocchio as pin
 
 from ..errors import ShapeError
 from ..kinematics import Kinematics
-from ..references import minimum_jerk
+from ..references import minimum_jerk_path
 from .base import FrameTask
 from .rotations import symbolic_log3
 
@@ -45,13 +45,11 @@ class FramePoseTask(FrameTask):
     def reference_values(self, kin: Kinematics, times: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         p0 = kin.frame_position(self.frame_id).copy()
         r0 = kin.frame_rotation(self.frame_id).copy()
-        s, sd, sdd = minimum_jerk(times, self.duration)
-        delta = self.position - p0
-        axis_angle = pin.log3(self.rotation @ r0.T)  # world-frame rotation from R0 to R*
-        rotations = np.stack([(pin.exp3(si * axis_angle) @ r0).ravel() for si in s])
-        x = np.hstack([p0 + s[:, None] * delta, rotations])
-        xd = np.hstack([sd[:, None] * delta, sd[:, None] * axis_angle])
-        xdd = np.hstack([sdd[:, None] * delta, sdd[:, None] * axis_angle])
+        p, pd, pdd = minimum_jerk_path(p0, self.position - p0, times, self.duration)
+        # the rotation turns about the world-frame axis from R0 to R* along the same phase
+        phi, w, wd = minimum_jerk_path(np.zeros(3), pin.log3(self.rotation @ r0.T), times, self.duration)
+        rotations = np.stack([(pin.exp3(angle) @ r0).ravel() for angle in phi])
+        x, xd, xdd = np.hstack([p, rotations]), np.hstack([pd, w]), np.hstack([pdd, wd])
         return x, xd, xdd
 
     def jacobian(self, kin: Kinematics) -> np.ndarray:

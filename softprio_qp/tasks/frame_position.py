@@ -8,7 +8,7 @@ import numpy as np
 
 from ..errors import ShapeError
 from ..kinematics import Kinematics
-from ..references import minimum_jerk
+from ..references import minimum_jerk_path
 from .base import FrameTask
 
 
@@ -37,9 +37,7 @@ class FramePositionTask(FrameTask):
 
     def reference_values(self, kin: Kinematics, times: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         start = kin.frame_position(self.frame_id).copy()
-        s, sd, sdd = minimum_jerk(times, self.duration)
-        delta = self.target - start
-        return start + s[:, None] * delta, sd[:, None] * delta, sdd[:, None] * delta
+        return minimum_jerk_path(start, self.target - start, times, self.duration)
 
     @property
     def reference_path(self) -> np.ndarray:

@@ -9,7 +9,7 @@ import numpy as np
 
 from ..errors import ShapeError
 from ..kinematics import Kinematics
-from ..references import minimum_jerk
+from ..references import minimum_jerk_path
 from ..robots import Robot
 from .base import FrameTask
 from .rotations import _is_casadi, axis_rows
@@ -70,9 +70,8 @@ class GazeTask(FrameTask):
 
     def reference_values(self, kin: Kinematics, times: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         start = self.target if self.follow is None else kin.frame_position(self.follow_id).copy()
-        s, _, _ = minimum_jerk(times, self.duration)
         zeros = np.zeros((len(times), 3))
-        return start + s[:, None] * (self.target - start), zeros, zeros
+        return minimum_jerk_path(start, self.target - start, times, self.duration)[0], zeros, zeros
 
     def _rows(self, kin: Kinematics) -> tuple[np.ndarray, np.ndarray]:
         jac = kin.frame_jacobian(self.frame_id)

@@ -9,7 +9,7 @@ import numpy as np
 
 from ..errors import ShapeError, UnknownNameError
 from ..kinematics import Kinematics
-from ..references import minimum_jerk
+from ..references import minimum_jerk_path
 from ..robots import Robot
 from .base import Task
 from .rotations import _is_casadi
@@ -75,8 +75,7 @@ class JointTask(Task):
         robot = self._require_bound()
         start = robot.joint_angles(kin.q)[self.index]
         delta = self._wrap(self.target - start)
-        s, sd, sdd = minimum_jerk(times, self.duration)
-        return start + s[:, None] * delta, sd[:, None] * delta, sdd[:, None] * delta
+        return minimum_jerk_path(start, delta, times, self.duration)
 
     def jacobian(self, kin: Kinematics) -> np.ndarray:
         return self._selection

@@ -10,7 +10,7 @@ import pinocchio as pin
 
 from ..errors import ShapeError
 from ..kinematics import Kinematics
-from ..references import minimum_jerk
+from ..references import minimum_jerk_path
 from ..robots import Robot
 from .base import Task, gain
 
@@ -67,9 +67,7 @@ class PostureTask(Task):
     def reference_values(self, kin: Kinematics, times: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         robot = self._require_bound()
         delta = pin.difference(robot.model, kin.q, self.target_q)  # (nv,)
-        s, sd, sdd = minimum_jerk(times, self.duration)
-        start = robot.joint_angles(kin.q)
-        return start + s[:, None] * delta, sd[:, None] * delta, sdd[:, None] * delta
+        return minimum_jerk_path(robot.joint_angles(kin.q), delta, times, self.duration)
 
     def jacobian(self, kin: Kinematics) -> np.ndarray:
         return self._identity
