@@ -250,7 +250,7 @@ def _gradient_loop(
         raise ConfigurationError(f"{opt.name} needs the casadi backend (backend='casadi')")
     if book.state.done > 0:
         raise ConfigurationError(f"{opt.name} runs cannot be resumed")
-    weights = opt.weights  # type: ignore[attr-defined]
+    weights = opt.weights
 
     def on_iteration(points: list[np.ndarray], evaluations: list[Evaluation], passes: int = 2) -> bool:
         # a gradient evaluation is two rollouts: one forward and one backward pass
@@ -258,7 +258,7 @@ def _gradient_loop(
 
     from .compiled.gradient import value_and_gradient
 
-    smooth = float(getattr(opt, "smooth_effort", 0.0))
+    smooth = float(opt.smooth_effort)
     opt.run(lambda x: value_and_gradient(compiled, x, weights, smooth), total, on_iteration, evaluator.map)
 
 

@@ -112,7 +112,18 @@ Population = Callable[[list[np.ndarray]], "list[Evaluation]"]
 
 class GradientOptimizer(Optimizer):
     """The second interface: a method that drives its own iterations on a differentiable
-    problem instead of asking for populations. The learning loop calls :meth:`run`."""
+    problem instead of asking for populations. The learning loop builds the problem from
+    :attr:`weights` and :attr:`smooth_effort` and calls :meth:`run`."""
+
+    #: The temperature of the smooth effort in the gradient's loss, a fraction of ``u_max``
+    #: (0: the fitness's own effort term).
+    smooth_effort: float = 0.0
+
+    @property
+    @abstractmethod
+    def weights(self) -> list[float]:
+        """Penalty weight of each constraint's violations in the gradient's loss (collision,
+        joint, torque, velocity)."""
 
     @abstractmethod
     def run(

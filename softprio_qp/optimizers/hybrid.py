@@ -57,6 +57,7 @@ class CMAESThenGradient(GradientOptimizer):
         self.uses_constraints = self._search.uses_constraints
         self.gradient_options = {"penalty": penalty, "smooth_effort": smooth_effort, "span": span}
         self._gradient = CasadiGradient(start, **self.gradient_options)  # its options checked before any rollout
+        self.smooth_effort = self._gradient.smooth_effort  # the gradient phase's, for its loss
         self._best = BestTracker(np.asarray(start.x0, dtype=float))
         self.forward_passes = 0
         self.backward_passes = 0
@@ -65,11 +66,6 @@ class CMAESThenGradient(GradientOptimizer):
     def weights(self) -> list[float]:
         """Penalty weight per constraint of the gradient phase."""
         return self._gradient.weights
-
-    @property
-    def smooth_effort(self) -> float:
-        """The gradient phase's smooth-effort temperature."""
-        return self._gradient.smooth_effort
 
     def run(
         self, problem: GradientProblem, iterations: int, on_iteration: OnIteration, evaluate: Population | None = None
