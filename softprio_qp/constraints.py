@@ -17,6 +17,7 @@ import casadi as ca
 import numpy as np
 
 from .errors import UnknownNameError
+from .forms import is_symbolic
 from .obstacles import HalfSpace, Obstacle
 from .robots import Robot
 
@@ -45,24 +46,20 @@ def first_failure(events: Iterable[tuple[Any, ...]]) -> tuple[Any, ...] | None:
     return min(happened, key=lambda e: (e[0], REASON_ORDER.index(e[1])))
 
 
-def _symbolic(*values: Any) -> bool:
-    return any(isinstance(v, (ca.SX, ca.MX)) for v in values)
-
-
 def minimum(a: Any, b: Any) -> Any:
     """Element-wise minimum of NumPy arrays or CasADi expressions."""
-    return ca.fmin(a, b) if _symbolic(a, b) else np.minimum(a, b)
+    return ca.fmin(a, b) if is_symbolic(a, b) else np.minimum(a, b)
 
 
 def absolute(a: Any) -> Any:
     """Element-wise absolute value of a NumPy array or a CasADi expression."""
-    return ca.fabs(a) if _symbolic(a) else np.abs(a)
+    return ca.fabs(a) if is_symbolic(a) else np.abs(a)
 
 
 def squared_violation(margins: Any) -> Any:
     """``sum_i min(margin_i, 0)^2``: per row of a NumPy array (non-finite margins count as
     satisfied), or of a symbolic column."""
-    if _symbolic(margins):
+    if is_symbolic(margins):
         return ca.sumsqr(ca.fmin(margins, 0))
     below = np.minimum(np.where(np.isfinite(margins), margins, 0.0), 0.0)
     return np.einsum("ij,ij->i", below, below)
@@ -70,7 +67,7 @@ def squared_violation(margins: Any) -> Any:
 
 def worst(margins: Any) -> Any:
     """The smallest margin: per row of a NumPy array, or of a symbolic column."""
-    return ca.mmin(margins) if _symbolic(margins) else margins.min(axis=-1)
+    return ca.mmin(margins) if is_symbolic(margins) else margins.min(axis=-1)
 
 
 class Limits:
@@ -166,17 +163,17 @@ class Limits:
     # -- one definition for both forms ------------------------------------------------------
     def joint(self, angles: Any) -> Any:
         """Distance of each bounded joint angle to its range [rad]: (k, nb) or a column (nb,)."""
-        lower, upper = (ca.DM(v) for v in (self.lower, self.upper)) if _symbolic(angles) else (self.lower, self.upper)
+        lower, upper = (ca.DM(v) for v in (self.lower, self.upper)) if is_symbolic(angles) else (self.lower, self.upper)
         return minimum(angles - lower, upper - angles)
 
     def velocity(self, qd: Any) -> Any:
         """Speed slack of each joint [rad/s]."""
-        limit = ca.DM(np.minimum(self.velocity_limit, BIG)) if _symbolic(qd) else self.velocity_limit
+        limit = ca.DM(np.minimum(self.velocity_limit, BIG)) if is_symbolic(qd) else self.velocity_limit
         return limit - absolute(qd)
 
     def torque(self, u: Any) -> Any:
         """Effort slack of each joint [N.m]."""
-        limit = ca.DM(np.minimum(self.effort, BIG)) if _symbolic(u) else self.effort
+        limit = ca.DM(np.minimum(self.effort, BIG)) if is_symbolic(u) else self.effort
         return limit - absolute(u)
 
     # -- the cover against the obstacles: numeric ---------------------------------------------

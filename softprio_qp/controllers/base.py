@@ -98,7 +98,7 @@ class Controller(ABC):
             terms: :class:`~softprio_qp.stack.SymbolicTaskStack` of the step.
             alpha: Priority values (profiles,) of the step.
             params: The vector :meth:`parameters` gave, as a symbol.
-            qp: :class:`~softprio_qp.qp_symbolic.SymbolicQP`: ``qp.solve(H, g, C, lower, upper,
+            qp: :class:`~softprio_qp.compiled.qp.SymbolicQP`: ``qp.solve(H, g, C, lower, upper,
                 lbx, ubx, carry)`` returns ``(x, failed, carry)`` for one QP per step.
         """
         raise NotImplementedError(f"controller {self.name!r} has no symbolic form")

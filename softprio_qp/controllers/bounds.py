@@ -8,6 +8,7 @@ import casadi as ca
 import numpy as np
 
 from ..constraints import BIG
+from ..forms import is_symbolic
 from ..kinematics import Kinematics
 from ..robots import Robot
 
@@ -94,7 +95,7 @@ class AccelerationBounds:
     @staticmethod
     def _braking(lo: Any, hi: Any, qd: Any) -> tuple[Any, Any]:
         """Where the bounds disagree, brake as hard as the tighter one asks (both forms)."""
-        if isinstance(lo, ca.SX):
+        if is_symbolic(lo):
             clash = lo > hi
             braked = ca.if_else(qd > 0, hi, lo)
             lo = ca.if_else(clash, braked, lo)

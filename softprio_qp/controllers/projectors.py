@@ -42,13 +42,14 @@ import casadi as ca
 import numpy as np
 from scipy.linalg import solve_triangular
 
+from ..forms import is_casadi
 from ..symbolic import solve_lower
 
 
 def spans_everything(jacobian: Any) -> bool:
     """Whether a task's rows span the whole space whatever the state: numerically the identity
     (a posture task), symbolically a constant matrix of full column rank."""
-    if isinstance(jacobian, (ca.SX, ca.MX, ca.DM)):
+    if is_casadi(jacobian):
         n = jacobian.shape[1]
         constant = bool(jacobian.is_constant())
         return constant and int(np.linalg.matrix_rank(np.asarray(ca.DM(jacobian)))) == n  # type: ignore[arg-type]

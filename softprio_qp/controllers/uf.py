@@ -30,6 +30,7 @@ import numpy as np
 from scipy.linalg import lapack
 
 from ..errors import ConfigurationError, check_choice, check_flag
+from ..forms import is_symbolic
 from ..kinematics import Kinematics
 from ..robots import Robot
 from ..stack import TaskStack
@@ -169,7 +170,7 @@ class UFController(Controller):
     def _adaptive_extra(self, smallest: Any) -> Any:
         """The extra damping ``damping (1 - (s / epsilon)^2)`` for ``s < epsilon``, else 0, of the
         smallest eigenvalue ``s`` (numeric or symbolic: one definition for both forms)."""
-        if isinstance(smallest, ca.SX):
+        if is_symbolic(smallest):
             ratio = ca.fmax(smallest, 0.0) / self.epsilon
             return ca.if_else(smallest < self.epsilon, self.damping * (1.0 - ratio**2), 0.0)
         if smallest >= self.epsilon:

@@ -9,6 +9,7 @@ import casadi as ca
 import numpy as np
 
 from ..errors import ConfigurationError, ShapeError
+from ..forms import is_symbolic
 from .base import Fitness
 
 
@@ -106,7 +107,7 @@ class ReachingFitness(Fitness):
 
     def from_accumulators(self, acc: Any) -> Any:
         value = self._phi(self._scaled(acc[0], acc[1]))
-        if isinstance(value, (ca.SX, ca.MX)):
+        if is_symbolic(value):
             return value
         return self._clipped(float(value))
 

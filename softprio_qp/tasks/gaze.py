@@ -8,16 +8,17 @@ import casadi as ca
 import numpy as np
 
 from ..errors import ShapeError
+from ..forms import is_casadi
 from ..kinematics import Kinematics
 from ..references import minimum_jerk_path
 from ..robots import Robot
 from .base import FrameTask
-from .rotations import _is_casadi, axis_rows
+from .rotations import axis_rows
 
 
 def gaze_error(point: Any, origin: Any, rotation: Any, axis: np.ndarray) -> Any:
     """Unit direction from ``origin`` to ``point`` minus the frame axis ``R a`` in the world."""
-    symbolic = _is_casadi(origin) or _is_casadi(point)
+    symbolic = is_casadi(origin) or is_casadi(point)
     d = point - origin
     u = d / (ca.norm_2(d) if symbolic else np.linalg.norm(d))
     return u - rotation @ (ca.DM(axis) if symbolic else axis)

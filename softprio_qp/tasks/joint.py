@@ -8,11 +8,11 @@ import casadi as ca
 import numpy as np
 
 from ..errors import ShapeError, UnknownNameError
+from ..forms import is_casadi
 from ..kinematics import Kinematics
 from ..references import minimum_jerk_path
 from ..robots import Robot
 from .base import Task
-from .rotations import _is_casadi
 
 
 class JointTask(Task):
@@ -64,7 +64,7 @@ class JointTask(Task):
     def _wrap(self, d: Any) -> Any:
         if not self._continuous.any():
             return d
-        if _is_casadi(d):
+        if is_casadi(d):
             parts = [ca.atan2(ca.sin(d[i]), ca.cos(d[i])) if c else d[i] for i, c in enumerate(self._continuous)]
             return ca.vertcat(*parts)
         d = np.array(d, dtype=float)

@@ -8,6 +8,8 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
+from ..forms import is_casadi
+
 
 def symbolic_log3(rotation: ca.SX) -> ca.SX:
     """``log3`` of a symbolic rotation matrix: the rotation vector (3,) [rad], like ``pin.log3``.
@@ -25,13 +27,9 @@ def symbolic_log3(rotation: ca.SX) -> ca.SX:
     return ca.if_else(small, 1.0 + squared / 6.0, angle / sine) * w
 
 
-def _is_casadi(value: Any) -> bool:
-    return isinstance(value, (ca.SX, ca.MX, ca.DM))
-
-
 def skew(v: Any) -> Any:
     """The cross-product matrix ``[v]x`` (``[v]x w = v x w``), numeric or symbolic."""
-    if _is_casadi(v):
+    if is_casadi(v):
         return ca.vertcat(
             ca.horzcat(0, -v[2], v[1]), ca.horzcat(v[2], 0, -v[0]), ca.horzcat(-v[1], v[0], 0)
         )  # fmt: skip
@@ -42,7 +40,7 @@ def axis_rows(rotation: Any, axis: np.ndarray, jac_angular: Any, bias_angular: A
     """Rows of a frame axis in the world, ``v = R a``: ``vdd = A qdd + drift`` with
     ``A = -[v]x J_w`` and ``drift = -[v]x (Jdot qd)_w + w x (w x v)``, ``w = J_w qd`` (numeric or
     symbolic: one definition)."""
-    v = rotation @ (ca.DM(axis) if _is_casadi(rotation) else axis)
+    v = rotation @ (ca.DM(axis) if is_casadi(rotation) else axis)
     w = jac_angular @ qd
     s = skew(v)
     return -s @ jac_angular, -s @ bias_angular + skew(w) @ (skew(w) @ v)
