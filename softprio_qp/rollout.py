@@ -116,9 +116,9 @@ class RolloutEngine:
         Raises:
             InvalidParametersError: On parameters of the wrong size or non-finite values.
         """
-        theta = self.resolve_params(params)
+        pi = self.resolve_params(params)  # the priority parameters
         scenario, kin, times = self.scenario, self.kin, self.times
-        alpha = self.priorities.profile(theta, times)  # (T, P), once per rollout
+        alpha = self.priorities.profile(pi, times)  # (T, P), once per rollout
         point_ids = [scenario.end_effector_id, *scenario.fitness_frame_ids]
         logs = _Logs(len(times), self.robot, point_ids, self.cover_joints, self.tasks, detail)
         checker = ConstraintLog(self.limits, scenario.constraints, times, len(times))
@@ -139,7 +139,7 @@ class RolloutEngine:
             failure_step = cut
             if self.stop_on_violation:
                 steps = min(steps, max(cut, 1))
-        return self._finish(theta, steps, logs, alpha, checker, reason, message, failure_step)
+        return self._finish(pi, steps, logs, alpha, checker, reason, message, failure_step)
 
     def _steps(self, alpha: np.ndarray, logs: _Logs, checker: ConstraintLog) -> tuple[int, tuple[int, str, str] | None]:
         """Run the control loop from the state in ``self.kin``: the steps done, and the loop's
@@ -175,7 +175,7 @@ class RolloutEngine:
 
     def _finish(
         self,
-        theta: np.ndarray,
+        pi: np.ndarray,
         steps: int,
         logs: _Logs,
         alpha: np.ndarray,
@@ -206,7 +206,7 @@ class RolloutEngine:
             message=message,
             margins={k: float(v) for k, v in checker.margins(steps).items()},
             steps=steps,
-            params=theta.copy(),
+            params=pi.copy(),
             failure_step=failure_step,
             clearance=checker.clearance[: steps + 1].copy(),
             violations=checker.violations(steps),

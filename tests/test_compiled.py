@@ -75,7 +75,7 @@ def test_backends_agree_on_trajectories_and_fitness(pair):
     reference = engine.run(manual, detail=True)
     traj = compiled.trajectory(manual)
     angles = np.unwrap(scenario.robot.joint_angles_trajectory(reference.q), axis=0)
-    np.testing.assert_allclose(traj["theta"], angles, atol=1e-6)
+    np.testing.assert_allclose(traj["angles"], angles, atol=1e-6)
     np.testing.assert_allclose(traj["qd"], reference.qd, atol=1e-6)
     np.testing.assert_allclose(traj["u"], reference.u, atol=1e-6)
     np.testing.assert_allclose(traj["end_effector"], reference.end_effector, atol=1e-6)
@@ -217,7 +217,7 @@ def test_compiled_qp_controllers_follow_the_numpy_trajectory(qp_pair):
     traj = compiled.trajectory(manual)
     steps = reference.steps
     angles = np.unwrap(scenario.robot.joint_angles_trajectory(reference.q), axis=0)
-    np.testing.assert_allclose(traj["theta"][: steps + 1], angles, atol=1e-6)
+    np.testing.assert_allclose(traj["angles"][: steps + 1], angles, atol=1e-6)
     np.testing.assert_allclose(traj["qd"][: steps + 1], reference.qd, atol=1e-6)
     np.testing.assert_allclose(traj["u"][:steps], reference.u, atol=1e-6)
     [evaluation] = compiled.evaluate([manual])
@@ -278,7 +278,7 @@ def _agree(scenario, controller, params, atol=1e-6):
     traj = CasadiRollout(scenario, controller).trajectory(params)
     steps = reference.steps
     angles = np.unwrap(scenario.robot.joint_angles_trajectory(reference.q), axis=0)
-    np.testing.assert_allclose(traj["theta"][: steps + 1], angles, atol=atol)
+    np.testing.assert_allclose(traj["angles"][: steps + 1], angles, atol=atol)
     np.testing.assert_allclose(traj["u"][:steps], reference.u, atol=atol)
     return reference
 
@@ -387,5 +387,5 @@ def test_compiled_ghc_follows_the_numpy_trajectory_at_a_dozen_tasks():
     traj = compiled.trajectory(levels)
     steps = reference.steps
     angles = np.unwrap(scenario.robot.joint_angles_trajectory(reference.q), axis=0)
-    np.testing.assert_allclose(traj["theta"][: steps + 1], angles, atol=1e-6)
+    np.testing.assert_allclose(traj["angles"][: steps + 1], angles, atol=1e-6)
     np.testing.assert_allclose(traj["u"][:steps], reference.u, atol=1e-6)

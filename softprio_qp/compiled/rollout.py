@@ -286,8 +286,8 @@ class CasadiRollout(ControlGraph):
         ``inputs``: one :class:`EpisodeInputs` per candidate (:meth:`inputs_for`: the candidate
         runs that scenario variant), or ``None`` for this engine's scenario for all.
         """
-        thetas = np.column_stack([self.priorities.check(c) for c in candidates])
-        n = thetas.shape[1]
+        pis = np.column_stack([self.priorities.check(c) for c in candidates])  # priority parameters
+        n = pis.shape[1]
         if inputs is not None and len(inputs) != n:
             raise ConfigurationError(f"got {len(inputs)} episode inputs for {n} candidates")
         if inputs is None:
@@ -307,7 +307,7 @@ class CasadiRollout(ControlGraph):
                     data = np.hstack([inputs[int(i)].data[:, start : start + length] for i in alive])
                     params = params_all[:, alive]
                 fn = self._mapped(self._chunk_names[length], len(alive))
-                out = call(fn, states[:, alive], data, thetas[:, alive], params)
+                out = call(fn, states[:, alive], data, pis[:, alive], params)
                 states[:, alive] = out.reshape(self.layout.n_x, len(alive))
                 start += length
                 steps[alive] = start
@@ -359,13 +359,13 @@ class CasadiRollout(ControlGraph):
         return {c: float(row[self.layout.index[f"penalty-{c}"]]) for c in CONSTRAINTS}
 
     def trajectory(self, params: np.ndarray) -> dict[str, np.ndarray]:
-        """One episode in detail: joint angles, velocities (T + 1, nv), torques (T, nv),
+        """One episode in detail: joint ``angles``, velocities (T + 1, nv), torques (T, nv),
         end-effector path (T + 1, 3) and the final accumulators."""
-        theta = self.priorities.check(params)
-        xs, us, ees = self._external["softprio_detail"](theta, self.x0, self.data, self.param_values)
+        pi = self.priorities.check(params)
+        xs, us, ees = self._external["softprio_detail"](pi, self.x0, self.data, self.param_values)
         xs = np.asarray(xs).T
         return {
-            "theta": xs[:, : self.nv],
+            "angles": xs[:, : self.nv],
             "qd": xs[:, self.nv : 2 * self.nv],
             "u": np.asarray(us).T,
             "end_effector": np.asarray(ees).T,
