@@ -189,8 +189,9 @@ def _rebuild_config(reader: _Reader, scenario: Scenario | None, controller: Cont
     except ConfigurationError as exc:
         raise ConfigurationError(f"{reader.path}: {exc}") from None
     return RunConfig(
-        scenario, controller, controller_name, optimizer, generations, popsize, sigma0, seed, init, options,
-        reader.get("backend", str, raw), _contexts(reader, raw),
+        scenario=scenario, controller=controller, controller_name=controller_name, optimizer=optimizer,
+        generations=generations, popsize=popsize, sigma0=sigma0, seed=seed, init=init, optimizer_options=options,
+        backend=reader.get("backend", str, raw), contexts=_contexts(reader, raw),
     )  # fmt: skip
 
 

@@ -93,8 +93,9 @@ def learn(
     if resume is not None:
         state, checkpoint, backend, out = _resume(resume, scenario, controller, checkpoint, backend, out)
     config = state.config if state is not None else RunConfig.create(
-        scenario, controller, optimizer, generations, popsize, sigma0, seed, init,
-        controller_options, optimizer_options, backend, contexts,
+        scenario, controller, optimizer=optimizer, generations=generations, popsize=popsize, sigma0=sigma0,
+        seed=seed, init=init, controller_options=controller_options, optimizer_options=optimizer_options,
+        backend=backend, contexts=contexts,
     )  # fmt: skip
     where = (backend, workers, executor, scheduler)
     return _run(config, state, where, callback, None if checkpoint is None else Path(checkpoint), out)

@@ -18,7 +18,7 @@ from .scenarios import Scenario
 from .scenarios import make as make_scenario
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class RunConfig:
     """Everything that fixes a learning run (a checkpoint stores it; a resumed run reuses it).
 
@@ -57,6 +57,7 @@ class RunConfig:
         cls,
         scenario: Scenario | str | None,
         controller: Controller | str,
+        *,
         optimizer: str,
         generations: int,
         popsize: int | None,
@@ -96,8 +97,10 @@ class RunConfig:
             n_params = scenario.priorities_for(controller.profiles(len(scenario.tasks))).n_params
             init = "manual" if scenario.manual_for(controller.name, n_params) is not None else "random"
         return cls(
-            scenario, controller, name, optimizer, int(generations), popsize, float(sigma0), int(seed), init,
-            dict(optimizer_options or {}), backend, contexts if isinstance(contexts, ContextLearning) else None,
+            scenario=scenario, controller=controller, controller_name=name, optimizer=optimizer,
+            generations=int(generations), popsize=popsize, sigma0=float(sigma0), seed=int(seed), init=init,
+            optimizer_options=dict(optimizer_options or {}), backend=backend,
+            contexts=contexts if isinstance(contexts, ContextLearning) else None,
         )  # fmt: skip
 
     @property

@@ -66,9 +66,14 @@ def _run(controller: str, optimizer: str, backend: str, extra: dict) -> dict:
     scenario = scenarios.make("kuka-table").with_horizon(1.0)
     options = {"generations": 3, "popsize": 6, "seed": 3, "init": "random", "sigma0": 0.5, **extra}
     config = RunConfig.create(
-        scenario, controller, optimizer, options["generations"], options["popsize"], options["sigma0"],
-        options["seed"], options["init"], None, None, backend,
-    )  # fmt: skip
+        scenario,
+        controller,
+        optimizer=optimizer,
+        controller_options=None,
+        optimizer_options=None,
+        backend=backend,
+        **options,
+    )
     opt = config.build_optimizer()
     first = [] if isinstance(opt, GradientOptimizer) else _hex(np.array(opt.ask()))
     result = learn(scenario, controller, optimizer=optimizer, backend=backend, **options)
