@@ -75,13 +75,13 @@ def learn(
         callback: Called after every generation; returning ``False`` stops the run.
         workers: Processes (numpy backend) or threads (casadi backend) evaluating candidates.
         out: Folder to write ``result.json`` and ``rollout.npz`` into.
-        controller_options, optimizer_options: Options of the controller and the optimiser.
-        backend: ``"auto"`` (compiled casadi rollouts when possible), ``"casadi"`` or ``"numpy"``.
+        controller_options, optimizer_options, backend: Options of the controller and the optimiser;
+            ``"auto"`` (compiled casadi rollouts when possible), ``"casadi"`` or ``"numpy"``.
         executor, scheduler: ``None``/``"serial"``/``"process"`` (by ``workers``), ``"dask"`` (at
             the ``scheduler`` address, else a local cluster), or any ``concurrent.futures.Executor``.
         checkpoint: Folder to save the run's state to after every generation.
-        resume: Folder of a checkpoint to continue (its configuration, backend and ``out``; pass
-            ``scenario``/``controller`` again when they are not registered ones).
+        resume: A checkpoint's folder to continue (its configuration, backend and ``out``; pass an
+            unregistered ``scenario`` or ``controller`` again).
         contexts: Learn over the scenario's contexts: a :class:`~softprio_qp.contexts.ContextLearning`,
             or ``K`` (a robust profile, the mean over ``K`` contexts drawn with ``seed``).
 
@@ -97,8 +97,7 @@ def learn(
         seed=seed, init=init, controller_options=controller_options, optimizer_options=optimizer_options,
         backend=backend, contexts=contexts,
     )  # fmt: skip
-    where = (backend, workers, executor, scheduler)
-    return _run(config, state, where, callback, None if checkpoint is None else Path(checkpoint), out)
+    return _run(config, state, (backend, workers, executor, scheduler), callback, checkpoint, out)
 
 
 def _resume(
@@ -121,7 +120,7 @@ def _run(
     state: RunState | None,
     where: tuple[str, int, Any, str | None],
     callback: Callable[[GenerationReport], bool | None] | None,
-    checkpoint: Path | None,
+    checkpoint: str | Path | None,
     out: Path | None,
 ) -> LearnResult:
     """The learning loop of ``config`` from its start (or from a resumed ``state``), its
@@ -134,7 +133,7 @@ def _run(
         if state is None:
             state = _first_state(config, opt, evaluator)
             state.out = None if out is None else str(out)  # absolute (checked above)
-        book = _Book(state, callback, checkpoint, start)
+        book = _Book(state, callback, None if checkpoint is None else Path(checkpoint), start)
         interrupted = _loop(opt, evaluator, book, config.generations, shield)
         shield.arm()  # from here on a further Ctrl-C or SIGTERM waits: the best result is written
         result = _result(state, opt, evaluator, book.elapsed(), interrupted, checkpoint)

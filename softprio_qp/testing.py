@@ -31,7 +31,7 @@ from typing import Any
 import numpy as np
 import pinocchio as pin
 
-from .errors import SoftPrioError
+from .errors import ConfigurationError, SoftPrioError
 from .kinematics import Kinematics
 from .robots import Robot
 
@@ -98,6 +98,16 @@ def random_state(robot: Robot, rng: np.random.Generator, speed: float = 1.0) -> 
     return robot.configuration(rng.uniform(lo, hi)), rng.normal(0.0, speed, robot.nv)
 
 
+def _check_options(states: Any, seed: Any) -> None:
+    """Refuse a check of no state (it could not fail) or a seed that is not a whole number."""
+    if isinstance(states, bool) or not isinstance(states, int) or states < 1:
+        raise ConfigurationError(
+            f"states must be a whole number >= 1 (a check of no state cannot fail), got {states!r}"
+        )
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise ConfigurationError(f"seed must be a whole number >= 0, got {seed!r}")
+
+
 # -- tasks ------------------------------------------------------------------------------------
 def check_task(
     task: Any, robot: Robot, *, states: int = 6, seed: int = 0, time: float = 0.0, raise_on_failure: bool = True
@@ -113,6 +123,9 @@ def check_task(
     Raises:
         ContractError: Listing every failed check (unless ``raise_on_failure`` is false).
     """
+    _check_options(states, seed)
+    if not np.isfinite(time):
+        raise ConfigurationError(f"check_task: time must be a finite time [s], got {time}")
     probe = copy.copy(task)
     if hasattr(probe, "duration"):
         probe.duration = HOLD_DURATION  # a path from the state that does not move: the error is zero there
@@ -201,6 +214,7 @@ def check_controller(
     """
     from .rollout import RolloutEngine
 
+    _check_options(states, seed)
     engine = RolloutEngine(scenario, controller)
     report = CheckReport(f"controller {controller.name!r} on {scenario.name}")
     rng = np.random.default_rng(seed)

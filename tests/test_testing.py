@@ -77,6 +77,15 @@ def test_a_wrong_jacobian_or_a_forgotten_symbolic_drift_is_caught(jaco):
     assert all("symbolic rows off by" in line for line in report.problems)
 
 
+def test_a_check_of_no_state_is_refused(jaco):
+    from softprio_qp.errors import ConfigurationError
+
+    with pytest.raises(ConfigurationError, match="states must be a whole number >= 1"):
+        check_task(FramePositionTask(EE, [0.0, -0.63, 0.7]), jaco, states=0)
+    with pytest.raises(ConfigurationError, match="seed must be a whole number"):
+        check_task(FramePositionTask(EE, [0.0, -0.63, 0.7]), jaco, seed=-1)
+
+
 def test_a_task_that_never_acts_is_not_passed_unchecked():
     ball = MovingSphere([5.0, 0.0, 0.5], [5.0, 0.0, 0.5], 0.1, t_start=0.0, t_end=1.0)  # far beyond reach
     with pytest.raises(ContractError, match="rows not checked: its error did not move"):
