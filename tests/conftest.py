@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from softprio_qp import robots, scenarios
+from softprio_qp.testing import random_state  # noqa: F401 - the tests' random states, the public checker's
 
 #: The checkout: tests read the project's own files from here, never from the current folder.
 ROOT = Path(__file__).resolve().parent.parent
@@ -39,11 +40,3 @@ def kuka_table() -> scenarios.Scenario:
 @pytest.fixture()
 def rng() -> np.random.Generator:
     return np.random.default_rng(1234)
-
-
-def random_state(robot: robots.Robot, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
-    """A configuration inside the joint limits and a random velocity."""
-    lo = np.where(np.isfinite(robot.lower), robot.lower, -np.pi)
-    hi = np.where(np.isfinite(robot.upper), robot.upper, np.pi)
-    q = robot.configuration(rng.uniform(lo, hi))
-    return q, rng.normal(0.0, 1.0, robot.nv)
