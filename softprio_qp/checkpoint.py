@@ -205,10 +205,15 @@ def _contexts(reader: _Reader, raw: dict[str, Any]) -> ContextLearning | None:
     try:
         return ContextLearning(
             reader.get("k", int, data), reader.get("mode", str, data), reader.get("aggregate", str, data),
-            reader.get("level", float, data),
+            reader.get("level", float, data), _space(reader, data),
         )  # fmt: skip
     except ConfigurationError as exc:
         raise ConfigurationError(f"{reader.path}: {exc}") from None
+
+
+def _space(reader: _Reader, data: dict[str, Any]) -> str:
+    """The context space of a run's record (``"mission"`` for a record written before spaces)."""
+    return reader.get("space", str, data) if "space" in data else "mission"
 
 
 def _replayed_optimizer(config: Any, asked: list[np.ndarray], told: list[list[Any]], folder: Path) -> Any:

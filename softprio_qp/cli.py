@@ -58,6 +58,8 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         from .outputs import check_file
 
         check_file(args.out, "--out", overwrite=args.overwrite)
+    if args.context_space != "mission" and not args.held_out:
+        raise SoftPrioError("--context-space applies to --held-out: give --held-out")
     scenario = scenarios.make(args.scenario)
     controller = make_controller(scenario, args.controller, controller_options(args))
     params = load_params(args.params)
@@ -141,6 +143,12 @@ def _add_evaluate(command: Command) -> None:
         "--held-out",
         action="store_true",
         help="score the parameters on the scenario's held-out contexts (a contextual result.json as such)",
+    )
+    p_eval.add_argument(
+        "--context-space",
+        choices=("mission", "dynamics", "both"),
+        default="mission",
+        help="with --held-out: the held-out missions (default), robots (dynamics) or both",
     )
     p_eval.set_defaults(func=cmd_evaluate)
 

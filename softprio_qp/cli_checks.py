@@ -24,6 +24,7 @@ RESUME_FIXED = (
     ("--restarts", "restarts"),
     ("--contexts", "contexts"),
     ("--context-mode", "context_mode"),
+    ("--context-space", "context_space"),
     ("--aggregate", "aggregate"),
     ("--cvar-level", "cvar_level"),
 )
@@ -35,8 +36,10 @@ def check_learn_options(args: argparse.Namespace) -> None:
 
     if args.contexts is not None:
         check_context_count(args.contexts)
-    elif args.aggregate != "mean" or args.cvar_level != 0.25:
-        raise SoftPrioError("--aggregate and --cvar-level apply to a run over contexts: give --contexts K")
+    elif args.aggregate != "mean" or args.cvar_level != 0.25 or args.context_space != "mission":
+        raise SoftPrioError(
+            "--aggregate, --cvar-level and --context-space apply to a run over contexts: give --contexts K"
+        )
     if args.scheduler is not None and args.executor != "dask":
         raise SoftPrioError("--scheduler applies to --executor dask only")
 

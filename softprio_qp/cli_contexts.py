@@ -20,13 +20,13 @@ def evaluate_held_out(args: argparse.Namespace, scenario, controller, params) ->
     from .contexts import space_of
     from .evaluation import evaluate_contexts
 
-    space = space_of(scenario)
+    space = space_of(scenario, args.context_space)
     if isinstance(params, str):
         params = scenario.manual_for(controller.name)
         if params is None:
             raise SoftPrioError(f"{scenario.name} has no manual profile for {controller.name}")
     mode = context_mode_of(args.params)
-    evaluations = evaluate_contexts(scenario, controller, params, mode=mode)
+    evaluations = evaluate_contexts(scenario, controller, params, mode=mode, space=args.context_space)
     table = Table(title=f"{scenario.name} / {args.controller} / {args.params} on the held-out contexts ({mode})")
     for column in ("context", *space.names, "fitness", "feasible"):
         table.add_column(escape(column), justify="right")
@@ -72,16 +72,18 @@ def learn_per_context_command(args, console, scenario, controller, out, common) 
     from .records import jsonable, write_atomically
     from .restarts import learn_per_context
 
-    held = space_of(scenario).held_out()
+    space = space_of(scenario, args.context_space)
+    held = space.held_out()
     if args.contexts > len(held):
         raise SoftPrioError(f"--contexts {args.contexts}: {scenario.name} has {len(held)} held-out contexts")
     contexts = held[: args.contexts]
     results = learn_per_context(
         scenario, controller, contexts, out=out, optimizer=args.optimizer, generations=args.generations,
-        popsize=args.popsize, sigma0=args.sigma0, seed=args.seed, init=args.init, **common,
+        popsize=args.popsize, sigma0=args.sigma0, seed=args.seed, init=args.init, space=args.context_space,
+        **common,
     )  # fmt: skip
     table = Table(title=f"softprio learn {scenario.name}: one run per held-out context")
-    for column in ("context", *space_of(scenario).names, "fitness", "feasible", "wall [s]"):
+    for column in ("context", *space.names, "fitness", "feasible", "wall [s]"):
         table.add_column(escape(column), justify="right")
     for i, (c, r) in enumerate(zip(contexts, results)):
         table.add_row(
@@ -119,6 +121,13 @@ def add_context_arguments(p_learn: argparse.ArgumentParser) -> None:
         default="robust",
         help="one profile for all contexts (robust, default), theta0 + W c (contextual), or one run per "
         "held-out context (per-context, the baseline)",
+    )
+    p_learn.add_argument(
+        "--context-space",
+        choices=("mission", "dynamics", "both"),
+        default="mission",
+        help="what the contexts vary: the mission (goals, obstacles; default), the robot and its loop "
+        "(dynamics: inertias, armature, friction, delay, torque noise) or both",
     )
     p_learn.add_argument(
         "--aggregate",

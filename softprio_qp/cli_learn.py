@@ -124,7 +124,9 @@ def cmd_learn(args: argparse.Namespace) -> int:
             return learn_per_context_command(args, console, scenario, controller, out, common)
         from .contexts import ContextLearning
 
-        common["contexts"] = ContextLearning(args.contexts, args.context_mode, args.aggregate, args.cvar_level)
+        common["contexts"] = ContextLearning(
+            args.contexts, args.context_mode, args.aggregate, args.cvar_level, space=args.context_space
+        )
     if args.restarts > 1:
         if args.resume or args.checkpoint:
             raise SoftPrioError("--restarts cannot be combined with --checkpoint or --resume")

@@ -42,6 +42,9 @@ from .records import Evaluation
 Scenario = Any
 
 MODES = ("robust", "contextual")
+#: Which of a scenario's context spaces a run learns over: its missions (``Scenario.contexts``),
+#: its plants (``Scenario.dynamics``) or both at once (:func:`joined`).
+SPACES = ("mission", "dynamics", "both")
 AGGREGATES = ("mean", "worst", "cvar")
 #: Words mixed into the run's seed for its training contexts (a stream apart from the optimiser's).
 _TRAINING_STREAM = 0x636F6E74
@@ -174,22 +177,28 @@ class ContextLearning:
         mode: ``"robust"`` (one profile) or ``"contextual"`` (``theta0 + W f(c)``).
         aggregate: ``"mean"``, ``"worst"`` or ``"cvar"`` over the ``k`` fitnesses.
         level: For ``cvar``, the fraction of worst contexts averaged (0 < level <= 1).
+        space: ``"mission"``, ``"dynamics"`` or ``"both"`` (:data:`SPACES`, :func:`space_of`).
     """
 
     k: int
     mode: str = "robust"
     aggregate: str = "mean"
     level: float = 0.25
+    space: str = "mission"
 
     def __post_init__(self) -> None:
         check_context_count(self.k)
         check_choice("context mode", self.mode, MODES)
         check_choice("context aggregate", self.aggregate, AGGREGATES)
+        check_choice("context space", self.space, SPACES)
         if not (0.0 < self.level <= 1.0):
             raise ConfigurationError(f"contexts: the CVaR level must be in (0, 1], got {self.level}")
 
     def as_dict(self) -> dict[str, Any]:
-        return {"k": int(self.k), "mode": self.mode, "aggregate": self.aggregate, "level": float(self.level)}
+        record = {"k": int(self.k), "mode": self.mode, "aggregate": self.aggregate, "level": float(self.level)}
+        if self.space != "mission":  # a mission run's record is what it was before spaces
+            record["space"] = self.space
+        return record
 
 
 #: The most training contexts a run may draw (each is one rollout per candidate per generation).
@@ -216,18 +225,63 @@ def aggregate(values: Sequence[float], how: str, level: float = 0.25) -> float:
     return float(v[: max(1, int(np.ceil(level * v.size)))].mean())
 
 
-def space_of(scenario: Scenario) -> ContextSpace:
-    """The scenario's context space.
+def space_of(scenario: Scenario, which: str = "mission") -> ContextSpace:
+    """The scenario's context space: its missions', its plants' or both (:data:`SPACES`).
 
     Raises:
-        ConfigurationError: When the scenario declares none (naming the ones that do).
+        ConfigurationError: When the scenario declares none of that kind (naming the ones that do).
     """
-    if scenario.contexts is None:
+    check_choice("context space", which, SPACES)
+    missions, plants = scenario.contexts, getattr(scenario, "dynamics", None)
+    if which in ("mission", "both") and missions is None:
         raise ConfigurationError(
             f"scenario {scenario.name!r} declares no contexts (Scenario(contexts=ContextSpace(...)); "
             "the shipped jaco-wall does)"
         )
-    return scenario.contexts
+    if which in ("dynamics", "both") and plants is None:
+        raise ConfigurationError(
+            f"scenario {scenario.name!r} declares no dynamics contexts (Scenario(dynamics=dynamics_space(...)); "
+            "the shipped jaco-wall and kuka-table do)"
+        )
+    if which == "mission":
+        return missions
+    return plants if which == "dynamics" else joined(missions, plants)
+
+
+def learning_base(scenario: Scenario, which: str = "mission") -> Scenario:
+    """The scenario a run over ``which`` contexts builds its engines on: the scenario itself, or,
+    over plants, its variant at the nominal plant (the plant is structure of a compiled library:
+    that one library then serves every plant of the space)."""
+    if which == "mission":
+        return scenario
+    plants = space_of(scenario, "dynamics")
+    return plants.variant(scenario, plants.nominal)
+
+
+@dataclass(frozen=True)
+class _Both:
+    """``apply`` of :func:`joined`: the first space's variant, then the second's on it."""
+
+    first: Callable[[Scenario, np.ndarray], Scenario]
+    second: Callable[[Scenario, np.ndarray], Scenario]
+    split: int
+
+    def __call__(self, scenario: Scenario, c: np.ndarray) -> Scenario:
+        return self.second(self.first(scenario, c[: self.split]), c[self.split :])
+
+
+def joined(first: ContextSpace, second: ContextSpace) -> ContextSpace:
+    """One space of both spaces' features (``first``'s then ``second``'s): a context is a variant
+    of each; its held-out set has the larger size and ``first``'s seed."""
+    return ContextSpace(
+        first.names + second.names,
+        np.concatenate([first.low, second.low]),
+        np.concatenate([first.high, second.high]),
+        _Both(first.apply, second.apply, first.dim),
+        nominal=np.concatenate([np.asarray(first.nominal), np.asarray(second.nominal)]),
+        held_out_seed=first.held_out_seed,
+        n_held_out=max(first.n_held_out, second.n_held_out),
+    )
 
 
 class ContextPolicy:
@@ -284,8 +338,8 @@ def combine(evaluations: Sequence[Evaluation], how: str = "mean", level: float =
 def replayed_problem(scenario: Scenario, params: np.ndarray, record: Any, where: str) -> tuple[Scenario, np.ndarray]:
     """The mission and the profile a ``result.json`` of a run over contexts stands for: a
     per-context run's own variant; a contextual run's profile at the nominal context; a robust
-    run's profile on the nominal mission. ``record`` is the file's ``contexts`` entry (checked
-    here: it is a user's file).
+    run's profile on the nominal mission (over plants, on the nominal robot). ``record`` is the
+    file's ``contexts`` entry (checked here: it is a user's file).
 
     Raises:
         ConfigurationError: On a malformed record (naming the file ``where`` and the key).
@@ -295,7 +349,10 @@ def replayed_problem(scenario: Scenario, params: np.ndarray, record: Any, where:
     mode = record.get("mode") if isinstance(record, dict) else None
     if mode not in ("robust", "contextual", "per-context"):
         raise ConfigurationError(f"{where}: 'contexts' must hold a 'mode' of robust, contextual or per-context")
-    space = space_of(scenario)
+    which = record.get("space", "mission")
+    if which not in SPACES:
+        raise ConfigurationError(f"{where}: 'contexts.space' must be one of {', '.join(SPACES)}, got {which!r}")
+    space = space_of(scenario, which)
     if mode == "per-context":
         context = record.get("context")
         if not isinstance(context, list) or not all(isinstance(v, (int, float)) for v in context):

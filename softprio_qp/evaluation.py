@@ -33,7 +33,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from .contexts import ContextPolicy, combine, space_of
+from .contexts import ContextPolicy, combine, learning_base, space_of
 from .controllers import Controller, for_scenario
 from .errors import ConfigurationError, check_choice
 from .executors import available_cores, single_threaded_children, spawn_pool
@@ -322,17 +322,19 @@ def evaluate_contexts(
     contexts: np.ndarray | None = None,
     mode: str = "robust",
     backend: str = "auto",
+    space: str = "mission",
 ) -> list[Evaluation]:
     """The evaluation of ``params`` on each context (the scenario's held-out set by default):
-    a profile (``mode="robust"``, any single-goal profile too) or a contextual ``[theta0, W]``.
+    a profile (``mode="robust"``, any single-goal profile too) or a contextual ``[theta0, W]``;
+    ``space``: the contexts of the missions, of the plants or both (:func:`space_of`).
 
     Raises:
         ConfigurationError: When the scenario declares no contexts.
         ShapeError: On a parameter vector of the wrong length for ``mode``.
     """
-    space = space_of(scenario)
+    base_scenario, space = learning_base(scenario, space), space_of(scenario, space)
     contexts = space.held_out() if contexts is None else np.atleast_2d(np.asarray(contexts, dtype=float))
-    with CandidateEvaluator(scenario, controller, backend=backend) as base:
+    with CandidateEvaluator(base_scenario, controller, backend=backend) as base:
         policy = ContextPolicy(space, base.engine.n_params, mode)
         evaluator = ContextEvaluator(base, contexts, policy)
         try:

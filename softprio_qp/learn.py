@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 
 from .checkpoint import CHECKPOINT, RunState, load_checkpoint, save_checkpoint
-from .contexts import ContextLearning, ContextPolicy
+from .contexts import ContextLearning, ContextPolicy, learning_base
 from .controllers import Controller
 from .errors import ConfigurationError, check_choice
 from .evaluation import BACKENDS, CandidateEvaluator, ContextEvaluator
@@ -274,7 +274,7 @@ def _evaluator(
     pool, closer = resolve_executor(executor, workers, scheduler)
     try:
         base = CandidateEvaluator(
-            config.scenario,
+            config.scenario if config.contexts is None else learning_base(config.scenario, config.contexts.space),
             config.controller,
             workers=workers,
             backend="casadi" if gradient and backend == "auto" else backend,

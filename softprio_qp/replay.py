@@ -189,7 +189,7 @@ def _validation_simulator(sim: str, scenario: Scenario, substeps: int) -> Any:
     else:
         from .simulators.pybullet_sim import PybulletSimulator as Kind  # type: ignore[assignment]
     robot, dt, damping = scenario.robot, scenario.dt, scenario.joint_damping
-    return Kind(robot, dt, substeps=substeps, damping=damping, obstacles=scenario.obstacles)
+    return Kind(robot, dt, substeps=substeps, damping=damping, obstacles=scenario.obstacles, plant=scenario.plant)
 
 
 def _check_reference(reference: Rollout, scenario: Scenario, params: np.ndarray | str) -> None:

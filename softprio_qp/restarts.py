@@ -80,13 +80,18 @@ def learn_restarts(
 
 
 def learn_per_context(
-    scenario: Scenario, controller: Any = "uf", contexts: np.ndarray | None = None, **options: Any
+    scenario: Scenario,
+    controller: Any = "uf",
+    contexts: np.ndarray | None = None,
+    *,
+    space: str = "mission",
+    **options: Any,
 ) -> list[Any]:
     """The per-context baseline: one ordinary learning run per context (the scenario's held-out
     set by default), each on its variant; ``options`` go to :func:`softprio_qp.learn.learn`
     (``out=DIR`` writes ``DIR/context-I``). Each result's ``contexts`` records its context; its
-    ``rollout`` is the variant's."""
-    space = space_of(scenario)
+    ``rollout`` is the variant's. ``space``: the mission's contexts, its plants' or both."""
+    which, space = space, space_of(scenario, space)
     contexts = space.held_out() if contexts is None else np.atleast_2d(np.asarray(contexts, dtype=float))
     out = options.pop("out", None)
     results = []
@@ -94,6 +99,8 @@ def learn_per_context(
         folder = None if out is None else f"{out}/context-{i}"
         result = learn(space.variant(scenario, c), controller, **options)
         record = {"mode": "per-context", "index": i, "context": np.asarray(c).tolist()}
+        if which != "mission":
+            record["space"] = which
         result = dataclasses.replace(result, contexts=record)
         if folder is not None:
             result.save(folder)

@@ -68,7 +68,9 @@ class RolloutEngine:
         # Tasks keep per-rollout references: each engine works on its own copies.
         self.tasks = copy.deepcopy(list(scenario.tasks))
         if simulator is None:
-            simulator = PinocchioSimulator(robot, scenario.dt, scenario.substeps, damping=scenario.joint_damping)
+            simulator = PinocchioSimulator(
+                robot, scenario.dt, scenario.substeps, damping=scenario.joint_damping, plant=scenario.plant
+            )
         self.simulator: Simulator = simulator
         self.stack = TaskStack(self.tasks, robot.nv)
         self.priorities: Priorities = scenario.priorities_for(controller.profiles(len(self.tasks)))

@@ -91,7 +91,7 @@ class RunConfig:
         if isinstance(contexts, (int, np.integer)) and not isinstance(contexts, bool):
             contexts = ContextLearning(int(contexts))  # K: a robust profile, the mean over K contexts
         if contexts is not None:
-            space_of(scenario)  # the scenario must declare its contexts
+            space_of(scenario, contexts.space)  # the scenario must declare its contexts
         check_memory(popsize, scenario.priorities_for(controller.profiles(len(scenario.tasks))).n_params)
         if isinstance(init, str) and init == "auto":  # the manual profile when there is one
             n_params = scenario.priorities_for(controller.profiles(len(scenario.tasks))).n_params
@@ -113,13 +113,13 @@ class RunConfig:
         """The map from the optimiser's vector to a context's profile (``None`` without contexts)."""
         if self.contexts is None:
             return None
-        return ContextPolicy(space_of(self.scenario), self.n_params, self.contexts.mode)
+        return ContextPolicy(space_of(self.scenario, self.contexts.space), self.n_params, self.contexts.mode)
 
     def training_contexts(self) -> np.ndarray:
         """The run's training contexts (k, d), drawn with its seed."""
         if self.contexts is None:
             raise ConfigurationError("this run does not learn over contexts")
-        return space_of(self.scenario).sample(self.contexts.k, self.seed)
+        return space_of(self.scenario, self.contexts.space).sample(self.contexts.k, self.seed)
 
     def start(self) -> np.ndarray:
         """The optimiser's starting point (:func:`initial_mean`; for a contextual run,

@@ -21,6 +21,8 @@ once before the QP and passes them on to what follows it (so nothing is computed
 
 from __future__ import annotations
 
+import copy
+import dataclasses
 from dataclasses import dataclass
 
 import casadi as ca
@@ -67,9 +69,9 @@ class _Joint:
     axis: np.ndarray
     rotation: ca.DM  # jointPlacement rotation (parent frame)
     translation: ca.DM  # jointPlacement translation [m]
-    mass: float
+    mass: float | ca.SX
     com: ca.DM
-    inertia: ca.DM  # rotational inertia about the COM, body frame [kg m^2]
+    inertia: ca.DM | ca.SX  # rotational inertia about the COM, body frame [kg m^2]
 
 
 class SymbolicRobot:
@@ -119,7 +121,19 @@ class SymbolicRobot:
             )
         self._joints = joints
         self.gravity = np.asarray(model.gravity.linear, dtype=float).copy()
-        self.armature = np.asarray(model.armature, dtype=float).copy()
+        self.armature: np.ndarray | ca.SX = np.asarray(model.armature, dtype=float).copy()
+
+    def scaled(self, mass_scale: ca.SX, armature: ca.SX) -> SymbolicRobot:
+        """The same robot with each moving body's mass and inertia times ``mass_scale[j]`` and the
+        drives' armature ``armature`` (nv,): a :class:`~softprio_qp.plant.Plant`'s bodies, whose
+        numbers are then inputs of the expressions."""
+        other = copy.copy(self)
+        other._joints = [
+            dataclasses.replace(joint, mass=joint.mass * mass_scale[i], inertia=joint.inertia * mass_scale[i])
+            for i, joint in enumerate(self._joints)
+        ]
+        other.armature = armature
+        return other
 
     # -- kinematics ----------------------------------------------------------------------
     def joint_placements(self, theta: ca.SX) -> list[tuple[ca.SX, ca.SX]]:
@@ -217,7 +231,9 @@ class SymbolicRobot:
                 pl, pa = forces[joint.parent]
                 forces[joint.parent] = (pl + fl, pa + fa)
         out = ca.vertcat(*tau)
-        if np.any(self.armature != 0.0):
+        if isinstance(self.armature, ca.SX):
+            out = out + self.armature * qdd
+        elif np.any(self.armature != 0.0):
             out = out + ca.DM(self.armature) * qdd
         return out
 

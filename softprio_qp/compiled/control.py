@@ -73,7 +73,12 @@ class ControlGraph:
         self.priorities = scenario.priorities_for(controller.profiles(len(self.tasks)))
         self.n_params = self.priorities.n_params
         self.simulator = PinocchioSimulator(
-            self.robot, scenario.dt, scenario.substeps, damping=scenario.joint_damping, max_speed=max_speed
+            self.robot,
+            scenario.dt,
+            scenario.substeps,
+            damping=scenario.joint_damping,
+            max_speed=max_speed,
+            plant=scenario.plant,
         )
         self.data, self.task_slices, self.prio_slice = self.step_data(scenario)
         packer = Packer()
@@ -89,8 +94,8 @@ class ControlGraph:
 
     def step_data(self, scenario: Scenario) -> tuple[np.ndarray, list[slice], slice]:
         """Rows: step index, weight of the state's distance term, the priorities' step data,
-        each task's reference; one column per step. With the rows of the references of each task
-        and of the priorities' data."""
+        each task's reference (with a plant, its torque noise, nv rows, last); one column per step.
+        With the rows of the references of each task and of the priorities' data."""
         times = scenario.times
         kin = Kinematics(self.robot)
         kin.update(scenario.q0, np.asarray(scenario.qd0))
@@ -105,6 +110,8 @@ class ControlGraph:
             rows.append(ref)
             task_slices.append(slice(start, start + ref.shape[1]))
             start += ref.shape[1]
+        if scenario.plant is not None:  # the last nv rows: the plant's torque noise
+            rows.append(scenario.plant.noise(self.n_steps))
         return np.ascontiguousarray(np.hstack(rows).T), task_slices, prio_slice
 
     def parameter_parts(self, scenario: Scenario) -> list[np.ndarray | float]:
@@ -116,6 +123,7 @@ class ControlGraph:
             scenario.substeps,
             damping=scenario.joint_damping,
             max_speed=self.simulator.max_speed,
+            plant=scenario.plant,
         )
         parts: list[np.ndarray | float] = []
         for task in scenario.tasks:

@@ -13,16 +13,21 @@ import casadi as ca
 import numpy as np
 
 from ..constraints import BIG, CONSTRAINTS
+from ..plant import plant_structure
 
 
 class Layout:
-    """Names and slices of the flat state ``[theta, qd, accumulators]`` and parameter vector."""
+    """Names and slices of the flat state ``[theta, qd, accumulators]`` and parameter vector; a
+    plant's torque buffer (``buffer`` entries, :func:`~softprio_qp.plant.symbolic_channel`) ends
+    the accumulators."""
 
-    def __init__(self, nv: int, fitness_accumulators: Sequence[str]) -> None:
+    def __init__(self, nv: int, fitness_accumulators: Sequence[str], buffer: int = 0) -> None:
         names = [f"fitness-{a}" for a in fitness_accumulators]
         for c in CONSTRAINTS:
             names += [f"margin-{c}", f"first-{c}", f"penalty-{c}"]
         names += ["first-qp-failed", "first-diverged"]
+        names += [f"delayed-{i}" for i in range(buffer)]
+        self.buffer = slice(len(names) - buffer, len(names))  # of the accumulators
         self.names = names
         self.nv = nv
         self.index = {name: 2 * nv + i for i, name in enumerate(names)}
@@ -100,6 +105,7 @@ def structure_differs(scenario: Any, variant: Any) -> str | None:
         ("fitness", type(scenario.fitness).__name__, type(variant.fitness).__name__),
         ("basis", scenario.n_basis, variant.n_basis),
         ("self-collision pairs", list(scenario.self_collision), list(variant.self_collision)),
+        ("plant", plant_structure(scenario.plant), plant_structure(variant.plant)),
     ]  # fmt: skip
     for what, a, b in checks:
         if a != b:

@@ -33,6 +33,7 @@ import numpy as np
 from ..constraints import BIG, CONSTRAINTS, Limits, first_failure, squared_violation, worst
 from ..controllers import Controller
 from ..errors import ConfigurationError
+from ..plant import hold_torque, symbolic_channel
 from ..records import Evaluation
 from ..scenarios import Scenario
 from ..signals import HeldSignals
@@ -78,7 +79,8 @@ class CasadiRollout(ControlGraph):
         self.cache = Path(cache) if cache is not None else cache_dir()
         self.early_stop = bool(early_stop)
         self.limits = Limits(self.robot, scenario.obstacles, scenario.self_collision)
-        self.layout = Layout(self.nv, scenario.fitness.accumulators)
+        plant = scenario.plant
+        self.layout = Layout(self.nv, scenario.fitness.accumulators, 0 if plant is None else plant.max_delay * self.nv)
         self.compile_seconds = 0.0
         self.cached = False
         self._gradients: dict[bool, ca.Function] = {}  # without and with the smooth effort
@@ -88,13 +90,11 @@ class CasadiRollout(ControlGraph):
 
     # -- the inputs of an episode ----------------------------------------------------------------
     def _initial_state(self, scenario: Scenario) -> np.ndarray:
-        return np.concatenate(
-            [
-                self.robot.joint_angles(scenario.q0),
-                np.asarray(scenario.qd0, float),
-                self.layout.initial(scenario.fitness.initial_accumulators()),
-            ]
-        )
+        acc = self.layout.initial(scenario.fitness.initial_accumulators())
+        if scenario.plant is not None:  # the drives hold f(q0, qd0) until the first command arrives
+            hold = hold_torque(self.robot, scenario.q0, np.asarray(scenario.qd0, float))
+            acc[self.layout.buffer] = np.tile(hold, scenario.plant.max_delay)
+        return np.concatenate([self.robot.joint_angles(scenario.q0), np.asarray(scenario.qd0, float), acc])
 
     def inputs_for(self, variant: Scenario) -> EpisodeInputs:
         """What an episode of ``variant`` feeds the compiled library: a scenario of the same
@@ -157,8 +157,16 @@ class CasadiRollout(ControlGraph):
         if qp.used:
             i_qp = layout.slot("first-qp-failed")
             acc[i_qp] = first_index(acc[i_qp], qp.failed, k)
-        # the simulator's step
-        theta_next, qd_next, diverged = self.simulator.symbolic_step(skin, u, self.part(p, self.simulator_part))
+        # the plant's torque channel (delay, noise), then the simulator's step
+        simulator_params = self.part(p, self.simulator_part)
+        applied = u
+        if self.scenario.plant is not None:
+            buffer = layout.buffer
+            delay = self.simulator.symbolic_delay(simulator_params)
+            noise = d[self.data.shape[0] - nv :]
+            applied, shifted = symbolic_channel(u, ca.vertcat(*acc[buffer]), delay, noise)
+            acc[buffer] = [shifted[i] for i in range(shifted.shape[0])]
+        theta_next, qd_next, diverged = self.simulator.symbolic_step(skin, applied, simulator_params)
         i_div = layout.slot("first-diverged")
         acc[i_div] = first_index(acc[i_div], diverged, k)
         outputs = [ca.vertcat(theta_next, qd_next, *acc), u, ee]

@@ -13,6 +13,7 @@ from ..contexts import ContextSpace
 from ..errors import ConfigurationError, ShapeError
 from ..fitness import CONSTRAINTS, Fitness
 from ..obstacles import Obstacle
+from ..plant import Plant
 from ..priorities import Priorities, RBFPriorities
 from ..robots import Robot
 from ..tasks import Task
@@ -66,6 +67,13 @@ class Scenario:
             two-handed mission: the other hand); the fitness then sees (T, 3 (1 + k)) positions.
         reach_tolerance: The mission's success test: a feasible episode whose end effector ends
             within this distance of its goal [m] accomplished it.
+        plant: How the simulated robot and loop differ from the model the controllers use
+            (:class:`~softprio_qp.plant.Plant`: inertias, armature, friction, delay, torque
+            noise), or ``None``: they are the model.
+        dynamics: The plants the mission may meet (a :class:`~softprio_qp.contexts.ContextSpace`
+            whose variants set :attr:`plant`, e.g. :func:`~softprio_qp.contexts.dynamics_space`),
+            or ``None``. Learn over it with ``ContextLearning(space="dynamics")`` (or ``"both"``
+            with :attr:`contexts`).
     """
 
     name: str
@@ -89,6 +97,8 @@ class Scenario:
     self_collision: Sequence[tuple[str, str]] = ()
     fitness_frames: Sequence[str] = ()
     reach_tolerance: float = 0.02
+    plant: Plant | None = None
+    dynamics: ContextSpace | None = None
 
     def __post_init__(self) -> None:
         robot = self.robot
@@ -135,6 +145,10 @@ class Scenario:
         if not (np.isfinite(self.reach_tolerance) and self.reach_tolerance > 0.0):
             raise ConfigurationError(f"reach_tolerance must be a positive distance [m], got {self.reach_tolerance}")
         check_timing(self.horizon, self.dt)
+        if self.plant is not None:
+            if not isinstance(self.plant, Plant):
+                raise ConfigurationError(f"scenario {self.name!r}: plant must be a Plant (Plant.of(robot, ...))")
+            self.plant.check(robot)
         if isinstance(self.manual_params, dict):
             self.manual_params = {k: np.asarray(v, dtype=float) for k, v in self.manual_params.items()}
         elif self.manual_params is not None:
@@ -231,6 +245,10 @@ class Scenario:
         }
         if self.contexts is not None:
             summary["contexts"] = self.contexts.as_dict()
+        if self.dynamics is not None:
+            summary["dynamics"] = self.dynamics.as_dict()
+        if self.plant is not None:
+            summary["plant"] = self.plant.as_dict()
         if self.fitness_frames:
             summary["fitness_frames"] = list(self.fitness_frames)
         if self.self_collision:

@@ -92,9 +92,16 @@ from .. import robots
 from ..contexts import ContextSpace, retarget_tasks, variant
 from ..fitness import ReachingFitness
 from ..obstacles import Box, HalfSpace
+from ..randomisation import dynamics_space
 from ..tasks import FramePositionTask, PostureTask
 from .base import Scenario
 from .registry import register
+
+#: The plants the Jaco may really be (:func:`~softprio_qp.randomisation.dynamics_space`): each
+#: body's mass and inertia within 20 % (Kinova publishes them; a payload or a cable changes them),
+#: the armature and the friction within 30 % (both are estimates here), a delay of up to two
+#: control steps (20 ms) and a torque noise of up to 0.2 N.m (1 % of the wrist's 20 N.m limit).
+DYNAMICS = {"mass": 0.2, "armature": 0.3, "friction": 0.3, "max_delay": 2, "noise": 0.2}
 
 #: Paper joint angles -> URDF joint angles: ``q_urdf = PAPER_SIGN * q_paper + PAPER_OFFSET``.
 PAPER_SIGN = np.array([1.0, -1.0, -1.0, 1.0, 1.0, 1.0])
@@ -196,4 +203,5 @@ def jaco_wall() -> Scenario:
         },
         description="Kinova Jaco reaching a goal behind a wall (Modugno et al. 2016, Sec. III-A).",
         contexts=ContextSpace(CONTEXT_NAMES, CONTEXT_LOW, CONTEXT_HIGH, with_context, n_held_out=20),
+        dynamics=dynamics_space(robot, **DYNAMICS),
     )

@@ -56,9 +56,16 @@ import numpy as np
 from .. import robots
 from ..fitness import ReachingFitness
 from ..obstacles import Box, HalfSpace
+from ..randomisation import dynamics_space
 from ..tasks import FramePositionTask, PostureTask
 from .base import Scenario
 from .registry import register
+
+#: The plants the LWR may really be (:func:`~softprio_qp.randomisation.dynamics_space`): the link
+#: inertias within 20 % (KUKA does not publish them; ours are an estimate), the armature and the
+#: friction within 30 %, a delay of up to two control steps (20 ms), a torque noise of up to 0.5 N.m
+#: (1.3 % of the wrist's 38 N.m limit).
+DYNAMICS = {"mass": 0.2, "armature": 0.3, "friction": 0.3, "max_delay": 2, "noise": 0.5}
 
 GOAL = np.array([0.6, 0.0, 0.15])  # [m]
 POSTURE_DEG = np.array([0.0, 90.0, 0.0, -90.0, 0.0, 90.0, 0.0])  # [deg]
@@ -116,6 +123,7 @@ def _kuka_table(name: str, constraints: tuple[str, ...]) -> Scenario:
             "ghc": {"metric": "identity"},
             "hqp": {"orders": [["flange", "posture"]]},
         },
+        dynamics=dynamics_space(robot, **DYNAMICS),
         description="KUKA LWR 4+ from straight up to a goal beneath a plate (Modugno et al. 2016, Sec. III-D; "
         "the authors' scene), "
         + ("-1 on a collision only (the paper's rule)." if constraints == ("collision",) else "every limit enforced."),

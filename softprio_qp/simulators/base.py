@@ -9,6 +9,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import ConfigurationError, SimulationDiverged
+from ..plant import Plant, TorqueChannel, hold_torque
 from ..robots import Robot
 
 
@@ -48,9 +49,13 @@ class Simulator(ABC):
         damping: Joint viscous friction ``D``, scalar or (nv,) [N.m.s/rad]; the controller does
             not know it.
         max_speed: A joint speed above this counts as divergence [rad/s].
+        plant: How the simulated robot differs from ``robot``'s model (:mod:`softprio_qp.plant`):
+            its bodies and drives (:attr:`plant_model`), its friction (added to ``damping``) and
+            its loop (the torques a step applies go through :attr:`channel`); ``None``: the model.
 
     Raises:
-        ConfigurationError: On a bad period, substep count or friction (:func:`check_settings`).
+        ConfigurationError: On a bad period, substep count or friction (:func:`check_settings`),
+            or a plant ``robot`` cannot take.
     """
 
     def __init__(
@@ -60,12 +65,31 @@ class Simulator(ABC):
         substeps: int = 1,
         damping: float | Sequence[float] | np.ndarray = 0.0,
         max_speed: float = 50.0,
+        plant: Plant | None = None,
     ) -> None:
+        if plant is not None:
+            plant.check(robot)
+            damping = np.broadcast_to(np.asarray(damping, dtype=float), (robot.nv,)) + plant.friction
         self.damping = check_settings(robot, dt, substeps, damping)
         self.robot = robot
         self.dt = float(dt)
         self.substeps = int(substeps)
         self.max_speed = float(max_speed)
+        self.plant = plant
+        #: The simulated bodies and drives: the robot's model, or the plant's copy of it.
+        self.plant_model = robot.model if plant is None or plant.rigid_nominal else plant.model(robot.model)
+        #: The plant's torque channel (delay, noise), or ``None``.
+        self.channel = None if plant is None else TorqueChannel(plant)
+
+    def start_channel(self, q0: np.ndarray, qd0: np.ndarray) -> None:
+        """Reset the torque channel, its drives holding :func:`~softprio_qp.plant.hold_torque`
+        (call in ``reset``)."""
+        if self.channel is not None:
+            self.channel.reset(hold_torque(self.robot, q0, qd0))
+
+    def applied(self, u: np.ndarray) -> np.ndarray:
+        """The torque a step applies for the command ``u`` (call first in ``step``)."""
+        return u if self.channel is None else self.channel(u)
 
     @abstractmethod
     def reset(self, q0: np.ndarray, qd0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

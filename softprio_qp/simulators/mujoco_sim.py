@@ -30,6 +30,7 @@ import numpy as np
 from ..errors import ConfigurationError
 from ..kinematics import Kinematics
 from ..obstacles import Box, HalfSpace, MovingSphere, Obstacle
+from ..plant import Plant
 from ..robots import Robot
 from .base import Simulator, check_speed
 from .pybullet_sim import _quaternion as _xyzw
@@ -67,6 +68,9 @@ class MujocoSimulator(Simulator):
         damping: Joint viscous friction ``D`` [N.m.s/rad] (``dof_damping``).
         max_speed: A joint speed above this counts as divergence [rad/s].
         query_distance: What :attr:`distances` holds for an obstacle without contact [m].
+        plant: How the simulated robot differs from the model (:mod:`softprio_qp.plant`): every
+            body moving with joint ``j`` has its mass and inertia scaled by the plant's factor
+            ``j``, the armature and friction are the plant's, the torques go through its channel.
 
     Raises:
         ConfigurationError: On a bad period, substeps or friction, an obstacle of another kind, or a
@@ -83,8 +87,9 @@ class MujocoSimulator(Simulator):
         damping: float | Sequence[float] | np.ndarray = 0.0,
         max_speed: float = 50.0,
         query_distance: float = 0.1,
+        plant: Plant | None = None,
     ) -> None:
-        super().__init__(robot, dt, substeps, damping, max_speed)
+        super().__init__(robot, dt, substeps, damping, max_speed, plant)
         mujoco = import_mujoco()
         self.mujoco = mujoco
         self.query_distance = float(query_distance)
@@ -101,7 +106,9 @@ class MujocoSimulator(Simulator):
         self.data = mujoco.MjData(self.model)
         self._map_joints()
         self.model.dof_damping[self._dofs] = self.damping
-        self.model.dof_armature[self._dofs] = np.asarray(robot.model.armature, dtype=float)
+        self.model.dof_armature[self._dofs] = np.asarray(self.plant_model.armature, dtype=float)
+        if plant is not None and self.plant_model is not robot.model:
+            self._scale_bodies(plant.mass_scale)
         self._moving = [
             (o, int(self.model.body(f"obstacle{k}").mocapid[0]))
             for k, o in enumerate(self.obstacles)
@@ -125,6 +132,20 @@ class MujocoSimulator(Simulator):
         joints = [self.model.joint(name) for name in self.robot.joint_names]
         self._qpos = np.array([int(j.qposadr[0]) for j in joints])
         self._dofs = np.array([int(j.dofadr[0]) for j in joints])
+
+    def _scale_bodies(self, mass_scale: np.ndarray) -> None:
+        """Scale the mass and inertia of every body by the factor of the joint it moves with (the
+        nearest model joint up its chain: Pinocchio merges fixed links into that body)."""
+        model = self.model
+        index = {int(model.joint(name).id): i for i, name in enumerate(self.robot.joint_names)}
+        for body in range(1, model.nbody):
+            owner = body
+            while owner > 0 and not (model.body_jntnum[owner] and int(model.body_jntadr[owner]) in index):
+                owner = int(model.body_parentid[owner])
+            if owner > 0:
+                s = float(mass_scale[index[int(model.body_jntadr[owner])]])
+                model.body_mass[body] *= s
+                model.body_inertia[body] *= s
 
     def _add_cover(self, spec: Any) -> None:
         """The cover's spheres as geoms of the links they move with (a joint's frame is its child
@@ -206,6 +227,7 @@ class MujocoSimulator(Simulator):
         self._log = []
         self._record_distances()
         self.q, self.qd = np.array(q0, dtype=float), np.array(qd0, dtype=float)
+        self.start_channel(self.q, self.qd)
         return self.q.copy(), self.qd.copy()
 
     def step(self, u: np.ndarray, kin: Kinematics | None = None, step: int = -1) -> tuple[np.ndarray, np.ndarray]:
@@ -215,7 +237,7 @@ class MujocoSimulator(Simulator):
             SimulationDiverged: On a non-finite state or a joint speed above ``max_speed``.
         """
         self.data.qfrc_applied[:] = 0.0
-        self.data.qfrc_applied[self._dofs] = np.asarray(u, dtype=float)
+        self.data.qfrc_applied[self._dofs] = self.applied(np.asarray(u, dtype=float))
         h = self.dt / self.substeps
         for k in range(self.substeps):
             self._place_moving(self._time + k * h)

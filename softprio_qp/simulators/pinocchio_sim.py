@@ -22,7 +22,9 @@ class PinocchioSimulator(Simulator):
     implicit, so it is stable for any ``D`` and step ``h``), then ``q+ = q (+) h qd+``. With one
     substep the step reuses ``M`` and ``f`` of the control step's :class:`Kinematics` (and its
     Cholesky factor when ``D = 0``), so a control step costs one dynamics pass; further substeps
-    recompute ``M`` and ``f``.
+    recompute ``M`` and ``f``. With a :class:`~softprio_qp.plant.Plant` of other bodies or drives,
+    every substep computes ``M`` and ``f`` of the plant's model (the control step's are the
+    controller's model's); its delay and noise act on the torques first.
 
     Takes the arguments of :class:`~softprio_qp.simulators.base.Simulator`.
     """
@@ -30,8 +32,9 @@ class PinocchioSimulator(Simulator):
     def __init__(self, *args: Any, **kwargs: Any) -> None:
         super().__init__(*args, **kwargs)
         robot = self.robot
-        self.model = robot.model
-        self.data = robot.model.createData()
+        self.model = self.plant_model
+        self.data = self.model.createData()
+        self._reuse = self.model is robot.model  # the control step's M and f are the plant's
         self._has_damping = bool(np.any(self.damping > 0.0))
         self._h_damping_matrix = np.diag(self.dt / self.substeps * self.damping)  # h D
         self._damped = np.zeros((robot.nv, robot.nv))
@@ -42,6 +45,7 @@ class PinocchioSimulator(Simulator):
         """Set the state; returns copies of ``(q, qd)``."""
         self.q = np.array(q0, dtype=float)
         self.qd = np.array(qd0, dtype=float)
+        self.start_channel(self.q, self.qd)
         return self.q, self.qd
 
     def step(self, u: np.ndarray, kin: Kinematics | None = None, step: int = -1) -> tuple[np.ndarray, np.ndarray]:
@@ -55,8 +59,10 @@ class PinocchioSimulator(Simulator):
         Raises:
             SimulationDiverged: On a non-finite state or a joint speed above ``max_speed``.
         """
+        u = self.applied(u)
         h = self.dt / self.substeps
         q, qd = self.q, self.qd
+        kin = kin if self._reuse else None
         for sub in range(self.substeps):
             if sub == 0 and kin is not None:
                 inertia_upper, bias = kin.inertia_upper, kin.bias
@@ -78,21 +84,37 @@ class PinocchioSimulator(Simulator):
         return q, qd
 
     def parameters(self) -> np.ndarray:
-        """What the symbolic step reads as parameters: the friction (nv,) and ``max_speed``."""
-        return np.concatenate([self.damping, [self.max_speed]])
+        """What the symbolic step reads as parameters: the friction (nv,), ``max_speed`` and, with
+        a plant, its mass scales, its drives' armature (nv,) and its delay [steps]."""
+        values = [self.damping, [self.max_speed]]
+        if self.plant is not None:
+            values += [self.plant.mass_scale, self.plant_model.armature, [self.plant.delay]]
+        return np.concatenate(values)
+
+    def symbolic_delay(self, params: ca.SX) -> ca.SX:
+        """The plant's delay [steps] among the symbolic step's ``params``."""
+        return params[params.shape[0] - 1]
 
     def symbolic_step(self, skin: Any, u: ca.SX, params: ca.SX) -> tuple[ca.SX, ca.SX, ca.SX]:
         """The same step on a :class:`~softprio_qp.symbolic.SymbolicKinematics` state:
         ``(theta+, qd+, diverged)`` with ``diverged`` true when a joint speed exceeds
-        ``max_speed`` or is not a number."""
+        ``max_speed`` or is not a number. With a plant, ``M`` and ``f`` are its bodies' (their
+        numbers read from ``params``) and ``u`` is the applied torque (the channel's output)."""
         nv = self.robot.nv
         damping, max_speed = params[:nv], params[nv]
         h = self.dt / self.substeps
         theta, qd = skin.theta, skin.qd
-        mass, bias = skin.inertia, skin.bias
+        sym = skin.sym
+        if self.plant is None:
+            mass, bias = skin.inertia, skin.bias
+        else:
+            n_bodies = self.plant.mass_scale.size
+            scales, armature = params[nv + 1 : nv + 1 + n_bodies], params[nv + 1 + n_bodies : 2 * nv + 1 + n_bodies]
+            sym = sym.scaled(scales, armature)
+            mass, bias = sym.inertia(theta), sym.bias(theta, qd)
         for sub in range(self.substeps):
             if sub > 0:
-                mass, bias = skin.sym.inertia(theta), skin.sym.bias(theta, qd)
+                mass, bias = sym.inertia(theta), sym.bias(theta, qd)
             # (M + h D) qd+ = M qd + h (u - f): implicit viscous friction
             qd = qd + h * cholesky_solve(mass + h * ca.diag(damping), u - bias - damping * qd)
             theta = theta + h * qd

@@ -35,6 +35,7 @@ import numpy as np
 from ..errors import ConfigurationError
 from ..kinematics import Kinematics
 from ..obstacles import Box, HalfSpace, MovingSphere, Obstacle
+from ..plant import Plant
 from ..robots import Robot
 from .base import Simulator, check_speed
 
@@ -193,6 +194,9 @@ class PybulletSimulator(Simulator):
         max_speed: A joint speed above this counts as divergence [rad/s].
         query_distance: Distances are computed up to this range [m] (farther is reported as
             this value): the smaller, the cheaper.
+        plant: How the simulated robot differs from the model (:mod:`softprio_qp.plant`): every
+            link moving with joint ``j`` has its mass and inertia scaled by the plant's factor
+            ``j``, the armature and friction are the plant's, the torques go through its channel.
     """
 
     def __init__(
@@ -205,15 +209,16 @@ class PybulletSimulator(Simulator):
         damping: float | Sequence[float] | np.ndarray = 0.0,
         max_speed: float = 50.0,
         query_distance: float = 0.1,
+        plant: Plant | None = None,
     ) -> None:
         pb = import_pybullet()
-        super().__init__(robot, dt, substeps, damping, max_speed)
+        super().__init__(robot, dt, substeps, damping, max_speed, plant)
         self.pb = pb
         self.query_distance = float(query_distance)
         self._h_damping = np.diag(self.damping * self.dt / self.substeps)
-        self.armature = np.asarray(robot.model.armature, dtype=float).copy()
+        self.armature = np.asarray(self.plant_model.armature, dtype=float).copy()
         self._implicit = bool(np.any(self.damping > 0.0) or np.any(self.armature > 0.0))
-        self._data = robot.model.createData()
+        self._data = self.plant_model.createData()
         self.client = pb.connect(pb.DIRECT)
         cid = self.client
         pb.setGravity(*robot.model.gravity.linear, physicsClientId=cid)
@@ -235,6 +240,8 @@ class PybulletSimulator(Simulator):
         pb.setJointMotorControlArray(
             self.body, self.joints, pb.VELOCITY_CONTROL, forces=[0.0] * len(self.joints), physicsClientId=cid
         )
+        if plant is not None and self.plant_model is not robot.model:
+            self._scale_links(plant.mass_scale)
         self.obstacles = list(obstacles)
         self.obstacle_bodies = [self._add(o) for o in self.obstacles]
         self._moving = [(o, b) for o, b in zip(self.obstacles, self.obstacle_bodies) if isinstance(o, MovingSphere)]
@@ -277,7 +284,22 @@ class PybulletSimulator(Simulator):
                 link = parent[link]
             return False
 
+        self._parents = parent
         return joints, [j for j in parent if moves(j)]
+
+    def _scale_links(self, mass_scale: np.ndarray) -> None:
+        """Scale the mass and inertia of every link by the factor of the joint it moves with
+        (the nearest model joint up its chain: Pinocchio merges fixed links into that body)."""
+        pb, cid = self.pb, self.client
+        index = {joint: i for i, joint in enumerate(self.joints)}
+        for link in self.moving_links:
+            owner = link
+            while owner not in index:
+                owner = self._parents[owner]
+            s = float(mass_scale[index[owner]])
+            info = pb.getDynamicsInfo(self.body, link, physicsClientId=cid)
+            inertia = [s * float(v) for v in info[2]]
+            pb.changeDynamics(self.body, link, mass=s * info[0], localInertiaDiagonal=inertia, physicsClientId=cid)
 
     def _add(self, obstacle: Obstacle) -> int:
         pb, cid = self.pb, self.client
@@ -363,8 +385,8 @@ class PybulletSimulator(Simulator):
         from scipy.linalg import blas, lapack
 
         q = self.robot.configurations(angles[None])[0]
-        upper = pin.crba(self.robot.model, self._data, q)  # the upper triangle of M is filled
-        bias = pin.nonLinearEffects(self.robot.model, self._data, q, speeds)
+        upper = pin.crba(self.plant_model, self._data, q)  # the upper triangle of M is filled
+        bias = pin.nonLinearEffects(self.plant_model, self._data, q, speeds)
         rhs = blas.dsymv(1.0, upper, speeds, lower=0) + h * (u - bias)  # M qd + h (u - f)
         return lapack.dposv(upper + self._h_damping, rhs, lower=0)[1]  # (M + h D)^-1 rhs
 
@@ -378,6 +400,7 @@ class PybulletSimulator(Simulator):
         self._log = []
         self._record_distances()
         self.q, self.qd = np.array(q0, dtype=float), np.array(qd0, dtype=float)
+        self.start_channel(self.q, self.qd)
         return self.q.copy(), self.qd.copy()
 
     def step(self, u: np.ndarray, kin: Kinematics | None = None, step: int = -1) -> tuple[np.ndarray, np.ndarray]:
@@ -387,7 +410,7 @@ class PybulletSimulator(Simulator):
             SimulationDiverged: On a non-finite state or a joint speed above ``max_speed``.
         """
         pb, cid = self.pb, self.client
-        u = np.asarray(u, dtype=float)
+        u = self.applied(np.asarray(u, dtype=float))
         h = self.dt / self.substeps
         for k in range(self.substeps):
             self._place_moving(self._time + k * h)
