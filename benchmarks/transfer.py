@@ -122,6 +122,7 @@ def cost(mission: str, controller: str, repeats: int) -> dict[str, Any]:
     held = space.held_out()
     plant_inputs = [with_plant.inputs_for(space.variant(scenario, c)) for c in held]
     nominal_inputs = [nominal.inputs_for(scenario)] * len(held)
+    library, compile_s = with_plant.library, with_plant.compile_seconds
     times: dict[str, list[float]] = {"plant": [], "nominal": []}
     for _ in range(repeats):
         for name, engine, inputs in (("plant", with_plant, plant_inputs), ("nominal", nominal, nominal_inputs)):
@@ -133,7 +134,8 @@ def cost(mission: str, controller: str, repeats: int) -> dict[str, Any]:
         "us_per_robot_step_with_plant": per_step["plant"],
         "us_per_robot_step_nominal": per_step["nominal"],
         "ratio": per_step["plant"] / per_step["nominal"],
-        "one_library_for_all": True,  # inputs_for raised for none of the 50: no recompilation
+        # the 50 plants ran on the library built once: nothing was compiled again
+        "one_library_for_all": with_plant.library == library and with_plant.compile_seconds == compile_s,
     }
 
 

@@ -213,7 +213,7 @@ def _contexts(reader: _Reader, raw: dict[str, Any]) -> ContextLearning | None:
 
 def _space(reader: _Reader, data: dict[str, Any]) -> str:
     """The context space of a run's record (``"mission"`` for a record written before spaces)."""
-    return reader.get("space", str, data) if "space" in data else "mission"
+    return reader.get("context_space", str, data) if "context_space" in data else "mission"
 
 
 def _replayed_optimizer(config: Any, asked: list[np.ndarray], told: list[list[Any]], folder: Path) -> Any:

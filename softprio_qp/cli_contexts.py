@@ -8,6 +8,9 @@ import json
 
 from .errors import SoftPrioError
 
+#: The most context features the held-out table shows as columns.
+MAX_COLUMNS = 6
+
 
 def evaluate_held_out(args: argparse.Namespace, scenario, controller, params) -> int:  # type: ignore[no-untyped-def]
     """``evaluate --held-out``: one row per held-out context, and the summary."""
@@ -28,11 +31,15 @@ def evaluate_held_out(args: argparse.Namespace, scenario, controller, params) ->
     mode = context_mode_of(args.params)
     evaluations = evaluate_contexts(scenario, controller, params, mode=mode, space=args.context_space)
     table = Table(title=f"{scenario.name} / {args.controller} / {args.params} on the held-out contexts ({mode})")
-    for column in ("context", *space.names, "fitness", "feasible"):
+    shown = space.names if space.dim <= MAX_COLUMNS else ()  # a plant's dozen features do not fit
+    for column in ("context", *shown, "fitness", "feasible"):
         table.add_column(escape(column), justify="right")
     for i, (c, e) in enumerate(zip(space.held_out(), evaluations)):
         ok = "yes" if e.feasible else f"no ({e.reason})"
-        table.add_row(str(i), *(f"{v:+.3f}" for v in c), f"{e.fitness:.4f}", escape(ok))
+        table.add_row(str(i), *(f"{v:+.3f}" for v in c[: len(shown)]), f"{e.fitness:.4f}", escape(ok))
+    if not shown:
+        where = f"space_of(scenario, {args.context_space!r}).held_out()"
+        table.caption = f"context i: row i of {where} ({space.dim} features)"
     console = new_console()
     console.print(table)
     fitness = np.array([e.fitness for e in evaluations])

@@ -197,7 +197,7 @@ class ContextLearning:
     def as_dict(self) -> dict[str, Any]:
         record = {"k": int(self.k), "mode": self.mode, "aggregate": self.aggregate, "level": float(self.level)}
         if self.space != "mission":  # a mission run's record is what it was before spaces
-            record["space"] = self.space
+            record["context_space"] = self.space
         return record
 
 
@@ -232,7 +232,8 @@ def space_of(scenario: Scenario, which: str = "mission") -> ContextSpace:
         ConfigurationError: When the scenario declares none of that kind (naming the ones that do).
     """
     check_choice("context space", which, SPACES)
-    missions, plants = scenario.contexts, getattr(scenario, "dynamics", None)
+    missions: ContextSpace | None = scenario.contexts
+    plants: ContextSpace | None = getattr(scenario, "dynamics", None)
     if which in ("mission", "both") and missions is None:
         raise ConfigurationError(
             f"scenario {scenario.name!r} declares no contexts (Scenario(contexts=ContextSpace(...)); "
@@ -243,9 +244,12 @@ def space_of(scenario: Scenario, which: str = "mission") -> ContextSpace:
             f"scenario {scenario.name!r} declares no dynamics contexts (Scenario(dynamics=dynamics_space(...)); "
             "the shipped jaco-wall and kuka-table do)"
         )
-    if which == "mission":
+    if which == "mission" and missions is not None:
         return missions
-    return plants if which == "dynamics" else joined(missions, plants)
+    if which == "dynamics" and plants is not None:
+        return plants
+    assert missions is not None and plants is not None  # checked above
+    return joined(missions, plants)
 
 
 def learning_base(scenario: Scenario, which: str = "mission") -> Scenario:
@@ -349,9 +353,9 @@ def replayed_problem(scenario: Scenario, params: np.ndarray, record: Any, where:
     mode = record.get("mode") if isinstance(record, dict) else None
     if mode not in ("robust", "contextual", "per-context"):
         raise ConfigurationError(f"{where}: 'contexts' must hold a 'mode' of robust, contextual or per-context")
-    which = record.get("space", "mission")
+    which = record.get("context_space", "mission")
     if which not in SPACES:
-        raise ConfigurationError(f"{where}: 'contexts.space' must be one of {', '.join(SPACES)}, got {which!r}")
+        raise ConfigurationError(f"{where}: 'contexts.context_space' must be one of {', '.join(SPACES)}, got {which!r}")
     space = space_of(scenario, which)
     if mode == "per-context":
         context = record.get("context")

@@ -332,10 +332,10 @@ def evaluate_contexts(
         ConfigurationError: When the scenario declares no contexts.
         ShapeError: On a parameter vector of the wrong length for ``mode``.
     """
-    base_scenario, space = learning_base(scenario, space), space_of(scenario, space)
-    contexts = space.held_out() if contexts is None else np.atleast_2d(np.asarray(contexts, dtype=float))
+    base_scenario, chosen = learning_base(scenario, space), space_of(scenario, space)
+    contexts = chosen.held_out() if contexts is None else np.atleast_2d(np.asarray(contexts, dtype=float))
     with CandidateEvaluator(base_scenario, controller, backend=backend) as base:
-        policy = ContextPolicy(space, base.engine.n_params, mode)
+        policy = ContextPolicy(chosen, base.engine.n_params, mode)
         evaluator = ContextEvaluator(base, contexts, policy)
         try:
             return evaluator.per_context([np.asarray(params, dtype=float)])[0]

@@ -46,7 +46,7 @@ def learn_restarts(
         raise ConfigurationError(f"restarts must be >= 1, got {restarts}")
     if isinstance(scenario, str):
         scenario = make_scenario(scenario)
-    jobs = []
+    jobs: list[dict[str, Any]] = []
     for k in range(restarts):
         job = dict(kwargs, scenario=scenario, controller=controller, seed=seed + k)
         if out is not None:
@@ -91,16 +91,16 @@ def learn_per_context(
     set by default), each on its variant; ``options`` go to :func:`softprio_qp.learn.learn`
     (``out=DIR`` writes ``DIR/context-I``). Each result's ``contexts`` records its context; its
     ``rollout`` is the variant's. ``space``: the mission's contexts, its plants' or both."""
-    which, space = space, space_of(scenario, space)
-    contexts = space.held_out() if contexts is None else np.atleast_2d(np.asarray(contexts, dtype=float))
+    chosen = space_of(scenario, space)
+    contexts = chosen.held_out() if contexts is None else np.atleast_2d(np.asarray(contexts, dtype=float))
     out = options.pop("out", None)
     results = []
     for i, c in enumerate(contexts):
         folder = None if out is None else f"{out}/context-{i}"
-        result = learn(space.variant(scenario, c), controller, **options)
+        result = learn(chosen.variant(scenario, c), controller, **options)
         record = {"mode": "per-context", "index": i, "context": np.asarray(c).tolist()}
-        if which != "mission":
-            record["space"] = which
+        if space != "mission":
+            record["context_space"] = space
         result = dataclasses.replace(result, contexts=record)
         if folder is not None:
             result.save(folder)

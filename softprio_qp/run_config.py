@@ -90,7 +90,7 @@ class RunConfig:
             name = controller.name
         if isinstance(contexts, (int, np.integer)) and not isinstance(contexts, bool):
             contexts = ContextLearning(int(contexts))  # K: a robust profile, the mean over K contexts
-        if contexts is not None:
+        if isinstance(contexts, ContextLearning):
             space_of(scenario, contexts.space)  # the scenario must declare its contexts
         check_memory(popsize, scenario.priorities_for(controller.profiles(len(scenario.tasks))).n_params)
         if isinstance(init, str) and init == "auto":  # the manual profile when there is one

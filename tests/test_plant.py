@@ -184,3 +184,34 @@ def test_pybullet_and_mujoco_take_the_plants_bodies(kuka_table: scenarios.Scenar
     mujoco.mj_fullM(sim.model, sim.data, full)
     m_mujoco = full[np.ix_(sim._dofs, sim._dofs)]
     assert np.allclose(m_mujoco, m_plant, atol=1e-6 * np.abs(m_plant).max())
+
+
+def test_the_command_line_learns_over_plants(tmp_path: object) -> None:
+    from pathlib import Path
+
+    from softprio_qp.cli import main
+
+    out = Path(str(tmp_path)) / "dyn"
+    learn = ["learn", "kuka-table", "--contexts", "2", "--context-space", "dynamics", "--generations", "1"]
+    assert main([*learn, "--popsize", "4", "--out", str(out), "--quiet"]) == 0
+    result = out / "result.json"
+    assert main(["evaluate", "kuka-table", "--params", str(result), "--held-out", "--context-space", "dynamics"]) == 0
+    assert main(["evaluate", "kuka-table", "--params", str(result)]) == 0  # on the nominal robot
+    assert main(["evaluate", "kuka-table", "--context-space", "dynamics"]) == 2  # without --held-out
+    assert main(["learn", "kuka-table", "--context-space", "dynamics", "--generations", "1"]) == 2  # no --contexts
+    assert main(["learn", "panda-shelf", "--contexts", "2", "--context-space", "dynamics", "--generations", "1"]) == 2
+
+
+def test_a_checkpoint_keeps_the_context_space(tmp_path: object) -> None:
+    from pathlib import Path
+
+    from softprio_qp.cli import main
+
+    folder = Path(str(tmp_path)) / "ck"
+    learn = ["learn", "kuka-table", "--contexts", "2", "--context-space", "dynamics", "--generations", "2"]
+    assert main([*learn, "--popsize", "4", "--checkpoint", str(folder), "--quiet"]) == 0
+    from softprio_qp.checkpoint import load_checkpoint
+
+    config = load_checkpoint(folder).config
+    assert config.contexts is not None and config.contexts.space == "dynamics"
+    assert main(["learn", "--resume", str(folder), "--quiet"]) == 0

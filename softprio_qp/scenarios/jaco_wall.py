@@ -85,6 +85,7 @@ Manual profiles (how they were tuned)
 from __future__ import annotations
 
 import dataclasses
+from typing import Any
 
 import numpy as np
 
@@ -101,7 +102,7 @@ from .registry import register
 #: body's mass and inertia within 20 % (Kinova publishes them; a payload or a cable changes them),
 #: the armature and the friction within 30 % (both are estimates here), a delay of up to two
 #: control steps (20 ms) and a torque noise of up to 0.2 N.m (1 % of the wrist's 20 N.m limit).
-DYNAMICS = {"mass": 0.2, "armature": 0.3, "friction": 0.3, "max_delay": 2, "noise": 0.2}
+DYNAMICS: dict[str, Any] = {"mass": 0.2, "armature": 0.3, "friction": 0.3, "max_delay": 2, "noise": 0.2}
 
 #: Paper joint angles -> URDF joint angles: ``q_urdf = PAPER_SIGN * q_paper + PAPER_OFFSET``.
 PAPER_SIGN = np.array([1.0, -1.0, -1.0, 1.0, 1.0, 1.0])

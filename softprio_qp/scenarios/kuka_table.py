@@ -51,6 +51,8 @@ ratio matters in its least-squares objective; 7.7 cm short); ``ghc``, equal prio
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
 from .. import robots
@@ -65,7 +67,7 @@ from .registry import register
 #: inertias within 20 % (KUKA does not publish them; ours are an estimate), the armature and the
 #: friction within 30 %, a delay of up to two control steps (20 ms), a torque noise of up to 0.5 N.m
 #: (1.3 % of the wrist's 38 N.m limit).
-DYNAMICS = {"mass": 0.2, "armature": 0.3, "friction": 0.3, "max_delay": 2, "noise": 0.5}
+DYNAMICS: dict[str, Any] = {"mass": 0.2, "armature": 0.3, "friction": 0.3, "max_delay": 2, "noise": 0.5}
 
 GOAL = np.array([0.6, 0.0, 0.15])  # [m]
 POSTURE_DEG = np.array([0.0, 90.0, 0.0, -90.0, 0.0, 90.0, 0.0])  # [deg]

@@ -86,7 +86,7 @@ class PinocchioSimulator(Simulator):
     def parameters(self) -> np.ndarray:
         """What the symbolic step reads as parameters: the friction (nv,), ``max_speed`` and, with
         a plant, its mass scales, its drives' armature (nv,) and its delay [steps]."""
-        values = [self.damping, [self.max_speed]]
+        values: list[np.ndarray | list[float]] = [self.damping, [self.max_speed]]
         if self.plant is not None:
             values += [self.plant.mass_scale, self.plant_model.armature, [self.plant.delay]]
         return np.concatenate(values)
