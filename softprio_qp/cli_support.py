@@ -13,6 +13,8 @@ import numpy as np
 from .errors import SoftPrioError
 
 if TYPE_CHECKING:
+    from rich.console import Console
+
     from .controllers import Controller
     from .scenarios import Scenario
 from .userfiles import number_vector, read_array, read_json
@@ -51,7 +53,7 @@ def context_mode_of(value: str) -> str:
     return "contextual" if mode == "contextual" else "robust"
 
 
-def console():  # type: ignore[no-untyped-def]
+def console() -> Console:
     from rich.console import Console
 
     return Console(stderr=False, highlight=False, width=max(100, Console().width))

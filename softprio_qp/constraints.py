@@ -11,7 +11,7 @@ small formulas are written once with :func:`minimum` and :func:`absolute`, which
 from __future__ import annotations
 
 from collections.abc import Iterable, Sequence
-from typing import Any
+from typing import Any, cast
 
 import casadi as ca
 import numpy as np
@@ -181,7 +181,7 @@ class Limits:
         """World centres (..., s, 3) [m] of the cover spheres from the homogeneous placements of
         the cover joints (..., J, 4, 4)."""
         per_sphere = placements[..., self._sphere_slot, :3, :]  # (..., s, 3, 4)
-        return np.einsum("...sij,sj->...si", per_sphere, self._sphere_center_h)
+        return cast("np.ndarray", np.einsum("...sij,sj->...si", per_sphere, self._sphere_center_h))
 
     def clearances(self, placements: np.ndarray, times: Any = None) -> np.ndarray:
         """Signed distance of every cover sphere to the nearest obstacle (..., s), then of every
@@ -198,7 +198,7 @@ class Limits:
             distance = np.minimum(distance, to_obstacle)
         clear = distance - self.sphere_radius
         if not len(self.pair_a):
-            return clear
+            return cast("np.ndarray", clear)
         gap = np.linalg.norm(centres[..., self.pair_a, :] - centres[..., self.pair_b, :], axis=-1)
         own = gap - self.sphere_radius[self.pair_a] - self.sphere_radius[self.pair_b]
         return np.concatenate([clear, own], axis=-1)
@@ -230,7 +230,7 @@ class Limits:
         for a, b in zip(self.pair_a, self.pair_b):
             gap = ca.norm_2(centres[a] - centres[b])
             clear.append(gap - float(self.sphere_radius[a] + self.sphere_radius[b]))
-        return ca.vertcat(*clear)
+        return cast("ca.SX", ca.vertcat(*clear))
 
 
 #: Configurations sampled to find the clearances that do not depend on the configuration.

@@ -30,7 +30,7 @@ import copy
 import dataclasses
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
@@ -105,7 +105,7 @@ class ContextSpace:
         for name, v, lo, hi in zip(self.names, c, self.low, self.high):
             if not (lo - 1e-12 <= v <= hi + 1e-12):
                 raise ShapeError(f"{what}: {name} = {v:g} is outside [{lo:g}, {hi:g}]")
-        return c
+        return cast("np.ndarray", c)
 
     def sample(self, n: int, seed: int) -> np.ndarray:
         """``n`` training contexts (n, d) drawn uniformly with ``seed``."""
@@ -119,7 +119,7 @@ class ContextSpace:
 
     def features(self, c: np.ndarray) -> np.ndarray:
         """``c`` normalised to ``[-1, 1]`` per feature over the box (the nominal need not be 0)."""
-        return 2.0 * (np.asarray(c, dtype=float) - self.low) / (self.high - self.low) - 1.0
+        return cast("np.ndarray", 2.0 * (np.asarray(c, dtype=float) - self.low) / (self.high - self.low) - 1.0)
 
     def variant(self, scenario: Scenario, c: Any) -> Scenario:
         """The scenario's variant for context ``c`` (checked to be in the box)."""
@@ -317,7 +317,7 @@ class ContextPolicy:
         if self.mode == "robust":
             return x
         w = x[self.n :].reshape(self.n, self.space.dim)
-        return x[: self.n] + w @ self.space.features(c)
+        return cast("np.ndarray", x[: self.n] + w @ self.space.features(c))
 
 
 def combine(evaluations: Sequence[Evaluation], how: str = "mean", level: float = 0.25) -> Evaluation:

@@ -124,23 +124,23 @@ def dask_executor(scheduler: str | None = None, workers: int = 2) -> tuple[Execu
     except ImportError:  # pragma: no cover - depends on the environment
         raise ConfigurationError("the dask executor needs 'distributed': pip install 'softprio_qp[dask]'") from None
     if scheduler is None:
-        cluster = LocalCluster(
+        cluster = LocalCluster(  # type: ignore[no-untyped-call]
             n_workers=workers,
             threads_per_worker=1,
             processes=True,
             host="127.0.0.1",
             dashboard_address=":0",  # any free port: the default 8787 warns when another cluster holds it
         )
-        client = Client(cluster)
+        client = Client(cluster)  # type: ignore[no-untyped-call]
     else:
         check_scheduler_address(scheduler)
         try:  # fail fast on an address nobody answers at (distributed waits 30 s by default)
-            client = Client(scheduler, timeout=SCHEDULER_TIMEOUT_S)
+            client = Client(scheduler, timeout=SCHEDULER_TIMEOUT_S)  # type: ignore[no-untyped-call]
         except (OSError, TimeoutError) as exc:
             raise ConfigurationError(
                 f"no Dask scheduler answered at {scheduler} within {SCHEDULER_TIMEOUT_S:g} s: {exc}"
             ) from None
-    return client.get_executor(), client
+    return client.get_executor(), client  # type: ignore[no-untyped-call]
 
 
 def resolve_executor(executor: Any, workers: int, scheduler: str | None) -> tuple[Any, Any]:

@@ -10,6 +10,7 @@ quantities are computed on first request and cached until the next update.
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import cast
 
 import numpy as np
 import pinocchio as pin
@@ -95,12 +96,12 @@ class Kinematics:
 
     def inertia_times(self, x: np.ndarray) -> np.ndarray:
         """``M x`` for a vector ``x`` (nv,), from the upper triangle (BLAS ``dsymv``)."""
-        return blas.dsymv(1.0, self.inertia_upper, x, lower=0)
+        return cast("np.ndarray", blas.dsymv(1.0, self.inertia_upper, x, lower=0))
 
     def solve_inertia(self, rhs: np.ndarray) -> np.ndarray:
         """``M^-1 rhs`` for a vector (nv,) or a matrix (nv, k), by the cached Cholesky factor."""
         x, info = lapack.dpotrs(self._chol, rhs, lower=0)
-        return x
+        return cast("np.ndarray", x)
 
     @property
     def inertia_inverse(self) -> np.ndarray:

@@ -8,6 +8,7 @@ as a parameter vector (``parameters()``), so a moved obstacle needs no new compi
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
+from typing import cast
 
 import casadi as ca
 import numpy as np
@@ -96,7 +97,7 @@ class Box(Obstacle):
         excess = np.abs(local) - self.half_extents
         outside = np.linalg.norm(np.maximum(excess, 0.0), axis=-1)
         inside = np.minimum(excess.max(axis=-1), 0.0)
-        return outside + inside
+        return cast("np.ndarray", outside + inside)
 
     @property
     def axis_aligned(self) -> bool:
@@ -152,7 +153,7 @@ class HalfSpace(Obstacle):
         self.name = name
 
     def signed_distance(self, points: np.ndarray) -> np.ndarray:
-        return np.asarray(points, dtype=float) @ self.normal - self.offset
+        return cast("np.ndarray", np.asarray(points, dtype=float) @ self.normal - self.offset)
 
     def parameters(self) -> np.ndarray:
         return np.concatenate([self.normal, [self.offset]])
@@ -227,7 +228,7 @@ class MovingSphere(Obstacle):
         if times is None:
             raise ShapeError(f"moving sphere {self.name!r}: its distance needs the time")
         centre = self.centre_at(np.broadcast_to(np.asarray(times, dtype=float), points.shape[:-1]))
-        return np.linalg.norm(points - centre, axis=-1) - (self.radius + self.clearance)
+        return cast("np.ndarray", np.linalg.norm(points - centre, axis=-1) - (self.radius + self.clearance))
 
     def parameters(self) -> np.ndarray:
         return np.concatenate([self.start, self.end, [self.radius + self.clearance, self.t_start, self.t_end]])

@@ -12,6 +12,7 @@ from __future__ import annotations
 import json
 import os
 from pathlib import Path
+from typing import cast
 
 from .errors import ConfigurationError
 
@@ -93,4 +94,4 @@ def owned_by(folder: str | Path, checkpoint: str | Path) -> bool:
         recorded = json.loads((path / "result.json").read_text(encoding="utf-8")).get(CHECKPOINT_KEY)
     except (OSError, ValueError, AttributeError, RecursionError):
         return False
-    return recorded == mine
+    return cast("bool", recorded == mine)

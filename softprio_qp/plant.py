@@ -24,7 +24,7 @@ from __future__ import annotations
 from collections import deque
 from collections.abc import Iterator
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, cast
 
 import casadi as ca
 import numpy as np
@@ -43,7 +43,7 @@ def _per_joint(value: Any, n: int, what: str) -> np.ndarray:
     array = np.broadcast_to(array.reshape(-1), (n,)).copy()
     if not np.all(np.isfinite(array)):
         raise ConfigurationError(f"plant: {what} must be finite, got {array}")
-    return array
+    return cast("np.ndarray", array)
 
 
 @dataclass(frozen=True, kw_only=True, eq=False)
@@ -186,7 +186,8 @@ def _whole(value: Any, what: str) -> int:
 def hold_torque(robot: Any, q0: np.ndarray, qd0: np.ndarray) -> np.ndarray:
     """What the drives apply before the first command arrives: the model's ``f(q0, qd0)`` [N.m]."""
     model = robot.model
-    return np.asarray(pin.nonLinearEffects(model, model.createData(), np.asarray(q0), np.asarray(qd0))).copy()
+    bias = pin.nonLinearEffects(model, model.createData(), np.asarray(q0), np.asarray(qd0))
+    return np.array(bias, dtype=float)
 
 
 def plant_structure(plant: Plant | None) -> tuple[str, int] | None:
@@ -221,7 +222,7 @@ class TorqueChannel:
             u = self._buffer.popleft()
         u = u + next(self._noise)
         self.applied.append(u)
-        return u
+        return cast("np.ndarray", u)
 
 
 def symbolic_channel(u: ca.SX, buffer: ca.SX, delay: ca.SX, noise: ca.SX) -> tuple[ca.SX, ca.SX]:

@@ -10,7 +10,7 @@ which the compiled engine feeds per step.
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from typing import Any
+from typing import Any, cast
 
 import casadi as ca
 import numpy as np
@@ -112,11 +112,11 @@ class RBFPriorities(Priorities):
         log_psi = -0.5 * z**2
         log_psi -= log_psi.max(axis=1, keepdims=True)  # same ratios, no underflow far out
         psi = np.exp(log_psi)
-        return psi / psi.sum(axis=1, keepdims=True)
+        return cast("np.ndarray", psi / psi.sum(axis=1, keepdims=True))
 
     def _profile(self, theta: np.ndarray, times: np.ndarray) -> np.ndarray:
         weights = theta.reshape(self.n_profiles, self.n_basis)
-        return expit(self.basis(times) @ weights.T)  # eq. 9
+        return cast("np.ndarray", expit(self.basis(times) @ weights.T))  # eq. 9
 
     def step_data(self, times: np.ndarray) -> np.ndarray:
         return self.basis(times)
@@ -142,7 +142,7 @@ class ConstantPriorities(Priorities):
         return self.n_profiles
 
     def _profile(self, theta: np.ndarray, times: np.ndarray) -> np.ndarray:
-        return np.broadcast_to(expit(theta), (len(times), self.n_profiles)).copy()
+        return cast("np.ndarray", np.broadcast_to(expit(theta), (len(times), self.n_profiles)).copy())
 
     def symbolic_profile(self, theta: Any, data: Any) -> Any:
         return 1 / (1 + ca.exp(-theta))
@@ -154,4 +154,4 @@ class ConstantPriorities(Priorities):
 def logit(alpha: np.ndarray | float) -> np.ndarray:
     """Inverse of the logistic function: the parameter giving priority ``alpha`` in (0, 1)."""
     alpha = np.clip(np.asarray(alpha, dtype=float), 1e-9, 1.0 - 1e-9)
-    return np.log(alpha / (1.0 - alpha))
+    return cast("np.ndarray", np.log(alpha / (1.0 - alpha)))

@@ -13,7 +13,7 @@ import math
 import os
 from dataclasses import dataclass, field, fields
 from pathlib import Path
-from typing import Any, NamedTuple
+from typing import Any, NamedTuple, cast
 
 import numpy as np
 
@@ -95,7 +95,7 @@ class Rollout:
             reason="" if self.reason is None else self.reason,
             steps=self.steps,
             clearance=self.clearance,
-            **margins,  # type: ignore[arg-type]
+            **margins,
         )
         target = Path(path)
         write_atomically(
@@ -205,7 +205,7 @@ class LearnResult:
         rollout (saved beside it) and the notice, and the version that wrote it."""
         data = {f.name: getattr(self, f.name) for f in fields(self) if f.name not in ("rollout", "notice", "version")}
         data["softprio_qp_version"] = self.version
-        return jsonable(data)
+        return cast("dict[str, Any]", jsonable(data))
 
     def save(self, out: str | Path) -> Path:
         """Write ``result.json`` and ``rollout.npz`` into folder ``out``; returns the folder."""

@@ -5,7 +5,7 @@ Each reference is sampled once per rollout over the whole time grid.
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, cast
 
 import casadi as ca
 import numpy as np
@@ -42,7 +42,7 @@ def minimum_jerk_path(
 
 def symbolic_minimum_jerk_phase(t: ca.SX, duration: ca.SX) -> ca.SX:
     """The phase ``s(t)`` of :func:`minimum_jerk` as a CasADi expression (``duration > 0``)."""
-    return _phase(ca.fmin(ca.fmax(t / duration, 0.0), 1.0))
+    return cast("ca.SX", _phase(ca.fmin(ca.fmax(t / duration, 0.0), 1.0)))
 
 
 def _phase(tau: Any) -> Any:

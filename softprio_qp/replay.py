@@ -20,7 +20,8 @@ import numpy as np
 from .contexts import replayed_problem
 from .controllers import for_scenario
 from .errors import ConfigurationError
-from .rollout import Rollout, RolloutEngine
+from .records import Rollout
+from .rollout import RolloutEngine
 from .scenarios import Scenario
 from .scenarios import make as make_scenario
 from .userfiles import field, number_vector, read_json

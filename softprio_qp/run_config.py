@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import os
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
@@ -128,7 +128,7 @@ class RunConfig:
         if policy is not None and not isinstance(self.init, str):
             x0 = np.asarray(self.init, dtype=float)
             if x0.shape == (policy.n_outer,):
-                return x0.copy()
+                return cast("np.ndarray", x0.copy())
         theta0 = initial_mean(self.scenario, self.n_params, self.init, self.seed, self.controller.name)
         return theta0 if policy is None else policy.start(theta0)
 
@@ -243,7 +243,7 @@ def initial_mean(
                 raise ConfigurationError(
                     f"scenario {scenario.name!r} has no manual profile for controller {controller!r}; use init='random'"
                 )
-            return manual.copy()
+            return cast("np.ndarray", manual.copy())
         if init == "random":
             return np.random.default_rng(seed).normal(0.0, RANDOM_INIT_STD, n_params)
         check_choice("init", init, ("manual", "random"))  # or a vector

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import casadi as ca
@@ -146,21 +147,21 @@ class SymbolicRobot:
             placements.append((r_fixed @ _rotation(joint.axis, theta[i]), p))
         return placements
 
-    def frame_position(self, theta: ca.SX, frame_id: int, placements: list | None = None) -> ca.SX:
+    def frame_position(self, theta: ca.SX, frame_id: int, placements: list[tuple[ca.SX, ca.SX]] | None = None) -> ca.SX:
         """World position of a frame's origin, shape (3,) [m]."""
         frame = self.model.frames[frame_id]
         placements = self.joint_placements(theta) if placements is None else placements
         r, p = placements[int(frame.parentJoint)]
         return p + r @ _dm_if_constant(frame.placement.translation)
 
-    def frame_rotation(self, theta: ca.SX, frame_id: int, placements: list | None = None) -> ca.SX:
+    def frame_rotation(self, theta: ca.SX, frame_id: int, placements: list[tuple[ca.SX, ca.SX]] | None = None) -> ca.SX:
         """World orientation of a frame, shape (3, 3)."""
         frame = self.model.frames[frame_id]
         placements = self.joint_placements(theta) if placements is None else placements
         r, _ = placements[int(frame.parentJoint)]
         return r @ _dm_if_constant(frame.placement.rotation)
 
-    def frame_jacobian(self, theta: ca.SX, frame_id: int, placements: list | None = None) -> ca.SX:
+    def frame_jacobian(self, theta: ca.SX, frame_id: int, placements: list[tuple[ca.SX, ca.SX]] | None = None) -> ca.SX:
         """The frame's world-aligned Jacobian at its origin, shape (6, nv): rows 0-2 linear, 3-5
         angular. For every joint ``j`` supporting the frame, column ``j`` is
         ``(z_j x (p - o_j), z_j)``; other columns are 0."""
@@ -189,7 +190,7 @@ class SymbolicRobot:
         g = -self.gravity if gravity else np.zeros(3)
         a: list[tuple[ca.SX, ca.SX]] = [(ca.SX(ca.DM(g)), ca.SX.zeros(3))]
         forces: list[tuple[ca.SX, ca.SX]] = [(ca.SX.zeros(3), ca.SX.zeros(3))]
-        transforms: list[tuple[ca.SX, ca.SX]] = [(ca.SX.eye(3), ca.SX.zeros(3))]
+        transforms: list[tuple[ca.SX, ca.SX | ca.DM]] = [(ca.SX.eye(3), ca.SX.zeros(3))]
         for i, joint in enumerate(self._joints):
             # child -> parent placement: R = R_placement R_axis(theta), p = placement translation
             rot = joint.rotation @ _rotation(joint.axis, theta[i])
@@ -225,9 +226,9 @@ class SymbolicRobot:
             f_lin, f_ang = forces[i + 1]
             tau[i] = ca.dot(ca.DM(joint.axis), f_ang)
             if joint.parent > 0:
-                rot, p = transforms[i + 1]
-                fl = rot @ f_lin
-                fa = rot @ f_ang + ca.cross(p, fl)
+                to_parent, offset = transforms[i + 1]
+                fl = to_parent @ f_lin
+                fa = to_parent @ f_ang + ca.cross(offset, fl)
                 pl, pa = forces[joint.parent]
                 forces[joint.parent] = (pl + fl, pa + fa)
         out = ca.vertcat(*tau)
@@ -367,7 +368,7 @@ class SymbolicKinematics:
         self._real: dict[object, ca.SX] = {}
         self._held: dict[object, ca.SX] = {}
 
-    def _hold(self, key: object, make: object) -> ca.SX:
+    def _hold(self, key: object, make: ca.SX | Callable[[], ca.SX]) -> ca.SX:
         held = self._held.get(key)
         if held is None:
             expression = ca.densify(ca.SX(make() if callable(make) else make))

@@ -65,4 +65,4 @@ def protect_streams() -> None:
             except (ValueError, OSError):
                 pass
     if not isinstance(sys.stdout, PipeSafe) and sys.stdout is not None:
-        sys.stdout = PipeSafe(sys.stdout)  # type: ignore[assignment]
+        sys.stdout = PipeSafe(sys.stdout)

@@ -11,7 +11,7 @@ import json
 import stat
 import zipfile
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
@@ -100,7 +100,7 @@ def _npy_bytes(header: tuple[Any, ...]) -> int:
     count = 1
     for n in shape:
         count *= int(n)
-    return count * np.dtype(dtype).itemsize
+    return cast("int", count * np.dtype(dtype).itemsize)
 
 
 def _check_npy_header(handle: Any, where: str, what: str) -> None:

@@ -113,3 +113,39 @@ def test_a_long_function_is_found():
     body = "\n".join(f"        x{i} = {i}" for i in range(MAX_FUNCTION_LINES - 1))  # a method of 60 lines fits
     source = f"class A:\n    def fits(self):\n{body}\n\n    def over(self):\n{body}\n        y = 0\n"
     assert long_functions(source) == {"over (line 63)": 61}
+
+
+def symbolic_signatures_with_any(source: str) -> list[str]:
+    """Functions of ``source`` whose signature is symbolic (a name starting ``symbolic``, or a
+    ``skin`` argument) and holds ``Any`` in an annotation."""
+    found = []
+    for node in ast.walk(ast.parse(source)):
+        if not isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+            continue
+        args = [*node.args.posonlyargs, *node.args.args, *node.args.kwonlyargs]
+        symbolic = node.name.lstrip("_").startswith("symbolic") or any(a.arg == "skin" for a in args)
+        annotations = [a.annotation for a in args if a.annotation is not None]
+        annotations += [node.returns] if node.returns is not None else []
+        if symbolic and any("Any" in ast.unparse(a) for a in annotations):
+            found.append(f"{node.name} (line {node.lineno})")
+    return found
+
+
+def test_no_symbolic_signature_of_a_task_or_controller_holds_any():
+    found = {
+        name: where
+        for name, path in _modules().items()
+        if name.startswith(("softprio_qp.tasks", "softprio_qp.controllers"))
+        and (where := symbolic_signatures_with_any(path.read_text()))
+    }
+    assert found == {}
+    assert symbolic_signatures_with_any("def symbolic_rows(skin: Any) -> int: ...") == ["symbolic_rows (line 1)"]
+
+
+def test_mypy_runs_strict_with_no_error_code_disabled():
+    import pytest
+
+    tomllib = pytest.importorskip("tomllib")  # Python 3.11+
+    config = tomllib.loads((PACKAGE.parent / "pyproject.toml").read_text())["tool"]["mypy"]
+    assert config.get("strict") is True
+    assert "overrides" not in config and "disable_error_code" not in config

@@ -11,7 +11,7 @@ import platform
 from collections.abc import Sequence
 from dataclasses import dataclass, field, fields
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
@@ -65,7 +65,7 @@ class BenchResult:
 
     def to_dict(self) -> dict[str, Any]:
         """Content of ``results.json``: every field, non-finite numbers as ``null``."""
-        return jsonable({f.name: getattr(self, f.name) for f in fields(self)})
+        return cast("dict[str, Any]", jsonable({f.name: getattr(self, f.name) for f in fields(self)}))
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> BenchResult:

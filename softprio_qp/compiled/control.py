@@ -16,8 +16,6 @@ The inputs of the control graph, in order:
 
 from __future__ import annotations
 
-from typing import Any
-
 import casadi as ca
 import numpy as np
 
@@ -28,6 +26,7 @@ from ..scenarios import Scenario
 from ..simulators import PinocchioSimulator
 from ..stack import SymbolicTaskStack
 from ..symbolic import SymbolicKinematics, SymbolicRobot
+from ..twins import Compilable
 from .parts import Packer
 from .qp import SymbolicQP, split_step
 
@@ -36,10 +35,10 @@ def supports(scenario: Scenario, controller: Controller) -> str | None:
     """Why the casadi backend cannot run this pair (``None`` when it can): the first part of
     the scenario or the controller that has no symbolic form."""
     n_tasks = len(scenario.tasks)
-    parts: list[Any] = [controller, *scenario.tasks, scenario.fitness, *scenario.obstacles]
+    parts: list[Compilable] = [controller, *scenario.tasks, scenario.fitness, *scenario.obstacles]
     parts.append(scenario.priorities_for(controller.profiles(n_tasks)))
     for part in parts:
-        why = part.symbolic_form(n_tasks) if isinstance(part, Controller) else part.symbolic_form()
+        why = part.symbolic_form()
         if why is not None:
             return why
     try:

@@ -16,7 +16,7 @@ most ``s u_max log(T nv)`` and is smooth; the real fitness is still the one repo
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, cast
 
 import casadi as ca
 import numpy as np
@@ -43,7 +43,7 @@ def smooth_loss(engine: CasadiRollout, final: ca.MX, weights: ca.MX, soft_effort
     for i, name in enumerate(CONSTRAINTS):
         if name in engine.scenario.constraints:
             loss += weights[i] / engine.n_steps * final[index[f"penalty-{name}"]] / SCALES[name] ** 2
-    return loss
+    return cast("ca.MX", loss)
 
 
 def value_and_gradient(
@@ -76,7 +76,7 @@ def value_and_gradient(
     function = engine._gradients.get(smooth)
     if function is None:
         function = engine._gradients[smooth] = _compile(engine, smooth)
-    args = [theta, engine.x0, engine.data, engine.param_values, np.asarray(weights, float)]
+    args: list[np.ndarray | float] = [theta, engine.x0, engine.data, engine.param_values, np.asarray(weights, float)]
     if smooth:
         args.append(float(smooth_effort) * float(engine.scenario.fitness.u_max))  # type: ignore[attr-defined]
     loss, grad, final = function(*args)

@@ -175,8 +175,8 @@ class SymbolicQP:
         C: ca.SX,
         lower: ca.SX,
         upper: ca.SX,
-        lbx: ca.SX,
-        ubx: ca.SX,
+        lbx: ca.SX | ca.DM,
+        ubx: ca.SX | ca.DM,
         carry: Sequence[ca.SX] = (),
     ) -> tuple[ca.SX, ca.SX, list[ca.SX]]:
         """``argmin 1/2 x'Hx + g'x  s.t.  lower <= C x <= upper, lbx <= x <= ubx``.
@@ -189,7 +189,7 @@ class SymbolicQP:
         """
         k = len(self.events)
 
-        def clip(v: ca.SX) -> ca.SX:
+        def clip(v: ca.SX | ca.DM) -> ca.SX:
             return ca.fmin(ca.fmax(ca.densify(ca.SX(v)), -INFINITE), INFINITE)
 
         inputs = [ca.densify(ca.SX(H)), ca.densify(ca.SX(g)), ca.densify(ca.SX(C))]

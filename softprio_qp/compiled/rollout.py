@@ -25,7 +25,7 @@ from __future__ import annotations
 import threading
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import casadi as ca
 import numpy as np
@@ -284,7 +284,7 @@ class CasadiRollout(ControlGraph):
         failed = np.zeros(len(rows), dtype=bool)
         for name in names:
             failed |= rows[:, index[name]] >= 0
-        return failed | ~np.all(np.isfinite(rows[:, : 2 * self.nv]), axis=1)
+        return cast("np.ndarray", failed | ~np.all(np.isfinite(rows[:, : 2 * self.nv]), axis=1))
 
     def accumulators(
         self, candidates: Sequence[np.ndarray], inputs: Sequence[EpisodeInputs] | None = None
@@ -298,6 +298,7 @@ class CasadiRollout(ControlGraph):
         n = pis.shape[1]
         if inputs is not None and len(inputs) != n:
             raise ConfigurationError(f"got {len(inputs)} episode inputs for {n} candidates")
+        params: ca.DM | np.ndarray
         if inputs is None:
             states = np.tile(self.x0[:, None], (1, n))
             params = self._param_dm
@@ -307,6 +308,7 @@ class CasadiRollout(ControlGraph):
         steps = np.zeros(n, dtype=int)
         alive = np.arange(n)
         start = 0
+        data: ca.DM | np.ndarray
         with HeldSignals() as interrupt:  # a Ctrl-C inside CasADi waits for the next chunk
             for chunk, length in enumerate(self._chunk_lengths()):
                 if inputs is None:

@@ -25,14 +25,17 @@ from abc import ABC, abstractmethod
 from collections.abc import Sequence
 from typing import Any, NamedTuple
 
+import casadi as ca
 import numpy as np
 
+from ..compiled.qp import SymbolicQP
 from ..errors import ConfigurationError, SoftPrioError
 from ..forms import missing_symbolic
 from ..kinematics import Kinematics
 from ..registry import Registry
 from ..robots import Robot
-from ..stack import TaskStack
+from ..stack import SymbolicTaskStack, TaskStack
+from ..symbolic import SymbolicKinematics
 from ..tasks import Task
 
 
@@ -90,7 +93,9 @@ class Controller(ABC):
         """Numbers the symbolic form reads as parameters (changing them needs no recompilation)."""
         return np.zeros(0)
 
-    def symbolic_torques(self, skin: Any, terms: Any, alpha: Any, params: Any, qp: Any) -> Any:
+    def symbolic_torques(
+        self, skin: SymbolicKinematics, terms: SymbolicTaskStack, alpha: ca.SX, params: ca.SX, qp: SymbolicQP
+    ) -> ca.SX:
         """Joint torques (nv,) as a CasADi expression.
 
         Args:
@@ -103,8 +108,9 @@ class Controller(ABC):
         """
         raise NotImplementedError(f"controller {self.name!r} has no symbolic form")
 
-    def symbolic_form(self, n_tasks: int | None = None) -> str | None:
-        """Why this controller cannot be compiled for ``n_tasks`` tasks (``None`` when it can)."""
+    def symbolic_form(self) -> str | None:
+        """Why this controller cannot be compiled (``None`` when it can): every part of a
+        scenario answers this question with the same signature."""
         label = f"controller {self.name!r} ({type(self).__name__})"
         return missing_symbolic(self, Controller, ["symbolic_torques"], label)
 

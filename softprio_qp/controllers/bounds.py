@@ -2,15 +2,16 @@
 
 from __future__ import annotations
 
-from typing import Any
+from typing import overload
 
 import casadi as ca
 import numpy as np
 
 from ..constraints import BIG
-from ..forms import is_symbolic
 from ..kinematics import Kinematics
 from ..robots import Robot
+from ..symbolic import SymbolicKinematics
+from ..twins import Matrix
 
 
 class AccelerationBounds:
@@ -76,36 +77,43 @@ class AccelerationBounds:
                 hi[v] = np.minimum(hi[v], hi_p)
         return self._braking(lo, hi, qd)
 
-    def symbolic(self, skin: Any) -> tuple[Any, Any]:
+    def symbolic(self, skin: SymbolicKinematics) -> tuple[ca.SX, ca.SX]:
         """The same bounds on a symbolic state (joint angles ``skin.theta``, speeds ``skin.qd``)."""
         nv = skin.robot.nv
         qd = skin.qd
-        lo = [-BIG] * nv
-        hi = [BIG] * nv
+        lo: list[ca.SX | float] = [-BIG] * nv
+        hi: list[ca.SX | float] = [BIG] * nv
         if self.velocity:
             lo = [(-self._vmax[j] - qd[j]) * self._inv_dt for j in range(nv)]
             hi = [(self._vmax[j] - qd[j]) * self._inv_dt for j in range(nv)]
         if self.position:
             for k, j in enumerate(self._bounded_v):
-                ahead = skin.theta[j] + self.h * qd[j]  # where the joint coasts to
+                ahead = skin.theta[int(j)] + self.h * qd[int(j)]  # where the joint coasts to
                 lo[j] = ca.fmax(lo[j], (self._lower[k] - ahead) * self._position_gain)
                 hi[j] = ca.fmin(hi[j], (self._upper[k] - ahead) * self._position_gain)
-        return self._braking(ca.vertcat(*lo), ca.vertcat(*hi), qd)
+        return self._braking(ca.SX(ca.vertcat(*lo)), ca.SX(ca.vertcat(*hi)), qd)
 
+    @overload
     @staticmethod
-    def _braking(lo: Any, hi: Any, qd: Any) -> tuple[Any, Any]:
+    def _braking(lo: np.ndarray, hi: np.ndarray, qd: np.ndarray) -> tuple[np.ndarray, np.ndarray]: ...
+    @overload
+    @staticmethod
+    def _braking(lo: ca.SX, hi: ca.SX, qd: ca.SX) -> tuple[ca.SX, ca.SX]: ...
+    @staticmethod
+    def _braking(lo: Matrix, hi: Matrix, qd: Matrix) -> tuple[Matrix, Matrix]:
         """Where the bounds disagree, brake as hard as the tighter one asks (both forms)."""
-        if is_symbolic(lo):
+        if isinstance(lo, ca.SX) and isinstance(hi, ca.SX) and isinstance(qd, ca.SX):
             clash = lo > hi
             braked = ca.if_else(qd > 0, hi, lo)
             lo = ca.if_else(clash, braked, lo)
             return lo, ca.if_else(clash, braked, hi)
-        clash = lo > hi
-        if clash.any():
+        assert isinstance(lo, np.ndarray) and isinstance(hi, np.ndarray) and isinstance(qd, np.ndarray)
+        clashing = lo > hi
+        if clashing.any():
             # moving too fast towards a limit: brake as hard as the tighter bound asks
             lo = lo.copy()
             hi = hi.copy()
-            toward_upper = qd[clash] > 0.0
-            lo[clash] = np.where(toward_upper, hi[clash], lo[clash])
-            hi[clash] = lo[clash]
+            toward_upper = qd[clashing] > 0.0
+            lo[clashing] = np.where(toward_upper, hi[clashing], lo[clashing])
+            hi[clashing] = lo[clashing]
         return lo, hi

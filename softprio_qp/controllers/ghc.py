@@ -37,18 +37,20 @@ symbolic projectors (for any number of tasks) and leaves it to DAQP in the gener
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import Any
+from typing import Any, cast, overload
 
 import casadi as ca
 import numpy as np
 from scipy.linalg import lapack
 
+from ..compiled.qp import SymbolicQP
 from ..errors import ConfigurationError, check_choice, check_flag
 from ..kinematics import Kinematics
 from ..robots import Robot
-from ..stack import TaskStack
-from ..symbolic import cholesky_solve, symmetric_product
+from ..stack import SymbolicTaskStack, TaskStack
+from ..symbolic import SymbolicKinematics, cholesky_solve, symmetric_product
 from ..tasks import Task
+from ..twins import Matrix
 from .base import Torques, register
 from .projectors import (
     generalized_projectors,
@@ -106,7 +108,11 @@ class GHCController(QPController):
         pairs = n_tasks if self.pairs == "ranking" else n_tasks * (n_tasks - 1) // 2
         return pairs + (n_tasks if self.activations else 0)
 
-    def _pair_values(self, alpha: Any, n_tasks: int) -> tuple[Any, Any]:
+    @overload
+    def _pair_values(self, alpha: np.ndarray, n_tasks: int) -> tuple[np.ndarray | list[float], np.ndarray | None]: ...
+    @overload
+    def _pair_values(self, alpha: ca.SX, n_tasks: int) -> tuple[ca.SX | list[ca.SX], ca.SX | None]: ...
+    def _pair_values(self, alpha: Matrix, n_tasks: int) -> tuple[Matrix | list[float] | list[ca.SX], Matrix | None]:
         """The pair values and the activations (or ``None``) from one step's profile values."""
         own = n_tasks if self.pairs == "ranking" else n_tasks * (n_tasks - 1) // 2
         activations = alpha[own:] if self.activations else None
@@ -162,10 +168,12 @@ class GHCController(QPController):
         if z is None:
             return self._fallback(kin, why)
         # the QP holds the torque bounds to its tolerance; clipping removes that residue
-        return np.clip(kin.inertia_times(z) + bias, -self._effort, self._effort)
+        return cast("np.ndarray", np.clip(kin.inertia_times(z) + bias, -self._effort, self._effort))
 
     # -- symbolic form ---------------------------------------------------------------------------
-    def symbolic_torques(self, skin: Any, terms: Any, alpha: Any, params: Any, qp: Any) -> Any:
+    def symbolic_torques(
+        self, skin: SymbolicKinematics, terms: SymbolicTaskStack, alpha: ca.SX, params: ca.SX, qp: SymbolicQP
+    ) -> ca.SX:
         nt = len(terms)
         nv = skin.theta.shape[0]
         w = self.regularization

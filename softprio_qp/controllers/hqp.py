@@ -33,16 +33,18 @@ code) and selects the scheduled one.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import Any
+from typing import Any, cast
 
 import casadi as ca
 import numpy as np
 
+from ..compiled.qp import SymbolicQP
 from ..constraints import BIG
 from ..errors import ConfigurationError
 from ..kinematics import Kinematics
 from ..robots import Robot
-from ..stack import TaskStack
+from ..stack import SymbolicTaskStack, TaskStack
+from ..symbolic import SymbolicKinematics
 from ..tasks import Task
 from .base import Torques, register
 from .projectors import orthonormalised, symbolic_orthonormalised
@@ -161,10 +163,12 @@ class HQPController(QPController):
                 return self._fallback(kin, f"level {level + 1} ({terms.tasks[task].name}): {why}")
             x = x + N @ y
             rows.extend(A)
-        return np.clip(kin.inertia_times(x) + bias, -self._effort, self._effort)
+        return cast("np.ndarray", np.clip(kin.inertia_times(x) + bias, -self._effort, self._effort))
 
     # -- symbolic form ---------------------------------------------------------------------------
-    def symbolic_torques(self, skin: Any, terms: Any, alpha: Any, params: Any, qp: Any) -> Any:
+    def symbolic_torques(
+        self, skin: SymbolicKinematics, terms: SymbolicTaskStack, alpha: ca.SX, params: ca.SX, qp: SymbolicQP
+    ) -> ca.SX:
         orders = self._order_indices
         if len(orders) == 1:
             torque, failed = self._symbolic_cascade(skin, terms, orders[0], qp)
@@ -177,7 +181,9 @@ class HQPController(QPController):
         qp.report(failed)
         return self.symbolic_limited(skin, torque, failed)
 
-    def _symbolic_cascade(self, skin: Any, terms: Any, order: Sequence[int], qp: Any) -> tuple[Any, Any]:
+    def _symbolic_cascade(
+        self, skin: SymbolicKinematics, terms: SymbolicTaskStack, order: Sequence[int], qp: SymbolicQP
+    ) -> tuple[ca.SX, ca.SX]:
         """The torques of one order's cascade, and whether any of its QPs failed (symbolic)."""
         nv = skin.theta.shape[0]
         eye, w = ca.SX.eye(nv), self.regularization
@@ -187,7 +193,7 @@ class HQPController(QPController):
         free = ca.DM.ones(nv) * BIG  # no box on y (the QP treats huge bounds as none)
         x = ca.SX.zeros(nv)
         basis: list[ca.SX] = []
-        failed: Any = ca.SX(0)
+        failed = ca.SX(0)
         for task in order:
             a_k, b_k = terms.blocks[task]
             N = eye - sum((u @ u.T for u in basis), ca.SX.zeros(nv, nv))  # null space of the levels above

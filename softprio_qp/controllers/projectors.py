@@ -42,17 +42,17 @@ import casadi as ca
 import numpy as np
 from scipy.linalg import solve_triangular
 
-from ..forms import is_casadi
 from ..symbolic import solve_lower
+from ..twins import Matrix, Scalar
 
 
-def spans_everything(jacobian: Any) -> bool:
+def spans_everything(jacobian: Matrix | ca.DM) -> bool:
     """Whether a task's rows span the whole space whatever the state: numerically the identity
     (a posture task), symbolically a constant matrix of full column rank."""
-    if is_casadi(jacobian):
+    if isinstance(jacobian, (ca.SX, ca.DM)):
         n = jacobian.shape[1]
         constant = bool(jacobian.is_constant())
-        return constant and int(np.linalg.matrix_rank(np.asarray(ca.DM(jacobian)))) == n  # type: ignore[arg-type]
+        return constant and int(np.linalg.matrix_rank(np.asarray(ca.DM(jacobian)))) == n
     n = jacobian.shape[1]
     return jacobian.shape == (n, n) and bool(np.array_equal(jacobian, np.eye(n)))
 
@@ -142,13 +142,13 @@ def symbolic_orthonormalised(basis: Sequence[ca.SX], rows: Sequence[ca.SX], rank
     return [block[:, c] for c in range(len(rows))]
 
 
-def _symbolic_ranks(weights: ca.SX) -> list[list[Any]]:
+def _symbolic_ranks(weights: ca.SX) -> list[list[ca.SX]]:
     """For each entry of ``weights``, its 0/1 indicators of holding rank 0, 1, ... in decreasing
     weight (ties by index), as symbolic expressions."""
     count = weights.shape[0]
     indicators = []
     for j in range(count):
-        rank: Any = 0.0
+        rank: ca.SX | float = 0.0
         for k in range(count):
             if k != j:
                 above = weights[k] > weights[j] if k > j else weights[k] >= weights[j]
@@ -169,7 +169,7 @@ def _rank_selection_function(heights: Sequence[int]) -> ca.Function:
     selection = ca.SX(int(offsets[-1]), len(heights) * height)
     coefficients = []
     for r in range(len(heights)):  # the task of rank r: its rows and its weight
-        weight: Any = 0.0
+        weight: ca.SX | float = 0.0
         for j in range(len(heights)):
             weight = weight + indicators[j][r] * weights[j]
             for k in range(heights[j]):
@@ -203,28 +203,29 @@ def _gram_schmidt_step_function(n: int, done: int, width: int, rank_tol: float) 
     return ca.Function("softprio_ghc_gram_schmidt", [block, row, unit, before], [block + u @ unit.T])
 
 
-def _orthonormalised_columns(rows: Any, rank_tol: float) -> Any:
+def _orthonormalised_columns(rows: ca.SX | ca.MX, rank_tol: float) -> ca.SX | ca.MX:
     """The columns of ``rows`` (n, k) orthonormalised in order, as :func:`symbolic_orthonormalised`
     (a dependent one gives a zero column), by blocks of :data:`GRAM_SCHMIDT_BLOCK` columns, each
     orthonormalised against the blocks before it, one step per column. ``rows`` of ``ca.MX``: a
     ``fold`` of the step over each block (a loop in the generated code); of ``ca.SX``: the steps
     inlined one after the other (straight-line code, the work against still-empty columns
     simplified away)."""
-    kind = type(rows)
     n, k = rows.shape
-    blocks: list[Any] = []
+    blocks: list[Any] = []  # of the kind of ``rows`` (CasADi's SX and MX do not mix)
     for first in range(0, k, GRAM_SCHMIDT_BLOCK):
         width = min(GRAM_SCHMIDT_BLOCK, k - first)
-        before = ca.horzcat(*blocks) if blocks else kind(n, 0)
-        columns = rows[:, first : first + width]
-        if kind is ca.MX:
+        if isinstance(rows, ca.MX):
+            before_mx = ca.horzcat(*blocks) if blocks else ca.MX(n, 0)
             step = _gram_schmidt_step_function(n, first, width, rank_tol).fold(width)
-            blocks.append(step(ca.MX.zeros(n, width), columns, ca.DM.eye(width), before))
+            blocks.append(step(ca.MX.zeros(n, width), rows[:, first : first + width], ca.DM.eye(width), before_mx))
         else:
+            before = ca.horzcat(*blocks) if blocks else ca.SX(n, 0)
             done = [before[:, c] for c in range(before.shape[1])]
+            columns = rows[:, first : first + width]
             new = symbolic_orthonormalised(done, [columns[:, c] for c in range(width)], rank_tol)
             blocks.append(ca.horzcat(*new))
-    return ca.horzcat(*blocks)
+    result: ca.SX | ca.MX = ca.horzcat(*blocks)
+    return result
 
 
 def _sorted_projector_function(n: int, heights: Sequence[int], rank_tol: float) -> ca.Function:
@@ -239,7 +240,7 @@ def _sorted_projector_function(n: int, heights: Sequence[int], rank_tol: float) 
     step streamed its instructions from L3 (``docs/speed.md``); the loops run 3.2x faster there.
     Within one block (the arms' two or three tasks) the same steps are unrolled (``SX``), which
     is faster at that size."""
-    kind: Any = ca.MX if len(heights) * max(heights) > GRAM_SCHMIDT_BLOCK else ca.SX
+    kind: Any = ca.MX if len(heights) * max(heights) > GRAM_SCHMIDT_BLOCK else ca.SX  # SX or MX
     rows = kind.sym("rows", n, int(sum(heights)))
     weights = kind.sym("weights", len(heights))
     a_full = kind.sym("a_full")
@@ -253,7 +254,7 @@ def _sorted_projector_function(n: int, heights: Sequence[int], rank_tol: float) 
 
 def symbolic_generalized_projectors(
     jacobians: Sequence[ca.SX],
-    priorities: Sequence[Sequence[Any]],
+    priorities: Sequence[Sequence[ca.SX | float]],
     inertia_cholesky: ca.SX | None = None,
     rank_tol: float = 1e-6,
 ) -> list[ca.SX]:
@@ -274,7 +275,7 @@ def symbolic_generalized_projectors(
     projectors = []
     for i in range(len(jacobians)):
         weights = [ca.SX(w) for w in priorities[i]]
-        a_full: Any = 0.0
+        a_full: ca.SX | float = 0.0
         for j in range(len(rows)):
             if full[j]:
                 a_full = ca.fmax(a_full, weights[j])
@@ -306,7 +307,7 @@ def pair_priority_matrix(pair_values: np.ndarray, n_tasks: int, activations: np.
     return alpha
 
 
-def ranked_pair_values(levels: Sequence[Any]) -> list[Any]:
+def ranked_pair_values(levels: Sequence[Scalar]) -> list[Scalar]:
     """Pair values ``alpha_ij`` (``i < j``, in :func:`pair_priority_matrix`'s order) from one level
     ``r_k`` in (0, 1) per task: ``alpha_ij = r_j (1 - r_i) / (r_j (1 - r_i) + r_i (1 - r_j))``,
     i.e. ``sigmoid(logit r_j - logit r_i)`` (a Bradley-Terry ranking: the higher level dominates,
@@ -320,9 +321,11 @@ def ranked_pair_values(levels: Sequence[Any]) -> list[Any]:
     return values
 
 
-def symbolic_pair_priority_matrix(pair_values: Any, n_tasks: int, activations: Any = None) -> list[list[Any]]:
+def symbolic_pair_priority_matrix(
+    pair_values: ca.SX | Sequence[ca.SX], n_tasks: int, activations: ca.SX | None = None
+) -> list[list[ca.SX | float]]:
     """:func:`pair_priority_matrix` of symbolic values, as a nested list ``alpha[i][j]``."""
-    alpha: list[list[Any]] = [[0.0] * n_tasks for _ in range(n_tasks)]
+    alpha: list[list[ca.SX | float]] = [[0.0] * n_tasks for _ in range(n_tasks)]
     p = 0
     for i in range(n_tasks):
         for j in range(i + 1, n_tasks):

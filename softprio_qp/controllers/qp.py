@@ -16,6 +16,7 @@ from ..constraints import BIG
 from ..errors import ConfigurationError, check_choice, check_flag
 from ..kinematics import Kinematics
 from ..robots import Robot
+from ..symbolic import SymbolicKinematics
 from .base import Controller, Torques
 from .bounds import AccelerationBounds
 from .qp_solvers import make_qp, qp_solver_names
@@ -88,21 +89,21 @@ class QPController(Controller):
         return Torques(np.clip(kin.bias, -self._effort, self._effort), why or "the QP failed")
 
     @staticmethod
-    def symbolic_effort(skin: Any) -> ca.DM:
+    def symbolic_effort(skin: SymbolicKinematics) -> ca.DM:
         """The effort limits as a constant of the symbolic form (an infinite one as :data:`BIG`)."""
         return ca.DM(np.minimum(skin.robot.effort_limit, BIG))
 
-    def symbolic_limited(self, skin: Any, torque: Any, failed: Any) -> Any:
+    def symbolic_limited(self, skin: SymbolicKinematics, torque: ca.SX, failed: ca.SX) -> ca.SX:
         """The symbolic twin of the numeric ending: ``torque`` clipped to the effort limits, or
         the fallback (gravity compensation clipped) where the QP ``failed``."""
         effort = self.symbolic_effort(skin)
 
-        def clip(x: Any) -> Any:
+        def clip(x: ca.SX) -> ca.SX:
             return ca.fmin(ca.fmax(x, -effort), effort)
 
         return ca.if_else(failed, clip(skin.bias), clip(torque))
 
-    def symbolic_bounds(self, skin: Any) -> tuple[Any, Any]:
+    def symbolic_bounds(self, skin: SymbolicKinematics) -> tuple[ca.SX, ca.SX]:
         """``(lo, hi)`` on ``qdd`` as CasADi expressions (:meth:`AccelerationBounds.symbolic`), for
         the period of the last :meth:`reset`."""
         if self.period is None:

@@ -5,7 +5,7 @@ installed (its point polished the same way); :func:`make_qp` picks one by name."
 from __future__ import annotations
 
 import warnings
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 import proxsuite
@@ -261,7 +261,7 @@ class WarmQP(ActiveSets):
             self._last = None
             return None
         self.polished += 1
-        return polished
+        return cast("np.ndarray", polished)
 
     def _stacked(self, n: int, n_in: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Buffers for ``[C; I]`` and its bounds, allocated once."""

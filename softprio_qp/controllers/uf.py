@@ -23,18 +23,18 @@ tasks are solved together as one block-diagonal positive definite system. The sy
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import Any
+from typing import Any, cast, overload
 
 import casadi as ca
 import numpy as np
 from scipy.linalg import lapack
 
+from ..compiled.qp import SymbolicQP
 from ..errors import ConfigurationError, check_choice, check_flag
-from ..forms import is_symbolic
 from ..kinematics import Kinematics
 from ..robots import Robot
-from ..stack import TaskStack
-from ..symbolic import cholesky_solve, smallest_eigenvalue
+from ..stack import SymbolicTaskStack, TaskStack
+from ..symbolic import SymbolicKinematics, cholesky_solve, smallest_eigenvalue
 from ..tasks import Task
 from .base import Controller, register
 
@@ -159,18 +159,22 @@ class UFController(Controller):
             u = kin.inertia_times(A.T @ weighted)  # N^-1 M_i^T = M A_i^T
         else:
             u = minv_at @ weighted  # N^-1 M_i^T = M^-1 A_i^T
-        return u + kin.bias if once else u
+        return cast("np.ndarray", u + kin.bias if once else u)
 
     def _adaptive_inv_lam(self, gram: np.ndarray) -> np.ndarray:
         inv_lam = self._inv_lam_rows.copy()
         for s in self._slices:
             inv_lam[s] += self._adaptive_extra(float(np.linalg.eigvalsh(gram[s, s])[0]))
-        return inv_lam
+        return cast("np.ndarray", inv_lam)
 
-    def _adaptive_extra(self, smallest: Any) -> Any:
+    @overload
+    def _adaptive_extra(self, smallest: float) -> float: ...
+    @overload
+    def _adaptive_extra(self, smallest: ca.SX) -> ca.SX: ...
+    def _adaptive_extra(self, smallest: float | ca.SX) -> float | ca.SX:
         """The extra damping ``damping (1 - (s / epsilon)^2)`` for ``s < epsilon``, else 0, of the
         smallest eigenvalue ``s`` (numeric or symbolic: one definition for both forms)."""
-        if is_symbolic(smallest):
+        if isinstance(smallest, ca.SX):
             ratio = ca.fmax(smallest, 0.0) / self.epsilon
             return ca.if_else(smallest < self.epsilon, self.damping * (1.0 - ratio**2), 0.0)
         if smallest >= self.epsilon:
@@ -178,15 +182,14 @@ class UFController(Controller):
         return self.damping * (1.0 - (max(smallest, 0.0) / self.epsilon) ** 2)
 
     # -- symbolic form ---------------------------------------------------------------------------
-    def symbolic_form(self, n_tasks: int | None = None) -> str | None:
-        return None
-
     def parameters(self, n_tasks: int) -> np.ndarray:
         if self.lam.size not in (1, n_tasks):
             raise ConfigurationError(f"lam has {self.lam.size} values for {n_tasks} tasks")
-        return 1.0 / np.broadcast_to(self.lam, (n_tasks,))  # 1 / lambda_i
+        return cast("np.ndarray", 1.0 / np.broadcast_to(self.lam, (n_tasks,)))  # 1 / lambda_i
 
-    def symbolic_torques(self, skin: Any, terms: Any, alpha: Any, params: Any, qp: Any) -> Any:
+    def symbolic_torques(
+        self, skin: SymbolicKinematics, terms: SymbolicTaskStack, alpha: ca.SX, params: ca.SX, qp: SymbolicQP
+    ) -> ca.SX:
         metric = self.metric
         once = self.bias == "once"
         minv_f = None if once else skin.solve_inertia(skin.bias)

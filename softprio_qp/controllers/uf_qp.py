@@ -21,15 +21,17 @@ QP, assembled by the same formulas, is DAQP's.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import Any
+from typing import Any, cast
 
 import casadi as ca
 import numpy as np
 
+from ..compiled.qp import SymbolicQP
 from ..errors import ConfigurationError
 from ..kinematics import Kinematics
 from ..robots import Robot
-from ..stack import TaskStack
+from ..stack import SymbolicTaskStack, TaskStack
+from ..symbolic import SymbolicKinematics
 from ..tasks import Task
 from .base import Torques, register
 from .qp import QPController
@@ -107,15 +109,17 @@ class UFQPController(QPController):
         if qdd is None:
             return self._fallback(kin, why)
         # the QP holds the torque bounds to its tolerance (1e-7); clipping removes that residue
-        return np.clip(kin.inertia_times(qdd) + bias, -self._effort, self._effort)
+        return cast("np.ndarray", np.clip(kin.inertia_times(qdd) + bias, -self._effort, self._effort))
 
     # -- symbolic form ---------------------------------------------------------------------------
     def parameters(self, n_tasks: int) -> np.ndarray:
         if self.lam.size not in (1, n_tasks):
             raise ConfigurationError(f"lam has {self.lam.size} values for {n_tasks} tasks")
-        return 1.0 / np.broadcast_to(self.lam, (n_tasks,))  # 1 / lambda_i
+        return cast("np.ndarray", 1.0 / np.broadcast_to(self.lam, (n_tasks,)))  # 1 / lambda_i
 
-    def symbolic_torques(self, skin: Any, terms: Any, alpha: Any, params: Any, qp: Any) -> Any:
+    def symbolic_torques(
+        self, skin: SymbolicKinematics, terms: SymbolicTaskStack, alpha: ca.SX, params: ca.SX, qp: SymbolicQP
+    ) -> ca.SX:
         A, b = terms.A, terms.b
         weight = ca.vertcat(*[alpha[int(i)] for i in terms.row_task])  # alpha_i of each row
         H = 2.0 * (A.T @ (ca.repmat(weight, 1, A.shape[1]) * A))

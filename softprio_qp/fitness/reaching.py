@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, cast
 
 import casadi as ca
 import numpy as np
@@ -93,7 +93,7 @@ class ReachingFitness(Fitness):
         return np.zeros(2)
 
     def parameters(self) -> np.ndarray:
-        return self.goal.copy()
+        return cast("np.ndarray", self.goal.copy())
 
     def symbolic_state(self, acc: list[Any], end_effector: Any, weight: Any, params: Any) -> None:
         for i in range(0, self.goal.size, 3):  # one point (3 entries) after the other

@@ -88,7 +88,7 @@ class CMAESThenGradient(GradientOptimizer):
         origin = x if loss < 1.0 or not isinstance(search, CMAES) else search.mean  # loss 1: none feasible
         finish = CasadiGradient(
             Start(origin, self.start.sigma0, self.start.seed),
-            **self.gradient_options,  # type: ignore[arg-type]
+            **self.gradient_options,
         )
         finish.run(problem, rest, on_iteration)
         self.forward_passes += finish.forward_passes

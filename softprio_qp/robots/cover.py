@@ -18,7 +18,7 @@ are lower bounds of the link's true distance, so a positive margin proves no con
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 import pinocchio as pin
@@ -53,7 +53,7 @@ class Capsule:
         else:
             s = np.clip((points - self.a) @ axis / length2, 0.0, 1.0)
         nearest = self.a + s[:, None] * axis
-        return np.linalg.norm(points - nearest, axis=1) - self.radius
+        return cast("np.ndarray", np.linalg.norm(points - nearest, axis=1) - self.radius)
 
 
 @dataclass(frozen=True)

@@ -6,13 +6,16 @@ import functools
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 import pinocchio as pin
 
 from ..errors import ConfigurationError, MissingFileError, ShapeError, UnknownNameError
 from .cover import CollisionCover, build_cover
+
+if TYPE_CHECKING:
+    import casadi as ca
 
 
 @dataclass(frozen=True, eq=False)
@@ -79,12 +82,12 @@ class Robot:
     @property
     def bounded(self) -> np.ndarray:
         """Mask (nv,) of the degrees of freedom that have a finite position range."""
-        return np.isfinite(self.lower) & np.isfinite(self.upper)
+        return cast("np.ndarray", np.isfinite(self.lower) & np.isfinite(self.upper))
 
     @property
     def continuous(self) -> np.ndarray:
         """Mask (nv,) of the continuous joints (stored as ``(cos, sin)`` in ``q``)."""
-        return self._angle_kind == 1
+        return cast("np.ndarray", self._angle_kind == 1)
 
     @property
     def angle_q_index(self) -> np.ndarray:
@@ -97,9 +100,9 @@ class Robot:
         d = np.asarray(end, dtype=float) - np.asarray(start, dtype=float)
         cont = self.continuous
         d[..., cont] = np.arctan2(np.sin(d[..., cont]), np.cos(d[..., cont]))
-        return d
+        return cast("np.ndarray", d)
 
-    def symbolic_angle_difference(self, start: Any, end: Any) -> Any:
+    def symbolic_angle_difference(self, start: ca.SX, end: ca.SX) -> ca.SX:
         """``end (-) start`` of symbolic joint angles (CasADi), wrapped like :meth:`angle_difference`."""
         import casadi as ca
 
@@ -115,7 +118,7 @@ class Robot:
         if angles.shape[1] != self.nv:
             raise ShapeError(f"joint angles must have {self.nv} entries for {self.name}, got {angles.shape[1]}")
         if self._plain_angles:
-            return angles.copy()
+            return cast("np.ndarray", angles.copy())
         q = np.tile(self._neutral, (len(angles), 1))
         cont = self.continuous
         idx = self._angle_q_index
@@ -146,7 +149,7 @@ class Robot:
 
     def joint_angles(self, q: np.ndarray) -> np.ndarray:
         """Joint angles (nv,) of configuration ``q``: ``atan2(sin, cos)`` for continuous joints."""
-        return self.joint_angles_trajectory(self.check_configuration(q))[0]
+        return cast("np.ndarray", self.joint_angles_trajectory(self.check_configuration(q))[0])
 
     def joint_angles_trajectory(self, q: np.ndarray) -> np.ndarray:
         """Joint angles (k, nv) of configurations ``q`` (k, nq)."""
@@ -155,7 +158,7 @@ class Robot:
         cont = self._angle_kind == 1
         idx = self._angle_q_index[cont]
         angles[:, cont] = np.arctan2(q[:, idx + 1], q[:, idx])
-        return angles
+        return cast("np.ndarray", angles)
 
     def configuration(self, angles: Sequence[float] | np.ndarray) -> np.ndarray:
         """Configuration ``q`` (nq,) of joint angles (nv,) [rad or m].
@@ -173,7 +176,7 @@ class Robot:
                 q[i], q[i + 1] = np.cos(angles[k]), np.sin(angles[k])
             else:
                 q[i] = angles[k]
-        return q
+        return cast("np.ndarray", q)
 
     def check_configuration(self, q: np.ndarray, what: str = "configuration") -> np.ndarray:
         """``q`` as a float array of size ``nq``, or a :class:`ShapeError` naming ``what``."""
@@ -343,7 +346,7 @@ def skeleton_geometry(
     try:
         import coal as fcl
     except ImportError:  # pinocchio < 3.3 ships it as hppfcl
-        import hppfcl as fcl  # type: ignore[no-redef]
+        import hppfcl as fcl
 
     geometry = pin.GeometryModel()
     for k, (joint, a, b, radius) in enumerate(segments):

@@ -80,6 +80,8 @@ Success test
 
 from __future__ import annotations
 
+from typing import cast
+
 import numpy as np
 
 from .. import robots
@@ -145,14 +147,14 @@ def icub_tasks(robot: robots.Robot, n_tasks: int = 12) -> list:  # type: ignore[
         raise ValueError(f"n_tasks must be in 1..{len(TASK_NAMES)}, got {n_tasks}")
 
     def kd(kp: float) -> float:
-        return 2.0 * DAMPING_RATIO * np.sqrt(kp)
+        return cast("float", 2.0 * DAMPING_RATIO * np.sqrt(kp))
 
     q0 = home(robot)
     data = robot.model.createData()
     pin.framesForwardKinematics(robot.model, data, q0)
 
     def start(frame: str) -> np.ndarray:
-        return data.oMf[robot.frame_id(frame)].translation.copy()
+        return cast("np.ndarray", data.oMf[robot.frame_id(frame)].translation.copy())
 
     out = np.array([0.0, ELBOW_OUT, 0.0])
     mid = (np.asarray(robot.lower) + np.asarray(robot.upper)) / 2.0

@@ -85,7 +85,7 @@ Manual profiles (how they were tuned)
 from __future__ import annotations
 
 import dataclasses
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
@@ -150,12 +150,12 @@ def with_context(scenario: Scenario, c: np.ndarray) -> Scenario:
     wall = Box(center=WALL.center + shift, half_extents=WALL.half_extents, name="wall")
     obstacles = [wall, *[o for o in scenario.obstacles if o.name != "wall"]]
     fitness = dataclasses.replace(scenario.fitness, goal=goal)  # type: ignore[type-var]
-    return variant(scenario, tasks=tasks, obstacles=obstacles, fitness=fitness)
+    return cast("Scenario", variant(scenario, tasks=tasks, obstacles=obstacles, fitness=fitness))
 
 
 def paper_to_urdf(angles_paper: np.ndarray) -> np.ndarray:
     """Map joint angles of the paper's convention [rad] to the URDF's [rad]."""
-    return PAPER_SIGN * np.asarray(angles_paper, dtype=float) + PAPER_OFFSET
+    return cast("np.ndarray", PAPER_SIGN * np.asarray(angles_paper, dtype=float) + PAPER_OFFSET)
 
 
 @register("jaco-wall")

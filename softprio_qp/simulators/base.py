@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from abc import ABC, abstractmethod
 from collections.abc import Sequence
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
@@ -27,7 +27,7 @@ def check_settings(robot: Robot, dt: float, substeps: int, damping: object) -> n
     damping_array = np.broadcast_to(np.asarray(damping, dtype=float), (robot.nv,)).copy()
     if not np.all(np.isfinite(damping_array)) or np.any(damping_array < 0.0):
         raise ConfigurationError(f"damping must be finite and non-negative, got {damping}")
-    return damping_array
+    return cast("np.ndarray", damping_array)
 
 
 def check_speed(qd: np.ndarray, max_speed: float, step: int) -> None:

@@ -28,7 +28,7 @@ import sys
 import tempfile
 from collections.abc import Iterator, Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
@@ -388,7 +388,7 @@ class PybulletSimulator(Simulator):
         upper = pin.crba(self.plant_model, self._data, q)  # the upper triangle of M is filled
         bias = pin.nonLinearEffects(self.plant_model, self._data, q, speeds)
         rhs = blas.dsymv(1.0, upper, speeds, lower=0) + h * (u - bias)  # M qd + h (u - f)
-        return lapack.dposv(upper + self._h_damping, rhs, lower=0)[1]  # (M + h D)^-1 rhs
+        return cast("np.ndarray", lapack.dposv(upper + self._h_damping, rhs, lower=0)[1])  # (M + h D)^-1 rhs
 
     def reset(self, q0: np.ndarray, qd0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Set the state (pinocchio coordinates); returns copies of ``(q, qd)``."""

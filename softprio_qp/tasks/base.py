@@ -9,14 +9,17 @@ state), then asked every step for its rows ``(A, b)``. It reads the per-step
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from typing import Any, NamedTuple
+from typing import NamedTuple, overload
 
+import casadi as ca
 import numpy as np
 
 from ..errors import ConfigurationError, ShapeError
 from ..forms import missing_symbolic
 from ..kinematics import Kinematics
 from ..robots import Robot
+from ..symbolic import SymbolicKinematics
+from ..twins import Matrix, Twin
 
 
 class TaskTerms(NamedTuple):
@@ -42,7 +45,30 @@ def gain(value: float | np.ndarray, dim: int, what: str) -> np.ndarray:
     return gain
 
 
-def pd_law(kp: Any, kd: Any, xdd_ref: Any, xd_ref: Any, error: Any, velocity: Any, drift: Any) -> Any:
+@overload
+def pd_law(
+    kp: np.ndarray,
+    kd: np.ndarray,
+    xdd_ref: np.ndarray | float,
+    xd_ref: np.ndarray | float,
+    error: np.ndarray | float,
+    velocity: np.ndarray | float,
+    drift: np.ndarray | float,
+) -> np.ndarray: ...
+@overload
+def pd_law(
+    kp: ca.SX,
+    kd: ca.SX,
+    xdd_ref: ca.SX | float,
+    xd_ref: ca.SX | float,
+    error: ca.SX | float,
+    velocity: ca.SX | float,
+    drift: ca.SX | float,
+) -> ca.SX: ...
+def pd_law(
+    kp: Matrix, kd: Matrix, xdd_ref: Matrix | float, xd_ref: Matrix | float, error: Matrix | float,
+    velocity: Matrix | float, drift: Matrix | float,
+) -> Matrix:  # fmt: skip
     """The desired task acceleration ``b = xdd* + Kd (xd* - v) + Kp e - Jdot qd`` (SPEC section 1).
 
     Plain arithmetic, so the one definition serves NumPy arrays and CasADi expressions alike.
@@ -103,7 +129,7 @@ class Task(ABC):
         self._require_bound()
         return np.hstack(self.reference_values(kin, np.asarray(times, dtype=float)))
 
-    def split_reference(self, ref: Any) -> tuple[Any, Any, Any]:
+    def split_reference(self, ref: Twin) -> tuple[Twin, Twin, Twin]:
         """``(x*, xd*, xdd*)`` of one step's reference row (numeric or symbolic)."""
         n, d = self.ref_size, self.dim
         return ref[:n], ref[n : n + d], ref[n + d : n + 2 * d]
@@ -131,19 +157,19 @@ class Task(ABC):
         """Error to the final target at the state in ``kin`` (dim,) [m or rad]."""
 
     # -- ... and symbolic form ---------------------------------------------------------------
-    def symbolic_jacobian(self, skin: Any) -> Any:
+    def symbolic_jacobian(self, skin: SymbolicKinematics) -> ca.SX:
         """``J`` as a CasADi expression of a :class:`~softprio_qp.symbolic.SymbolicKinematics`."""
         raise NotImplementedError(f"task {type(self).__name__} has no symbolic form")
 
-    def symbolic_drift(self, skin: Any) -> Any:
+    def symbolic_drift(self, skin: SymbolicKinematics) -> ca.SX:
         """``Jdot qd``, symbolic."""
         raise NotImplementedError(f"task {type(self).__name__} has no symbolic form")
 
-    def symbolic_error_to(self, skin: Any, x_ref: Any) -> Any:
+    def symbolic_error_to(self, skin: SymbolicKinematics, x_ref: ca.SX) -> ca.SX:
         """``x* (-) x``, symbolic."""
         raise NotImplementedError(f"task {type(self).__name__} has no symbolic form")
 
-    def structure(self) -> tuple[Any, ...]:
+    def structure(self) -> tuple[object, ...]:
         """What of this task the compiled code holds as constants (its type, frames, selected
         joints, ...): two tasks of equal structure run on one compiled library, their targets,
         references and gains being its inputs."""
@@ -162,7 +188,7 @@ class Task(ABC):
         error = self.error_to(kin, x_ref, step)
         b[:] = pd_law(self.kp, self.kd, xdd_ref, xd_ref, error, A @ kin.qd, self.drift(kin))
 
-    def symbolic_terms(self, skin: Any, ref: Any, kp: Any, kd: Any) -> tuple[Any, Any]:
+    def symbolic_terms(self, skin: SymbolicKinematics, ref: ca.SX, kp: ca.SX, kd: ca.SX) -> tuple[ca.SX, ca.SX]:
         """``(A, b)`` as CasADi expressions, from the step's reference row and the gains."""
         x_ref, xd_ref, xdd_ref = self.split_reference(ref)
         jac = self.symbolic_jacobian(skin)
@@ -212,5 +238,5 @@ class FrameTask(Task):
         super().bind(robot)
         self.frame_id = robot.frame_id(self.frame)
 
-    def structure(self) -> tuple[Any, ...]:
+    def structure(self) -> tuple[object, ...]:
         return (*super().structure(), self.frame)

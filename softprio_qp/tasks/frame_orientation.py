@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, cast
 
 import casadi as ca
 import numpy as np
@@ -11,6 +11,7 @@ import pinocchio as pin
 from ..errors import ShapeError
 from ..kinematics import Kinematics
 from ..references import minimum_jerk_path
+from ..symbolic import SymbolicKinematics
 from .base import FrameTask
 from .rotations import symbolic_log3
 
@@ -51,17 +52,17 @@ class FrameOrientationTask(FrameTask):
         return kin.frame_bias_acceleration(self.frame_id)[3:]
 
     def error_to(self, kin: Kinematics, x_ref: np.ndarray, step: int) -> np.ndarray:
-        return pin.log3(x_ref.reshape(3, 3) @ kin.frame_rotation(self.frame_id).T)
+        return cast("np.ndarray", pin.log3(x_ref.reshape(3, 3) @ kin.frame_rotation(self.frame_id).T))
 
     def error(self, kin: Kinematics) -> np.ndarray:
-        return pin.log3(self.rotation @ kin.frame_rotation(self.frame_id).T)
+        return cast("np.ndarray", pin.log3(self.rotation @ kin.frame_rotation(self.frame_id).T))
 
-    def symbolic_jacobian(self, skin: Any) -> Any:
+    def symbolic_jacobian(self, skin: SymbolicKinematics) -> ca.SX:
         return skin.frame_jacobian(self.frame_id)[3:, :]
 
-    def symbolic_drift(self, skin: Any) -> Any:
+    def symbolic_drift(self, skin: SymbolicKinematics) -> ca.SX:
         return skin.frame_bias_acceleration(self.frame_id)[3:]
 
-    def symbolic_error_to(self, skin: Any, x_ref: Any) -> Any:
+    def symbolic_error_to(self, skin: SymbolicKinematics, x_ref: ca.SX) -> ca.SX:
         target = ca.reshape(x_ref, 3, 3).T  # row-major back to the matrix
         return symbolic_log3(target @ skin.frame_rotation(self.frame_id).T)

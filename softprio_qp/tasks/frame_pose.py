@@ -11,6 +11,7 @@ import pinocchio as pin
 from ..errors import ShapeError
 from ..kinematics import Kinematics
 from ..references import minimum_jerk_path
+from ..symbolic import SymbolicKinematics
 from .base import FrameTask
 from .rotations import symbolic_log3
 
@@ -64,13 +65,13 @@ class FramePoseTask(FrameTask):
         err[3:] = pin.log3(x_ref[3:].reshape(3, 3) @ kin.frame_rotation(self.frame_id).T)
         return err
 
-    def symbolic_jacobian(self, skin: Any) -> Any:
+    def symbolic_jacobian(self, skin: SymbolicKinematics) -> ca.SX:
         return skin.frame_jacobian(self.frame_id)
 
-    def symbolic_drift(self, skin: Any) -> Any:
+    def symbolic_drift(self, skin: SymbolicKinematics) -> ca.SX:
         return skin.frame_bias_acceleration(self.frame_id)
 
-    def symbolic_error_to(self, skin: Any, x_ref: Any) -> Any:
+    def symbolic_error_to(self, skin: SymbolicKinematics, x_ref: ca.SX) -> ca.SX:
         target = ca.reshape(x_ref[3:], 3, 3).T  # row-major back to the matrix
         return ca.vertcat(
             x_ref[:3] - skin.frame_position(self.frame_id),

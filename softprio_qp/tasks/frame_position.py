@@ -2,13 +2,15 @@
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, cast
 
+import casadi as ca
 import numpy as np
 
 from ..errors import ShapeError
 from ..kinematics import Kinematics
 from ..references import minimum_jerk_path
+from ..symbolic import SymbolicKinematics
 from .base import FrameTask
 
 
@@ -51,16 +53,16 @@ class FramePositionTask(FrameTask):
         return kin.frame_bias_acceleration(self.frame_id)[:3]
 
     def error_to(self, kin: Kinematics, x_ref: np.ndarray, step: int) -> np.ndarray:
-        return x_ref - kin.frame_position(self.frame_id)
+        return cast("np.ndarray", x_ref - kin.frame_position(self.frame_id))
 
-    def symbolic_jacobian(self, skin: Any) -> Any:
+    def symbolic_jacobian(self, skin: SymbolicKinematics) -> ca.SX:
         return skin.frame_jacobian(self.frame_id)[:3, :]
 
-    def symbolic_drift(self, skin: Any) -> Any:
+    def symbolic_drift(self, skin: SymbolicKinematics) -> ca.SX:
         return skin.frame_bias_acceleration(self.frame_id)[:3]
 
-    def symbolic_error_to(self, skin: Any, x_ref: Any) -> Any:
+    def symbolic_error_to(self, skin: SymbolicKinematics, x_ref: ca.SX) -> ca.SX:
         return x_ref - skin.frame_position(self.frame_id)
 
     def error(self, kin: Kinematics) -> np.ndarray:
-        return self.target - kin.frame_position(self.frame_id)
+        return cast("np.ndarray", self.target - kin.frame_position(self.frame_id))

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, overload
 
 import casadi as ca
 import numpy as np
@@ -12,11 +12,17 @@ from ..forms import is_casadi
 from ..kinematics import Kinematics
 from ..references import minimum_jerk_path
 from ..robots import Robot
+from ..symbolic import SymbolicKinematics
+from ..twins import Matrix
 from .base import FrameTask
 from .rotations import axis_rows
 
 
-def gaze_error(point: Any, origin: Any, rotation: Any, axis: np.ndarray) -> Any:
+@overload
+def gaze_error(point: np.ndarray, origin: np.ndarray, rotation: np.ndarray, axis: np.ndarray) -> np.ndarray: ...
+@overload
+def gaze_error(point: ca.SX, origin: ca.SX, rotation: ca.SX, axis: np.ndarray) -> ca.SX: ...
+def gaze_error(point: Matrix, origin: Matrix, rotation: Matrix, axis: np.ndarray) -> Matrix:
     """Unit direction from ``origin`` to ``point`` minus the frame axis ``R a`` in the world."""
     symbolic = is_casadi(origin) or is_casadi(point)
     d = point - origin
@@ -61,7 +67,7 @@ class GazeTask(FrameTask):
         self.follow = follow
         self.follow_id = -1
 
-    def structure(self) -> tuple[Any, ...]:
+    def structure(self) -> tuple[object, ...]:
         return (*super().structure(), tuple(self.axis.tolist()), self.follow)
 
     def bind(self, robot: Robot) -> None:
@@ -89,18 +95,18 @@ class GazeTask(FrameTask):
         fid = self.frame_id
         return gaze_error(x_ref, kin.frame_position(fid), kin.frame_rotation(fid), self.axis)
 
-    def _symbolic_rows(self, skin: Any) -> tuple[Any, Any]:
+    def _symbolic_rows(self, skin: SymbolicKinematics) -> tuple[ca.SX, ca.SX]:
         jac = skin.frame_jacobian(self.frame_id)
         bias = skin.frame_bias_acceleration(self.frame_id)
         return axis_rows(skin.frame_rotation(self.frame_id), self.axis, jac[3:, :], bias[3:], skin.qd)
 
-    def symbolic_jacobian(self, skin: Any) -> Any:
+    def symbolic_jacobian(self, skin: SymbolicKinematics) -> ca.SX:
         return self._symbolic_rows(skin)[0]
 
-    def symbolic_drift(self, skin: Any) -> Any:
+    def symbolic_drift(self, skin: SymbolicKinematics) -> ca.SX:
         return self._symbolic_rows(skin)[1]
 
-    def symbolic_error_to(self, skin: Any, x_ref: Any) -> Any:
+    def symbolic_error_to(self, skin: SymbolicKinematics, x_ref: ca.SX) -> ca.SX:
         fid = self.frame_id
         return gaze_error(x_ref, skin.frame_position(fid), skin.frame_rotation(fid), self.axis)
 

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Any
+from typing import cast, overload
 
 import casadi as ca
 import numpy as np
@@ -12,6 +12,8 @@ from ..forms import is_casadi
 from ..kinematics import Kinematics
 from ..references import minimum_jerk_path
 from ..robots import Robot
+from ..symbolic import SymbolicKinematics
+from ..twins import Matrix
 from .base import Task
 
 
@@ -47,7 +49,7 @@ class JointTask(Task):
         self.target = target
         self.index = np.zeros(0, dtype=int)
 
-    def structure(self) -> tuple[Any, ...]:
+    def structure(self) -> tuple[object, ...]:
         return (*super().structure(), tuple(self.joints))
 
     def bind(self, robot: Robot) -> None:
@@ -61,15 +63,19 @@ class JointTask(Task):
         self._zeros = np.zeros(self.dim)
         self._continuous = robot.continuous[self.index]
 
-    def _wrap(self, d: Any) -> Any:
+    @overload
+    def _wrap(self, d: np.ndarray) -> np.ndarray: ...
+    @overload
+    def _wrap(self, d: ca.SX) -> ca.SX: ...
+    def _wrap(self, d: Matrix) -> Matrix:
         if not self._continuous.any():
             return d
         if is_casadi(d):
             parts = [ca.atan2(ca.sin(d[i]), ca.cos(d[i])) if c else d[i] for i, c in enumerate(self._continuous)]
             return ca.vertcat(*parts)
-        d = np.array(d, dtype=float)
-        d[self._continuous] = np.arctan2(np.sin(d[self._continuous]), np.cos(d[self._continuous]))
-        return d
+        wrapped = np.array(d, dtype=float)
+        wrapped[self._continuous] = np.arctan2(np.sin(wrapped[self._continuous]), np.cos(wrapped[self._continuous]))
+        return wrapped
 
     def reference_values(self, kin: Kinematics, times: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         robot = self._require_bound()
@@ -84,16 +90,16 @@ class JointTask(Task):
         return self._zeros
 
     def error_to(self, kin: Kinematics, x_ref: np.ndarray, step: int) -> np.ndarray:
-        return self._wrap(x_ref - self._require_bound().joint_angles(kin.q)[self.index])
+        return cast("np.ndarray", self._wrap(x_ref - self._require_bound().joint_angles(kin.q)[self.index]))
 
-    def symbolic_jacobian(self, skin: Any) -> Any:
-        return ca.DM(self._selection)
+    def symbolic_jacobian(self, skin: SymbolicKinematics) -> ca.SX:
+        return ca.SX(ca.DM(self._selection))
 
-    def symbolic_drift(self, skin: Any) -> Any:
+    def symbolic_drift(self, skin: SymbolicKinematics) -> ca.SX:
         return ca.SX.zeros(self.dim)
 
-    def symbolic_error_to(self, skin: Any, x_ref: Any) -> Any:
+    def symbolic_error_to(self, skin: SymbolicKinematics, x_ref: ca.SX) -> ca.SX:
         return self._wrap(x_ref - skin.theta[self.index.tolist()])
 
     def error(self, kin: Kinematics) -> np.ndarray:
-        return self._wrap(self.target - self._require_bound().joint_angles(kin.q)[self.index])
+        return cast("np.ndarray", self._wrap(self.target - self._require_bound().joint_angles(kin.q)[self.index]))

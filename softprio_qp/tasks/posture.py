@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Any
+from typing import cast
 
 import casadi as ca
 import numpy as np
@@ -12,6 +12,7 @@ from ..errors import ShapeError
 from ..kinematics import Kinematics
 from ..references import minimum_jerk_path
 from ..robots import Robot
+from ..symbolic import SymbolicKinematics
 from .base import Task, gain
 
 
@@ -83,16 +84,16 @@ class PostureTask(Task):
     def error_to(self, kin: Kinematics, x_ref: np.ndarray, step: int) -> np.ndarray:
         # x_ref (-) q, wrapped for continuous joints, read as pin.difference from the step's
         # configuration (the same angles as x_ref; what the symbolic form computes directly)
-        return pin.difference(kin.model, kin.q, self._q_ref[step])
+        return cast("np.ndarray", pin.difference(kin.model, kin.q, self._q_ref[step]))
 
-    def symbolic_jacobian(self, skin: Any) -> Any:
+    def symbolic_jacobian(self, skin: SymbolicKinematics) -> ca.SX:
         return ca.SX.eye(self.dim)
 
-    def symbolic_drift(self, skin: Any) -> Any:
+    def symbolic_drift(self, skin: SymbolicKinematics) -> ca.SX:
         return ca.SX.zeros(self.dim)
 
-    def symbolic_error_to(self, skin: Any, x_ref: Any) -> Any:
+    def symbolic_error_to(self, skin: SymbolicKinematics, x_ref: ca.SX) -> ca.SX:
         return self._require_bound().symbolic_angle_difference(skin.theta, x_ref)
 
     def error(self, kin: Kinematics) -> np.ndarray:
-        return pin.difference(kin.model, kin.q, self.target_q)
+        return cast("np.ndarray", pin.difference(kin.model, kin.q, self.target_q))

@@ -2,24 +2,31 @@
 
 from __future__ import annotations
 
-from typing import Any
+from collections.abc import Callable
+from typing import Any, cast
 
 import casadi as ca
 import numpy as np
 
 from ..errors import ConfigurationError
 from ..kinematics import Kinematics
+from ..symbolic import SymbolicKinematics
+from ..twins import Twin
 from .base import FrameTask, pd_law
 
 #: Smallest centre distance the direction is taken at [m] (keeps both forms finite).
 EPS = 1e-9
 
 
-def repeller_rhs(kp: Any, kd: Any, safe: Any, dist: Any, ddot: Any, bend: Any, fmax: Any) -> Any:
+def repeller_rhs(
+    kp: Twin, kd: Twin, safe: float, dist: Twin | float, ddot: Twin | float, bend: Twin | float,
+    fmax: Callable[[Twin | float, float], Twin | float],
+) -> Twin:  # fmt: skip
     """The repeller's desired acceleration of the control point along the direction away from
     the centre, less what the motion gives by itself (``bend``: the drift of the distance),
     plain arithmetic for both forms: ``Kp max(d_s - d, 0) - Kd d' - bend``."""
-    return pd_law(kp, kd, 0.0, 0.0, fmax(safe - dist, 0.0), ddot, 0.0) - bend
+    push: Twin = pd_law(kp, kd, 0.0, 0.0, fmax(safe - dist, 0.0), ddot, 0.0) - bend
+    return push
 
 
 class RepellerTask(FrameTask):
@@ -73,7 +80,7 @@ class RepellerTask(FrameTask):
         """The obstacle's centre, velocity and acceleration at time ``t`` (9,)."""
         return np.concatenate([part[0] for part in self.obstacle.motion(np.array([t]))])
 
-    def structure(self) -> tuple[Any, ...]:
+    def structure(self) -> tuple[object, ...]:
         return (*super().structure(), self.safe_distance)
 
     # -- numeric form ------------------------------------------------------------------------
@@ -97,7 +104,7 @@ class RepellerTask(FrameTask):
 
     def jacobian(self, kin: Kinematics) -> np.ndarray:
         """``n^T J_p`` (1, nv), the obstacle where the last step written put it."""
-        return (self._radial(kin, self._now)[0] @ kin.frame_jacobian(self.frame_id)[:3])[None, :]
+        return cast("np.ndarray", (self._radial(kin, self._now)[0] @ kin.frame_jacobian(self.frame_id)[:3])[None, :])
 
     def drift(self, kin: Kinematics) -> np.ndarray:
         return np.array([self._radial(kin, self._now)[3]])
@@ -115,7 +122,7 @@ class RepellerTask(FrameTask):
     def symbolic_form(self) -> str | None:
         return None  # its rows are symbolic_terms, below
 
-    def symbolic_terms(self, skin: Any, ref: Any, kp: Any, kd: Any) -> tuple[Any, Any]:
+    def symbolic_terms(self, skin: SymbolicKinematics, ref: ca.SX, kp: ca.SX, kd: ca.SX) -> tuple[ca.SX, ca.SX]:
         p = skin.frame_position(self.frame_id)
         jac = skin.frame_jacobian(self.frame_id)[:3, :]
         r = p - ref[:3]

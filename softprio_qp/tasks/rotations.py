@@ -3,12 +3,13 @@ cross-product matrix, the rows of a frame axis."""
 
 from __future__ import annotations
 
-from typing import Any
+from typing import overload
 
 import casadi as ca
 import numpy as np
 
 from ..forms import is_casadi
+from ..twins import Matrix, Twin
 
 
 def symbolic_log3(rotation: ca.SX) -> ca.SX:
@@ -27,7 +28,11 @@ def symbolic_log3(rotation: ca.SX) -> ca.SX:
     return ca.if_else(small, 1.0 + squared / 6.0, angle / sine) * w
 
 
-def skew(v: Any) -> Any:
+@overload
+def skew(v: np.ndarray) -> np.ndarray: ...
+@overload
+def skew(v: ca.SX) -> ca.SX: ...
+def skew(v: Matrix) -> Matrix:
     """The cross-product matrix ``[v]x`` (``[v]x w = v x w``), numeric or symbolic."""
     if is_casadi(v):
         return ca.vertcat(
@@ -36,7 +41,7 @@ def skew(v: Any) -> Any:
     return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
 
 
-def axis_rows(rotation: Any, axis: np.ndarray, jac_angular: Any, bias_angular: Any, qd: Any) -> tuple[Any, Any]:
+def axis_rows(rotation: Twin, axis: np.ndarray, jac_angular: Twin, bias_angular: Twin, qd: Twin) -> tuple[Twin, Twin]:
     """Rows of a frame axis in the world, ``v = R a``: ``vdd = A qdd + drift`` with
     ``A = -[v]x J_w`` and ``drift = -[v]x (Jdot qd)_w + w x (w x v)``, ``w = J_w qd`` (numeric or
     symbolic: one definition)."""

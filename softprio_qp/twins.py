@@ -1,0 +1,89 @@
+"""The types the numeric and the symbolic twin of a control step share.
+
+Every part of a control step has two forms: a numeric one on NumPy arrays (what the Pinocchio
+loop runs) and a symbolic one on CasADi ``SX`` (what the compiled library is generated from).
+A formula written once for both forms takes and returns a :data:`Matrix`. What a step exposes
+to the tasks and the controllers is :class:`StepKinematics`, generic in the form's matrix type:
+:class:`~softprio_qp.kinematics.Kinematics` is a ``StepKinematics[np.ndarray]`` and
+:class:`~softprio_qp.symbolic.SymbolicKinematics` a ``StepKinematics[ca.SX]`` (mypy holds both
+to it, below).
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Protocol, TypeVar, Union
+
+import casadi as ca
+import numpy as np
+
+#: A matrix of either form: a NumPy array (numeric) or a CasADi ``SX`` (symbolic). The
+#: implementation of a formula that branches on the form takes it; its overloads say that a form
+#: goes in and the same form comes out.
+Matrix = Union[np.ndarray, ca.SX]  # noqa: UP007  (an alias evaluated at run time)
+
+#: The matrix type of one form.
+M = TypeVar("M")
+
+#: A scalar of either form, for a formula written once over scalars.
+Scalar = TypeVar("Scalar", float, ca.SX)
+
+#: A formula written once for both forms: its arguments and its result are all NumPy arrays, or
+#: all CasADi ``SX``.
+Twin = TypeVar("Twin", np.ndarray, ca.SX)
+
+
+class StepKinematics(Protocol[M]):
+    """What one control step exposes about its state, in one form (``M``: its matrix type)."""
+
+    @property
+    def qd(self) -> M:
+        """Joint velocities (nv,) [rad/s]."""
+
+    @property
+    def inertia(self) -> M:
+        """Joint-space inertia ``M(q)`` (nv, nv)."""
+
+    @property
+    def bias(self) -> M:
+        """``f = C(q, qd) qd + g(q)`` (nv,) [N.m]."""
+
+    @property
+    def cholesky(self) -> M:
+        """Upper Cholesky factor ``R`` of ``M = R^T R``."""
+
+    def inertia_times(self, x: M) -> M:
+        """``M x``."""
+
+    def solve_inertia(self, rhs: M) -> M:
+        """``M^-1 rhs``."""
+
+    def frame_position(self, frame_id: int) -> M:
+        """World position of a frame (3,) [m]."""
+
+    def frame_rotation(self, frame_id: int) -> M:
+        """World orientation of a frame (3, 3)."""
+
+    def frame_jacobian(self, frame_id: int) -> M:
+        """World-aligned frame Jacobian (6, nv): linear rows, then angular."""
+
+    def frame_bias_acceleration(self, frame_id: int) -> M:
+        """``Jdot qd`` of the frame (6,)."""
+
+
+class Compilable(Protocol):
+    """A part of a scenario that may have a symbolic form: every task, controller, fitness,
+    obstacle and priority family answers with the same signature."""
+
+    def symbolic_form(self) -> str | None:
+        """Why this part cannot be compiled (``None`` when it can)."""
+
+
+if TYPE_CHECKING:  # mypy holds both twins to the protocol
+    from .kinematics import Kinematics
+    from .symbolic import SymbolicKinematics
+
+    def _numeric_twin(kin: Kinematics) -> StepKinematics[np.ndarray]:
+        return kin
+
+    def _symbolic_twin(skin: SymbolicKinematics) -> StepKinematics[ca.SX]:
+        return skin
