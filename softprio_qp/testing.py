@@ -16,7 +16,8 @@ What the task check relies on (the task contract, :class:`~softprio_qp.tasks.Tas
 from a random state, with the task's own reference over time, the second difference of
 ``error_to`` is compared with that, for two random ``qdd`` (which tests ``A``) and their drift.
 The reference is held at the state's own value (the task's path from the state, made
-``HOLD_DURATION`` long), so that the error is zero at the state, where a rotation error's second
+``HOLD_DURATION`` long; a :class:`~softprio_qp.tasks.TwinTask` with ``twin_value``: its target
+set to that value), so that the error is zero at the state, where a rotation error's second
 derivative is exact. A state where the error does not
 move (a one-sided task, e.g. a repeller outside its safety distance) is not counted; a check
 that found no state where the task acts fails.
@@ -154,6 +155,9 @@ def _check_rows(
     """``e'' = xdd* - A qdd - drift`` at ``(q, qd)`` along two trajectories through it, at ``time``."""
     h, kin = FD_STEP, Kinematics(robot)
     kin.update(q, qd)
+    value = task.twin_value(kin) if hasattr(task, "twin_value") else None
+    if value is not None:  # a two-method task: its reference held where its error is zero
+        task.target = np.asarray(value, dtype=float).ravel()
     task.reset(kin, time + np.array([-h, 0.0, h]))  # steps 0, 1, 2
     for _ in range(2):
         qdd = rng.normal(0.0, 1.0, robot.nv)

@@ -1,6 +1,8 @@
 """Elementary tasks ``A_i(q, qd, t) qdd = b_i(q, qd, t)`` (paper eq. 2, SPEC section 1), one per module.
 
-Every task gives its error to a reference, its Jacobian and its drift ``Jdot qd``, each in a
+A new task may be two methods: :class:`~softprio_qp.tasks.twin.TwinTask` derives the rest from
+its error and its Jacobian, each written once for both forms. Every task gives its error to a
+reference, its Jacobian and its drift ``Jdot qd``, each in a
 numeric form (NumPy, from a :class:`~softprio_qp.kinematics.Kinematics`) and a symbolic one
 (CasADi, from a :class:`~softprio_qp.symbolic.SymbolicKinematics`, same method names with
 ``symbolic_``); the rows ``A = J`` and the PD law ``b = xdd* + Kd (xd* - J qd) + Kp e - Jdot qd``
@@ -19,7 +21,8 @@ from .gaze import GazeTask
 from .joint import JointTask
 from .posture import PostureTask
 from .repeller import RepellerTask
-from .rotations import symbolic_log3
+from .rotations import log3, matrix3, symbolic_log3
+from .twin import TwinTask
 
 __all__ = [
     "FrameOrientationTask",
@@ -32,7 +35,10 @@ __all__ = [
     "RepellerTask",
     "Task",
     "TaskTerms",
+    "TwinTask",
     "gain",
+    "log3",
+    "matrix3",
     "pd_law",
     "symbolic_log3",
 ]

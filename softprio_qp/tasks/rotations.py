@@ -1,5 +1,5 @@
-"""Rotation helpers of the frame tasks, numeric and symbolic side by side: ``log3``, the
-cross-product matrix, the rows of a frame axis."""
+"""Rotation helpers of the frame tasks, numeric and symbolic side by side: ``log3``, a rotation
+from its reference row, the cross-product matrix, the rows of a frame axis."""
 
 from __future__ import annotations
 
@@ -7,6 +7,7 @@ from typing import overload
 
 import casadi as ca
 import numpy as np
+import pinocchio as pin
 
 from ..forms import is_casadi
 from ..twins import Matrix, Twin
@@ -26,6 +27,30 @@ def symbolic_log3(rotation: ca.SX) -> ca.SX:
     sine = ca.sqrt(ca.if_else(small, 1.0, squared))
     angle = ca.atan2(sine, 0.5 * (r[0, 0] + r[1, 1] + r[2, 2] - 1.0))
     return ca.if_else(small, 1.0 + squared / 6.0, angle / sine) * w
+
+
+@overload
+def log3(rotation: np.ndarray) -> np.ndarray: ...
+@overload
+def log3(rotation: ca.SX) -> ca.SX: ...
+def log3(rotation: Matrix) -> Matrix:
+    """The rotation vector (3,) [rad] of a rotation matrix, in its form: ``pin.log3`` numerically,
+    :func:`symbolic_log3` symbolically."""
+    if isinstance(rotation, ca.SX):
+        return symbolic_log3(rotation)
+    return np.asarray(pin.log3(np.asarray(rotation, dtype=float)), dtype=float)
+
+
+@overload
+def matrix3(values: np.ndarray) -> np.ndarray: ...
+@overload
+def matrix3(values: ca.SX) -> ca.SX: ...
+def matrix3(values: Matrix) -> Matrix:
+    """The 3 x 3 matrix of nine values in row-major order (a rotation kept as a reference row),
+    in their form (CasADi reshapes column by column, so its reshape is transposed back)."""
+    if isinstance(values, ca.SX):
+        return ca.reshape(values, 3, 3).T
+    return np.asarray(values, dtype=float).reshape(3, 3)
 
 
 @overload
