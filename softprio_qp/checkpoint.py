@@ -28,7 +28,7 @@ import numpy as np
 from .contexts import ContextLearning
 from .controllers import Controller, for_scenario
 from .errors import ConfigurationError, SoftPrioError
-from .optimizers import GradientOptimizer
+from .optimizers import GradientOptimizer, Method
 from .records import Evaluation, jsonable, write_atomically
 from .run_config import RunConfig, check_memory, check_numbers
 from .scenarios import Scenario
@@ -47,7 +47,7 @@ class RunState:
     """The progress of a run (in memory): what a checkpoint records, and the live optimiser."""
 
     config: RunConfig
-    optimizer: Any
+    optimizer: Method
     best_params: np.ndarray
     best_eval: Evaluation
     evaluations: int

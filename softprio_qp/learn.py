@@ -27,7 +27,7 @@ from .controllers import Controller
 from .errors import ConfigurationError, check_choice
 from .evaluation import BACKENDS, CandidateEvaluator, ContextEvaluator
 from .executors import resolve_executor
-from .optimizers import GradientOptimizer, Optimizer
+from .optimizers import GradientOptimizer, Method
 from .outputs import check_folder, owned_by
 from .records import Evaluation, GenerationReport, LearnResult
 from .run_config import RunConfig, initial_mean
@@ -163,7 +163,7 @@ def _checked_outputs(workers: Any, backend: Any, checkpoint: str | Path | None, 
 
 
 def _result(
-    state: RunState, opt: Optimizer, evaluator: CandidateEvaluator | ContextEvaluator, wall_s: float,
+    state: RunState, opt: Method, evaluator: CandidateEvaluator | ContextEvaluator, wall_s: float,
     interrupted: bool, checkpoint: str | Path | None = None,
 ) -> LearnResult:  # fmt: skip
     """The run's record, with its best parameters replayed once in detail (numpy backend); a run
@@ -221,7 +221,7 @@ def _resumed(folder: str | Path, scenario: Any, controller: Any) -> RunState:
 
 
 def _loop(
-    opt: Optimizer, evaluator: CandidateEvaluator | ContextEvaluator, book: _Book, total: int, shield: HeldSignals
+    opt: Method, evaluator: CandidateEvaluator | ContextEvaluator, book: _Book, total: int, shield: HeldSignals
 ) -> bool:
     """Generations until ``total`` or the callback says stop; ``True`` when Ctrl-C (or SIGTERM,
     which the command line turns into one) ended it."""
@@ -264,7 +264,7 @@ def _gradient_loop(
 
 @contextlib.contextmanager
 def _evaluator(
-    config: RunConfig, opt: Optimizer, backend: str, workers: int, executor: Any, scheduler: str | None
+    config: RunConfig, opt: Method, backend: str, workers: int, executor: Any, scheduler: str | None
 ) -> Iterator[CandidateEvaluator | ContextEvaluator]:
     """The candidate evaluator of the run (and its executor), closed however the run ends; over
     the run's training contexts when it learns over contexts."""
@@ -299,7 +299,7 @@ def _evaluator(
             closer.close()
 
 
-def _first_state(config: RunConfig, opt: Optimizer, evaluator: CandidateEvaluator | ContextEvaluator) -> RunState:
+def _first_state(config: RunConfig, opt: Method, evaluator: CandidateEvaluator | ContextEvaluator) -> RunState:
     """The state before the first generation: the start evaluated, the manual profile scored
     (over the training contexts, for a run over contexts)."""
     manual_fitness = None

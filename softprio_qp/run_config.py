@@ -11,7 +11,7 @@ import numpy as np
 from .contexts import ContextLearning, ContextPolicy, space_of
 from .controllers import Controller, for_scenario
 from .errors import ConfigurationError, check_choice
-from .optimizers import Optimizer, Start, default_popsize
+from .optimizers import Method, Start, default_popsize
 from .optimizers import build as build_optimizer
 from .optimizers import resolve as resolve_optimizer
 from .scenarios import Scenario
@@ -132,7 +132,7 @@ class RunConfig:
         theta0 = initial_mean(self.scenario, self.n_params, self.init, self.seed, self.controller.name)
         return theta0 if policy is None else policy.start(theta0)
 
-    def build_optimizer(self) -> Optimizer:
+    def build_optimizer(self) -> Method:
         """The optimiser, told at construction everything it may plan with: the budget
         (generations x population) and the scenario's enforced constraints."""
         x0 = self.start()

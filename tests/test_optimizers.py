@@ -12,6 +12,7 @@ import pytest
 
 from softprio_qp import ConfigurationError, UnknownNameError, learn, optimizers
 from softprio_qp.learn import load_checkpoint
+from softprio_qp.optimizers import Optimizer, Searcher
 from softprio_qp.optimizers.gradient import CasadiGradient
 from softprio_qp.records import Evaluation
 
@@ -73,8 +74,8 @@ def test_gradient_optimizer_finds_the_optimum_of_a_quadratic():
     x, value = opt.best
     np.testing.assert_allclose(x, OPTIMUM, atol=1e-5)
     assert sum(iterations) == opt.forward_passes == opt.backward_passes
-    with pytest.raises(ConfigurationError, match="not a population method"):
-        opt.ask()
+    assert not hasattr(opt, "ask") and not hasattr(opt, "tell")  # self-driven: no ask/tell to misuse
+    assert isinstance(opt, Searcher) and not isinstance(opt, Optimizer)
 
 
 @pytest.mark.parametrize("name", [*POPULATION, "casadi-gradient"])

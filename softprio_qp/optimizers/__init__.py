@@ -7,7 +7,7 @@ compiled rollout), ``cmaes+gradient`` (CMA-ES generations, then ``casadi-gradien
 best) and ``nevergrad:<Name>`` (any nevergrad optimiser).
 """
 
-from .base import REGISTRY, GradientOptimizer, Optimizer, Start, default_popsize, losses, register
+from .base import REGISTRY, GradientOptimizer, Method, Optimizer, Searcher, Start, default_popsize, losses, register
 from .cmaes import CMAES
 from .constrained import ConstrainedCMAES
 from .gradient import CasadiGradient
@@ -22,9 +22,11 @@ __all__ = [
     "REGISTRY",
     "ConstrainedCMAES",
     "GradientOptimizer",
+    "Method",
     "OnePlusOneConstrained",
     "OnePlusOneThenGradient",
     "Optimizer",
+    "Searcher",
     "Start",
     "build",
     "losses",

@@ -33,7 +33,6 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from ..errors import ConfigurationError
 from ..registry import Registry
 
 if TYPE_CHECKING:
@@ -61,30 +60,21 @@ class Start:
     constraints: tuple[str, ...] = ()
 
 
-class Optimizer(ABC):
-    """Ask/tell minimiser of a loss over parameter vectors.
-
-    Implementations take ``(start: Start, **options)`` in their constructor; what a
-    :class:`Start` holds beyond the start itself (the budget, the constraints) may be ignored.
-    An optimiser must be deterministic given its ``Start`` and what it was told: a resumed run
-    rebuilds it and tells it the recorded generations again, then continues exactly where it
-    stopped (keep the random state inside the object, seeded from ``start.seed``).
+class Searcher(ABC):
+    """What every optimiser is, whichever way it is driven: a minimiser of a loss over
+    parameter vectors with a best point so far. Implementations take ``(start: Start,
+    **options)`` in their constructor; what a :class:`Start` holds beyond the start itself (the
+    budget, the constraints) may be ignored. The learning loop dispatches on the two ways:
+    :class:`Optimizer` (ask/tell: the loop asks for populations) and :class:`GradientOptimizer`
+    (self-driven: the loop hands it a differentiable problem).
 
     Attributes:
-        uses_constraints: Whether :meth:`tell` reads the margins and the raw fitness; the
-            learning loop then runs every episode to the horizon.
+        uses_constraints: Whether it reads the margins and the raw fitness; the learning loop
+            then runs every episode to the horizon.
     """
 
     name: str = "optimizer"
     uses_constraints: bool = False
-
-    @abstractmethod
-    def ask(self) -> list[np.ndarray]:
-        """Candidates of the next generation."""
-
-    @abstractmethod
-    def tell(self, candidates: Sequence[np.ndarray], evaluations: Sequence[Evaluation]) -> None:
-        """Report the evaluations of the candidates of the last :meth:`ask`."""
 
     def stop(self) -> dict[str, Any]:
         """Why the optimiser would stop (empty while it would go on)."""
@@ -101,6 +91,24 @@ class Optimizer(ABC):
         """Candidates per generation."""
 
 
+class Optimizer(Searcher):
+    """Ask/tell minimiser: the learning loop asks for a population, evaluates it and tells.
+
+    An optimiser must be deterministic given its ``Start`` and what it was told: a resumed run
+    rebuilds it and tells it the recorded generations again, then continues exactly where it
+    stopped (keep the random state inside the object, seeded from ``start.seed``). With
+    :attr:`uses_constraints`, :meth:`tell` reads the margins and the raw fitness.
+    """
+
+    @abstractmethod
+    def ask(self) -> list[np.ndarray]:
+        """Candidates of the next generation."""
+
+    @abstractmethod
+    def tell(self, candidates: Sequence[np.ndarray], evaluations: Sequence[Evaluation]) -> None:
+        """Report the evaluations of the candidates of the last :meth:`ask`."""
+
+
 #: ``(params) -> (smooth loss, gradient, real evaluation)``
 GradientProblem = Callable[[np.ndarray], "tuple[float, np.ndarray, Evaluation]"]
 #: ``(points, evaluations[, passes]) -> False to stop``, called after every iteration; ``passes``
@@ -110,10 +118,10 @@ OnIteration = Callable[..., "bool | None"]
 Population = Callable[[list[np.ndarray]], "list[Evaluation]"]
 
 
-class GradientOptimizer(Optimizer):
+class GradientOptimizer(Searcher):
     """The second interface: a method that drives its own iterations on a differentiable
-    problem instead of asking for populations. The learning loop builds the problem from
-    :attr:`weights` and :attr:`smooth_effort` and calls :meth:`run`."""
+    problem instead of asking for populations (it has no ask/tell). The learning loop builds the
+    problem from :attr:`weights` and :attr:`smooth_effort` and calls :meth:`run`."""
 
     #: The temperature of the smooth effort in the gradient's loss, a fraction of ``u_max``
     #: (0: the fitness's own effort term).
@@ -134,15 +142,13 @@ class GradientOptimizer(Optimizer):
         return ``False`` to stop. ``evaluate`` runs a population of candidates without their
         gradients (for a method that also samples)."""
 
-    def ask(self) -> list[np.ndarray]:
-        raise ConfigurationError(f"{self.name} is not a population method: learn() drives it through run()")
-
-    def tell(self, candidates: Sequence[np.ndarray], evaluations: Sequence[Evaluation]) -> None:
-        raise ConfigurationError(f"{self.name} is not a population method: learn() drives it through run()")
-
     @property
     def popsize(self) -> int:
         return 1
+
+
+#: An optimiser of either kind (what a run's configuration builds).
+Method = Optimizer | GradientOptimizer
 
 
 def losses(evaluations: Sequence[Evaluation]) -> list[float]:
@@ -174,5 +180,5 @@ class BestTracker:
             self.value = (np.array(candidates[i], dtype=float), float(losses[i]))
 
 
-REGISTRY: Registry[Optimizer] = Registry("optimizer", "softprio_qp.optimizers")
+REGISTRY: Registry[Method] = Registry("optimizer", "softprio_qp.optimizers")
 register = REGISTRY.register

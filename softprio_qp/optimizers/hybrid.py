@@ -17,7 +17,17 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import ConfigurationError
-from .base import BestTracker, GradientOptimizer, GradientProblem, OnIteration, Population, Start, losses, register
+from .base import (
+    BestTracker,
+    GradientOptimizer,
+    GradientProblem,
+    OnIteration,
+    Optimizer,
+    Population,
+    Start,
+    losses,
+    register,
+)
 from .cmaes import CMAES
 from .gradient import CasadiGradient
 
@@ -51,9 +61,10 @@ class CMAESThenGradient(GradientOptimizer):
         self.population = int(population)
         from .lookup import make  # the registry's names (lookup imports this module's siblings)
 
-        self._search = make(self.search, start.x0, start.sigma0, start.seed, start.popsize, None, start.constraints)
-        if isinstance(self._search, GradientOptimizer):
+        search = make(self.search, start.x0, start.sigma0, start.seed, start.popsize, None, start.constraints)
+        if isinstance(search, GradientOptimizer):
             raise ConfigurationError(f"{self.name} searches with an ask/tell optimiser, not {self.search!r}")
+        self._search: Optimizer = search
         self.uses_constraints = self._search.uses_constraints
         self.gradient_options = {"penalty": penalty, "smooth_effort": smooth_effort, "span": span}
         self._gradient = CasadiGradient(start, **self.gradient_options)  # its options checked before any rollout

@@ -9,13 +9,13 @@ from typing import Any
 import numpy as np
 
 from ..errors import ConfigurationError
-from .base import REGISTRY, Optimizer, Start
+from .base import REGISTRY, Method, Start
 from .nevergrad import Nevergrad, check_name
 
 NEVERGRAD_PREFIX = "nevergrad:"
 
 
-def resolve(name: str) -> Callable[..., Optimizer]:
+def resolve(name: str) -> Callable[..., Method]:
     """The factory of optimiser ``name`` (a registered name or ``nevergrad:<Name>``).
 
     Raises:
@@ -25,14 +25,14 @@ def resolve(name: str) -> Callable[..., Optimizer]:
         ng_name = name[len(NEVERGRAD_PREFIX) :]
         check_name(ng_name)
 
-        def factory(start: Start, **options: Any) -> Optimizer:
+        def factory(start: Start, **options: Any) -> Method:
             return Nevergrad(ng_name, start, **options)
 
         return factory
     return REGISTRY.get(name)
 
 
-def build(name: str, start: Start, options: dict[str, Any]) -> Optimizer:
+def build(name: str, start: Start, options: dict[str, Any]) -> Method:
     """The optimiser ``name`` from a :class:`Start` and its options; an option it does not take
     is refused, listing those it does.
 
@@ -45,7 +45,7 @@ def build(name: str, start: Start, options: dict[str, Any]) -> Optimizer:
     return factory(start, **options)
 
 
-def check_options(name: str, factory: Callable[..., Optimizer], options: dict[str, Any]) -> None:
+def check_options(name: str, factory: Callable[..., Method], options: dict[str, Any]) -> None:
     """Refuse ``options`` an optimiser's constructor does not name (one that passes further
     options on, to pycma or SciPy, checks those itself)."""
     parameters = inspect.signature(factory).parameters
@@ -68,7 +68,7 @@ def make(
     budget: int | None = None,
     constraints: Sequence[str] = (),
     **options: Any,
-) -> Optimizer:
+) -> Method:
     """Build the optimiser ``name`` (a registered name or ``nevergrad:<Name>``) from the fields
     of a :class:`~softprio_qp.optimizers.base.Start` and its own options.
 
