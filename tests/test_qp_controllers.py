@@ -392,3 +392,21 @@ def test_an_unknown_qp_solver_names_the_installed_ones(kuka_table):
     with pytest.raises(ConfigurationError, match="proxsuite") as info:
         controllers.for_scenario(kuka_table, "uf-qp", {"qp_solver": "no-such-solver"})
     assert all(name in str(info.value) for name in qp_solver_names())
+
+
+def test_the_qp_options_are_a_record_and_flat_where_a_user_types_them():
+    from softprio_qp.controllers import make
+    from softprio_qp.controllers.qp import QPOptions
+
+    ghc = make("ghc", eps_abs=1e-8, metric="inertia")  # flat, as --option gives them
+    assert ghc.qp == QPOptions(eps_abs=1e-8) and ghc.metric == "inertia"
+    assert make("ghc").qp.eps_abs == 1e-6 and make("hqp").qp.qp_solver == "daqp"  # each one's default
+    options = ghc.options()
+    assert options["eps_abs"] == 1e-8 and options["metric"] == "inertia" and options["qp_solver"] == "proxsuite"
+    assert make("ghc", **options).options() == options  # what result.json records builds it again
+    with pytest.raises(ConfigurationError, match="horizon must be >= 1"):
+        QPOptions(horizon=0)
+    with pytest.raises(ConfigurationError, match="joint_limits"):
+        make("uf-qp", joint_limits="maybe")
+    with pytest.raises(ConfigurationError, match="eps_abs"):  # an unknown option lists the valid ones
+        make("uf-qp", eps=1e-3)

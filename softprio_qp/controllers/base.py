@@ -128,8 +128,9 @@ def make(name: str, /, **options: Any) -> Controller:
             of the wrong kind), listing the controller's options.
     """
     factory = REGISTRY.get(name)
+    build = getattr(factory, "from_options", factory)  # a QP controller splits off its QPOptions
     try:
-        return factory(**options)
+        return build(**options)
     except (TypeError, ValueError, OverflowError) as exc:
         if isinstance(exc, SoftPrioError):
             raise

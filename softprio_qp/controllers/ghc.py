@@ -37,7 +37,7 @@ symbolic projectors (for any number of tasks) and leaves it to DAQP in the gener
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import Any, cast, overload
+from typing import cast, overload
 
 import casadi as ca
 import numpy as np
@@ -60,7 +60,7 @@ from .projectors import (
     symbolic_generalized_projectors,
     symbolic_pair_priority_matrix,
 )
-from .qp import QPController
+from .qp import QPController, QPOptions
 
 #: Ridge on ``S`` relative to its mean eigenvalue (the module note).
 S_RIDGE = 1e-12
@@ -78,11 +78,12 @@ class GHCController(QPController):
             ``rank_tol`` times its norm is dependent.
         pairs: ``"all"`` (one profile per task pair, the paper's) or ``"ranking"`` (one level
             profile per task, the pairs from the levels).
-        limits: The QP options of :class:`~softprio_qp.controllers.qp.QPController`
-            (``joint_limits``, ``velocity_limits``, ``horizon``, ``dt``, ``eps_abs`` 1e-6 here, ...).
+        qp: The :class:`~softprio_qp.controllers.qp.QPOptions` (``joint_limits``,
+            ``velocity_limits``, ``horizon``, ``dt``, ``eps_abs`` 1e-6 here, ...).
     """
 
     own_options = ("metric", "activations", "regularization", "rank_tol", "pairs")
+    default_qp = QPOptions(eps_abs=1e-6)
 
     def __init__(
         self,
@@ -91,14 +92,15 @@ class GHCController(QPController):
         regularization: float = 1e-4,
         rank_tol: float = 1e-6,
         pairs: str = "all",
-        **limits: Any,
+        *,
+        qp: QPOptions | None = None,
     ) -> None:
         check_choice("GHC metric", metric, ("identity", "inertia"))
         check_choice("GHC pairs", pairs, ("all", "ranking"))
         self.pairs = pairs
         if not regularization > 0.0:
             raise ConfigurationError("regularization must be positive")
-        super().__init__(**{"eps_abs": 1e-6, **limits})
+        super().__init__(qp)
         self.metric = metric
         self.activations = check_flag("activations", activations)
         self.regularization = float(regularization)

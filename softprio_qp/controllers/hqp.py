@@ -48,8 +48,7 @@ from ..symbolic import SymbolicKinematics
 from ..tasks import Task
 from .base import Torques, register
 from .projectors import orthonormalised, symbolic_orthonormalised
-from .qp import QPController
-from .qp_solvers import make_qp
+from .qp import QPController, QPOptions
 
 
 def parse_orders(value: Any) -> list[list[str]] | None:
@@ -74,8 +73,8 @@ class HQPController(QPController):
         regularization: ``eps``, the weight of ``|y|^2`` in every level (strict convexity; the
             smallest change that serves the level).
         rank_tol: Gram-Schmidt rank rule of the levels' null spaces.
-        limits: The QP options of :class:`~softprio_qp.controllers.qp.QPController`, but
-            ``qp_solver`` defaults to ``"daqp"``: a level's constraints ``[N; M N]`` are rank
+        qp: The :class:`~softprio_qp.controllers.qp.QPOptions`, but ``qp_solver`` defaults to
+            ``"daqp"``: a level's constraints ``[N; M N]`` are rank
             deficient by construction (``N`` a projector), and on such QPs ProxSuite 0.x can
             loop without returning (a learned ``jaco-wall`` profile's replay hung for minutes
             inside ``solve``, its iteration limit notwithstanding; DAQP replays it in 4.7 s). DAQP
@@ -87,17 +86,19 @@ class HQPController(QPController):
     smooth_in_priorities = False
 
     own_options = ("orders", "regularization", "rank_tol")
+    default_qp = QPOptions(qp_solver="daqp")
 
     def __init__(
         self,
         orders: Any = None,
         regularization: float = 1e-6,
         rank_tol: float = 1e-6,
-        **limits: Any,
+        *,
+        qp: QPOptions | None = None,
     ) -> None:
         if not regularization > 0.0:
             raise ConfigurationError("regularization must be positive")
-        super().__init__(**{"qp_solver": "daqp", **limits})
+        super().__init__(qp)
         self.orders = parse_orders(orders)
         self.regularization = float(regularization)
         self.rank_tol = float(rank_tol)
@@ -129,10 +130,7 @@ class HQPController(QPController):
         nv = robot.nv
         self._nv = nv
         self._prepare(robot, nv, 2 * nv, dt)
-        self._level_qps = [
-            [make_qp(self.qp_solver, nv, 2 * nv, self.eps_abs, self.max_iter, self.reuse_active_set) for _ in order]
-            for order in self._order_indices
-        ]
+        self._level_qps = [[self.new_qp(nv, 2 * nv) for _ in order] for order in self._order_indices]
         self._free = np.full(nv, np.inf)
 
     def _pick(self, schedule: Any) -> int:

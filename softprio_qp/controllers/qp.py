@@ -7,6 +7,7 @@ is DAQP's (:mod:`softprio_qp.compiled.qp`).
 
 from __future__ import annotations
 
+from dataclasses import asdict, dataclass, fields, replace
 from typing import Any
 
 import casadi as ca
@@ -19,15 +20,14 @@ from ..robots import Robot
 from ..symbolic import SymbolicKinematics
 from .base import Controller, Torques
 from .bounds import AccelerationBounds
-from .qp_solvers import make_qp, qp_solver_names
+from .qp_solvers import DaqpQP, QpsolversQP, WarmQP, make_qp, qp_solver_names
 
 
-class QPController(Controller):
-    """What ``uf-qp`` and ``ghc`` share: the robot's limits, the QP backend, the failure path.
+@dataclass(frozen=True, kw_only=True)
+class QPOptions:
+    """How a QP controller solves its QP and which of the robot's limits it enforces.
 
-    Subclasses pass these options on to this constructor and call :meth:`_prepare` in ``reset``.
-
-    Args:
+    Attributes:
         joint_limits: Bound ``qdd`` so joint positions stay in range over ``horizon`` steps.
         velocity_limits: Bound ``qdd`` so joint speeds stay under their limits.
         horizon: Control periods the position bound looks ahead.
@@ -41,44 +41,87 @@ class QPController(Controller):
         reuse_active_set: With ProxSuite, first try the previous step's active set (a KKT
             solve, accepted only when it satisfies every optimality condition) and call
             ProxSuite only when it does not.
+
+    Raises:
+        ConfigurationError: On a horizon under 1, a non-positive ``dt``, an unknown solver or a
+            flag that is not a boolean.
+    """
+
+    joint_limits: bool = True
+    velocity_limits: bool = True
+    horizon: int = 10
+    dt: float | None = None
+    eps_abs: float = 1e-7
+    max_iter: int = 1000
+    qp_solver: str = "proxsuite"
+    reuse_active_set: bool = True
+
+    def __post_init__(self) -> None:
+        if self.horizon < 1 or (self.dt is not None and not self.dt > 0.0):
+            raise ConfigurationError("horizon must be >= 1 and dt positive (or None: the rollout's period)")
+        check_choice("qp_solver", self.qp_solver, qp_solver_names())
+        for flag in ("joint_limits", "velocity_limits", "reuse_active_set"):
+            object.__setattr__(self, flag, check_flag(flag, getattr(self, flag)))
+        object.__setattr__(self, "horizon", int(self.horizon))
+        object.__setattr__(self, "dt", None if self.dt is None else float(self.dt))
+        object.__setattr__(self, "eps_abs", float(self.eps_abs))
+        object.__setattr__(self, "max_iter", int(self.max_iter))
+
+
+#: The option names of :class:`QPOptions`, in order.
+QP_OPTIONS = tuple(f.name for f in fields(QPOptions))
+
+
+class QPController(Controller):
+    """What ``uf-qp``, ``ghc`` and ``hqp`` share: the robot's limits, the QP backend, the failure
+    path. Subclasses take ``qp: QPOptions`` and call :meth:`_prepare` in ``reset``.
+
+    The controllers' options are flat on the command line and in result files
+    (``--option eps_abs=1e-8``): :meth:`from_options` splits them into the subclass's own and a
+    :class:`QPOptions` (over the subclass's :attr:`default_qp`), and :meth:`options` reports them
+    flat again.
+
+    Args:
+        qp: The QP options (:attr:`default_qp` when ``None``).
     """
 
     #: The subclass's own options, reported by :meth:`options` with the QP options.
     own_options: tuple[str, ...] = ()
+    #: The QP options a subclass starts from.
+    default_qp = QPOptions()
 
-    def __init__(
-        self,
-        joint_limits: bool = True,
-        velocity_limits: bool = True,
-        horizon: int = 10,
-        dt: float | None = None,
-        eps_abs: float = 1e-7,
-        max_iter: int = 1000,
-        qp_solver: str = "proxsuite",
-        reuse_active_set: bool = True,
-    ) -> None:
-        if horizon < 1 or (dt is not None and not dt > 0.0):
-            raise ConfigurationError("horizon must be >= 1 and dt positive (or None: the rollout's period)")
-        check_choice("qp_solver", qp_solver, qp_solver_names())
-        self.joint_limits = check_flag("joint_limits", joint_limits)
-        self.velocity_limits = check_flag("velocity_limits", velocity_limits)
-        self.horizon = int(horizon)
-        self.dt = None if dt is None else float(dt)
-        self.period = self.dt  # the control period the bounds use; reset() sets it when None
-        self.eps_abs = float(eps_abs)
-        self.max_iter = int(max_iter)
-        self.qp_solver = qp_solver
-        self.reuse_active_set = check_flag("reuse_active_set", reuse_active_set)
+    def __init__(self, qp: QPOptions | None = None) -> None:
+        if qp is not None and not isinstance(qp, QPOptions):
+            raise ConfigurationError(f"qp must be a QPOptions, got {qp!r}")
+        self.qp = type(self).default_qp if qp is None else qp
+        self.period = self.qp.dt  # the control period the bounds use; reset() sets it when None
+
+    @classmethod
+    def from_options(cls, **options: Any) -> Controller:
+        """The controller from flat options: the :data:`QP_OPTIONS` among them over
+        :attr:`default_qp`, the rest the subclass's own."""
+        qp = {name: options.pop(name) for name in QP_OPTIONS if name in options}
+        return cls(**options, qp=replace(cls.default_qp, **qp))
+
+    joint_limits = property(lambda self: self.qp.joint_limits)
+    velocity_limits = property(lambda self: self.qp.velocity_limits)
+    horizon = property(lambda self: self.qp.horizon)
+    dt = property(lambda self: self.qp.dt)
 
     def options(self) -> dict[str, Any]:
-        names = (*self.own_options, "joint_limits", "velocity_limits", "horizon", "dt", "eps_abs", "max_iter")
-        return {name: getattr(self, name) for name in (*names, "qp_solver", "reuse_active_set")}
+        own = {name: getattr(self, name) for name in self.own_options}
+        return {**own, **asdict(self.qp)}
+
+    def new_qp(self, n: int, n_in: int) -> WarmQP | DaqpQP | QpsolversQP:
+        """A QP of ``n`` variables and ``n_in`` rows, solved as :attr:`qp` says."""
+        qp = self.qp
+        return make_qp(qp.qp_solver, n, n_in, qp.eps_abs, qp.max_iter, qp.reuse_active_set)
 
     def _prepare(self, robot: Robot, n: int, n_in: int, dt: float) -> None:
         """A fresh QP of ``n`` variables and ``n_in`` rows, the bounds (for the control period
         ``dt`` unless the ``dt`` option fixes one) and the torque limits."""
-        self.period = self.dt if self.dt is not None else float(dt)
-        self._qp = make_qp(self.qp_solver, n, n_in, self.eps_abs, self.max_iter, self.reuse_active_set)
+        self.period = self.qp.dt if self.qp.dt is not None else float(dt)
+        self._qp = self.new_qp(n, n_in)
         self._bounds = AccelerationBounds(
             robot, self.period, self.horizon, velocity=self.velocity_limits, position=self.joint_limits
         )

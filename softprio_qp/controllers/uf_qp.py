@@ -21,7 +21,7 @@ QP, assembled by the same formulas, is DAQP's.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import Any, cast
+from typing import cast
 
 import casadi as ca
 import numpy as np
@@ -34,7 +34,7 @@ from ..stack import SymbolicTaskStack, TaskStack
 from ..symbolic import SymbolicKinematics
 from ..tasks import Task
 from .base import Torques, register
-from .qp import QPController
+from .qp import QPController, QPOptions
 from .uf import _resolve_metric
 
 
@@ -49,8 +49,9 @@ class UFQPController(QPController):
             the QP stays strictly convex and picks the smallest torque. It is not put on
             ``qdd``: the light wrist joints have large null-space accelerations, and even 1e-9
             on ``|qdd|^2`` moved the solution by 2 % there.
-        limits: The QP options of :class:`~softprio_qp.controllers.qp.QPController`
-            (``joint_limits``, ``velocity_limits``, ``horizon``, ``dt``, ``eps_abs`` 1e-7, ...).
+        qp: The :class:`~softprio_qp.controllers.qp.QPOptions` (``joint_limits``,
+            ``velocity_limits``, ``horizon``, ``dt``, ``eps_abs`` 1e-7, ...); flat on the command
+            line (``--option eps_abs=1e-8``).
     """
 
     own_options = ("metric", "lam", "regularization")
@@ -60,13 +61,14 @@ class UFQPController(QPController):
         metric: str = "operational-space",
         lam: float | Sequence[float] = 100.0,
         regularization: float = 1e-9,
-        **limits: Any,
+        *,
+        qp: QPOptions | None = None,
     ) -> None:
         self.metric = _resolve_metric(metric)
         lam_array = np.atleast_1d(np.asarray(lam, dtype=float))
         if not np.all(np.isfinite(lam_array)) or np.any(lam_array <= 0.0):
             raise ConfigurationError(f"lam must be positive and finite, got {lam}")
-        super().__init__(**limits)
+        super().__init__(qp)
         self.lam = lam_array
         self.regularization = float(regularization)
 
