@@ -29,6 +29,7 @@ from .contexts import ContextLearning
 from .controllers import Controller, for_scenario
 from .errors import ConfigurationError, SoftPrioError
 from .optimizers import GradientOptimizer, Method
+from .problem import Problem
 from .records import Evaluation, jsonable, write_atomically
 from .run_config import RunConfig, check_memory, check_numbers
 from .scenarios import Scenario
@@ -182,7 +183,7 @@ def _rebuild_config(reader: _Reader, scenario: Scenario | None, controller: Cont
     optimizer, generations = reader.get("optimizer", str, raw), reader.get("generations", int, raw)
     sigma0, seed = reader.get("sigma0", float, raw), reader.get("seed", int, raw)
     options = reader.get("optimizer_options", dict, raw)
-    n_params = scenario.priorities_for(controller.profiles(len(scenario.tasks))).n_params
+    n_params = Problem.of(scenario, controller).n_params
     try:  # the same checks as a run started from the command line: a checkpoint is data
         check_numbers(generations, popsize, sigma0, seed, optimizer, options)
         check_memory(popsize, n_params)

@@ -34,9 +34,10 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from .contexts import ContextPolicy, combine, learning_base, space_of
-from .controllers import Controller, for_scenario
+from .controllers import Controller
 from .errors import ConfigurationError, check_choice
 from .executors import available_cores, single_threaded_children, spawn_pool
+from .problem import Problem, problem_of
 from .records import Evaluation
 from .rollout import RolloutEngine
 from .scenarios import Scenario
@@ -71,9 +72,7 @@ def resolve_backend(backend: str, scenario: Scenario, controller: Controller) ->
 
 
 class _Spec(NamedTuple):
-    scenario: Scenario
-    controller: Controller
-    stop_on_violation: bool
+    problem: Problem
     backend: str = "numpy"
 
 
@@ -84,14 +83,14 @@ def _evaluate_chunk(key: str, spec: bytes, candidates: list[np.ndarray]) -> list
     """Evaluate a chunk in a worker, building its engine once per ``key``."""
     engine = _WORKER_ENGINES.get(key)
     if engine is None:
-        scenario, controller, stop, backend = pickle.loads(spec)
+        problem, backend = pickle.loads(spec)
         if backend == "casadi":
             from .compiled.rollout import CasadiRollout
 
             # one thread per worker: the workers are the parallelism
-            engine = CasadiRollout(scenario, controller, threads=1, early_stop=stop)
+            engine = CasadiRollout(problem, threads=1)
         else:
-            engine = RolloutEngine(scenario, controller, stop_on_violation=stop)
+            engine = RolloutEngine(problem)
         _WORKER_ENGINES[key] = engine
     if isinstance(engine, RolloutEngine):
         return [evaluate(engine, c) for c in candidates]
@@ -102,8 +101,9 @@ class CandidateEvaluator:
     """Evaluates candidates on a backend, serially or on an executor.
 
     Args:
-        scenario: The mission.
-        controller: A controller instance or a registered name.
+        scenario: The :class:`~softprio_qp.problem.Problem` (its stop rule replaced by
+            ``full_episodes``'s), or the mission (with ``controller``).
+        controller: With a mission: a controller instance or a registered name.
         workers: For the numpy backend, processes of a ``spawn`` pool (1: this process); for
             the casadi backend, threads of its population map (1: all cores).
         backend: ``"numpy"``, ``"casadi"`` or ``"auto"``.
@@ -121,8 +121,8 @@ class CandidateEvaluator:
 
     def __init__(
         self,
-        scenario: Scenario,
-        controller: Controller | str,
+        scenario: Scenario | Problem,
+        controller: Controller | str | None = None,
         workers: int = 1,
         backend: str = "numpy",
         executor: Executor | None = None,
@@ -130,9 +130,10 @@ class CandidateEvaluator:
         chunks_per_worker: int | None = None,
         executor_name: str | None = None,
     ) -> None:
-        if isinstance(controller, str):
-            controller = for_scenario(scenario, controller)
-        self.engine = RolloutEngine(scenario, controller, stop_on_violation=not full_episodes)
+        problem = problem_of(scenario, controller, not full_episodes)
+        scenario, controller = problem.scenario, problem.controller
+        self.problem = problem
+        self.engine = RolloutEngine(problem)
         self.controller = controller
         self.workers = int(workers)
         if self.workers < 1:
@@ -152,7 +153,7 @@ class CandidateEvaluator:
             # built here in any case: it fills the cache the workers load from, and a gradient
             # optimiser runs on it
             try:
-                self.compiled = CasadiRollout(scenario, controller, threads=threads, early_stop=not full_episodes)
+                self.compiled = CasadiRollout(problem, threads=threads)
             except ConfigurationError as exc:  # the compiler failed, or built what does not load
                 if backend != "auto":
                     raise
@@ -165,7 +166,7 @@ class CandidateEvaluator:
         self._key = ""
         if executor is not None or self.workers > 1:
             # what the workers build their engine from (only picklable setups go to workers)
-            self._spec = pickle.dumps(tuple(_Spec(scenario, controller, not full_episodes, self.backend)))
+            self._spec = pickle.dumps(tuple(_Spec(problem, self.backend)))
             self._key = hashlib.sha1(self._spec).hexdigest()
         if executor is not None:
             self._executor = executor

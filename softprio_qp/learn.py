@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 
 from .checkpoint import CHECKPOINT, RunState, load_checkpoint, save_checkpoint
-from .contexts import ContextLearning, ContextPolicy, learning_base
+from .contexts import ContextLearning, ContextPolicy
 from .controllers import Controller
 from .errors import ConfigurationError, check_choice
 from .evaluation import BACKENDS, CandidateEvaluator, ContextEvaluator
@@ -274,8 +274,7 @@ def _evaluator(
     pool, closer = resolve_executor(executor, workers, scheduler)
     try:
         base = CandidateEvaluator(
-            config.scenario if config.contexts is None else learning_base(config.scenario, config.contexts.space),
-            config.controller,
+            config.learning_problem(opt.uses_constraints),
             workers=workers,
             backend="casadi" if gradient and backend == "auto" else backend,
             executor=pool,

@@ -20,10 +20,11 @@ from typing import Any
 import numpy as np
 
 from .constraints import ConstraintLog, Limits, first_failure
-from .controllers import Controller, as_torques, for_scenario
+from .controllers import Controller, as_torques
 from .errors import ConfigurationError, SimulationDiverged
 from .kinematics import Kinematics
 from .priorities import Priorities
+from .problem import Problem, problem_of
 from .records import Rollout, read_only
 from .scenarios import Scenario
 from .simulators import PinocchioSimulator, Simulator
@@ -34,12 +35,13 @@ class RolloutEngine:
     """Reusable machinery to run many rollouts of one scenario with one controller.
 
     Args:
-        scenario: The mission.
-        controller: A controller instance, or a registered name (built with the scenario's
-            tuned options for that name).
+        scenario: The :class:`~softprio_qp.problem.Problem`, or the mission (with ``controller``).
+        controller: With a mission: a controller instance, or a registered name (built with the
+            scenario's tuned options for that name); ``"uf"`` when omitted.
         stop_on_violation: End the episode at the first violated enforced constraint (fast,
             what the paper's fitness needs); ``False`` runs on to the horizon (except on
-            divergence) so margins cover the whole episode.
+            divergence) so margins cover the whole episode. ``None``: the problem's rule (a
+            mission's: stop).
         simulator: What integrates the dynamics, a :class:`~softprio_qp.simulators.Simulator`;
             the scenario's :class:`~softprio_qp.simulators.PinocchioSimulator` by default
             (:class:`~softprio_qp.simulators.pybullet_sim.PybulletSimulator` validates).
@@ -47,19 +49,14 @@ class RolloutEngine:
 
     def __init__(
         self,
-        scenario: Scenario,
-        controller: Controller | str = "uf",
-        stop_on_violation: bool = True,
+        scenario: Scenario | Problem,
+        controller: Controller | str | None = None,
+        stop_on_violation: bool | None = None,
         simulator: Simulator | None = None,
     ) -> None:
-        if not isinstance(scenario, Scenario):
-            raise ConfigurationError(
-                f"scenario must be a Scenario (or, for rollout(), a registered name), got {scenario!r}"
-            )
-        if isinstance(controller, str):
-            controller = for_scenario(scenario, controller)
-        elif not isinstance(controller, Controller):
-            raise ConfigurationError(f"controller must be a Controller or a registered name, got {controller!r}")
+        problem = problem_of(scenario, controller, stop_on_violation)
+        self.problem = problem
+        scenario, controller = problem.scenario, problem.controller
         self.scenario = scenario
         self.controller = controller
         robot = scenario.robot
@@ -73,8 +70,8 @@ class RolloutEngine:
             )
         self.simulator: Simulator = simulator
         self.stack = TaskStack(self.tasks, robot.nv)
-        self.priorities: Priorities = scenario.priorities_for(controller.profiles(len(self.tasks)))
-        self.stop_on_violation = stop_on_violation
+        self.priorities: Priorities = problem.priorities
+        self.stop_on_violation = problem.stop_on_violation
         self.times = scenario.times
         self.limits = Limits(robot, scenario.obstacles, scenario.self_collision)
         self.cover_joints = self.limits.cover_joints

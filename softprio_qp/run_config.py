@@ -8,12 +8,13 @@ from typing import Any, cast
 
 import numpy as np
 
-from .contexts import ContextLearning, ContextPolicy, space_of
+from .contexts import ContextLearning, ContextPolicy, learning_base, space_of
 from .controllers import Controller, for_scenario
 from .errors import ConfigurationError, check_choice
 from .optimizers import Method, Start, default_popsize
 from .optimizers import build as build_optimizer
 from .optimizers import resolve as resolve_optimizer
+from .problem import Problem
 from .scenarios import Scenario
 from .scenarios import make as make_scenario
 
@@ -92,9 +93,9 @@ class RunConfig:
             contexts = ContextLearning(int(contexts))  # K: a robust profile, the mean over K contexts
         if isinstance(contexts, ContextLearning):
             space_of(scenario, contexts.space)  # the scenario must declare its contexts
-        check_memory(popsize, scenario.priorities_for(controller.profiles(len(scenario.tasks))).n_params)
+        n_params = Problem.of(scenario, controller).n_params
+        check_memory(popsize, n_params)
         if isinstance(init, str) and init == "auto":  # the manual profile when there is one
-            n_params = scenario.priorities_for(controller.profiles(len(scenario.tasks))).n_params
             init = "manual" if scenario.manual_for(controller.name, n_params) is not None else "random"
         return cls(
             scenario=scenario, controller=controller, controller_name=name, optimizer=optimizer,
@@ -104,9 +105,21 @@ class RunConfig:
         )  # fmt: skip
 
     @property
+    def problem(self) -> Problem:
+        """The run's problem on its scenario (a run over plants builds its engines on the nominal
+        plant's: :meth:`learning_problem`)."""
+        return Problem.of(self.scenario, self.controller)
+
+    def learning_problem(self, full_episodes: bool) -> Problem:
+        """What the run's evaluators run: its problem on :func:`~softprio_qp.contexts.learning_base`
+        of its scenario, to the horizon when ``full_episodes``."""
+        scenario = self.scenario if self.contexts is None else learning_base(self.scenario, self.contexts.space)
+        return Problem.of(scenario, self.controller, stop_on_violation=not full_episodes)
+
+    @property
     def n_params(self) -> int:
         """Length of one priority parameter vector (one profile)."""
-        return self.scenario.priorities_for(self.controller.profiles(len(self.scenario.tasks))).n_params
+        return self.problem.n_params
 
     @property
     def policy(self) -> ContextPolicy | None:

@@ -144,13 +144,13 @@ def _positive_int(value: Any) -> bool:
 
 def _controllers_suite() -> Suite:
     from .. import controllers, scenarios
+    from ..problem import Problem
 
     entries = []
     for scenario_name in scenarios.names():
         scenario = scenarios.make(scenario_name)
         for name in controllers.names():
-            controller = controllers.for_scenario(scenario, name)
-            n_params = scenario.priorities_for(controller.profiles(len(scenario.tasks))).n_params
+            n_params = Problem.of(scenario, name).n_params
             init = "manual" if scenario.manual_for(name, n_params) is not None else "random"
             entries.append(Entry(scenario_name, name, "cmaes", init, _SIGMA.get(scenario_name, 0.3)))
     return Suite(

@@ -22,6 +22,7 @@ import numpy as np
 from ..controllers import Controller
 from ..errors import ConfigurationError
 from ..kinematics import Kinematics
+from ..problem import Problem, problem_of
 from ..scenarios import Scenario
 from ..simulators import PinocchioSimulator
 from ..stack import SymbolicTaskStack
@@ -34,9 +35,8 @@ from .qp import SymbolicQP, split_step
 def supports(scenario: Scenario, controller: Controller) -> str | None:
     """Why the casadi backend cannot run this pair (``None`` when it can): the first part of
     the scenario or the controller that has no symbolic form."""
-    n_tasks = len(scenario.tasks)
     parts: list[Compilable] = [controller, *scenario.tasks, scenario.fitness, *scenario.obstacles]
-    parts.append(scenario.priorities_for(controller.profiles(n_tasks)))
+    parts.append(Problem.of(scenario, controller).priorities)
     for part in parts:
         why = part.symbolic_form()
         if why is not None:
@@ -52,24 +52,30 @@ class ControlGraph:
     """The symbolic control step of one scenario under one controller.
 
     Args:
-        scenario: The mission.
-        controller: Any controller whose every part has a symbolic form (:func:`supports`).
+        scenario: The :class:`~softprio_qp.problem.Problem`, or the mission (with ``controller``).
+        controller: With a mission: any controller whose every part has a symbolic form
+            (:func:`supports`).
         max_speed: Joint speed that counts as divergence [rad/s] (the simulator's default).
 
     Raises:
         ConfigurationError: When a part has no symbolic form.
     """
 
-    def __init__(self, scenario: Scenario, controller: Controller, max_speed: float = 50.0) -> None:
+    def __init__(
+        self, scenario: Scenario | Problem, controller: Controller | None = None, max_speed: float = 50.0
+    ) -> None:
+        problem = problem_of(scenario, controller, None)
+        scenario, controller = problem.scenario, problem.controller
         why = supports(scenario, controller)
         if why is not None:
             raise ConfigurationError(why)
+        self.problem = problem
         self.scenario, self.controller = scenario, controller
         self.robot = scenario.robot
         self.nv = self.robot.nv
         self.n_steps = scenario.n_steps
         self.tasks = list(scenario.tasks)
-        self.priorities = scenario.priorities_for(controller.profiles(len(self.tasks)))
+        self.priorities = problem.priorities
         self.n_params = self.priorities.n_params
         self.simulator = PinocchioSimulator(
             self.robot,

@@ -34,6 +34,7 @@ from ..constraints import BIG, CONSTRAINTS, Limits, first_failure, squared_viola
 from ..controllers import Controller
 from ..errors import ConfigurationError
 from ..plant import hold_torque, symbolic_channel
+from ..problem import Problem
 from ..records import Evaluation
 from ..scenarios import Scenario
 from ..signals import HeldSignals
@@ -53,13 +54,15 @@ class CasadiRollout(ControlGraph):
     """Compiled episodes of one scenario under one controller.
 
     Args:
-        scenario: The mission.
-        controller: Any controller whose every part has a symbolic form (:func:`supports`).
+        scenario: The :class:`~softprio_qp.problem.Problem`, or the mission (with ``controller``).
+        controller: With a mission: any controller whose every part has a symbolic form
+            (:func:`supports`).
         threads: Threads the population map uses.
         cache: Folder of compiled libraries (:func:`cache_dir` by default).
         max_speed: Joint speed that counts as divergence [rad/s] (the simulator's default).
         early_stop: Drop failed candidates between chunks of the horizon (their margins then
-            cover the part they ran, like the numpy backend's ``stop_on_violation``).
+            cover the part they ran, like the numpy backend's ``stop_on_violation``); ``None``:
+            a problem's stop rule (a mission's: no early stop).
 
     Raises:
         ConfigurationError: When a part has no symbolic form or no C compiler is found.
@@ -67,14 +70,17 @@ class CasadiRollout(ControlGraph):
 
     def __init__(
         self,
-        scenario: Scenario,
-        controller: Controller,
+        scenario: Scenario | Problem,
+        controller: Controller | None = None,
         threads: int = 2,
         cache: str | Path | None = None,
         max_speed: float = 50.0,
-        early_stop: bool = False,
+        early_stop: bool | None = None,
     ) -> None:
+        if early_stop is None:
+            early_stop = scenario.stop_on_violation if isinstance(scenario, Problem) else False
         super().__init__(scenario, controller, max_speed)
+        scenario = self.scenario
         self.threads = max(1, int(threads))
         self.cache = Path(cache) if cache is not None else cache_dir()
         self.early_stop = bool(early_stop)
