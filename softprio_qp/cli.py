@@ -183,6 +183,13 @@ def _add_bench(command: Command) -> None:
         action="store_true",
         help="skip the pybullet replay of every run's profile (the 'pybullet feasible' column)",
     )
+    p_bench.add_argument(
+        "--replay-sims",
+        default="pybullet",
+        metavar="SIM[,SIM]",
+        help="the simulators every run's profile is replayed in: pybullet (default), or pybullet,mujoco "
+        "for the 'reached in MuJoCo' and 'MuJoCo path RMS' columns too",
+    )
     p_bench.set_defaults(func=_figures("cmd_bench"))
 
 

@@ -22,6 +22,9 @@ def cmd_bench(args: argparse.Namespace) -> int:
     from .cli_support import console as new_console
 
     suite = bench.get_suite(args.suite)
+    if args.no_replay and args.replay_sims != "pybullet":
+        raise SoftPrioError("--replay-sims names the simulators of the replay that --no-replay skips: give one")
+    replay = () if args.no_replay else bench.replay_simulators(args.replay_sims.split(","))
     baseline = _bench_baseline(args)
     out = Path(args.out) if args.out else Path("runs") / f"bench-{suite.name}"
     check_out(out, "results.json", args.overwrite)
@@ -47,7 +50,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
 
     result = bench.run(
         suite, restarts, generations, seed=args.seed, workers=args.workers, backend=args.backend,
-        controller_options=controller_options(args), out=out, progress=on_run, replay=not args.no_replay,
+        controller_options=controller_options(args), out=out, progress=on_run, replay=replay,
         scheduler=args.scheduler, missions=args.missions.split(",") if args.missions else None,
     )  # fmt: skip
     print(result.markdown(), end="")

@@ -314,3 +314,22 @@ def test_the_summary_ranks_by_missions_accomplished_then_fitness():
     # a run reached in Pinocchio but not in its pybullet replay did not accomplish the mission
     rows[2]["runs"][0]["pybullet_reached"] = False
     assert standings(rows)["m"][0].controller == "hqp"
+
+
+def test_a_bench_replays_in_the_simulators_it_is_told_and_refuses_others(tmp_path):
+    from softprio_qp.bench import replay_simulators
+
+    assert replay_simulators(True) == ("pybullet",) and replay_simulators(False) == ()
+    assert replay_simulators(["mujoco", "pybullet", "mujoco"]) == ("mujoco", "pybullet")
+    with pytest.raises(ConfigurationError, match="replay simulator"):
+        replay_simulators(["gazebo"])
+    args = ["bench", "ci", "--missions", "kuka-table", "--restarts", "1", "--generations", "1", "--quiet"]
+    assert main([*args, "--no-replay", "--replay-sims", "mujoco", "--out", str(tmp_path / "a")]) == 2
+    assert main([*args, "--replay-sims", "pybullet,gazebo", "--out", str(tmp_path / "b")]) == 2
+    assert not (tmp_path / "a").exists() and not (tmp_path / "b").exists()  # refused before any run
+    suite = bench.Suite("one", "", [bench.Entry("kuka-table", "uf", "none", "manual")], 1, 1)
+    result = bench.run(suite, replay=["pybullet", "mujoco"], timing_repeats=1)
+    [row] = result.rows
+    assert row["mujoco_reached_fraction"] == row["pybullet_reached_fraction"]  # both replays at 4 substeps
+    assert 0.0 < row["mujoco_path_rms_max_m"] < 5e-3 and "reached in MuJoCo" in result.markdown()
+    assert "reached in MuJoCo" not in bench.run(suite, timing_repeats=1).markdown()

@@ -57,7 +57,7 @@ def _reduced(command: str) -> str:
         command = re.sub(pattern, replacement, command)
     if command.startswith("softprio bench") and "--restarts" not in command:
         command += " --restarts 1 --generations 2"
-    if command.startswith("softprio bench") and "--no-replay" not in command:
+    if command.startswith("softprio bench") and "--no-replay" not in command and "--replay-sims" not in command:
         command += " --no-replay"  # the pybullet replay has tests of its own
     if re.match(r"softprio bench standard(\s|$)", command) and "--missions" not in command:
         # one of its six missions, not replayed (the others compile 20 more libraries)

@@ -16,7 +16,7 @@ different controllers (an entry of the reference's own controller has a ratio of
 
 from .baseline import Difference, check, diff_table
 from .report import DEFAULT_TOLERANCES, BenchResult
-from .runner import run, step_cost_us
+from .runner import replay_simulators, run, step_cost_us
 from .suites import Entry, Suite, get_suite, load_suite, suite_names
 
 __all__ = [
@@ -29,6 +29,7 @@ __all__ = [
     "diff_table",
     "get_suite",
     "load_suite",
+    "replay_simulators",
     "run",
     "step_cost_us",
     "suite_names",

@@ -152,11 +152,14 @@ class BenchResult:
         return "\n".join(lines) + "\n"
 
     def _mission_table(self, mission: str) -> list[str]:
+        rows = [row for row in self.rows if row["scenario"] == mission]
+        mujoco = any(not math.isnan(row.get("mujoco_reached_fraction", float("nan"))) for row in rows)
+        columns = _COLUMNS + (_MUJOCO_COLUMNS if mujoco else ())
         lines = [
-            "| " + " | ".join(_COLUMNS) + " |",
-            "|" + "|".join("---" if c in _TEXT_COLUMNS else "---:" for c in _COLUMNS) + "|",
+            "| " + " | ".join(columns) + " |",
+            "|" + "|".join("---" if c in _TEXT_COLUMNS else "---:" for c in columns) + "|",
         ]
-        lines += ["| " + " | ".join(_cells(row)) + " |" for row in self.rows if row["scenario"] == mission]
+        lines += ["| " + " | ".join(_cells(row, mujoco)) + " |" for row in rows]
         tests = [t for t in self.ks if t["scenario"] == mission]
         if tests:
             lines += ["", "| scenario | a | b | K-S statistic | p-value |", "|---|---|---|---:|---:|"]
@@ -202,6 +205,9 @@ _NUMERIC = (
     "pybullet_path_rms_max_m",
     "reached_fraction",
     "pybullet_reached_fraction",
+    "mujoco_feasible_fraction",
+    "mujoco_reached_fraction",
+    "mujoco_path_rms_max_m",
 )
 
 _TEXT_COLUMNS = ("scenario", "controller", "optimizer", "init")
@@ -225,6 +231,8 @@ _COLUMNS = (
     "step cost / reference",
     "rollouts",
 )
+#: The columns of a bench that also replayed in MuJoCo (``--replay-sims pybullet,mujoco``).
+_MUJOCO_COLUMNS = ("reached in MuJoCo", "MuJoCo path RMS [mm]")
 
 
 def plus_minus(mean: float, std: float) -> str:
@@ -240,7 +248,13 @@ def _scaled(value: float, factor: float, digits: int) -> str:
     return "-" if value is None or math.isnan(value) else f"{value * factor:.{digits}f}"
 
 
-def _cells(row: dict[str, Any]) -> list[str]:
+def _cells(row: dict[str, Any], mujoco: bool = False) -> list[str]:
+    extra = []
+    if mujoco:
+        extra = [
+            _percent(row.get("mujoco_reached_fraction", float("nan"))),
+            _scaled(row.get("mujoco_path_rms_max_m", float("nan")), 1000.0, 2),
+        ]
     return [
         row["scenario"],
         row["controller"],
@@ -260,6 +274,7 @@ def _cells(row: dict[str, Any]) -> list[str]:
         "-" if math.isnan(row["step_us"]) else f"{row['step_us']:.1f}",
         "-" if math.isnan(row["step_ratio"]) else f"{row['step_ratio']:.2f}",
         f"{row['rollouts_mean']:.0f}",
+        *extra,
     ]
 
 
@@ -310,6 +325,7 @@ def _summarise(entry: Entry, all_runs: list[dict[str, Any]], step_us: float) -> 
         "pybullet_path_rms_max_m": _max(
             [r["pybullet_path_rms_m"] for r in runs if r["feasible"] and "pybullet_path_rms_m" in r]
         ),
+        **_mujoco_columns(runs),
         "wall_time_mean_s": wm,
         "wall_time_std_s": ws,
         "step_us": step_us,
@@ -318,6 +334,17 @@ def _summarise(entry: Entry, all_runs: list[dict[str, Any]], step_us: float) -> 
         "backend": all_runs[0]["backend"] if all_runs else "-",
         "interrupted_runs": len(all_runs) - len(runs),
         "runs": all_runs,
+    }
+
+
+def _mujoco_columns(runs: list[dict[str, Any]]) -> dict[str, float]:
+    """The MuJoCo replay's fractions and path gap of an entry's runs (NaN without a MuJoCo replay)."""
+    return {
+        "mujoco_feasible_fraction": _mean([r["mujoco_feasible"] for r in runs if "mujoco_feasible" in r]),
+        "mujoco_reached_fraction": _mean([r["mujoco_reached"] for r in runs if "mujoco_reached" in r]),
+        "mujoco_path_rms_max_m": _max(
+            [r["mujoco_path_rms_m"] for r in runs if r["feasible"] and "mujoco_path_rms_m" in r]
+        ),
     }
 
 

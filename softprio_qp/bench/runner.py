@@ -18,7 +18,7 @@ from .suites import Entry, Suite, get_suite
 
 
 def _job(
-    entry: Entry, seed: int, generations: int, backend: str, out: str | None, replay: bool = True
+    entry: Entry, seed: int, generations: int, backend: str, out: str | None, replay: Sequence[str] = ("pybullet",)
 ) -> dict[str, Any]:
     """One restart of one entry (runs in a worker process): a JSON-friendly record."""
     from ..controllers import for_scenario
@@ -69,10 +69,13 @@ def _job(
     }
 
 
-def _episode_checks(scenario: Any, entry: Entry, params: Any, done: Any, replay: bool) -> tuple[bool, dict[str, Any]]:
+def _episode_checks(
+    scenario: Any, entry: Entry, params: Any, done: Any, replay: Sequence[str]
+) -> tuple[bool, dict[str, Any]]:
     """Whether the whole episode of ``params`` has no contact, whatever else the profile violates
     (the paper's "collision-free" count), and the checks booked on the way: the final distance to
-    the goal, whether it is reached and, with ``replay``, the pybullet replay of the profile.
+    the goal, whether it is reached and the replay of the profile in each simulator of ``replay``
+    (``"pybullet"``, ``"mujoco"``), all against one Pinocchio episode.
     ``done``: the learning run's detailed rollout of ``params``, reused when it reached the
     horizon (it is then the whole episode)."""
     from ..controllers import for_scenario
@@ -82,8 +85,10 @@ def _episode_checks(scenario: Any, entry: Entry, params: Any, done: Any, replay:
     if done is not None and done.steps < scenario.n_steps:
         done = None  # stopped at a violation: the rest of the episode is still to run
     if replay:  # its Pinocchio run is the whole episode: no second rollout for the checks
-        record, episode = _replay_record(scenario, entry, params, done)
-        checks.update(record)
+        episode = done
+        for sim in replay:
+            record, episode = _replay_record(scenario, entry, params, episode, sim)
+            checks.update(record)
     elif done is None:
         whole = RolloutEngine(scenario, for_scenario(scenario, entry.controller, entry.controller_options), False)
         episode = whole.run(params)
@@ -95,20 +100,23 @@ def _episode_checks(scenario: Any, entry: Entry, params: Any, done: Any, replay:
     return bool(episode.margins.get("collision", np.inf) >= 0.0), checks
 
 
-def _replay_record(scenario: Any, entry: Entry, params: Any, reference: Any = None) -> tuple[dict[str, Any], Any]:
-    """The pybullet replay of ``params`` — feasible there (the scenario's constraints on
-    pybullet's states, and no contact of the link meshes), and the end-effector path gap — and
-    the whole-episode Pinocchio rollout it was compared with."""
+def _replay_record(
+    scenario: Any, entry: Entry, params: Any, reference: Any = None, sim: str = "pybullet"
+) -> tuple[dict[str, Any], Any]:
+    """The replay of ``params`` in ``sim`` — feasible there (the scenario's constraints on its
+    states, and no contact: pybullet's link meshes, MuJoCo's cover spheres), and the
+    end-effector path gap — and the whole-episode Pinocchio rollout it was compared with."""
     from ..replay import replay
 
     options = dict(entry.controller_options)
-    report = replay(scenario, entry.controller, params, controller_options=options, reference=reference)
+    report = replay(scenario, entry.controller, params, controller_options=options, reference=reference, sim=sim)
     feasible = bool(report.replay.feasible and not report.replay_collides)
+    contact = "mesh contact" if sim == "pybullet" else "cover contact"
     record = {
-        "pybullet_feasible": feasible,
-        "pybullet_reason": report.replay.reason or ("mesh contact" if report.replay_collides else None),
-        "pybullet_path_rms_m": report.path_rms_m,
-        "pybullet_reached": scenario.reached(feasible, report.replay.end_effector),
+        f"{sim}_feasible": feasible,
+        f"{sim}_reason": report.replay.reason or (contact if report.replay_collides else None),
+        f"{sim}_path_rms_m": report.path_rms_m,
+        f"{sim}_reached": scenario.reached(feasible, report.replay.end_effector),
     }
     return record, report.reference
 
@@ -189,7 +197,7 @@ def run(
     out: str | Path | None = None,
     progress: Callable[[int, int, Entry, dict[str, Any]], None] | None = None,
     timing_repeats: int = 5,
-    replay: bool = True,
+    replay: bool | Sequence[str] = True,
     scheduler: str | None = None,
     missions: Sequence[str] | None = None,
 ) -> BenchResult:
@@ -209,7 +217,9 @@ def run(
         progress: Called as ``progress(done, total, entry, record)`` after each run.
         timing_repeats: Interleaved timing rounds for the per-step costs (the fastest counts).
         replay: Replay every run's final profile in pybullet (a few seconds each) for the
-            columns "pybullet feasible" and "pybullet path RMS".
+            columns "pybullet feasible" and "pybullet path RMS"; a list of simulators
+            (``["pybullet", "mujoco"]``) replays it in each (MuJoCo adds "reached in MuJoCo" and
+            "MuJoCo path RMS"); ``False``: no replay.
         scheduler: Address of a Dask scheduler (``tcp://host:8786``): the restarts run on its
             workers, as many at a time as it has, instead of ``workers`` local processes.
         missions: Run only the suite's entries on these scenarios (``None``: all of them).
@@ -224,7 +234,7 @@ def run(
         if value < least:
             raise ConfigurationError(f"{what} must be >= {least}, got {value}")
     entries = _entries(suite, missions, controller_options, scheduler)
-    jobs = _jobs(entries, restarts, given, seed, generations, backend, out, replay)
+    jobs = _jobs(entries, restarts, given, seed, generations, backend, out, replay_simulators(replay))
     start = time.perf_counter()
     records, interrupted = _run_jobs(jobs, entries, workers, progress, scheduler)
     rows = _rows(entries, records, _step_costs(entries, records, timing_repeats, interrupted))
@@ -276,7 +286,7 @@ def _jobs(
     generations: int,
     backend: str,
     out: str | Path | None,
-    replay: bool,
+    replay: tuple[str, ...],
 ) -> list[tuple[int, tuple[Any, ...]]]:
     """``(entry index, arguments of _job)`` of every restart of every entry, each with its folder."""
     jobs: list[tuple[int, tuple[Any, ...]]] = []
@@ -287,6 +297,23 @@ def _jobs(
                 run_out = str(Path(out) / entry.key.replace("/", "-") / f"seed{seed + k}")
             jobs.append((i, (entry, seed + k, generations, backend, run_out, replay)))
     return jobs
+
+
+def replay_simulators(replay: bool | Sequence[str]) -> tuple[str, ...]:
+    """The simulators a bench replays in: pybullet for ``True``, none for ``False``, else the
+    given ones, each once, checked.
+
+    Raises:
+        ConfigurationError: On a simulator that is not one of the replay's.
+    """
+    from ..replay import SIMULATORS
+
+    if isinstance(replay, bool):
+        return ("pybullet",) if replay else ()
+    sims = tuple(dict.fromkeys(replay))
+    for sim in sims:
+        check_choice("replay simulator", sim, SIMULATORS)
+    return sims
 
 
 def _step_costs(
