@@ -36,6 +36,11 @@ from .errors import ConfigurationError, SoftPrioError
 from .kinematics import Kinematics
 from .robots import Robot
 
+#: Relative agreement of a controller's torques with those of its stated QP's optimum found by
+#: another solver: measured 1e-9 to 4e-8 (``uf-qp``) and up to 1e-6 (``ghc``, whose reduced
+#: objective is worse conditioned) on the shipped missions; the solvers' own tolerances are 1e-7.
+OPTIMALITY_TOLERANCE = 1e-5
+
 #: The duration given to the task's reference path: from the state, it does not move within the
 #: finite differences [s].
 HOLD_DURATION = 1e6
@@ -210,8 +215,10 @@ def check_controller(
 
     Checks: ``finite`` torques, ``deterministic`` (the same step twice after a reset gives the
     same torques, bit for bit), the ``torque-limit`` when the controller says it enforces it,
-    and, when it has a symbolic form, ``symbolic torques`` (the CasADi step, evaluated without
-    compiling, gives the numeric torques).
+    ``optimality`` when it states the QP a step solves (``Controller.stated_qp``: the torques
+    are those of that QP's optimum found by another solver, Clarabel's interior point, see
+    :data:`OPTIMALITY_TOLERANCE`), and, when it has a symbolic form, ``symbolic torques`` (the
+    CasADi step, evaluated without compiling, gives the numeric torques).
 
     Raises:
         ContractError: Listing every failed check (unless ``raise_on_failure`` is false).
@@ -234,9 +241,30 @@ def check_controller(
         if "torque-limit" in controller.enforces:
             over = np.max(np.abs(u) - np.asarray(scenario.robot.effort_limit), initial=0.0)
             report.book("torque-limit", max(float(over), 0.0), 1e-6, where)
+        stated = engine.controller.stated_qp(engine.kin, engine.stack, _alpha(engine, step, params))
+        if stated is not None and (optimum := _independent_optimum(stated)) is not None:
+            report.book("optimality", _relative(u, stated.torques(optimum)), OPTIMALITY_TOLERANCE, where)
         if graph is not None:
             report.book("symbolic torques", _relative(_symbolic_torques(graph, q, qd, step, params), u), 1e-6, where)
     return report.finish(raise_on_failure)
+
+
+def _alpha(engine: Any, step: int, params: np.ndarray) -> np.ndarray:
+    """The priorities of control step ``step`` for ``params``."""
+    return np.asarray(engine.priorities.profile(engine.priorities.check(params), engine.times)[step])
+
+
+def _independent_optimum(qp: Any) -> np.ndarray | None:
+    """The stated QP's solution by Clarabel (an interior-point method: neither DAQP's nor
+    ProxSuite's algorithm), or ``None`` where it finds none (then nothing is checked)."""
+    import qpsolvers
+    from scipy import sparse
+
+    P = sparse.csc_matrix(0.5 * (qp.H + qp.H.T))
+    G = sparse.csc_matrix(np.vstack([qp.mass, -qp.mass]))
+    h = np.concatenate([qp.upper, -qp.lower])
+    x = qpsolvers.solve_qp(P, qp.g, G, h, lb=qp.lbx, ub=qp.ubx, solver="clarabel")
+    return None if x is None or not np.all(np.isfinite(x)) else np.asarray(x, dtype=float)
 
 
 def _numeric_torques(engine: Any, q: np.ndarray, qd: np.ndarray, step: int, params: np.ndarray) -> np.ndarray:
@@ -251,8 +279,7 @@ def _numeric_torques(engine: Any, q: np.ndarray, qd: np.ndarray, step: int, para
     engine.controller.reset(scenario.robot, engine.tasks, scenario.dt)
     kin.update(q, qd)
     engine.stack.update(kin, step)
-    alpha = engine.priorities.profile(engine.priorities.check(params), engine.times)[step]
-    return np.array(as_torques(engine.controller.torques(kin, engine.stack, alpha)).u)
+    return np.array(as_torques(engine.controller.torques(kin, engine.stack, _alpha(engine, step, params))).u)
 
 
 def _control_graph(scenario: Any, controller: Any) -> Any:

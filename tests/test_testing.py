@@ -1,5 +1,7 @@
 """softprio_qp.testing on every shipped task and controller, and on parts made wrong on purpose."""
 
+import dataclasses
+
 import numpy as np
 import pinocchio as pin
 import pytest
@@ -7,6 +9,7 @@ import pytest
 from softprio_qp import controllers, robots, scenarios
 from softprio_qp.compiled.rollout import compiler
 from softprio_qp.controllers.uf import UFController
+from softprio_qp.controllers.uf_qp import UFQPController
 from softprio_qp.obstacles import MovingSphere
 from softprio_qp.tasks import (
     FrameOrientationTask,
@@ -103,6 +106,8 @@ def test_every_registered_controller_keeps_its_contract(kuka_short, name):
     report = check_controller(controllers.for_scenario(kuka_short, name), kuka_short)
     assert report.ok and report.checked["symbolic torques"] == 4 and report.worst["symbolic torques"] < 1e-9
     assert ("torque-limit" in report.checked) == ("torque-limit" in controllers.make(name).enforces)
+    # the QP controllers that state one QP per step are checked against another solver's optimum
+    assert ("optimality" in report.checked) == (name in ("uf-qp", "ghc"))
 
 
 class _Nudged(UFController):
@@ -112,6 +117,24 @@ class _Nudged(UFController):
 
     def torques(self, kin, terms, alpha):
         return super().torques(kin, terms, alpha) + 1e-3
+
+
+class _Misstated(UFQPController):
+    """Solves its QP, but states one whose objective pulls the other way."""
+
+    name = "misstated"
+    solving = False
+
+    def torques(self, kin, terms, alpha):
+        self.solving = True
+        try:
+            return super().torques(kin, terms, alpha)
+        finally:
+            self.solving = False
+
+    def stated_qp(self, kin, terms, alpha):
+        stated = super().stated_qp(kin, terms, alpha)
+        return stated if self.solving else dataclasses.replace(stated, g=-stated.g)
 
 
 class _Restless(UFController):
@@ -130,6 +153,9 @@ def test_a_controller_whose_forms_differ_or_that_is_not_deterministic_is_caught(
     options = kuka_short.controller_options.get("uf", {})
     with pytest.raises(ContractError, match="symbolic torques off by"):
         check_controller(_Nudged(**options), kuka_short, states=1)
+    with pytest.raises(ContractError, match="optimality off by"):
+        misstated = _Misstated.from_options(**kuka_short.controller_options.get("uf-qp", {}))
+        check_controller(misstated, kuka_short, states=1)
     report = check_controller(_Restless(**options), kuka_short, states=2, raise_on_failure=False)
     assert [line.split(" off by")[0] for line in report.problems].count(
         "controller 'restless' on kuka-table: deterministic"

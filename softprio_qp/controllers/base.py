@@ -23,10 +23,12 @@ from __future__ import annotations
 
 from abc import ABC, abstractmethod
 from collections.abc import Sequence
+from dataclasses import dataclass
 from typing import Any, NamedTuple
 
 import casadi as ca
 import numpy as np
+from scipy.linalg import blas
 
 from ..compiled.qp import SymbolicQP
 from ..errors import ConfigurationError, SoftPrioError
@@ -37,6 +39,33 @@ from ..robots import Robot
 from ..stack import SymbolicTaskStack, TaskStack
 from ..symbolic import SymbolicKinematics
 from ..tasks import Task
+
+
+@dataclass(frozen=True)
+class StatedQP:
+    """The problem a QP controller says one step solves, in ``x = qdd``::
+
+        min 1/2 x^T H x + g^T x   s.t.   lower <= M x <= upper,   lbx <= x <= ubx
+
+    (``M x + f`` the torques, ``M`` the step's inertia), and its torques ``u = clip(M x + f)``
+    (:meth:`torques`). :func:`softprio_qp.testing.check_controller` solves it with another
+    solver to check that the controller's torques are the optimum of what it states.
+    """
+
+    H: np.ndarray
+    g: np.ndarray
+    mass: np.ndarray
+    lower: np.ndarray
+    upper: np.ndarray
+    lbx: np.ndarray
+    ubx: np.ndarray
+    bias: np.ndarray
+    effort: np.ndarray
+
+    def torques(self, x: np.ndarray) -> np.ndarray:
+        """The torques of a solution ``x``, clipped to the effort limits (``M x`` from the upper
+        triangle, as :meth:`~softprio_qp.kinematics.Kinematics.inertia_times` computes it)."""
+        return np.asarray(np.clip(blas.dsymv(1.0, self.mass, x, lower=0) + self.bias, -self.effort, self.effort))
 
 
 class Torques(NamedTuple):
@@ -107,6 +136,12 @@ class Controller(ABC):
                 lbx, ubx, carry)`` returns ``(x, failed, carry)`` for one QP per step.
         """
         raise NotImplementedError(f"controller {self.name!r} has no symbolic form")
+
+    def stated_qp(self, kin: Kinematics, terms: TaskStack, alpha: np.ndarray) -> StatedQP | None:
+        """The QP this controller says one step solves, or ``None`` when it states none (a closed
+        form, a cascade). :func:`softprio_qp.testing.check_controller` checks its torques are that
+        QP's optimum."""
+        return None
 
     def symbolic_form(self) -> str | None:
         """Why this controller cannot be compiled (``None`` when it can): every part of a

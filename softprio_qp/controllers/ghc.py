@@ -37,7 +37,7 @@ symbolic projectors (for any number of tasks) and leaves it to DAQP in the gener
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import cast, overload
+from typing import overload
 
 import casadi as ca
 import numpy as np
@@ -51,7 +51,7 @@ from ..stack import SymbolicTaskStack, TaskStack
 from ..symbolic import SymbolicKinematics, cholesky_solve, symmetric_product
 from ..tasks import Task
 from ..twins import Matrix
-from .base import Torques, register
+from .base import StatedQP, Torques, register
 from .projectors import (
     generalized_projectors,
     pair_priority_matrix,
@@ -163,14 +163,16 @@ class GHCController(QPController):
         return 0.5 * (H + H.T), g
 
     def torques(self, kin: Kinematics, terms: TaskStack, alpha: np.ndarray) -> Torques | np.ndarray:
-        H, g = self.reduced_qp(kin, terms, alpha)
-        lo, hi = self._bounds(kin)
-        bias = kin.bias
-        z, why = self._qp.solve(H, g, kin.inertia, -self._effort - bias, self._effort - bias, lo, hi)
+        qp = self.stated_qp(kin, terms, alpha)
+        z, why = self._qp.solve(qp.H, qp.g, qp.mass, qp.lower, qp.upper, qp.lbx, qp.ubx)
         if z is None:
             return self._fallback(kin, why)
         # the QP holds the torque bounds to its tolerance; clipping removes that residue
-        return cast("np.ndarray", np.clip(kin.inertia_times(z) + bias, -self._effort, self._effort))
+        return qp.torques(z)
+
+    def stated_qp(self, kin: Kinematics, terms: TaskStack, alpha: np.ndarray) -> StatedQP:
+        """The GHC projectors' reduced QP in ``qdd`` with the robot's limits."""
+        return self.stated(kin, *self.reduced_qp(kin, terms, alpha))
 
     # -- symbolic form ---------------------------------------------------------------------------
     def symbolic_torques(

@@ -18,7 +18,7 @@ from ..errors import ConfigurationError, check_choice, check_flag
 from ..kinematics import Kinematics
 from ..robots import Robot
 from ..symbolic import SymbolicKinematics
-from .base import Controller, Torques
+from .base import Controller, StatedQP, Torques
 from .bounds import AccelerationBounds
 from .qp_solvers import DaqpQP, QpsolversQP, WarmQP, make_qp, qp_solver_names
 
@@ -111,6 +111,13 @@ class QPController(Controller):
     def options(self) -> dict[str, Any]:
         own = {name: getattr(self, name) for name in self.own_options}
         return {**own, **asdict(self.qp)}
+
+    def stated(self, kin: Kinematics, H: np.ndarray, g: np.ndarray) -> StatedQP:
+        """The step's QP in ``qdd`` with objective ``(H, g)`` and the robot's limits: torques
+        ``M qdd + f`` within the effort limits, ``qdd`` within the joint bounds."""
+        lo, hi = self._bounds(kin)
+        bias = kin.bias
+        return StatedQP(H, g, kin.inertia, -self._effort - bias, self._effort - bias, lo, hi, bias, self._effort)
 
     def new_qp(self, n: int, n_in: int) -> WarmQP | DaqpQP | QpsolversQP:
         """A QP of ``n`` variables and ``n_in`` rows, solved as :attr:`qp` says."""

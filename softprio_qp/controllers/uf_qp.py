@@ -33,7 +33,7 @@ from ..robots import Robot
 from ..stack import SymbolicTaskStack, TaskStack
 from ..symbolic import SymbolicKinematics
 from ..tasks import Task
-from .base import Torques, register
+from .base import StatedQP, Torques, register
 from .qp import QPController, QPOptions
 from .uf import _resolve_metric
 
@@ -84,6 +84,15 @@ class UFQPController(QPController):
         self._diag = np.diag_indices(nv)
 
     def torques(self, kin: Kinematics, terms: TaskStack, alpha: np.ndarray) -> Torques | np.ndarray:
+        qp = self.stated_qp(kin, terms, alpha)
+        qdd, why = self._qp.solve(qp.H, qp.g, qp.mass, qp.lower, qp.upper, qp.lbx, qp.ubx)
+        if qdd is None:
+            return self._fallback(kin, why)
+        # the QP holds the torque bounds to its tolerance (1e-7); clipping removes that residue
+        return qp.torques(qdd)
+
+    def stated_qp(self, kin: Kinematics, terms: TaskStack, alpha: np.ndarray) -> StatedQP:
+        """The weighted UF objective in ``qdd`` with the robot's limits."""
         A, b = terms.A, terms.b
         weight = alpha[self._row_task]  # alpha_i of each row
         H = 2.0 * (A.T @ (weight[:, None] * A))
@@ -106,12 +115,7 @@ class UFQPController(QPController):
             mass = kin.inertia
             H += (2.0 * r) * (mass @ mass)
             g += (2.0 * r) * kin.inertia_times(bias)
-        lo, hi = self._bounds(kin)
-        qdd, why = self._qp.solve(H, g, kin.inertia, -self._effort - bias, self._effort - bias, lo, hi)
-        if qdd is None:
-            return self._fallback(kin, why)
-        # the QP holds the torque bounds to its tolerance (1e-7); clipping removes that residue
-        return cast("np.ndarray", np.clip(kin.inertia_times(qdd) + bias, -self._effort, self._effort))
+        return self.stated(kin, H, g)
 
     # -- symbolic form ---------------------------------------------------------------------------
     def parameters(self, n_tasks: int) -> np.ndarray:
