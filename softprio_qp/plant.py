@@ -103,14 +103,19 @@ class Plant:
         return plant
 
     def __post_init__(self) -> None:
-        nominal = (
-            np.all(self.mass_scale == 1.0) and not np.any(self.armature) and not np.any(self.friction)
-        )  # fmt: skip
+        nominal = np.all(self.mass_scale == 1.0) and not np.any(self.armature)  # friction: the simulator's
         object.__setattr__(self, "_nominal", bool(nominal))
 
     def check(self, robot: Any) -> None:
-        """Refuse numbers ``robot`` cannot take (naming the joint)."""
+        """Refuse numbers ``robot`` cannot take (naming the joint), or a plant of another robot."""
         names = list(robot.joint_names)
+        sizes = {"mass_scale": robot.model.njoints - 1, "armature": robot.nv, "friction": robot.nv}
+        sizes["torque_noise"] = robot.nv
+        for what, size in sizes.items():
+            if np.size(getattr(self, what)) != size:
+                raise ConfigurationError(
+                    f"plant: {what} has {np.size(getattr(self, what))} entries, {robot.name} needs {size}"
+                )
         if np.any(self.mass_scale <= 0.0):
             j = int(np.argmax(self.mass_scale <= 0.0))
             raise ConfigurationError(f"plant: mass_scale of {names[j]} must be > 0, got {self.mass_scale[j]:g}")
@@ -128,7 +133,7 @@ class Plant:
 
     @property
     def rigid_nominal(self) -> bool:
-        """Whether the bodies, drives and friction are the model's (only the loop may differ)."""
+        """Whether the bodies and drives are the model's (the friction and the loop may differ)."""
         return self._nominal
 
     def structure(self) -> tuple[str, int]:

@@ -215,3 +215,8 @@ def test_a_checkpoint_keeps_the_context_space(tmp_path: object) -> None:
     config = load_checkpoint(folder).config
     assert config.contexts is not None and config.contexts.space == "dynamics"
     assert main(["learn", "--resume", str(folder), "--quiet"]) == 0
+
+
+def test_a_plant_of_another_robot_is_refused(jaco_wall: scenarios.Scenario, kuka_table: scenarios.Scenario) -> None:
+    with pytest.raises(ConfigurationError, match="mass_scale has 6 entries, kuka_lwr needs 7"):
+        dataclasses.replace(kuka_table, plant=Plant.of(jaco_wall.robot, mass_scale=1.1))
