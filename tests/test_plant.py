@@ -102,9 +102,9 @@ def test_one_compiled_library_serves_every_plant(jaco_wall: scenarios.Scenario) 
 
 def test_a_compiled_delay_is_the_numpy_delay(kuka_table: scenarios.Scenario) -> None:
     controller = for_scenario(kuka_table, "uf")
-    compiled = CasadiRollout(_with(kuka_table, max_delay=3), controller, threads=1)
+    compiled = CasadiRollout(_with(kuka_table, max_delay=2), controller, threads=1)  # the dynamics space's library
     manual = RolloutEngine(kuka_table, "uf").resolve_params("manual")
-    delayed = _with(kuka_table, delay=3, max_delay=3)
+    delayed = _with(kuka_table, delay=2, max_delay=2)
     got = compiled.evaluate([manual], [compiled.inputs_for(delayed)])[0]
     want = RolloutEngine(delayed, "uf", stop_on_violation=False).run(manual)
     undelayed = compiled.evaluate([manual])[0]
