@@ -51,7 +51,7 @@ from ..stack import SymbolicTaskStack, TaskStack
 from ..symbolic import SymbolicKinematics, cholesky_solve, symmetric_product
 from ..tasks import Task
 from ..twins import Matrix
-from .base import StatedQP, Torques, register
+from .base import StatedQP, register
 from .projectors import (
     generalized_projectors,
     pair_priority_matrix,
@@ -161,14 +161,6 @@ class GHCController(QPController):
         H = 2.0 * (s_inv + w * (mass @ mass))
         g = 2.0 * (w * kin.inertia_times(bias) - s_inv @ c)
         return 0.5 * (H + H.T), g
-
-    def torques(self, kin: Kinematics, terms: TaskStack, alpha: np.ndarray) -> Torques | np.ndarray:
-        qp = self.stated_qp(kin, terms, alpha)
-        z, why = self._qp.solve(qp.H, qp.g, qp.mass, qp.lower, qp.upper, qp.lbx, qp.ubx)
-        if z is None:
-            return self._fallback(kin, why)
-        # the QP holds the torque bounds to its tolerance; clipping removes that residue
-        return qp.torques(z)
 
     def stated_qp(self, kin: Kinematics, terms: TaskStack, alpha: np.ndarray) -> StatedQP:
         """The GHC projectors' reduced QP in ``qdd`` with the robot's limits."""

@@ -17,6 +17,7 @@ from ..constraints import BIG
 from ..errors import ConfigurationError, check_choice, check_flag
 from ..kinematics import Kinematics
 from ..robots import Robot
+from ..stack import TaskStack
 from ..symbolic import SymbolicKinematics
 from .base import Controller, StatedQP, Torques
 from .bounds import AccelerationBounds
@@ -111,6 +112,18 @@ class QPController(Controller):
     def options(self) -> dict[str, Any]:
         own = {name: getattr(self, name) for name in self.own_options}
         return {**own, **asdict(self.qp)}
+
+    def torques(self, kin: Kinematics, terms: TaskStack, alpha: np.ndarray) -> Torques | np.ndarray:
+        """The optimum of the QP the step states (:meth:`stated_qp`), or the fallback where it has
+        none; a controller that solves more than one QP per step (``hqp``) writes its own."""
+        qp = self.stated_qp(kin, terms, alpha)
+        if qp is None:
+            raise NotImplementedError(f"{self.name} states no QP: it writes its own torques()")
+        qdd, why = self._qp.solve(qp.H, qp.g, qp.mass, qp.lower, qp.upper, qp.lbx, qp.ubx)
+        if qdd is None:
+            return self._fallback(kin, why)
+        # the QP holds the torque bounds to its tolerance; clipping removes that residue
+        return qp.torques(qdd)
 
     def stated(self, kin: Kinematics, H: np.ndarray, g: np.ndarray) -> StatedQP:
         """The step's QP in ``qdd`` with objective ``(H, g)`` and the robot's limits: torques

@@ -33,7 +33,7 @@ from ..robots import Robot
 from ..stack import SymbolicTaskStack, TaskStack
 from ..symbolic import SymbolicKinematics
 from ..tasks import Task
-from .base import StatedQP, Torques, register
+from .base import StatedQP, register
 from .qp import QPController, QPOptions
 from .uf import _resolve_metric
 
@@ -82,14 +82,6 @@ class UFQPController(QPController):
         self._nv = nv
         self._prepare(robot, nv, nv, dt)
         self._diag = np.diag_indices(nv)
-
-    def torques(self, kin: Kinematics, terms: TaskStack, alpha: np.ndarray) -> Torques | np.ndarray:
-        qp = self.stated_qp(kin, terms, alpha)
-        qdd, why = self._qp.solve(qp.H, qp.g, qp.mass, qp.lower, qp.upper, qp.lbx, qp.ubx)
-        if qdd is None:
-            return self._fallback(kin, why)
-        # the QP holds the torque bounds to its tolerance (1e-7); clipping removes that residue
-        return qp.torques(qdd)
 
     def stated_qp(self, kin: Kinematics, terms: TaskStack, alpha: np.ndarray) -> StatedQP:
         """The weighted UF objective in ``qdd`` with the robot's limits."""
