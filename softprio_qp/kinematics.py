@@ -9,8 +9,8 @@ quantities are computed on first request and cached until the next update.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
-from typing import cast
+from collections.abc import Callable, Hashable, Sequence
+from typing import TypeVar, cast
 
 import numpy as np
 import pinocchio as pin
@@ -20,6 +20,7 @@ from .errors import SimulationDiverged
 from .robots import Robot
 
 _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+T = TypeVar("T")
 
 
 class Kinematics:
@@ -50,6 +51,9 @@ class Kinematics:
         self._positions: dict[int, np.ndarray] = {}
         self._rotations: dict[int, np.ndarray] = {}
         self._minv: np.ndarray | None = None
+        self._angles: np.ndarray | None = None
+        self._memo: dict[Hashable, object] = {}
+        self._selections: dict[tuple[int, ...] | None, np.ndarray] = {}
         # References into data.oMi / data.oMf stay valid and follow every update; holding them
         # avoids Pinocchio's per-access container lookup (0.4 us of a 0.6 us read).
         self._joint_refs = [self.data.oMi[j] for j in range(robot.model.njoints)]
@@ -83,6 +87,9 @@ class Kinematics:
         self._positions.clear()
         self._rotations.clear()
         self._minv = None
+        self._angles = None
+        if self._memo:
+            self._memo.clear()
 
     # -- dynamics ----------------------------------------------------------------------
     @property
@@ -116,6 +123,35 @@ class Kinematics:
     def cholesky(self) -> np.ndarray:
         """Upper Cholesky factor ``R`` of ``M = R^T R`` (lower triangle is not meaningful)."""
         return self._chol
+
+    # -- joints ------------------------------------------------------------------------
+    @property
+    def joint_angles(self) -> np.ndarray:
+        """Joint angles (nv,) [rad or m] of the state: ``q`` itself for a robot whose
+        configuration is its angles, else ``atan2(sin, cos)`` of its continuous joints."""
+        if self._angles is None:
+            robot = self.robot
+            self._angles = self.q if robot.plain_angles else robot.joint_angles_trajectory(self.q)[0]
+        return self._angles
+
+    def joint_selection(self, index: Sequence[int] | None = None) -> np.ndarray:
+        """The Jacobian of the joint angles ``index`` (all of them when ``None``): rows of the
+        identity, shape (k, nv); a constant, built once."""
+        key = None if index is None else tuple(int(i) for i in index)
+        rows = self._selections.get(key)
+        if rows is None:
+            eye = np.eye(self.robot.nv)
+            rows = self._selections[key] = eye if key is None else eye[list(key)]
+        return rows
+
+    def memo(self, key: Hashable, make: Callable[[], T]) -> T:
+        """``make()``, computed once per state: what several methods of a part share within a step
+        (forgotten at the next :meth:`update`)."""
+        try:
+            return cast("T", self._memo[key])
+        except KeyError:
+            value = self._memo[key] = make()
+            return value
 
     # -- frames ------------------------------------------------------------------------
     def frame_position(self, frame_id: int) -> np.ndarray:

@@ -23,8 +23,9 @@ from __future__ import annotations
 
 import copy
 import dataclasses
-from collections.abc import Callable
+from collections.abc import Callable, Hashable, Sequence
 from dataclasses import dataclass
+from typing import TypeVar, cast
 
 import casadi as ca
 import numpy as np
@@ -32,6 +33,8 @@ import pinocchio as pin
 
 from .errors import ConfigurationError
 from .robots import Robot
+
+T = TypeVar("T")
 
 #: Pinocchio joint models this module supports, with their axis in the joint frame.
 _AXES = {
@@ -367,6 +370,7 @@ class SymbolicKinematics:
         self.placements = sym.joint_placements(theta)
         self._real: dict[object, ca.SX] = {}
         self._held: dict[object, ca.SX] = {}
+        self._memo: dict[Hashable, object] = {}
 
     def _hold(self, key: object, make: ca.SX | Callable[[], ca.SX]) -> ca.SX:
         held = self._held.get(key)
@@ -451,6 +455,23 @@ class SymbolicKinematics:
             return ca.jtimes(jac @ self.qd, self.theta, self.qd)
 
         return self._hold(("a", frame_id), make)
+
+    @property
+    def joint_angles(self) -> ca.SX:
+        """Joint angles (nv,) [rad or m]: :attr:`theta`."""
+        return self.theta
+
+    def joint_selection(self, index: Sequence[int] | None = None) -> ca.SX:
+        """The Jacobian of the joint angles ``index`` (all when ``None``), rows of the identity
+        (k, nv), a constant."""
+        eye = np.eye(self.robot.nv)
+        return ca.SX(ca.DM(eye if index is None else eye[list(index)]))
+
+    def memo(self, key: Hashable, make: Callable[[], T]) -> T:
+        """``make()``, built once in this step's expressions (see ``Kinematics.memo``)."""
+        if key not in self._memo:
+            self._memo[key] = make()
+        return cast("T", self._memo[key])
 
     def joint_placements(self, joint_ids: list[int] | np.ndarray) -> list[tuple[ca.SX, ca.SX]]:
         """World ``(R, p)`` of the given joints (not placeholders: used by margins only)."""

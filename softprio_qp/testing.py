@@ -16,11 +16,11 @@ What the task check relies on (the task contract, :class:`~softprio_qp.tasks.Tas
 from a random state, with the task's own reference over time, the second difference of
 ``error_to`` is compared with that, for two random ``qdd`` (which tests ``A``) and their drift.
 The reference is held at the state's own value (the task's path from the state, made
-``HOLD_DURATION`` long; a :class:`~softprio_qp.tasks.TwinTask` with ``twin_value``: its target
-set to that value), so that the error is zero at the state, where a rotation error's second
-derivative is exact. A state where the error does not
-move (a one-sided task, e.g. a repeller outside its safety distance) is not counted; a check
-that found no state where the task acts fails.
+``HOLD_DURATION`` long; a held target whose space is known, e.g. a
+:class:`~softprio_qp.tasks.TwinTask`'s: set to the task's value there, :meth:`Task.value`), so
+that the error is zero at the state, where a rotation error's second derivative is exact. A
+state where the error does not move (a one-sided task, e.g. a repeller outside its safety
+distance) is not counted; a check that found no state where the task acts fails.
 """
 
 from __future__ import annotations
@@ -133,8 +133,7 @@ def check_task(
     if not np.isfinite(time):
         raise ConfigurationError(f"check_task: time must be a finite time [s], got {time}")
     probe = copy.copy(task)
-    if hasattr(probe, "duration"):
-        probe.duration = HOLD_DURATION  # a path from the state that does not move: the error is zero there
+    probe.duration = HOLD_DURATION  # a path from the state that does not move: the error is zero there
     probe.bind(robot)
     report = CheckReport(f"task {task.name!r} ({type(task).__name__})")
     rng = np.random.default_rng(seed)
@@ -160,18 +159,16 @@ def _check_rows(
     """``e'' = xdd* - A qdd - drift`` at ``(q, qd)`` along two trajectories through it, at ``time``."""
     h, kin = FD_STEP, Kinematics(robot)
     kin.update(q, qd)
-    value = task.twin_value(kin) if hasattr(task, "twin_value") else None
-    if value is not None:  # a two-method task: its reference held where its error is zero
-        task.target = np.asarray(value, dtype=float).ravel()
+    if task.reference.kind == "held" and (value := task.value(kin)) is not None:
+        task.target = value  # a held target: held where the error is zero, the task's own value
     task.reset(kin, time + np.array([-h, 0.0, h]))  # steps 0, 1, 2
     for _ in range(2):
         qdd = rng.normal(0.0, 1.0, robot.nv)
         errors = []
         for step in (0, 2, 1):  # the state itself last: the rows read there
             kin.update(*_trajectory(robot, q, qd, qdd, (step - 1) * h))
-            errors.append(task.error_to(kin, task.split_reference(task.ref[step])[0], step))
-        A, _ = task.terms(kin, 1)  # (sets what the rows read, e.g. a repeller's obstacle)
-        drift = task.drift(kin)
+            errors.append(task.error_to(kin, task.split_reference(task.ref[step])[0]))
+        A, drift = task.jacobian(kin, 1), task.drift(kin, 1)
         errors = [errors[0], errors[2], errors[1]]
         e_dd = (errors[0] - 2.0 * errors[1] + errors[2]) / h**2
         if np.all(errors[0] == errors[1]) and np.all(errors[1] == errors[2]):

@@ -6,12 +6,13 @@ A formula written once for both forms takes and returns a :data:`Matrix`. What a
 to the tasks and the controllers is :class:`StepKinematics`, generic in the form's matrix type:
 :class:`~softprio_qp.kinematics.Kinematics` is a ``StepKinematics[np.ndarray]`` and
 :class:`~softprio_qp.symbolic.SymbolicKinematics` a ``StepKinematics[ca.SX]`` (mypy holds both
-to it, below).
+to it: :mod:`softprio_qp.twin_checks`).
 """
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Protocol, TypeVar, Union
+from collections.abc import Callable, Hashable, Sequence
+from typing import Protocol, TypeVar, Union
 
 import casadi as ca
 import numpy as np
@@ -23,6 +24,8 @@ Matrix = Union[np.ndarray, ca.SX]  # noqa: UP007  (an alias evaluated at run tim
 
 #: The matrix type of one form.
 M = TypeVar("M")
+#: What a memoised computation gives.
+T = TypeVar("T")
 
 #: A scalar of either form, for a formula written once over scalars.
 Scalar = TypeVar("Scalar", float, ca.SX)
@@ -57,6 +60,16 @@ class StepKinematics(Protocol[M]):
     def solve_inertia(self, rhs: M) -> M:
         """``M^-1 rhs``."""
 
+    @property
+    def joint_angles(self) -> M:
+        """Joint angles (nv,) [rad or m] (``atan2(sin, cos)`` of a continuous joint's ``q``)."""
+
+    def joint_selection(self, index: Sequence[int] | None = None) -> M:
+        """Rows of the identity (k, nv): the Jacobian of the joint angles ``index`` (all: ``None``)."""
+
+    def memo(self, key: Hashable, make: Callable[[], T]) -> T:
+        """``make()`` computed once for this state (what several methods of a task share)."""
+
     def frame_position(self, frame_id: int) -> M:
         """World position of a frame (3,) [m]."""
 
@@ -76,14 +89,3 @@ class Compilable(Protocol):
 
     def symbolic_form(self) -> str | None:
         """Why this part cannot be compiled (``None`` when it can)."""
-
-
-if TYPE_CHECKING:  # mypy holds both twins to the protocol
-    from .kinematics import Kinematics
-    from .symbolic import SymbolicKinematics
-
-    def _numeric_twin(kin: Kinematics) -> StepKinematics[np.ndarray]:
-        return kin
-
-    def _symbolic_twin(skin: SymbolicKinematics) -> StepKinematics[ca.SX]:
-        return skin

@@ -149,3 +149,37 @@ def test_mypy_runs_strict_with_no_error_code_disabled():
     config = tomllib.loads((PACKAGE.parent / "pyproject.toml").read_text())["tool"]["mypy"]
     assert config.get("strict") is True
     assert "overrides" not in config and "disable_error_code" not in config
+
+
+#: What a shipped task may write: its constructor, its error, its Jacobian and a closed-form drift.
+TASK_SURFACE = {"__init__", "twin_error", "twin_jacobian", "twin_drift"}
+
+
+def task_class_members(source: str) -> dict[str, list[str]]:
+    """``class name: [members]`` of the task classes in ``source`` (classes with a ``twin_*``
+    method or deriving from a task): every function and property their bodies define."""
+    found = {}
+    for node in ast.walk(ast.parse(source)):
+        if isinstance(node, ast.ClassDef):
+            members = [n.name for n in node.body if isinstance(n, (ast.FunctionDef, ast.AsyncFunctionDef))]
+            if any(m.startswith("twin_") for m in members) or any("Task" in ast.unparse(b) for b in node.bases):
+                found[node.name] = members
+    return found
+
+
+def test_every_shipped_task_writes_only_its_error_jacobian_and_drift():
+    from softprio_qp import tasks
+    from softprio_qp.tasks import Task
+
+    shipped = [c for c in vars(tasks).values() if isinstance(c, type) and issubclass(c, Task) and c is not Task]
+    assert len(shipped) >= 8  # position, orientation, pose, gaze, joint, posture, repeller, twin
+    extra = {}
+    for name, path in _modules().items():
+        if name.startswith("softprio_qp.tasks.") and not name.endswith(".base"):
+            for cls, members in task_class_members(path.read_text()).items():
+                if set(members) - TASK_SURFACE:
+                    extra[f"{name}.{cls}"] = sorted(set(members) - TASK_SURFACE)
+    assert extra == {}
+    # the reader finds a class that writes more
+    source = "class T(Task):\n    def twin_error(self, k, x): ...\n    def jacobian(self, k): ...\n"
+    assert task_class_members(source) == {"T": ["twin_error", "jacobian"]}

@@ -35,7 +35,7 @@ def _tasks(robot):
 def _task_value(task, kin):
     """The task's output whose second derivative the rows constrain."""
     if isinstance(task, PostureTask):
-        return pin.difference(kin.model, task.target_q, kin.q)
+        return pin.difference(kin.model, kin.robot.configuration(task.reference.final), kin.q)
     return kin.frame_position(task.frame_id).copy()
 
 
@@ -128,7 +128,7 @@ def test_minimum_jerk_reference_reaches_the_target(jaco):
     kin.update(jaco.configuration([0.0, 2.9, 1.3, -2.07, 1.4, 0.0]), np.zeros(6))
     times = np.arange(0.0, 3.0, 0.01)
     task.reset(kin, times)
-    path = task.reference_path
+    path = task.ref[:, :3]
     np.testing.assert_allclose(path[0], kin.frame_position(task.frame_id))
     np.testing.assert_allclose(path[-1], task.target)
     speed = np.linalg.norm(np.diff(path, axis=0), axis=1) / 0.01

@@ -2,6 +2,7 @@
 
 import dataclasses
 
+import casadi as ca
 import numpy as np
 import pinocchio as pin
 import pytest
@@ -61,15 +62,16 @@ def test_the_gaze_tasks_documented_approximation_is_what_the_check_finds():
 class _SteepPosition(FramePositionTask):
     """A Jacobian 1 % too large in the numeric form."""
 
-    def jacobian(self, kin):
-        return 1.01 * super().jacobian(kin)
+    def twin_jacobian(self, kin, x_ref):
+        return 1.01 * super().twin_jacobian(kin, x_ref)
 
 
 class _NoSymbolicDrift(FramePositionTask):
     """The symbolic form forgets the drift."""
 
-    def symbolic_drift(self, skin):
-        return 0.0 * super().symbolic_drift(skin)
+    def twin_drift(self, kin, x_ref):
+        closed = super().twin_drift(kin, x_ref)
+        return 0.0 * closed if isinstance(closed, ca.SX) else closed
 
 
 def test_a_wrong_jacobian_or_a_forgotten_symbolic_drift_is_caught(jaco):

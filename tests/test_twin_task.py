@@ -19,20 +19,15 @@ class Attitude(TwinTask):
     def twin_error(self, kin, x_ref):
         return log3(matrix3(x_ref) @ kin.frame_rotation(self.frame_id).T)
 
-    def twin_jacobian(self, kin):
+    def twin_jacobian(self, kin, x_ref):
         return kin.frame_jacobian(self.frame_id)[3:, :]
-
-
-class CheckedAttitude(Attitude):
-    def twin_value(self, kin):
-        return kin.frame_rotation(self.frame_id).ravel()
 
 
 def test_two_methods_give_the_rows_of_the_task_written_in_full(jaco, rng) -> None:
     """The derived drift (automatic differentiation of J along qd) is the frame's closed-form
     Jdot qd; the rows are FrameOrientationTask's at the same held target."""
     target = np.eye(3)
-    twin = Attitude(target, kp=7.0, name="twin", frame=FRAME)
+    twin = Attitude(target, kp=7.0, name="twin", frame=FRAME, space="rotation")
     full = FrameOrientationTask(FRAME, target, kp=7.0)
     twin.bind(jaco)
     full.bind(jaco)
@@ -50,10 +45,11 @@ def test_two_methods_give_the_rows_of_the_task_written_in_full(jaco, rng) -> Non
 
 
 def test_a_two_method_task_passes_the_checker_where_its_error_is_zero(jaco) -> None:
-    report = check_task(CheckedAttitude(np.eye(3), name="attitude", frame=FRAME), jaco)
+    report = check_task(Attitude(np.eye(3), name="attitude", frame=FRAME, space="rotation"), jaco)
     assert report.ok and report.worst["rows"] < 1e-5 and report.worst["symbolic rows"] < 1e-10
-    # without its value, a log3 error is checked at the target, where its rows do not hold
-    assert not check_task(Attitude(np.eye(3), name="attitude", frame=FRAME), jaco, raise_on_failure=False).ok
+    # without its space, its value is unknown: a log3 error is checked at the target, where its rows do not hold
+    unknown = Attitude(np.eye(3), name="attitude", frame=FRAME, space=None)
+    assert not check_task(unknown, jaco, raise_on_failure=False).ok
 
 
 def test_a_two_method_task_that_misstates_its_size_is_refused(jaco) -> None:

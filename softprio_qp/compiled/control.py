@@ -111,7 +111,7 @@ class ControlGraph:
         start = prio_slice.stop
         task_slices = []
         for task in scenario.tasks:
-            ref = task.reference(kin, times)
+            ref = task.reference_rows(kin, times)
             rows.append(ref)
             task_slices.append(slice(start, start + ref.shape[1]))
             start += ref.shape[1]

@@ -18,7 +18,7 @@ from typing import Any
 from ..errors import SoftPrioError
 from ..registry import Registry
 from .cover import Capsule, CollisionCover, build_cover
-from .robot import Robot, build_robot, from_urdf
+from .robot import Robot, build_robot, from_urdf, wrap_angles
 
 __all__ = [
     "Capsule",
@@ -32,6 +32,7 @@ __all__ = [
     "load",
     "names",
     "register",
+    "wrap_angles",
 ]
 
 REGISTRY: Registry[Robot] = Registry("robot", "softprio_qp.robots")

@@ -6,16 +6,15 @@ import functools
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, cast
+from typing import Any, cast, overload
 
+import casadi as ca
 import numpy as np
 import pinocchio as pin
 
 from ..errors import ConfigurationError, MissingFileError, ShapeError, UnknownNameError
+from ..twins import Matrix
 from .cover import CollisionCover, build_cover
-
-if TYPE_CHECKING:
-    import casadi as ca
 
 
 @dataclass(frozen=True, eq=False)
@@ -65,7 +64,7 @@ class Robot:
         return np.asarray(pin.neutral(self.model), dtype=float)
 
     @functools.cached_property
-    def _plain_angles(self) -> bool:
+    def plain_angles(self) -> bool:
         """``q`` is the joint angles themselves (no continuous joint, one coordinate each, in order)."""
         return self.nq == self.nv and bool(np.array_equal(self._angle_q_index, np.arange(self.nv)))
 
@@ -94,30 +93,21 @@ class Robot:
         """Index in ``q`` of each degree of freedom's angle (its cosine for continuous joints)."""
         return self._angle_q_index
 
-    def angle_difference(self, start: np.ndarray, end: np.ndarray) -> np.ndarray:
-        """``end (-) start`` of joint angles (..., nv) [rad], wrapped to (-pi, pi] for continuous
-        joints: the numeric form of :meth:`symbolic_angle_difference` and of ``pin.difference``."""
-        d = np.asarray(end, dtype=float) - np.asarray(start, dtype=float)
-        cont = self.continuous
-        d[..., cont] = np.arctan2(np.sin(d[..., cont]), np.cos(d[..., cont]))
-        return cast("np.ndarray", d)
-
-    def symbolic_angle_difference(self, start: ca.SX, end: ca.SX) -> ca.SX:
-        """``end (-) start`` of symbolic joint angles (CasADi), wrapped like :meth:`angle_difference`."""
-        import casadi as ca
-
-        parts = []
-        for i, cont in enumerate(self.continuous):
-            d = end[i] - start[i]
-            parts.append(ca.atan2(ca.sin(d), ca.cos(d)) if cont else d)
-        return ca.vertcat(*parts)
+    @overload
+    def angle_difference(self, start: np.ndarray, end: np.ndarray) -> np.ndarray: ...
+    @overload
+    def angle_difference(self, start: ca.SX, end: ca.SX) -> ca.SX: ...
+    def angle_difference(self, start: Matrix, end: Matrix) -> Matrix:
+        """``end (-) start`` of joint angles (nv,) [rad], numeric or symbolic, wrapped to
+        (-pi, pi] for continuous joints (:func:`wrap_angles`): what ``pin.difference`` gives."""
+        return wrap_angles(end - start, self.continuous)
 
     def configurations(self, angles: np.ndarray) -> np.ndarray:
         """Configurations (k, nq) of joint angles (k, nv): :meth:`configuration` for many."""
         angles = np.atleast_2d(np.asarray(angles, dtype=float))
         if angles.shape[1] != self.nv:
             raise ShapeError(f"joint angles must have {self.nv} entries for {self.name}, got {angles.shape[1]}")
-        if self._plain_angles:
+        if self.plain_angles:
             return cast("np.ndarray", angles.copy())
         q = np.tile(self._neutral, (len(angles), 1))
         cont = self.continuous
@@ -184,6 +174,22 @@ class Robot:
         if q.shape != (self.nq,):
             raise ShapeError(f"{what} must have nq = {self.nq} entries for {self.name}, got {q.size}")
         return q
+
+
+@overload
+def wrap_angles(d: np.ndarray, continuous: np.ndarray) -> np.ndarray: ...
+@overload
+def wrap_angles(d: ca.SX, continuous: np.ndarray) -> ca.SX: ...
+def wrap_angles(d: Matrix, continuous: np.ndarray) -> Matrix:
+    """Angle differences ``d`` (k,) with the entries of the continuous joints (mask ``continuous``,
+    (k,)) wrapped to (-pi, pi] by ``atan2(sin d, cos d)``; numeric or symbolic, one definition."""
+    if not continuous.any():
+        return d
+    if isinstance(d, ca.SX):
+        return ca.vertcat(*[ca.atan2(ca.sin(d[i]), ca.cos(d[i])) if c else d[i] for i, c in enumerate(continuous)])
+    wrapped = np.array(d, dtype=float)
+    wrapped[continuous] = np.arctan2(np.sin(wrapped[continuous]), np.cos(wrapped[continuous]))
+    return wrapped
 
 
 def _angle_indices(model: pin.Model) -> tuple[np.ndarray, np.ndarray]:

@@ -2,67 +2,57 @@
 
 from __future__ import annotations
 
-from typing import Any, cast
+from typing import TypeVar
 
 import casadi as ca
 import numpy as np
 
 from ..errors import ShapeError
-from ..kinematics import Kinematics
-from ..references import minimum_jerk_path
-from ..symbolic import SymbolicKinematics
-from .base import FrameTask
+from ..references import Toward
+from ..twins import StepKinematics
+from .base import Task
+
+M = TypeVar("M", np.ndarray, ca.SX)
 
 
-class FramePositionTask(FrameTask):
+class FramePositionTask(Task):
     """3-D position of a frame's origin in the world (end-effector or any link).
 
-    ``A = J_p``, ``b = xdd* + Kd (xd* - J_p qd) + Kp (x* - x) - (Jdot qd)_p``.
+    ``e = x* - x``, ``A = J_p``, the drift ``(Jdot qd)_p``; the reference goes from the start
+    along the minimum-jerk path to ``target`` over ``duration``.
 
     Args:
         frame: Frame name in the robot model.
         target: Goal position, shape (3,) [m].
-        gains: ``kp``, ``kd``, ``duration``, ``name`` (:class:`FrameTask`).
+        kp, kd: Gains (:class:`~softprio_qp.tasks.Task`; ``kp`` 10 by default).
+        duration: Time to reach the target [s]; ``None`` for a step.
+        name: Label (``"<frame> position"`` by default).
     """
 
     dim = 3
-    ref_size = 3
 
-    def __init__(self, frame: str, target: np.ndarray, *args: Any, **gains: Any) -> None:
-        super().__init__(frame, "position", *args, **gains)
+    def __init__(
+        self,
+        frame: str,
+        target: np.ndarray,
+        kp: float | np.ndarray = 10.0,
+        kd: float | np.ndarray | None = None,
+        *,
+        duration: float | None = None,
+        name: str | None = None,
+    ) -> None:
+        label = name or f"{frame} position"
         target = np.asarray(target, dtype=float)
-        if target.shape != (3,):
-            raise ShapeError(f"{self.name}: target must have 3 entries [m], got shape {target.shape}")
-        if not np.all(np.isfinite(target)):
-            raise ShapeError(f"{self.name}: target must be finite, got {target}")
-        self.target = target
+        if target.shape != (3,) or not np.all(np.isfinite(target)):
+            raise ShapeError(f"{label}: target must have 3 entries [m], all finite, got {target}")
+        super().__init__(Toward(target, "vector", duration), kp, kd, name=label, frame=frame)
 
-    def reference_values(self, kin: Kinematics, times: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        start = kin.frame_position(self.frame_id).copy()
-        return minimum_jerk_path(start, self.target - start, times, self.duration)
+    def twin_error(self, kin: StepKinematics[M], x_ref: M) -> M:
+        error: M = x_ref - kin.frame_position(self.frame_id)
+        return error
 
-    @property
-    def reference_path(self) -> np.ndarray:
-        """The sampled position reference (T, 3) [m] of the last reset."""
-        return self.ref[:, :3]
+    def twin_jacobian(self, kin: StepKinematics[M], x_ref: M) -> M:
+        return kin.frame_jacobian(self.frame_id)[:3, :]
 
-    def jacobian(self, kin: Kinematics) -> np.ndarray:
-        return kin.frame_jacobian(self.frame_id)[:3]
-
-    def drift(self, kin: Kinematics) -> np.ndarray:
+    def twin_drift(self, kin: StepKinematics[M], x_ref: M) -> M:
         return kin.frame_bias_acceleration(self.frame_id)[:3]
-
-    def error_to(self, kin: Kinematics, x_ref: np.ndarray, step: int) -> np.ndarray:
-        return cast("np.ndarray", x_ref - kin.frame_position(self.frame_id))
-
-    def symbolic_jacobian(self, skin: SymbolicKinematics) -> ca.SX:
-        return skin.frame_jacobian(self.frame_id)[:3, :]
-
-    def symbolic_drift(self, skin: SymbolicKinematics) -> ca.SX:
-        return skin.frame_bias_acceleration(self.frame_id)[:3]
-
-    def symbolic_error_to(self, skin: SymbolicKinematics, x_ref: ca.SX) -> ca.SX:
-        return x_ref - skin.frame_position(self.frame_id)
-
-    def error(self, kin: Kinematics) -> np.ndarray:
-        return cast("np.ndarray", self.target - kin.frame_position(self.frame_id))

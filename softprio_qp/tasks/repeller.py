@@ -2,34 +2,52 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable
-from typing import Any, cast
+from typing import Any, NamedTuple, TypeVar
 
 import casadi as ca
 import numpy as np
 
 from ..errors import ConfigurationError
-from ..kinematics import Kinematics
-from ..symbolic import SymbolicKinematics
-from ..twins import Twin
-from .base import FrameTask, pd_law
+from ..forms import dot, fmax, row, sqrt
+from ..references import Motion
+from ..twins import StepKinematics
+from .base import Task, TaskError
+
+M = TypeVar("M", np.ndarray, ca.SX)
 
 #: Smallest centre distance the direction is taken at [m] (keeps both forms finite).
 EPS = 1e-9
 
 
-def repeller_rhs(
-    kp: Twin, kd: Twin, safe: float, dist: Twin | float, ddot: Twin | float, bend: Twin | float,
-    fmax: Callable[[Twin | float, float], Twin | float],
-) -> Twin:  # fmt: skip
-    """The repeller's desired acceleration of the control point along the direction away from
-    the centre, less what the motion gives by itself (``bend``: the drift of the distance),
-    plain arithmetic for both forms: ``Kp max(d_s - d, 0) - Kd d' - bend``."""
-    push: Twin = pd_law(kp, kd, 0.0, 0.0, fmax(safe - dist, 0.0), ddot, 0.0) - bend
-    return push
+class Radial(NamedTuple):
+    """The control point seen from the obstacle's centre, in one form: the direction ``n``
+    (3,), the distance ``d``, its rate ``d'`` and its drift (``d''`` at ``qdd = 0``)."""
+
+    direction: Any
+    distance: Any
+    rate: Any
+    drift: Any
 
 
-class RepellerTask(FrameTask):
+def radial(kin: StepKinematics[M], frame_id: int, x_ref: M) -> Radial:
+    """A frame's origin seen from an obstacle at ``x_ref`` (centre, velocity, acceleration), in
+    ``kin``'s form, computed once per state and obstacle (:meth:`StepKinematics.memo`)."""
+
+    def make() -> Radial:
+        p, jac = kin.frame_position(frame_id), kin.frame_jacobian(frame_id)[:3, :]
+        r = p - x_ref[:3]
+        dist = sqrt(dot(r, r) + EPS**2)
+        n = r / dist
+        w = jac @ kin.qd - x_ref[3:6]
+        rate = dot(n, w)
+        bias = kin.frame_bias_acceleration(frame_id)[:3]
+        return Radial(n, dist, rate, dot(n, bias - x_ref[6:9]) + (dot(w, w) - rate**2) / dist)
+
+    key = ("radial", frame_id, x_ref.tobytes() if isinstance(x_ref, np.ndarray) else id(x_ref))
+    return kin.memo(key, make)
+
+
+class RepellerTask(Task):
     """Push a frame's origin away from an obstacle: the authors' repeller task (learnOptimWBC).
 
     One row along ``n = (p - c) / |p - c|``, the direction from the obstacle's centre ``c(t)`` to
@@ -42,93 +60,50 @@ class RepellerTask(FrameTask):
     ``d_s`` the point is pushed out, everywhere its speed toward or away from the centre is
     damped, and it is never pulled toward the obstacle from rest. (Leaving out the damping
     outside ``d_s`` would ask ``d'' = 0`` there: the point would keep receding at whatever speed
-    the push gave it.) ``b`` subtracts the distance's drift,
-    ``n^T (Jdot qd - c'') + |(I - n n^T)(p' - c')|^2 / d``, so that ``A qdd = b`` gives that
-    ``d''`` exactly. The obstacle's motion (``motion(times)``: centre, velocity, acceleration,
-    e.g. a :class:`~softprio_qp.obstacles.MovingSphere`) is the task's reference, sampled over
-    the horizon like every reference; the repeller reads the obstacle it was given. How much it
-    counts, and when, is the priorities' business.
+    the push gave it.) The error is ``max(d_s - d, 0)`` with the distance's own rate
+    ``d' = n^T (J_p qd - c')`` (a :class:`~softprio_qp.tasks.TaskError`: the centre moves by
+    itself), and the drift is the distance's, ``n^T (Jdot qd - c'') + |(I - n n^T)(p' - c')|^2 / d``,
+    so that ``A qdd = b`` gives that ``d''`` exactly. The obstacle's motion (``motion(times)``:
+    centre, velocity, acceleration, e.g. a :class:`~softprio_qp.obstacles.MovingSphere`) is the
+    task's reference (:class:`~softprio_qp.references.Motion`), sampled over the horizon like
+    every reference. How much it counts, and when, is the priorities' business.
 
     Args:
         frame: The control point's frame.
         obstacle: What to move away from; anything with ``motion(times)``.
         safe_distance: ``d_s``, centre to control point [m] (the obstacle's radius, the link's
             and a margin).
-        gains: ``kp``, ``kd``, ``name`` (:class:`FrameTask`).
+        kp, kd, name: As for :class:`~softprio_qp.tasks.FramePositionTask`.
     """
 
     dim = 1
-    ref_size = 9  # the obstacle's centre, velocity and acceleration
+    constants = ("safe_distance",)
 
-    def __init__(self, frame: str, obstacle: Any, safe_distance: float, *args: Any, **gains: Any) -> None:
-        super().__init__(frame, "repeller", *args, **gains)
+    def __init__(
+        self,
+        frame: str,
+        obstacle: Any,
+        safe_distance: float,
+        kp: float | np.ndarray = 10.0,
+        kd: float | np.ndarray | None = None,
+        *,
+        name: str | None = None,
+    ) -> None:
+        label = name or f"{frame} repeller"
         if not callable(getattr(obstacle, "motion", None)):
-            kind = type(obstacle).__name__
-            raise ConfigurationError(f"{self.name}: the obstacle must have motion(times), got a {kind}")
+            raise ConfigurationError(f"{label}: the obstacle must have motion(times), got a {type(obstacle).__name__}")
         if not (np.isfinite(safe_distance) and safe_distance > 0.0):
-            raise ConfigurationError(f"{self.name}: safe_distance must be a positive distance [m], got {safe_distance}")
-        self.obstacle = obstacle
+            raise ConfigurationError(f"{label}: safe_distance must be a positive distance [m], got {safe_distance}")
         self.safe_distance = float(safe_distance)
-        self._now = self._motion_at(0.0)  # the obstacle at the step last written (numeric form)
+        super().__init__(Motion(obstacle), kp, kd, name=label, frame=frame)
 
-    def reference_values(self, kin: Kinematics, times: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        centre, velocity, acceleration = self.obstacle.motion(times)
-        zeros = np.zeros((len(times), 1))
-        return np.hstack([centre, velocity, acceleration]), zeros, zeros
+    def twin_error(self, kin: StepKinematics[M], x_ref: M) -> TaskError:
+        point = radial(kin, self.frame_id, x_ref)
+        return TaskError(fmax(self.safe_distance - point.distance, 0.0), point.rate)
 
-    def _motion_at(self, t: float) -> np.ndarray:
-        """The obstacle's centre, velocity and acceleration at time ``t`` (9,)."""
-        return np.concatenate([part[0] for part in self.obstacle.motion(np.array([t]))])
+    def twin_jacobian(self, kin: StepKinematics[M], x_ref: M) -> M:
+        return row(radial(kin, self.frame_id, x_ref).direction, kin.frame_jacobian(self.frame_id)[:3, :])
 
-    def structure(self) -> tuple[object, ...]:
-        return (*super().structure(), self.safe_distance)
-
-    # -- numeric form ------------------------------------------------------------------------
-    def _radial(self, kin: Kinematics, motion: np.ndarray) -> tuple[np.ndarray, float, float, float]:
-        """``n``, ``d``, ``d'`` and the drift of ``d`` at the state in ``kin``, the obstacle at ``motion``."""
-        p = kin.frame_position(self.frame_id)
-        jac = kin.frame_jacobian(self.frame_id)[:3]
-        r = p - motion[:3]
-        dist = float(np.sqrt(r @ r + EPS**2))
-        n = r / dist
-        w = jac @ kin.qd - motion[3:6]
-        ddot = float(n @ w)
-        bend = float(n @ (kin.frame_bias_acceleration(self.frame_id)[:3] - motion[6:9]) + (w @ w - ddot**2) / dist)
-        return n, dist, ddot, bend
-
-    def write_terms(self, kin: Kinematics, step: int, A: np.ndarray, b: np.ndarray) -> None:
-        self._now = self.ref[step, :9]
-        n, dist, ddot, bend = self._radial(kin, self._now)
-        A[:] = n @ kin.frame_jacobian(self.frame_id)[:3]
-        b[:] = repeller_rhs(self.kp, self.kd, self.safe_distance, dist, ddot, bend, np.maximum)
-
-    def jacobian(self, kin: Kinematics) -> np.ndarray:
-        """``n^T J_p`` (1, nv), the obstacle where the last step written put it."""
-        return cast("np.ndarray", (self._radial(kin, self._now)[0] @ kin.frame_jacobian(self.frame_id)[:3])[None, :])
-
-    def drift(self, kin: Kinematics) -> np.ndarray:
-        return np.array([self._radial(kin, self._now)[3]])
-
-    def error_to(self, kin: Kinematics, x_ref: np.ndarray, step: int) -> np.ndarray:
-        """How far inside the safety distance the point is, the obstacle at ``x_ref`` [m]."""
-        r = kin.frame_position(self.frame_id) - np.asarray(x_ref)[:3]
-        return np.array([max(self.safe_distance - float(np.linalg.norm(r)), 0.0)])
-
-    def error(self, kin: Kinematics) -> np.ndarray:
-        """How far inside the safety distance the point is, the obstacle where its motion ends [m]."""
-        return self.error_to(kin, self._motion_at(np.inf), -1)
-
-    # -- symbolic form -----------------------------------------------------------------------
-    def symbolic_form(self) -> str | None:
-        return None  # its rows are symbolic_terms, below
-
-    def symbolic_terms(self, skin: SymbolicKinematics, ref: ca.SX, kp: ca.SX, kd: ca.SX) -> tuple[ca.SX, ca.SX]:
-        p = skin.frame_position(self.frame_id)
-        jac = skin.frame_jacobian(self.frame_id)[:3, :]
-        r = p - ref[:3]
-        dist = ca.sqrt(ca.dot(r, r) + EPS**2)
-        n = r / dist
-        w = jac @ skin.qd - ref[3:6]
-        ddot = ca.dot(n, w)
-        bend = ca.dot(n, skin.frame_bias_acceleration(self.frame_id)[:3] - ref[6:9]) + (ca.dot(w, w) - ddot**2) / dist
-        return n.T @ jac, repeller_rhs(kp, kd, self.safe_distance, dist, ddot, bend, ca.fmax)
+    def twin_drift(self, kin: StepKinematics[M], x_ref: M) -> M:
+        drift: M = radial(kin, self.frame_id, x_ref).drift
+        return drift

@@ -1,5 +1,5 @@
 """Rotation helpers of the frame tasks, numeric and symbolic side by side: ``log3``, a rotation
-from its reference row, the cross-product matrix, the rows of a frame axis."""
+from its reference row, the cross-product matrix, the Jacobian and drift of a frame axis."""
 
 from __future__ import annotations
 
@@ -66,11 +66,18 @@ def skew(v: Matrix) -> Matrix:
     return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
 
 
-def axis_rows(rotation: Twin, axis: np.ndarray, jac_angular: Twin, bias_angular: Twin, qd: Twin) -> tuple[Twin, Twin]:
-    """Rows of a frame axis in the world, ``v = R a``: ``vdd = A qdd + drift`` with
-    ``A = -[v]x J_w`` and ``drift = -[v]x (Jdot qd)_w + w x (w x v)``, ``w = J_w qd`` (numeric or
+def axis_jacobian(rotation: Twin, axis: np.ndarray, jac_angular: Twin) -> Twin:
+    """The Jacobian of a frame axis in the world, ``v = R a``: ``A = -[v]x J_w`` (numeric or
     symbolic: one definition)."""
     v = rotation @ (ca.DM(axis) if is_casadi(rotation) else axis)
+    rows: Twin = -skew(v) @ jac_angular
+    return rows
+
+
+def axis_drift(rotation: Twin, axis: np.ndarray, jac_angular: Twin, bias_angular: Twin, qd: Twin) -> Twin:
+    """The drift of a frame axis ``v = R a`` (``vdd = A qdd + drift``):
+    ``-[v]x (Jdot qd)_w + w x (w x v)``, ``w = J_w qd``."""
+    v = rotation @ (ca.DM(axis) if is_casadi(rotation) else axis)
     w = jac_angular @ qd
-    s = skew(v)
-    return -s @ jac_angular, -s @ bias_angular + skew(w) @ (skew(w) @ v)
+    drift: Twin = -skew(v) @ bias_angular + skew(w) @ (skew(w) @ v)
+    return drift

@@ -1,0 +1,21 @@
+"""mypy holds both twins of a step to :class:`~softprio_qp.twins.StepKinematics` (nothing runs here:
+the assignments below are what the type checker reads)."""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+
+from .kinematics import Kinematics
+from .symbolic import SymbolicKinematics
+from .twins import StepKinematics
+
+
+def numeric_twin(kin: Kinematics) -> StepKinematics[np.ndarray]:
+    """The numeric step, as a step of NumPy arrays."""
+    return kin
+
+
+def symbolic_twin(skin: SymbolicKinematics) -> StepKinematics[ca.SX]:
+    """The symbolic step, as a step of CasADi ``SX``."""
+    return skin
