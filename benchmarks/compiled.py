@@ -37,6 +37,7 @@ from speed import median_time  # benchmarks/ is on the path when this script run
 
 from softprio_qp import RolloutEngine, controllers, learn, scenarios
 from softprio_qp.compiled.rollout import CasadiRollout
+from softprio_qp.problem import Problem
 from softprio_qp.scenarios.jaco_wall import KP_CARTESIAN
 from softprio_qp.tasks import FramePositionTask
 
@@ -48,12 +49,12 @@ def candidates(theta: np.ndarray, n: int) -> list[np.ndarray]:
 
 def uf_speed(scenario, repeats: int, cache: Path) -> dict[str, float]:
     controller = controllers.for_scenario(scenario, "uf")
-    engine = RolloutEngine(scenario, controller)
+    engine = RolloutEngine(Problem.of(scenario, controller))
     theta = scenario.manual_for("uf")
     theta = np.zeros(engine.n_params) if theta is None else theta
     steps = scenario.n_steps
-    one = CasadiRollout(scenario, controller, threads=1, cache=cache)
-    two = CasadiRollout(scenario, controller, threads=2, cache=cache)
+    one = CasadiRollout(Problem.of(scenario, controller, stop_on_violation=False), threads=1, cache=cache)
+    two = CasadiRollout(Problem.of(scenario, controller, stop_on_violation=False), threads=2, cache=cache)
     population = candidates(theta, 15)
     engine.run(theta)
     one.evaluate([theta])
@@ -88,8 +89,8 @@ def controllers_speed(name: str, repeats: int, cache: Path) -> dict[str, dict[st
     runs = {}
     for ctrl in ("uf", "uf-qp", "ghc", "hqp"):
         controller = controllers.for_scenario(free, ctrl)
-        engine = RolloutEngine(free, controller)
-        compiled = CasadiRollout(free, controller, threads=2, cache=cache)
+        engine = RolloutEngine(Problem.of(free, controller))
+        compiled = CasadiRollout(Problem.of(free, controller, stop_on_violation=False), threads=2, cache=cache)
         theta = _start(free, ctrl, engine.n_params)
         population = candidates(theta, 15)
         engine.run(theta)
@@ -119,8 +120,8 @@ def early_stop(repeats: int, cache: Path) -> dict[str, float]:
     it): its cost with and without dropping the failed candidates between chunks."""
     scenario = scenarios.make("jaco-wall")
     controller = controllers.for_scenario(scenario, "uf")
-    full = CasadiRollout(scenario, controller, threads=2, cache=cache)
-    early = CasadiRollout(scenario, controller, threads=2, cache=cache, early_stop=True)
+    full = CasadiRollout(Problem.of(scenario, controller, stop_on_violation=False), threads=2, cache=cache)
+    early = CasadiRollout(Problem.of(scenario, controller), threads=2, cache=cache, early_stop=True)
     rng = np.random.default_rng(0)
     population = [rng.normal(0.0, 0.5, full.n_params) * 4 for _ in range(15)]
     full.evaluate(population)
@@ -167,7 +168,7 @@ def task_scaling(repeats: int, cache: Path) -> dict[int, float]:
         for task in scenario.tasks:
             task.bind(scenario.robot)
         controller = controllers.for_scenario(scenario, "uf")
-        compiled = CasadiRollout(scenario, controller, threads=2, cache=cache)
+        compiled = CasadiRollout(Problem.of(scenario, controller, stop_on_violation=False), threads=2, cache=cache)
         population = candidates(np.zeros(compiled.n_params), 15)
         compiled.evaluate(population)
         seconds = median_time(lambda c=compiled, p=population: c.evaluate(p), repeats)
@@ -181,7 +182,7 @@ def horizon_scaling(repeats: int, cache: Path) -> dict[int, float]:
     out = {}
     for steps in (500, 1000, 2000, 4000, 8000):
         scenario = base.with_horizon(steps * base.dt)
-        compiled = CasadiRollout(scenario, controller, threads=2, cache=cache)
+        compiled = CasadiRollout(Problem.of(scenario, controller, stop_on_violation=False), threads=2, cache=cache)
         population = candidates(base.manual_for("uf"), 15)
         compiled.evaluate(population)
         seconds = median_time(lambda c=compiled, p=population: c.evaluate(p), repeats)
@@ -237,7 +238,7 @@ def one_rollout(repeats: int, cache: Path, anchor: str | None, anchor_model: str
     engines = {}
     for ctrl in ("uf", "uf-qp", "ghc", "hqp"):
         controller = controllers.for_scenario(free, ctrl)
-        compiled = CasadiRollout(free, controller, threads=1, cache=cache)
+        compiled = CasadiRollout(Problem.of(free, controller, stop_on_violation=False), threads=1, cache=cache)
         theta = _start(free, ctrl, compiled.n_params)
         compiled.evaluate([theta])
         engines[ctrl] = (compiled, theta)
@@ -270,7 +271,7 @@ def icub_ghc(repeats: int, generations: int) -> dict[str, object]:
     for ctrl in ("uf", "ghc"):
         controller = controllers.for_scenario(scenario, ctrl)
         start = time.perf_counter()
-        compiled = CasadiRollout(scenario, controller, threads=2)
+        compiled = CasadiRollout(Problem.of(scenario, controller, stop_on_violation=False), threads=2)
         compile_s[ctrl] = compiled.compile_seconds if not compiled.cached else time.perf_counter() - start
         population = candidates(_start(scenario, ctrl, compiled.n_params), 16)
         compiled.evaluate(population)

@@ -28,7 +28,9 @@ import numpy as np
 from softprio_qp import learn, scenarios
 from softprio_qp.contexts import ContextLearning
 from softprio_qp.evaluation import evaluate_contexts
+from softprio_qp.problem import Problem
 from softprio_qp.restarts import learn_per_context
+from softprio_qp.run_config import Search
 
 
 def row(name: str, fitness: list[float], feasible: list[bool], rollouts: int, wall: float) -> dict[str, object]:
@@ -59,10 +61,10 @@ def main() -> None:
     rows = []
     common = {"generations": args.generations, "seed": args.seed}
     if not args.only_cvar:
-        manual = evaluate_contexts(scenario, "uf", scenario.manual_for("uf"))
+        manual = evaluate_contexts(Problem.of(scenario, "uf"), scenario.manual_for("uf"))
         rows.append(row("manual", [e.fitness for e in manual], [e.feasible for e in manual], 0, 0.0))
         single = learn(scenario, "uf", **common)
-        held = evaluate_contexts(scenario, "uf", single.params)
+        held = evaluate_contexts(Problem.of(scenario, "uf"), single.params)
         rows.append(row("single-goal", [e.fitness for e in held], [e.feasible for e in held], single.evaluations,
                         single.wall_time_s))  # fmt: skip
     methods = [
@@ -80,7 +82,7 @@ def main() -> None:
         print(rows[-1]["method"], rows[-1]["held_out_feasible"], rows[-1]["held_out_mean_fitness"], flush=True)
     if not args.only_cvar:
         start = time.perf_counter()
-        per = learn_per_context(scenario, "uf", **common)
+        per = learn_per_context(Problem.of(scenario, "uf"), search=Search(**common))
         wall = time.perf_counter() - start
         rows.append(row("per-context", [r.fitness for r in per], [r.feasible for r in per],
                         sum(r.evaluations for r in per), wall))  # fmt: skip

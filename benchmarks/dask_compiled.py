@@ -20,6 +20,7 @@ import numpy as np
 
 from softprio_qp import learn, scenarios
 from softprio_qp.executors import dask_executor
+from softprio_qp.run_config import Execution
 
 
 def main() -> None:
@@ -27,9 +28,9 @@ def main() -> None:
     parser.add_argument("--generations", type=int, default=40)
     args = parser.parse_args()
     scenario = scenarios.make("jaco-wall")
-    kwargs = dict(generations=args.generations, seed=0, backend="casadi")
+    kwargs = dict(generations=args.generations, seed=0)
     with contextlib.redirect_stdout(io.StringIO()):
-        serial = learn(scenario, workers=1, **kwargs)
+        serial = learn(scenario, **kwargs, execution=Execution(backend="casadi", workers=1))
     print(f"serial (threads of this process): {serial.wall_time_s:.1f} s, fitness {serial.fitness:.4f}")
     walls = {}
     for workers in (1, 2):
@@ -38,7 +39,9 @@ def main() -> None:
         started = time.perf_counter() - start
         try:
             with contextlib.redirect_stdout(io.StringIO()):
-                run = learn(scenario, workers=workers, executor=executor, **kwargs)
+                run = learn(
+                    scenario, **kwargs, execution=Execution(backend="casadi", workers=workers, executor=executor)
+                )
         finally:
             client.close()
             if client.cluster is not None:

@@ -22,6 +22,8 @@ import numpy as np
 
 from softprio_qp import learn
 from softprio_qp.export import export_c, run_harness
+from softprio_qp.problem import Problem
+from softprio_qp.run_config import Keep
 
 CONTROLLERS = {"uf": None, "uf-qp": {"qp_solver": "daqp"}}
 
@@ -31,7 +33,12 @@ def measure(generations: int, repeats: int, calls: int, root: Path) -> dict[str,
     out = {}
     for name, options in CONTROLLERS.items():
         run = root / f"jaco-wall-{name}"
-        result = learn("jaco-wall", name, generations=generations, seed=0, out=run, controller_options=options)
+        result = learn(
+            Problem.of("jaco-wall", name, controller_options=options),
+            generations=generations,
+            seed=0,
+            keep=Keep(out=run),
+        )
         report = export_c(run, root / f"c-{name}", calls=calls)
         checks = [report.check] + [run_harness(report.folder, calls=calls) for _ in range(repeats - 1)]
         out[name] = {

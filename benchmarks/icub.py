@@ -34,6 +34,7 @@ import numpy as np
 from softprio_qp import learn, robots
 from softprio_qp.compiled.rollout import CasadiRollout
 from softprio_qp.controllers import for_scenario
+from softprio_qp.problem import Problem
 from softprio_qp.robots import ICUB_LEG_JOINTS, example_robot_data_dir, example_robot_urdf, from_urdf
 from softprio_qp.rollout import RolloutEngine
 from softprio_qp.scenarios import icub_table as it
@@ -78,9 +79,9 @@ def costs(scenario: Scenario, repeats: int) -> dict[str, float]:
     population = [manual + rng.normal(0, 0.3, manual.size) for _ in range(16)]
     with tempfile.TemporaryDirectory() as cache:
         start = time.perf_counter()
-        engine = CasadiRollout(scenario, controller, threads=2, cache=cache)
+        engine = CasadiRollout(Problem.of(scenario, controller, stop_on_violation=False), threads=2, cache=cache)
         compile_s = time.perf_counter() - start
-        single = CasadiRollout(scenario, controller, threads=1, cache=cache)
+        single = CasadiRollout(Problem.of(scenario, controller, stop_on_violation=False), threads=1, cache=cache)
         pop, one = [], []
         for _ in range(repeats):
             t = time.perf_counter()
@@ -90,7 +91,7 @@ def costs(scenario: Scenario, repeats: int) -> dict[str, float]:
             single.evaluate([manual])
             one.append((time.perf_counter() - t) / scenario.n_steps)
     short = scenario.with_horizon(2.0)
-    numpy_engine = RolloutEngine(short, for_scenario(short, "uf"), stop_on_violation=False)
+    numpy_engine = RolloutEngine(Problem.of(short, for_scenario(short, "uf"), stop_on_violation=False))
     steps = []
     for _ in range(max(1, repeats // 2)):
         t = time.perf_counter()

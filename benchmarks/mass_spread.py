@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from softprio_qp import scenarios
+from softprio_qp.problem import Problem
 from softprio_qp.randomisation import dynamics_space
 from softprio_qp.rollout import RolloutEngine
 
@@ -34,7 +35,7 @@ def on_spread(mission: str, controller: str, params: np.ndarray, mass: float) ->
     misses = []
     for context in space.held_out():
         variant = space.variant(scenario, context)
-        run = RolloutEngine(variant, controller, stop_on_violation=False).run(params)
+        run = RolloutEngine(Problem.of(variant, controller, stop_on_violation=False)).run(params)
         feasible += bool(run.feasible)
         reached += bool(scenario.reached(run.feasible, run.end_effector))
         misses.append(scenario.miss(run.end_effector))

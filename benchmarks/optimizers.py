@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from softprio_qp import learn, scenarios
+from softprio_qp.run_config import Execution
 
 
 def rollouts_to_reach(history: list[dict[str, float]], target: float) -> int | None:
@@ -34,12 +35,12 @@ def rollouts_to_reach(history: list[dict[str, float]], target: float) -> int | N
 
 def pool_speedup(generations: int) -> dict[str, float]:
     scenario = scenarios.make("jaco-wall")
-    kwargs = dict(generations=generations, seed=0, backend="numpy")
+    kwargs = dict(generations=generations, seed=0)
     start = time.perf_counter()
-    serial = learn(scenario, **kwargs)
+    serial = learn(scenario, **kwargs, execution=Execution(backend="numpy"))
     serial_s = time.perf_counter() - start
     start = time.perf_counter()
-    pooled = learn(scenario, workers=2, **kwargs)
+    pooled = learn(scenario, **kwargs, execution=Execution(backend="numpy", workers=2))
     pooled_s = time.perf_counter() - start
     assert np.array_equal(serial.params, pooled.params)  # same run, whatever evaluates it
     return {"generations": generations, "serial_s": serial_s, "pool_2_s": pooled_s, "speedup": serial_s / pooled_s}

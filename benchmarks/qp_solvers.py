@@ -20,13 +20,16 @@ import numpy as np
 
 from softprio_qp import RolloutEngine, controllers, scenarios
 from softprio_qp.controllers.qp_solvers import qp_solver_names
+from softprio_qp.problem import Problem
 
 
 def measure(repeats: int, horizon: float) -> dict[str, dict[str, dict[str, float]]]:
     """Per controller and solver: median us per step and max |u - u_proxsuite| [N.m]."""
     scenario = scenarios.make("kuka-table").with_horizon(horizon)
     engines = {
-        (ctrl, solver): RolloutEngine(scenario, controllers.for_scenario(scenario, ctrl, {"qp_solver": solver}))
+        (ctrl, solver): RolloutEngine(
+            Problem.of(scenario, controllers.for_scenario(scenario, ctrl, {"qp_solver": solver}))
+        )
         for ctrl in ("uf-qp", "ghc")
         for solver in qp_solver_names()
     }

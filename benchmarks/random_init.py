@@ -27,6 +27,7 @@ import numpy as np
 from scipy.special import logit
 
 from softprio_qp import controllers, learn, scenarios
+from softprio_qp.problem import Problem
 from softprio_qp.rollout import RolloutEngine
 
 CHOICES = {
@@ -42,7 +43,7 @@ def study(scenario_name: str, restarts: int) -> list[dict[str, object]]:
     sigma0, generations = SETUPS[scenario_name]
     controller = controllers.for_scenario(scenario, "uf")
     n_params = scenario.priorities_for(controller.profiles(len(scenario.tasks))).n_params
-    engine = RolloutEngine(scenario, controller)
+    engine = RolloutEngine(Problem.of(scenario, controller))
     rows = []
     for name, draw in CHOICES.items():
         initial, learned = [], []

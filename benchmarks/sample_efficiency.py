@@ -43,6 +43,7 @@ import numpy as np
 
 from softprio_qp import learn, scenarios
 from softprio_qp.optimizers import default_popsize
+from softprio_qp.run_config import Execution
 
 CONTROLLERS = ("uf", "uf-qp", "ghc", "hqp")
 OPTIMIZERS = (
@@ -95,8 +96,10 @@ def one_run(scenario: Any, controller: str, name: str, init: str, seed: int, rol
     start = time.perf_counter()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        result = learn(scenario, controller, optimizer=optimizer, generations=generations, seed=seed, init=init,
-                       optimizer_options=options or None, backend="casadi", **kwargs)  # fmt: skip
+        result = learn(
+            scenario, controller, optimizer=optimizer, generations=generations, seed=seed, init=init,
+            optimizer_options=options or None, **kwargs, execution=Execution(backend="casadi"),
+        )  # fmt: skip
     return {"best": max([h["best_so_far"] for h in result.history] or [result.initial_fitness]),
             "feasible": bool(result.feasible), "rollouts_run": int(result.evaluations),
             "wall_s": time.perf_counter() - start, "history": result.history}  # fmt: skip
@@ -106,7 +109,7 @@ def job(scenario_name: str, controller: str, seed: int, budget: float, bo_budget
         names: list[str]) -> list[dict[str, Any]]:  # fmt: skip
     """Every optimiser and start of one scenario, controller and seed, against its target."""
     scenario = scenarios.make(scenario_name)
-    reference = learn(scenario, controller, generations=40, seed=seed, backend="casadi")
+    reference = learn(scenario, controller, generations=40, seed=seed, execution=Execution(backend="casadi"))
     target = max(h["best_so_far"] for h in reference.history)
     target_reach = first_reach(reference.history, target)
     pop = reference.popsize

@@ -29,6 +29,8 @@ from pathlib import Path
 import numpy as np
 
 from softprio_qp import Kinematics, RolloutEngine, controllers, learn, scenarios
+from softprio_qp.problem import Problem
+from softprio_qp.run_config import Execution
 
 
 def median_time(fn, repeats: int) -> float:
@@ -104,7 +106,7 @@ def main() -> None:
     args = parser.parse_args()
 
     scenario = scenarios.make("jaco-wall")
-    engine = RolloutEngine(scenario, "uf")
+    engine = RolloutEngine(Problem.of(scenario, "uf"))
     engine.run("manual")  # warm up
     steps = scenario.n_steps
     rollout_s = median_time(lambda: engine.run("manual"), args.repeats)
@@ -141,7 +143,7 @@ def main() -> None:
                 options["qp_solver"] = solver
             if reuse is not None:  # ProxSuite every step, as before the active-set reuse
                 options["reuse_active_set"] = reuse
-            bench = RolloutEngine(free, controllers.for_scenario(free, name, options))
+            bench = RolloutEngine(Problem.of(free, controllers.for_scenario(free, name, options)))
             manual = free.manual_for(name, bench.n_params)
             if manual is None and name == "uf-qp":  # same layout as uf: time it on uf's profile
                 manual = free.manual_for("uf", bench.n_params)
@@ -164,7 +166,7 @@ def main() -> None:
     report["controllers_us_per_step"] = controllers_us
     if args.learn:
         start = time.perf_counter()
-        run = learn(scenario, generations=args.learn, seed=0, workers=args.workers)
+        run = learn(scenario, generations=args.learn, seed=0, execution=Execution(workers=args.workers))
         wall = time.perf_counter() - start
         report["learn"] = {
             "generations": args.learn,

@@ -39,6 +39,7 @@ from softprio_qp import learn, scenarios
 from softprio_qp.compiled.rollout import CasadiRollout
 from softprio_qp.contexts import ContextLearning, learning_base, space_of
 from softprio_qp.controllers import for_scenario
+from softprio_qp.problem import Problem
 from softprio_qp.replay import replay
 from softprio_qp.rollout import RolloutEngine
 
@@ -116,9 +117,11 @@ def cost(mission: str, controller: str, repeats: int) -> dict[str, Any]:
     scenario = scenarios.make(mission)
     built = for_scenario(scenario, controller)
     space = space_of(scenario, "dynamics")
-    with_plant = CasadiRollout(learning_base(scenario, "dynamics"), built, threads=1)
-    nominal = CasadiRollout(scenario, built, threads=1)
-    params = RolloutEngine(scenario, built).resolve_params("manual")
+    with_plant = CasadiRollout(
+        Problem.of(learning_base(scenario, "dynamics"), built, stop_on_violation=False), threads=1
+    )
+    nominal = CasadiRollout(Problem.of(scenario, built, stop_on_violation=False), threads=1)
+    params = RolloutEngine(Problem.of(scenario, built)).resolve_params("manual")
     held = space.held_out()
     plant_inputs = [with_plant.inputs_for(space.variant(scenario, c)) for c in held]
     nominal_inputs = [nominal.inputs_for(scenario)] * len(held)

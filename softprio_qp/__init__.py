@@ -60,6 +60,12 @@ _EXPORTS = {
     "ContextLearning": "contexts",
     "evaluate_contexts": "evaluation",
     "learn": "learn",
+    "Problem": "problem",
+    "Search": "run_config",
+    "Execution": "run_config",
+    "Keep": "run_config",
+    "TwinTask": "tasks",
+    "TaskError": "tasks",
     "learn_restarts": "restarts",
     "learn_per_context": "restarts",
 }
@@ -113,10 +119,12 @@ if TYPE_CHECKING:  # what the names are, for type checkers and editors
     from .learn import learn
     from .obstacles import Box, HalfSpace, MovingSphere, Obstacle
     from .priorities import ConstantPriorities, Priorities, RBFPriorities, logit
+    from .problem import Problem
     from .records import Evaluation, GenerationReport, LearnResult, RestartsResult, Rollout
     from .restarts import learn_per_context, learn_restarts
     from .robots import Robot, from_urdf
     from .rollout import RolloutEngine, rollout
+    from .run_config import Execution, Keep, Search
     from .scenarios import Scenario
     from .tasks import (
         FrameOrientationTask,
@@ -127,5 +135,7 @@ if TYPE_CHECKING:  # what the names are, for type checkers and editors
         PostureTask,
         RepellerTask,
         Task,
+        TaskError,
         TaskTerms,
+        TwinTask,
     )

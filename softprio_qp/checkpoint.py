@@ -183,16 +183,16 @@ def _rebuild_config(reader: _Reader, scenario: Scenario | None, controller: Cont
     optimizer, generations = reader.get("optimizer", str, raw), reader.get("generations", int, raw)
     sigma0, seed = reader.get("sigma0", float, raw), reader.get("seed", int, raw)
     options = reader.get("optimizer_options", dict, raw)
-    n_params = Problem.of(scenario, controller).n_params
+    problem = Problem.of(scenario, controller)
+    n_params = problem.n_params
     try:  # the same checks as a run started from the command line: a checkpoint is data
         check_numbers(generations, popsize, sigma0, seed, optimizer, options)
         check_memory(popsize, n_params)
     except ConfigurationError as exc:
         raise ConfigurationError(f"{reader.path}: {exc}") from None
     return RunConfig(
-        scenario=scenario, controller=controller, controller_name=controller_name, optimizer=optimizer,
-        generations=generations, popsize=popsize, sigma0=sigma0, seed=seed, init=init, optimizer_options=options,
-        backend=reader.get("backend", str, raw), contexts=_contexts(reader, raw),
+        problem=problem, optimizer=optimizer, generations=generations, popsize=popsize, sigma0=sigma0, seed=seed,
+        init=init, optimizer_options=options, backend=reader.get("backend", str, raw), contexts=_contexts(reader, raw),
     )  # fmt: skip
 
 

@@ -52,6 +52,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     from . import scenarios
     from .cli_support import console as new_console
     from .cli_support import controller_options, load_params, make_controller
+    from .problem import Problem
     from .rollout import RolloutEngine
 
     if args.out:  # checked before the rollout: a learn run's rollout.npz is not replaced silently
@@ -72,7 +73,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         from .contexts import replayed_problem
 
         scenario, params = replayed_problem(scenario, params, contexts_record(args.params), args.params)
-    engine = RolloutEngine(scenario, controller)
+    engine = RolloutEngine(Problem.of(scenario, controller))
     result = engine.run(params, detail=True)
     table = Table(title=f"{scenario.name} / {args.controller} / params: {args.params}")
     table.add_column("quantity")

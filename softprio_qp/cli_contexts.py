@@ -22,6 +22,7 @@ def evaluate_held_out(args: argparse.Namespace, scenario, controller, params) ->
     from .cli_support import context_mode_of
     from .contexts import space_of
     from .evaluation import evaluate_contexts
+    from .problem import Problem
 
     space = space_of(scenario, args.context_space)
     if isinstance(params, str):
@@ -29,7 +30,8 @@ def evaluate_held_out(args: argparse.Namespace, scenario, controller, params) ->
         if params is None:
             raise SoftPrioError(f"{scenario.name} has no manual profile for {controller.name}")
     mode = context_mode_of(args.params)
-    evaluations = evaluate_contexts(scenario, controller, params, mode=mode, space=args.context_space)
+    problem = Problem.of(scenario, controller)
+    evaluations = evaluate_contexts(problem, params, mode=mode, space=args.context_space)
     table = Table(title=f"{scenario.name} / {args.controller} / {args.params} on the held-out contexts ({mode})")
     shown = space.names if space.dim <= MAX_COLUMNS else ()  # a plant's dozen features do not fit
     for column in ("context", *shown, "fitness", "feasible"):
@@ -84,11 +86,9 @@ def learn_per_context_command(args, console, scenario, controller, out, common) 
     if args.contexts > len(held):
         raise SoftPrioError(f"--contexts {args.contexts}: {scenario.name} has {len(held)} held-out contexts")
     contexts = held[: args.contexts]
-    results = learn_per_context(
-        scenario, controller, contexts, out=out, optimizer=args.optimizer, generations=args.generations,
-        popsize=args.popsize, sigma0=args.sigma0, seed=args.seed, init=args.init, space=args.context_space,
-        **common,
-    )  # fmt: skip
+    from .problem import Problem
+
+    results = learn_per_context(Problem.of(scenario, controller), contexts, out=out, space=args.context_space, **common)
     table = Table(title=f"softprio learn {scenario.name}: one run per held-out context")
     for column in ("context", *space.names, "fitness", "feasible", "wall [s]"):
         table.add_column(escape(column), justify="right")

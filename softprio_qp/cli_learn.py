@@ -99,20 +99,17 @@ def cmd_learn(args: argparse.Namespace) -> int:
     """Learn the priorities with a live progress bar and a summary table."""
     from .cli_support import console as new_console
     from .restarts import learn_restarts
+    from .run_config import Execution
 
     check_learn_options(args)
     scenario, controller_name, controller, out, run = _learn_problem(args)
     console = new_console()
     common: dict[str, Any] = {
-        "workers": args.workers,
-        "backend": args.backend,
-        "executor": args.executor,
-        "scheduler": args.scheduler,
+        "search": _search(args, run[1]),
+        "execution": Execution(
+            workers=args.workers, backend=args.backend, executor=args.executor, scheduler=args.scheduler
+        ),
     }
-    if args.optimizer_option and not args.resume:  # refused with --resume (check_resume_options)
-        from .cli_support import key_values
-
-        common["optimizer_options"] = key_values(args.optimizer_option, "--optimizer-option")
     if args.contexts is None and args.context_mode != "robust":
         raise SoftPrioError("--context-mode needs --contexts K")
     if args.contexts is not None and not args.resume:
@@ -162,6 +159,19 @@ def _learn_problem(args: argparse.Namespace) -> tuple[Any, str, Any, Path, tuple
     return scenario, args.controller, controller, out, (args.generations, args.seed)
 
 
+def _search(args: argparse.Namespace, seed: int) -> Any:
+    """The search the command line asks for (its ``--optimizer-option``s refused with ``--resume``,
+    by :func:`check_resume_options`)."""
+    from .cli_support import key_values
+    from .run_config import Search
+
+    options = key_values(args.optimizer_option, "--optimizer-option") if args.optimizer_option else None
+    return Search(
+        optimizer=args.optimizer, generations=args.generations, popsize=args.popsize, sigma0=args.sigma0,
+        seed=seed, init=args.init, optimizer_options=None if args.resume else options,
+    )  # fmt: skip
+
+
 def _learn_with_progress(
     args: argparse.Namespace,
     console: Any,
@@ -175,7 +185,9 @@ def _learn_with_progress(
     """One learning run (or its resumption) behind a live progress bar."""
     from .cli_support import progress_bar
     from .learn import learn
+    from .problem import Problem
     from .records import GenerationReport
+    from .run_config import Keep
 
     progress = progress_bar(console, args.quiet)
     with progress:
@@ -191,12 +203,10 @@ def _learn_with_progress(
             )
 
         if args.resume:
-            return learn(resume=args.resume, callback=on_generation, out=out, **common)
-        return learn(
-            scenario, controller, optimizer=args.optimizer, generations=generations, popsize=args.popsize,
-            sigma0=args.sigma0, seed=seed, init=args.init, callback=on_generation, out=out,
-            checkpoint=args.checkpoint, **common,
-        )  # fmt: skip
+            execution = common["execution"]
+            return learn(keep=Keep(resume=args.resume, out=out), execution=execution, callback=on_generation)
+        problem = Problem.of(scenario, controller)
+        return learn(problem, keep=Keep(out=out, checkpoint=args.checkpoint), callback=on_generation, **common)
 
 
 def _print_learned(
@@ -252,20 +262,10 @@ def _learn_restarts(args, console, scenario, controller, out, common, learn_rest
                 f"({'feasible' if run.feasible else 'infeasible: ' + str(run.reason)}), {run.wall_time_s:.1f} s"
             )
 
-    result = learn_restarts(
-        scenario,
-        controller,
-        restarts=args.restarts,
-        seed=args.seed,
-        out=out,
-        callback=on_run,
-        optimizer=args.optimizer,
-        generations=args.generations,
-        popsize=args.popsize,
-        sigma0=args.sigma0,
-        init=args.init,
-        **common,
-    )
+    from .problem import Problem
+
+    problem = Problem.of(scenario, controller)
+    result = learn_restarts(problem, restarts=args.restarts, out=out, callback=on_run, **common)
     summary = result.summary()
     table = Table(title=f"softprio learn {scenario.name} x {args.restarts} restarts ({args.optimizer})")
     for column in ("restarts", "fitness (all)", "fitness (feasible)", "feasible", "wall per run [s]", "rollouts"):

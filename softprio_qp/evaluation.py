@@ -34,13 +34,11 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from .contexts import ContextPolicy, combine, learning_base, space_of
-from .controllers import Controller
 from .errors import ConfigurationError, check_choice
 from .executors import available_cores, single_threaded_children, spawn_pool
-from .problem import Problem, problem_of
+from .problem import Problem, require_problem
 from .records import Evaluation
 from .rollout import RolloutEngine
-from .scenarios import Scenario
 
 BACKENDS = ("auto", "numpy", "casadi")
 
@@ -50,7 +48,7 @@ def evaluate(engine: RolloutEngine, params: np.ndarray) -> Evaluation:
     return engine.run(params, detail=False).evaluation()
 
 
-def resolve_backend(backend: str, scenario: Scenario, controller: Controller) -> tuple[str, str | None]:
+def resolve_backend(backend: str, problem: Problem) -> tuple[str, str | None]:
     """The backend to use and a one-line notice when ``auto`` fell back to numpy.
 
     Raises:
@@ -61,7 +59,7 @@ def resolve_backend(backend: str, scenario: Scenario, controller: Controller) ->
         return "numpy", None
     from .compiled.rollout import compiler, supports
 
-    why = supports(scenario, controller)
+    why = supports(problem)
     if why is None and compiler() is None:
         why = "no C compiler found (gcc, cc, clang or $CC)"
     if why is None:
@@ -101,9 +99,8 @@ class CandidateEvaluator:
     """Evaluates candidates on a backend, serially or on an executor.
 
     Args:
-        scenario: The :class:`~softprio_qp.problem.Problem` (its stop rule replaced by
-            ``full_episodes``'s), or the mission (with ``controller``).
-        controller: With a mission: a controller instance or a registered name.
+        problem: The :class:`~softprio_qp.problem.Problem` (its stop rule replaced by
+            ``full_episodes``'s).
         workers: For the numpy backend, processes of a ``spawn`` pool (1: this process); for
             the casadi backend, threads of its population map (1: all cores).
         backend: ``"numpy"``, ``"casadi"`` or ``"auto"``.
@@ -121,8 +118,7 @@ class CandidateEvaluator:
 
     def __init__(
         self,
-        scenario: Scenario | Problem,
-        controller: Controller | str | None = None,
+        problem: Problem,
         workers: int = 1,
         backend: str = "numpy",
         executor: Executor | None = None,
@@ -130,15 +126,15 @@ class CandidateEvaluator:
         chunks_per_worker: int | None = None,
         executor_name: str | None = None,
     ) -> None:
-        problem = problem_of(scenario, controller, not full_episodes)
-        scenario, controller = problem.scenario, problem.controller
+        problem = require_problem(problem, "CandidateEvaluator").with_stop(not full_episodes)
+        controller = problem.controller
         self.problem = problem
         self.engine = RolloutEngine(problem)
         self.controller = controller
         self.workers = int(workers)
         if self.workers < 1:
             raise ConfigurationError(f"workers must be >= 1, got {workers}")
-        self.backend, self.notice = resolve_backend(backend, scenario, controller)
+        self.backend, self.notice = resolve_backend(backend, problem)
         self.compiled = None
         self._executor: Executor | None = None
         self._own_executor = False
@@ -274,8 +270,7 @@ class ContextEvaluator:
             executor = base.executor
             self._evaluators = [
                 CandidateEvaluator(
-                    v,
-                    base.controller,
+                    base.problem.on(v),
                     workers=base.workers if executor is not None else 1,
                     backend=base.backend,
                     executor=executor,
@@ -317,8 +312,7 @@ class ContextEvaluator:
 
 
 def evaluate_contexts(
-    scenario: Scenario,
-    controller: Any,
+    problem: Problem,
     params: np.ndarray,
     contexts: np.ndarray | None = None,
     mode: str = "robust",
@@ -333,9 +327,11 @@ def evaluate_contexts(
         ConfigurationError: When the scenario declares no contexts.
         ShapeError: On a parameter vector of the wrong length for ``mode``.
     """
-    base_scenario, chosen = learning_base(scenario, space), space_of(scenario, space)
+    problem = require_problem(problem, "evaluate_contexts")
+    scenario = problem.scenario
+    base_problem, chosen = problem.on(learning_base(scenario, space)), space_of(scenario, space)
     contexts = chosen.held_out() if contexts is None else np.atleast_2d(np.asarray(contexts, dtype=float))
-    with CandidateEvaluator(base_scenario, controller, backend=backend) as base:
+    with CandidateEvaluator(base_problem, backend=backend) as base:
         policy = ContextPolicy(chosen, base.engine.n_params, mode)
         evaluator = ContextEvaluator(base, contexts, policy)
         try:

@@ -40,9 +40,9 @@ import numpy as np
 
 from .compiled.build import compiler, patch_qp
 from .compiled.control import ControlGraph
-from .controllers import for_scenario
 from .errors import ConfigurationError
 from .outputs import check_folder
+from .problem import Problem
 from .replay import learned_run
 from .userfiles import read_arrays
 
@@ -132,8 +132,8 @@ def export_c(
     learned = learned_run(run)
     tolerance, notes = _harness_tolerance(tolerance, (learned.options or {}).get("qp_solver"))
     states = _logged_states(Path(run), learned.scenario.robot)
-    controller = for_scenario(learned.scenario, learned.controller, learned.options)
-    graph = ControlGraph(learned.scenario, controller)
+    problem = Problem.of(learned.scenario, learned.controller, controller_options=learned.options)
+    graph = ControlGraph(problem)
     function, with_qp = graph.control_function("softprio_control_graph")
     with tempfile.TemporaryDirectory(dir=folder.parent) as tmp:  # written whole, then moved in
         stage = Path(tmp) / "export"

@@ -17,7 +17,7 @@ import contextlib
 import time
 from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -29,83 +29,105 @@ from .evaluation import BACKENDS, CandidateEvaluator, ContextEvaluator
 from .executors import resolve_executor
 from .optimizers import GradientOptimizer, Method
 from .outputs import check_folder, owned_by
+from .problem import Problem
 from .records import Evaluation, GenerationReport, LearnResult
-from .run_config import RunConfig, initial_mean
+from .run_config import Execution, Keep, RunConfig, Search, SearchFields, initial_mean
 from .scenarios import Scenario
+from .scenarios import make as make_scenario
 from .signals import HeldSignals
 from .version import __version__
 
-__all__ = ["CHECKPOINT", "RunConfig", "initial_mean", "learn", "load_checkpoint"]
+if TYPE_CHECKING:
+    from typing_extensions import Unpack
+
+__all__ = ["CHECKPOINT", "Execution", "Keep", "RunConfig", "Search", "initial_mean", "learn", "load_checkpoint"]
 
 
 def learn(
-    scenario: Scenario | str | None = None,
-    controller: Controller | str = "uf",
-    optimizer: str = "cmaes",
-    generations: int = 40,
-    popsize: int | None = None,
-    sigma0: float = 0.5,
-    seed: int = 0,
-    init: str | np.ndarray = "auto",
-    callback: Callable[[GenerationReport], bool | None] | None = None,
+    problem: Problem | Scenario | str | None = None,
+    controller: Controller | str | None = None,
+    search: Search | None = None,
     *,
-    workers: int = 1,
-    out: str | Path | None = None,
-    controller_options: dict[str, Any] | None = None,
-    optimizer_options: dict[str, Any] | None = None,
-    backend: str = "auto",
-    executor: Any = None,
-    scheduler: str | None = None,
-    checkpoint: str | Path | None = None,
-    resume: str | Path | None = None,
+    execution: Execution | None = None,
+    keep: Keep | None = None,
     contexts: ContextLearning | int | None = None,
+    callback: Callable[[GenerationReport], bool | None] | None = None,
+    **search_fields: Unpack[SearchFields],
 ) -> LearnResult:
-    """Learn the priority parameters of ``scenario`` for ``controller``.
+    """Learn the priority parameters of ``problem``.
+
+    The short call names the mission and gives the search's fields as keywords:
+    ``learn("jaco-wall")``, ``learn(scenario, "uf", generations=80, seed=3)``,
+    ``learn(problem, generations=80)``. The rest comes in records by concern.
 
     Args:
-        scenario: A :class:`Scenario` or a registered name (omit with ``resume``).
-        controller: A controller or a registered name (with ``controller_options`` over its tuned ones).
-        optimizer: ``cmaes``, ``cmaes-constrained``, ``casadi-gradient``, ``nevergrad:<Name>``, ...
-        generations: Generations to run (iterations for a gradient optimiser).
-        popsize: Candidates per generation (the optimiser's default when omitted).
-        sigma0: Initial exploration (CMA-ES step size).
-        seed: Fixes the run: the random initial mean and the optimiser's sampling.
-        init: ``"manual"`` (the scenario's hand-tuned profile), ``"random"``, a vector, or
-            ``"auto"``: the manual profile when the scenario has one for the controller, else random.
+        problem: A :class:`~softprio_qp.problem.Problem`; or, the convenience form, a
+            :class:`Scenario` or a registered name, with ``controller`` (omit with ``keep.resume``).
+        controller: With a scenario: a controller or a registered name (``"uf"`` when omitted),
+            built with the scenario's tuned options (``Problem.of(..., controller_options=)`` for others).
+        search: How to search (:class:`~softprio_qp.run_config.Search`: optimiser, budget, seed, start).
+        execution: Where to run (:class:`~softprio_qp.run_config.Execution`: workers, executor,
+            scheduler, backend).
+        keep: What to keep (:class:`~softprio_qp.run_config.Keep`: out, checkpoint, resume; a resumed
+            run takes its configuration, backend and ``out`` from its checkpoint; pass an
+            unregistered scenario or controller again).
+        contexts: What to generalise over: a :class:`~softprio_qp.contexts.ContextLearning`, or
+            ``K`` (a robust profile, the mean over ``K`` contexts drawn with the seed).
         callback: Called after every generation; returning ``False`` stops the run.
-        workers: Processes (numpy backend) or threads (casadi backend) evaluating candidates.
-        out: Folder to write ``result.json`` and ``rollout.npz`` into.
-        controller_options, optimizer_options, backend: Options of the controller and the optimiser;
-            ``"auto"`` (compiled casadi rollouts when possible), ``"casadi"`` or ``"numpy"``.
-        executor, scheduler: ``None``/``"serial"``/``"process"`` (by ``workers``), ``"dask"`` (at
-            the ``scheduler`` address, else a local cluster), or any ``concurrent.futures.Executor``.
-        checkpoint: Folder to save the run's state to after every generation.
-        resume: A checkpoint's folder to continue (its configuration, backend and ``out``; pass an
-            unregistered ``scenario`` or ``controller`` again).
-        contexts: Learn over the scenario's contexts: a :class:`~softprio_qp.contexts.ContextLearning`,
-            or ``K`` (a robust profile, the mean over ``K`` contexts drawn with ``seed``).
+        search_fields: Fields of ``search`` given as keywords (over ``search``'s own).
 
     Returns:
         The best parameters and the run's record (Ctrl-C ends it early: ``interrupted``).
+
+    Raises:
+        ConfigurationError: On a problem given with a controller, an unknown keyword (naming the
+            search's fields), and every bad option, before the run.
     """
-    out = _checked_outputs(workers, backend, checkpoint, out)
+    run = execution if execution is not None else Execution()
+    kept = keep if keep is not None else Keep()
+    plan = (search if search is not None else Search()).but(**search_fields)
+    out = _checked_outputs(run.workers, run.backend, kept.checkpoint, kept.out)
     state: RunState | None = None
-    if resume is not None:
-        state, checkpoint, backend, out = _resume(resume, scenario, controller, checkpoint, backend, out)
+    backend, checkpoint = run.backend, kept.checkpoint
+    if kept.resume is not None:
+        state, checkpoint, backend, out = _resume(kept.resume, problem, controller, checkpoint, backend, out)
     config = state.config if state is not None else RunConfig.create(
-        scenario, controller, optimizer=optimizer, generations=generations, popsize=popsize, sigma0=sigma0,
-        seed=seed, init=init, controller_options=controller_options, optimizer_options=optimizer_options,
-        backend=backend, contexts=contexts,
+        problem_of_call(problem, controller), plan, backend=backend, contexts=contexts
     )  # fmt: skip
-    return _run(config, state, (backend, workers, executor, scheduler), callback, checkpoint, out)
+    where = (backend, run.workers, run.executor, run.scheduler)
+    return _run(config, state, where, callback, checkpoint, out)
+
+
+def problem_of_call(problem: Problem | Scenario | str | None, controller: Controller | str | None) -> Problem:
+    """The problem a call to :func:`learn` names: itself, or built from a scenario (or a
+    registered name) and a controller (``"uf"`` when omitted).
+
+    Raises:
+        ConfigurationError: Without a problem, or with a Problem and a controller.
+    """
+    if problem is None:
+        raise ConfigurationError("learn() needs a problem or a scenario (or keep=Keep(resume=DIR))")
+    if isinstance(problem, Problem):
+        if controller is not None:
+            raise ConfigurationError(
+                "give learn() a Problem, or a scenario and a controller, not a Problem and a controller"
+            )
+        return problem
+    if isinstance(problem, str):
+        problem = make_scenario(problem)
+    elif not isinstance(problem, Scenario):
+        raise ConfigurationError(f"scenario must be a Scenario or a registered name, got {problem!r}")
+    return Problem.of(problem, "uf" if controller is None else controller)
 
 
 def _resume(
-    resume: str | Path, scenario: Any, controller: Any, checkpoint: str | Path | None, backend: str, out: Path | None
+    resume: str | Path, given: Any, controller: Any, checkpoint: str | Path | None, backend: str, out: Path | None
 ) -> tuple[RunState, str | Path, str, Path | None]:
     """The state of the run checkpointed in ``resume``, and where it goes on: its checkpoint
     (``resume`` itself unless told), its backend (unless told) and its output folder."""
-    state = _resumed(resume, scenario, controller)
+    if isinstance(given, Problem):  # the objects it ran with, for an unregistered scenario or controller
+        given, controller = given.scenario, given.controller
+    state = _resumed(resume, given, controller)
     backend = state.config.backend if backend == "auto" else backend
     return (
         state,

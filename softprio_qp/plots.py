@@ -355,7 +355,7 @@ def _mean_paths_figure(result: Any, scenario_name: str) -> Any:
     """The paper's Fig. 4: mean +- std over the feasible restarts of each learned entry of the
     end-effector coordinates and of the joint torques (the runs replayed from their parameters
     on the numpy engine), or ``None`` when no entry has a feasible learned run."""
-    from .controllers import for_scenario
+    from .problem import Problem
     from .rollout import RolloutEngine
     from .scenarios import make as make_scenario
 
@@ -372,8 +372,10 @@ def _mean_paths_figure(result: Any, scenario_name: str) -> Any:
     fig, axes = plt.subplots(len(batches), 2, figsize=(12, 3.6 * len(batches)), dpi=110, squeeze=False)
     goals = scenario.goal_points
     for (row, runs), (ax_path, ax_torque) in zip(batches, axes):
-        built = for_scenario(scenario, row["controller"], row["controller_options"])
-        engine = RolloutEngine(scenario, built, stop_on_violation=False)
+        problem = Problem.of(
+            scenario, row["controller"], stop_on_violation=False, controller_options=row["controller_options"]
+        )
+        engine = RolloutEngine(problem)
         episodes = [engine.run(np.asarray(run["params"], dtype=float), detail=False) for run in runs]
         paths = np.array([e.end_effector for e in episodes])
         torques = np.array([e.u for e in episodes])

@@ -17,6 +17,7 @@ from .controllers import Controller, for_scenario
 from .errors import ConfigurationError
 from .priorities import Priorities
 from .scenarios import Scenario
+from .scenarios import make as make_scenario
 
 
 @dataclass(frozen=True, eq=False)
@@ -40,27 +41,29 @@ class Problem:
     @classmethod
     def of(
         cls,
-        scenario: Scenario,
+        scenario: Scenario | str,
         controller: Controller | str = "uf",
         *,
         stop_on_violation: bool = True,
         controller_options: dict[str, Any] | None = None,
     ) -> Problem:
-        """The problem of ``scenario`` under ``controller`` (a registered name is built with the
-        scenario's tuned options, ``controller_options`` over them).
+        """The problem of ``scenario`` (a Scenario or a registered name) under ``controller`` (a
+        registered name is built with the scenario's tuned options, ``controller_options`` over them).
 
         Raises:
-            ConfigurationError: On a scenario that is not a Scenario, or a controller that is
-                neither a Controller nor a registered name.
+            ConfigurationError: On a scenario that is neither a Scenario nor a registered name, or a
+                controller that is neither a Controller nor a registered name.
+            UnknownNameError: On a name not registered (listing the names there are).
         """
+        if isinstance(scenario, str):
+            scenario = make_scenario(scenario)
         if not isinstance(scenario, Scenario):
-            raise ConfigurationError(f"scenario must be a Scenario, got {scenario!r}")
+            raise ConfigurationError(f"scenario must be a Scenario or a registered name, got {scenario!r}")
         if isinstance(controller, str):
             controller = for_scenario(scenario, controller, controller_options)
         elif not isinstance(controller, Controller):
             raise ConfigurationError(f"controller must be a Controller or a registered name, got {controller!r}")
-        priorities = scenario.priorities_for(controller.profiles(len(scenario.tasks)))
-        return cls(scenario, controller, priorities, bool(stop_on_violation))
+        return cls(scenario, controller, _priorities(scenario, controller), bool(stop_on_violation))
 
     @property
     def n_params(self) -> int:
@@ -71,20 +74,33 @@ class Problem:
         """The same problem under another stop rule."""
         return dataclasses.replace(self, stop_on_violation=bool(stop_on_violation))
 
+    def on(self, scenario: Scenario) -> Problem:
+        """The same controller and stop rule on another scenario (a variant of this one, a run's
+        learning base): its priority family built on that scenario's grid.
 
-def problem_of(
-    scenario: Scenario | Problem, controller: Controller | str | None, stop_on_violation: bool | None
-) -> Problem:
-    """An engine's problem from what it was given: a :class:`Problem` (its stop rule unless
-    ``stop_on_violation`` is given), or a scenario and a controller (``"uf"`` when ``None``;
-    stopping at a violation unless told otherwise).
+        Raises:
+            ConfigurationError: On a scenario that is not a Scenario.
+        """
+        if not isinstance(scenario, Scenario):
+            raise ConfigurationError(f"scenario must be a Scenario, got {scenario!r}")
+        return dataclasses.replace(self, scenario=scenario, priorities=_priorities(scenario, self.controller))
+
+
+def _priorities(scenario: Scenario, controller: Controller) -> Priorities:
+    """The priority family of ``controller``'s profiles on ``scenario``'s grid: built here only."""
+    return scenario.priorities_for(controller.profiles(len(scenario.tasks)))
+
+
+def require_problem(value: object, who: str) -> Problem:
+    """``value`` itself when it is a :class:`Problem`: what every engine and evaluator takes.
 
     Raises:
-        ConfigurationError: On a problem given together with a controller.
+        ConfigurationError: Naming ``who`` and how to build one, on anything else (a scenario
+            and a controller become a problem at the public entry points only: ``Problem.of``).
     """
-    if isinstance(scenario, Problem):
-        if controller is not None:
-            raise ConfigurationError("give a Problem or a scenario and a controller, not a Problem and a controller")
-        return scenario if stop_on_violation is None else scenario.with_stop(stop_on_violation)
-    stop = True if stop_on_violation is None else stop_on_violation
-    return Problem.of(scenario, "uf" if controller is None else controller, stop_on_violation=stop)
+    if not isinstance(value, Problem):
+        raise ConfigurationError(
+            f"{who} takes a Problem, got {type(value).__name__}: build one with "
+            "softprio_qp.Problem.of(scenario, controller)"
+        )
+    return value

@@ -18,8 +18,8 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from .contexts import replayed_problem
-from .controllers import for_scenario
 from .errors import ConfigurationError
+from .problem import Problem
 from .records import Rollout
 from .rollout import RolloutEngine
 from .scenarios import Scenario
@@ -130,14 +130,14 @@ def replay(
     if isinstance(scenario, str):
         scenario = make_scenario(scenario)
     _check_outputs(sim, render, html)
-    built = for_scenario(scenario, controller, controller_options)
+    problem = Problem.of(scenario, controller, stop_on_violation=False, controller_options=controller_options)
     if reference is None:
-        reference = RolloutEngine(scenario, built, stop_on_violation=False).run(params, detail=True)
+        reference = RolloutEngine(problem).run(params, detail=True)
     else:
         _check_reference(reference, scenario, params)
     simulator = _validation_simulator(sim, scenario, substeps)
     try:
-        engine = RolloutEngine(scenario, built, stop_on_violation=False, simulator=simulator)
+        engine = RolloutEngine(problem, simulator=simulator)
         replayed = engine.run(params, detail=True)
         mesh, contact_time = _mesh_contacts(simulator, scenario, replayed)
         if render is not None:

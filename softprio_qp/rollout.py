@@ -24,7 +24,7 @@ from .controllers import Controller, as_torques
 from .errors import ConfigurationError, SimulationDiverged
 from .kinematics import Kinematics
 from .priorities import Priorities
-from .problem import Problem, problem_of
+from .problem import Problem, require_problem
 from .records import Rollout, read_only
 from .scenarios import Scenario
 from .simulators import PinocchioSimulator, Simulator
@@ -35,26 +35,19 @@ class RolloutEngine:
     """Reusable machinery to run many rollouts of one scenario with one controller.
 
     Args:
-        scenario: The :class:`~softprio_qp.problem.Problem`, or the mission (with ``controller``).
-        controller: With a mission: a controller instance, or a registered name (built with the
-            scenario's tuned options for that name); ``"uf"`` when omitted.
-        stop_on_violation: End the episode at the first violated enforced constraint (fast,
-            what the paper's fitness needs); ``False`` runs on to the horizon (except on
-            divergence) so margins cover the whole episode. ``None``: the problem's rule (a
-            mission's: stop).
+        problem: The :class:`~softprio_qp.problem.Problem` (its stop rule: end the episode at the
+            first violated enforced constraint, what the paper's fitness needs, or run on to the
+            horizon, except on divergence, so that margins cover the whole episode).
         simulator: What integrates the dynamics, a :class:`~softprio_qp.simulators.Simulator`;
             the scenario's :class:`~softprio_qp.simulators.PinocchioSimulator` by default
             (:class:`~softprio_qp.simulators.pybullet_sim.PybulletSimulator` validates).
+
+    Raises:
+        ConfigurationError: On anything but a Problem (``Problem.of(scenario, controller)``).
     """
 
-    def __init__(
-        self,
-        scenario: Scenario | Problem,
-        controller: Controller | str | None = None,
-        stop_on_violation: bool | None = None,
-        simulator: Simulator | None = None,
-    ) -> None:
-        problem = problem_of(scenario, controller, stop_on_violation)
+    def __init__(self, problem: Problem, simulator: Simulator | None = None) -> None:
+        problem = require_problem(problem, "RolloutEngine")
         self.problem = problem
         scenario, controller = problem.scenario, problem.controller
         self.scenario = scenario
@@ -277,5 +270,5 @@ def rollout(
         from .scenarios import make as make_scenario
 
         scenario = make_scenario(scenario)
-    engine = RolloutEngine(scenario, controller, stop_on_violation=stop_on_violation)
+    engine = RolloutEngine(Problem.of(scenario, controller, stop_on_violation=stop_on_violation))
     return engine.run(params, detail=detail)

@@ -1,22 +1,112 @@
-"""The typed configuration of a learning run, and what it builds: the optimiser and the start."""
+"""The typed configuration of a learning run, and what it builds: the optimiser and the start.
+
+What :func:`~softprio_qp.learn.learn` is told comes in records by concern: how to search
+(:class:`Search`), where to run (:class:`Execution`), what to keep (:class:`Keep`); what to
+generalise over is a :class:`~softprio_qp.contexts.ContextLearning`. A run's :class:`RunConfig`
+holds its :class:`~softprio_qp.problem.Problem` and its search, checked.
+"""
 
 from __future__ import annotations
 
+import dataclasses
 import os
 from dataclasses import dataclass, field
-from typing import Any, cast
+from pathlib import Path
+from typing import Any, TypedDict, cast
 
 import numpy as np
 
 from .contexts import ContextLearning, ContextPolicy, learning_base, space_of
-from .controllers import Controller, for_scenario
+from .controllers import Controller
 from .errors import ConfigurationError, check_choice
 from .optimizers import Method, Start, default_popsize
 from .optimizers import build as build_optimizer
 from .optimizers import resolve as resolve_optimizer
-from .problem import Problem
+from .problem import Problem, require_problem
 from .scenarios import Scenario
-from .scenarios import make as make_scenario
+
+
+class SearchFields(TypedDict, total=False):
+    """The fields of :class:`Search`, as keywords of :func:`~softprio_qp.learn.learn` (the short call)."""
+
+    optimizer: str
+    generations: int
+    popsize: int | None
+    sigma0: float
+    seed: int
+    init: str | np.ndarray
+    optimizer_options: dict[str, Any] | None
+
+
+@dataclass(frozen=True, kw_only=True)
+class Search:
+    """How a run searches: the optimiser, its budget, its seed and its start.
+
+    Attributes:
+        optimizer: ``cmaes``, ``cmaes-constrained``, ``casadi-gradient``, ``nevergrad:<Name>``, ...
+        generations: Generations to run (iterations for a gradient optimiser).
+        popsize: Candidates per generation (the optimiser's default when ``None``).
+        sigma0: Initial exploration (CMA-ES step size).
+        seed: Fixes the run: the random initial mean and the optimiser's sampling.
+        init: ``"manual"`` (the scenario's hand-tuned profile), ``"random"``, a vector, or
+            ``"auto"``: the manual profile when the scenario has one for the controller, else random.
+        optimizer_options: Extra options of the optimiser (numbers, booleans, lists of numbers).
+    """
+
+    optimizer: str = "cmaes"
+    generations: int = 40
+    popsize: int | None = None
+    sigma0: float = 0.5
+    seed: int = 0
+    init: str | np.ndarray = "auto"
+    optimizer_options: dict[str, Any] | None = None
+
+    def but(self, **fields: Any) -> Search:
+        """This search with some fields replaced (an unknown field is refused, naming the fields).
+
+        Raises:
+            ConfigurationError: On a name that is not a field of Search.
+        """
+        known = [f.name for f in dataclasses.fields(self)]
+        for name in fields:
+            if name not in known:
+                raise ConfigurationError(
+                    f"learn() got an unexpected option {name!r}; the search's are {', '.join(known)}"
+                )
+        return dataclasses.replace(self, **fields)
+
+
+@dataclass(frozen=True, kw_only=True)
+class Execution:
+    """Where a run's candidates are evaluated.
+
+    Attributes:
+        workers: Processes (numpy backend) or threads (casadi backend) evaluating candidates.
+        executor: ``None``/``"serial"``/``"process"`` (by ``workers``), ``"dask"`` (at the
+            ``scheduler`` address, else a local cluster), or any ``concurrent.futures.Executor``.
+        scheduler: A Dask scheduler's address, with ``executor="dask"``.
+        backend: ``"auto"`` (compiled casadi rollouts when possible), ``"casadi"`` or ``"numpy"``.
+    """
+
+    workers: int = 1
+    executor: Any = None
+    scheduler: str | None = None
+    backend: str = "auto"
+
+
+@dataclass(frozen=True, kw_only=True)
+class Keep:
+    """What a run keeps on disk.
+
+    Attributes:
+        out: Folder to write ``result.json`` and ``rollout.npz`` into.
+        checkpoint: Folder to save the run's state to after every generation.
+        resume: A checkpoint's folder to continue (its configuration, backend and ``out``).
+    """
+
+    out: str | Path | None = None
+    checkpoint: str | Path | None = None
+    resume: str | Path | None = None
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -24,9 +114,7 @@ class RunConfig:
     """Everything that fixes a learning run (a checkpoint stores it; a resumed run reuses it).
 
     Attributes:
-        scenario: The mission.
-        controller: The controller instance.
-        controller_name: Its registered name (for the manual profile and the result files).
+        problem: The mission and the controller (an instance: its options fixed).
         optimizer: The optimiser's name.
         generations: Generations to run (iterations for a gradient optimiser).
         popsize: Candidates per generation, or ``None`` for the optimiser's default.
@@ -40,9 +128,7 @@ class RunConfig:
             scenario's own mission only.
     """
 
-    scenario: Scenario
-    controller: Controller
-    controller_name: str
+    problem: Problem
     optimizer: str
     generations: int
     popsize: int | None
@@ -55,66 +141,59 @@ class RunConfig:
 
     @classmethod
     def create(
-        cls,
-        scenario: Scenario | str | None,
-        controller: Controller | str,
-        *,
-        optimizer: str,
-        generations: int,
-        popsize: int | None,
-        sigma0: float,
-        seed: int,
-        init: str | np.ndarray,
-        controller_options: dict[str, Any] | None,
-        optimizer_options: dict[str, Any] | None,
-        backend: str,
-        contexts: ContextLearning | int | None = None,
+        cls, problem: Problem, search: Search, *, backend: str = "auto", contexts: ContextLearning | int | None = None
     ) -> RunConfig:
-        """A checked configuration: names resolved, the controller built for the scenario.
+        """A checked configuration of ``problem`` searched by ``search``.
 
         Raises:
-            ConfigurationError: Without a scenario, on a negative number of generations, or on
-                an unknown optimiser (listing the valid names).
+            ConfigurationError: On a negative number of generations, an unknown optimiser
+                (listing the valid names), or contexts the scenario does not declare.
         """
-        if scenario is None:
-            raise ConfigurationError("learn() needs a scenario (or resume=DIR)")
-        if isinstance(scenario, str):
-            scenario = make_scenario(scenario)
-        elif not isinstance(scenario, Scenario):
-            raise ConfigurationError(f"scenario must be a Scenario or a registered name, got {scenario!r}")
+        problem = require_problem(problem, "RunConfig.create")
+        scenario = problem.scenario
         if isinstance(contexts, bool):
             raise ConfigurationError("contexts must be a number of contexts K or a ContextLearning, not a bool")
-        check_numbers(generations, popsize, sigma0, seed, optimizer, optimizer_options)
-        if isinstance(controller, str):
-            name, controller = controller, for_scenario(scenario, controller, controller_options)
-        else:
-            name = controller.name
+        s = search
+        check_numbers(s.generations, s.popsize, s.sigma0, s.seed, s.optimizer, s.optimizer_options)
         if isinstance(contexts, (int, np.integer)) and not isinstance(contexts, bool):
             contexts = ContextLearning(int(contexts))  # K: a robust profile, the mean over K contexts
         if isinstance(contexts, ContextLearning):
             space_of(scenario, contexts.space)  # the scenario must declare its contexts
-        n_params = Problem.of(scenario, controller).n_params
-        check_memory(popsize, n_params)
+        check_memory(s.popsize, problem.n_params)
+        init = s.init
         if isinstance(init, str) and init == "auto":  # the manual profile when there is one
-            init = "manual" if scenario.manual_for(controller.name, n_params) is not None else "random"
+            manual = scenario.manual_for(problem.controller.name, problem.n_params)
+            init = "manual" if manual is not None else "random"
         return cls(
-            scenario=scenario, controller=controller, controller_name=name, optimizer=optimizer,
-            generations=int(generations), popsize=popsize, sigma0=float(sigma0), seed=int(seed), init=init,
-            optimizer_options=dict(optimizer_options or {}), backend=backend,
-            contexts=contexts if isinstance(contexts, ContextLearning) else None,
+            problem=problem, optimizer=s.optimizer, generations=int(s.generations), popsize=s.popsize,
+            sigma0=float(s.sigma0), seed=int(s.seed), init=init, optimizer_options=dict(s.optimizer_options or {}),
+            backend=backend, contexts=contexts if isinstance(contexts, ContextLearning) else None,
         )  # fmt: skip
 
     @property
-    def problem(self) -> Problem:
-        """The run's problem on its scenario (a run over plants builds its engines on the nominal
-        plant's: :meth:`learning_problem`)."""
-        return Problem.of(self.scenario, self.controller)
+    def scenario(self) -> Scenario:
+        """The mission."""
+        return self.problem.scenario
+
+    @property
+    def controller(self) -> Controller:
+        """The controller instance."""
+        return self.problem.controller
+
+    @property
+    def controller_name(self) -> str:
+        """Its registered name (for the manual profile and the result files)."""
+        return self.problem.controller.name
 
     def learning_problem(self, full_episodes: bool) -> Problem:
         """What the run's evaluators run: its problem on :func:`~softprio_qp.contexts.learning_base`
         of its scenario, to the horizon when ``full_episodes``."""
-        scenario = self.scenario if self.contexts is None else learning_base(self.scenario, self.contexts.space)
-        return Problem.of(scenario, self.controller, stop_on_violation=not full_episodes)
+        problem = (
+            self.problem
+            if self.contexts is None
+            else self.problem.on(learning_base(self.scenario, self.contexts.space))
+        )
+        return problem.with_stop(not full_episodes)
 
     @property
     def n_params(self) -> int:

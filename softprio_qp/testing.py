@@ -220,13 +220,15 @@ def check_controller(
     Raises:
         ContractError: Listing every failed check (unless ``raise_on_failure`` is false).
     """
+    from .problem import Problem
     from .rollout import RolloutEngine
 
     _check_options(states, seed)
-    engine = RolloutEngine(scenario, controller)
+    problem = Problem.of(scenario, controller)
+    engine = RolloutEngine(problem)
     report = CheckReport(f"controller {controller.name!r} on {scenario.name}")
     rng = np.random.default_rng(seed)
-    graph = _control_graph(scenario, controller)
+    graph = _control_graph(problem)
     for i in range(states):
         q, qd = random_state(scenario.robot, rng, speed=0.3)
         step = int(rng.integers(scenario.n_steps))
@@ -279,13 +281,13 @@ def _numeric_torques(engine: Any, q: np.ndarray, qd: np.ndarray, step: int, para
     return np.array(as_torques(engine.controller.torques(kin, engine.stack, _alpha(engine, step, params))).u)
 
 
-def _control_graph(scenario: Any, controller: Any) -> Any:
-    """The controller's symbolic step on ``scenario`` with its function, or ``None`` without one."""
+def _control_graph(problem: Any) -> Any:
+    """The controller's symbolic step of ``problem`` with its function, or ``None`` without one."""
     from .compiled.control import ControlGraph, supports
 
-    if supports(scenario, controller) is not None:
+    if supports(problem) is not None:
         return None
-    graph = ControlGraph(scenario, controller)
+    graph = ControlGraph(problem)
     return graph, graph.control_function("check")[0]
 
 

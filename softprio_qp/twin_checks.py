@@ -1,11 +1,14 @@
-"""mypy holds both twins of a step to :class:`~softprio_qp.twins.StepKinematics` (nothing runs here:
-the assignments below are what the type checker reads)."""
+"""mypy holds both twins of a step to :class:`~softprio_qp.twins.StepKinematics`, and the
+controllers to the protocol the engines read (:class:`~softprio_qp.control_law.ControlLaw`):
+nothing runs here, the functions below are what the type checker reads."""
 
 from __future__ import annotations
 
 import casadi as ca
 import numpy as np
 
+from .control_law import ControlLaw
+from .controllers import Controller
 from .kinematics import Kinematics
 from .symbolic import SymbolicKinematics
 from .twins import StepKinematics
@@ -19,3 +22,8 @@ def numeric_twin(kin: Kinematics) -> StepKinematics[np.ndarray]:
 def symbolic_twin(skin: SymbolicKinematics) -> StepKinematics[ca.SX]:
     """The symbolic step, as a step of CasADi ``SX``."""
     return skin
+
+
+def control_law(controller: Controller) -> ControlLaw:
+    """A controller, as the engines see it."""
+    return controller

@@ -183,3 +183,86 @@ def test_every_shipped_task_writes_only_its_error_jacobian_and_drift():
     # the reader finds a class that writes more
     source = "class T(Task):\n    def twin_error(self, k, x): ...\n    def jacobian(self, k): ...\n"
     assert task_class_members(source) == {"T": ["twin_error", "jacobian"]}
+
+
+def package_graph(graph: dict[str, set[str]]) -> dict[str, set[str]]:
+    """The import graph of the package's floors: a subpackage (``softprio_qp.controllers``) or a
+    top-level module is one node."""
+
+    def floor(module: str) -> str:
+        return ".".join(module.split(".")[:2])
+
+    floors: dict[str, set[str]] = {}
+    for module, targets in graph.items():
+        floors.setdefault(floor(module), set()).update(floor(t) for t in targets if floor(t) != floor(module))
+    return floors
+
+
+def test_no_import_runs_back_up_the_house():
+    # compiled/ reads what it needs of a controller through control_law's protocol and the
+    # controllers record their QPs on symbolic_qp: neither package imports the other back
+    floors = package_graph(import_graph())
+    assert circles(floors) == []
+    assert "softprio_qp.compiled" not in floors["softprio_qp.controllers"]
+    assert "softprio_qp.controllers" not in floors["softprio_qp.compiled"]
+    # the check finds a circle between two packages
+    assert circles(package_graph({"p.a.x": {"p.b.y"}, "p.b.y": {"p.a.z"}, "p.a.z": set()})) == [["p.a", "p.b"]]
+
+
+#: The modules that turn a user's names (a scenario and a controller) into a Problem: the
+#: command line, the short calls of learn and rollout, and the public functions that read a
+#: user's file or suite (bench entries, replay, plots, export, checkpoints) or check a user's part.
+ENTRY_POINTS = {
+    "softprio_qp.cli", "softprio_qp.cli_learn", "softprio_qp.cli_contexts", "softprio_qp.cli_figures",
+    "softprio_qp.cli_export", "softprio_qp.cli_support", "softprio_qp.learn", "softprio_qp.rollout",
+    "softprio_qp.bench.runner", "softprio_qp.bench.suites", "softprio_qp.replay", "softprio_qp.plots",
+    "softprio_qp.export", "softprio_qp.checkpoint", "softprio_qp.testing", "softprio_qp.problem",
+}  # fmt: skip
+
+
+def problem_builders(source: str) -> list[int]:
+    """Lines of ``source`` that call ``Problem.of`` or ``problem_of``."""
+    lines = []
+    for node in ast.walk(ast.parse(source)):
+        if isinstance(node, ast.Call):
+            f = node.func
+            if (isinstance(f, ast.Attribute) and f.attr == "of" and getattr(f.value, "id", "") == "Problem") or (
+                isinstance(f, ast.Name) and f.id == "problem_of"
+            ):
+                lines.append(node.lineno)
+    return lines
+
+
+def test_a_problem_is_built_only_at_the_public_entry_points():
+    found = {name: lines for name, path in _modules().items() if (lines := problem_builders(path.read_text()))}
+    assert set(found) - ENTRY_POINTS == set()
+    assert problem_builders("x = Problem.of(s, 'uf')\ny = problem_of(s, c, None)\n") == [1, 2]
+
+
+def test_no_engine_or_evaluator_accepts_a_scenario_and_a_controller():
+    import inspect
+
+    import pytest
+
+    from softprio_qp import errors, scenarios
+    from softprio_qp.compiled.control import ControlGraph
+    from softprio_qp.compiled.rollout import CasadiRollout
+    from softprio_qp.evaluation import CandidateEvaluator, evaluate_contexts
+    from softprio_qp.rollout import RolloutEngine
+
+    doors = (RolloutEngine, CasadiRollout, ControlGraph, CandidateEvaluator, evaluate_contexts)
+    for door in doors:
+        parameters = list(inspect.signature(door).parameters)
+        assert parameters[0] == "problem" and not {"scenario", "controller"} & set(parameters), door
+    scenario = scenarios.make("kuka-table")
+    for door in doors:
+        with pytest.raises(errors.ConfigurationError, match=r"takes a Problem.*Problem\.of\(scenario, controller\)"):
+            door(scenario) if door is not evaluate_contexts else door(scenario, None)
+
+
+def test_learn_takes_at_most_eight_parameters():
+    import inspect
+
+    from softprio_qp import learn
+
+    assert len(inspect.signature(learn).parameters) <= 8

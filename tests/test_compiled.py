@@ -13,7 +13,9 @@ from softprio_qp import ConfigurationError, controllers, learn, robots, scenario
 from softprio_qp.compiled.gradient import value_and_gradient
 from softprio_qp.compiled.rollout import CasadiRollout, compiler
 from softprio_qp.evaluation import CandidateEvaluator, resolve_backend
+from softprio_qp.problem import Problem
 from softprio_qp.rollout import RolloutEngine
+from softprio_qp.run_config import Execution
 from softprio_qp.symbolic import SymbolicRobot, cholesky_solve
 
 pytestmark = pytest.mark.skipif(compiler() is None, reason="needs a C compiler")
@@ -66,7 +68,11 @@ def test_unrolled_cholesky_solves_spd_systems():
 def pair(request):
     scenario = scenarios.make(request.param)
     controller = controllers.for_scenario(scenario, "uf")
-    return scenario, CasadiRollout(scenario, controller), RolloutEngine(scenario, controller)
+    return (
+        scenario,
+        CasadiRollout(Problem.of(scenario, controller, stop_on_violation=False)),
+        RolloutEngine(Problem.of(scenario, controller)),
+    )
 
 
 def test_backends_agree_on_trajectories_and_fitness(pair):
@@ -107,7 +113,7 @@ def test_backends_agree_on_violations_over_whole_episodes(pair):
     # spheres of the squared violations, episodes run to the horizon on both backends
     scenario, compiled, _ = pair
     controller = controllers.for_scenario(scenario, "uf")
-    engine = RolloutEngine(scenario, controller, stop_on_violation=False)
+    engine = RolloutEngine(Problem.of(scenario, controller, stop_on_violation=False))
     rng = np.random.default_rng(5)
     manual = scenario.manual_for("uf")
     violated = 0
@@ -125,14 +131,14 @@ def test_backends_agree_on_violations_over_whole_episodes(pair):
 def test_compiled_library_is_cached_on_disk(tmp_path):
     scenario = scenarios.make("kuka-table").with_horizon(0.5)
     controller = controllers.for_scenario(scenario, "uf")
-    first = CasadiRollout(scenario, controller, cache=tmp_path)
+    first = CasadiRollout(Problem.of(scenario, controller, stop_on_violation=False), cache=tmp_path)
     assert not first.cached and first.compile_seconds > 0 and first.library.is_file()
-    second = CasadiRollout(scenario, controller, cache=tmp_path)
+    second = CasadiRollout(Problem.of(scenario, controller, stop_on_violation=False), cache=tmp_path)
     assert second.cached and second.compile_seconds == 0 and second.library == first.library
     # gains and targets are parameters: another posture gain needs no new compilation
     other = scenarios.make("kuka-table").with_horizon(0.5)
     other.tasks[1].kp = other.tasks[1].kp * 2
-    third = CasadiRollout(other, controller, cache=tmp_path)
+    third = CasadiRollout(Problem.of(other, controller, stop_on_violation=False), cache=tmp_path)
     assert third.cached and third.library == first.library
     assert not np.array_equal(third.param_values, first.param_values)
 
@@ -148,23 +154,23 @@ def test_backend_choice_and_clear_errors():
     scenario = scenarios.make("kuka-table")
     for name in ("uf", "uf-qp", "ghc"):
         controller = controllers.for_scenario(scenario, name)
-        assert resolve_backend("auto", scenario, controller) == ("casadi", None)
+        assert resolve_backend("auto", Problem.of(scenario, controller)) == ("casadi", None)
     numeric_only = _NoSymbolicForm()
-    backend, notice = resolve_backend("auto", scenario, numeric_only)
+    backend, notice = resolve_backend("auto", Problem.of(scenario, numeric_only))
     assert backend == "numpy" and "has no symbolic torques" in notice
     with pytest.raises(ConfigurationError, match="has no symbolic torques"):
-        CandidateEvaluator(scenario, numeric_only, backend="casadi")
+        CandidateEvaluator(Problem.of(scenario, numeric_only), backend="casadi")
     with pytest.raises(ConfigurationError, match="unknown backend"):
-        resolve_backend("cuda", scenario, numeric_only)
+        resolve_backend("cuda", Problem.of(scenario, numeric_only))
     adaptive = controllers.make("uf", adaptive=True)
-    assert resolve_backend("auto", scenario, adaptive)[0] == "casadi"
+    assert resolve_backend("auto", Problem.of(scenario, adaptive))[0] == "casadi"
 
 
 def test_learning_is_the_same_on_both_backends(jaco_wall):
     short = jaco_wall.with_horizon(2.0)
     kwargs = dict(generations=4, popsize=6, seed=2, init="random", sigma0=1.0)
-    a = learn(short, backend="numpy", **kwargs)
-    b = learn(short, backend="casadi", **kwargs)
+    a = learn(short, **kwargs, execution=Execution(backend="numpy"))
+    b = learn(short, **kwargs, execution=Execution(backend="casadi"))
     assert (a.backend, b.backend) == ("numpy", "casadi")
     np.testing.assert_array_equal(a.params, b.params)
     assert abs(a.fitness - b.fitness) < 1e-9
@@ -173,7 +179,7 @@ def test_learning_is_the_same_on_both_backends(jaco_wall):
 def test_gradient_matches_finite_differences(jaco_wall):
     short = jaco_wall.with_horizon(1.5)
     controller = controllers.for_scenario(short, "uf")
-    compiled = CasadiRollout(short, controller)
+    compiled = CasadiRollout(Problem.of(short, controller, stop_on_violation=False))
     x = short.manual_for("uf") + 0.3
     weights = [10.0] * 4
     loss, grad, evaluation = value_and_gradient(compiled, x, weights)
@@ -202,13 +208,13 @@ def qp_pair(request):
     name, controller_name = request.param
     scenario = scenarios.make(name)
     controller = controllers.for_scenario(scenario, controller_name)
-    engine = RolloutEngine(scenario, controller)
+    engine = RolloutEngine(Problem.of(scenario, controller))
     manual = scenario.manual_for(controller_name, engine.n_params)
     if manual is None:
         manual = scenario.manual_for("uf", engine.n_params)
     if manual is None:  # ghc on jaco-wall: pair priorities favouring the end-effector
         manual = np.zeros(engine.n_params)
-    return scenario, CasadiRollout(scenario, controller), engine, manual
+    return scenario, CasadiRollout(Problem.of(scenario, controller, stop_on_violation=False)), engine, manual
 
 
 def test_compiled_qp_controllers_follow_the_numpy_trajectory(qp_pair):
@@ -237,8 +243,8 @@ def test_compiled_qp_controllers_agree_on_a_population(qp_pair):
 
 def test_early_stop_keeps_every_evaluation_and_drops_failed_candidates(jaco_wall):
     controller = controllers.for_scenario(jaco_wall, "uf")
-    full = CasadiRollout(jaco_wall, controller)
-    early = CasadiRollout(jaco_wall, controller, early_stop=True)
+    full = CasadiRollout(Problem.of(jaco_wall, controller, stop_on_violation=False))
+    early = CasadiRollout(Problem.of(jaco_wall, controller), early_stop=True)
     rng = np.random.default_rng(0)
     candidates = [rng.normal(0.0, 2.0, full.n_params) for _ in range(8)]
     _, ran = early.accumulators(candidates)
@@ -253,8 +259,8 @@ def test_a_failed_qp_falls_back_and_is_reported_without_breaking_the_population(
     scenario = scenarios.make("kuka-table").with_horizon(0.2)
     controller = controllers.for_scenario(scenario, "uf-qp")
     scenario.qd0 = np.full(scenario.robot.nv, 3.0)
-    engine = RolloutEngine(scenario, controller)
-    compiled = CasadiRollout(scenario, controller)
+    engine = RolloutEngine(Problem.of(scenario, controller))
+    compiled = CasadiRollout(Problem.of(scenario, controller, stop_on_violation=False))
     manual = scenario.manual_for("uf-qp")
     reference = engine.run(manual)
     assert reference.reason == "qp-failed" and reference.failure_step == 0
@@ -266,16 +272,16 @@ def test_a_failed_qp_falls_back_and_is_reported_without_breaking_the_population(
 def test_uf_qp_learning_is_the_same_on_both_backends(kuka_table):
     short = kuka_table.with_horizon(1.0)
     kwargs = dict(controller="uf-qp", generations=5, popsize=6, seed=4, init="random", sigma0=1.0)
-    a = learn(short, backend="numpy", **kwargs)
-    b = learn(short, backend="casadi", **kwargs)
+    a = learn(short, **kwargs, execution=Execution(backend="numpy"))
+    b = learn(short, **kwargs, execution=Execution(backend="casadi"))
     assert (a.backend, b.backend) == ("numpy", "casadi")
     np.testing.assert_array_equal(a.params, b.params)
     assert abs(a.fitness - b.fitness) < 1e-9
 
 
 def _agree(scenario, controller, params, atol=1e-6):
-    reference = RolloutEngine(scenario, controller, stop_on_violation=False).run(params, detail=True)
-    traj = CasadiRollout(scenario, controller).trajectory(params)
+    reference = RolloutEngine(Problem.of(scenario, controller, stop_on_violation=False)).run(params, detail=True)
+    traj = CasadiRollout(Problem.of(scenario, controller, stop_on_violation=False)).trajectory(params)
     steps = reference.steps
     angles = np.unwrap(scenario.robot.joint_angles_trajectory(reference.q), axis=0)
     np.testing.assert_allclose(traj["angles"][: steps + 1], angles, atol=atol)
@@ -289,7 +295,7 @@ def test_adaptive_lambda_compiles_and_follows_numpy(jaco_wall):
     controller = controllers.for_scenario(short, "uf", dict(adaptive=True, epsilon=0.5))
     reference = _agree(short, controller, short.manual_for("uf"))
     fixed = controllers.for_scenario(short, "uf")
-    plain = RolloutEngine(short, fixed, stop_on_violation=False).run(short.manual_for("uf"))
+    plain = RolloutEngine(Problem.of(short, fixed, stop_on_violation=False)).run(short.manual_for("uf"))
     assert np.abs(plain.u - reference.u).max() > 1e-3  # the rule was active: it changed the torques
 
 
@@ -300,7 +306,7 @@ def test_pose_tasks_compile_and_follow_numpy(kuka_table):
 
     scenario = kuka_table.with_horizon(2.0)
     position = scenario.tasks[0]
-    kin = RolloutEngine(scenario, "uf").kin
+    kin = RolloutEngine(Problem.of(scenario, "uf")).kin
     kin.update(scenario.q0, np.zeros(scenario.robot.nv))
     start = kin.frame_rotation(position.frame_id)
     target = Rotation.from_rotvec([0.3, -0.2, 0.4]).as_matrix() @ start
@@ -309,7 +315,7 @@ def test_pose_tasks_compile_and_follow_numpy(kuka_table):
     scenario.tasks = [pose, *scenario.tasks[1:]]
     for name in ("uf", "uf-qp"):
         controller = controllers.for_scenario(scenario, name)
-        params = np.zeros(CasadiRollout(scenario, controller).n_params)
+        params = np.zeros(CasadiRollout(Problem.of(scenario, controller, stop_on_violation=False)).n_params)
         reference = _agree(scenario, controller, params)
         assert reference.steps == scenario.n_steps
 
@@ -319,7 +325,7 @@ def test_a_damaged_cached_library_is_rebuilt_not_loaded(tmp_path):
 
     scenario = scenarios.make("kuka-table").with_horizon(0.3)
     controller = controllers.for_scenario(scenario, "uf")
-    first = CasadiRollout(scenario, controller, cache=tmp_path / "a")
+    first = CasadiRollout(Problem.of(scenario, controller, stop_on_violation=False), cache=tmp_path / "a")
     manual = scenario.manual_for("uf")
     [expected] = first.evaluate([manual])
     # another cache holding the same library, damaged (a file this process has not mapped)
@@ -327,16 +333,19 @@ def test_a_damaged_cached_library_is_rebuilt_not_loaded(tmp_path):
     damaged = tmp_path / "b" / first.library.relative_to(tmp_path / "a")
     data = damaged.read_bytes()
     damaged.write_bytes(data[: len(data) // 2])  # truncated, as by a full disk or a kill
-    second = CasadiRollout(scenario, controller, cache=tmp_path / "b")
+    second = CasadiRollout(Problem.of(scenario, controller, stop_on_violation=False), cache=tmp_path / "b")
     assert not second.cached and second.library == damaged
     assert second.evaluate([manual])[0].fitness == expected.fitness
-    assert CasadiRollout(scenario, controller, cache=tmp_path / "b").cached
+    assert CasadiRollout(Problem.of(scenario, controller, stop_on_violation=False), cache=tmp_path / "b").cached
 
 
 def test_code_generation_keeps_the_working_directory(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     scenario = scenarios.make("kuka-table").with_horizon(0.2)
-    CasadiRollout(scenario, controllers.for_scenario(scenario, "uf"), cache=tmp_path / "cache")
+    CasadiRollout(
+        Problem.of(scenario, controllers.for_scenario(scenario, "uf"), stop_on_violation=False),
+        cache=tmp_path / "cache",
+    )
     assert Path.cwd() == tmp_path and sorted(p.name for p in tmp_path.iterdir()) == ["cache"]
 
 
@@ -358,11 +367,11 @@ def test_a_foreign_or_writable_cache_is_not_used_and_builds_leave_no_orphans(tmp
     # a build killed earlier left its temporary files: the next build removes them
     scenario = scenarios.make("kuka-table").with_horizon(0.2)
     controller = controllers.for_scenario(scenario, "uf")
-    first = CasadiRollout(scenario, controller, cache=tmp_path / "own")
+    first = CasadiRollout(Problem.of(scenario, controller, stop_on_violation=False), cache=tmp_path / "own")
     orphan = first.library.parent / "softprio_rollout.999999999.1.c"
     orphan.write_text("/* left by a killed build */")
     first.library.unlink()
-    CasadiRollout(scenario, controller, cache=tmp_path / "own")
+    CasadiRollout(Problem.of(scenario, controller, stop_on_violation=False), cache=tmp_path / "own")
     assert not orphan.exists()
     assert sorted(p.suffix for p in first.library.parent.iterdir()) == [".c", ".sha256", ".so"]
 
@@ -371,7 +380,7 @@ def test_bias_once_compiles_and_follows_numpy(jaco_wall):
     short = jaco_wall.with_horizon(3.0)
     controller = controllers.for_scenario(short, "uf", dict(bias="once"))
     reference = _agree(short, controller, short.manual_for("uf"))
-    plain = RolloutEngine(short, controllers.for_scenario(short, "uf"), stop_on_violation=False)
+    plain = RolloutEngine(Problem.of(short, controllers.for_scenario(short, "uf"), stop_on_violation=False))
     assert np.abs(plain.run(short.manual_for("uf")).u - reference.u).max() > 1e-2  # another law
 
 
@@ -380,8 +389,8 @@ def test_compiled_ghc_follows_the_numpy_trajectory_at_a_dozen_tasks():
     """icub-table: 12 tasks on 20 joints, the looped projector form (about 100 s to compile)."""
     scenario = scenarios.make("icub-table")
     controller = controllers.for_scenario(scenario, "ghc")
-    engine = RolloutEngine(scenario, controller, stop_on_violation=False)
-    compiled = CasadiRollout(scenario, controller)
+    engine = RolloutEngine(Problem.of(scenario, controller, stop_on_violation=False))
+    compiled = CasadiRollout(Problem.of(scenario, controller, stop_on_violation=False))
     levels = np.random.default_rng(5).normal(0.0, 0.5, engine.n_params)
     reference = engine.run(levels, detail=True)
     traj = compiled.trajectory(levels)

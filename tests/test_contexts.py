@@ -15,8 +15,10 @@ from softprio_qp.contexts import ContextLearning, ContextPolicy, aggregate, comb
 from softprio_qp.controllers import for_scenario
 from softprio_qp.errors import ConfigurationError, ShapeError
 from softprio_qp.evaluation import CandidateEvaluator, ContextEvaluator, evaluate_contexts
+from softprio_qp.problem import Problem
 from softprio_qp.records import Evaluation
 from softprio_qp.rollout import RolloutEngine
+from softprio_qp.run_config import Keep
 from softprio_qp.scenarios import jaco_wall as jw
 
 
@@ -65,15 +67,15 @@ def test_a_variant_moves_the_goal_the_wall_and_the_link_4_target_and_leaves_the_
 
 def test_variants_run_on_the_nominal_library_as_on_their_own_and_on_numpy(short):
     controller = for_scenario(short, "uf")
-    nominal = CasadiRollout(short, controller, threads=2)
+    nominal = CasadiRollout(Problem.of(short, controller, stop_on_violation=False), threads=2)
     contexts = short.contexts.held_out()[:3]
     variants = [short.contexts.variant(short, c) for c in contexts]
     rng = np.random.default_rng(5)
     params = [short.manual_for("uf") + rng.normal(0, 0.3, 15) for _ in variants]
     shared = nominal.evaluate(params, [nominal.inputs_for(v) for v in variants])
     for v, p, e in zip(variants, params, shared):
-        own = CasadiRollout(v, controller, threads=1).evaluate([p])[0]
-        numpy = RolloutEngine(v, controller, stop_on_violation=False).run(p)
+        own = CasadiRollout(Problem.of(v, controller, stop_on_violation=False), threads=1).evaluate([p])[0]
+        numpy = RolloutEngine(Problem.of(v, controller, stop_on_violation=False)).run(p)
         assert e.raw_fitness == pytest.approx(own.raw_fitness, abs=1e-12)
         assert e.raw_fitness == pytest.approx(numpy.raw_fitness, abs=1e-9)
         assert e.feasible == numpy.feasible
@@ -83,7 +85,7 @@ def test_variants_run_on_the_nominal_library_as_on_their_own_and_on_numpy(short)
 
 def test_a_variant_of_another_structure_is_refused(short, kuka_table):
     controller = for_scenario(short, "uf")
-    nominal = CasadiRollout(short, controller, threads=1)
+    nominal = CasadiRollout(Problem.of(short, controller, stop_on_violation=False), threads=1)
     with pytest.raises(ConfigurationError, match="cannot run on 'jaco-wall'.s library: its robot differ"):
         nominal.inputs_for(kuka_table)
     with pytest.raises(ConfigurationError, match="its steps differ"):
@@ -122,17 +124,17 @@ def test_the_contextual_map_is_theta0_plus_w_times_the_normalised_context(jaco_w
 
 def test_a_robust_run_scores_the_aggregate_of_its_training_contexts_and_reports_the_held_out(short, tmp_path):
     spec = ContextLearning(3, "robust", "cvar", 0.5)
-    result = learn(short, "uf", generations=2, seed=4, contexts=spec, out=tmp_path)
+    result = learn(short, "uf", generations=2, seed=4, contexts=spec, keep=Keep(out=tmp_path))
     again = learn(short, "uf", generations=2, seed=4, contexts=spec)
     np.testing.assert_array_equal(result.params, again.params)  # a seed fixes the run
     ctx = result.contexts
     train = np.asarray(ctx["training"])
     np.testing.assert_array_equal(train, short.contexts.sample(3, 4))
     # independently: score the result on its training contexts (numpy backend) and aggregate
-    per = evaluate_contexts(short, "uf", result.params, train, backend="numpy")
+    per = evaluate_contexts(Problem.of(short, "uf"), result.params, train, backend="numpy")
     np.testing.assert_allclose(ctx["fitness"], [e.fitness for e in per], atol=1e-9)
     assert result.fitness == pytest.approx(aggregate([e.fitness for e in per], "cvar", 0.5), abs=1e-9)
-    held = evaluate_contexts(short, "uf", result.params, backend="numpy")
+    held = evaluate_contexts(Problem.of(short, "uf"), result.params, backend="numpy")
     np.testing.assert_allclose(ctx["held_out"]["fitness"], [e.fitness for e in held], atol=1e-9)
     saved = json.loads((tmp_path / "result.json").read_text())
     assert saved["contexts"]["mode"] == "robust" and len(saved["contexts"]["held_out"]["fitness"]) == 20
@@ -145,8 +147,8 @@ def test_a_contextual_run_learns_theta0_and_w_and_numpy_and_compiled_agree(short
     controller = for_scenario(short, "uf")
     contexts = short.contexts.held_out()[:2]
     policy = ContextPolicy(short.contexts, 15, "contextual")
-    compiled = CandidateEvaluator(short, controller, backend="casadi")
-    numpy = CandidateEvaluator(short, controller, backend="numpy")
+    compiled = CandidateEvaluator(Problem.of(short, controller), backend="casadi")
+    numpy = CandidateEvaluator(Problem.of(short, controller), backend="numpy")
     a = ContextEvaluator(compiled, contexts, policy).map([result.params])[0]
     b = ContextEvaluator(numpy, contexts, policy).map([result.params])[0]
     assert a.fitness == pytest.approx(b.fitness, abs=1e-9) and a.feasible == b.feasible
@@ -210,9 +212,17 @@ def test_a_checkpointed_run_over_contexts_resumes_with_its_contexts(short, tmp_p
 
     spec = ContextLearning(2, "robust", "worst")
     whole = learn(short, "uf", generations=3, seed=1, contexts=spec)
-    learn(short, "uf", generations=3, seed=1, contexts=spec, checkpoint=tmp_path, callback=lambda r: r.generation < 2)
+    learn(
+        short,
+        "uf",
+        generations=3,
+        seed=1,
+        contexts=spec,
+        callback=lambda r: r.generation < 2,
+        keep=Keep(checkpoint=tmp_path),
+    )
     assert load_checkpoint(tmp_path, short).config.contexts == spec
-    resumed = learn(short, resume=tmp_path)
+    resumed = learn(short, keep=Keep(resume=tmp_path))
     np.testing.assert_array_equal(resumed.params, whole.params)
     assert resumed.contexts["aggregate"] == "worst"
 
@@ -222,10 +232,10 @@ def test_a_start_posture_variant_runs_on_the_nominal_library_too(short):
     from softprio_qp.contexts import variant
 
     controller = for_scenario(short, "uf")
-    nominal = CasadiRollout(short, controller, threads=1)
+    nominal = CasadiRollout(Problem.of(short, controller, stop_on_violation=False), threads=1)
     moved = variant(short, q0=short.robot.configuration(short.robot.joint_angles(short.q0) + 0.05))
     params = short.manual_for("uf")
     shared = nominal.evaluate([params], [nominal.inputs_for(moved)])[0]
-    numpy = RolloutEngine(moved, controller, stop_on_violation=False).run(params)
+    numpy = RolloutEngine(Problem.of(moved, controller, stop_on_violation=False)).run(params)
     assert shared.raw_fitness == pytest.approx(numpy.raw_fitness, abs=1e-9)
     assert shared.raw_fitness != pytest.approx(nominal.evaluate([params])[0].raw_fitness, abs=1e-6)

@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from softprio_qp import RolloutEngine, controllers, scenarios
+from softprio_qp.problem import Problem
 
 SCENARIOS = ["jaco-wall", "kuka-table"]
 
@@ -17,10 +18,10 @@ def short_scenarios():
 @pytest.mark.parametrize("controller_name", controllers.names())
 def test_controller_contract(short_scenarios, scenario_name, controller_name):
     scenario = short_scenarios[scenario_name]
-    engine = RolloutEngine(scenario, controller_name, stop_on_violation=False)
+    engine = RolloutEngine(Problem.of(scenario, controller_name, stop_on_violation=False))
     theta = np.random.default_rng(0).normal(0.0, 1.0, engine.n_params)
     first = engine.run(theta)
-    again = RolloutEngine(scenario, controller_name, stop_on_violation=False).run(theta)
+    again = RolloutEngine(Problem.of(scenario, controller_name, stop_on_violation=False)).run(theta)
     assert first.steps > 0
     assert np.all(np.isfinite(first.u))
     np.testing.assert_array_equal(first.u, again.u)  # deterministic

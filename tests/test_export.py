@@ -20,6 +20,8 @@ from softprio_qp import learn
 from softprio_qp.compiled.build import compiler
 from softprio_qp.errors import ConfigurationError
 from softprio_qp.export import ExportedController, export_c
+from softprio_qp.problem import Problem
+from softprio_qp.run_config import Execution, Keep
 from softprio_qp.userfiles import read_arrays
 
 needs_cc = pytest.mark.skipif(compiler() is None, reason="no C compiler")
@@ -29,9 +31,15 @@ needs_cc = pytest.mark.skipif(compiler() is None, reason="no C compiler")
 def runs(tmp_path_factory):
     """Two learned runs (1 generation, numpy backend): jaco-wall with uf, ur5-via with uf-qp on DAQP."""
     root = tmp_path_factory.mktemp("runs")
-    learn("jaco-wall", "uf", generations=1, seed=0, out=root / "uf", backend="numpy")
+    learn("jaco-wall", "uf", generations=1, seed=0, execution=Execution(backend="numpy"), keep=Keep(out=root / "uf"))
     options = {"qp_solver": "daqp"}
-    learn("ur5-via", "uf-qp", generations=1, seed=0, out=root / "qp", backend="numpy", controller_options=options)
+    learn(
+        Problem.of("ur5-via", "uf-qp", controller_options=options),
+        generations=1,
+        seed=0,
+        execution=Execution(backend="numpy"),
+        keep=Keep(out=root / "qp"),
+    )
     return root
 
 
@@ -180,7 +188,9 @@ def test_the_closed_form_export_allocates_nothing_per_call(uf_export, tmp_path):
 
 
 def test_a_run_on_an_iterative_qp_solver_is_checked_to_its_tolerance(tmp_path):
-    learn("ur5-via", "uf-qp", generations=1, seed=0, out=tmp_path / "run", backend="numpy")  # ProxSuite
+    learn(
+        "ur5-via", "uf-qp", generations=1, seed=0, execution=Execution(backend="numpy"), keep=Keep(out=tmp_path / "run")
+    )  # ProxSuite
     report = export_c(tmp_path / "run", tmp_path / "c", build=False)
     assert report.tolerance == 1e-6 and "proxsuite" in report.notes[0]
     exact = export_c(tmp_path / "run", tmp_path / "d", build=False, tolerance=1e-9)

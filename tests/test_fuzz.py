@@ -22,6 +22,7 @@ from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
 from softprio_qp.cli import main
+from softprio_qp.run_config import Execution, Keep
 
 EXIT_CODES = {0, 1, 2}
 KEYS = ["params", "scenario", "controller", "controller_options", "rows", "entries", "format", "config", "suite"]
@@ -169,7 +170,13 @@ def documents(tmp_path_factory):
     from softprio_qp import learn
 
     root = tmp_path_factory.mktemp("documents")
-    learn("ur5-via", generations=1, popsize=4, backend="numpy", checkpoint=root / "ck", out=root / "run")
+    learn(
+        "ur5-via",
+        generations=1,
+        popsize=4,
+        execution=Execution(backend="numpy"),
+        keep=Keep(checkpoint=root / "ck", out=root / "run"),
+    )
     suite = {
         "name": "fuzz",
         "restarts": 1,

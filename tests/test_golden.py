@@ -37,7 +37,8 @@ import pytest
 
 from softprio_qp import learn, scenarios
 from softprio_qp.optimizers import GradientOptimizer
-from softprio_qp.run_config import RunConfig
+from softprio_qp.problem import Problem
+from softprio_qp.run_config import Execution, RunConfig, Search
 
 GOLDEN = Path(__file__).parent / "golden"
 REGENERATE = os.environ.get("SOFTPRIO_REGENERATE_GOLDEN") == "1"
@@ -65,18 +66,10 @@ def _hex(values: np.ndarray) -> list[str]:
 def _run(controller: str, optimizer: str, backend: str, extra: dict) -> dict:
     scenario = scenarios.make("kuka-table").with_horizon(1.0)
     options = {"generations": 3, "popsize": 6, "seed": 3, "init": "random", "sigma0": 0.5, **extra}
-    config = RunConfig.create(
-        scenario,
-        controller,
-        optimizer=optimizer,
-        controller_options=None,
-        optimizer_options=None,
-        backend=backend,
-        **options,
-    )
+    config = RunConfig.create(Problem.of(scenario, controller), Search(optimizer=optimizer, **options), backend=backend)
     opt = config.build_optimizer()
     first = [] if isinstance(opt, GradientOptimizer) else _hex(np.array(opt.ask()))
-    result = learn(scenario, controller, optimizer=optimizer, backend=backend, **options)
+    result = learn(scenario, controller, optimizer=optimizer, **options, execution=Execution(backend=backend))
     assert result.backend == backend
     return {
         "exact": {
@@ -118,6 +111,6 @@ def test_the_tolerance_sees_a_real_change():
     scenario = scenarios.make("kuka-table").with_horizon(1.0)
     scenario.tasks[0].kp = scenario.tasks[0].kp * 1.001
     options = {"generations": 3, "popsize": 6, "seed": 3, "init": "random", "sigma0": 0.5}
-    changed = learn(scenario, "uf", optimizer="cmaes", backend="casadi", **options)
+    changed = learn(scenario, "uf", optimizer="cmaes", **options, execution=Execution(backend="casadi"))
     expected = float.fromhex(json.loads((GOLDEN / "uf-cmaes-casadi.json").read_text())["rounded"]["fitness"])
     assert abs(changed.fitness - expected) > 1000 * TOLERANCE["fitness"] * (1.0 + abs(expected))  # 5e-5 measured

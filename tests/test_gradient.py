@@ -16,6 +16,7 @@ import pytest
 from softprio_qp import ConfigurationError, controllers, scenarios
 from softprio_qp.compiled.gradient import value_and_gradient
 from softprio_qp.compiled.rollout import CasadiRollout
+from softprio_qp.problem import Problem
 
 WEIGHTS = [10.0] * 4
 STEP = 1e-5
@@ -48,7 +49,9 @@ def _engine(name: str, controller: str, horizon: float | None = None) -> tuple[C
     scenario = scenarios.make(name)
     if horizon is not None:
         scenario = scenario.with_horizon(horizon)
-    return CasadiRollout(scenario, controllers.for_scenario(scenario, controller)), scenario.manual_for(controller)
+    return CasadiRollout(
+        Problem.of(scenario, controllers.for_scenario(scenario, controller), stop_on_violation=False)
+    ), scenario.manual_for(controller)
 
 
 def test_gradient_through_the_qp_matches_finite_differences():

@@ -27,6 +27,7 @@ from softprio_qp.errors import ConfigurationError, SoftPrioError
 from softprio_qp.fitness import ReachingFitness
 from softprio_qp.obstacles import Box, HalfSpace, MovingSphere
 from softprio_qp.robots.robot import from_urdf
+from softprio_qp.run_config import Execution, Keep
 from softprio_qp.userfiles import read_array, read_arrays, read_json
 
 CLI = [sys.executable, "-m", "softprio_qp.cli"]
@@ -52,7 +53,13 @@ def refused(argv: list[str], match: str) -> None:
 def checkpointed(tmp_path_factory):
     """A checkpoint of one ur5-via generation (numpy backend) and its run's folder."""
     root = tmp_path_factory.mktemp("ckpt")
-    learn("ur5-via", generations=1, seed=0, backend="numpy", checkpoint=root / "ck", out=root / "run")
+    learn(
+        "ur5-via",
+        generations=1,
+        seed=0,
+        execution=Execution(backend="numpy"),
+        keep=Keep(checkpoint=root / "ck", out=root / "run"),
+    )
     return root
 
 
@@ -125,12 +132,12 @@ def test_a_checkpoints_out_is_data_not_a_place_to_write(tmp_path, checkpointed):
     refused(["learn", "--resume", str(theirs), "--quiet"], "already holds a run")
     assert (other / "result.json").read_text() == "{}"
     with pytest.raises(ConfigurationError, match="the checkpoint's out"):
-        learn(resume=theirs)
+        learn(keep=Keep(resume=theirs))
 
 
 def test_a_resumed_run_may_replace_its_own_result(tmp_path):
     folder = tmp_path / "run"
-    learn("ur5-via", generations=1, backend="numpy", checkpoint=folder, out=folder)
+    learn("ur5-via", generations=1, execution=Execution(backend="numpy"), keep=Keep(checkpoint=folder, out=folder))
     recorded = json.loads((folder / "result.json").read_text())
     assert recorded["checkpoint"] == str(folder.resolve())
     # the checkpoint records where it writes as an absolute path: a resume from elsewhere writes there
@@ -175,7 +182,7 @@ def test_every_output_is_checked_before_the_work(tmp_path, checkpointed):
     refused(["learn", "ur5-via", "--checkpoint", str(a_file), "--out", str(tmp_path / "o")], "is a file")
     refused(["learn", "ur5-via", "--checkpoint", str(a_file / "sub"), "--out", str(tmp_path / "o")], "is a file")
     with pytest.raises(ConfigurationError, match="is a file"):
-        learn("ur5-via", generations=1, out=a_file)
+        learn("ur5-via", generations=1, keep=Keep(out=a_file))
     refused(["bench", "ci", "--save-baseline", str(a_file / "b.json"), "--out", str(tmp_path / "b")], "is a file")
     refused(["replay", str(checkpointed / "run"), "--html", str(tmp_path)], "is a folder")
     assert time.perf_counter() - start < 30.0  # refused at once, not after a run
@@ -310,10 +317,10 @@ def test_the_api_refuses_what_it_would_ignore_or_crash_on():
         "rollout(S, 5)": lambda: rollout(s, 5),
         "learn(generations='2')": lambda: learn(s, generations="2"),
         "learn(generations=1.5)": lambda: learn(s, generations=1.5),
-        "learn(workers='two')": lambda: learn(s, workers="two"),
+        "learn(workers='two')": lambda: learn(s, execution=Execution(workers="two")),
         "learn(optimizer=None)": lambda: learn(s, optimizer=None),
         "learn(contexts=True)": lambda: learn(s, contexts=True),
-        "learn(executor=5)": lambda: learn(s, executor=5, generations=0),
+        "learn(executor=5)": lambda: learn(s, generations=0, execution=Execution(executor=5)),
         "obstacles=[None]": lambda: scenarios.Scenario(**{**_fields(s), "obstacles": [None]}),
         "from_urdf(missing)": lambda: from_urdf("/nonexistent/robot.urdf"),
         "with_horizon(inf)": lambda: s.with_horizon(float("inf")),  # both found by the fuzz sweep

@@ -13,8 +13,10 @@ from softprio_qp.controllers import for_scenario
 from softprio_qp.errors import ShapeError, UnknownNameError
 from softprio_qp.fitness import ReachingFitness
 from softprio_qp.kinematics import Kinematics
+from softprio_qp.problem import Problem
 from softprio_qp.replay import replay_run
 from softprio_qp.rollout import RolloutEngine
+from softprio_qp.run_config import Keep
 from softprio_qp.scenarios import icub_table as it
 from softprio_qp.tasks import GazeTask, JointTask
 
@@ -139,7 +141,7 @@ def test_hands_that_meet_collide_with_a_message_naming_both(mission):
         "r_hand", horizon=3.0, self_collision=[("l_hand", "r_hand")], n_basis=2, constraints=("collision",),
         controller_options={"uf": {"metric": "resolved-acceleration", "lam": 1000.0, "bias": "once"}},
     )  # fmt: skip
-    result = RolloutEngine(bumping, for_scenario(bumping, "uf")).run(np.full(4, 4.0))
+    result = RolloutEngine(Problem.of(bumping, for_scenario(bumping, "uf"))).run(np.full(4, 4.0))
     assert result.reason == "collision"
     assert "the covers of l_hand and r_hand overlap by" in result.message
 
@@ -160,8 +162,8 @@ def test_icub_table_manual_is_feasible_and_both_backends_agree(mission):
     assert len(mission.tasks) >= 10 and mission.robot.nv >= 15
     controller = for_scenario(mission, "uf")
     manual = mission.manual_for("uf")
-    numpy = RolloutEngine(mission, controller, stop_on_violation=False).run(manual)
-    compiled = CasadiRollout(mission, controller, threads=2).evaluate([manual])[0]
+    numpy = RolloutEngine(Problem.of(mission, controller, stop_on_violation=False)).run(manual)
+    compiled = CasadiRollout(Problem.of(mission, controller, stop_on_violation=False), threads=2).evaluate([manual])[0]
     assert numpy.feasible and compiled.feasible
     assert compiled.fitness == pytest.approx(numpy.fitness, abs=1e-9)
     for name in ("collision", "joint-limit", "torque-limit"):
@@ -172,7 +174,7 @@ def test_icub_table_manual_is_feasible_and_both_backends_agree(mission):
 
 @pytest.mark.skipif(compiler() is None, reason="needs a C compiler")
 def test_icub_table_learns_past_its_manual_profile_and_can_be_looked_at(mission, tmp_path):
-    result = learn(mission, "uf", generations=12, seed=0, out=tmp_path / "run")
+    result = learn(mission, "uf", generations=12, seed=0, keep=Keep(out=tmp_path / "run"))
     assert result.backend == "casadi" and result.feasible
     assert result.fitness > result.manual_fitness + 0.005
     # its figures (a two-handed goal), its pybullet replay (the legs locked, the skeleton cover as

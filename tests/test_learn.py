@@ -15,6 +15,8 @@ from softprio_qp import (
     learn,
     robots,
 )
+from softprio_qp.problem import Problem
+from softprio_qp.run_config import Execution, Keep
 
 REQUIRED_KEYS = {
     "scenario",
@@ -38,7 +40,7 @@ def short(jaco_wall):
 
 
 def test_short_learning_run_improves_and_writes_its_files(short, tmp_path):
-    result = learn(short, generations=6, popsize=8, sigma0=0.5, seed=3, out=tmp_path)
+    result = learn(short, generations=6, popsize=8, sigma0=0.5, seed=3, keep=Keep(out=tmp_path))
     assert result.feasible
     assert result.fitness > result.initial_fitness  # strictly better than where it started
     assert result.manual_fitness == pytest.approx(result.initial_fitness)  # init="manual"
@@ -56,9 +58,9 @@ def test_short_learning_run_improves_and_writes_its_files(short, tmp_path):
 
 def test_a_seed_fixes_the_run(short):
     tiny = short.with_horizon(1.0)
-    a = learn(tiny, generations=3, popsize=6, seed=11, init="random", backend="numpy")
-    b = learn(tiny, generations=3, popsize=6, seed=11, init="random", backend="numpy")
-    c = learn(tiny, generations=3, popsize=6, seed=12, init="random", backend="numpy")
+    a = learn(tiny, generations=3, popsize=6, seed=11, init="random", execution=Execution(backend="numpy"))
+    b = learn(tiny, generations=3, popsize=6, seed=11, init="random", execution=Execution(backend="numpy"))
+    c = learn(tiny, generations=3, popsize=6, seed=12, init="random", execution=Execution(backend="numpy"))
     np.testing.assert_array_equal(a.params, b.params)
     assert a.history == [dict(h, elapsed_s=a.history[i]["elapsed_s"]) for i, h in enumerate(b.history)]
     assert not np.array_equal(a.params, c.params)
@@ -67,15 +69,15 @@ def test_a_seed_fixes_the_run(short):
 def test_serial_process_pool_and_dask_give_the_same_run(short):
     """Same seed, three executors (serial, 2-process pool, real 2-worker Dask LocalCluster)."""
     tiny = short.with_horizon(1.0)
-    kwargs = dict(generations=2, popsize=6, seed=5, init="random", backend="numpy")
-    serial = learn(tiny, **kwargs)
-    pooled = learn(tiny, workers=2, executor="process", **kwargs)
+    kwargs = dict(generations=2, popsize=6, seed=5, init="random")
+    serial = learn(tiny, **kwargs, execution=Execution(backend="numpy"))
+    pooled = learn(tiny, **kwargs, execution=Execution(backend="numpy", workers=2, executor="process"))
     with socket.socket() as taken, warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         with contextlib.suppress(OSError):  # Dask's default port, held (another cluster): no warning
             taken.bind(("127.0.0.1", 8787))
             taken.listen()
-        dask = learn(tiny, workers=2, executor="dask", **kwargs)
+        dask = learn(tiny, **kwargs, execution=Execution(backend="numpy", workers=2, executor="dask"))
     assert not [w for w in caught if "already in use" in str(w.message)]
     for other in (pooled, dask):
         np.testing.assert_array_equal(serial.params, other.params)
@@ -89,7 +91,9 @@ def test_ctrl_c_keeps_the_best_so_far(short, tmp_path):
         if report.generation == 2:
             raise KeyboardInterrupt
 
-    result = learn(short.with_horizon(1.0), generations=10, popsize=6, seed=1, callback=interrupt, out=tmp_path)
+    result = learn(
+        short.with_horizon(1.0), generations=10, popsize=6, seed=1, callback=interrupt, keep=Keep(out=tmp_path)
+    )
     assert result.interrupted and result.generations == 2
     content = json.loads((tmp_path / "result.json").read_text())
     assert content["interrupted"] is True and len(content["history"]) == 2
@@ -111,7 +115,7 @@ def test_diverging_candidates_do_not_stop_learning(backend):
         n_basis=3,
         controller_options={"uf": {"metric": "minimum-torque", "lam": 1e6}},
     )
-    result = learn(scenario, generations=2, popsize=4, seed=0, init="random", backend=backend)
+    result = learn(scenario, generations=2, popsize=4, seed=0, init="random", execution=Execution(backend=backend))
     assert result.backend == backend
     assert result.generations == 2 and result.evaluations == 9
     assert result.fitness == -1.0 and result.reason == "diverged"
@@ -141,7 +145,15 @@ def test_a_full_disk_leaves_the_previous_result_whole(jaco_wall, tmp_path, monke
     import os
 
     short = jaco_wall.with_horizon(0.5)
-    result = learn(short, generations=1, popsize=4, seed=0, init="random", backend="numpy", out=tmp_path)
+    result = learn(
+        short,
+        generations=1,
+        popsize=4,
+        seed=0,
+        init="random",
+        execution=Execution(backend="numpy"),
+        keep=Keep(out=tmp_path),
+    )
     before = {name: (tmp_path / name).read_bytes() for name in ("result.json", "rollout.npz")}
 
     def full(fd):
@@ -163,18 +175,18 @@ def test_an_executor_evaluates_compiled_candidates_too(jaco_wall):
     from softprio_qp.evaluation import CandidateEvaluator
 
     short = jaco_wall.with_horizon(2.0)
-    kwargs = dict(generations=3, popsize=8, seed=4, init="random", backend="casadi")
-    serial = learn(short, **kwargs)
+    kwargs = dict(generations=3, popsize=8, seed=4, init="random")
+    serial = learn(short, **kwargs, execution=Execution(backend="casadi"))
     assert serial.backend == "casadi" and serial.executor == "threads"
-    dask = learn(short, workers=2, executor="dask", **kwargs)
+    dask = learn(short, **kwargs, execution=Execution(backend="casadi", workers=2, executor="dask"))
     assert dask.backend == "casadi" and dask.executor == "dask"
     np.testing.assert_array_equal(serial.params, dask.params)
     assert [h["best"] for h in serial.history] == [h["best"] for h in dask.history]
     with ThreadPoolExecutor(2) as pool:
-        auto = CandidateEvaluator(short, "uf", executor=pool, workers=2, backend="auto")
+        auto = CandidateEvaluator(Problem.of(short, "uf"), executor=pool, workers=2, backend="auto")
         assert auto.backend == "casadi" and auto.executor_name == "ThreadPoolExecutor"
         candidates = list(np.random.default_rng(0).normal(0.0, 1.0, (4, 15)))
-        here = CandidateEvaluator(short, "uf", backend="casadi").map(candidates)
+        here = CandidateEvaluator(Problem.of(short, "uf"), backend="casadi").map(candidates)
         assert [e.fitness for e in auto.map(candidates)] == [e.fitness for e in here]
 
 
@@ -185,8 +197,8 @@ def test_a_killed_pool_worker_is_replaced_and_loses_nothing(jaco_wall, tmp_path)
     from softprio_qp.evaluation import CandidateEvaluator
 
     short = jaco_wall.with_horizon(0.5)
-    kwargs = dict(generations=3, popsize=6, seed=7, init="random", backend="numpy")
-    serial = learn(short, **kwargs)
+    kwargs = dict(generations=3, popsize=6, seed=7, init="random")
+    serial = learn(short, **kwargs, execution=Execution(backend="numpy"))
     evaluators = []
     original = CandidateEvaluator.__init__
 
@@ -203,7 +215,13 @@ def test_a_killed_pool_worker_is_replaced_and_loses_nothing(jaco_wall, tmp_path)
 
     CandidateEvaluator.__init__ = remember
     try:
-        pooled = learn(short, workers=2, executor="process", callback=kill_a_worker, out=tmp_path, **kwargs)
+        pooled = learn(
+            short,
+            callback=kill_a_worker,
+            **kwargs,
+            execution=Execution(backend="numpy", workers=2, executor="process"),
+            keep=Keep(out=tmp_path),
+        )
     finally:
         CandidateEvaluator.__init__ = original
     np.testing.assert_array_equal(pooled.params, serial.params)
@@ -217,15 +235,17 @@ def test_ctrl_c_during_restarts_stops_the_later_seeds_and_counts_only_complete_r
 
     short = jaco_wall.with_horizon(0.5)
 
-    def ctrl_c_in_seed_1(**job):
+    def ctrl_c_in_seed_1(problem, **job):
         def interrupt(report):
-            if job["seed"] == 1:
+            if job["search"].seed == 1:
                 raise KeyboardInterrupt
 
-        return learn(**job, callback=interrupt)
+        return learn(problem, **job, callback=interrupt)
 
     monkeypatch.setattr(restarts, "learn", ctrl_c_in_seed_1)
-    result = learn_restarts(short, "uf", restarts=4, seed=0, generations=2, popsize=4, init="random", backend="numpy")
+    result = learn_restarts(
+        short, "uf", restarts=4, seed=0, generations=2, popsize=4, init="random", execution=Execution(backend="numpy")
+    )
     assert result.interrupted and [r.seed for r in result.runs] == [0, 1]  # seeds 2 and 3 never started
     assert result.runs[1].interrupted and not result.runs[0].interrupted
     summary = result.summary()

@@ -13,6 +13,7 @@ from softprio_qp import scenarios
 from softprio_qp.cli import main
 from softprio_qp.errors import ConfigurationError
 from softprio_qp.replay import replay
+from softprio_qp.run_config import Keep
 from softprio_qp.simulators.mujoco_sim import MujocoSimulator
 
 
@@ -75,7 +76,7 @@ def test_the_replay_command_runs_mujoco_and_refuses_what_it_cannot_do(tmp_path, 
     from softprio_qp import learn
 
     folder = tmp_path / "run"
-    learn("ur5-via", generations=1, seed=0, out=folder)
+    learn("ur5-via", generations=1, seed=0, keep=Keep(out=folder))
     assert main(["replay", str(folder), "--sim", "mujoco"]) == 0
     assert "Pinocchio vs mujoco" in capsys.readouterr().out
     record = json.loads((folder / "replay-mujoco.json").read_text())

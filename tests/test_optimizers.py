@@ -15,6 +15,7 @@ from softprio_qp.learn import load_checkpoint
 from softprio_qp.optimizers import Optimizer, Searcher
 from softprio_qp.optimizers.gradient import CasadiGradient
 from softprio_qp.records import Evaluation
+from softprio_qp.run_config import Execution, Keep
 
 OPTIMUM = np.array([1.0, -0.5, 0.25, 2.0, 0.0, -1.5])
 POPULATION = ["cmaes", "cmaes-constrained", "nevergrad:NGOpt", "nevergrad:TBPSA", "nevergrad:DE"]
@@ -176,20 +177,22 @@ def test_one_plus_one_is_told_one_candidate():
 @pytest.mark.parametrize("name", ["cmaes", "nevergrad:TBPSA", "cmaes-constrained", "cmaes-1p1-constrained"])
 def test_resumed_run_ends_where_the_uninterrupted_run_ends(jaco_wall, tmp_path, name):
     short = jaco_wall.with_horizon(1.0)
-    kwargs = dict(optimizer=name, generations=6, popsize=6, seed=4, init="random", backend="numpy")
-    whole = learn(short, **kwargs)
+    kwargs = dict(optimizer=name, generations=6, popsize=6, seed=4, init="random")
+    whole = learn(short, **kwargs, execution=Execution(backend="numpy"))
 
     def stop_at_3(report):
         return report.generation < 3
 
-    first = learn(short, checkpoint=tmp_path, callback=stop_at_3, **kwargs)
+    first = learn(
+        short, callback=stop_at_3, **kwargs, keep=Keep(checkpoint=tmp_path), execution=Execution(backend="numpy")
+    )
     assert first.generations == 3 and load_checkpoint(tmp_path).done == 3
-    resumed = learn(resume=tmp_path)
+    resumed = learn(keep=Keep(resume=tmp_path))
     assert resumed.generations == 6 and resumed.evaluations == whole.evaluations
     np.testing.assert_array_equal(resumed.params, whole.params)
     assert [h["best"] for h in resumed.history] == [h["best"] for h in whole.history]
     with pytest.raises(ConfigurationError, match="no checkpoint"):
-        learn(resume=tmp_path / "missing")
+        learn(keep=Keep(resume=tmp_path / "missing"))
 
 
 class _KillingExecutor(Executor):
@@ -218,12 +221,12 @@ def test_a_killed_dask_worker_does_not_lose_evaluations(jaco_wall):
     from softprio_qp.executors import dask_executor
 
     short = jaco_wall.with_horizon(1.0)
-    kwargs = dict(generations=4, popsize=8, seed=9, init="random", backend="numpy")
-    serial = learn(short, **kwargs)
+    kwargs = dict(generations=4, popsize=8, seed=9, init="random")
+    serial = learn(short, **kwargs, execution=Execution(backend="numpy"))
     executor, client = dask_executor(workers=2)
     try:
         killing = _KillingExecutor(executor, client, chunks_per_generation=8)  # one candidate per chunk
-        result = learn(short, executor=killing, workers=2, **kwargs)
+        result = learn(short, **kwargs, execution=Execution(backend="numpy", executor=killing, workers=2))
     finally:
         client.close()
         client.cluster.close() if client.cluster is not None else None
@@ -245,7 +248,15 @@ class _Planted:
 
 def _checkpointed_run(jaco_wall, folder):
     short = jaco_wall.with_horizon(0.5)
-    learn(short, generations=2, popsize=4, seed=1, init="random", backend="numpy", checkpoint=folder)
+    learn(
+        short,
+        generations=2,
+        popsize=4,
+        seed=1,
+        init="random",
+        execution=Execution(backend="numpy"),
+        keep=Keep(checkpoint=folder),
+    )
     return short
 
 
@@ -255,7 +266,7 @@ def test_a_checkpoint_is_data_and_a_planted_pickle_never_runs(jaco_wall, tmp_pat
     planted = tmp_path / "planted"
     (tmp_path / "checkpoint.pkl").write_bytes(pickle.dumps(_Planted(tmp_path / "executed")))
     with pytest.raises(ConfigurationError, match="no checkpoint"):
-        learn(resume=tmp_path)
+        learn(keep=Keep(resume=tmp_path))
     assert not (tmp_path / "executed").exists()
     # the npz of a real checkpoint holds only arrays: a pickled object in it is refused
     _checkpointed_run(jaco_wall, planted)
@@ -263,7 +274,7 @@ def test_a_checkpoint_is_data_and_a_planted_pickle_never_runs(jaco_wall, tmp_pat
     arrays["generation0"] = np.array([_Planted(tmp_path / "executed")], dtype=object)
     np.savez(planted / "checkpoint.npz", **arrays)
     with pytest.raises(ConfigurationError, match="not a readable softprio_qp checkpoint"):
-        learn(resume=planted)
+        learn(keep=Keep(resume=planted))
     assert not (tmp_path / "executed").exists()
 
 
@@ -292,10 +303,16 @@ def test_a_resumed_run_writes_its_result_where_the_run_did(jaco_wall, tmp_path):
     import json
 
     short = jaco_wall.with_horizon(0.5)
-    kwargs = dict(generations=4, popsize=4, seed=2, init="random", backend="numpy")
-    learn(short, checkpoint=tmp_path / "ck", out=tmp_path / "run", callback=lambda r: r.generation < 2, **kwargs)
+    kwargs = dict(generations=4, popsize=4, seed=2, init="random")
+    learn(
+        short,
+        callback=lambda r: r.generation < 2,
+        **kwargs,
+        keep=Keep(checkpoint=tmp_path / "ck", out=tmp_path / "run"),
+        execution=Execution(backend="numpy"),
+    )
     assert json.loads((tmp_path / "run" / "result.json").read_text())["generations"] == 2
-    learn(resume=tmp_path / "ck")
+    learn(keep=Keep(resume=tmp_path / "ck"))
     assert json.loads((tmp_path / "run" / "result.json").read_text())["generations"] == 4
     assert not (tmp_path / "ck" / "result.json").exists()
 

@@ -15,6 +15,7 @@ from softprio_qp.contexts import ContextLearning, learning_base, space_of
 from softprio_qp.controllers import for_scenario
 from softprio_qp.errors import ConfigurationError
 from softprio_qp.plant import Plant, hold_torque
+from softprio_qp.problem import Problem
 from softprio_qp.randomisation import dynamics_space
 from softprio_qp.rollout import RolloutEngine
 from softprio_qp.symbolic import SymbolicRobot
@@ -31,8 +32,8 @@ def _inertia(model: pin.Model, q: np.ndarray) -> np.ndarray:
 
 
 def test_zero_perturbation_reproduces_the_nominal_rollout_bit_for_bit(jaco_wall: scenarios.Scenario) -> None:
-    nominal = RolloutEngine(jaco_wall, "uf").run("manual")
-    zero = RolloutEngine(_with(jaco_wall, max_delay=2), "uf").run("manual")
+    nominal = RolloutEngine(Problem.of(jaco_wall, "uf")).run("manual")
+    zero = RolloutEngine(Problem.of(_with(jaco_wall, max_delay=2), "uf")).run("manual")
     for name in ("q", "qd", "u", "end_effector"):
         assert np.array_equal(getattr(zero, name), getattr(nominal, name)), name
     assert zero.fitness == nominal.fitness
@@ -40,7 +41,7 @@ def test_zero_perturbation_reproduces_the_nominal_rollout_bit_for_bit(jaco_wall:
 
 def test_a_delay_of_k_steps_delays_the_applied_torques_by_exactly_k(jaco_wall: scenarios.Scenario) -> None:
     for k in (1, 3):
-        engine = RolloutEngine(_with(jaco_wall, delay=k), "uf")
+        engine = RolloutEngine(Problem.of(_with(jaco_wall, delay=k), "uf"))
         rollout = engine.run("manual")
         assert engine.simulator.channel is not None
         applied = np.array(engine.simulator.channel.applied)
@@ -87,26 +88,28 @@ def test_one_compiled_library_serves_every_plant(jaco_wall: scenarios.Scenario) 
     space = space_of(jaco_wall, "dynamics")
     base = learning_base(jaco_wall, "dynamics")
     controller = for_scenario(jaco_wall, "uf")
-    compiled = CasadiRollout(base, controller, threads=1)
+    compiled = CasadiRollout(Problem.of(base, controller, stop_on_violation=False), threads=1)
     library, seconds = compiled.library, compiled.compile_seconds
-    manual = RolloutEngine(jaco_wall, "uf").resolve_params("manual")
+    manual = RolloutEngine(Problem.of(jaco_wall, "uf")).resolve_params("manual")
     plants = [space.variant(jaco_wall, c) for c in space.held_out()[:5]]
     assert len({v.plant.delay for v in plants}) > 1 and all(np.any(v.plant.torque_noise) for v in plants)
     evaluations = compiled.evaluate([manual] * 5, [compiled.inputs_for(v) for v in plants])
     assert compiled.library == library and compiled.compile_seconds == seconds
     for variant, compiled_eval in zip(plants, evaluations):
-        numpy_eval = RolloutEngine(variant, "uf", stop_on_violation=False).run(manual)
+        numpy_eval = RolloutEngine(Problem.of(variant, "uf", stop_on_violation=False)).run(manual)
         assert compiled_eval.feasible == numpy_eval.feasible
         assert compiled_eval.raw_fitness == pytest.approx(numpy_eval.raw_fitness, rel=1e-8, abs=1e-10)
 
 
 def test_a_compiled_delay_is_the_numpy_delay(kuka_table: scenarios.Scenario) -> None:
     controller = for_scenario(kuka_table, "uf")
-    compiled = CasadiRollout(_with(kuka_table, max_delay=2), controller, threads=1)  # the dynamics space's library
-    manual = RolloutEngine(kuka_table, "uf").resolve_params("manual")
+    compiled = CasadiRollout(
+        Problem.of(_with(kuka_table, max_delay=2), controller, stop_on_violation=False), threads=1
+    )  # the dynamics space's library
+    manual = RolloutEngine(Problem.of(kuka_table, "uf")).resolve_params("manual")
     delayed = _with(kuka_table, delay=2, max_delay=2)
     got = compiled.evaluate([manual], [compiled.inputs_for(delayed)])[0]
-    want = RolloutEngine(delayed, "uf", stop_on_violation=False).run(manual)
+    want = RolloutEngine(Problem.of(delayed, "uf", stop_on_violation=False)).run(manual)
     undelayed = compiled.evaluate([manual])[0]
     assert got.raw_fitness == pytest.approx(want.raw_fitness, rel=1e-9)
     assert abs(got.raw_fitness - undelayed.raw_fitness) > 1e-6

@@ -14,15 +14,17 @@ from softprio_qp.browser import find_chromium, screenshot
 from softprio_qp.cli import main
 from softprio_qp.errors import ConfigurationError
 from softprio_qp.plots import bench_figures, run_figures, write_plots
+from softprio_qp.problem import Problem
 from softprio_qp.replay import replay, replay_run
 from softprio_qp.rollout import RolloutEngine
+from softprio_qp.run_config import Keep
 
 
 @pytest.fixture(scope="module")
 def learned_jaco(tmp_path_factory):
     """A short jaco-wall learning run (compiled backend when it can), written to a folder."""
     out = tmp_path_factory.mktemp("jaco")
-    learn("jaco-wall", generations=15, seed=0, out=out)
+    learn("jaco-wall", generations=15, seed=0, keep=Keep(out=out))
     return out
 
 
@@ -133,7 +135,7 @@ def test_replay_rejects_an_unknown_render_format(tmp_path):
 
 def test_replay_reuses_a_whole_reference_and_refuses_a_partial_or_foreign_one():
     scenario = scenarios.make("ur5-via")
-    engine = RolloutEngine(scenario, stop_on_violation=False)
+    engine = RolloutEngine(Problem.of(scenario, stop_on_violation=False))
     theta = engine.resolve_params("manual")
     whole = engine.run(theta, detail=True)
     given = replay(scenario, "uf", theta, substeps=1, reference=whole)

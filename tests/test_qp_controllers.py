@@ -5,6 +5,7 @@ import pytest
 
 from softprio_qp import ConfigurationError, FramePositionTask, Kinematics, PostureTask, RolloutEngine, controllers
 from softprio_qp.controllers.qp_solvers import WarmQP, qp_solver_names
+from softprio_qp.problem import Problem
 from softprio_qp.stack import TaskStack
 
 from .test_uf import _argmin_eq5, _metric_matrix
@@ -84,10 +85,10 @@ def test_qp_controllers_respect_torque_limits_under_an_aggressive_profile(jaco_w
         task.kp = task.kp * 40.0  # far too stiff: the closed form would ask for too much torque
         task.duration = None
         task.kd = 2.0 * np.sqrt(task.kp)
-    unconstrained = RolloutEngine(stiff, "uf", stop_on_violation=False).run(np.full(15, 4.0))
+    unconstrained = RolloutEngine(Problem.of(stiff, "uf", stop_on_violation=False)).run(np.full(15, 4.0))
     assert np.abs(unconstrained.u).max(axis=0).max() > 80.0  # uf alone breaks the limits
     for name, n in (("uf-qp", 15), ("ghc", 15)):
-        result = RolloutEngine(stiff, name, stop_on_violation=False).run(np.full(n, 4.0))
+        result = RolloutEngine(Problem.of(stiff, name, stop_on_violation=False)).run(np.full(n, 4.0))
         assert result.steps > 0
         assert np.all(np.abs(result.u) <= np.asarray(jaco_wall.robot.effort_limit) + 1e-6), name
 
@@ -101,10 +102,10 @@ def test_qp_controllers_respect_torque_limits_on_kuka_table():
         task.duration = None
         task.kd = 2.0 * np.sqrt(task.kp)
     effort = np.asarray(stiff.robot.effort_limit)
-    wild = RolloutEngine(stiff, "uf", stop_on_violation=False).run(np.full(10, 4.0))
+    wild = RolloutEngine(Problem.of(stiff, "uf", stop_on_violation=False)).run(np.full(10, 4.0))
     assert np.any(np.abs(wild.u) > effort)  # the closed form asks for more than the arm has
     for name, n in (("uf-qp", 10), ("ghc", 5)):
-        result = RolloutEngine(stiff, name, stop_on_violation=False).run(np.full(n, -4.0))
+        result = RolloutEngine(Problem.of(stiff, name, stop_on_violation=False)).run(np.full(n, -4.0))
         assert result.steps > 0
         assert np.all(np.abs(result.u) <= effort + 1e-9), name
 
@@ -132,7 +133,7 @@ def test_qp_failure_gives_a_reason_and_a_defined_fallback(solver):
     q0[1] = robot.lower[1] + 0.005
     weak = Scenario("weak", robot, base.tasks, q0, base.fitness, "lwr_flange", horizon=0.5, constraints=("collision",))
     controller = controllers.make("uf-qp", qp_solver=solver)
-    result = RolloutEngine(weak, controller).run(np.zeros(10))
+    result = RolloutEngine(Problem.of(weak, controller)).run(np.zeros(10))
     assert result.reason == "qp-failed" and result.fitness == -1.0
     assert ("ProxSuite" in result.message and "DAQP did not solve it either" in result.message) or solver == "daqp"
     assert "DAQP" in result.message
@@ -154,10 +155,12 @@ def test_proxsuite_and_daqp_agree_and_repeat(jaco_wall, name):
     short.obstacles = []
     results = {}
     for solver in ("proxsuite", "daqp"):
-        engine = RolloutEngine(short, controllers.for_scenario(short, name, {"qp_solver": solver}))
+        engine = RolloutEngine(Problem.of(short, controllers.for_scenario(short, name, {"qp_solver": solver})))
         theta = np.zeros(engine.n_params)
         results[solver] = engine.run(theta)
-        again = RolloutEngine(short, controllers.for_scenario(short, name, {"qp_solver": solver})).run(theta)
+        again = RolloutEngine(Problem.of(short, controllers.for_scenario(short, name, {"qp_solver": solver}))).run(
+            theta
+        )
         np.testing.assert_array_equal(results[solver].u, again.u)  # bit for bit
     np.testing.assert_allclose(results["proxsuite"].u, results["daqp"].u, atol=1e-6)
     with pytest.raises(ConfigurationError, match="daqp"):
@@ -183,7 +186,7 @@ def test_reusing_the_active_set_gives_proxsuites_polished_optimum(stiffness):
     runs = {}
     for reuse in (True, False):
         controller = controllers.for_scenario(stiff, "uf-qp", dict(reuse_active_set=reuse))
-        runs[reuse] = (RolloutEngine(stiff, controller, stop_on_violation=False).run(theta), controller)
+        runs[reuse] = (RolloutEngine(Problem.of(stiff, controller, stop_on_violation=False)).run(theta), controller)
     (fast, fast_ctrl), (slow, _) = runs[True], runs[False]
     assert fast.steps == slow.steps == stiff.n_steps
     np.testing.assert_allclose(fast.u, slow.u, atol=1e-6)
@@ -230,7 +233,7 @@ def test_ghc_reused_active_sets_are_as_optimal_as_proxsuite(stiffness, monkeypat
 
     monkeypatch.setattr(qp_module, "make_qp", checked)
     controller = controllers.for_scenario(stiff, "ghc")
-    RolloutEngine(stiff, controller, stop_on_violation=False).run(np.full(5, -4.0))
+    RolloutEngine(Problem.of(stiff, controller, stop_on_violation=False)).run(np.full(5, -4.0))
     (qp,) = made
     assert qp.shortcuts > 0
     assert len(qp.records) >= 0.95 * stiff.n_steps  # a cold ProxSuite may miss a few degenerate ones
@@ -383,7 +386,7 @@ def test_every_installed_qp_solver_gives_proxsuites_torques(kuka_table, solver):
 
     def torques(name):
         built = controllers.for_scenario(short, "uf-qp", {"qp_solver": name})
-        return RolloutEngine(short, built).run("manual", detail=True).u
+        return RolloutEngine(Problem.of(short, built)).run("manual", detail=True).u
 
     np.testing.assert_allclose(torques(solver), torques("proxsuite"), atol=1e-6, rtol=0.0)
 

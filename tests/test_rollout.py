@@ -17,6 +17,7 @@ from softprio_qp import (
     robots,
     rollout,
 )
+from softprio_qp.problem import Problem
 
 EE = "j2s6s200_end_effector"
 FOLDED = [0.0, 2.9, 1.3, -2.07, 1.4, 0.0]
@@ -100,8 +101,8 @@ def test_divergence_scores_minus_one_with_a_reason():
 def test_stop_on_violation_false_runs_to_the_horizon(jaco_wall):
     short = jaco_wall.with_horizon(6.0)
     direct = np.concatenate([np.full(5, 4.0), np.full(5, -4.0), np.full(5, 0.0)])
-    stopped = RolloutEngine(short, "uf").run(direct)
-    full = RolloutEngine(short, "uf", stop_on_violation=False).run(direct)
+    stopped = RolloutEngine(Problem.of(short, "uf")).run(direct)
+    full = RolloutEngine(Problem.of(short, "uf", stop_on_violation=False)).run(direct)
     assert stopped.reason == full.reason == "collision"
     assert stopped.steps < full.steps == short.n_steps
     assert full.margins["collision"] <= stopped.margins["collision"]
@@ -115,7 +116,7 @@ def test_stop_on_violation_false_runs_to_the_horizon(jaco_wall):
 
 
 def test_bad_parameters_are_refused(jaco_wall):
-    engine = RolloutEngine(jaco_wall.with_horizon(0.1), "uf")
+    engine = RolloutEngine(Problem.of(jaco_wall.with_horizon(0.1), "uf"))
     with pytest.raises(InvalidParametersError, match="15 values"):
         engine.run(np.zeros(3))
     with pytest.raises(InvalidParametersError, match="finite"):
@@ -132,7 +133,7 @@ def _short_engine():
     if _SHORT is None:
         from softprio_qp import scenarios
 
-        _SHORT = RolloutEngine(scenarios.make("jaco-wall").with_horizon(1.5), "uf")
+        _SHORT = RolloutEngine(Problem.of(scenarios.make("jaco-wall").with_horizon(1.5), "uf"))
     return _SHORT
 
 
@@ -158,7 +159,7 @@ def test_any_finite_parameters_give_a_fitness_in_range(theta):
 def test_the_same_parameters_give_the_same_rollout(jaco_wall):
     short = jaco_wall.with_horizon(1.0)
     theta = logit(np.full(15, 0.5))
-    a = RolloutEngine(short, "uf").run(theta)
-    b = RolloutEngine(short, "uf").run(theta)
+    a = RolloutEngine(Problem.of(short, "uf")).run(theta)
+    b = RolloutEngine(Problem.of(short, "uf")).run(theta)
     np.testing.assert_array_equal(a.q, b.q)
     assert a.fitness == b.fitness

@@ -21,6 +21,7 @@ from softprio_qp import (
 )
 from softprio_qp.compiled.rollout import CasadiRollout, compiler
 from softprio_qp.fitness import ViaPointFitness
+from softprio_qp.problem import Problem
 from softprio_qp.rollout import RolloutEngine
 
 from .conftest import random_state
@@ -117,7 +118,10 @@ def test_the_ur5_goal_alone_cuts_through_the_pole_and_the_via_point_alone_stops_
 def test_the_via_point_fitness_compiles_and_follows_numpy():
     scenario = scenarios.make("ur5-via")
     controller = controllers.for_scenario(scenario, "uf")
-    compiled, engine = CasadiRollout(scenario, controller), RolloutEngine(scenario, controller)
+    compiled, engine = (
+        CasadiRollout(Problem.of(scenario, controller, stop_on_violation=False)),
+        RolloutEngine(Problem.of(scenario, controller)),
+    )
     rng = np.random.default_rng(2)
     manual = scenario.manual_for("uf")
     candidates = [manual, *[manual + rng.normal(0.0, 1.0, manual.size) for _ in range(5)]]
@@ -212,7 +216,10 @@ def test_the_ball_hits_the_arm_unless_the_repeller_acts_and_pybullet_agrees():
 def test_the_repeller_and_the_moving_ball_compile_and_follow_numpy(controller):
     scenario = scenarios.make("iiwa-ball")
     built = controllers.for_scenario(scenario, controller)
-    compiled, engine = CasadiRollout(scenario, built), RolloutEngine(scenario, built)
+    compiled, engine = (
+        CasadiRollout(Problem.of(scenario, built, stop_on_violation=False)),
+        RolloutEngine(Problem.of(scenario, built)),
+    )
     manual = scenario.manual_for(controller)
     reference = engine.run(manual, detail=True)
     traj = compiled.trajectory(manual)

@@ -21,15 +21,16 @@ def _job(
     entry: Entry, seed: int, generations: int, backend: str, out: str | None, replay: Sequence[str] = ("pybullet",)
 ) -> dict[str, Any]:
     """One restart of one entry (runs in a worker process): a JSON-friendly record."""
-    from ..controllers import for_scenario
     from ..learn import learn
+    from ..problem import Problem
     from ..rollout import RolloutEngine
+    from ..run_config import Execution, Keep, Search
     from ..scenarios import make as make_scenario
 
     scenario = make_scenario(entry.scenario)
     start = time.perf_counter()
     if entry.optimizer == "none":
-        engine = RolloutEngine(scenario, for_scenario(scenario, entry.controller, entry.controller_options))
+        engine = RolloutEngine(Problem.of(scenario, entry.controller, controller_options=entry.controller_options))
         result = engine.run("manual", detail=False)
         params = scenario.manual_for(entry.controller)
         elapsed = time.perf_counter() - start
@@ -47,11 +48,9 @@ def _job(
             "backend": "numpy",
             **checks,
         }
-    run = learn(
-        scenario, entry.controller, optimizer=entry.optimizer, generations=generations, sigma0=entry.sigma0,
-        seed=seed, init=entry.init, controller_options=dict(entry.controller_options), backend=backend,
-        workers=1, out=out,
-    )  # fmt: skip
+    problem = Problem.of(scenario, entry.controller, controller_options=dict(entry.controller_options))
+    search = Search(optimizer=entry.optimizer, generations=generations, sigma0=entry.sigma0, seed=seed, init=entry.init)
+    run = learn(problem, search=search, execution=Execution(workers=1, backend=backend), keep=Keep(out=out))
     collision_free, checks = _episode_checks(scenario, entry, run.params, run.rollout, replay)
     return {
         "seed": seed,
@@ -78,7 +77,7 @@ def _episode_checks(
     (``"pybullet"``, ``"mujoco"``), all against one Pinocchio episode.
     ``done``: the learning run's detailed rollout of ``params``, reused when it reached the
     horizon (it is then the whole episode)."""
-    from ..controllers import for_scenario
+    from ..problem import Problem
     from ..rollout import RolloutEngine
 
     checks: dict[str, Any] = {}
@@ -90,7 +89,10 @@ def _episode_checks(
             record, episode = _replay_record(scenario, entry, params, episode, sim)
             checks.update(record)
     elif done is None:
-        whole = RolloutEngine(scenario, for_scenario(scenario, entry.controller, entry.controller_options), False)
+        options = entry.controller_options
+        whole = RolloutEngine(
+            Problem.of(scenario, entry.controller, stop_on_violation=False, controller_options=options)
+        )
         episode = whole.run(params)
     else:
         episode = done
@@ -138,18 +140,18 @@ def step_timer(entry: Entry, params: Sequence[float] | None, backend: str = "num
     thread over the whole horizon (what a learning run's rollouts cost there; one candidate
     takes a few milliseconds, too short to time on a shared machine). The timer is warmed up.
     """
-    from ..controllers import for_scenario
+    from ..problem import Problem
     from ..rollout import RolloutEngine
     from ..scenarios import make as make_scenario
 
     scenario = make_scenario(entry.scenario)
-    controller = for_scenario(scenario, entry.controller, entry.controller_options)
-    engine = RolloutEngine(scenario, controller)
+    problem = Problem.of(scenario, entry.controller, controller_options=entry.controller_options)
+    engine = RolloutEngine(problem)
     theta: Any = np.asarray(params, dtype=float) if params is not None and len(params) else "manual"
     if backend == "casadi":
         from ..compiled.rollout import CasadiRollout
 
-        compiled = CasadiRollout(scenario, controller, threads=1)
+        compiled = CasadiRollout(problem.with_stop(False), threads=1)
         population = [engine.resolve_params(theta)] * TIMED_POPULATION
 
         def once() -> float:

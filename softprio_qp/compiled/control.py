@@ -19,24 +19,25 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
-from ..controllers import Controller
 from ..errors import ConfigurationError
 from ..kinematics import Kinematics
-from ..problem import Problem, problem_of
+from ..problem import Problem, require_problem
 from ..scenarios import Scenario
 from ..simulators import PinocchioSimulator
 from ..stack import SymbolicTaskStack
 from ..symbolic import SymbolicKinematics, SymbolicRobot
+from ..symbolic_qp import SymbolicQP
 from ..twins import Compilable
 from .parts import Packer
-from .qp import SymbolicQP, split_step
+from .qp import split_step
 
 
-def supports(scenario: Scenario, controller: Controller) -> str | None:
-    """Why the casadi backend cannot run this pair (``None`` when it can): the first part of
+def supports(problem: Problem) -> str | None:
+    """Why the casadi backend cannot run this problem (``None`` when it can): the first part of
     the scenario or the controller that has no symbolic form."""
+    scenario, controller = problem.scenario, problem.controller
     parts: list[Compilable] = [controller, *scenario.tasks, scenario.fitness, *scenario.obstacles]
-    parts.append(Problem.of(scenario, controller).priorities)
+    parts.append(problem.priorities)
     for part in parts:
         why = part.symbolic_form()
         if why is not None:
@@ -52,21 +53,18 @@ class ControlGraph:
     """The symbolic control step of one scenario under one controller.
 
     Args:
-        scenario: The :class:`~softprio_qp.problem.Problem`, or the mission (with ``controller``).
-        controller: With a mission: any controller whose every part has a symbolic form
+        problem: The :class:`~softprio_qp.problem.Problem`, whose every part has a symbolic form
             (:func:`supports`).
         max_speed: Joint speed that counts as divergence [rad/s] (the simulator's default).
 
     Raises:
-        ConfigurationError: When a part has no symbolic form.
+        ConfigurationError: On anything but a Problem, or when a part has no symbolic form.
     """
 
-    def __init__(
-        self, scenario: Scenario | Problem, controller: Controller | None = None, max_speed: float = 50.0
-    ) -> None:
-        problem = problem_of(scenario, controller, None)
+    def __init__(self, problem: Problem, max_speed: float = 50.0) -> None:
+        problem = require_problem(problem, type(self).__name__)
         scenario, controller = problem.scenario, problem.controller
-        why = supports(scenario, controller)
+        why = supports(problem)
         if why is not None:
             raise ConfigurationError(why)
         self.problem = problem

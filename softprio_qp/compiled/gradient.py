@@ -4,7 +4,7 @@ The loss is the fitness without its -1 cliff plus weighted squared constraint vi
 units of :data:`~softprio_qp.constraints.SCALES`); its gradient with respect to the priority
 parameters is CasADi's reverse-mode derivative of the folded step, compiled once per engine.
 Through a controller's QPs the derivative is the implicit one at the active set DAQP found
-(:func:`~softprio_qp.compiled.qp.differentiable_solution`).
+(:func:`~softprio_qp.symbolic_qp.differentiable_solution`).
 
 A max-norm effort (``max_t |u_t|_inf``, the KUKA's) is a kink: its gradient moves one torque of
 one step at a time. With ``smooth_effort = s > 0`` the loss reads a log-sum-exp of every

@@ -1,10 +1,7 @@
 """QPs inside a compiled control step, solved by DAQP in the generated code.
 
-A controller's symbolic form calls :meth:`SymbolicQP.solve` with a QP's matrices as CasADi
-expressions and gets back a *symbol* for the solution, a symbol saying whether the QP failed,
-and symbols for any expressions it wants to reuse after the QP (``carry``). It may call it
-again with a QP built from earlier solutions (a strict hierarchy solves one QP per level). The
-engine then cuts the step into SX functions around the QPs — the first stage computes the
+A controller's symbolic form records its QPs on a :class:`~softprio_qp.symbolic_qp.SymbolicQP`.
+The engine then cuts the step into SX functions around the QPs — the first stage computes the
 kinematics once and the first QP's data, each later stage the next QP's data from the
 solutions so far, the last one the torques, the integration and the accounting — and joins
 them in one MX function through ``casadi.conic(..., "daqp", ...)``:
@@ -14,196 +11,16 @@ them in one MX function through ``casadi.conic(..., "daqp", ...)``:
     stage1(x, kinematics, x_0, carry_0) -> QP_1 data, carry_1          (and so on)
     after(x, kinematics, x_0 .. x_k, failed_0 .. failed_k, carries) -> next state
 
-A controller with alternatives that each hold QPs (a strict hierarchy that switches between
-orders) asks for a *selection* (:meth:`SymbolicQP.select`): each alternative becomes a function
-with its own chain of QPs, and a switch on the alternative's index runs only that one.
-
-A QP has *failed* when its point is not finite or violates a bound by more than
-:data:`FEASIBILITY_TOL` (relative): the numeric QP controllers fail on the solver's status; here
-the generated code has no status to read, and an infeasible QP's point is the one that shows.
+A selection's alternatives each become a function with their own chain, switched on the index.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
 from typing import Any
 
 import casadi as ca
 
-from ..errors import ConfigurationError
-
-#: A QP whose point violates a bound by more than this (times 1 + its largest row) has failed.
-FEASIBILITY_TOL = 1e-6
-#: Bounds beyond this magnitude are infinite for DAQP.
-INFINITE = 1e20
-#: Proximal weight of the KKT system that differentiates a QP's solution (its relative effect
-#: on the derivative is of this order).
-KKT_REGULARISATION = 1e-10
-
-
-@dataclass
-class _Problem:
-    """One QP of a step: its data (SX), and the symbols standing for its results."""
-
-    inputs: list[ca.SX]
-    solution: ca.SX
-    failed: ca.SX
-    carry: list[ca.SX] = field(default_factory=list)
-    carried: list[ca.SX] = field(default_factory=list)
-
-    def solver(self, index: int) -> ca.Function:
-        """The DAQP conic of this QP's dimensions (dense)."""
-        H, _, C = self.inputs[:3]
-        return ca.conic(
-            f"softprio_qp{index}", "daqp", {"h": ca.Sparsity.dense(*H.shape), "a": ca.Sparsity.dense(*C.shape)}
-        )
-
-    def solve_mx(self, inputs: Sequence[ca.MX], index: int, differentiable: bool = False) -> tuple[ca.MX, ca.MX]:
-        """The solution and the failure flag in an MX graph, from the QP's data; with
-        ``differentiable``, a solution whose derivative is the implicit one at its active set
-        (:func:`differentiable_solution`)."""
-        H, g, C, lower, upper, lbx, ubx = inputs
-        solution = self.solver(index)(h=H, g=g, a=C, lba=lower, uba=upper, lbx=lbx, ubx=ubx)
-        x = solution["x"]
-        if differentiable:
-            x = differentiable_solution(inputs, x, solution["lam_a"], solution["lam_x"])
-        cx = ca.mtimes(C, x)
-        violation = ca.mmax(ca.vertcat(lbx - x, x - ubx, lower - cx, cx - upper))
-        scale = 1 + ca.mmax(ca.fabs(ca.vertcat(x, cx)))
-        failed = ca.logic_not(violation <= FEASIBILITY_TOL * scale)  # NaN fails too
-        return x, failed
-
-
-def differentiable_solution(inputs: Sequence[ca.MX], x: ca.MX, lam_a: ca.MX, lam_x: ca.MX) -> ca.MX:
-    """DAQP's solution ``x`` with the derivative of the QP's solution with respect to its data.
-
-    Held at the active set DAQP found (the bounds whose multipliers are not zero, and every
-    equality row), the solution is that of an equality-constrained QP, a linear KKT system
-    whose solution is differentiable in the data; its derivative is the implicit derivative of
-    the QP's solution wherever the active set does not change under a small change of the data
-    (strictly complementary, linearly independent active rows). The value returned is DAQP's
-    ``x`` itself (``x + (k - stop_diff(k))`` with ``k`` the KKT solution), so a differentiable step
-    computes exactly what the plain one does. At an active-set switch the derivative is a
-    one-sided one: the fitness is continuous there but has a kink. A tiny proximal term
-    (:data:`KKT_REGULARISATION`) keeps the system solvable when active rows are dependent.
-    """
-    H, g, C, lower, upper, lbx, ubx = inputs
-    n = int(g.shape[0])
-    rows = ca.vertcat(C, ca.MX.eye(n))
-    low, up = ca.vertcat(lower, lbx), ca.vertcat(upper, ubx)
-    held = ca.stop_diff(ca.vertcat(x, lam_a, lam_x), 1)  # one call: DAQP's outputs are read together
-    point, lam = held[:n], held[n:]
-    active = ca.logic_or(ca.fabs(lam) > 0, low == up)
-    bound = ca.if_else(active, ca.if_else(lam < 0, low, up), 0)
-    kkt = ca.blockcat(
-        [
-            [H + KKT_REGULARISATION * ca.MX.eye(n), rows.T],
-            [ca.mtimes(ca.diag(active), rows), ca.diag(1 - active) - KKT_REGULARISATION * ca.diag(active)],
-        ]
-    )
-    solved = ca.solve(kkt, ca.vertcat(-g + KKT_REGULARISATION * point, bound))[:n]
-    return point + (solved - ca.stop_diff(solved, 1))  # exactly DAQP's point, in value
-
-
-@dataclass
-class _Selection:
-    """A choice between alternatives of the step, each with QPs of its own: only the alternative
-    ``index`` picks runs (a switch in the generated code)."""
-
-    index: ca.SX
-    branches: list[tuple[SymbolicQP, list[ca.SX]]]
-    symbols: list[ca.SX]
-
-
-class SymbolicQP:
-    """Records the QPs a controller's symbolic form asks for, in the order it asks."""
-
-    def __init__(self) -> None:
-        self.events: list[_Problem | _Selection] = []
-        self._reported: Any = None
-
-    @property
-    def problems(self) -> list[_Problem]:
-        """The QPs asked for outside any selection."""
-        return [e for e in self.events if isinstance(e, _Problem)]
-
-    @property
-    def used(self) -> bool:
-        """Whether the step holds a QP (in a selection's alternatives too)."""
-        return any(isinstance(e, _Problem) or any(b.used for b, _ in e.branches) for e in self.events)
-
-    def select(self, index: Any, branches: Sequence[Callable[[SymbolicQP], list[ca.SX]]]) -> list[ca.SX]:
-        """Alternatives of which only one runs per step: each ``branch(qp)`` builds its outputs
-        (its own QPs through the ``qp`` it is given, from the step's inputs and kinematics); the
-        returned symbols stand for the outputs of alternative ``index`` (an expression of the
-        step's inputs, 0 .. len - 1). Every alternative must give outputs of the same shapes."""
-        recorded = []
-        for build in branches:
-            sub = SymbolicQP()
-            recorded.append((sub, [ca.densify(ca.SX(o)) for o in build(sub)]))
-        shapes = [[o.shape for o in outs] for _, outs in recorded]
-        if any(shape != shapes[0] for shape in shapes):
-            raise ConfigurationError(f"the alternatives of a selection give outputs of other shapes: {shapes}")
-        k = len(self.events)
-        symbols = [ca.SX.sym(f"selected{k}_{i}", *shape) for i, shape in enumerate(shapes[0])]
-        self.events.append(_Selection(ca.densify(ca.SX(index)), recorded, symbols))
-        return symbols
-
-    def report(self, failed: Any) -> None:
-        """Say which failure the step reports (an expression of the failure symbols), when not
-        every QP counts (a controller that solves several alternatives and uses one)."""
-        self._reported = failed
-
-    @property
-    def failed(self) -> Any:
-        """True when the step failed: what :meth:`report` said, else when any QP failed."""
-        if self._reported is not None:
-            return self._reported
-        flags = [p.failed for p in self.problems]
-        if not flags:
-            return ca.SX(0)
-        result: Any = flags[0]
-        for flag in flags[1:]:
-            result = ca.logic_or(result, flag)
-        return result
-
-    def solve(
-        self,
-        H: ca.SX,
-        g: ca.SX,
-        C: ca.SX,
-        lower: ca.SX,
-        upper: ca.SX,
-        lbx: ca.SX | ca.DM,
-        ubx: ca.SX | ca.DM,
-        carry: Sequence[ca.SX] = (),
-    ) -> tuple[ca.SX, ca.SX, list[ca.SX]]:
-        """``argmin 1/2 x'Hx + g'x  s.t.  lower <= C x <= upper, lbx <= x <= ubx``.
-
-        The data may depend on the solutions of the QPs asked for before.
-
-        Returns:
-            ``(x, failed, carry)``: symbols standing for the solution, for its failure flag, and
-            for each expression of ``carry`` (use them after the QP instead of the expressions).
-        """
-        k = len(self.events)
-
-        def clip(v: ca.SX | ca.DM) -> ca.SX:
-            return ca.fmin(ca.fmax(ca.densify(ca.SX(v)), -INFINITE), INFINITE)
-
-        inputs = [ca.densify(ca.SX(H)), ca.densify(ca.SX(g)), ca.densify(ca.SX(C))]
-        inputs += [clip(v) for v in (lower, upper, lbx, ubx)]
-        carried = [ca.densify(ca.SX(c)) for c in carry]
-        problem = _Problem(
-            inputs,
-            ca.SX.sym(f"x_qp{k}", int(g.shape[0])),
-            ca.SX.sym(f"qp_failed{k}"),
-            carried,
-            [ca.SX.sym(f"carry{k}_{i}", *c.shape) for i, c in enumerate(carried)],
-        )
-        self.events.append(problem)
-        return problem.solution, problem.failed, list(problem.carried)
+from ..symbolic_qp import RecordedQP, SymbolicQP
 
 
 def split_step(
@@ -238,7 +55,7 @@ def _chain(
     known, known_mx = list(known), list(known_mx)
     for k, event in enumerate(qp.events):
         tag = f"{name}_{k}"
-        if isinstance(event, _Problem):
+        if isinstance(event, RecordedQP):
             stage = ca.Function(f"{tag}_data", known, event.inputs + event.carry, {"cse": True})
             out = stage(*known_mx)
             x, failed = event.solve_mx(list(out[: len(event.inputs)]), k, differentiable)

@@ -31,10 +31,9 @@ import casadi as ca
 import numpy as np
 
 from ..constraints import BIG, CONSTRAINTS, Limits, first_failure, squared_violation, worst
-from ..controllers import Controller
 from ..errors import ConfigurationError
 from ..plant import hold_torque, symbolic_channel
-from ..problem import Problem
+from ..problem import Problem, require_problem
 from ..records import Evaluation
 from ..scenarios import Scenario
 from ..signals import HeldSignals
@@ -54,32 +53,32 @@ class CasadiRollout(ControlGraph):
     """Compiled episodes of one scenario under one controller.
 
     Args:
-        scenario: The :class:`~softprio_qp.problem.Problem`, or the mission (with ``controller``).
-        controller: With a mission: any controller whose every part has a symbolic form
+        problem: The :class:`~softprio_qp.problem.Problem`, whose every part has a symbolic form
             (:func:`supports`).
         threads: Threads the population map uses.
         cache: Folder of compiled libraries (:func:`cache_dir` by default).
         max_speed: Joint speed that counts as divergence [rad/s] (the simulator's default).
         early_stop: Drop failed candidates between chunks of the horizon (their margins then
             cover the part they ran, like the numpy backend's ``stop_on_violation``); ``None``:
-            a problem's stop rule (a mission's: no early stop).
+            the problem's stop rule.
 
     Raises:
-        ConfigurationError: When a part has no symbolic form or no C compiler is found.
+        ConfigurationError: On anything but a Problem, when a part has no symbolic form, or when
+            no C compiler is found.
     """
 
     def __init__(
         self,
-        scenario: Scenario | Problem,
-        controller: Controller | None = None,
+        problem: Problem,
         threads: int = 2,
         cache: str | Path | None = None,
         max_speed: float = 50.0,
         early_stop: bool | None = None,
     ) -> None:
+        problem = require_problem(problem, "CasadiRollout")
         if early_stop is None:
-            early_stop = scenario.stop_on_violation if isinstance(scenario, Problem) else False
-        super().__init__(scenario, controller, max_speed)
+            early_stop = problem.stop_on_violation
+        super().__init__(problem, max_speed)
         scenario = self.scenario
         self.threads = max(1, int(threads))
         self.cache = Path(cache) if cache is not None else cache_dir()

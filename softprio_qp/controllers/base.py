@@ -30,7 +30,6 @@ import casadi as ca
 import numpy as np
 from scipy.linalg import blas
 
-from ..compiled.qp import SymbolicQP
 from ..errors import ConfigurationError, SoftPrioError
 from ..forms import missing_symbolic
 from ..kinematics import Kinematics
@@ -38,6 +37,7 @@ from ..registry import Registry
 from ..robots import Robot
 from ..stack import SymbolicTaskStack, TaskStack
 from ..symbolic import SymbolicKinematics
+from ..symbolic_qp import SymbolicQP
 from ..tasks import Task
 
 
@@ -132,7 +132,7 @@ class Controller(ABC):
             terms: :class:`~softprio_qp.stack.SymbolicTaskStack` of the step.
             alpha: Priority values (profiles,) of the step.
             params: The vector :meth:`parameters` gave, as a symbol.
-            qp: :class:`~softprio_qp.compiled.qp.SymbolicQP`: ``qp.solve(H, g, C, lower, upper,
+            qp: :class:`~softprio_qp.symbolic_qp.SymbolicQP`: ``qp.solve(H, g, C, lower, upper,
                 lbx, ubx, carry)`` returns ``(x, failed, carry)`` for one QP per step.
         """
         raise NotImplementedError(f"controller {self.name!r} has no symbolic form")

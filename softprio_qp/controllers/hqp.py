@@ -38,13 +38,13 @@ from typing import Any, cast
 import casadi as ca
 import numpy as np
 
-from ..compiled.qp import SymbolicQP
 from ..constraints import BIG
 from ..errors import ConfigurationError
 from ..kinematics import Kinematics
 from ..robots import Robot
 from ..stack import SymbolicTaskStack, TaskStack
 from ..symbolic import SymbolicKinematics
+from ..symbolic_qp import SymbolicQP
 from ..tasks import Task
 from .base import Torques, register
 from .projectors import orthonormalised, symbolic_orthonormalised

@@ -2,7 +2,7 @@
 
 The solvers are in :mod:`.qp_solvers`, the joint-limit bounds in :mod:`.bounds`. The bounds and
 the failure path have symbolic forms beside their numeric ones; in compiled code the QP itself
-is DAQP's (:mod:`softprio_qp.compiled.qp`).
+is DAQP's (:mod:`softprio_qp.symbolic_qp`).
 """
 
 from __future__ import annotations

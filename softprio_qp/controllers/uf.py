@@ -29,12 +29,12 @@ import casadi as ca
 import numpy as np
 from scipy.linalg import lapack
 
-from ..compiled.qp import SymbolicQP
 from ..errors import ConfigurationError, check_choice, check_flag
 from ..kinematics import Kinematics
 from ..robots import Robot
 from ..stack import SymbolicTaskStack, TaskStack
 from ..symbolic import SymbolicKinematics, cholesky_solve, smallest_eigenvalue
+from ..symbolic_qp import SymbolicQP
 from ..tasks import Task
 from .base import Controller, register
 

@@ -26,12 +26,12 @@ from typing import cast
 import casadi as ca
 import numpy as np
 
-from ..compiled.qp import SymbolicQP
 from ..errors import ConfigurationError
 from ..kinematics import Kinematics
 from ..robots import Robot
 from ..stack import SymbolicTaskStack, TaskStack
 from ..symbolic import SymbolicKinematics
+from ..symbolic_qp import SymbolicQP
 from ..tasks import Task
 from .base import StatedQP, register
 from .qp import QPController, QPOptions

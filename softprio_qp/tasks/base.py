@@ -23,6 +23,7 @@ value's own velocity, :class:`TaskError`: the damping then acts on that velocity
 
 from __future__ import annotations
 
+import weakref
 from collections.abc import Sequence
 from typing import Any, NamedTuple, TypeVar, cast, overload
 
@@ -184,8 +185,7 @@ class Task:
         except ShapeError as exc:
             raise ShapeError(f"{self.name}: {exc}") from None
         self._drift_function = None
-        kin = Kinematics(robot)
-        kin.update(robot.configuration(np.zeros(robot.nv)), np.zeros(robot.nv))
+        kin = _rest_kinematics(robot)
         rows = np.shape(self.twin_jacobian(kin, self.reference.final))
         if "dim" not in vars(self) and not hasattr(type(self), "dim"):
             self.dim = int(rows[0])
@@ -356,6 +356,19 @@ class Task:
         if self.robot is None:
             raise ConfigurationError(f"task {self.name!r} is not bound to a robot; call bind(robot)")
         return self.robot
+
+
+#: Each robot's kinematics at rest (zero angles and speeds), where :meth:`Task.bind` checks a task's
+#: sizes: computed once per robot.
+_AT_REST: weakref.WeakKeyDictionary[Robot, Kinematics] = weakref.WeakKeyDictionary()
+
+
+def _rest_kinematics(robot: Robot) -> Kinematics:
+    kin = _AT_REST.get(robot)
+    if kin is None:
+        kin = _AT_REST[robot] = Kinematics(robot)
+        kin.update(robot.configuration(np.zeros(robot.nv)), np.zeros(robot.nv))
+    return kin
 
 
 def _hashable(value: Any) -> object:
