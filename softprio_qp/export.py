@@ -58,6 +58,12 @@ TOLERANCE = 1e-9
 ITERATIVE_TOLERANCE = 1e-6
 #: Calls the harness times by default.
 TIMED_CALLS = 100_000
+#: How far outside its range a joint may be read before the exported controller refuses the
+#: state [rad or m]: a controller braking at a limit may overshoot it a little, a reading this
+#: far out is a sensor's fault.
+Q_MARGIN = 0.5
+#: The range given to a joint that has none [rad or m] (continuous joints).
+UNBOUNDED = 1e6
 
 
 @dataclass
@@ -138,7 +144,7 @@ def export_c(
     with tempfile.TemporaryDirectory(dir=folder.parent) as tmp:  # written whole, then moved in
         stage = Path(tmp) / "export"
         stage.mkdir()
-        _write_sources(stage, graph, function, learned.params, with_qp)
+        _write_sources(stage, graph, function, learned.params, with_qp, len(states))
         _write_states(stage / "states.txt", states)
         if with_qp:
             _copy_daqp(stage / "daqp")
@@ -211,7 +217,9 @@ def _c_name(text: str) -> str:
     return re.sub(r"[^A-Za-z0-9]", "_", text).upper()
 
 
-def _write_sources(stage: Path, graph: ControlGraph, function: ca.Function, params: np.ndarray, with_qp: bool) -> None:
+def _write_sources(
+    stage: Path, graph: ControlGraph, function: ca.Function, params: np.ndarray, with_qp: bool, n_logged: int
+) -> None:
     """The generated control step, the model header and the tables."""
     gen = ca.CodeGenerator("softprio_control_graph.c", {"with_header": True})
     gen.add(function)
@@ -220,12 +228,17 @@ def _write_sources(stage: Path, graph: ControlGraph, function: ca.Function, para
         path = stage / "softprio_control_graph.c"
         path.write_text(patch_qp(path.read_text()))
     theta = graph.priorities.check(params)
-    (stage / "softprio_model.h").write_text(_model_header(graph, with_qp))
+    lower = np.where(np.isfinite(graph.robot.lower), graph.robot.lower, -UNBOUNDED)
+    upper = np.where(np.isfinite(graph.robot.upper), graph.robot.upper, UNBOUNDED)
+    (stage / "softprio_model.h").write_text(_model_header(graph, with_qp, n_logged))
     names = ", ".join(json.dumps(n) for n in graph.robot.joint_names)
     (stage / "softprio_tables.c").write_text(
         "/* softprio_qp: the run's tables (written by softprio export). */\n"
         '#include "softprio_model.h"\n\n'
         f"const char *const softprio_joint_names[SOFTPRIO_NV] = {{{names}}};\n\n"
+        "/* each joint's range [rad or m] (a joint without one: +-1e6) */\n"
+        f"const double softprio_q_lower[SOFTPRIO_NV] = {{\n{_c_array(lower)}\n}};\n"
+        f"const double softprio_q_upper[SOFTPRIO_NV] = {{\n{_c_array(upper)}\n}};\n\n"
         "/* the learned priority parameters */\n"
         f"const double softprio_priority_parameters[SOFTPRIO_N_PI] = {{\n{_c_array(theta)}\n}};\n\n"
         "/* the parameters: every task's gains, the controller's numbers, then numbers it does not read */\n"
@@ -235,7 +248,7 @@ def _write_sources(stage: Path, graph: ControlGraph, function: ca.Function, para
     )
 
 
-def _model_header(graph: ControlGraph, with_qp: bool) -> str:
+def _model_header(graph: ControlGraph, with_qp: bool, n_logged: int) -> str:
     scenario = graph.scenario
     prio = graph.prio_slice.stop - graph.prio_slice.start
     lines = [
@@ -250,6 +263,9 @@ def _model_header(graph: ControlGraph, with_qp: bool) -> str:
         f"#define SOFTPRIO_N_PI {graph.n_params}   /* priority parameters */",
         f"#define SOFTPRIO_N_P {graph.n_p}      /* parameters */",
         f"#define SOFTPRIO_HAS_QP {int(with_qp)}  /* the step solves QPs with DAQP */",
+        f"#define SOFTPRIO_N_LOGGED {n_logged}  /* states the run logged (states.txt, the harness' check) */",
+        f"#define SOFTPRIO_MAX_SPEED {graph.simulator.max_speed!r}  /* the fastest joint speed accepted [rad/s or m/s] */",
+        f"#define SOFTPRIO_Q_MARGIN {Q_MARGIN!r}  /* how far outside its range a joint is accepted [rad or m] */",
         "/* a step's data: offset and size of each part */",
         "#define SOFTPRIO_D_STEP 0  /* the step index */",
         f"#define SOFTPRIO_D_PRIORITY_DATA {graph.prio_slice.start}  /* {prio} values: the profiles' basis */",
@@ -379,8 +395,9 @@ class ExportedController:
 
     def torques(self, t: float, q: Any, qd: Any, data: Any = None) -> tuple[np.ndarray, int]:
         """``(u, status)`` at time ``t`` from joint angles ``q`` and velocities ``qd``, or from a
-        step's ``data`` instead of ``t``'s (:meth:`step_data`). ``status``: 0 the controller's
-        torques, 1 its QP failed (the fallback), -1 an error."""
+        step's ``data`` instead of ``t``'s (:meth:`step_data`). ``status`` (the header's
+        ``SOFTPRIO_*``): 0 the controller's torques, 1 its QP failed (the fallback), -1 an input
+        refused, -2 no memory, -3 torques that are not finite; ``u`` is zeros on a negative one."""
         q, qd = self._vector(q, self.nv, "q"), self._vector(qd, self.nv, "qd")
         u = np.zeros(self.nv)
         if data is None:

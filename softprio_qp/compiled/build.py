@@ -31,6 +31,15 @@ GRAPH_VERSION = 2
 # would abort the whole population map. The engine detects a failed QP from its solution (see
 # compiled.qp), so the early return is taken out of the generated source.
 _QP_FAILURE_RETURN = re.compile(r"if \(!d_qp\.success\) \{\s*return -\d+;\s*\}")
+# When DAQP's setup fails (a QP whose data overflow, say), the generated call returns without
+# freeing what the setup allocated: 944 bytes a call, measured. It frees it first (both frees are
+# no-ops on what is already freed; the settings are the problem's own, static, and not freed).
+_SETUP_FAILURE = re.compile(r"flag = setup_daqp\(&d->daqp,&d->work,&\(d->res\.setup_time\)\);\s*if \(flag<0\) return 1;")
+_SETUP_FAILURE_FREED = (
+    "flag = setup_daqp(&d->daqp,&d->work,&(d->res.setup_time));\n"
+    "  if (flag<0) { d->work.settings = 0; free_daqp_ldp(&d->work); free_daqp_workspace(&d->work); return 1; }"
+    " /* softprio_qp: nothing left allocated */"
+)
 # The QP's working memory is checked out of a static pool by functions that take no lock, and
 # the population map runs on threads: the checkouts are wrapped in a spin lock, and the pool
 # holds a slot per thread.
@@ -66,9 +75,10 @@ def _locked_release(match: re.Match[str]) -> str:
 def patch_qp(source: str) -> str:
     """The generated source with a failed QP returning its point and thread-safe QP memory."""
     source, failures = _QP_FAILURE_RETURN.subn("/* softprio_qp: a failed QP is told by its point */", source)
+    source, setups = _SETUP_FAILURE.subn(_SETUP_FAILURE_FREED.replace("\\", "\\\\"), source)
     source, checkouts = _CHECKOUT.subn(_locked_checkout, source)
     source, releases = _RELEASE.subn(_locked_release, source)
-    if failures == 0 or checkouts == 0 or releases != checkouts:
+    if failures == 0 or setups != failures or checkouts == 0 or releases != checkouts:
         raise ConfigurationError(
             f"CasADi {ca.CasadiMeta.version()} generates a QP call this version of softprio_qp does not know"
         )

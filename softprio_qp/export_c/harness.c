@@ -2,11 +2,14 @@
  * torques against the run's (states.txt, written from rollout.npz by softprio export), then
  * times the call.
  *
- *     ./harness [states.txt] [tolerance N.m, 1e-9] [timed calls, 100000]
+ *     ./harness [states.txt] [tolerance N.m, 1e-9] [timed calls, 100000] [states expected]
  *
- * Prints one JSON line: states replayed, largest torque difference [N.m], QP failures, and the
- * per-call cost over the timed calls (median, mean, 99.9th percentile, worst) [us]. Exits 0
- * when every torque is within the tolerance, 1 when one is not, 2 on a bad file. */
+ * The file holds a count and the row size, then one row per state (t q qd u); the count must be
+ * the number of states expected (by default SOFTPRIO_N_LOGGED, every state the run logged: a
+ * file cut short is refused, not passed), at most SOFTPRIO_MAX_STATES. Prints one JSON line:
+ * states replayed, largest torque difference [N.m], QP failures, and the per-call cost over the
+ * timed calls (median, mean, 99.9th percentile, worst) [us]. Exits 0 when every torque is
+ * within the tolerance, 1 when one is not, 2 on a bad file or argument. */
 #define _POSIX_C_SOURCE 199309L
 #include <math.h>
 #include <stdio.h>
@@ -16,6 +19,8 @@
 #include "softprio_controller.h"
 
 #define NV SOFTPRIO_NV
+/* The most states a file may hold: a bound that keeps the allocation small and its size exact. */
+#define SOFTPRIO_MAX_STATES 10000000L
 
 typedef struct {
     double t, q[NV], qd[NV], u[NV];
@@ -26,16 +31,17 @@ static int compare(const void *a, const void *b) {
     return (x > y) - (x < y);
 }
 
-static state_t *read_states(const char *path, long *count) {
+static state_t *read_states(const char *path, long expected, long *count) {
     FILE *file = fopen(path, "r");
     long n = 0, nv = 0;
     state_t *states;
     if (!file) return NULL;
-    if (fscanf(file, "%ld %ld", &n, &nv) != 2 || n <= 0 || nv != NV) {
+    /* the count is checked before it sizes anything: positive, the one expected, bounded */
+    if (fscanf(file, "%ld %ld", &n, &nv) != 2 || n <= 0 || n != expected || n > SOFTPRIO_MAX_STATES || nv != NV) {
         fclose(file);
         return NULL;
     }
-    states = malloc(sizeof(state_t) * (size_t)n);
+    states = calloc((size_t)n, sizeof(state_t)); /* calloc checks n * size for overflow too */
     for (long k = 0; states && k < n; ++k) {
         int ok = fscanf(file, "%lf", &states[k].t) == 1;
         for (int i = 0; ok && i < NV; ++i) ok = fscanf(file, "%lf", &states[k].q[i]) == 1;
@@ -57,15 +63,30 @@ static double now_us(void) {
     return ts.tv_sec * 1e6 + ts.tv_nsec * 1e-3;
 }
 
+static int read_number(const char *text, double *value) {
+    char *end = NULL;
+    *value = strtod(text, &end);
+    return end != text && *end == '\0' && isfinite(*value);
+}
+
 int main(int argc, char **argv) {
     const char *path = argc > 1 ? argv[1] : "states.txt";
-    double tolerance = argc > 2 ? atof(argv[2]) : 1e-9;
-    long calls = argc > 3 ? atol(argv[3]) : 100000;
-    long n = 0, failures = 0;
+    double tolerance = 1e-9, calls_value = 100000, expected_value = SOFTPRIO_N_LOGGED;
+    long n = 0, failures = 0, calls, expected;
     double worst = 0.0, u[NV], *cost;
-    state_t *states = read_states(path, &n);
-    if (!states || calls < 1 || softprio_init() != 0) {
-        fprintf(stderr, "harness: cannot read %s (expected a count, %d, then t q qd u per line)\n", path, NV);
+    state_t *states;
+    if ((argc > 2 && !read_number(argv[2], &tolerance)) || (argc > 3 && !read_number(argv[3], &calls_value)) ||
+        (argc > 4 && !read_number(argv[4], &expected_value)) || !(tolerance >= 0.0) || !(calls_value >= 1.0) ||
+        calls_value > 1e8 || !(expected_value >= 1.0) || expected_value > SOFTPRIO_MAX_STATES) {
+        fprintf(stderr, "harness: usage: harness [states.txt] [tolerance >= 0] [calls 1..1e8] [states expected]\n");
+        return 2;
+    }
+    calls = (long)calls_value;
+    expected = (long)expected_value;
+    states = read_states(path, expected, &n);
+    if (!states || softprio_init() != 0) {
+        fprintf(stderr, "harness: cannot read %s (expected the count %ld, %d, then %ld rows of t q qd u)\n", path,
+                expected, NV, expected);
         return 2;
     }
     for (long k = 0; k < n; ++k) {

@@ -22,7 +22,7 @@ int softprio_init(void) {
     if (mem_ >= 0) return 0;
     softprio_control_graph_incref();
     mem_ = softprio_control_graph_checkout();
-    return mem_ >= 0 ? 0 : -1;
+    return mem_ >= 0 ? 0 : SOFTPRIO_NO_MEMORY;
 }
 
 void softprio_release(void) {
@@ -40,7 +40,7 @@ static int step_index(double t) {
 }
 
 void softprio_step_data(double t, double *d) {
-    memcpy(d, softprio_table[step_index(t)], sizeof(double) * SOFTPRIO_N_DATA);
+    if (d) memcpy(d, softprio_table[isfinite(t) ? step_index(t) : 0], sizeof(double) * SOFTPRIO_N_DATA);
 }
 
 static int finite_values(const double *x, int n) {
@@ -49,11 +49,30 @@ static int finite_values(const double *x, int n) {
     return 1;
 }
 
+/* Whether a state is one the model allows: finite, each joint within its range widened by
+ * SOFTPRIO_Q_MARGIN, each speed at most SOFTPRIO_MAX_SPEED. */
+static int state_allowed(const double *q, const double *qd) {
+    for (int i = 0; i < SOFTPRIO_NV; ++i) {
+        if (!(q[i] >= softprio_q_lower[i] - SOFTPRIO_Q_MARGIN && q[i] <= softprio_q_upper[i] + SOFTPRIO_Q_MARGIN))
+            return 0; /* NaN fails too */
+        if (!(fabs(qd[i]) <= SOFTPRIO_MAX_SPEED)) return 0;
+    }
+    return 1;
+}
+
+static int refuse(double *u, int status) {
+    if (u) memset(u, 0, sizeof(double) * SOFTPRIO_NV);
+    return status;
+}
+
 int softprio_control_data(const double *d, const double *q, const double *qd, double *u) {
     double state[2 * SOFTPRIO_NV];
     double failed = 0.0;
-    if (!finite_values(q, SOFTPRIO_NV) || !finite_values(qd, SOFTPRIO_NV)) return -1;
-    if (mem_ < 0 && softprio_init() != 0) return -1;
+    if (!u) return SOFTPRIO_BAD_INPUT;
+    if (!d || !q || !qd || !state_allowed(q, qd) || !finite_values(d, SOFTPRIO_N_DATA))
+        return refuse(u, SOFTPRIO_BAD_INPUT);
+    if (!(d[SOFTPRIO_D_STEP] >= 0.0 && d[SOFTPRIO_D_STEP] <= SOFTPRIO_N_STEPS - 1)) return refuse(u, SOFTPRIO_BAD_INPUT);
+    if (mem_ < 0 && softprio_init() != 0) return refuse(u, SOFTPRIO_NO_MEMORY);
     memcpy(state, q, sizeof(double) * SOFTPRIO_NV);
     memcpy(state + SOFTPRIO_NV, qd, sizeof(double) * SOFTPRIO_NV);
     arg_[0] = state;
@@ -62,12 +81,14 @@ int softprio_control_data(const double *d, const double *q, const double *qd, do
     arg_[3] = softprio_parameters;
     res_[0] = u;
     res_[1] = &failed;
-    if (softprio_control_graph(arg_, res_, iw_, w_, mem_) != 0) return -1;
-    return failed != 0.0 ? 1 : 0;
+    if (softprio_control_graph(arg_, res_, iw_, w_, mem_) != 0) return refuse(u, SOFTPRIO_NO_MEMORY);
+    if (!finite_values(u, SOFTPRIO_NV)) return refuse(u, SOFTPRIO_NOT_FINITE);
+    return failed != 0.0 ? SOFTPRIO_QP_FAILED : SOFTPRIO_OK;
 }
 
 int softprio_control(double t, const double *q, const double *qd, double *u) {
-    if (!isfinite(t)) return -1;
+    if (!u) return SOFTPRIO_BAD_INPUT;
+    if (!isfinite(t)) return refuse(u, SOFTPRIO_BAD_INPUT);
     return softprio_control_data(softprio_table[step_index(t)], q, qd, u);
 }
 

@@ -16,9 +16,23 @@
  * overwrites the reference entries (their offsets are in softprio_model.h) and calls
  * softprio_control_data().
  *
- * Every call returns 0 when the torques are the controller's, 1 when its QP failed and u is the
- * controller's fallback (gravity compensation clipped to the effort limits), -1 on an error
- * (t or a state not finite, the generated code's memory not available).
+ * Every call checks every input it reads and returns a status (SOFTPRIO_STATUS_*, below):
+ *
+ *   0  SOFTPRIO_OK           u is the controller's own torques, every one finite;
+ *   1  SOFTPRIO_QP_FAILED    its QP failed: u is its fallback, gravity compensation clipped to the
+ *                            effort limits (finite);
+ *  -1  SOFTPRIO_BAD_INPUT    t, q, qd or a step's data is not finite, a pointer is null, a joint
+ *                            is further than SOFTPRIO_Q_MARGIN outside its range (softprio_q_lower,
+ *                            softprio_q_upper), a speed is above SOFTPRIO_MAX_SPEED, or a step's
+ *                            data names a step outside 0 .. SOFTPRIO_N_STEPS - 1;
+ *  -2  SOFTPRIO_NO_MEMORY    the generated code's memory could not be taken (softprio_init);
+ *  -3  SOFTPRIO_NOT_FINITE   the step computed torques that are not finite (an overflow).
+ *
+ * On a negative status u is set to zeros, whatever the controller computed: with an input that
+ * cannot be trusted there is no state to compensate gravity at (the last valid state's gravity
+ * torque would hold a robot that has since moved, or a sensor that has failed), and a zero
+ * command lets the drives' own safety (brakes, a supervisor's stop) take over. Status 0 means the
+ * controller's torques and nothing else.
  *
  * Not reentrant: the work memory is static. Call from one thread (the control loop's). A
  * closed-form controller (uf) allocates nothing after softprio_init(); a QP controller's DAQP
@@ -35,6 +49,12 @@
 extern "C" {
 #endif
 
+#define SOFTPRIO_OK 0
+#define SOFTPRIO_QP_FAILED 1
+#define SOFTPRIO_BAD_INPUT (-1)
+#define SOFTPRIO_NO_MEMORY (-2)
+#define SOFTPRIO_NOT_FINITE (-3)
+
 /* Once before the loop: takes the generated code's memory (a QP solver's workspace). 0 on success. */
 int softprio_init(void);
 
@@ -49,6 +69,11 @@ int softprio_control_data(const double *d, const double *q, const double *qd, do
 
 /* After the loop: gives the memory back. */
 void softprio_release(void);
+
+/* Each joint's range [rad or m] (+-1e6 for a joint without one): a state further than
+ * SOFTPRIO_Q_MARGIN outside it is refused (SOFTPRIO_BAD_INPUT). */
+extern const double softprio_q_lower[SOFTPRIO_NV];
+extern const double softprio_q_upper[SOFTPRIO_NV];
 
 /* What the model is, for a caller that links the library (the Python ctypes loader does). */
 int softprio_nv(void);

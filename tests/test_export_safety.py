@@ -1,0 +1,194 @@
+"""The exported C as code others put in a real-time loop: every input checked, a documented status
+per failure with the torques at zeros, nothing left allocated by a failing QP, a harness that reads
+its file with checked sizes (issue 38, items 1-3)."""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+
+import numpy as np
+import pytest
+
+from softprio_qp import learn
+from softprio_qp.compiled.build import compiler, patch_qp
+from softprio_qp.export import ExportedController, export_c
+from softprio_qp.problem import Problem
+from softprio_qp.run_config import Execution, Keep
+from softprio_qp.userfiles import read_arrays
+
+pytestmark = pytest.mark.skipif(compiler() is None, reason="no C compiler")
+
+OK, QP_FAILED, BAD_INPUT, NOT_FINITE = 0, 1, -1, -3
+
+
+@pytest.fixture(scope="module")
+def exports(tmp_path_factory):
+    """A uf export (jaco-wall) and a uf-qp one on DAQP (ur5-via), each from a 1-generation run."""
+    root = tmp_path_factory.mktemp("safety")
+    numpy = Execution(backend="numpy")
+    learn("jaco-wall", "uf", generations=1, seed=0, execution=numpy, keep=Keep(out=root / "uf"))
+    qp = Problem.of("ur5-via", "uf-qp", controller_options={"qp_solver": "daqp"})
+    learn(qp, generations=1, seed=0, execution=numpy, keep=Keep(out=root / "qp"))
+    return {
+        name: (
+            export_c(root / name, root / f"{name}-c", calls=200),
+            read_arrays(root / name / "rollout.npz", "rollout"),
+        )
+        for name in ("uf", "qp")
+    }
+
+
+def _state(robot_export, k=100):  # type: ignore[no-untyped-def]
+    report, rollout = robot_export
+    controller = ExportedController(report.folder)
+    from softprio_qp import scenarios
+
+    robot = scenarios.make(report.scenario).robot
+    return controller, rollout["t"][k], robot.joint_angles(rollout["q"][k]), rollout["qd"][k], rollout["u"][k]
+
+
+@pytest.mark.parametrize("name", ["uf", "qp"])
+def test_status_zero_only_for_the_controllers_own_torques(exports, name):
+    controller, t, q, qd, u_run = _state(exports[name])
+    u, status = controller.torques(t, q, qd)
+    assert status == OK and np.allclose(u, u_run, atol=1e-9)
+    data = controller.step_data(t)
+    bad = {
+        "NaN in the step data": (t, q, qd, np.where(np.arange(data.size) == data.size - 1, np.nan, data)),
+        "inf in the step data": (t, q, qd, np.where(np.arange(data.size) == data.size - 1, np.inf, data)),
+        "a step index outside the horizon": (t, q, qd, np.concatenate([[1e6], data[1:]])),
+        "a NaN angle": (t, np.where(np.arange(q.size) == 2, np.nan, q), qd, None),
+        "a huge finite speed": (t, q, np.full(qd.size, 1e154), None),
+        "a speed over the limit": (t, q, np.where(np.arange(qd.size) == 0, 1e3, qd), None),
+        "a joint far outside its range": (t, np.where(np.arange(q.size) == 1, 1e9, q), qd, None),
+        "an infinite time": (np.inf, q, qd, None),
+    }
+    for what, (time, angles, speeds, step) in bad.items():
+        u, status = controller.torques(time, angles, speeds, data=step)
+        assert status == BAD_INPUT, what
+        assert np.array_equal(u, np.zeros_like(u)), what  # zeros: no state to compensate gravity at
+
+
+def test_the_controller_refuses_null_pointers(exports):
+    import ctypes
+
+    controller, t, q, qd, _ = _state(exports["uf"])
+    lib = controller._lib
+    u = np.ones(controller.nv)
+    pointer = controller._pointer
+    assert lib.softprio_control(t, None, pointer(qd), pointer(u)) == BAD_INPUT and not u.any()
+    assert lib.softprio_control(t, pointer(q), pointer(qd), None) == BAD_INPUT
+    assert lib.softprio_control_data(None, pointer(q), pointer(qd), pointer(u)) == BAD_INPUT
+    lib.softprio_step_data(t, ctypes.POINTER(ctypes.c_double)())  # a null buffer: nothing written, no crash
+
+
+def test_the_header_lists_every_status(exports):
+    header = (exports["uf"][0].folder / "softprio_controller.h").read_text()
+    for name, value in [
+        ("OK", 0),
+        ("QP_FAILED", 1),
+        ("BAD_INPUT", "(-1)"),
+        ("NO_MEMORY", "(-2)"),
+        ("NOT_FINITE", "(-3)"),
+    ]:
+        assert f"#define SOFTPRIO_{name} {value}" in header
+        assert f"SOFTPRIO_{name}" in header.split("#ifndef")[0]  # and the comment says what it means
+    model = (exports["uf"][0].folder / "softprio_model.h").read_text()
+    assert "#define SOFTPRIO_MAX_SPEED 50.0" in model and "#define SOFTPRIO_Q_MARGIN 0.5" in model
+
+
+def _malloc_balance(folder, driver):  # type: ignore[no-untyped-def]
+    """Build ``driver`` (C, its main) against the export in ``folder`` with malloc, calloc and free
+    wrapped; run it and return what it prints."""
+    counting = (
+        "#include <stddef.h>\n"
+        "void *__real_malloc(size_t); void *__real_calloc(size_t, size_t); void __real_free(void *);\n"
+        "long allocated = 0, freed = 0;\n"
+        "void *__wrap_malloc(size_t s) { allocated++; return __real_malloc(s); }\n"
+        "void *__wrap_calloc(size_t a, size_t b) { allocated++; return __real_calloc(a, b); }\n"
+        "void __wrap_free(void *p) { if (p) freed++; __real_free(p); }\n"
+    )
+    (folder / "driver.c").write_text(counting + driver)
+    sources = ["driver.c", "softprio_controller.c", "softprio_tables.c", "softprio_control_graph.c"]
+    wrap = ["-Wl,--wrap=malloc", "-Wl,--wrap=calloc", "-Wl,--wrap=free"]
+    daqp = ["-Idaqp/include", "daqp/lib/libdaqpstat.a"] if (folder / "daqp").is_dir() else []
+    built = subprocess.run(
+        [compiler(), "-O1", "-I.", *sources, *daqp, "-o", "driver", "-lm", *wrap],
+        cwd=folder,
+        capture_output=True,
+        text=True,
+    )
+    assert built.returncode == 0, built.stderr
+    ran = subprocess.run(["./driver"], cwd=folder, capture_output=True, text=True, timeout=120)
+    assert ran.returncode == 0, ran.stderr
+    return ran.stdout.split()
+
+
+def test_a_failing_qp_setup_leaves_nothing_allocated(exports, tmp_path):
+    # the generated step called directly (no input check) with speeds that overflow DAQP's setup:
+    # every failed setup frees what it allocated
+    folder = tmp_path / "c"
+    shutil.copytree(exports["qp"][0].folder, folder)
+    driver = (
+        '#include <stdio.h>\n#include "softprio_controller.h"\n#include "softprio_control_graph.h"\n'
+        "extern const double softprio_table[SOFTPRIO_N_STEPS][SOFTPRIO_N_DATA];\n"
+        "extern const double softprio_priority_parameters[]; extern const double softprio_parameters[];\n"
+        "static casadi_real w[softprio_control_graph_SZ_W]; static casadi_int iw[softprio_control_graph_SZ_IW + 1];\n"
+        "int main(void) { double x[2 * SOFTPRIO_NV] = {0}, u[SOFTPRIO_NV], failed = 0;\n"
+        "  long before, calls = 0, fails = 0;\n"
+        "  const double *arg[softprio_control_graph_SZ_ARG + 1]; double *res[softprio_control_graph_SZ_RES + 1];\n"
+        "  int mem; softprio_control_graph_incref(); mem = softprio_control_graph_checkout();\n"
+        "  for (int i = SOFTPRIO_NV; i < 2 * SOFTPRIO_NV; ++i) x[i] = 1e12;\n"
+        "  arg[0] = x; arg[1] = softprio_table[10];\n"
+        "  arg[2] = softprio_priority_parameters; arg[3] = softprio_parameters;\n"
+        "  res[0] = u; res[1] = &failed; before = allocated - freed;\n"
+        "  for (int k = 0; k < 2000; ++k) {\n"
+        "    fails += softprio_control_graph(arg, res, iw, w, mem) != 0 || failed != 0; calls++; }\n"
+        '  printf("%ld %ld %ld\\n", calls, fails, allocated - freed - before); return 0; }\n'
+    )
+    calls, fails, outstanding = (int(v) for v in _malloc_balance(folder, driver))
+    assert calls == 2000 and fails == 2000  # each call's QP setup failed ...
+    assert outstanding == 0  # ... and left nothing behind (944 bytes a call before)
+
+
+def test_the_qp_patch_frees_a_failed_setup():
+    generated = (
+        "if (!d_qp.success) {\n    return -1;\n  }\n"
+        "  flag = setup_daqp(&d->daqp,&d->work,&(d->res.setup_time));\n  if (flag<0) return 1;\n"
+        "int casadi_f1_checkout(void) {\nvoid casadi_f1_release(int mem) {\n"
+    )
+    patched = patch_qp(generated)
+    assert "free_daqp_ldp(&d->work); free_daqp_workspace(&d->work); return 1; }" in patched
+
+
+def _harness(folder, *args):  # type: ignore[no-untyped-def]
+    return subprocess.run(["./harness", *args], cwd=folder, capture_output=True, text=True, timeout=60)
+
+
+def test_the_harness_reads_its_file_with_checked_sizes(exports, tmp_path):
+    folder = tmp_path / "c"
+    shutil.copytree(exports["uf"][0].folder, folder)
+    lines = (folder / "states.txt").read_text().splitlines()
+    nv = int(lines[0].split()[1])
+    assert _harness(folder, "states.txt", "1e-9", "10").returncode == 0
+    # a count whose size wraps around: refused before it sizes anything
+    for count in ("2305843009213693953", "-1", "0", "99999999999999999999"):
+        (folder / "crafted.txt").write_text(f"{count} {nv}\n" + "\n".join(lines[1:3]) + "\n")
+        crafted = _harness(folder, "crafted.txt", "1e-9", "10")
+        assert crafted.returncode == 2 and "cannot read crafted.txt" in crafted.stderr, count
+    # a run cut to one logged state is refused, not "verified"
+    (folder / "cut.txt").write_text(f"1 {nv}\n{lines[1]}\n")
+    cut = _harness(folder, "cut.txt", "1e-9", "10")
+    assert cut.returncode == 2 and f"the count {len(lines) - 1}" in cut.stderr
+    assert _harness(folder, "cut.txt", "1e-9", "10", "1").returncode == 0  # unless one state is what is asked
+    # a file shorter than its count, and bad arguments
+    (folder / "short.txt").write_text(f"{len(lines) - 1} {nv}\n" + "\n".join(lines[1:4]) + "\n")
+    assert _harness(folder, "short.txt").returncode == 2
+    for args in (
+        ["states.txt", "abc"],
+        ["states.txt", "-1"],
+        ["states.txt", "1e-9", "0"],
+        ["states.txt", "1e-9", "1e12"],
+    ):
+        assert _harness(folder, *args).returncode == 2, args
