@@ -264,7 +264,7 @@ def _model_header(graph: ControlGraph, with_qp: bool, n_logged: int) -> str:
         f"#define SOFTPRIO_N_P {graph.n_p}      /* parameters */",
         f"#define SOFTPRIO_HAS_QP {int(with_qp)}  /* the step solves QPs with DAQP */",
         f"#define SOFTPRIO_N_LOGGED {n_logged}  /* states the run logged (states.txt, the harness' check) */",
-        f"#define SOFTPRIO_MAX_SPEED {graph.simulator.max_speed!r}  /* the fastest joint speed accepted [rad/s or m/s] */",
+        f"#define SOFTPRIO_MAX_SPEED {graph.simulator.max_speed!r}  /* the fastest joint speed accepted [rad/s] */",
         f"#define SOFTPRIO_Q_MARGIN {Q_MARGIN!r}  /* how far outside its range a joint is accepted [rad or m] */",
         "/* a step's data: offset and size of each part */",
         "#define SOFTPRIO_D_STEP 0  /* the step index */",

@@ -34,7 +34,9 @@ _QP_FAILURE_RETURN = re.compile(r"if \(!d_qp\.success\) \{\s*return -\d+;\s*\}")
 # When DAQP's setup fails (a QP whose data overflow, say), the generated call returns without
 # freeing what the setup allocated: 944 bytes a call, measured. It frees it first (both frees are
 # no-ops on what is already freed; the settings are the problem's own, static, and not freed).
-_SETUP_FAILURE = re.compile(r"flag = setup_daqp\(&d->daqp,&d->work,&\(d->res\.setup_time\)\);\s*if \(flag<0\) return 1;")
+_SETUP_FAILURE = re.compile(
+    r"flag = setup_daqp\(&d->daqp,&d->work,&\(d->res\.setup_time\)\);\s*if \(flag<0\) return 1;"
+)
 _SETUP_FAILURE_FREED = (
     "flag = setup_daqp(&d->daqp,&d->work,&(d->res.setup_time));\n"
     "  if (flag<0) { d->work.settings = 0; free_daqp_ldp(&d->work); free_daqp_workspace(&d->work); return 1; }"
