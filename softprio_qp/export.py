@@ -226,7 +226,7 @@ def _write_sources(
     gen.generate(f"{stage}{os.sep}")
     if with_qp:  # a failed QP returns its point (told by the step's failure output)
         path = stage / "softprio_control_graph.c"
-        path.write_text(patch_qp(path.read_text()))
+        path.write_text(patch_qp(path.read_text(), persistent=True))
     theta = graph.priorities.check(params)
     lower = np.where(np.isfinite(graph.robot.lower), graph.robot.lower, -UNBOUNDED)
     upper = np.where(np.isfinite(graph.robot.upper), graph.robot.upper, UNBOUNDED)

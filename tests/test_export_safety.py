@@ -24,18 +24,22 @@ OK, QP_FAILED, BAD_INPUT, NOT_FINITE = 0, 1, -1, -3
 
 @pytest.fixture(scope="module")
 def exports(tmp_path_factory):
-    """A uf export (jaco-wall) and a uf-qp one on DAQP (ur5-via), each from a 1-generation run."""
+    """A uf export (jaco-wall), and uf-qp, ghc and hqp ones on DAQP (ur5-via), each from a
+    1-generation run."""
     root = tmp_path_factory.mktemp("safety")
     numpy = Execution(backend="numpy")
     learn("jaco-wall", "uf", generations=1, seed=0, execution=numpy, keep=Keep(out=root / "uf"))
-    qp = Problem.of("ur5-via", "uf-qp", controller_options={"qp_solver": "daqp"})
-    learn(qp, generations=1, seed=0, execution=numpy, keep=Keep(out=root / "qp"))
+    for name, controller in (("qp", "uf-qp"), ("ghc", "ghc"), ("hqp", "hqp")):
+        qp = Problem.of("ur5-via", controller, controller_options={"qp_solver": "daqp"})
+        learn(qp, generations=1, seed=0, popsize=4, execution=numpy, keep=Keep(out=root / name))
     return {
         name: (
-            export_c(root / name, root / f"{name}-c", calls=200),
+            # ghc: its numpy run's DAQP (the Python package's) and the export's (the CasADi wheel's)
+            # differ by 1.1e-8 N.m on its ill-conditioned QPs, with or without a kept workspace
+            export_c(root / name, root / f"{name}-c", calls=200, tolerance=1e-6 if name == "ghc" else None),
             read_arrays(root / name / "rollout.npz", "rollout"),
         )
-        for name in ("uf", "qp")
+        for name in ("uf", "qp", "ghc", "hqp")
     }
 
 
@@ -123,6 +127,30 @@ def _malloc_balance(folder, driver):  # type: ignore[no-untyped-def]
     ran = subprocess.run(["./driver"], cwd=folder, capture_output=True, text=True, timeout=120)
     assert ran.returncode == 0, ran.stderr
     return ran.stdout.split()
+
+
+@pytest.mark.parametrize("name", ["uf", "qp", "ghc", "hqp"])
+def test_no_call_after_init_allocates(exports, tmp_path, name):
+    # every step of the horizon at rest in the middle of the ranges, and at the ends of the ranges
+    # at 90 % of the speed limit: not one malloc or calloc after softprio_init()
+    report, _ = exports[name]
+    assert report.passed
+    folder = tmp_path / "c"
+    shutil.copytree(report.folder, folder)
+    driver = (
+        '#include <stdio.h>\n#include "softprio_controller.h"\n'
+        "int main(void) { double q[SOFTPRIO_NV], qd[SOFTPRIO_NV], u[SOFTPRIO_NV]; long before, calls = 0, ok = 0;\n"
+        "  if (softprio_init() != 0) return 1; before = allocated;\n"
+        "  for (int k = 0; k < SOFTPRIO_N_STEPS; ++k) for (int c = 0; c < 3; ++c) {\n"
+        "    for (int i = 0; i < SOFTPRIO_NV; ++i) {\n"
+        "      double lo = softprio_q_lower[i], hi = softprio_q_upper[i];\n"
+        "      q[i] = c == 0 ? 0.5 * (lo + hi) : c == 1 ? lo : hi; if (q[i] > 1e5 || q[i] < -1e5) q[i] = 0;\n"
+        "      qd[i] = c == 0 ? 0.0 : (c == 1 ? 1.0 : -1.0) * 0.9 * SOFTPRIO_MAX_SPEED; }\n"
+        "    ok += softprio_control(k * SOFTPRIO_DT, q, qd, u) >= 0; calls++; }\n"
+        '  printf("%ld %ld %ld\\n", calls, ok, allocated - before); softprio_release(); return 0; }\n'
+    )
+    calls, ok, allocations = (int(v) for v in _malloc_balance(folder, driver))
+    assert calls == ok and allocations == 0
 
 
 def test_a_failing_qp_setup_leaves_nothing_allocated(exports, tmp_path):

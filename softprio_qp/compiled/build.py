@@ -74,13 +74,62 @@ def _locked_release(match: re.Match[str]) -> str:
     )
 
 
-def patch_qp(source: str) -> str:
-    """The generated source with a failed QP returning its point and thread-safe QP memory."""
+# A persistent workspace (the exported controller, persistent=True): DAQP's workspace is set up
+# at the first solve of a memory slot and kept; each later solve reads the new QP into it
+# (update_ldp of the parts its setup formed, after resetting the working set: the same LDP a
+# fresh setup forms, so the same solution), and the slot's free_mem gives it back. No allocation after it.
+_PERSISTENT_SETUP = (
+    "if (!d->softprio_ready) { /* softprio_qp: the first solve sets DAQP's workspace up, once */\n"
+    "    flag = setup_daqp(&d->daqp,&d->work,&(d->res.setup_time));\n"
+    "    if (flag<0) { d->work.settings = 0; free_daqp_ldp(&d->work); free_daqp_workspace(&d->work); return 1; }\n"
+    "    d->softprio_ready = 1;\n"
+    "  } else { /* ... and every later one reads its QP into it */\n"
+    "    reset_daqp_workspace(&d->work);\n"
+    "    flag = update_ldp((d->work.Rinv ? UPDATE_Rinv : 0) + UPDATE_M + (d->work.v ? UPDATE_v : 0)\n"
+    "                      + UPDATE_d + UPDATE_sense, &d->work); /* the parts its setup formed */\n"
+    "    if (flag<0) return 1;\n"
+    "  }"
+)
+_FREE_AFTER_SOLVE = re.compile(
+    r"d->work\.settings = 0;\s*free_daqp_workspace\(&d->work\);\s*free_daqp_ldp\(&d->work\);"
+)
+_FREE_MEM = re.compile(r"void casadi_daqp_free_mem\(struct casadi_daqp_data\* d\) \{\s*\}")
+_FREE_MEM_BODY = (
+    "void casadi_daqp_free_mem(struct casadi_daqp_data* d) { /* softprio_qp: the kept workspace */\n"
+    "  if (!d->softprio_ready) return;\n"
+    "  d->work.settings = 0; free_daqp_ldp(&d->work); free_daqp_workspace(&d->work); d->softprio_ready = 0;\n}"
+)
+_DATA = re.compile(r"struct casadi_daqp_data \{\n")
+
+
+def _persistent(source: str) -> str:
+    """``source`` (with a freed failed setup) with DAQP's workspaces kept between solves."""
+    freed = _SETUP_FAILURE_FREED.split("\n", 1)[0]
+    start = source.count(freed)
+    source = source.replace(_SETUP_FAILURE_FREED, _PERSISTENT_SETUP)
+    source, kept = _FREE_AFTER_SOLVE.subn("/* softprio_qp: the workspace is kept for the next solve */", source)
+    source, frees = _FREE_MEM.subn(_FREE_MEM_BODY.replace("\\", "\\\\"), source)
+    source, includes = re.subn(r"#include <daqp/api\.h>", "#include <daqp/api.h>\n#include <daqp/utils.h>", source)
+    ready = "struct casadi_daqp_data {\n  int softprio_ready; /* softprio_qp: its workspace is set up */\n"
+    source, fields = _DATA.subn(ready, source)
+    if not (start == kept == frees == fields and includes == 1 and start > 0):
+        raise ConfigurationError(
+            f"CasADi {ca.CasadiMeta.version()} generates a DAQP call whose workspace this version cannot keep"
+        )
+    return source
+
+
+def patch_qp(source: str, persistent: bool = False) -> str:
+    """The generated source with a failed QP returning its point and thread-safe QP memory; with
+    ``persistent``, each memory slot's DAQP workspace set up once and kept (no allocation after
+    the first solve of each QP)."""
     source, failures = _QP_FAILURE_RETURN.subn("/* softprio_qp: a failed QP is told by its point */", source)
     source, setups = _SETUP_FAILURE.subn(_SETUP_FAILURE_FREED.replace("\\", "\\\\"), source)
+    if persistent:
+        source = _persistent(source)
     source, checkouts = _CHECKOUT.subn(_locked_checkout, source)
     source, releases = _RELEASE.subn(_locked_release, source)
-    if failures == 0 or setups != failures or checkouts == 0 or releases != checkouts:
+    if failures == 0 or setups == 0 or checkouts == 0 or releases != checkouts:
         raise ConfigurationError(
             f"CasADi {ca.CasadiMeta.version()} generates a QP call this version of softprio_qp does not know"
         )

@@ -18,11 +18,25 @@ static casadi_int iw_[SOFTPRIO_ATLEAST1(softprio_control_graph_SZ_IW)];
 static casadi_real w_[SOFTPRIO_ATLEAST1(softprio_control_graph_SZ_W)];
 static int mem_ = -1;
 
+int softprio_control_data(const double *d, const double *q, const double *qd, double *u);
+
 int softprio_init(void) {
     if (mem_ >= 0) return 0;
     softprio_control_graph_incref();
     mem_ = softprio_control_graph_checkout();
-    return mem_ >= 0 ? 0 : SOFTPRIO_NO_MEMORY;
+    if (mem_ < 0) return SOFTPRIO_NO_MEMORY;
+#if SOFTPRIO_HAS_QP
+    { /* every step once, at rest in the middle of the joints' ranges: each QP's DAQP workspace is
+       * set up here (the generated step keeps it), so that no call of the loop allocates */
+        double q[SOFTPRIO_NV], qd[SOFTPRIO_NV], u[SOFTPRIO_NV];
+        for (int i = 0; i < SOFTPRIO_NV; ++i) {
+            q[i] = 0.5 * (softprio_q_lower[i] + softprio_q_upper[i]);
+            qd[i] = 0.0;
+        }
+        for (int k = 0; k < SOFTPRIO_N_STEPS; ++k) softprio_control_data(softprio_table[k], q, qd, u);
+    }
+#endif
+    return 0;
 }
 
 void softprio_release(void) {

@@ -34,10 +34,10 @@
  * command lets the drives' own safety (brakes, a supervisor's stop) take over. Status 0 means the
  * controller's torques and nothing else.
  *
- * Not reentrant: the work memory is static. Call from one thread (the control loop's). A
- * closed-form controller (uf) allocates nothing after softprio_init(); a QP controller's DAQP
- * call, as CasADi generates it, sets its workspace up on the heap at every solve (docs/export.md
- * gives the count). No iteration runs but the QP solver's active-set loop, bounded by DAQP's
+ * Not reentrant: the work memory is static. Call from one thread (the control loop's). Nothing
+ * is allocated after softprio_init(): a QP controller's DAQP workspaces are set up there (it runs
+ * every step once, at rest in the middle of the joints' ranges) and kept, each solve reading its
+ * QP into them. No iteration runs but the QP solver's active-set loop, bounded by DAQP's
  * iteration limit.
  */
 #ifndef SOFTPRIO_CONTROLLER_H
