@@ -61,6 +61,7 @@ _EXPORTS = {
     "evaluate_contexts": "evaluation",
     "learn": "learn",
     "Problem": "problem",
+    "Policy": "policy",
     "Search": "run_config",
     "Execution": "run_config",
     "Keep": "run_config",
@@ -118,6 +119,7 @@ if TYPE_CHECKING:  # what the names are, for type checkers and editors
     from .kinematics import Kinematics
     from .learn import learn
     from .obstacles import Box, HalfSpace, MovingSphere, Obstacle
+    from .policy import Policy
     from .priorities import ConstantPriorities, Priorities, RBFPriorities, logit
     from .problem import Problem
     from .records import Evaluation, GenerationReport, LearnResult, RestartsResult, Rollout

@@ -217,6 +217,7 @@ ENTRY_POINTS = {
     "softprio_qp.cli_export", "softprio_qp.cli_support", "softprio_qp.learn", "softprio_qp.rollout",
     "softprio_qp.bench.runner", "softprio_qp.bench.suites", "softprio_qp.replay", "softprio_qp.plots",
     "softprio_qp.export", "softprio_qp.checkpoint", "softprio_qp.testing", "softprio_qp.problem",
+    "softprio_qp.policy",
 }  # fmt: skip
 
 

@@ -4,8 +4,10 @@ its file with checked sizes (issue 38, items 1-3)."""
 
 from __future__ import annotations
 
+import os
 import shutil
 import subprocess
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -220,3 +222,76 @@ def test_the_harness_reads_its_file_with_checked_sizes(exports, tmp_path):
         ["states.txt", "1e-9", "1e12"],
     ):
         assert _harness(folder, *args).returncode == 2, args
+
+
+FUZZ_DRIVER = Path(__file__).parent / "fuzz_export.c"
+
+
+def _fuzz(report, tmp_path, calls, seed=1):  # type: ignore[no-untyped-def]
+    """Build tests/fuzz_export.c beside a copy of the export, under ASan and UBSan with malloc
+    wrapped, and run it: its counts and the pinned status-0 answers."""
+    from softprio_qp import scenarios
+
+    folder = tmp_path / "fuzz"
+    shutil.copytree(report.folder, folder)
+    shutil.copyfile(FUZZ_DRIVER, folder / "fuzz.c")
+    effort = ",".join(repr(float(e)) for e in scenarios.make(report.scenario).robot.effort_limit)
+    sanitize = ["-fsanitize=address,undefined", "-fno-sanitize-recover=all", "-fno-omit-frame-pointer", "-g"]
+    wrap = ["-Wl,--wrap=malloc", "-Wl,--wrap=calloc"]
+    daqp = ["-Idaqp/include", "daqp/lib/libdaqpstat.a"] if (folder / "daqp").is_dir() else []
+    sources = ["fuzz.c", "softprio_controller.c", "softprio_tables.c", "softprio_control_graph.c"]
+    built = subprocess.run(
+        [compiler(), "-O1", *sanitize, f"-DEFFORT={effort}", "-I.", *sources, *daqp, "-o", "fuzz", "-lm", *wrap],
+        cwd=folder, capture_output=True, text=True,
+    )  # fmt: skip
+    if built.returncode != 0 and "asan" in built.stderr.lower():
+        pytest.skip(f"no sanitizer runtime: {built.stderr[-200:]}")
+    assert built.returncode == 0, built.stderr
+    env = {**os.environ, "ASAN_OPTIONS": "halt_on_error=1:detect_leaks=1", "UBSAN_OPTIONS": "halt_on_error=1"}
+    ran = subprocess.run(
+        ["./fuzz", str(calls), str(seed), "pinned.txt"],
+        cwd=folder,
+        capture_output=True,
+        text=True,
+        timeout=3600,
+        env=env,
+    )
+    assert ran.returncode == 0 and "runtime error" not in ran.stderr and "Sanitizer" not in ran.stderr, ran.stderr[
+        -2000:
+    ]
+    counts = [int(v) for v in ran.stdout.split()]
+    pinned = np.loadtxt(folder / "pinned.txt", ndmin=2) if (folder / "pinned.txt").stat().st_size else np.zeros((0, 1))
+    return dict(zip(["calls", "ok", "qp_failed", "bad_input", "no_memory", "not_finite", "other", "broken", "pinned",
+                     "allocations"], counts)), pinned  # fmt: skip
+
+
+def _check_fuzz(exports, tmp_path, name, calls):  # type: ignore[no-untyped-def]
+    from softprio_qp.policy import Policy
+
+    report, _ = exports[name]
+    counts, pinned = _fuzz(report, tmp_path, calls)
+    print(name, counts)
+    assert counts["calls"] == calls and counts["other"] == 0 and counts["no_memory"] == 0
+    assert counts["broken"] == 0  # zeros on every refusal, finite torques on every answer
+    assert counts["allocations"] == 0
+    # answered and refused inputs were both reached (a QP controller fails most random states: no
+    # torque within its limits brakes a joint in time from them)
+    assert counts["ok"] > calls // 50 and counts["ok"] + counts["qp_failed"] > calls // 5
+    assert counts["bad_input"] > calls // 5
+    # a status-0 answer at an effort limit is one the Python controller gives too
+    policy = Policy.from_run(Path(report.folder).parent / name)
+    nv = policy.robot.nv
+    for row in pinned:
+        t, q, qd, u = row[0], row[1 : 1 + nv], row[1 + nv : 1 + 2 * nv], row[1 + 2 * nv :]
+        np.testing.assert_allclose(u, policy(t, q, qd), rtol=0, atol=1e-6 * (1 + np.abs(u).max()))
+
+
+@pytest.mark.parametrize("name", ["uf", "qp", "ghc"])
+def test_random_and_extreme_inputs_under_the_sanitizers(exports, tmp_path, name):
+    _check_fuzz(exports, tmp_path, name, 20_000)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["uf", "qp", "ghc"])
+def test_a_million_random_and_extreme_inputs_under_the_sanitizers(exports, tmp_path, name):
+    _check_fuzz(exports, tmp_path, name, 1_000_000)

@@ -163,3 +163,27 @@ def test_the_same_parameters_give_the_same_rollout(jaco_wall):
     b = RolloutEngine(Problem.of(short, "uf")).run(theta)
     np.testing.assert_array_equal(a.q, b.q)
     assert a.fitness == b.fitness
+
+
+def test_a_policy_gives_the_rollouts_torques_at_its_states():
+    # the one-step API: at every logged state of a rollout, the torque the rollout applied
+    from softprio_qp import Policy, Problem, scenarios
+    from softprio_qp.errors import ConfigurationError, ShapeError
+
+    short = scenarios.make("kuka-table").with_horizon(0.5)
+    problem = Problem.of(short, "uf")
+    episode = RolloutEngine(problem).run("manual", detail=True)
+    policy = Policy(problem, "manual")
+    for k in (0, 7, 25, episode.steps - 1):
+        np.testing.assert_allclose(policy(episode.t[k], episode.q[k], episode.qd[k]), episode.u[k], rtol=0, atol=1e-9)
+        angles = short.robot.joint_angles(episode.q[k])  # joint angles or a configuration
+        np.testing.assert_array_equal(
+            policy(episode.t[k], angles, episode.qd[k]), policy(episode.t[k], episode.q[k], episode.qd[k])
+        )
+    assert policy.step(-5.0) == 0 and policy.step(1e9) == short.n_steps - 1
+    with pytest.raises(ConfigurationError, match="finite time"):
+        policy(float("nan"), episode.q[0], episode.qd[0])
+    with pytest.raises(ShapeError, match="finite joint velocities"):
+        policy(0.0, episode.q[0], episode.qd[0][:2])
+    with pytest.raises(ConfigurationError, match="takes a Problem"):
+        Policy(short)
