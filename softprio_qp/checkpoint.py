@@ -16,6 +16,7 @@ only with that scenario and controller passed to :func:`~softprio_qp.learn.learn
 
 from __future__ import annotations
 
+import hashlib
 import io
 import json
 import math
@@ -30,7 +31,7 @@ from .controllers import Controller, for_scenario
 from .errors import ConfigurationError, SoftPrioError
 from .optimizers import GradientOptimizer, Method
 from .problem import Problem
-from .records import Evaluation, jsonable, write_atomically
+from .records import Evaluation, jsonable, write_together
 from .run_config import RunConfig, check_memory, check_numbers
 from .scenarios import Scenario
 from .scenarios import make as make_scenario
@@ -62,15 +63,28 @@ class RunState:
     out: str | None = None  # where the run writes its result (a resumed run writes there too)
 
 
+#: How a checkpoint writes a number that is not finite: strict JSON has no NaN or Infinity, and a
+#: margin of inf and one of NaN are told differently to constraint-aware optimisers, so both must
+#: survive.
+NOT_FINITE = {"inf": math.inf, "-inf": -math.inf, "nan": math.nan}
+
+
+def _number(value: float) -> float | str:
+    value = float(value)
+    if math.isfinite(value):
+        return value
+    return "nan" if math.isnan(value) else ("inf" if value > 0 else "-inf")
+
+
 def _evaluation_dict(e: Evaluation) -> dict[str, Any]:
     return {
-        "fitness": e.fitness,
-        "raw_fitness": e.raw_fitness,
+        "fitness": _number(e.fitness),
+        "raw_fitness": _number(e.raw_fitness),
         "feasible": e.feasible,
         "reason": e.reason,
-        "margins": dict(e.margins),
+        "margins": {k: _number(v) for k, v in e.margins.items()},
         "steps": e.steps,
-        "violations": dict(e.violations),
+        "violations": {k: _number(v) for k, v in e.violations.items()},
     }
 
 
@@ -103,9 +117,9 @@ def save_checkpoint(folder: Path, state: RunState) -> None:
     arrays = {f"generation{g}": np.asarray(a, dtype=float) for g, a in enumerate(state.asked)}
     arrays["best_params"] = np.asarray(state.best_params, dtype=float)
     np.savez(buffer, **arrays)  # type: ignore[arg-type]
-    write_atomically(folder / ARRAYS, buffer.getvalue())
     content = {
         "format": FORMAT,
+        "arrays_sha256": hashlib.sha256(buffer.getvalue()).hexdigest(),  # the pair: this JSON and its arrays
         "config": _config_dict(state.config),
         "best_eval": _evaluation_dict(state.best_eval),
         "evaluations": state.evaluations,
@@ -117,9 +131,10 @@ def save_checkpoint(folder: Path, state: RunState) -> None:
         "out": state.out,
         "told": [[_evaluation_dict(e) for e in generation] for generation in state.told],
     }
-    # non-finite numbers as JSON's NaN / Infinity tokens: a margin of inf and one of NaN are
-    # told differently to constraint-aware optimisers, so both must survive
-    write_atomically(folder / CHECKPOINT, json.dumps(content, indent=1, allow_nan=True).encode())
+    # strict JSON: the evaluations' non-finite numbers as NOT_FINITE's names. Both files are
+    # written before either replaces its predecessor (a full disk leaves the previous pair)
+    text = json.dumps(content, indent=1, allow_nan=False).encode()
+    write_together({folder / ARRAYS: buffer.getvalue(), folder / CHECKPOINT: text})
 
 
 class _Reader:
@@ -132,22 +147,30 @@ class _Reader:
     def get(self, key: str, kind: type | tuple[type, ...], within: Any = None) -> Any:
         return typed_field(self.data if within is None else within, key, kind, str(self.path))
 
+    def number(self, value: Any, key: str) -> float:
+        """A number of an evaluation: finite, or one of :data:`NOT_FINITE`'s names."""
+        if isinstance(value, str) and value in NOT_FINITE:
+            return NOT_FINITE[value]
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ConfigurationError(f"{self.path}: {key!r} must be a number or one of {sorted(NOT_FINITE)}")
+        try:
+            return float(value)
+        except OverflowError:
+            raise ConfigurationError(f"{self.path}: {key!r} holds too large a number") from None
+
     def evaluation(self, data: Any) -> Evaluation:
         def numbers(key: str) -> dict[str, float]:
             values = self.get(key, dict, data)
-            if not all(isinstance(k, str) and isinstance(v, (int, float)) for k, v in values.items()):
+            if not all(isinstance(k, str) for k in values):
                 raise ConfigurationError(f"{self.path}: {key!r} must map names to numbers")
-            try:
-                return {k: float(v) for k, v in values.items()}
-            except OverflowError:
-                raise ConfigurationError(f"{self.path}: {key!r} holds too large a number") from None
+            return {k: self.number(v, key) for k, v in values.items()}
 
         reason = data.get("reason") if isinstance(data, dict) else None
         if reason is not None and not isinstance(reason, str):
             raise ConfigurationError(f"{self.path}: 'reason' must be a string or null")
         return Evaluation(
-            self.get("fitness", float, data),
-            self.get("raw_fitness", float, data),
+            self.number(self.get("fitness", (int, float, str), data), "fitness"),
+            self.number(self.get("raw_fitness", (int, float, str), data), "raw_fitness"),
             self.get("feasible", bool, data),
             reason,
             numbers("margins"),
@@ -252,6 +275,8 @@ def load_checkpoint(
     reader = _Reader(path, data)
     if not isinstance(data, dict) or data.get("format") != FORMAT:
         raise ConfigurationError(f"{path} is not a checkpoint of this softprio_qp version (format {FORMAT!r})")
+    if data.get("arrays_sha256") != hashlib.sha256((folder / ARRAYS).read_bytes()).hexdigest():
+        raise ConfigurationError(f"{folder}: {ARRAYS} is not the one {CHECKPOINT} was written with (a save cut short)")
     config = _rebuild_config(reader, scenario, controller)
     generations = reader.get("told", list)
     if not all(isinstance(generation, list) for generation in generations):

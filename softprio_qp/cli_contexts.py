@@ -4,7 +4,6 @@ baseline, ``evaluate --held-out``."""
 from __future__ import annotations
 
 import argparse
-import json
 
 from .errors import SoftPrioError
 
@@ -78,7 +77,7 @@ def learn_per_context_command(args, console, scenario, controller, out, common) 
     from rich.table import Table
 
     from .contexts import space_of
-    from .records import jsonable, write_atomically
+    from .records import json_text, write_atomically
     from .restarts import learn_per_context
 
     space = space_of(scenario, args.context_space)
@@ -104,7 +103,7 @@ def learn_per_context_command(args, console, scenario, controller, out, common) 
         "mean_fitness": float(fitness.mean()), "wall_s": float(sum(r.wall_time_s for r in results)),
     }  # fmt: skip
     out.mkdir(parents=True, exist_ok=True)
-    write_atomically(out / "per-context.json", (json.dumps(jsonable(summary), indent=2) + "\n").encode())
+    write_atomically(out / "per-context.json", json_text(summary).encode())
     console.print(
         f"feasible on {sum(summary['feasible'])}/{len(results)}, mean fitness {summary['mean_fitness']:.4f}; "
         f"wrote {out}/context-I/result.json and {out / 'per-context.json'}"

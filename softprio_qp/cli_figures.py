@@ -4,7 +4,6 @@ what it needs when it runs, so building the parser stays light)."""
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from collections.abc import Callable
 from pathlib import Path
@@ -63,7 +62,9 @@ def cmd_bench(args: argparse.Namespace) -> int:
     if args.save_baseline:
         path = Path(args.save_baseline)
         path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(json.dumps(result.to_dict(), indent=2) + "\n")
+        from .records import json_text
+
+        path.write_text(json_text(result.to_dict()))
         console.print(f"wrote baseline {path}")
     return 0 if baseline is None else _bench_check(result, baseline, args.check)
 
@@ -164,9 +165,9 @@ def cmd_replay(args: argparse.Namespace) -> int:
     )
     new_console().print(table)
     out = record
-    from .records import jsonable
+    from .records import json_text
 
-    out.write_text(json.dumps(jsonable(report.to_dict()), indent=2) + "\n")
+    out.write_text(json_text(report.to_dict()))
     written = [str(out), *(str(p) for p in (args.render, args.html) if p)]
     print("wrote " + ", ".join(written))
     return 0

@@ -7,7 +7,6 @@ A module of its own beside :mod:`softprio_qp.cli`, which adds it to the parser
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from collections.abc import Callable
 from pathlib import Path
@@ -250,7 +249,7 @@ def _learn_restarts(args, console, scenario, controller, out, common, learn_rest
     from rich.table import Table
 
     from .bench.report import plus_minus
-    from .records import jsonable, write_atomically
+    from .records import json_text, jsonable, write_atomically
 
     done: list[str] = []
 
@@ -282,7 +281,7 @@ def _learn_restarts(args, console, scenario, controller, out, common, learn_rest
     out.mkdir(parents=True, exist_ok=True)
     runs = [{"folder": str(out / f"seed{r.seed}"), "interrupted": r.interrupted} for r in result.runs]
     content = {"summary": jsonable(summary), "interrupted": result.interrupted, "runs": runs}
-    write_atomically(out / "restarts.json", (json.dumps(content, indent=2) + "\n").encode())
+    write_atomically(out / "restarts.json", json_text(content).encode())
     console.print(f"wrote {out}/seedK/result.json and {out / 'restarts.json'}")
     if result.interrupted:
         print("interrupted: the summary counts only the runs that completed", file=sys.stderr)

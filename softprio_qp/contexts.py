@@ -34,7 +34,7 @@ from typing import Any, cast
 
 import numpy as np
 
-from .errors import ConfigurationError, ShapeError, check_choice
+from .errors import ConfigurationError, ShapeError, check_choice, check_number
 from .records import Evaluation
 
 #: A :class:`~softprio_qp.scenarios.Scenario` (this module sits below the scenarios, which
@@ -48,6 +48,11 @@ SPACES = ("mission", "dynamics", "both")
 AGGREGATES = ("mean", "worst", "cvar")
 #: Words mixed into the run's seed for its training contexts (a stream apart from the optimiser's).
 _TRAINING_STREAM = 0x636F6E74
+
+
+#: The largest held-out set a context space may draw (a million contexts of a dozen features is
+#: about 100 MB).
+MAX_HELD_OUT = 1_000_000
 
 
 @dataclass(frozen=True, eq=False)
@@ -85,8 +90,10 @@ class ContextSpace:
         object.__setattr__(self, "high", high)
         object.__setattr__(self, "nominal", nominal)
         self.check(nominal, "nominal context")
-        if self.n_held_out < 1:
-            raise ConfigurationError(f"n_held_out must be >= 1, got {self.n_held_out}")
+        n = check_number("n_held_out", self.n_held_out, 1, MAX_HELD_OUT, whole=True)
+        object.__setattr__(self, "n_held_out", int(n))
+        seed = check_number("held_out_seed", self.held_out_seed, 0, 2**63 - 1, whole=True)
+        object.__setattr__(self, "held_out_seed", int(seed))
 
     @property
     def dim(self) -> int:

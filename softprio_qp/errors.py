@@ -4,6 +4,10 @@ from __future__ import annotations
 
 import difflib
 from collections.abc import Iterable
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    import numpy as np
 
 
 class SoftPrioError(Exception):
@@ -91,3 +95,45 @@ def check_flag(name: str, value: object) -> bool:
 
 class MissingFileError(ConfigurationError, FileNotFoundError):
     """A file the user named is not there (a URDF, a mesh folder)."""
+
+
+def check_number(
+    name: str,
+    value: object,
+    low: float = float("-inf"),
+    high: float = float("inf"),
+    *,
+    low_open: bool = False,
+    whole: bool = False,
+) -> float:
+    """``value`` as a float if it is a number (not a bool, not text) in the range ``[low, high]``
+    (``(low, high]`` with ``low_open``; a whole number with ``whole``); else a
+    :class:`ConfigurationError` that names the option, the value and the range. One check for an
+    option, whatever route it comes in by (a flag, ``--option``, a file, the Python API).
+
+    Raises:
+        ConfigurationError: Naming ``name``, the value and the range allowed.
+    """
+    import numbers
+
+    bracket = "(" if low_open else "["
+    allowed = f"{'a whole number' if whole else 'a number'} in {bracket}{low:g}, {high:g}]"
+    ok = isinstance(value, numbers.Real) and not isinstance(value, bool)
+    number = float(value) if isinstance(value, numbers.Real) and ok else float("nan")
+    inside = (number > low if low_open else number >= low) and number <= high and number == number
+    if not ok or not inside or (whole and number != int(number)) or abs(number) == float("inf"):
+        raise ConfigurationError(f"{name} must be {allowed}, got {value!r}")
+    return number
+
+
+def float_array(value: object, what: str) -> np.ndarray:
+    """``value`` as a NumPy float array, or a :class:`ShapeError` naming ``what`` (text, a
+    mapping, a ragged list: anything NumPy cannot read as numbers)."""
+    import numpy as np
+
+    if isinstance(value, (str, bytes, dict)):
+        raise ShapeError(f"{what} must be numbers, got {value!r}")
+    try:
+        return np.asarray(value, dtype=float)
+    except (TypeError, ValueError, OverflowError):
+        raise ShapeError(f"{what} must be numbers, got {value!r}") from None

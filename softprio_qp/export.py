@@ -41,10 +41,12 @@ import numpy as np
 from .compiled.build import compiler, patch_qp
 from .compiled.control import ControlGraph
 from .errors import ConfigurationError
-from .outputs import check_folder
+from .outputs import check_folder, locked, refuse_dangling
 from .problem import Problem
+from .records import json_text, write_atomically
 from .replay import learned_run
-from .userfiles import read_arrays
+from .signals import die_with_parent
+from .userfiles import read_arrays, read_json
 
 #: The hand-written sources copied into every export.
 TEMPLATE = Path(__file__).parent / "export_c"
@@ -134,7 +136,16 @@ def export_c(
         isinstance(tolerance, (int, float)) and not isinstance(tolerance, bool) and 0 <= tolerance < np.inf
     ):
         raise ConfigurationError(f"tolerance must be a finite number >= 0, got {tolerance!r}")
-    folder = _output_folder(Path(out), overwrite)
+    refuse_dangling(Path(out), "--c")
+    with locked(out, "--c"):  # one export at a time in a folder
+        return _export(Path(run), _output_folder(Path(out), overwrite), build, tolerance, calls)
+
+
+def _export(run: Path, folder: Path, build: bool, tolerance: float | None, calls: int) -> ExportReport:
+    """:func:`export_c` into the checked ``folder``, its lock held. The manifest's ``state`` says
+    how far it got: ``written``, then ``checked`` once the harness has run (``sources`` without a
+    build); an export cut short, by a signal or a failed build, stays ``written`` and says so at
+    the next export."""
     learned = learned_run(run)
     tolerance, notes = _harness_tolerance(tolerance, (learned.options or {}).get("qp_solver"))
     states = _logged_states(Path(run), learned.scenario.robot)
@@ -150,7 +161,7 @@ def export_c(
             _copy_daqp(stage / "daqp")
         for name in TEMPLATE_FILES:
             shutil.copyfile(TEMPLATE / name, stage / name)
-        (stage / "export.json").write_text(json.dumps(_manifest(learned, run, with_qp), indent=2) + "\n")
+        (stage / "export.json").write_text(json_text({**_manifest(learned, run, with_qp), "state": "written"}))
         _replace_folder(stage, folder)
     report = ExportReport(
         folder, learned.controller, learned.scenario.name, with_qp, sorted(p.name for p in folder.iterdir())
@@ -159,6 +170,9 @@ def export_c(
     if build:
         report.build_log = build_export(folder)
         report.check = run_harness(folder, tolerance, calls)
+    manifest = folder / "export.json"
+    done = {**read_json(manifest, "export manifest"), "state": "checked" if build else "sources"}
+    write_atomically(manifest, json_text(done).encode())
     return report
 
 
@@ -170,10 +184,21 @@ def _output_folder(out: Path, overwrite: bool) -> Path:
         if not (out / "export.json").is_file():
             raise ConfigurationError(f"--c {out} is a folder that holds other files: name an empty or new folder")
         if not overwrite:
-            raise ConfigurationError(f"--c {out} already holds an export: pass --overwrite to replace it")
+            cut = _export_state(out) == "written"
+            what = "an interrupted export (its build or check did not finish)" if cut else "an export"
+            raise ConfigurationError(f"--c {out} already holds {what}: pass --overwrite to replace it")
     folder = check_folder(out, "export.json", overwrite, what="--c")
     folder.parent.mkdir(parents=True, exist_ok=True)
     return folder
+
+
+def _export_state(folder: Path) -> str | None:
+    """How far the export in ``folder`` got (its manifest's ``state``), ``None`` when unknown."""
+    try:
+        state = read_json(folder / "export.json", "export manifest").get("state")
+    except (ConfigurationError, AttributeError):
+        return None
+    return state if isinstance(state, str) else None
 
 
 def _replace_folder(stage: Path, folder: Path) -> None:
@@ -329,7 +354,9 @@ def build_export(folder: str | Path) -> str:
         raise ConfigurationError("building the export needs a C compiler (gcc, cc or clang, or $CC)")
     log = []
     for command in _compile_commands(cc, Path(folder)):
-        result = subprocess.run(command, cwd=folder, capture_output=True, text=True, check=False)
+        result = subprocess.run(
+            command, cwd=folder, capture_output=True, text=True, check=False, preexec_fn=die_with_parent
+        )
         log.append(" ".join(command) + "\n" + result.stderr)
         if result.returncode != 0 or not (Path(folder) / command[command.index("-o") + 1]).is_file():
             raise ConfigurationError(f"compiling the export with {cc} failed:\n{result.stderr[-2000:]}")
@@ -345,6 +372,7 @@ def run_harness(folder: str | Path, tolerance: float = TOLERANCE, calls: int = T
         text=True,
         check=False,
         timeout=600,
+        preexec_fn=die_with_parent,
     )
     if result.returncode not in (0, 1):
         raise ConfigurationError(f"the export's harness failed ({result.returncode}): {result.stderr.strip()[-500:]}")

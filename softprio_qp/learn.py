@@ -14,6 +14,7 @@ and checkpoints (:mod:`.checkpoint`), where candidates are evaluated (:mod:`.eva
 from __future__ import annotations
 
 import contextlib
+import sys
 import time
 from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
@@ -28,7 +29,7 @@ from .errors import ConfigurationError, check_choice
 from .evaluation import BACKENDS, CandidateEvaluator, ContextEvaluator
 from .executors import resolve_executor
 from .optimizers import GradientOptimizer, Method
-from .outputs import check_folder, owned_by
+from .outputs import check_folder, locked, owned_by
 from .problem import Problem
 from .records import Evaluation, GenerationReport, LearnResult
 from .run_config import Execution, Keep, RunConfig, Search, SearchFields, initial_mean
@@ -95,7 +96,9 @@ def learn(
         problem_of_call(problem, controller), plan, backend=backend, contexts=contexts
     )  # fmt: skip
     where = (backend, run.workers, run.executor, run.scheduler)
-    return _run(config, state, where, callback, checkpoint, out)
+    same = checkpoint is not None and out is not None and Path(checkpoint).resolve() == Path(out).resolve()
+    with locked(out), locked(None if same else checkpoint, "checkpoint"):  # one writer per folder
+        return _run(config, state, where, callback, checkpoint, out)
 
 
 def problem_of_call(problem: Problem | Scenario | str | None, controller: Controller | str | None) -> Problem:
@@ -365,6 +368,22 @@ class _Book:
         """Wall time of the run so far, earlier sessions of a resumed run included [s]."""
         return self.state.elapsed_s + time.perf_counter() - self.start
 
+    def _checkpoint(self, elapsed: float) -> None:
+        """Save the run's state; a disk that cannot take it (full, gone) costs the checkpoint,
+        not the run: the previous checkpoint stays whole, the run goes on, and its result is
+        written at its end."""
+        state = self.state
+        assert self.folder is not None
+        state.elapsed_s, saved = elapsed, state.elapsed_s
+        try:
+            save_checkpoint(self.folder, state)
+        except OSError as exc:
+            print(
+                f"softprio: checkpoint of generation {state.done} not written ({exc}); the run goes on", file=sys.stderr
+            )
+        finally:
+            state.elapsed_s = saved
+
     def record(self, candidates: Sequence[np.ndarray], results: Sequence[Evaluation], passes: int = 1) -> bool:
         """Book one generation; ``False`` when the callback asks to stop."""
         state = self.state
@@ -388,9 +407,7 @@ class _Book:
         }
         state.history.append(entry)
         if self.folder is not None:
-            state.elapsed_s, saved = elapsed, state.elapsed_s
-            save_checkpoint(self.folder, state)
-            state.elapsed_s = saved
+            self._checkpoint(elapsed)
         if self.callback is None:
             return True
         report = GenerationReport(

@@ -37,7 +37,10 @@ MAX_DELAY = 50
 
 
 def _per_joint(value: Any, n: int, what: str) -> np.ndarray:
-    array = np.asarray(value, dtype=float)
+    try:
+        array = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ConfigurationError(f"plant: {what} must be a number or one per joint ({n}), got {value!r}") from None
     if array.ndim > 1 or array.size not in (1, n):
         raise ConfigurationError(f"plant: {what} needs one value or {n} (one per joint), got shape {array.shape}")
     array = np.broadcast_to(array.reshape(-1), (n,)).copy()

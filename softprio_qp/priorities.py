@@ -16,7 +16,7 @@ import casadi as ca
 import numpy as np
 from scipy.special import expit
 
-from .errors import ConfigurationError, InvalidParametersError
+from .errors import ConfigurationError, InvalidParametersError, float_array
 from .forms import missing_symbolic
 
 
@@ -39,7 +39,7 @@ class Priorities(ABC):
         Raises:
             InvalidParametersError: On a wrong size or a non-finite entry.
         """
-        theta = np.asarray(theta, dtype=float)
+        theta = float_array(theta, "priority parameters")
         if theta.ndim != 1 or theta.size != self.n_params:
             raise InvalidParametersError(
                 f"priority parameters must be a vector of {self.n_params} values "

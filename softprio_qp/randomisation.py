@@ -29,7 +29,7 @@ from typing import Any
 import numpy as np
 
 from .contexts import ContextSpace
-from .errors import ConfigurationError
+from .errors import ConfigurationError, check_number
 from .plant import MAX_DELAY, Plant
 
 #: Seeds of the noise are drawn in [0, NOISE_SEEDS).
@@ -104,10 +104,8 @@ def dynamics_space(
             ``0 .. MAX_DELAY``, or a space with no feature.
     """
     for what, spread in (("mass", mass), ("armature", armature), ("friction", friction)):
-        if not 0.0 <= spread < 1.0:
-            raise ConfigurationError(f"dynamics_space: the {what} spread must be in [0, 1), got {spread}")
-    if not (noise >= 0.0 and np.isfinite(noise)):
-        raise ConfigurationError(f"dynamics_space: noise must be a standard deviation >= 0 [N.m], got {noise}")
+        check_number(f"dynamics_space: the {what} spread", spread, 0.0, 0.999)
+    check_number("dynamics_space: noise (a standard deviation [N.m])", noise, 0.0, 1e6)
     if isinstance(max_delay, bool) or not isinstance(max_delay, int) or not 0 <= max_delay <= MAX_DELAY:
         raise ConfigurationError(
             f"dynamics_space: max_delay must be a whole number in 0 .. {MAX_DELAY}, got {max_delay}"

@@ -212,8 +212,39 @@ class LearnResult:
         out = Path(out)
         out.mkdir(parents=True, exist_ok=True)
         self.rollout.save(out / "rollout.npz")  # the rollout first: result.json refers to it
-        write_atomically(out / "result.json", (json.dumps(self.to_dict(), indent=2) + "\n").encode())
+        write_atomically(out / "result.json", json_text(self.to_dict()).encode())
         return out
+
+
+def json_text(value: Any) -> str:
+    """``value`` as the strict JSON every file the project writes holds (indented, a newline at the
+    end): NumPy values as Python ones, a non-finite number as ``null`` (:func:`jsonable`), never
+    ``NaN`` or ``Infinity``."""
+    return json.dumps(jsonable(value), indent=2, allow_nan=False) + "\n"
+
+
+def write_together(files: dict[Path, bytes]) -> None:
+    """Write several files as one: every payload to a temporary file beside its path, fsync'ed,
+    and only once all are written, each renamed in place (in the given order). A full disk or a
+    signal while writing leaves every previous file as it was.
+
+    Raises:
+        OSError: When a file cannot be written (the temporary files are removed).
+    """
+    partials = {path: path.with_name(f".{path.name}.{os.getpid()}.partial") for path in files}
+    try:
+        for path, payload in files.items():
+            with open(partials[path], "wb") as handle:
+                handle.write(payload)
+                handle.flush()
+                os.fsync(handle.fileno())
+        for path, partial in partials.items():
+            os.replace(partial, path)
+    except BaseException:
+        for partial in partials.values():
+            with contextlib.suppress(OSError):
+                partial.unlink()
+        raise
 
 
 def write_atomically(path: Path, payload: bytes) -> None:

@@ -24,6 +24,7 @@ from .records import Rollout
 from .rollout import RolloutEngine
 from .scenarios import Scenario
 from .scenarios import make as make_scenario
+from .simulators.base import check_substeps
 from .userfiles import field, number_vector, read_json
 
 #: pybullet (or MuJoCo) steps per control period of a replay (the CLI's default too).
@@ -130,6 +131,7 @@ def replay(
     if isinstance(scenario, str):
         scenario = make_scenario(scenario)
     _check_outputs(sim, render, html)
+    substeps = check_substeps(substeps)  # before any work
     problem = Problem.of(scenario, controller, stop_on_violation=False, controller_options=controller_options)
     if reference is None:
         reference = RolloutEngine(problem).run(params, detail=True)

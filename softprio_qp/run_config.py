@@ -18,7 +18,7 @@ import numpy as np
 
 from .contexts import ContextLearning, ContextPolicy, learning_base, space_of
 from .controllers import Controller
-from .errors import ConfigurationError, check_choice
+from .errors import ConfigurationError, check_choice, check_number, float_array
 from .optimizers import Method, Start, default_popsize
 from .optimizers import build as build_optimizer
 from .optimizers import resolve as resolve_optimizer
@@ -235,6 +235,10 @@ class RunConfig:
         return build_optimizer(self.optimizer, start, self.optimizer_options)
 
 
+#: The largest initial exploration: the priority parameters are logits, a step of 1e3 already
+#: saturates every profile (a larger one overflows the optimiser's arithmetic mid-run).
+MAX_SIGMA0 = 1e3
+
 #: The most generations a run may ask for (a million generations of 10 candidates is already
 #: ten million rollouts).
 MAX_GENERATIONS = 1_000_000
@@ -260,8 +264,7 @@ def check_numbers(
         raise ConfigurationError(f"seed must be a non-negative integer below 2**63, got {seed!r}")
     if popsize is not None and (not _whole(popsize) or popsize < 1):
         raise ConfigurationError(f"popsize must be a positive integer, got {popsize!r}")
-    if isinstance(sigma0, bool) or not isinstance(sigma0, (int, float, np.floating)) or not 0 < sigma0 < np.inf:
-        raise ConfigurationError(f"sigma0 (the initial exploration) must be a positive finite number, got {sigma0!r}")
+    check_number("sigma0 (the initial exploration)", sigma0, 0.0, MAX_SIGMA0, low_open=True)
     if not isinstance(optimizer, str):
         raise ConfigurationError(f"optimizer must be a name such as 'cmaes', got {optimizer!r}")
     resolve_optimizer(optimizer)  # fail early, listing the valid names
@@ -275,12 +278,28 @@ def check_numbers(
                 f"optimizer option {key!r} = {value!r}: options are numbers, booleans, null or lists of "
                 "numbers (text is never evaluated)"
             )
+        if key in ROUTED_OPTIONS:
+            raise ConfigurationError(
+                f"optimizer option {key!r} is the run's own: give it as {ROUTED_OPTIONS[key]} "
+                "(one check, whatever the route)"
+            )
+
+
+#: The optimiser options that are the run's own settings, and how to give them: one route, one check.
+ROUTED_OPTIONS = {
+    "popsize": "--popsize / Search(popsize=...)",
+    "seed": "--seed / Search(seed=...)",
+    "sigma0": "--sigma0 / Search(sigma0=...)",
+    "maxiter": "--generations / Search(generations=...)",
+}
 
 
 def _typed_option(value: Any) -> bool:
     if value is None or isinstance(value, bool):
         return True
-    if isinstance(value, (int, float, np.integer, np.floating)):
+    if isinstance(value, (int, np.integer)):
+        return abs(int(value)) < 2**63
+    if isinstance(value, (float, np.floating)):
         return bool(np.isfinite(value)) and abs(float(value)) < 1e300
     if isinstance(value, (list, tuple)):
         return len(value) <= 10_000 and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value)
@@ -339,7 +358,7 @@ def initial_mean(
         if init == "random":
             return np.random.default_rng(seed).normal(0.0, RANDOM_INIT_STD, n_params)
         check_choice("init", init, ("manual", "random"))  # or a vector
-    x0 = np.asarray(init, dtype=float)
+    x0 = float_array(init, "init vector")
     if x0.shape != (n_params,):
         raise ConfigurationError(f"init vector must have {n_params} entries, got shape {x0.shape}")
     return x0

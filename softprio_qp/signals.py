@@ -72,3 +72,24 @@ class HeldSignals:
             self.check()  # through the handlers now back in place
         finally:
             self._previous = {}
+
+
+#: prctl's request that the kernel signal this process when its parent dies (Linux).
+_PR_SET_PDEATHSIG = 1
+
+
+def die_with_parent() -> None:
+    """Ask the kernel to kill this process when its parent dies (``kill -9`` included): the
+    ``preexec_fn`` of every child the package starts (compilers, the export's harness). Linux's
+    ``prctl(PR_SET_PDEATHSIG, SIGKILL)``; elsewhere nothing (the child then outlives a killed
+    parent, as any child does)."""
+    import ctypes
+    import sys
+
+    if not sys.platform.startswith("linux"):
+        return
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(_PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)
+    except (OSError, AttributeError):
+        return

@@ -69,11 +69,24 @@ def json_depth(value: Any) -> int:
     return deepest
 
 
+def _not_json(constant: str) -> Any:
+    raise ValueError(f"{constant} is not JSON (a number must be finite)")
+
+
+def _unique_keys(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
+    keys = [k for k, _ in pairs]
+    repeated = sorted({k for k in keys if keys.count(k) > 1})
+    if repeated:
+        raise ValueError(f"the key {repeated[0]!r} appears more than once in one object")
+    return dict(pairs)
+
+
 def parse_json(text: str, where: str, what: str) -> Any:
-    """``text`` parsed as JSON, within :data:`MAX_JSON_DEPTH`; every failure one
-    :class:`ConfigurationError` naming ``where``."""
+    """``text`` parsed as strict JSON, within :data:`MAX_JSON_DEPTH`: ``NaN`` and ``Infinity`` (which
+    Python's json would read) and a key given twice in one object (whose first value it would drop)
+    are refused; every failure one :class:`ConfigurationError` naming ``where``."""
     try:
-        data = json.loads(text)
+        data = json.loads(text, parse_constant=_not_json, object_pairs_hook=_unique_keys)
     except RecursionError:
         raise ConfigurationError(f"{where} is not a readable {what}: nested too deeply") from None
     except ValueError as exc:  # JSONDecodeError, and an integer of more digits than Python converts

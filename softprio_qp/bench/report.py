@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import csv
 import io
-import json
 import math
 import os
 import platform
@@ -16,7 +15,7 @@ from typing import Any, cast
 import numpy as np
 
 from ..errors import ConfigurationError
-from ..records import jsonable
+from ..records import json_text, jsonable
 from ..userfiles import read_json
 from .suites import Entry
 from .summary import label, summary_markdown
@@ -184,7 +183,7 @@ class BenchResult:
         out.mkdir(parents=True, exist_ok=True)
         (out / "table.md").write_text(self.markdown())
         (out / "table.csv").write_text(self.csv())
-        (out / "results.json").write_text(json.dumps(self.to_dict(), indent=2) + "\n")
+        (out / "results.json").write_text(json_text(self.to_dict()))
         return out
 
 

@@ -13,6 +13,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import ConfigurationError, check_choice
+from ..outputs import locked
 from .report import BenchResult, _ks_tests, _machine, _summarise
 from .suites import Entry, Suite, get_suite
 
@@ -238,14 +239,15 @@ def run(
     entries = _entries(suite, missions, controller_options, scheduler)
     jobs = _jobs(entries, restarts, given, seed, generations, backend, out, replay_simulators(replay))
     start = time.perf_counter()
-    records, interrupted = _run_jobs(jobs, entries, workers, progress, scheduler)
-    rows = _rows(entries, records, _step_costs(entries, records, timing_repeats, interrupted))
-    result = BenchResult(
-        suite.name, restarts, generations, seed, rows, _ks_tests(rows), time.perf_counter() - start, _machine(),
-        interrupted=interrupted,
-    )  # fmt: skip
-    if out is not None:
-        result.save(out)
+    with locked(out, "--out"):  # one bench at a time in a folder, its runs and its tables
+        records, interrupted = _run_jobs(jobs, entries, workers, progress, scheduler)
+        rows = _rows(entries, records, _step_costs(entries, records, timing_repeats, interrupted))
+        result = BenchResult(
+            suite.name, restarts, generations, seed, rows, _ks_tests(rows), time.perf_counter() - start, _machine(),
+            interrupted=interrupted,
+        )  # fmt: skip
+        if out is not None:
+            result.save(out)
     return result
 
 

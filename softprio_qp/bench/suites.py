@@ -131,9 +131,10 @@ class Suite:
         seen: dict[str, Entry] = {}
         for entry in self.entries:
             if entry.key in seen:
+                fix = "give them different labels" if entry.label is not None else "give one a 'label'"
                 raise ConfigurationError(
                     f"bench suite {self.name!r}: two entries share the key {entry.key} (they would share a folder "
-                    "and a baseline row): give one a 'label'"
+                    f"and a baseline row): {fix}"
                 )
             seen[entry.key] = entry
 

@@ -43,7 +43,7 @@ import casadi as ca
 import numpy as np
 from scipy.linalg import lapack
 
-from ..errors import ConfigurationError, check_choice, check_flag
+from ..errors import ConfigurationError, check_choice, check_flag, check_number
 from ..kinematics import Kinematics
 from ..robots import Robot
 from ..stack import SymbolicTaskStack, TaskStack
@@ -98,8 +98,7 @@ class GHCController(QPController):
         check_choice("GHC metric", metric, ("identity", "inertia"))
         check_choice("GHC pairs", pairs, ("all", "ranking"))
         self.pairs = pairs
-        if not regularization > 0.0:
-            raise ConfigurationError("regularization must be positive")
+        regularization = check_number("regularization", regularization, 0.0, 1e6, low_open=True)
         super().__init__(qp)
         self.metric = metric
         self.activations = check_flag("activations", activations)

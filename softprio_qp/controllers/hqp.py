@@ -39,7 +39,7 @@ import casadi as ca
 import numpy as np
 
 from ..constraints import BIG
-from ..errors import ConfigurationError
+from ..errors import ConfigurationError, check_number
 from ..kinematics import Kinematics
 from ..robots import Robot
 from ..stack import SymbolicTaskStack, TaskStack
@@ -96,8 +96,8 @@ class HQPController(QPController):
         *,
         qp: QPOptions | None = None,
     ) -> None:
-        if not regularization > 0.0:
-            raise ConfigurationError("regularization must be positive")
+        regularization = check_number("regularization", regularization, 0.0, 1e6, low_open=True)
+        rank_tol = check_number("rank_tol", rank_tol, 0.0, 1.0, low_open=True)
         super().__init__(qp)
         self.orders = parse_orders(orders)
         self.regularization = float(regularization)

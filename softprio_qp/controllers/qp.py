@@ -14,7 +14,7 @@ import casadi as ca
 import numpy as np
 
 from ..constraints import BIG
-from ..errors import ConfigurationError, check_choice, check_flag
+from ..errors import ConfigurationError, check_choice, check_flag, check_number
 from ..kinematics import Kinematics
 from ..robots import Robot
 from ..stack import TaskStack
@@ -58,15 +58,14 @@ class QPOptions:
     reuse_active_set: bool = True
 
     def __post_init__(self) -> None:
-        if self.horizon < 1 or (self.dt is not None and not self.dt > 0.0):
-            raise ConfigurationError("horizon must be >= 1 and dt positive (or None: the rollout's period)")
         check_choice("qp_solver", self.qp_solver, qp_solver_names())
         for flag in ("joint_limits", "velocity_limits", "reuse_active_set"):
             object.__setattr__(self, flag, check_flag(flag, getattr(self, flag)))
-        object.__setattr__(self, "horizon", int(self.horizon))
-        object.__setattr__(self, "dt", None if self.dt is None else float(self.dt))
-        object.__setattr__(self, "eps_abs", float(self.eps_abs))
-        object.__setattr__(self, "max_iter", int(self.max_iter))
+        object.__setattr__(self, "horizon", int(check_number("horizon", self.horizon, 1, 10_000, whole=True)))
+        dt = None if self.dt is None else check_number("dt", self.dt, 0.0, 10.0, low_open=True)
+        object.__setattr__(self, "dt", dt)
+        object.__setattr__(self, "eps_abs", check_number("eps_abs", self.eps_abs, 0.0, 1.0, low_open=True))
+        object.__setattr__(self, "max_iter", int(check_number("max_iter", self.max_iter, 1, 10**6, whole=True)))
 
 
 #: The option names of :class:`QPOptions`, in order.

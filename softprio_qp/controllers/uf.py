@@ -29,7 +29,7 @@ import casadi as ca
 import numpy as np
 from scipy.linalg import lapack
 
-from ..errors import ConfigurationError, check_choice, check_flag
+from ..errors import ConfigurationError, check_choice, check_flag, check_number
 from ..kinematics import Kinematics
 from ..robots import Robot
 from ..stack import SymbolicTaskStack, TaskStack
@@ -90,12 +90,10 @@ class UFController(Controller):
         lam_array = np.atleast_1d(np.asarray(lam, dtype=float))
         if lam_array.ndim != 1 or not np.all(np.isfinite(lam_array)) or np.any(lam_array <= 0.0):
             raise ConfigurationError(f"lam must be positive and finite (one or one per task), got {lam}")
-        if epsilon <= 0.0 or damping < 0.0:
-            raise ConfigurationError("epsilon must be positive and damping non-negative")
         self.lam = lam_array
         self.adaptive = check_flag("adaptive", adaptive)
-        self.epsilon = float(epsilon)
-        self.damping = float(damping)
+        self.epsilon = check_number("epsilon", epsilon, 0.0, 1e6, low_open=True)
+        self.damping = check_number("damping", damping, 0.0, 1e12)
         self.bias = check_choice("UF bias rule", bias, BIAS)
         self._mask = np.zeros((0, 0))
 

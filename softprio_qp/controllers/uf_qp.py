@@ -26,7 +26,7 @@ from typing import cast
 import casadi as ca
 import numpy as np
 
-from ..errors import ConfigurationError
+from ..errors import ConfigurationError, check_number
 from ..kinematics import Kinematics
 from ..robots import Robot
 from ..stack import SymbolicTaskStack, TaskStack
@@ -68,6 +68,7 @@ class UFQPController(QPController):
         lam_array = np.atleast_1d(np.asarray(lam, dtype=float))
         if not np.all(np.isfinite(lam_array)) or np.any(lam_array <= 0.0):
             raise ConfigurationError(f"lam must be positive and finite, got {lam}")
+        regularization = check_number("regularization", regularization, 0.0, 1e6, low_open=True)
         super().__init__(qp)
         self.lam = lam_array
         self.regularization = float(regularization)

@@ -10,7 +10,7 @@ from typing import Any
 import numpy as np
 
 from ..contexts import ContextSpace
-from ..errors import ConfigurationError, ShapeError
+from ..errors import ConfigurationError, ShapeError, float_array
 from ..fitness import CONSTRAINTS, Fitness
 from ..obstacles import Obstacle
 from ..plant import Plant
@@ -113,11 +113,11 @@ class Scenario:
             )
         for task in self.tasks:
             task.bind(robot)
-        q0 = np.asarray(self.q0, dtype=float).reshape(-1)
+        q0 = float_array(self.q0, f"{self.name}: q0").reshape(-1)
         if q0.size == robot.nv and robot.nq != robot.nv:
             q0 = robot.configuration(q0)
         self.q0 = robot.check_configuration(q0, f"scenario {self.name!r}: q0")
-        qd0 = np.zeros(robot.nv) if self.qd0 is None else np.asarray(self.qd0, dtype=float).reshape(-1)
+        qd0 = np.zeros(robot.nv) if self.qd0 is None else float_array(self.qd0, f"{self.name}: qd0").reshape(-1)
         if qd0.shape != (robot.nv,):
             raise ShapeError(f"scenario {self.name!r}: qd0 must have nv = {robot.nv} entries, got {qd0.size}")
         self.qd0 = qd0

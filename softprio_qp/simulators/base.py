@@ -8,9 +8,21 @@ from typing import Any, cast
 
 import numpy as np
 
-from ..errors import ConfigurationError, SimulationDiverged
+from ..errors import ConfigurationError, SimulationDiverged, check_number
 from ..plant import Plant, TorqueChannel, hold_torque
 from ..robots import Robot
+
+#: The most integration steps per control period a simulator takes (1e4 at 10 ms is a 1 us step).
+MAX_SUBSTEPS = 10_000
+
+
+def check_substeps(substeps: object) -> int:
+    """``substeps`` as a whole number of steps per control period in ``1 .. MAX_SUBSTEPS``.
+
+    Raises:
+        ConfigurationError: Naming the value and the range.
+    """
+    return int(check_number("substeps", substeps, 1, MAX_SUBSTEPS, whole=True))
 
 
 def check_settings(robot: Robot, dt: float, substeps: int, damping: object) -> np.ndarray:
@@ -22,8 +34,7 @@ def check_settings(robot: Robot, dt: float, substeps: int, damping: object) -> n
     """
     if not (dt > 0.0 and np.isfinite(dt)):
         raise ConfigurationError(f"dt must be a positive time [s], got {dt}")
-    if substeps < 1:
-        raise ConfigurationError(f"substeps must be >= 1, got {substeps}")
+    check_substeps(substeps)
     damping_array = np.broadcast_to(np.asarray(damping, dtype=float), (robot.nv,)).copy()
     if not np.all(np.isfinite(damping_array)) or np.any(damping_array < 0.0):
         raise ConfigurationError(f"damping must be finite and non-negative, got {damping}")
