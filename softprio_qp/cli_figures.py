@@ -62,9 +62,9 @@ def cmd_bench(args: argparse.Namespace) -> int:
     if args.save_baseline:
         path = Path(args.save_baseline)
         path.parent.mkdir(parents=True, exist_ok=True)
-        from .records import json_text
+        from .records import json_text, write_atomically
 
-        path.write_text(json_text(result.to_dict()))
+        write_atomically(path, json_text(result.to_dict()).encode())
         console.print(f"wrote baseline {path}")
     return 0 if baseline is None else _bench_check(result, baseline, args.check)
 

@@ -14,12 +14,14 @@ Matplotlib runs on its non-interactive ``Agg`` backend: no display is needed.
 
 from __future__ import annotations
 
+import io
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from .errors import ConfigurationError
+from .records import write_atomically
 from .userfiles import history_entries, read_arrays, read_json
 
 
@@ -424,7 +426,9 @@ def write_plots(folder: str | Path, out: str | Path | None = None) -> list[Path]
     paths = []
     for name, fig in figures.items():
         path = target / f"{name}.png"
-        fig.savefig(path)
+        buffer = io.BytesIO()
+        fig.savefig(buffer, format="png")
+        write_atomically(path, buffer.getvalue())  # whole, or the previous figure
         plt.close(fig)
         paths.append(path)
     return paths

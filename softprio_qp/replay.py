@@ -128,8 +128,7 @@ def replay(
             ``reference`` that is not a whole detailed episode of ``params``, an unknown ``sim``,
             or ``render`` with MuJoCo.
     """
-    if isinstance(scenario, str):
-        scenario = make_scenario(scenario)
+    scenario = make_scenario(scenario) if isinstance(scenario, str) else scenario
     _check_outputs(sim, render, html)
     substeps = check_substeps(substeps)  # before any work
     problem = Problem.of(scenario, controller, stop_on_violation=False, controller_options=controller_options)

@@ -8,6 +8,7 @@ parse, an archive holding objects, a field of the wrong type — is one
 from __future__ import annotations
 
 import json
+import math
 import stat
 import zipfile
 from pathlib import Path
@@ -73,6 +74,13 @@ def _not_json(constant: str) -> Any:
     raise ValueError(f"{constant} is not JSON (a number must be finite)")
 
 
+def _finite_float(text: str) -> float:
+    value = float(text)
+    if not math.isfinite(value):
+        raise ValueError(f"{text} is not a finite number")
+    return value
+
+
 def _unique_keys(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
     keys = [k for k, _ in pairs]
     repeated = sorted({k for k in keys if keys.count(k) > 1})
@@ -86,7 +94,7 @@ def parse_json(text: str, where: str, what: str) -> Any:
     Python's json would read) and a key given twice in one object (whose first value it would drop)
     are refused; every failure one :class:`ConfigurationError` naming ``where``."""
     try:
-        data = json.loads(text, parse_constant=_not_json, object_pairs_hook=_unique_keys)
+        data = json.loads(text, parse_constant=_not_json, parse_float=_finite_float, object_pairs_hook=_unique_keys)
     except RecursionError:
         raise ConfigurationError(f"{where} is not a readable {what}: nested too deeply") from None
     except ValueError as exc:  # JSONDecodeError, and an integer of more digits than Python converts

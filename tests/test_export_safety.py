@@ -55,7 +55,7 @@ def _state(robot_export, k=100):  # type: ignore[no-untyped-def]
 
 
 @pytest.mark.parametrize("name", ["uf", "qp"])
-def test_status_zero_only_for_the_controllers_own_torques(exports, name):
+def test_item1_status_zero_only_for_the_controllers_own_torques(exports, name):
     controller, t, q, qd, u_run = _state(exports[name])
     u, status = controller.torques(t, q, qd)
     assert status == OK and np.allclose(u, u_run, atol=1e-9)
@@ -76,7 +76,7 @@ def test_status_zero_only_for_the_controllers_own_torques(exports, name):
         assert np.array_equal(u, np.zeros_like(u)), what  # zeros: no state to compensate gravity at
 
 
-def test_the_controller_refuses_null_pointers(exports):
+def test_item1_the_controller_refuses_null_pointers(exports):
     import ctypes
 
     controller, t, q, qd, _ = _state(exports["uf"])
@@ -89,7 +89,7 @@ def test_the_controller_refuses_null_pointers(exports):
     lib.softprio_step_data(t, ctypes.POINTER(ctypes.c_double)())  # a null buffer: nothing written, no crash
 
 
-def test_the_header_lists_every_status(exports):
+def test_item1_the_header_lists_every_status(exports):
     header = (exports["uf"][0].folder / "softprio_controller.h").read_text()
     for name, value in [
         ("OK", 0),
@@ -132,7 +132,7 @@ def _malloc_balance(folder, driver):  # type: ignore[no-untyped-def]
 
 
 @pytest.mark.parametrize("name", ["uf", "qp", "ghc", "hqp"])
-def test_no_call_after_init_allocates(exports, tmp_path, name):
+def test_item2_no_call_after_init_allocates(exports, tmp_path, name):
     # every step of the horizon at rest in the middle of the ranges, and at the ends of the ranges
     # at 90 % of the speed limit: not one malloc or calloc after softprio_init()
     report, _ = exports[name]
@@ -155,7 +155,7 @@ def test_no_call_after_init_allocates(exports, tmp_path, name):
     assert calls == ok and allocations == 0
 
 
-def test_a_failing_qp_setup_leaves_nothing_allocated(exports, tmp_path):
+def test_item2_a_failing_qp_setup_leaves_nothing_allocated(exports, tmp_path):
     # the generated step called directly (no input check) with speeds that overflow DAQP's setup:
     # every failed setup frees what it allocated
     folder = tmp_path / "c"
@@ -182,7 +182,7 @@ def test_a_failing_qp_setup_leaves_nothing_allocated(exports, tmp_path):
     assert outstanding == 0  # ... and left nothing behind (944 bytes a call before)
 
 
-def test_the_qp_patch_frees_a_failed_setup():
+def test_item2_the_qp_patch_frees_a_failed_setup():
     generated = (
         "if (!d_qp.success) {\n    return -1;\n  }\n"
         "  flag = setup_daqp(&d->daqp,&d->work,&(d->res.setup_time));\n  if (flag<0) return 1;\n"
@@ -196,7 +196,7 @@ def _harness(folder, *args):  # type: ignore[no-untyped-def]
     return subprocess.run(["./harness", *args], cwd=folder, capture_output=True, text=True, timeout=60)
 
 
-def test_the_harness_reads_its_file_with_checked_sizes(exports, tmp_path):
+def test_item3_the_harness_reads_its_file_with_checked_sizes(exports, tmp_path):
     folder = tmp_path / "c"
     shutil.copytree(exports["uf"][0].folder, folder)
     lines = (folder / "states.txt").read_text().splitlines()

@@ -100,8 +100,13 @@ def test_every_reader_refuses_what_would_crash_or_hang_it(tmp_path):
 
 
 def test_numbers_out_of_range_are_one_line_errors(tmp_path, checkpointed):
+    # 1e400 is written as Infinity, which is not JSON (a strict read refuses it before any check)
     huge_int = _edited_checkpoint(checkpointed / "ck", tmp_path / "a", lambda d: d["config"].update(seed=1e400))
-    refused(["learn", "--resume", str(huge_int), "--quiet", "--out", str(tmp_path / "o1")], "'seed'")
+    refused(["learn", "--resume", str(huge_int), "--quiet", "--out", str(tmp_path / "o1")], "Infinity is not JSON")
+    (huge_int / "checkpoint.json").write_text((huge_int / "checkpoint.json").read_text().replace("Infinity", "1e400"))
+    refused(
+        ["learn", "--resume", str(huge_int), "--quiet", "--out", str(tmp_path / "o3")], "1e400 is not a finite number"
+    )
     huge_float = tmp_path / "b"
     _edited_checkpoint(checkpointed / "ck", huge_float, lambda d: None)
     text = (huge_float / "checkpoint.json").read_text().replace('"sigma0": ', '"sigma0": ' + "9" * 400 + ', "x": ')
@@ -155,7 +160,7 @@ def test_bench_entries_and_suite_names_are_checked_as_data(tmp_path):
         ({"entries": []}, "has no entries"),
         ({"entries": [dict(entry, sigma0="abc")]}, "'sigma0' must be a positive number"),
         ({"entries": [dict(entry, controller_options="lam=3")]}, "'controller_options' must be an object"),
-        ({"entries": [entry], "restarts": 1e400}, "'restarts' must be a whole number"),
+        ({"entries": [entry], "restarts": 1e400}, "Infinity is not JSON"),
     ]
     for k, (suite, match) in enumerate(cases):
         path = tmp_path / f"suite{k}.json"
@@ -268,7 +273,7 @@ def test_a_closed_stdout_pipe_and_an_ascii_terminal_do_not_end_the_run(tmp_path)
         (lambda d: d["config"].update(optimizer_options={"popsize": "9**9**9"}), "text is never evaluated"),
         (lambda d: d["config"].update(popsize=10**9), "popsize 1000000000 needs"),
         (lambda d: d.update(manual_fitness="abc"), "'manual_fitness' must be a number"),
-        (lambda d: d["config"].update(sigma0=float("inf")), "sigma0"),
+        (lambda d: d["config"].update(sigma0=float("inf")), "Infinity is not JSON"),
     ],
     ids=["text option", "huge popsize", "manual fitness", "sigma0 inf"],
 )

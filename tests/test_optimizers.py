@@ -286,8 +286,15 @@ def test_a_tampered_or_malformed_checkpoint_is_refused_naming_what(jaco_wall, tm
     arrays = dict(np.load(tmp_path / "checkpoint.npz"))
     arrays["generation1"] = arrays["generation1"] + 1e-12  # candidates the optimiser never asked
     np.savez(tmp_path / "checkpoint.npz", **arrays)
+    with pytest.raises(ConfigurationError, match="checkpoint.npz is not the one checkpoint.json was written with"):
+        load_checkpoint(tmp_path)  # the pair no longer matches
+    import hashlib
+
+    content = json.loads((tmp_path / "checkpoint.json").read_text())
+    content["arrays_sha256"] = hashlib.sha256((tmp_path / "checkpoint.npz").read_bytes()).hexdigest()
+    (tmp_path / "checkpoint.json").write_text(json.dumps(content))
     with pytest.raises(ConfigurationError, match="generation 2 does not replay"):
-        load_checkpoint(tmp_path)
+        load_checkpoint(tmp_path)  # a matched pair of other candidates: they do not replay
     content = json.loads((tmp_path / "checkpoint.json").read_text())
     content["config"]["seed"] = "four"
     (tmp_path / "checkpoint.json").write_text(json.dumps(content))

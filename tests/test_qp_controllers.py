@@ -407,7 +407,7 @@ def test_the_qp_options_are_a_record_and_flat_where_a_user_types_them():
     options = ghc.options()
     assert options["eps_abs"] == 1e-8 and options["metric"] == "inertia" and options["qp_solver"] == "proxsuite"
     assert make("ghc", **options).options() == options  # what result.json records builds it again
-    with pytest.raises(ConfigurationError, match="horizon must be >= 1"):
+    with pytest.raises(ConfigurationError, match=r"horizon must be a whole number in \[1, 10000\]"):
         QPOptions(horizon=0)
     with pytest.raises(ConfigurationError, match="joint_limits"):
         make("uf-qp", joint_limits="maybe")

@@ -15,7 +15,7 @@ from typing import Any, cast
 import numpy as np
 
 from ..errors import ConfigurationError
-from ..records import json_text, jsonable
+from ..records import json_text, jsonable, write_together
 from ..userfiles import read_json
 from .suites import Entry
 from .summary import label, summary_markdown
@@ -178,12 +178,15 @@ class BenchResult:
         return buffer.getvalue()
 
     def save(self, out: str | Path) -> Path:
-        """Write ``table.md``, ``table.csv`` and ``results.json`` into ``out``."""
+        """Write ``table.md``, ``table.csv`` and ``results.json`` into ``out``, together: each whole,
+        through a temporary file, and none replaced until all are written."""
         out = Path(out)
         out.mkdir(parents=True, exist_ok=True)
-        (out / "table.md").write_text(self.markdown())
-        (out / "table.csv").write_text(self.csv())
-        (out / "results.json").write_text(json_text(self.to_dict()))
+        write_together({
+            out / "table.md": self.markdown().encode(),
+            out / "table.csv": self.csv().encode(),
+            out / "results.json": json_text(self.to_dict()).encode(),
+        })  # fmt: skip
         return out
 
 

@@ -227,8 +227,7 @@ def run(
             workers, as many at a time as it has, instead of ``workers`` local processes.
         missions: Run only the suite's entries on these scenarios (``None``: all of them).
     """
-    if isinstance(suite, str):
-        suite = get_suite(suite)
+    suite = get_suite(suite) if isinstance(suite, str) else suite
     given = restarts is not None
     restarts = suite.restarts if restarts is None else int(restarts)
     generations = suite.generations if generations is None else int(generations)
