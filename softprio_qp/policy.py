@@ -63,7 +63,8 @@ class Policy:
         """
         if not np.isfinite(t):
             raise ConfigurationError(f"t must be a finite time [s], got {t!r}")
-        return int(min(max(np.floor(t / self.dt + 0.5), 0), self.n_steps - 1))
+        t = min(max(float(t), 0.0), self.n_steps * self.dt)  # held at the ends (no overflow)
+        return int(min(np.floor(t / self.dt + 0.5), self.n_steps - 1))
 
     def configuration(self, q: np.ndarray) -> np.ndarray:
         """``q`` as a configuration (nq,): joint angles (nv,) are converted.
