@@ -35,7 +35,7 @@ import numpy as np
 
 from .contexts import ContextPolicy, combine, learning_base, space_of
 from .errors import ConfigurationError, check_choice
-from .executors import available_cores, single_threaded_children, spawn_pool
+from .executors import available_cores, check_workers, single_threaded_children, spawn_pool
 from .problem import Problem, require_problem
 from .records import Evaluation
 from .rollout import RolloutEngine
@@ -131,9 +131,7 @@ class CandidateEvaluator:
         self.problem = problem
         self.engine = RolloutEngine(problem)
         self.controller = controller
-        self.workers = int(workers)
-        if self.workers < 1:
-            raise ConfigurationError(f"workers must be >= 1, got {workers}")
+        self.workers = check_workers(workers)
         self.backend, self.notice = resolve_backend(backend, problem)
         self.compiled = None
         self._executor: Executor | None = None

@@ -19,7 +19,7 @@ from collections.abc import Iterator
 from concurrent.futures import Executor, ProcessPoolExecutor
 from typing import Any
 
-from .errors import ConfigurationError, check_choice
+from .errors import ConfigurationError, check_choice, check_number
 
 _THREAD_VARIABLES = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
 
@@ -68,6 +68,19 @@ def one_core_pool(workers: int) -> ProcessPoolExecutor:
     return ProcessPoolExecutor(
         max_workers=workers, mp_context=multiprocessing.get_context("spawn"), initializer=_one_core, initargs=(counter,)
     )
+
+
+#: The most workers a run asks for (processes or threads).
+MAX_WORKERS = 1024
+
+
+def check_workers(workers: object) -> int:
+    """``workers`` as a whole number in ``1 .. MAX_WORKERS`` (one check, whatever the route).
+
+    Raises:
+        ConfigurationError: Naming the value and the range.
+    """
+    return int(check_number("workers", workers, 1, MAX_WORKERS, whole=True))
 
 
 #: How often a pool worker looks whether its parent is still there [s].

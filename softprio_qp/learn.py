@@ -27,7 +27,7 @@ from .contexts import ContextLearning, ContextPolicy
 from .controllers import Controller
 from .errors import ConfigurationError, check_choice
 from .evaluation import BACKENDS, CandidateEvaluator, ContextEvaluator
-from .executors import resolve_executor
+from .executors import check_workers, resolve_executor
 from .optimizers import GradientOptimizer, Method
 from .outputs import check_folder, locked, owned_by
 from .problem import Problem
@@ -179,8 +179,7 @@ def _resumed_out(state: RunState, resume: str | Path) -> Path | None:
 def _checked_outputs(workers: Any, backend: Any, checkpoint: str | Path | None, out: str | Path | None) -> Path | None:
     """The run's settings that are not the optimiser's, and every output, checked before the run
     (none is lost at its end); ``out`` as an absolute path."""
-    if isinstance(workers, bool) or not isinstance(workers, (int, np.integer)) or workers < 1:
-        raise ConfigurationError(f"workers must be a whole number >= 1, got {workers!r}")
+    check_workers(workers)
     check_choice("backend", backend, BACKENDS)
     if checkpoint is not None:
         check_folder(checkpoint, CHECKPOINT, True, what="checkpoint")

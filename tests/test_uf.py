@@ -131,7 +131,7 @@ def test_bad_options_are_refused():
 
     with pytest.raises(ConfigurationError, match="resolved-acceleration"):
         controllers.make("uf", metric="kinetic")
-    with pytest.raises(ConfigurationError, match="positive"):
+    with pytest.raises(ConfigurationError, match=r"lam must be in \(0, 1e\+12\]"):
         controllers.make("uf", lam=-1.0)
     with pytest.raises(UnknownNameError, match="Valid controllers: .*uf"):
         controllers.make("fu")

@@ -55,6 +55,10 @@ def _resolve_metric(metric: str) -> str:
     return METRICS[check_choice("UF metric", metric, METRICS)]
 
 
+#: The largest regularisation ``lambda`` (eq. 5): past it the closed form is eq. 4's to rounding.
+MAX_LAMBDA = 1e12
+
+
 @register("uf")
 class UFController(Controller):
     """Regularized UF closed form summed with soft priorities.
@@ -88,8 +92,8 @@ class UFController(Controller):
     ) -> None:
         self.metric = _resolve_metric(metric)
         lam_array = np.atleast_1d(np.asarray(lam, dtype=float))
-        if lam_array.ndim != 1 or not np.all(np.isfinite(lam_array)) or np.any(lam_array <= 0.0):
-            raise ConfigurationError(f"lam must be positive and finite (one or one per task), got {lam}")
+        if lam_array.ndim != 1 or not np.all((lam_array > 0.0) & (lam_array <= MAX_LAMBDA)):
+            raise ConfigurationError(f"lam must be in (0, {MAX_LAMBDA:g}] (one or one per task), got {lam}")
         self.lam = lam_array
         self.adaptive = check_flag("adaptive", adaptive)
         self.epsilon = check_number("epsilon", epsilon, 0.0, 1e6, low_open=True)

@@ -35,7 +35,7 @@ from ..symbolic_qp import SymbolicQP
 from ..tasks import Task
 from .base import StatedQP, register
 from .qp import QPController, QPOptions
-from .uf import _resolve_metric
+from .uf import MAX_LAMBDA, _resolve_metric
 
 
 @register("uf-qp")
@@ -66,8 +66,8 @@ class UFQPController(QPController):
     ) -> None:
         self.metric = _resolve_metric(metric)
         lam_array = np.atleast_1d(np.asarray(lam, dtype=float))
-        if not np.all(np.isfinite(lam_array)) or np.any(lam_array <= 0.0):
-            raise ConfigurationError(f"lam must be positive and finite, got {lam}")
+        if not np.all((lam_array > 0.0) & (lam_array <= MAX_LAMBDA)):
+            raise ConfigurationError(f"lam must be in (0, {MAX_LAMBDA:g}] (one or one per task), got {lam}")
         regularization = check_number("regularization", regularization, 0.0, 1e6, low_open=True)
         super().__init__(qp)
         self.lam = lam_array
