@@ -10,9 +10,11 @@ that each hold QPs (a strict hierarchy that switches between orders) asks for a 
 (:meth:`SymbolicQP.select`): each alternative becomes a function with its own chain of QPs, and
 a switch on the alternative's index runs only that one.
 
-A QP has *failed* when its point is not finite or violates a bound by more than
-:data:`FEASIBILITY_TOL` (relative): the numeric QP controllers fail on the solver's status; in
-the generated code there is no status to read, and an infeasible QP's point is the one that shows.
+A QP has *failed* when its point is not finite or violates a bound by more than DAQP's own
+primal tolerance (:data:`DAQP_PRIMAL_TOL`, absolute: a point it calls optimal may miss a bound
+by that much) plus :data:`FEASIBILITY_TOL` (relative): the numeric QP controllers fail on the
+solver's status; in the generated code there is no status to read, and an infeasible QP's point
+is the one that shows.
 
 This module sits below the controllers and the compiled engine, which both use it.
 """
@@ -27,8 +29,12 @@ import casadi as ca
 
 from .errors import ConfigurationError
 
-#: A QP whose point violates a bound by more than this (times 1 + its largest row) has failed.
+#: A QP whose point violates a bound by more than DAQP_PRIMAL_TOL + this (times 1 + its largest
+#: row) has failed.
 FEASIBILITY_TOL = 1e-6
+#: DAQP's primal feasibility tolerance (its ``DEFAULT_PRIM_TOL``, absolute), which the point of a
+#: solved QP meets.
+DAQP_PRIMAL_TOL = 1e-6
 #: Bounds beyond this magnitude are infinite for DAQP.
 INFINITE = 1e20
 #: Proximal weight of the KKT system that differentiates a QP's solution (its relative effect
@@ -49,8 +55,12 @@ class RecordedQP:
     def solver(self, index: int) -> ca.Function:
         """The DAQP conic of this QP's dimensions (dense)."""
         H, _, C = self.inputs[:3]
+        # a failed QP is judged by its point (solve_mx), as in the generated code: no exception
         return ca.conic(
-            f"softprio_qp{index}", "daqp", {"h": ca.Sparsity.dense(*H.shape), "a": ca.Sparsity.dense(*C.shape)}
+            f"softprio_qp{index}",
+            "daqp",
+            {"h": ca.Sparsity.dense(*H.shape), "a": ca.Sparsity.dense(*C.shape)},
+            {"error_on_fail": False},
         )
 
     def solve_mx(self, inputs: Sequence[ca.MX], index: int, differentiable: bool = False) -> tuple[ca.MX, ca.MX]:
@@ -65,7 +75,7 @@ class RecordedQP:
         cx = ca.mtimes(C, x)
         violation = ca.mmax(ca.vertcat(lbx - x, x - ubx, lower - cx, cx - upper))
         scale = 1 + ca.mmax(ca.fabs(ca.vertcat(x, cx)))
-        failed = ca.logic_not(violation <= FEASIBILITY_TOL * scale)  # NaN fails too
+        failed = ca.logic_not(violation <= DAQP_PRIMAL_TOL + FEASIBILITY_TOL * scale)  # NaN fails too
         return x, failed
 
 

@@ -11,7 +11,32 @@ from ..constraints import BIG
 from ..kinematics import Kinematics
 from ..robots import Robot
 from ..symbolic import SymbolicKinematics
+from ..symbolic_qp import DAQP_PRIMAL_TOL, FEASIBILITY_TOL
 from ..twins import Matrix
+
+
+@overload
+def rounding_allowed(lower: np.ndarray, upper: np.ndarray) -> tuple[np.ndarray, np.ndarray]: ...
+@overload
+def rounding_allowed(lower: ca.SX, upper: ca.SX) -> tuple[ca.SX, ca.SX]: ...
+def rounding_allowed(lower: Matrix, upper: Matrix) -> tuple[Matrix, Matrix]:
+    """Rows ``lower <= C z <= upper`` that ``z = 0`` should meet (the point of a QP solved before):
+    a side that misses 0 by no more than a solved QP may miss its bounds (DAQP's primal tolerance
+    plus :data:`~softprio_qp.symbolic_qp.FEASIBILITY_TOL` relative, as
+    :meth:`~softprio_qp.symbolic_qp.RecordedQP.solve_mx` judges) is moved onto 0; a larger miss is
+    left, to fail (both forms; an infinite side is at or beyond :data:`BIG`)."""
+    if isinstance(lower, ca.SX) and isinstance(upper, ca.SX):
+        sides = ca.fabs(ca.vertcat(lower, upper))
+        tol = DAQP_PRIMAL_TOL + FEASIBILITY_TOL * (1.0 + ca.mmax(ca.if_else(sides < 0.5 * BIG, sides, 0.0)))
+        return (
+            ca.if_else(ca.logic_and(lower > 0.0, lower <= tol), 0.0, lower),
+            ca.if_else(ca.logic_and(upper < 0.0, upper >= -tol), 0.0, upper),
+        )
+    assert isinstance(lower, np.ndarray) and isinstance(upper, np.ndarray)
+    magnitudes = np.abs(np.concatenate([lower, upper]))
+    limit = DAQP_PRIMAL_TOL + FEASIBILITY_TOL * (1.0 + float(magnitudes[np.isfinite(magnitudes)].max(initial=0.0)))
+    lower = np.where((lower > 0.0) & (lower <= limit), 0.0, lower)
+    return lower, np.where((upper < 0.0) & (upper >= -limit), 0.0, upper)
 
 
 class AccelerationBounds:
@@ -76,6 +101,21 @@ class AccelerationBounds:
                 lo[v] = np.maximum(lo[v], lo_p)
                 hi[v] = np.minimum(hi[v], hi_p)
         return self._braking(lo, hi, qd)
+
+    def sources(self, kin: Kinematics) -> list[tuple[str, str]]:
+        """For each joint, which limit sets its lower and its upper bound now: ``"position"``,
+        ``"velocity"`` or ``"no"`` (for a failed step's diagnosis, not the control loop)."""
+        lo, hi = self(kin)
+        qd = kin.qd
+        v_lo = (-self._vmax - qd) * self._inv_dt if self.velocity else np.full(len(qd), -np.inf)
+        v_hi = (self._vmax - qd) * self._inv_dt if self.velocity else np.full(len(qd), np.inf)
+
+        def name(value: float, velocity_bound: float) -> str:
+            if not np.isfinite(value):
+                return "no"
+            return "velocity" if value == velocity_bound else "position"
+
+        return [(name(lo[j], v_lo[j]), name(hi[j], v_hi[j])) for j in range(len(qd))]
 
     def symbolic(self, skin: SymbolicKinematics) -> tuple[ca.SX, ca.SX]:
         """The same bounds on a symbolic state (joint angles ``skin.theta``, speeds ``skin.qd``)."""

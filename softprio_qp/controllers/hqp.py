@@ -2,22 +2,33 @@
 
 The practitioners' baseline beside the soft priorities (TSID's and OpenSoT's stacks): the tasks
 are ranked, and each level minimises its own error without degrading any level above it. The
-robot's limits are the top level, a hard constraint of every QP: joint position and velocity
-limits as bounds on the next ``qdd``, torque limits on ``u = M qdd + f`` (as ``uf-qp``). With
-``x_k`` the acceleration the levels above ``k`` chose and ``N_k`` the orthogonal projector onto
-the null space of their rows, level ``k`` solves, over ``y`` (nv variables)::
+robot's limits are above every task and hard at every level: joint position and velocity
+limits as bounds ``lo <= qdd <= hi`` on the next acceleration, torque limits on
+``u = M qdd + f`` (as ``uf-qp``).
 
-    min_y  |A_k (x_k + N_k y) - b_k|^2 + eps |y|^2
-    s.t.   qdd_lo <= x_k + N_k y <= qdd_hi,   -tau - f <= M (x_k + N_k y) <= tau - f
+**Level 0, the limits.** The elastic QP of :mod:`.elastic` finds the least the joint bounds
+must give way for the torque limits to be met too: nothing when they can all be met (an exact
+penalty), else a slack per row. The levels below hold the bounds moved by that slack and no
+more, and the step reports every row that gave way, naming the limits that conflict (the
+step then counts as failed, as ``uf-qp``'s would, while the torques applied are the
+hierarchy's under the moved bounds). No bound is widened anywhere else.
 
-and ``x_{k+1} = x_k + N_k y``: every level above keeps its task acceleration exactly
-(``A_j N_k = 0``), and ``y = 0`` is feasible (the level above's solution), so no level can be
-made infeasible by the ones below. (The bounds of ``N_k y`` are widened to include 0 where
-rounding put ``x_k`` a hair outside them: with an empty null space, ``N_k ~ 0``, an exact solver
-would otherwise call the level infeasible.) ``N_k = I - U^T U`` with ``U`` the rows of the levels above
-orthonormalised by the projectors' Gram-Schmidt rule
-(:func:`~softprio_qp.controllers.projectors.orthonormalised`); a task whose rows span everything
-(a posture) leaves nothing to the levels below it.
+**Level k, task k.** With ``x_k`` the acceleration the levels above chose and ``Z_k`` (nv, d_k)
+an orthonormal basis of the null space of their rows (:mod:`.null_space`: full column rank,
+``Z_1 = I``), level ``k`` solves, over ``z`` (d_k variables)::
+
+    min_z  |A_k (x_k + Z_k z) - b_k|^2 + eps |z|^2
+    s.t.   lo' <= x_k + Z_k z <= hi',   -tau - f <= M (x_k + Z_k z) <= tau - f
+
+and ``x_{k+1} = x_k + Z_k z``: every level above keeps its task acceleration exactly
+(``A_j Z_k = 0``), and ``z = 0`` (the level above's answer) is feasible, so no level can be
+made infeasible by the ones below — up to the solver's tolerance: the level above meets its
+rows to DAQP's primal tolerance, so a row that ``z = 0`` misses by no more than a solved QP may miss
+is moved onto it (:func:`~.bounds.rounding_allowed`), and a larger miss is the level's failure.
+Its reference is the same level in the full space, the
+higher levels' optimal task accelerations as equality constraints
+(``tests/test_hierarchy.py``). Once the rows above span every direction (``d_k = 0``, a posture
+task) the levels below have nothing left to move and are not solved.
 
 What it learns: *when to switch between orders*. A scenario (or ``--option orders=...``) gives one
 or more orders of its tasks; the controller takes one priority profile ``s(t)`` in [0, 1] and runs
@@ -26,8 +37,8 @@ times, the switching the GHC literature learns as smooth transitions. Blending l
 would give up the guarantee a strict hierarchy is for; that soft case is ``ghc``'s. With a
 single order the profile changes nothing and the controller is the fixed stack.
 
-The symbolic form solves the cascade of every order (one DAQP QP per level in the generated
-code) and selects the scheduled one.
+The symbolic form solves the same QPs: the elastic one, then the cascade of the scheduled order
+(one DAQP QP per level in the generated code, each level's basis and point carried to the next).
 """
 
 from __future__ import annotations
@@ -47,8 +58,12 @@ from ..symbolic import SymbolicKinematics
 from ..symbolic_qp import SymbolicQP
 from ..tasks import Task
 from .base import Torques, register
-from .projectors import orthonormalised, symbolic_orthonormalised
+from .bounds import rounding_allowed
+from .elastic import describe, relax, symbolic_elastic_data, symbolic_slack_tol
+from .null_space import null_basis, symbolic_null_projector
+from .projectors import spans_everything, symbolic_orthonormalised
 from .qp import QPController, QPOptions
+from .qp_solvers import DaqpQP
 
 
 def parse_orders(value: Any) -> list[list[str]] | None:
@@ -128,10 +143,17 @@ class HQPController(QPController):
     def reset(self, robot: Robot, tasks: Sequence[Task], dt: float) -> None:
         self._order_indices = self.resolve_orders(tasks)
         nv = robot.nv
-        self._nv = nv
-        self._prepare(robot, nv, 2 * nv, dt)
-        self._level_qps = [[self.new_qp(nv, 2 * nv) for _ in order] for order in self._order_indices]
-        self._free = np.full(nv, np.inf)
+        self._nv, self._eye = nv, np.eye(nv)
+        self._prepare(robot, nv, nv, dt)
+        self._elastic = DaqpQP(2 * nv, 3 * nv)
+        self._level_qps: dict[tuple[int, int, int], Any] = {}  # by (order, level, variables)
+        self._free = [np.full(d, np.inf) for d in range(nv + 1)]
+
+    def _level_qp(self, k: int, level: int, d: int) -> Any:
+        key = (k, level, d)
+        if key not in self._level_qps:
+            self._level_qps[key] = self.new_qp(d, self._nv if level == 0 else 2 * self._nv)
+        return self._level_qps[key]
 
     def _pick(self, schedule: Any) -> int:
         """The order of this step: ``floor(s n_orders)``, the last for ``s = 1``."""
@@ -139,70 +161,115 @@ class HQPController(QPController):
 
     def torques(self, kin: Kinematics, terms: TaskStack, alpha: np.ndarray) -> Torques | np.ndarray:
         k = self._pick(alpha[0])
-        nv, eye, w = self._nv, np.eye(self._nv), self.regularization
         mass, bias = kin.inertia, kin.bias
         lo, hi = self._bounds(kin)
-        x = np.zeros(nv)
-        rows: list[np.ndarray] = []  # the levels above, their rows in order
+        low, up = -self._effort - bias, self._effort - bias
+        relaxed = self.last_relaxation = relax(self._elastic, lo, hi, mass, low, up)
+        if relaxed is None:
+            return self._fallback(kin, "level 0 (the limits): the elastic QP failed on non-finite limits")
+        x, why = self._cascade(terms, k, mass, relaxed.lower, relaxed.upper, low, up)
+        if x is None:
+            return self._fallback(kin, why)
+        u = cast("np.ndarray", np.clip(kin.inertia_times(x) + bias, -self._effort, self._effort))
+        if not relaxed.feasible:
+            return Torques(u, describe(relaxed, self._joint_names, self._bounds.sources(kin)))
+        return u
+
+    def _cascade(
+        self,
+        terms: TaskStack,
+        k: int,
+        mass: np.ndarray,
+        lo: np.ndarray,
+        hi: np.ndarray,
+        low: np.ndarray,
+        up: np.ndarray,
+    ) -> tuple[np.ndarray | None, str | None]:
+        """The acceleration order ``k``'s levels choose within the (moved) bounds, or ``None``
+        with the level that failed."""
+        w, x, above = self.regularization, np.zeros(self._nv), np.zeros((0, self._nv))
+        self.last_levels: list[np.ndarray] = []  # each level's acceleration, for the reference checks
         for level, task in enumerate(self._order_indices[k]):
+            basis = null_basis(above, self.rank_tol) if level else self._eye
+            d = basis.shape[1]
+            if d == 0:  # the rows above span every direction (a posture task): nothing is left
+                break
             A, b = terms.A[terms.slices[task]], terms.b[terms.slices[task]]
-            basis = orthonormalised(rows, self.rank_tol, nv)[0] if rows else np.zeros((0, nv))
-            N = eye - basis.T @ basis  # null space of the levels above
-            AN = A @ N
-            H = 2.0 * (AN.T @ AN + w * eye)
-            g = 2.0 * AN.T @ (A @ x - b)
-            C = np.vstack([N, mass @ N])
-            mx = mass @ x
-            # y = 0 is feasible (x met every bound above): rounding must not make it look otherwise
-            lower = np.minimum(np.concatenate([lo - x, -self._effort - bias - mx]), 0.0)
-            upper = np.maximum(np.concatenate([hi - x, self._effort - bias - mx]), 0.0)
-            y, why = self._level_qps[k][level].solve(H, g, C, lower, upper, -self._free, self._free)
-            if y is None:
-                return self._fallback(kin, f"level {level + 1} ({terms.tasks[task].name}): {why}")
-            x = x + N @ y
-            rows.extend(A)
-        return cast("np.ndarray", np.clip(kin.inertia_times(x) + bias, -self._effort, self._effort))
+            AZ = A @ basis
+            H = 2.0 * (AZ.T @ AZ + w * self._eye[:d, :d])
+            g = 2.0 * AZ.T @ (A @ x - b)
+            qp = self._level_qp(k, level, d)
+            if level == 0:  # Z = I, x = 0: the joint bounds as the box
+                z, why = qp.solve(H, g, mass, low, up, lo, hi)
+            else:
+                free, mx = self._free[d], mass @ x
+                C = np.vstack([basis, mass @ basis])
+                lower, upper = rounding_allowed(np.concatenate([lo - x, low - mx]), np.concatenate([hi - x, up - mx]))
+                z, why = qp.solve(H, g, C, lower, upper, -free, free)
+            if z is None:
+                return None, f"level {level + 1} ({terms.tasks[task].name}): {why}"
+            x = x + basis @ z
+            self.last_levels.append(x)
+            above = np.vstack([above, A])
+        return x, None
 
     # -- symbolic form ---------------------------------------------------------------------------
     def symbolic_torques(
         self, skin: SymbolicKinematics, terms: SymbolicTaskStack, alpha: ca.SX, params: ca.SX, qp: SymbolicQP
     ) -> ca.SX:
-        orders = self._order_indices
-        if len(orders) == 1:
-            torque, failed = self._symbolic_cascade(skin, terms, orders[0], qp)
-        else:  # only the scheduled order's QPs run: floor(s n_orders), the last for s = 1
-            index = ca.fmin(ca.floor(alpha[0] * len(orders)), len(orders) - 1)
-            torque, failed = qp.select(
-                index,
-                [lambda sub, order=order: list(self._symbolic_cascade(skin, terms, order, sub)) for order in orders],
-            )
-        qp.report(failed)
-        return self.symbolic_limited(skin, torque, failed)
-
-    def _symbolic_cascade(
-        self, skin: SymbolicKinematics, terms: SymbolicTaskStack, order: Sequence[int], qp: SymbolicQP
-    ) -> tuple[ca.SX, ca.SX]:
-        """The torques of one order's cascade, and whether any of its QPs failed (symbolic)."""
         nv = skin.theta.shape[0]
-        eye, w = ca.SX.eye(nv), self.regularization
         mass, bias = skin.inertia, skin.bias
         lo, hi = self.symbolic_bounds(skin)
         effort = self.symbolic_effort(skin)
-        free = ca.DM.ones(nv) * BIG  # no box on y (the QP treats huge bounds as none)
-        x = ca.SX.zeros(nv)
-        basis: list[ca.SX] = []
-        failed = ca.SX(0)
-        for task in order:
+        low, up = -effort - bias, effort - bias
+        H, g, C, lower, upper, lbx, ubx = symbolic_elastic_data(lo, hi, mass, low, up)
+        solution, elastic_failed, _ = qp.solve(H, g, C, lower, upper, lbx, ubx)
+        slack = ca.fmax(solution[nv:], 0.0)
+        short = ca.mmax(slack) > symbolic_slack_tol(lo, hi)
+        bounds = (lo - slack, hi + slack, low, up)
+        orders = self._order_indices
+        if len(orders) == 1:
+            x, failed = self._symbolic_cascade(skin, terms, 0, bounds, qp)
+        else:  # only the scheduled order's QPs run: floor(s n_orders), the last for s = 1
+            index = ca.fmin(ca.floor(alpha[0] * len(orders)), len(orders) - 1)
+            x, failed = qp.select(
+                index,
+                [
+                    lambda sub, k=k: list(self._symbolic_cascade(skin, terms, k, bounds, sub))
+                    for k in range(len(orders))
+                ],
+            )
+        failed = ca.logic_or(failed, elastic_failed)
+        qp.report(ca.logic_or(failed, short))
+        return self.symbolic_limited(skin, mass @ x + bias, failed)
+
+    def _symbolic_cascade(
+        self, skin: SymbolicKinematics, terms: SymbolicTaskStack, k: int, bounds: tuple[ca.SX, ...], qp: SymbolicQP
+    ) -> tuple[ca.SX, ca.SX]:
+        """The acceleration of order ``k``'s cascade, and whether any of its QPs failed (symbolic:
+        each level over ``y`` in R^nv with ``qdd = x + N y``, :func:`~.null_space.symbolic_null_projector`)."""
+        nv = skin.theta.shape[0]
+        w, mass = self.regularization, skin.inertia
+        lo, hi, low, up = bounds
+        x, row_basis, failed = ca.SX.zeros(nv), ca.SX(nv, 0), ca.SX(0)
+        for level, task in enumerate(self._order_indices[k]):
             a_k, b_k = terms.blocks[task]
-            N = eye - sum((u @ u.T for u in basis), ca.SX.zeros(nv, nv))  # null space of the levels above
-            AN = a_k @ N
-            H = 2.0 * (AN.T @ AN + w * eye)
+            columns = [row_basis[:, c] for c in range(row_basis.shape[1])]
+            N = symbolic_null_projector(columns, nv) if level else None
+            AN = a_k if N is None else a_k @ N
+            H = 2.0 * (AN.T @ AN + w * ca.SX.eye(nv))
             g = 2.0 * AN.T @ (a_k @ x - b_k)
-            mx = mass @ x
-            lower = ca.fmin(ca.vertcat(lo - x, -effort - bias - mx), 0.0)  # y = 0 stays feasible
-            upper = ca.fmax(ca.vertcat(hi - x, effort - bias - mx), 0.0)
-            y, level_failed, _ = qp.solve(H, g, ca.vertcat(N, mass @ N), lower, upper, -free, free)
-            x = x + N @ y
+            if N is None:
+                x, level_failed, _ = qp.solve(H, g, mass, low, up, lo, hi)
+            else:
+                free = ca.DM.ones(nv) * BIG  # no box on y (the QP treats huge bounds as none)
+                C = ca.vertcat(N, mass @ N)
+                lower, upper = rounding_allowed(ca.vertcat(lo - x, low - mass @ x), ca.vertcat(hi - x, up - mass @ x))
+                y, level_failed, (N, x) = qp.solve(H, g, C, lower, upper, -free, free, carry=[N, x])
+                x = x + N @ y
             failed = ca.logic_or(failed, level_failed)
-            basis += symbolic_orthonormalised(basis, [a_k[r, :].T for r in range(a_k.shape[0])], self.rank_tol)
-        return mass @ x + bias, failed
+            new = symbolic_orthonormalised(columns, [a_k[r, :].T for r in range(a_k.shape[0])], self.rank_tol)
+            row_basis = ca.horzcat(row_basis, *new)
+            if spans_everything(a_k):  # a posture task: nothing is left to the levels below
+                break
+        return x, failed

@@ -21,6 +21,7 @@ from ..stack import TaskStack
 from ..symbolic import SymbolicKinematics
 from .base import Controller, StatedQP, Torques
 from .bounds import AccelerationBounds
+from .elastic import diagnose
 from .qp_solvers import DaqpQP, QpsolversQP, WarmQP, make_qp, qp_solver_names
 
 
@@ -145,10 +146,21 @@ class QPController(Controller):
             robot, self.period, self.horizon, velocity=self.velocity_limits, position=self.joint_limits
         )
         self._effort = np.asarray(robot.effort_limit, dtype=float)
+        self._joint_names = list(robot.joint_names)[-robot.nv :]
+        self._diagnosis: DaqpQP | None = None
 
     def _fallback(self, kin: Kinematics, why: str | None) -> Torques:
-        """The torque applied when the QP fails: gravity compensation clipped to the limits."""
-        return Torques(np.clip(kin.bias, -self._effort, self._effort), why or "the QP failed")
+        """The torque applied when the QP fails: gravity compensation clipped to the limits; the
+        reason says what the solver said and, from an elastic re-solve (:func:`.elastic.diagnose`),
+        which limits conflict, or that they do not and the solver's report was false."""
+        u = np.clip(kin.bias, -self._effort, self._effort)
+        if self._diagnosis is None:
+            self._diagnosis = DaqpQP(2 * len(u), 3 * len(u))
+        lo, hi = self._bounds(kin)
+        bias = kin.bias
+        low, up = -self._effort - bias, self._effort - bias
+        cause = diagnose(self._diagnosis, lo, hi, kin.inertia, low, up, self._joint_names, self._bounds.sources(kin))
+        return Torques(u, f"{why or 'the QP failed'}; {cause}")
 
     @staticmethod
     def symbolic_effort(skin: SymbolicKinematics) -> ca.DM:

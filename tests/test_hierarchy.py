@@ -1,0 +1,203 @@
+"""The strict hierarchy checked against independent derivations: each level against a general QP
+solver in the full space (the higher levels' task accelerations as equality constraints), the
+stated bounds against an LP, the elastic QP's slack against the LP of the least shortfall, and
+the null-space bases' identities."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import qpsolvers
+from scipy import sparse
+from scipy.optimize import linprog
+
+from softprio_qp.controllers.base import as_torques
+from softprio_qp.controllers.elastic import relax
+from softprio_qp.controllers.null_space import null_basis, symbolic_null_projector
+from softprio_qp.controllers.qp_solvers import DaqpQP
+from softprio_qp.problem import Problem
+from softprio_qp.rollout import RolloutEngine
+from softprio_qp.testing import random_state
+
+#: The missions whose stated bounds the random states probe (the standard benchmark's arms).
+ARMS = ["jaco-wall", "kuka-table", "panda-shelf", "iiwa-ball", "ur5-via"]
+
+
+def _step(engine, q, qd, step):
+    """The hqp step at ``(q, qd)``: its torques record, and the limits it was given."""
+    scenario, kin, controller = engine.scenario, engine.kin, engine.controller
+    kin.update(scenario.q0, np.asarray(scenario.qd0))
+    for task in engine.tasks:
+        task.reset(kin, engine.times)
+    controller.reset(scenario.robot, engine.tasks, scenario.dt)
+    kin.update(q, qd)
+    engine.stack.update(kin, step)
+    torques = as_torques(controller.torques(kin, engine.stack, np.array([0.5])))
+    lo, hi = controller._bounds(kin)
+    effort = np.asarray(scenario.robot.effort_limit, dtype=float)
+    return torques, lo, hi, kin.inertia, -effort - kin.bias, effort - kin.bias
+
+
+def _lp_feasible(lo, hi, mass, low, up) -> bool:
+    """Whether some qdd meets the bounds and the torque rows (HiGHS, an LP: no QP solver)."""
+    bounds = [(a if np.isfinite(a) else None, b if np.isfinite(b) else None) for a, b in zip(lo, hi)]
+    res = linprog(
+        np.zeros(len(lo)), A_ub=np.vstack([mass, -mass]), b_ub=np.concatenate([up, -low]), bounds=bounds, method="highs"
+    )
+    return res.status == 0
+
+
+@pytest.mark.parametrize("mission", ARMS)
+def test_hqp_keeps_every_stated_bound_wherever_the_bounds_can_be_met(mission):
+    """At random states (fast ones, where braking bounds bind), every state whose stated bounds an
+    LP finds feasible gets an acceleration inside them; every other state is reported, naming the
+    conflict."""
+    engine = RolloutEngine(Problem.of(mission, "hqp"))
+    robot = engine.scenario.robot
+    rng = np.random.default_rng(7)
+    feasible = 0
+    for _ in range(60):
+        q, qd = random_state(robot, rng, speed=1.0)
+        torques, lo, hi, mass, low, up = _step(engine, q, qd, int(rng.integers(engine.scenario.n_steps)))
+        qdd = np.linalg.solve(mass, torques.u - engine.kin.bias)
+        scale = 1.0 + np.abs(np.concatenate([lo[np.isfinite(lo)], hi[np.isfinite(hi)]])).max()
+        if _lp_feasible(lo, hi, mass, low, up):
+            feasible += 1
+            assert torques.failure is None
+            assert np.all(qdd >= lo - 1e-6 * scale) and np.all(qdd <= hi + 1e-6 * scale)
+        else:
+            assert torques.failure is not None and torques.failure.startswith("the limits conflict: joint ")
+    assert feasible >= 30
+
+
+def _reference_levels(controller, stack, order, lo, hi, mass, low, up):
+    """Each level of ``order`` solved in the full space by Clarabel (an interior point method):
+    ``min |A_k qdd - b_k|^2 + eps |qdd - x_k|^2`` with every higher level's rows held at their
+    accelerations (``A_j qdd = A_j x_k``, the rows' span from an SVD), the bounds and the torque
+    rows."""
+    w, nv = controller.regularization, mass.shape[0]
+    x, points, above = np.zeros(nv), [], np.zeros((0, nv))
+    for task in order:
+        A, b = stack[task]
+        if above.shape[0]:
+            _, sv, vt = np.linalg.svd(above)
+            span = vt[: int(np.sum(sv > 1e-9 * sv[0]))]
+        else:
+            span = np.zeros((0, nv))
+        if span.shape[0] == nv:
+            break
+        P = 2.0 * (A.T @ A + w * np.eye(nv))
+        g = -2.0 * (A.T @ b + w * x)
+        G = np.vstack([mass, -mass])
+        h = np.concatenate([up, -low])
+        y = qpsolvers.solve_qp(
+            sparse.csc_matrix(P), g, sparse.csc_matrix(G), h,
+            sparse.csc_matrix(span) if span.shape[0] else None, span @ x if span.shape[0] else None,
+            lb=lo, ub=hi, solver="clarabel", tol_gap_abs=1e-12, tol_gap_rel=1e-12, tol_feas=1e-12,
+        )  # fmt: skip
+        assert y is not None
+        x = np.asarray(y)
+        points.append(x)
+        above = np.vstack([above, A])
+    return points
+
+
+@pytest.mark.parametrize("mission", ["kuka-table", "jaco-wall"])
+def test_each_level_is_the_optimum_of_the_full_space_problem_with_the_levels_above_held(mission):
+    engine = RolloutEngine(Problem.of(mission, "hqp"))
+    robot, controller = engine.scenario.robot, engine.controller
+    orders = controller.resolve_orders(engine.tasks)
+    order = orders[min(len(orders) // 2, len(orders) - 1)]  # the one the schedule 0.5 runs
+    rng = np.random.default_rng(3)
+    compared = 0
+    for _ in range(12):
+        q, qd = random_state(robot, rng, speed=0.3)
+        torques, lo, hi, mass, low, up = _step(engine, q, qd, int(rng.integers(engine.scenario.n_steps)))
+        if torques.failure is not None:
+            continue
+        reference = _reference_levels(controller, engine.stack, order, lo, hi, mass, low, up)
+        assert len(reference) == len(controller.last_levels)
+        for ours, theirs in zip(controller.last_levels, reference):
+            np.testing.assert_allclose(ours, theirs, atol=1e-6 * (1.0 + np.abs(theirs).max()))
+        compared += 1
+    assert compared >= 6
+
+
+def test_the_elastic_slack_is_zero_when_the_limits_can_be_met_and_the_least_shortfall_otherwise():
+    """Against the LP ``min sum(s)`` over the same rows (HiGHS)."""
+    rng = np.random.default_rng(5)
+    solver = DaqpQP(8, 12)
+    seen = {True: 0, False: 0}
+    for _ in range(40):
+        n = 4
+        root = rng.normal(size=(n, n))
+        mass = root @ root.T + n * np.eye(n)
+        centre = rng.normal(0.0, 15.0, n)
+        lo, hi = centre - rng.uniform(0.0, 5.0, n), centre + rng.uniform(0.0, 5.0, n)
+        bias, effort = rng.normal(0.0, 5.0, n), rng.uniform(20.0, 300.0, n)
+        low, up = -effort - bias, effort - bias
+        relaxation = relax(solver, lo, hi, mass, low, up)
+        c = np.concatenate([np.zeros(n), np.ones(n)])
+        eye, zero = np.eye(n), np.zeros((n, n))
+        A_ub = np.block([[-eye, -eye], [eye, -eye], [mass, zero], [-mass, zero]])
+        b_ub = np.concatenate([-lo, hi, up, -low])
+        lp = linprog(c, A_ub=A_ub, b_ub=b_ub, bounds=[(None, None)] * n + [(0, None)] * n, method="highs")
+        assert lp.status == 0
+        feasible = lp.fun <= 1e-9 * (1.0 + np.abs(centre).max())
+        seen[feasible] += 1
+        assert relaxation.feasible == feasible
+        np.testing.assert_allclose(relaxation.slack.sum(), lp.fun, atol=1e-6 * (1.0 + lp.fun))
+        if feasible:
+            assert np.all(relaxation.slack == 0.0)
+    assert seen[True] >= 5 and seen[False] >= 5
+
+
+def test_the_null_space_bases_are_orthonormal_annihilate_the_rows_above_and_see_their_rank(rng):
+    """Against the SVD: the basis spans what the rows leave free, also where they are dependent
+    (the freed directions of a singular state), and the symbolic twin spans the same space."""
+    import casadi as ca
+
+    from softprio_qp.controllers.projectors import symbolic_orthonormalised
+
+    nv = 7
+    independent = rng.normal(size=(3, nv))
+    singular = np.vstack([independent[:2], 2.0 * independent[0] - independent[1]])  # rank 2
+    for rows, rank in ((independent, 3), (singular, 2)):
+        basis = null_basis(rows, 1e-6)
+        assert basis.shape == (nv, nv - rank)
+        np.testing.assert_allclose(basis.T @ basis, np.eye(nv - rank), atol=1e-12)
+        np.testing.assert_allclose(rows @ basis, 0.0, atol=1e-12)
+        vt = np.linalg.svd(rows)[2]
+        np.testing.assert_allclose(basis @ basis.T, vt[rank:].T @ vt[rank:], atol=1e-10)
+        columns = symbolic_orthonormalised([], [ca.SX(ca.DM(r)) for r in rows], 1e-6)
+        projector = np.asarray(ca.DM(ca.evalf(symbolic_null_projector(columns, nv))))
+        np.testing.assert_allclose(projector, basis @ basis.T, atol=1e-10)
+
+
+def test_uf_qp_tells_conflicting_limits_from_a_false_solver_report(monkeypatch):
+    engine = RolloutEngine(Problem.of("jaco-wall", "uf-qp"))
+    robot, controller = engine.scenario.robot, engine.controller
+    rng = np.random.default_rng(1)
+    conflict = false_report = None
+    for _ in range(40):
+        q, qd = random_state(robot, rng, speed=1.0)
+        scenario, kin = engine.scenario, engine.kin
+        kin.update(scenario.q0, np.asarray(scenario.qd0))
+        for task in engine.tasks:
+            task.reset(kin, engine.times)
+        controller.reset(robot, engine.tasks, scenario.dt)
+        kin.update(q, qd)
+        engine.stack.update(kin, 0)
+        alpha = np.full(controller.profiles(len(engine.tasks)), 0.5)
+        result = as_torques(controller.torques(kin, engine.stack, alpha))
+        if result.failure is not None and conflict is None:
+            conflict = result.failure
+        if result.failure is None and false_report is None:
+            with monkeypatch.context() as patch:
+                patch.setattr(controller._qp, "solve", lambda *a: (None, "a solver's false report"))
+                false_report = as_torques(controller.torques(kin, engine.stack, alpha)).failure
+        if conflict and false_report:
+            break
+    assert conflict is not None and "the limits conflict: joint " in conflict and "limit asks qdd" in conflict
+    assert false_report is not None and "a solver's false report; the solver reported a failure" in false_report
+    assert "can all be met" in false_report
