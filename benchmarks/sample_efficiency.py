@@ -155,11 +155,13 @@ def summarise(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
     return table
 
 
-def feasibility(runs: int, workers: int) -> list[dict[str, Any]]:
+FEASIBILITY_OPTIMIZERS = ("cmaes", "cmaes-constrained", "cmaes-1p1-constrained")
+
+
+def feasibility(runs: int, workers: int, names: tuple[str, ...] = FEASIBILITY_OPTIMIZERS) -> list[dict[str, Any]]:
     """jaco-wall uf from ``runs`` random starts, 80 generations' worth of rollouts each."""
     scenario = scenarios.make("jaco-wall")
     pop = default_popsize(scenario.manual_for("uf").size)
-    names = ("cmaes", "cmaes-constrained", "cmaes-1p1-constrained")
     with ProcessPoolExecutor(workers) as pool:
         futures = {(n, s): pool.submit(one_run, scenario, "uf", n, "random", s, 80 * pop, pop)
                    for n in names for s in range(runs)}  # fmt: skip

@@ -144,7 +144,7 @@ class RolloutEngine:
             stack.update(kin, k)
             u, why = as_torques(controller.torques(kin, stack, alpha[k]))
             if why is not None and failure is None:  # the first failure is reported
-                failure = (k, "qp-failed", why)
+                failure = (k, "qp-failed", f"{why} at t = {times[k]:.2f} s")
                 if self.stop_on_violation:
                     break
             try:

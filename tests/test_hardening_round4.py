@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
 from softprio_qp import Problem, learn, scenarios
@@ -271,12 +271,25 @@ ANYTHING = st.one_of(
 ENTRY_POINTS = ["problem-scenario", "problem-controller", "problem-options", "rollout-params", "plant", "dynamics"]
 
 
+def _a_long_valid_run(field: str, value: object) -> bool:
+    """A count the run accepts and that would make it long (a legitimate run, not an error path:
+    a property test cannot afford a thousand generations per example)."""
+    from softprio_qp.run_config import MAX_GENERATIONS, MAX_POPSIZE
+
+    if not isinstance(value, int) or isinstance(value, bool):
+        return False
+    return (field == "generations" and 3 < value <= MAX_GENERATIONS) or (
+        field == "popsize" and 8 < value <= MAX_POPSIZE
+    )
+
+
 @settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(
     field=st.sampled_from(["generations", "popsize", "sigma0", "seed", "init", "optimizer", "optimizer_options"]),
     value=ANYTHING,
 )
 def test_learn_with_any_search_value_raises_only_the_projects_errors(field, value):
+    assume(not _a_long_valid_run(field, value))
     short = scenarios.make("kuka-table").with_horizon(0.1)
     search = Search(generations=1, popsize=2)
     try:

@@ -153,6 +153,29 @@ def test_one_plus_one_shrinks_its_steps_along_a_violated_constraint():
     assert covariance[0, 0] < 0.5 * np.median(np.diag(covariance)[1:])
 
 
+def test_one_plus_one_adapts_its_step_on_the_smoothed_success_rate():
+    """Arnold & Hansen 2012: P_succ <- (1 - c_P) P_succ + c_P 1[success] (c_P = 1/12, from the
+    target 2/11), sigma <- sigma exp((P_succ - P) / (d (1 - P))), d = 1 + n/2. Derived by hand for
+    n = 4 (d = 3): one success from the target rate multiplies sigma by exp(c_P / d) = 1.0282
+    (the raw indicator would give exp(1/d) = 1.3956); then a failure fades the rate by 11/12 and
+    multiplies sigma by exp((P_2 - P) / (d (1 - P))), P_2 below the target."""
+    opt = optimizers.make("cmaes-1p1-constrained", x0=np.array([3.0, 0, 0, 0]), sigma0=0.5, seed=0)
+    opt.tell(opt.ask(), [_constrained_quadratic(np.array([3.0, 0, 0, 0]))])  # the start, feasible
+    sigma = opt.sigma
+    assert sigma == 0.5  # the start's evaluation adapts nothing
+    opt.ask()
+    opt.tell([np.array([2.0, 0, 0, 0])], [_constrained_quadratic(np.array([2.0, 0, 0, 0]))])  # better
+    p, c, d = 2.0 / 11.0, 1.0 / 12.0, 3.0
+    rate = (1 - c) * p + c
+    assert opt.success_rate == pytest.approx(rate, rel=1e-12)
+    assert opt.sigma == pytest.approx(sigma * np.exp(c / d), rel=1e-12)
+    sigma = opt.sigma
+    opt.ask()
+    opt.tell([np.array([2.5, 0, 0, 0])], [_constrained_quadratic(np.array([2.5, 0, 0, 0]))])  # worse
+    rate = (1 - c) * rate
+    assert opt.sigma == pytest.approx(sigma * np.exp((rate - p) / (d * (1 - p))), rel=1e-12)
+
+
 @pytest.mark.parametrize(
     ("name", "option", "message"),
     [

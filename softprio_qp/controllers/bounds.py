@@ -14,29 +14,42 @@ from ..symbolic import SymbolicKinematics
 from ..symbolic_qp import DAQP_PRIMAL_TOL, FEASIBILITY_TOL
 from ..twins import Matrix
 
+#: The margin a bound within the solver's tolerance of ``z = 0`` is set to, as a fraction of
+#: that tolerance (:func:`rounding_allowed`).
+INSIDE = 0.01
+
 
 @overload
-def rounding_allowed(lower: np.ndarray, upper: np.ndarray) -> tuple[np.ndarray, np.ndarray]: ...
+def rounding_allowed(lower: np.ndarray, upper: np.ndarray, norms: np.ndarray) -> tuple[np.ndarray, np.ndarray]: ...
 @overload
-def rounding_allowed(lower: ca.SX, upper: ca.SX) -> tuple[ca.SX, ca.SX]: ...
-def rounding_allowed(lower: Matrix, upper: Matrix) -> tuple[Matrix, Matrix]:
-    """Rows ``lower <= C z <= upper`` that ``z = 0`` should meet (the point of a QP solved before):
-    a side that misses 0 by no more than a solved QP may miss its bounds (DAQP's primal tolerance
-    plus :data:`~softprio_qp.symbolic_qp.FEASIBILITY_TOL` relative, as
-    :meth:`~softprio_qp.symbolic_qp.RecordedQP.solve_mx` judges) is moved onto 0; a larger miss is
-    left, to fail (both forms; an infinite side is at or beyond :data:`BIG`)."""
-    if isinstance(lower, ca.SX) and isinstance(upper, ca.SX):
+def rounding_allowed(lower: ca.SX, upper: ca.SX, norms: ca.SX) -> tuple[ca.SX, ca.SX]: ...
+def rounding_allowed(lower: Matrix, upper: Matrix, norms: Matrix) -> tuple[Matrix, Matrix]:
+    """Rows ``lower <= C z <= upper`` (``norms`` the rows' norms) that ``z = 0`` (the point of a QP
+    solved before) meets up to the solver's tolerance, with ``z = 0`` strictly inside them.
+
+    The tolerance ``tol`` is what a solved QP may miss its bounds by (DAQP's primal tolerance plus
+    :data:`~softprio_qp.symbolic_qp.FEASIBILITY_TOL` relative, as
+    :meth:`~softprio_qp.symbolic_qp.RecordedQP.solve_mx` judges). A side within ``tol`` of 0 (the
+    level above ended on that bound) is set ``INSIDE * tol`` times the row's norm beyond 0, so
+    that two rows tight at ``z = 0`` do not pin the level to a slab thinner than DAQP resolves
+    (antiparallel rows of two joints on their bounds made it report a feasible level
+    infeasible), while ``z`` moves by at most that much through it; a side further than ``tol``
+    on the wrong side is left, to fail. Both forms; an infinite side is at or beyond :data:`BIG`.
+    """
+    if isinstance(lower, ca.SX) and isinstance(upper, ca.SX) and isinstance(norms, ca.SX):
         sides = ca.fabs(ca.vertcat(lower, upper))
         tol = DAQP_PRIMAL_TOL + FEASIBILITY_TOL * (1.0 + ca.mmax(ca.if_else(sides < 0.5 * BIG, sides, 0.0)))
+        inside = INSIDE * tol * norms
         return (
-            ca.if_else(ca.logic_and(lower > 0.0, lower <= tol), 0.0, lower),
-            ca.if_else(ca.logic_and(upper < 0.0, upper >= -tol), 0.0, upper),
+            ca.if_else(ca.logic_and(lower > -inside, lower <= tol), -inside, lower),
+            ca.if_else(ca.logic_and(upper < inside, upper >= -tol), inside, upper),
         )
-    assert isinstance(lower, np.ndarray) and isinstance(upper, np.ndarray)
+    assert isinstance(lower, np.ndarray) and isinstance(upper, np.ndarray) and isinstance(norms, np.ndarray)
     magnitudes = np.abs(np.concatenate([lower, upper]))
     limit = DAQP_PRIMAL_TOL + FEASIBILITY_TOL * (1.0 + float(magnitudes[np.isfinite(magnitudes)].max(initial=0.0)))
-    lower = np.where((lower > 0.0) & (lower <= limit), 0.0, lower)
-    return lower, np.where((upper < 0.0) & (upper >= -limit), 0.0, upper)
+    margin = INSIDE * limit * norms
+    lower = np.where((lower > -margin) & (lower <= limit), -margin, lower)
+    return lower, np.where((upper < margin) & (upper >= -limit), margin, upper)
 
 
 class AccelerationBounds:

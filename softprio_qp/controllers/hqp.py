@@ -23,9 +23,9 @@ an orthonormal basis of the null space of their rows (:mod:`.null_space`: full c
 and ``x_{k+1} = x_k + Z_k z``: every level above keeps its task acceleration exactly
 (``A_j Z_k = 0``), and ``z = 0`` (the level above's answer) is feasible, so no level can be
 made infeasible by the ones below — up to the solver's tolerance: the level above meets its
-rows to DAQP's primal tolerance, so a row that ``z = 0`` misses by no more than a solved QP may miss
-is moved onto it (:func:`~.bounds.rounding_allowed`), and a larger miss is the level's failure.
-Its reference is the same level in the full space, the
+rows to DAQP's primal tolerance, so a row that ``z = 0`` meets to within it is held with
+``z = 0`` just inside (:func:`~.bounds.rounding_allowed`), and a larger miss is the level's
+failure. Its reference is the same level in the full space, the
 higher levels' optimal task accelerations as equality constraints
 (``tests/test_hierarchy.py``). Once the rows above span every direction (``d_k = 0``, a posture
 task) the levels below have nothing left to move and are not solved.
@@ -204,7 +204,9 @@ class HQPController(QPController):
             else:
                 free, mx = self._free[d], mass @ x
                 C = np.vstack([basis, mass @ basis])
-                lower, upper = rounding_allowed(np.concatenate([lo - x, low - mx]), np.concatenate([hi - x, up - mx]))
+                lower, upper = rounding_allowed(
+                    np.concatenate([lo - x, low - mx]), np.concatenate([hi - x, up - mx]), np.linalg.norm(C, axis=1)
+                )
                 z, why = qp.solve(H, g, C, lower, upper, -free, free)
             if z is None:
                 return None, f"level {level + 1} ({terms.tasks[task].name}): {why}"
@@ -264,7 +266,10 @@ class HQPController(QPController):
             else:
                 free = ca.DM.ones(nv) * BIG  # no box on y (the QP treats huge bounds as none)
                 C = ca.vertcat(N, mass @ N)
-                lower, upper = rounding_allowed(ca.vertcat(lo - x, low - mass @ x), ca.vertcat(hi - x, up - mass @ x))
+                norms = ca.sqrt(ca.sum2(C * C))
+                lower, upper = rounding_allowed(
+                    ca.vertcat(lo - x, low - mass @ x), ca.vertcat(hi - x, up - mass @ x), norms
+                )
                 y, level_failed, (N, x) = qp.solve(H, g, C, lower, upper, -free, free, carry=[N, x])
                 x = x + N @ y
             failed = ca.logic_or(failed, level_failed)

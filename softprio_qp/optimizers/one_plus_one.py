@@ -13,18 +13,20 @@ Charbonneau et al., Humanoids 2018). One offspring per iteration, ``y = x + sigm
 * a **successful** feasible offspring (no worse than the parent) replaces it, extends the
   evolution path ``s <- (1 - c) s + sqrt(c (2 - c)) A z`` and updates the factor along it
   (the rank-one update of the (1+1)-CMA-ES in Cholesky form, Igel, Suttorp & Hansen 2006);
-* an offspring worse than the parent's fifth-last ancestor shrinks the factor along ``A z``
-  (the active update of Arnold & Hansen 2010);
-* the step size follows the success rule ``sigma <- sigma exp((1[success] - P) / (d (1 - P)))``
-  with target success rate ``P = 2/11`` and damping ``d = 1 + n/2``.
+* an offspring worse than its fifth-order ancestor (the parent four replacements before the
+  current one) shrinks the factor along ``A z`` (the active update of Arnold & Hansen 2010);
+* the step size follows the smoothed success rule of the (1+1)-CMA-ES: every feasible offspring
+  updates the success rate ``P_succ <- (1 - c_P) P_succ + c_P 1[success]`` (``c_P = 1/12``,
+  starting at the target) and then ``sigma <- sigma exp((P_succ - P) / (d (1 - P)))``, with
+  target success rate ``P = 2/11`` and damping ``d = 1 + n/2``. (An earlier version adapted
+  ``sigma`` on the raw indicator ``1[success]``: a noisier rule than the published one.)
 
 Constants (``n`` parameters): ``c = 2 / (n + 2)``, ``c_cov+ = 2 / (n^2 + 6)``,
-``c_cov- = 0.4 / (n^1.6 + 1)``, ``c_c = 1 / (n + 2)``, ``beta = 0.1 / (n + 2)``.
+``c_cov- = 0.4 / (n^1.6 + 1)``, ``c_c = 1 / (n + 2)``, ``beta = 0.1 / (n + 2)``, ``c_P = 1/12``.
 
-This module was written from the published algorithm as we know it, not from anyone's code, and
-without the paper at hand this session to check every constant against it; a difference would
-be a constant above, each an attribute of the optimiser (``damping``, ``c_path``, ``c_plus``,
-``c_minus``, ``c_constraint``, ``beta``, ``target_success``).
+This module was written from the published algorithm, not from anyone's code; each constant is
+an attribute of the optimiser (``damping``, ``c_path``, ``c_plus``, ``c_minus``,
+``c_constraint``, ``beta``, ``target_success``, ``c_success``).
 
 The method assumes a feasible start, which a random profile seldom is (none of jaco-wall's).
 Until a first feasible offspring is seen, the same (1+1)-CMA-ES minimises the summed violation
@@ -68,6 +70,8 @@ class OnePlusOneConstrained(Optimizer):
     name = "cmaes-1p1-constrained"
     uses_constraints = True
     target_success = 2.0 / 11.0
+    #: the smoothing of the success rate (Arnold & Hansen 2012's ``c_P``)
+    c_success = 1.0 / 12.0
 
     def __init__(self, start: Start, min_sigma: float = 1e-10) -> None:
         self.x = check_start(start.x0, start.sigma0, self.name).copy()
@@ -80,6 +84,7 @@ class OnePlusOneConstrained(Optimizer):
         self.c_constraint = 1.0 / (n + 2.0)
         self.beta = 0.1 / (n + 2.0)
         self.sigma = float(start.sigma0)
+        self.success_rate = self.target_success
         self.min_sigma = float(min_sigma)
         self.factor = np.eye(n)
         self.path = np.zeros(n)
@@ -181,5 +186,8 @@ class OnePlusOneConstrained(Optimizer):
         self.factor = self.factor - self.beta / int(violated.sum()) * change
 
     def _adapt_sigma(self, success: bool) -> None:
-        p = self.target_success
-        self.sigma *= float(np.exp((float(success) - p) / (self.damping * (1.0 - p))))
+        """The smoothed success rule: the success rate fades towards this offspring's outcome,
+        and the step size grows when it is above the target, shrinks when below."""
+        p, c = self.target_success, self.c_success
+        self.success_rate = (1.0 - c) * self.success_rate + c * float(success)
+        self.sigma *= float(np.exp((self.success_rate - p) / (self.damping * (1.0 - p))))
