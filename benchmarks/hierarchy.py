@@ -150,7 +150,7 @@ def solvers(states: int, names: tuple[str, ...]) -> dict[str, Any]:
             engine = RolloutEngine(problem)
             controller, robot = engine.controller, engine.scenario.robot
             rng = np.random.default_rng(2)
-            seconds, ok, compared = [], 0, 0
+            seconds, ok, compared, no_reference = [], 0, 0, 0
             for _ in range(states):
                 q, qd = random_state(robot, rng, speed=0.3)
                 torques, lo, hi, mass, low, up, spent = step_at(engine, q, qd, 0, 0.5)
@@ -159,6 +159,9 @@ def solvers(states: int, names: tuple[str, ...]) -> dict[str, Any]:
                     continue
                 order = controller._order_indices[controller._pick(0.5)]
                 reference = reference_levels(controller, engine.stack, order, lo, hi, mass, low, up)
+                if reference is None:
+                    no_reference += 1
+                    continue
                 compared += 1
                 ok += int(levels_agree(controller.last_levels, reference, engine.stack, order))
             rows[f"{mission}/{solver}"] = {
@@ -167,6 +170,8 @@ def solvers(states: int, names: tuple[str, ...]) -> dict[str, Any]:
                 "median_us_per_solve": 1e6 * float(np.median(seconds)),
                 "success": f"{ok}/{states}",
                 "compared": compared,
+                "failed_steps": states - compared - no_reference,
+                "no_reference": no_reference,
             }
             print(mission, solver, rows[f"{mission}/{solver}"], flush=True)
     return rows
@@ -184,14 +189,16 @@ def main() -> None:
     parts = set(args.parts.split(","))
     before = json.loads(args.json.read_text()) if args.json and args.json.exists() else {}
     out = {"machine": {"python": platform.python_version(), "processor": platform.processor()}}
-    out["bounds"] = bounds(args.states) if "bounds" in parts else before.get("bounds")
-    out["plants"] = plants() if "plants" in parts else before.get("plants")
-    solver_names = tuple(args.solvers.split(","))
-    out["solvers"] = solvers(args.solver_states, solver_names) if "solvers" in parts else before.get("solvers")
-    out["wall_s"] = time.perf_counter() - start
-    text = json.dumps(out, indent=2)
-    if args.json:
-        args.json.write_text(text + "\n")
+    runs = {
+        "bounds": lambda: bounds(args.states),
+        "plants": plants,
+        "solvers": lambda: solvers(args.solver_states, tuple(args.solvers.split(","))),
+    }
+    for part, run in runs.items():  # each part written as soon as it is done
+        out[part] = run() if part in parts else before.get(part)
+        out["wall_s"] = time.perf_counter() - start
+        if args.json:
+            args.json.write_text(json.dumps(out, indent=2) + "\n")
     if out["plants"]:
         print(json.dumps({k: v for k, v in out["plants"].items() if k != "rows"}, indent=2))
 

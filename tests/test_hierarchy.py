@@ -95,7 +95,8 @@ def reference_levels(controller, stack, order, lo, hi, mass, low, up):
             sparse.csc_matrix(span) if span.shape[0] else None, span @ x if span.shape[0] else None,
             lb=lo, ub=hi, solver="clarabel", tol_gap_abs=1e-12, tol_gap_rel=1e-12, tol_feas=1e-12,
         )  # fmt: skip
-        assert y is not None
+        if y is None:
+            return None  # Clarabel found no point (counted apart by the benchmark)
         x = np.asarray(y)
         points.append(x)
         above = np.vstack([above, A])
@@ -138,6 +139,7 @@ def test_each_level_is_the_optimum_of_the_full_space_problem_with_the_levels_abo
         if torques.failure is not None:
             continue
         reference = reference_levels(controller, engine.stack, order, lo, hi, mass, low, up)
+        assert reference is not None
         assert levels_agree(controller.last_levels, reference, engine.stack, order)
         compared += 1
     assert compared >= 6

@@ -160,20 +160,26 @@ class HQPController(QPController):
         return min(int(float(schedule) * len(self._order_indices)), len(self._order_indices) - 1)
 
     def torques(self, kin: Kinematics, terms: TaskStack, alpha: np.ndarray) -> Torques | np.ndarray:
+        """The cascade under the stated limits; where its first level finds them infeasible, the
+        elastic level 0 moves the bounds and the cascade runs again under them (the same answer as
+        always solving level 0 first: its slack is exactly 0 wherever the first level solves)."""
         k = self._pick(alpha[0])
         mass, bias = kin.inertia, kin.bias
         lo, hi = self._bounds(kin)
         low, up = -self._effort - bias, self._effort - bias
-        relaxed = self.last_relaxation = relax(self._elastic, lo, hi, mass, low, up)
-        if relaxed is None:
-            return self._fallback(kin, "level 0 (the limits): the elastic QP failed on non-finite limits")
-        x, why = self._cascade(terms, k, mass, relaxed.lower, relaxed.upper, low, up)
+        self.last_relaxation = None
+        x, why, level = self._cascade(terms, k, mass, lo, hi, low, up)
+        if x is None and level == 0:
+            relaxed = self.last_relaxation = relax(self._elastic, lo, hi, mass, low, up)
+            if relaxed is None or relaxed.feasible:  # non-finite limits, or the solver's false report
+                return self._fallback(kin, why)
+            x, why, _ = self._cascade(terms, k, mass, relaxed.lower, relaxed.upper, low, up)
+            if x is not None:
+                u = np.clip(kin.inertia_times(x) + bias, -self._effort, self._effort)
+                return Torques(u, describe(relaxed, self._joint_names, self._bounds.sources(kin)))
         if x is None:
             return self._fallback(kin, why)
-        u = cast("np.ndarray", np.clip(kin.inertia_times(x) + bias, -self._effort, self._effort))
-        if not relaxed.feasible:
-            return Torques(u, describe(relaxed, self._joint_names, self._bounds.sources(kin)))
-        return u
+        return cast("np.ndarray", np.clip(kin.inertia_times(x) + bias, -self._effort, self._effort))
 
     def _cascade(
         self,
@@ -184,9 +190,9 @@ class HQPController(QPController):
         hi: np.ndarray,
         low: np.ndarray,
         up: np.ndarray,
-    ) -> tuple[np.ndarray | None, str | None]:
-        """The acceleration order ``k``'s levels choose within the (moved) bounds, or ``None``
-        with the level that failed."""
+    ) -> tuple[np.ndarray | None, str | None, int | None]:
+        """The acceleration order ``k``'s levels choose within the bounds, or ``None`` with why
+        and the index of the level that failed."""
         w, x, above = self.regularization, np.zeros(self._nv), np.zeros((0, self._nv))
         self.last_levels: list[np.ndarray] = []  # each level's acceleration, for the reference checks
         for level, task in enumerate(self._order_indices[k]):
@@ -209,11 +215,11 @@ class HQPController(QPController):
                 )
                 z, why = qp.solve(H, g, C, lower, upper, -free, free)
             if z is None:
-                return None, f"level {level + 1} ({terms.tasks[task].name}): {why}"
+                return None, f"level {level + 1} ({terms.tasks[task].name}): {why}", level
             x = x + basis @ z
             self.last_levels.append(x)
             above = np.vstack([above, A])
-        return x, None
+        return x, None, None
 
     # -- symbolic form ---------------------------------------------------------------------------
     def symbolic_torques(

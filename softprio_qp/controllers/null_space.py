@@ -1,21 +1,20 @@
 """Orthonormal bases of a strict hierarchy's null spaces, in both forms.
 
 Level ``k`` of a strict hierarchy moves ``qdd = x_k + Z_k z`` with the columns of ``Z_k`` an
-orthonormal basis of the null space of every row above it. It is built from the rows above,
-orthonormalised in order by the projectors' modified Gram-Schmidt with its rank rule
+orthonormal basis of the null space of every row above it. Both forms start from the rows
+above, orthonormalised in order by the projectors' modified Gram-Schmidt with its rank rule
 (:func:`~.projectors.orthonormalised`: a row that depends on the ones before it is dropped),
-then the unit vectors ``e_1 .. e_nv`` orthonormalised against them by the same rule. The unit
-vectors that survive span exactly what the rows above leave free, whatever their rank: at a
-singular state (an arm stretched out, as kuka-table starts) the levels below get the
-directions the singularity frees, as a pseudo-inverse hierarchy gives them.
+``U`` (r, nv); the null space is the orthogonal complement of its rows, whatever the rank of the
+rows above: at a singular state (an arm stretched out, as kuka-table starts) the levels below get
+the directions the singularity frees, as a pseudo-inverse hierarchy gives them.
 
-The numeric form keeps only the vectors that survive, so ``Z_k`` (nv, d_k) has full column rank
-and each level's QP has ``d_k`` variables. The symbolic form cannot change a QP's size with the
-state, so it writes the same level over ``y`` in R^nv with ``qdd = x_k + N_k y`` and
-``N_k = Z_k Z_k^T = I - U^T U`` (``U`` the orthonormalised rows above, the same Gram-Schmidt):
+The numeric form takes ``Z_k`` as the last ``nv - r`` columns of the complete QR of ``U^T``
+(LAPACK's Householder), so ``Z_k`` (nv, d_k) has full column rank and each level's QP has
+``d_k`` variables. The symbolic form cannot change a QP's size with the state, so it writes the
+same level over ``y`` in R^nv with ``qdd = x_k + N_k y`` and ``N_k = Z_k Z_k^T = I - U^T U``:
 ``y = Z_k z + y_perp``, where ``y_perp`` enters no constraint and only the regularisation, so it
-is 0 at the optimum and ``z`` solves the numeric QP; DAQP's dual problem
-(``C H^-1 C^T``) is the reduced one.
+is 0 at the optimum and ``z`` solves the numeric QP; DAQP's dual problem (``C H^-1 C^T``) is the
+reduced one.
 """
 
 from __future__ import annotations
@@ -33,10 +32,11 @@ def null_basis(rows: np.ndarray, rank_tol: float) -> np.ndarray:
     nv = rows.shape[1]
     if rows.shape[0] == 0:
         return np.eye(nv)
-    candidates = [*rows, *np.eye(nv)]
-    basis, origin = orthonormalised(candidates, rank_tol, nv)
-    free = [i for i, o in enumerate(origin) if o >= rows.shape[0]]
-    return np.ascontiguousarray(basis[free].T) if free else np.zeros((nv, 0))
+    basis = orthonormalised(list(rows), rank_tol, nv)[0]
+    r = basis.shape[0]
+    if r == nv:
+        return np.zeros((nv, 0))
+    return np.ascontiguousarray(np.linalg.qr(basis.T, mode="complete")[0][:, r:])
 
 
 def symbolic_null_projector(row_basis: Sequence[ca.SX], nv: int) -> ca.SX:
