@@ -19,6 +19,10 @@ from softprio_qp.problem import Problem
 from softprio_qp.rollout import RolloutEngine
 from softprio_qp.testing import random_state
 
+#: The reference solver of the levels (an interior point method, neither DAQP's nor ProxSuite's
+#: algorithm), at tight tolerances.
+REFERENCE = {"solver": "clarabel", "tol_gap_abs": 1e-12, "tol_gap_rel": 1e-12, "tol_feas": 1e-12}
+
 #: The missions whose stated bounds the random states probe (the standard benchmark's arms).
 ARMS = ["jaco-wall", "kuka-table", "panda-shelf", "iiwa-ball", "ur5-via"]
 
@@ -93,10 +97,10 @@ def reference_levels(controller, stack, order, lo, hi, mass, low, up):
         y = qpsolvers.solve_qp(
             sparse.csc_matrix(P), g, sparse.csc_matrix(G), h,
             sparse.csc_matrix(span) if span.shape[0] else None, span @ x if span.shape[0] else None,
-            lb=lo, ub=hi, solver="clarabel", tol_gap_abs=1e-12, tol_gap_rel=1e-12, tol_feas=1e-12,
+            lb=lo, ub=hi, **REFERENCE,
         )  # fmt: skip
         if y is None:
-            return None  # Clarabel found no point (counted apart by the benchmark)
+            return None  # the reference solver found no point (counted apart by the benchmark)
         x = np.asarray(y)
         points.append(x)
         above = np.vstack([above, A])
@@ -105,8 +109,8 @@ def reference_levels(controller, stack, order, lo, hi, mass, low, up):
 
 def levels_agree(ours, reference, stack, order, tol=1e-6, margin=1e-4) -> bool:
     """Whether every level is optimal against the reference: its task's residual
-    ``|A_k qdd_k - b_k|`` no worse than the reference's by more than ``tol`` (relative) and every
-    higher task's acceleration ``A_j qdd_k`` held within ``tol``. A residual may be better than
+    ``|A_k qdd_k - b_k|`` no worse than the reference's by more than ``tol`` (relative), and every
+    higher task's acceleration held: ``A_j qdd_k = A_j qdd_j`` within ``tol``. A residual may be better than
     the reference's by up to ``margin``: the levels hold a bound the level above ended on a
     hundredth of the solver's tolerance beyond it (``bounds.rounding_allowed``), which buys a
     stiff task up to 8e-6 of its residual here. (The points themselves may differ along
@@ -118,8 +122,8 @@ def levels_agree(ours, reference, stack, order, tol=1e-6, margin=1e-4) -> bool:
         residual, expected = np.linalg.norm(A @ mine - b), np.linalg.norm(A @ theirs - b)
         if not -margin * (1.0 + expected) <= residual - expected <= tol * (1.0 + expected):
             return False
-        for j in order[:k]:
-            held = stack[j].A @ theirs
+        for j, earlier in zip(order[:k], ours[:k]):  # each higher level's acceleration, held exactly
+            held = stack[j].A @ earlier
             if np.max(np.abs(stack[j].A @ mine - held)) > tol * (1.0 + np.abs(held).max()):
                 return False
     return True
