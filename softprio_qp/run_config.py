@@ -242,9 +242,6 @@ MAX_SIGMA0 = 1e3
 #: The most generations a run may ask for (a million generations of 10 candidates is already
 #: ten million rollouts).
 MAX_GENERATIONS = 1_000_000
-#: The most candidates a generation may hold (each is a parameter vector and a rollout kept in
-#: memory until the generation is told).
-MAX_POPSIZE = 100_000
 
 
 def _whole(value: Any) -> bool:
@@ -265,8 +262,8 @@ def check_numbers(
         raise ConfigurationError(f"generations must be a whole number from 0 to {MAX_GENERATIONS}, got {generations!r}")
     if not _whole(seed) or not 0 <= seed < 2**63:
         raise ConfigurationError(f"seed must be a non-negative integer below 2**63, got {seed!r}")
-    if popsize is not None and (not _whole(popsize) or not 1 <= popsize <= MAX_POPSIZE):
-        raise ConfigurationError(f"popsize must be a whole number from 1 to {MAX_POPSIZE}, got {popsize!r}")
+    if popsize is not None and (not _whole(popsize) or popsize < 1):
+        raise ConfigurationError(f"popsize must be a positive integer, got {popsize!r}")
     check_number("sigma0 (the initial exploration)", sigma0, 0.0, MAX_SIGMA0, low_open=True)
     if not isinstance(optimizer, str):
         raise ConfigurationError(f"optimizer must be a name such as 'cmaes', got {optimizer!r}")

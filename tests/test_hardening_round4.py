@@ -273,14 +273,21 @@ ENTRY_POINTS = ["problem-scenario", "problem-controller", "problem-options", "ro
 
 def _a_long_valid_run(field: str, value: object) -> bool:
     """A count the run accepts and that would make it long (a legitimate run, not an error path:
-    a property test cannot afford a thousand generations per example)."""
-    from softprio_qp.run_config import MAX_GENERATIONS, MAX_POPSIZE
+    a property test cannot afford a thousand generations, or a million candidates, per example)."""
+    from softprio_qp.errors import ConfigurationError
+    from softprio_qp.run_config import MAX_GENERATIONS, check_memory
 
     if not isinstance(value, int) or isinstance(value, bool):
         return False
-    return (field == "generations" and 3 < value <= MAX_GENERATIONS) or (
-        field == "popsize" and 8 < value <= MAX_POPSIZE
-    )
+    if field == "generations":
+        return 3 < value <= MAX_GENERATIONS
+    if field != "popsize" or value <= 8:
+        return False
+    try:
+        check_memory(value, 5)  # what the run refuses up front is an error path: keep it
+    except ConfigurationError:
+        return False
+    return True
 
 
 @settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
