@@ -85,15 +85,15 @@ class HQPController(QPController):
     Args:
         orders: Orders of the tasks by name, highest level first (every task once in each); the
             task list's own order when omitted.
-        regularization: ``eps``, the weight of ``|y|^2`` in every level (strict convexity; the
+        regularization: ``eps``, the weight of ``|z|^2`` in every level (strict convexity; the
             smallest change that serves the level).
         rank_tol: Gram-Schmidt rank rule of the levels' null spaces.
         qp: The :class:`~softprio_qp.controllers.qp.QPOptions`, but ``qp_solver`` defaults to
-            ``"daqp"``: a level's constraints ``[N; M N]`` are rank
-            deficient by construction (``N`` a projector), and on such QPs ProxSuite 0.x can
-            loop without returning (a learned ``jaco-wall`` profile's replay hung for minutes
-            inside ``solve``, its iteration limit notwithstanding; DAQP replays it in 4.7 s). DAQP
-            is also the solver of the generated code, so both forms solve the same QPs.
+            ``"daqp"``: the fastest of the solvers measured per hierarchical solve, and right on
+            every kuka-table state (``benchmarks/hierarchy.py``: 0.86 ms against ProxSuite's
+            1.67 ms in the numpy form); with the old rank-deficient levels ProxSuite 0.x could
+            loop without returning. DAQP is also the solver of the generated code, so both forms
+            solve the same QPs with the same algorithm.
     """
 
     #: the profile picks an order through ``floor(s n_orders)``: the fitness is piecewise
