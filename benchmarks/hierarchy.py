@@ -28,46 +28,19 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from scipy.optimize import linprog
 
 from softprio_qp import scenarios
 from softprio_qp.compiled.rollout import CasadiRollout
 from softprio_qp.contexts import learning_base, space_of
 from softprio_qp.controllers import for_scenario
-from softprio_qp.controllers.base import as_torques
 from softprio_qp.problem import Problem
 from softprio_qp.rollout import RolloutEngine
 from softprio_qp.testing import random_state
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+from test_hierarchy import levels_agree, lp_feasible, reference_levels, step_at  # noqa: E402
 
 ARMS = ("jaco-wall", "kuka-table", "panda-shelf", "iiwa-ball", "ur5-via")
-
-
-def lp_feasible(lo: np.ndarray, hi: np.ndarray, mass: np.ndarray, low: np.ndarray, up: np.ndarray) -> bool:
-    """Whether some ``qdd`` meets the bounds and the torque rows (HiGHS)."""
-    bounds = [(a if np.isfinite(a) else None, b if np.isfinite(b) else None) for a, b in zip(lo, hi)]
-    res = linprog(
-        np.zeros(len(lo)), A_ub=np.vstack([mass, -mass]), b_ub=np.concatenate([up, -low]), bounds=bounds, method="highs"
-    )
-    return bool(res.status == 0)
-
-
-def step_at(engine: RolloutEngine, q: np.ndarray, qd: np.ndarray, step: int, schedule: float) -> tuple[Any, ...]:
-    """The controller's step at ``(q, qd)`` as a rollout has it, and the limits it was given."""
-    scenario, kin, controller = engine.scenario, engine.kin, engine.controller
-    kin.update(scenario.q0, np.asarray(scenario.qd0))
-    for task in engine.tasks:
-        task.reset(kin, engine.times)
-    controller.reset(scenario.robot, engine.tasks, scenario.dt)
-    kin.update(q, qd)
-    engine.stack.update(kin, step)
-    start = time.perf_counter()
-    torques = as_torques(controller.torques(kin, engine.stack, np.array([schedule])))
-    seconds = time.perf_counter() - start
-    lo, hi = controller._bounds(kin)
-    effort = np.asarray(scenario.robot.effort_limit, dtype=float)
-    return torques, lo, hi, kin.inertia, -effort - kin.bias, effort - kin.bias, seconds
 
 
 def bounds(states: int) -> dict[str, Any]:
@@ -141,8 +114,6 @@ def _failed_step_feasible(engine: RolloutEngine, run: Any) -> bool:
 
 def solvers(states: int, names: tuple[str, ...]) -> dict[str, Any]:
     """Time per hierarchical solve and success rate against the full-space reference."""
-    from test_hierarchy import levels_agree, reference_levels
-
     rows: dict[str, Any] = {}
     for mission in ("kuka-table", "icub-table"):
         for solver in names:

@@ -266,11 +266,11 @@ def _independent_optimum(qp: Any) -> np.ndarray | None:
     return None if x is None or not np.all(np.isfinite(x)) else np.asarray(x, dtype=float)
 
 
-def _numeric_torques(engine: Any, q: np.ndarray, qd: np.ndarray, step: int, params: np.ndarray) -> np.ndarray:
-    """The controller's torques at ``(q, qd)`` in control step ``step``, its tasks' references
-    sampled from the scenario's start and the controller reset, as a rollout has them."""
-    from .controllers.base import as_torques
-
+def prepare_step(engine: Any, q: np.ndarray, qd: np.ndarray, step: int) -> None:
+    """Put ``engine`` (a :class:`~softprio_qp.rollout.RolloutEngine`) where a rollout's control
+    step ``step`` at ``(q, qd)`` has it: its tasks' references sampled from the scenario's start,
+    the controller reset, the kinematics at ``(q, qd)`` and the stacked rows of that step; then
+    ``engine.controller.torques(engine.kin, engine.stack, alpha)`` is that step."""
     scenario, kin = engine.scenario, engine.kin
     kin.update(scenario.q0, np.asarray(scenario.qd0))
     for task in engine.tasks:
@@ -278,7 +278,14 @@ def _numeric_torques(engine: Any, q: np.ndarray, qd: np.ndarray, step: int, para
     engine.controller.reset(scenario.robot, engine.tasks, scenario.dt)
     kin.update(q, qd)
     engine.stack.update(kin, step)
-    return np.array(as_torques(engine.controller.torques(kin, engine.stack, _alpha(engine, step, params))).u)
+
+
+def _numeric_torques(engine: Any, q: np.ndarray, qd: np.ndarray, step: int, params: np.ndarray) -> np.ndarray:
+    """The controller's torques at ``(q, qd)`` in control step ``step``, as a rollout has them."""
+    from .controllers.base import as_torques
+
+    prepare_step(engine, q, qd, step)
+    return np.array(as_torques(engine.controller.torques(engine.kin, engine.stack, _alpha(engine, step, params))).u)
 
 
 def _control_graph(problem: Any) -> Any:

@@ -5,6 +5,8 @@ the null-space bases' identities."""
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 import pytest
 import qpsolvers
@@ -17,7 +19,7 @@ from softprio_qp.controllers.null_space import null_basis, symbolic_null_project
 from softprio_qp.controllers.qp_solvers import DaqpQP
 from softprio_qp.problem import Problem
 from softprio_qp.rollout import RolloutEngine
-from softprio_qp.testing import random_state
+from softprio_qp.testing import prepare_step, random_state
 
 #: The reference solver of the levels (an interior point method, neither DAQP's nor ProxSuite's
 #: algorithm), at tight tolerances.
@@ -27,28 +29,27 @@ REFERENCE = {"solver": "clarabel", "tol_gap_abs": 1e-12, "tol_gap_rel": 1e-12, "
 ARMS = ["jaco-wall", "kuka-table", "panda-shelf", "iiwa-ball", "ur5-via"]
 
 
-def _step(engine, q, qd, step):
-    """The hqp step at ``(q, qd)``: its torques record, and the limits it was given."""
-    scenario, kin, controller = engine.scenario, engine.kin, engine.controller
-    kin.update(scenario.q0, np.asarray(scenario.qd0))
-    for task in engine.tasks:
-        task.reset(kin, engine.times)
-    controller.reset(scenario.robot, engine.tasks, scenario.dt)
-    kin.update(q, qd)
-    engine.stack.update(kin, step)
-    torques = as_torques(controller.torques(kin, engine.stack, np.array([0.5])))
+def step_at(engine, q, qd, step, schedule=0.5):
+    """The hqp step at ``(q, qd)`` (``testing.prepare_step``): its torques record, the limits it
+    was given (``lo, hi`` on ``qdd``, the inertia, the torque rows' sides) and the seconds its
+    ``torques`` took."""
+    prepare_step(engine, q, qd, step)
+    kin, controller = engine.kin, engine.controller
+    start = time.perf_counter()
+    torques = as_torques(controller.torques(kin, engine.stack, np.array([schedule])))
+    seconds = time.perf_counter() - start
     lo, hi = controller._bounds(kin)
-    effort = np.asarray(scenario.robot.effort_limit, dtype=float)
-    return torques, lo, hi, kin.inertia, -effort - kin.bias, effort - kin.bias
+    effort = np.asarray(engine.scenario.robot.effort_limit, dtype=float)
+    return torques, lo, hi, kin.inertia, -effort - kin.bias, effort - kin.bias, seconds
 
 
-def _lp_feasible(lo, hi, mass, low, up) -> bool:
+def lp_feasible(lo, hi, mass, low, up) -> bool:
     """Whether some qdd meets the bounds and the torque rows (HiGHS, an LP: no QP solver)."""
     bounds = [(a if np.isfinite(a) else None, b if np.isfinite(b) else None) for a, b in zip(lo, hi)]
     res = linprog(
         np.zeros(len(lo)), A_ub=np.vstack([mass, -mass]), b_ub=np.concatenate([up, -low]), bounds=bounds, method="highs"
     )
-    return res.status == 0
+    return bool(res.status == 0)
 
 
 @pytest.mark.parametrize("mission", ARMS)
@@ -62,10 +63,10 @@ def test_hqp_keeps_every_stated_bound_wherever_the_bounds_can_be_met(mission):
     feasible = 0
     for _ in range(60):
         q, qd = random_state(robot, rng, speed=1.0)
-        torques, lo, hi, mass, low, up = _step(engine, q, qd, int(rng.integers(engine.scenario.n_steps)))
+        torques, lo, hi, mass, low, up, _ = step_at(engine, q, qd, int(rng.integers(engine.scenario.n_steps)))
         qdd = np.linalg.solve(mass, torques.u - engine.kin.bias)
         scale = 1.0 + np.abs(np.concatenate([lo[np.isfinite(lo)], hi[np.isfinite(hi)]])).max()
-        if _lp_feasible(lo, hi, mass, low, up):
+        if lp_feasible(lo, hi, mass, low, up):
             feasible += 1
             assert torques.failure is None
             assert np.all(qdd >= lo - 1e-6 * scale) and np.all(qdd <= hi + 1e-6 * scale)
@@ -139,7 +140,7 @@ def test_each_level_is_the_optimum_of_the_full_space_problem_with_the_levels_abo
     compared = 0
     for _ in range(12):
         q, qd = random_state(robot, rng, speed=0.3)
-        torques, lo, hi, mass, low, up = _step(engine, q, qd, int(rng.integers(engine.scenario.n_steps)))
+        torques, lo, hi, mass, low, up, _ = step_at(engine, q, qd, int(rng.integers(engine.scenario.n_steps)))
         if torques.failure is not None:
             continue
         reference = reference_levels(controller, engine.stack, order, lo, hi, mass, low, up)
@@ -207,13 +208,8 @@ def test_uf_qp_tells_conflicting_limits_from_a_false_solver_report(monkeypatch):
     conflict = false_report = None
     for _ in range(40):
         q, qd = random_state(robot, rng, speed=1.0)
-        scenario, kin = engine.scenario, engine.kin
-        kin.update(scenario.q0, np.asarray(scenario.qd0))
-        for task in engine.tasks:
-            task.reset(kin, engine.times)
-        controller.reset(robot, engine.tasks, scenario.dt)
-        kin.update(q, qd)
-        engine.stack.update(kin, 0)
+        prepare_step(engine, q, qd, 0)
+        kin = engine.kin
         alpha = np.full(controller.profiles(len(engine.tasks)), 0.5)
         result = as_torques(controller.torques(kin, engine.stack, alpha))
         if result.failure is not None and conflict is None:

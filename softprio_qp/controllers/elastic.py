@@ -17,7 +17,7 @@ more than it has): ``qdd = -M^-1 f`` meets them, so the elastic QP always has a 
 
 It serves two purposes: ``hqp``'s first level (the bounds every level below holds, relaxed only
 by the slack found here and reported), and the diagnosis of a QP controller's failed step
-(:func:`diagnose`): a genuinely infeasible set of limits, named row by row, told apart from a
+(:func:`explain`): a genuinely infeasible set of limits, named row by row, told apart from a
 solver's false report.
 """
 
@@ -144,20 +144,10 @@ def describe(relaxation: Relaxation, joint_names: list[str], sources: list[tuple
     return f"the limits conflict: {'; '.join(parts)} (torque limits of joints {held})"
 
 
-def diagnose(
-    solver: DaqpQP,
-    lo: np.ndarray,
-    hi: np.ndarray,
-    mass: np.ndarray,
-    low: np.ndarray,
-    up: np.ndarray,
-    joint_names: list[str],
-    sources: list[tuple[str, str]],
-) -> str:
-    """Why a QP over these limits had no solution: the conflicting rows (:func:`describe`) when
-    the limits cannot all be met, or that the solver's report was false when the elastic QP meets
-    every one of them."""
-    relaxation = relax(solver, lo, hi, mass, low, up)
+def explain(relaxation: Relaxation | None, joint_names: list[str], sources: list[tuple[str, str]]) -> str:
+    """Why a QP over the limits ``relaxation`` answered for had no solution: the conflicting rows
+    (:func:`describe`) when the limits cannot all be met, or that the solver's report was false
+    when the elastic QP meets every one of them (``None``: the elastic QP failed too)."""
     if relaxation is None:
         return "the limits are not finite"
     if relaxation.feasible:

@@ -172,7 +172,7 @@ class HQPController(QPController):
         if x is None and level == 0:
             relaxed = self.last_relaxation = relax(self._elastic, lo, hi, mass, low, up)
             if relaxed is None or relaxed.feasible:  # non-finite limits, or the solver's false report
-                return self._fallback(kin, why)
+                return self._failed(kin, why, relaxed)
             x, why, _ = self._cascade(terms, k, mass, relaxed.lower, relaxed.upper, low, up)
             if x is not None:
                 u = np.clip(kin.inertia_times(x) + bias, -self._effort, self._effort)

@@ -21,7 +21,7 @@ from ..stack import TaskStack
 from ..symbolic import SymbolicKinematics
 from .base import Controller, StatedQP, Torques
 from .bounds import AccelerationBounds
-from .elastic import diagnose
+from .elastic import Relaxation, explain, relax
 from .qp_solvers import DaqpQP, QpsolversQP, WarmQP, make_qp, qp_solver_names
 
 
@@ -151,15 +151,19 @@ class QPController(Controller):
 
     def _fallback(self, kin: Kinematics, why: str | None) -> Torques:
         """The torque applied when the QP fails: gravity compensation clipped to the limits; the
-        reason says what the solver said and, from an elastic re-solve (:func:`.elastic.diagnose`),
-        which limits conflict, or that they do not and the solver's report was false."""
-        u = np.clip(kin.bias, -self._effort, self._effort)
+        reason says what the solver said and, from the elastic QP of the step's limits
+        (:func:`.elastic.relax`), which limits conflict, or that they do not and the solver's
+        report was false."""
         if self._diagnosis is None:
-            self._diagnosis = DaqpQP(2 * len(u), 3 * len(u))
+            self._diagnosis = DaqpQP(2 * kin.robot.nv, 3 * kin.robot.nv)
         lo, hi = self._bounds(kin)
-        bias = kin.bias
-        low, up = -self._effort - bias, self._effort - bias
-        cause = diagnose(self._diagnosis, lo, hi, kin.inertia, low, up, self._joint_names, self._bounds.sources(kin))
+        low, up = -self._effort - kin.bias, self._effort - kin.bias
+        return self._failed(kin, why, relax(self._diagnosis, lo, hi, kin.inertia, low, up))
+
+    def _failed(self, kin: Kinematics, why: str | None, relaxation: Relaxation | None) -> Torques:
+        """:meth:`_fallback` with the step's elastic QP already solved (``None``: it failed too)."""
+        u = np.clip(kin.bias, -self._effort, self._effort)
+        cause = explain(relaxation, self._joint_names, self._bounds.sources(kin))
         return Torques(u, f"{why or 'the QP failed'}; {cause}")
 
     @staticmethod
