@@ -8,7 +8,9 @@ compiled engine (:mod:`softprio_qp.compiled.qp`) then cuts the step into functio
 recorded QPs and solves each with DAQP in the generated code. A controller with alternatives
 that each hold QPs (a strict hierarchy that switches between orders) asks for a *selection*
 (:meth:`SymbolicQP.select`): each alternative becomes a function with its own chain of QPs, and
-a switch on the alternative's index runs only that one.
+a switch on the alternative's index runs only that one. A step may also hand part of its work to
+a hand-written function (:meth:`SymbolicQP.call`, the GHC's projector sums): generated code runs
+it as written, and its derivative is that of a CasADi *reference* of the same outputs.
 
 A QP has *failed* when its point is not finite or violates a bound by more than DAQP's own
 primal tolerance (:data:`DAQP_PRIMAL_TOL`, absolute: a point it calls optimal may miss a bound
@@ -111,6 +113,28 @@ def differentiable_solution(inputs: Sequence[ca.MX], x: ca.MX, lam_a: ca.MX, lam
 
 
 @dataclass
+class RecordedCall:
+    """A hand-written function of the step (C that CasADi generates as written, and runs
+    in-process compiled), with a CasADi *reference* of the same outputs: the derivative of the
+    call is the reference's."""
+
+    function: ca.Function
+    reference: Callable[[], ca.Function]  # built when a derivative is asked for
+    inputs: list[ca.SX]
+    outputs: list[ca.SX]
+
+    def call_mx(self, inputs: Sequence[ca.MX], differentiable: bool = False) -> list[ca.MX]:
+        """The outputs in an MX graph; with ``differentiable``, the function's value with the
+        reference's derivative (``stop_diff(f) + (r - stop_diff(r))``: exactly the function's
+        value; CasADi would otherwise differentiate the C by finite differences as well)."""
+        values = list(self.function(*inputs))
+        if not differentiable:
+            return values
+        reference = self.reference()(*inputs)
+        return [ca.stop_diff(v, 1) + (r - ca.stop_diff(r, 1)) for v, r in zip(values, reference)]
+
+
+@dataclass
 class Selection:
     """A choice between alternatives of the step, each with QPs of its own: only the alternative
     ``index`` picks runs (a switch in the generated code)."""
@@ -124,7 +148,7 @@ class SymbolicQP:
     """Records the QPs a controller's symbolic form asks for, in the order it asks."""
 
     def __init__(self) -> None:
-        self.events: list[RecordedQP | Selection] = []
+        self.events: list[RecordedQP | RecordedCall | Selection] = []
         self._reported: Any = None
 
     @property
@@ -134,8 +158,9 @@ class SymbolicQP:
 
     @property
     def used(self) -> bool:
-        """Whether the step holds a QP (in a selection's alternatives too)."""
-        return any(isinstance(e, RecordedQP) or any(b.used for b, _ in e.branches) for e in self.events)
+        """Whether the step holds a QP or a call (in a selection's alternatives too): whether it
+        must be cut around them."""
+        return any(not isinstance(e, Selection) or any(b.used for b, _ in e.branches) for e in self.events)
 
     def select(self, index: Any, branches: Sequence[Callable[[SymbolicQP], list[ca.SX]]]) -> list[ca.SX]:
         """Alternatives of which only one runs per step: each ``branch(qp)`` builds its outputs
@@ -171,6 +196,19 @@ class SymbolicQP:
         for flag in flags[1:]:
             result = ca.logic_or(result, flag)
         return result
+
+    def call(
+        self, function: ca.Function, reference: Callable[[], ca.Function], inputs: Sequence[ca.SX]
+    ) -> list[ca.SX]:
+        """``function(*inputs)``, run as written in generated code, differentiated as
+        ``reference()(*inputs)`` (``reference`` builds a CasADi function of the same inputs and
+        outputs, when a derivative is asked for). Returns symbols
+        standing for its outputs."""
+        k = len(self.events)
+        data = [ca.densify(ca.SX(v)) for v in inputs]
+        outputs = [ca.SX.sym(f"call{k}_{i}", *function.size_out(i)) for i in range(function.n_out())]
+        self.events.append(RecordedCall(function, reference, data, outputs))
+        return outputs
 
     def solve(
         self,

@@ -4,7 +4,8 @@ A controller's symbolic form records its QPs on a :class:`~softprio_qp.symbolic_
 The engine then cuts the step into SX functions around the QPs — the first stage computes the
 kinematics once and the first QP's data, each later stage the next QP's data from the
 solutions so far, the last one the torques, the integration and the accounting — and joins
-them in one MX function through ``casadi.conic(..., "daqp", ...)``:
+them in one MX function through ``casadi.conic(..., "daqp", ...)`` (a hand-written call, the same
+way: its inputs from what is known, its outputs known after it):
 
     stage0(x) -> QP_0 data, carry_0, kinematics
     x_0 = DAQP(QP_0 data)
@@ -20,7 +21,7 @@ from typing import Any
 
 import casadi as ca
 
-from ..symbolic_qp import RecordedQP, SymbolicQP
+from ..symbolic_qp import RecordedCall, RecordedQP, SymbolicQP
 
 
 def split_step(
@@ -61,6 +62,11 @@ def _chain(
             x, failed = event.solve_mx(list(out[: len(event.inputs)]), k, differentiable)
             known += [event.solution, event.failed, *event.carried]
             known_mx += [x, failed, *out[len(event.inputs) :]]
+            continue
+        if isinstance(event, RecordedCall):
+            data = ca.Function(f"{tag}_data", known, event.inputs, {"cse": True})(*known_mx)
+            known += event.outputs
+            known_mx += event.call_mx(list(data), differentiable)
             continue
         index = ca.Function(f"{tag}_index", known, [event.index])(*known_mx)
         alternatives = []

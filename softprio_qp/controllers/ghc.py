@@ -30,8 +30,11 @@ logit r_i)`` (:func:`~softprio_qp.controllers.projectors.ranked_pair_values`): `
 instead of ``n (n - 1) / 2`` — 12 instead of 66 for a dozen tasks — at the price of pair
 priorities that are transitive (a ranking that may change over time, with soft ties).
 
-The symbolic form (:meth:`GHCController.symbolic_torques`) assembles the same QP from the
-symbolic projectors (for any number of tasks) and leaves it to DAQP in the generated code.
+The symbolic form (:meth:`GHCController.symbolic_torques`) assembles the same QP and leaves it
+to DAQP in the generated code. ``S`` and ``c`` come from hand-written C
+(:mod:`~softprio_qp.controllers.ghc_kernel`: a real sort, one Gram-Schmidt per distinct order)
+under the identity metric, differentiated as their CasADi form (:meth:`GHCController._symbolic_sums`,
+from the symbolic projectors), which the inertia metric uses directly.
 """
 
 from __future__ import annotations
@@ -52,6 +55,7 @@ from ..symbolic_qp import SymbolicQP
 from ..tasks import Task
 from ..twins import Matrix
 from .base import StatedQP, register
+from .ghc_kernel import ghc_function, kernel_applies, kernel_inputs
 from .projectors import (
     generalized_projectors,
     pair_priority_matrix,
@@ -174,14 +178,12 @@ class GHCController(QPController):
         w = self.regularization
         values, activations = self._pair_values(alpha, nt)
         priorities = symbolic_pair_priority_matrix(values, nt, activations)
-        chol = skin.cholesky if self.metric == "inertia" else None
         jacobians = [a for a, _ in terms.blocks]
-        projectors = symbolic_generalized_projectors(jacobians, priorities, chol, self.rank_tol)
-        S, c = ca.SX.zeros(nv, nv), ca.SX.zeros(nv)
-        for P, (a_i, b_i) in zip(projectors, terms.blocks):
-            solved = _symbolic_task_solve(a_i, w, ca.horzcat(P.T, a_i.T @ b_i))  # H_i^-1 [P_i^T | A_i^T b_i]
-            S = S + symmetric_product(P, solved[:, :nv])  # P H^-1 P^T
-            c = c + P @ solved[:, nv]
+        rhs = [b for _, b in terms.blocks]
+        if kernel_applies(jacobians, self.metric):
+            S, c = self._kernel_sums(jacobians, rhs, priorities, qp)
+        else:
+            S, c = self._symbolic_sums(jacobians, rhs, priorities, skin.cholesky if self.metric == "inertia" else None)
         S = S + (S_RIDGE * ca.trace(S) / nv) * ca.SX.eye(nv)
         s_inv = cholesky_solve(S, ca.SX.eye(nv))
         mass, bias = skin.inertia, skin.bias
@@ -191,6 +193,48 @@ class GHCController(QPController):
         effort = self.symbolic_effort(skin)
         z, failed, _ = qp.solve(0.5 * (H + H.T), g, mass, -effort - bias, effort - bias, lo, hi)
         return self.symbolic_limited(skin, mass @ z + bias, failed)
+
+    def _symbolic_sums(
+        self,
+        jacobians: Sequence[ca.SX],
+        rhs: Sequence[ca.SX],
+        priorities: Sequence[Sequence[ca.SX | float]],
+        chol: ca.SX | None,
+    ) -> tuple[ca.SX, ca.SX]:
+        """``S`` and ``c`` (the module note) as CasADi expressions."""
+        nv = jacobians[0].shape[1]
+        projectors = symbolic_generalized_projectors(jacobians, priorities, chol, self.rank_tol)
+        S, c = ca.SX.zeros(nv, nv), ca.SX.zeros(nv)
+        for P, a_i, b_i in zip(projectors, jacobians, rhs):
+            # H_i^-1 [P_i^T | A_i^T b_i]
+            solved = _symbolic_task_solve(a_i, self.regularization, ca.horzcat(P.T, a_i.T @ b_i))
+            S = S + symmetric_product(P, solved[:, :nv])  # P H^-1 P^T
+            c = c + P @ solved[:, nv]
+        return S, c
+
+    def _kernel_sums(
+        self,
+        jacobians: Sequence[ca.SX],
+        rhs: Sequence[ca.SX],
+        priorities: Sequence[Sequence[ca.SX | float]],
+        qp: SymbolicQP,
+    ) -> tuple[ca.SX, ca.SX]:
+        """``S`` and ``c`` from the hand-written C (:mod:`~softprio_qp.controllers.ghc_kernel`),
+        differentiated as :meth:`_symbolic_sums` of the same inputs."""
+        nv = jacobians[0].shape[1]
+        heights = tuple(int(a.shape[0]) for a in jacobians)
+        spanning = tuple(spans_everything(a) for a in jacobians)
+        kernel = ghc_function(heights, spanning, nv, self.regularization, self.rank_tol)
+        rows = ca.horzcat(*[a.T for a, full in zip(jacobians, spanning) if not full])
+        alpha = ca.vertcat(*[ca.horzcat(*[ca.SX(v) for v in row]) for row in priorities])
+
+        def reference() -> ca.Function:
+            symbols, a_ref, b_ref, alpha_ref = kernel_inputs(heights, spanning, nv)
+            sums = self._symbolic_sums(a_ref, b_ref, alpha_ref, None)
+            return ca.Function("softprio_ghc_reference", symbols, list(sums))
+
+        S, c = qp.call(kernel, reference, [rows, ca.vertcat(*rhs), alpha])
+        return S, c
 
 
 def _symbolic_task_solve(a: ca.SX, w: float, rhs: ca.SX) -> ca.SX:
