@@ -3,7 +3,8 @@
 The reference here is the GHC's formula written directly: the numeric projectors
 (``generalized_projectors``, checked against the projector identities in test_projectors.py)
 and ``S = sum_i P_i (A_i^T A_i + w I)^-1 P_i^T``, ``c = sum_i P_i (A_i^T A_i + w I)^-1 A_i^T b_i``
-by dense solves, not the kernel's Woodbury form nor its shared Gram-Schmidt.
+by dense solves, not the kernel's Woodbury form nor its shared Gram-Schmidt; the kernel gives
+the QP's ``(S + ridge)^-1`` and ``(S + ridge)^-1 c``, compared with ``numpy.linalg.solve``.
 """
 
 from __future__ import annotations
@@ -13,6 +14,7 @@ import numpy as np
 import pytest
 
 from softprio_qp.controllers import GHCController
+from softprio_qp.controllers.ghc import S_RIDGE, _inverse_terms
 from softprio_qp.controllers.ghc_kernel import ghc_function, kernel_applies, kernel_inputs
 from softprio_qp.controllers.projectors import generalized_projectors, pair_priority_matrix, ranked_pair_values
 from softprio_qp.symbolic_qp import RecordedCall
@@ -30,13 +32,14 @@ def _direct(jacobians: list[np.ndarray], rhs: list[np.ndarray], alpha: np.ndarra
         H = A.T @ A + W * np.eye(n)
         S += P @ np.linalg.solve(H, P.T)
         c += P @ np.linalg.solve(H, A.T @ b)
-    return S, c
+    S += S_RIDGE * np.trace(S) / n * np.eye(n)
+    return np.linalg.inv(S), np.linalg.solve(S, c)
 
 
 def _kernel(jacobians: list[np.ndarray], rhs: list[np.ndarray], alpha: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     n = jacobians[0].shape[1]
     spanning = tuple(A.shape == (n, n) and np.array_equal(A, np.eye(n)) for A in jacobians)
-    kernel = ghc_function(tuple(A.shape[0] for A in jacobians), spanning, n, W, 1e-6)
+    kernel = ghc_function(tuple(A.shape[0] for A in jacobians), spanning, n, W, 1e-6, S_RIDGE)
     rows = np.hstack([A.T for A, full in zip(jacobians, spanning) if not full])
     S, c = kernel(rows, np.concatenate(rhs), alpha)
     return np.asarray(S), np.asarray(c).ravel()
@@ -46,7 +49,7 @@ def _agree(jacobians: list[np.ndarray], rhs: list[np.ndarray], alpha: np.ndarray
     S, c = _direct(jacobians, rhs, alpha)
     S_k, c_k = _kernel(jacobians, rhs, alpha)
     assert np.abs(S_k - S).max() <= TOL * np.abs(S).max()
-    assert np.abs(c_k - c).max() <= TOL * max(np.abs(c).max(), 1.0)
+    assert np.abs(c_k - c).max() <= TOL * np.abs(c).max()
     assert np.array_equal(S_k, S_k.T)
 
 
@@ -102,18 +105,17 @@ def test_kernel_applies_to_the_identity_metric_with_identity_or_free_rows() -> N
 def test_a_differentiable_call_has_the_kernels_value_and_the_references_derivative() -> None:
     """:class:`RecordedCall`: the value is the C's, bit for bit; the derivative is the CasADi
     reference's, checked against central differences of the kernel itself."""
-    kernel = ghc_function((2, 3), (False, True), 3, W, 1e-6)
+    kernel = ghc_function((2, 3), (False, True), 3, W, 1e-6, S_RIDGE)
     symbols, jacobians, rhs, priorities = kernel_inputs((2, 3), (False, True), 3)
-    reference = ca.Function(
-        "reference", symbols, list(GHCController()._symbolic_sums(jacobians, rhs, priorities, None))
-    )
+    sums = GHCController()._symbolic_sums(jacobians, rhs, priorities, None)
+    reference = ca.Function("reference", symbols, list(_inverse_terms(*sums)))
     call = RecordedCall(kernel, lambda: reference, [], [])
     x = ca.MX.sym("x", 6 + 5 + 4)
     args = [ca.reshape(x[:6], 3, 2), x[6:11], ca.reshape(x[11:], 2, 2)]
     S, c = call.call_mx(args, differentiable=True)
-    loss = ca.sumsqr(S) * 1e-8 + ca.sumsqr(c)
+    loss = ca.sumsqr(S) + ca.sumsqr(c)
     f = ca.Function("f", [x], [loss, ca.gradient(loss, x)])
-    plain = ca.Function("plain", [x], [ca.sumsqr(kernel(*args)[0]) * 1e-8 + ca.sumsqr(kernel(*args)[1])])
+    plain = ca.Function("plain", [x], [ca.sumsqr(kernel(*args)[0]) + ca.sumsqr(kernel(*args)[1])])
     rng = np.random.default_rng(0)
     x0 = np.concatenate([rng.normal(size=11), [0.0, 0.3, 0.7, 0.0]])
     value, gradient = f(x0)

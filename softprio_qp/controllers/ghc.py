@@ -174,21 +174,19 @@ class GHCController(QPController):
         self, skin: SymbolicKinematics, terms: SymbolicTaskStack, alpha: ca.SX, params: ca.SX, qp: SymbolicQP
     ) -> ca.SX:
         nt = len(terms)
-        nv = skin.theta.shape[0]
         w = self.regularization
         values, activations = self._pair_values(alpha, nt)
         priorities = symbolic_pair_priority_matrix(values, nt, activations)
         jacobians = [a for a, _ in terms.blocks]
         rhs = [b for _, b in terms.blocks]
         if kernel_applies(jacobians, self.metric):
-            S, c = self._kernel_sums(jacobians, rhs, priorities, qp)
+            s_inv, s_inv_c = self._kernel_terms(jacobians, rhs, priorities, qp)
         else:
-            S, c = self._symbolic_sums(jacobians, rhs, priorities, skin.cholesky if self.metric == "inertia" else None)
-        S = S + (S_RIDGE * ca.trace(S) / nv) * ca.SX.eye(nv)
-        s_inv = cholesky_solve(S, ca.SX.eye(nv))
+            chol = skin.cholesky if self.metric == "inertia" else None
+            s_inv, s_inv_c = _inverse_terms(*self._symbolic_sums(jacobians, rhs, priorities, chol))
         mass, bias = skin.inertia, skin.bias
         H = 2.0 * (s_inv + w * symmetric_product(mass, mass))
-        g = 2.0 * (w * (mass @ bias) - s_inv @ c)
+        g = 2.0 * (w * (mass @ bias) - s_inv_c)
         lo, hi = self.symbolic_bounds(skin)
         effort = self.symbolic_effort(skin)
         z, failed, _ = qp.solve(0.5 * (H + H.T), g, mass, -effort - bias, effort - bias, lo, hi)
@@ -212,29 +210,36 @@ class GHCController(QPController):
             c = c + P @ solved[:, nv]
         return S, c
 
-    def _kernel_sums(
+    def _kernel_terms(
         self,
         jacobians: Sequence[ca.SX],
         rhs: Sequence[ca.SX],
         priorities: Sequence[Sequence[ca.SX | float]],
         qp: SymbolicQP,
     ) -> tuple[ca.SX, ca.SX]:
-        """``S`` and ``c`` from the hand-written C (:mod:`~softprio_qp.controllers.ghc_kernel`),
-        differentiated as :meth:`_symbolic_sums` of the same inputs."""
+        """``S^-1`` and ``S^-1 c`` from the hand-written C (:mod:`~softprio_qp.controllers.ghc_kernel`),
+        differentiated as :meth:`_symbolic_sums` of the same inputs (and :func:`_inverse_terms`)."""
         nv = jacobians[0].shape[1]
         heights = tuple(int(a.shape[0]) for a in jacobians)
         spanning = tuple(spans_everything(a) for a in jacobians)
-        kernel = ghc_function(heights, spanning, nv, self.regularization, self.rank_tol)
+        kernel = ghc_function(heights, spanning, nv, self.regularization, self.rank_tol, S_RIDGE)
         rows = ca.horzcat(*[a.T for a, full in zip(jacobians, spanning) if not full])
         alpha = ca.vertcat(*[ca.horzcat(*[ca.SX(v) for v in row]) for row in priorities])
 
         def reference() -> ca.Function:
             symbols, a_ref, b_ref, alpha_ref = kernel_inputs(heights, spanning, nv)
-            sums = self._symbolic_sums(a_ref, b_ref, alpha_ref, None)
-            return ca.Function("softprio_ghc_reference", symbols, list(sums))
+            terms = _inverse_terms(*self._symbolic_sums(a_ref, b_ref, alpha_ref, None))
+            return ca.Function("softprio_ghc_reference", symbols, list(terms))
 
-        S, c = qp.call(kernel, reference, [rows, ca.vertcat(*rhs), alpha])
-        return S, c
+        s_inv, s_inv_c = qp.call(kernel, reference, [rows, ca.vertcat(*rhs), alpha])
+        return s_inv, s_inv_c
+
+
+def _inverse_terms(S: ca.SX, c: ca.SX) -> tuple[ca.SX, ca.SX]:
+    """``S^-1`` and ``S^-1 c`` after the ridge (the module note), symbolic."""
+    nv = S.shape[0]
+    s_inv = cholesky_solve(S + (S_RIDGE * ca.trace(S) / nv) * ca.SX.eye(nv), ca.SX.eye(nv))
+    return s_inv, s_inv @ c
 
 
 def _symbolic_task_solve(a: ca.SX, w: float, rhs: ca.SX) -> ca.SX:

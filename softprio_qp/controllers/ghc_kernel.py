@@ -8,8 +8,9 @@ product. At a dozen tasks on the iCub that was about 0.7 million operations a st
 (``docs/speed.md``). ``ghc_kernel.c`` does what the numeric form does: a real sort of each
 task's priorities, one Gram-Schmidt per distinct order (orders that begin alike share the
 vectors of their common beginning), a stop once the basis spans the space, and ``S`` from each
-task's own rows (``P^2 - F F^T``, the ``U^T E U`` parts summed once per shared vector). It is the
-identity metric's form; the inertia metric keeps the CasADi one.
+task's own rows (``P^2 - F F^T``, the ``U^T E U`` parts summed once per shared vector), then
+``S^-1`` and ``S^-1 c`` (a Cholesky factor in loops: what the QP reads, the ridge included). It
+is the identity metric's form; the inertia metric keeps the CasADi one.
 
 CasADi takes the C as the body of a generated function (``casadi.Function.jit`` with ``jit``
 off: it is compiled with the rest of the step, never on its own), so it has no derivative of its
@@ -58,9 +59,11 @@ def _identity(a: ca.SX, n: int) -> bool:
 
 @functools.lru_cache(maxsize=32)
 def ghc_function(
-    heights: tuple[int, ...], spanning: tuple[bool, ...], nv: int, w: float, rank_tol: float
+    heights: tuple[int, ...], spanning: tuple[bool, ...], nv: int, w: float, rank_tol: float, s_ridge: float
 ) -> ca.Function:
-    """``(rows, b, alpha) -> (S, c)`` for tasks of ``heights`` rows (``spanning``: the identity).
+    """``(rows, b, alpha) -> (S^-1, S^-1 c)`` for tasks of ``heights`` rows (``spanning``: the
+    identity), with ``S`` the sum of the module note plus its ridge, ``s_ridge`` times its mean
+    eigenvalue: what the QP reads.
 
     ``rows`` (nv, rows of the non-spanning tasks) holds their rows as columns, task after task;
     ``b`` every task's right-hand side; ``alpha`` (nt, nt) the step's priority matrix."""
@@ -74,16 +77,16 @@ def ghc_function(
     members = sum(1 for full in spanning if not full)
     own = [h for h, full in zip(heights, spanning) if not full]
     constants = (
-        f"  enum {{ NT = {nt}, NV = {nv}, NM = {members}, MAXH = {max(own)}, NPOOL = {nt * nv + 1} }};\n"
+        f"  enum {{ NT = {nt}, NV = {nv}, NM = {members}, NR = {column}, MAXH = {max(own)}, NPOOL = {nt * nv + 1} }};\n"
         f"  static const int first_row[NT] = {{{', '.join(map(str, first_row))}}};\n"
         f"  static const int heights[NT] = {{{', '.join(map(str, heights))}}};\n"
         f"  static const int b_first[NT] = {{{', '.join(map(str, b_first))}}};\n"
-        f"  const casadi_real ghc_w = {float(w)!r}, rank_tol = {float(rank_tol)!r};\n"
+        f"  const casadi_real ghc_w = {float(w)!r}, rank_tol = {float(rank_tol)!r}, s_ridge = {float(s_ridge)!r};\n"
     )
     body = "{\n" + constants + _source() + "}\n"
     sparsity_in = [ca.Sparsity.dense(nv, column), ca.Sparsity.dense(offset), ca.Sparsity.dense(nt, nt)]
     sparsity_out = [ca.Sparsity.dense(nv, nv), ca.Sparsity.dense(nv)]
-    names = (["rows", "b", "alpha"], ["S", "c"])
+    names = (["rows", "b", "alpha"], ["S", "c"])  # S^-1 and S^-1 c, in the C's names
     return ca.Function.jit("softprio_ghc_kernel", body, *names, sparsity_in, sparsity_out, _jit_options())
 
 
