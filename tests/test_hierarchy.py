@@ -13,8 +13,10 @@ import qpsolvers
 from scipy import sparse
 from scipy.optimize import linprog
 
+from softprio_qp import controllers, scenarios
 from softprio_qp.controllers.base import as_torques
 from softprio_qp.controllers.elastic import relax
+from softprio_qp.controllers.hqp import level_terms
 from softprio_qp.controllers.null_space import null_basis, symbolic_null_projector
 from softprio_qp.controllers.qp_solvers import DaqpQP
 from softprio_qp.problem import Problem
@@ -82,8 +84,8 @@ def reference_levels(controller, stack, order, lo, hi, mass, low, up):
     rows."""
     w, nv = controller.regularization, mass.shape[0]
     x, points, above = np.zeros(nv), [], np.zeros((0, nv))
-    for task in order:
-        A, b = stack[task]
+    for level in order:
+        A, b = level_terms(stack, level)
         if above.shape[0]:
             _, sv, vt = np.linalg.svd(above)
             span = vt[: int(np.sum(sv > 1e-9 * sv[0]))]
@@ -119,13 +121,14 @@ def levels_agree(ours, reference, stack, order, tol=1e-6, margin=1e-4) -> bool:
     if len(ours) != len(reference):
         return False
     for k, (mine, theirs) in enumerate(zip(ours, reference)):
-        A, b = stack[order[k]]
+        A, b = level_terms(stack, order[k])
         residual, expected = np.linalg.norm(A @ mine - b), np.linalg.norm(A @ theirs - b)
         if not -margin * (1.0 + expected) <= residual - expected <= tol * (1.0 + expected):
             return False
         for j, earlier in zip(order[:k], ours[:k]):  # each higher level's acceleration, held exactly
-            held = stack[j].A @ earlier
-            if np.max(np.abs(stack[j].A @ mine - held)) > tol * (1.0 + np.abs(held).max()):
+            rows = level_terms(stack, j)[0]
+            held = rows @ earlier
+            if np.max(np.abs(rows @ mine - held)) > tol * (1.0 + np.abs(held).max()):
                 return False
     return True
 
@@ -148,6 +151,40 @@ def test_each_level_is_the_optimum_of_the_full_space_problem_with_the_levels_abo
         assert levels_agree(controller.last_levels, reference, engine.stack, order)
         compared += 1
     assert compared >= 6
+
+
+def test_a_level_of_several_tasks_is_the_optimum_of_their_stacked_rows():
+    """jaco-wall with the end effector and link 4 sharing the first level: that level against
+    the full-space reference of their stacked rows, the posture below it."""
+    problem = Problem.of("jaco-wall", "hqp", controller_options={"orders": [[["end-effector", "link 4"], "posture"]]})
+    engine = RolloutEngine(problem)
+    controller = engine.controller
+    [order] = controller.resolve_orders(engine.tasks)
+    assert [len(level) for level in order] == [2, 1]
+    rng = np.random.default_rng(4)
+    compared = 0
+    for _ in range(8):
+        q, qd = random_state(engine.scenario.robot, rng, speed=0.3)
+        torques, lo, hi, mass, low, up, _ = step_at(engine, q, qd, int(rng.integers(engine.scenario.n_steps)))
+        if torques.failure is not None:
+            continue
+        reference = reference_levels(controller, engine.stack, order, lo, hi, mass, low, up)
+        assert reference is not None
+        assert levels_agree(controller.last_levels, reference, engine.stack, order)
+        compared += 1
+    assert compared >= 4
+
+
+def test_a_compiled_level_of_several_tasks_follows_the_numpy_one():
+    from softprio_qp.compiled.rollout import CasadiRollout
+
+    scenario = scenarios.make("jaco-wall").with_horizon(1.0)
+    options = {"orders": "end-effector + link 4 > posture;end-effector > link 4 + posture"}
+    problem = Problem.of(scenario, controllers.for_scenario(scenario, "hqp", options), stop_on_violation=False)
+    schedule = np.array([-6.0, 0.0, 6.0, 6.0, 6.0])  # both orders, the second from about 0.5 s
+    reference = RolloutEngine(problem).run(schedule, detail=True)
+    trajectory = CasadiRollout(problem).trajectory(schedule)
+    np.testing.assert_allclose(trajectory["u"][: reference.steps], reference.u, atol=1e-6)
 
 
 def test_the_elastic_slack_is_zero_when_the_limits_can_be_met_and_the_least_shortfall_otherwise():

@@ -375,7 +375,13 @@ def test_hqp_orders_must_rank_every_task_once(jaco_wall):
     controller = controllers.make("hqp", orders="end-effector>posture")
     with pytest.raises(ConfigurationError, match="must rank every task once; the tasks are: end-effector, link 4"):
         controller.reset(jaco_wall.robot, jaco_wall.tasks, jaco_wall.dt)
-    assert controllers.make("hqp", orders="a>b;b>a").orders == [["a", "b"], ["b", "a"]]
+    assert controllers.make("hqp", orders="a>b;b>a").orders == [[["a"], ["b"]], [["b"], ["a"]]]
+    assert controllers.make("hqp", orders="a + b>c").orders == [[["a", "b"], ["c"]]]
+    assert controllers.make("hqp", orders=[["a", ["b", "c"]]]).orders == [[["a"], ["b", "c"]]]
+    with pytest.raises(ConfigurationError, match="end-effector \\+ link 4 > end-effector > posture"):
+        controllers.make("hqp", orders="end-effector+link 4>end-effector>posture").reset(
+            jaco_wall.robot, jaco_wall.tasks, jaco_wall.dt
+        )
 
 
 @pytest.mark.parametrize("solver", qp_solver_names())

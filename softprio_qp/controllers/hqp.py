@@ -13,7 +13,8 @@ more, and the step reports every row that gave way, naming the limits that confl
 step then counts as failed, as ``uf-qp``'s would, while the torques applied are the
 hierarchy's under the moved bounds). No bound is widened anywhere else.
 
-**Level k, task k.** With ``x_k`` the acceleration the levels above chose and ``Z_k`` (nv, d_k)
+**Level k, the tasks of level k** (one task, or several with their rows stacked and weighed
+alike, as TSID's and OpenSoT's stacks allow). With ``x_k`` the acceleration the levels above chose and ``Z_k`` (nv, d_k)
 an orthonormal basis of the null space of their rows (:mod:`.null_space`: full column rank,
 ``Z_1 = I``), level ``k`` solves, over ``z`` (d_k variables)::
 
@@ -65,17 +66,34 @@ from .projectors import spans_everything, symbolic_orthonormalised
 from .qp import QPController, QPOptions
 from .qp_solvers import DaqpQP
 
+#: An order: its levels, highest first, each the names of the tasks it holds.
+Order = list[list[str]]
 
-def parse_orders(value: Any) -> list[list[str]] | None:
-    """Orders from the command line's ``orders=a>b>c;b>a>c`` (task names ranked by ``>``, orders
-    separated by ``;``), or as given (a list of lists of names); ``None`` for the scenario's."""
+
+def parse_orders(value: Any) -> list[Order] | None:
+    """Orders from the command line's ``orders=a+b>c;c>a+b`` (levels ranked by ``>``, the tasks of
+    one level joined by ``+``, orders separated by ``;``), or as given (a list of orders, each a
+    list whose items are a task name or a list of the names sharing a level); ``None`` for the
+    scenario's."""
     if value is None:
         return None
     if isinstance(value, str):
-        return [[name.strip() for name in order.split(">")] for order in value.split(";") if order.strip()]
+        return [
+            [[name.strip() for name in level.split("+")] for level in order.split(">")]
+            for order in value.split(";")
+            if order.strip()
+        ]
     if isinstance(value, (list, tuple)) and all(isinstance(o, (list, tuple)) for o in value):
-        return [[str(name) for name in order] for order in value]
-    raise ConfigurationError(f"orders must be lists of task names or 'a>b>c;b>a>c', got {value!r}")
+        return [[[str(level)] if isinstance(level, str) else [str(n) for n in level] for level in o] for o in value]
+    raise ConfigurationError(f"orders must be lists of task names or 'a+b>c;c>a+b', got {value!r}")
+
+
+def level_terms(terms: TaskStack, level: Sequence[int]) -> tuple[np.ndarray, np.ndarray]:
+    """The rows ``A`` and targets ``b`` of a level: its tasks' rows stacked, weighed alike."""
+    return (
+        np.vstack([terms.A[terms.slices[t]] for t in level]),
+        np.concatenate([terms.b[terms.slices[t]] for t in level]),
+    )
 
 
 @register("hqp")
@@ -83,8 +101,10 @@ class HQPController(QPController):
     """A strict stack of tasks, one QP per level, switching between orders at learned times.
 
     Args:
-        orders: Orders of the tasks by name, highest level first (every task once in each); the
-            task list's own order when omitted.
+        orders: Orders of the tasks by name, highest level first (every task once in each); a
+            level may hold several tasks (a list of names: their rows stacked, weighed alike, as
+            a level of TSID's or OpenSoT's stacks); the task list's own order, one task per
+            level, when omitted.
         regularization: ``eps``, the weight of ``|z|^2`` in every level (strict convexity; the
             smallest change that serves the level).
         rank_tol: Gram-Schmidt rank rule of the levels' null spaces.
@@ -117,27 +137,29 @@ class HQPController(QPController):
         self.orders = parse_orders(orders)
         self.regularization = float(regularization)
         self.rank_tol = float(rank_tol)
-        self._order_indices: list[list[int]] = []
+        self._order_indices: list[list[tuple[int, ...]]] = []
 
     def profiles(self, n_tasks: int) -> int:
         return 1  # the schedule s(t) of the orders
 
-    def resolve_orders(self, tasks: Sequence[Task]) -> list[list[int]]:
-        """The orders as task indices.
+    def resolve_orders(self, tasks: Sequence[Task]) -> list[list[tuple[int, ...]]]:
+        """The orders as levels of task indices.
 
         Raises:
             ConfigurationError: For an order that does not rank every task exactly once (naming
                 the tasks there are).
         """
         names = [t.name for t in tasks]
-        orders = self.orders if self.orders is not None else [names]
+        orders = self.orders if self.orders is not None else [[[name] for name in names]]
         resolved = []
         for order in orders:
-            if sorted(order) != sorted(names):
+            flat = [name for level in order for name in level]
+            if sorted(flat) != sorted(names) or any(not level for level in order):
+                shown = " > ".join(" + ".join(level) for level in order)
                 raise ConfigurationError(
-                    f"hqp order {' > '.join(order)} must rank every task once; the tasks are: {', '.join(names)}"
+                    f"hqp order {shown} must rank every task once; the tasks are: {', '.join(names)}"
                 )
-            resolved.append([names.index(name) for name in order])
+            resolved.append([tuple(names.index(name) for name in level) for level in order])
         return resolved
 
     def reset(self, robot: Robot, tasks: Sequence[Task], dt: float) -> None:
@@ -195,12 +217,12 @@ class HQPController(QPController):
         and the index of the level that failed."""
         w, x, above = self.regularization, np.zeros(self._nv), np.zeros((0, self._nv))
         self.last_levels: list[np.ndarray] = []  # each level's acceleration, for the reference checks
-        for level, task in enumerate(self._order_indices[k]):
+        for level, tasks in enumerate(self._order_indices[k]):
             basis = null_basis(above, self.rank_tol) if level else self._eye
             d = basis.shape[1]
             if d == 0:  # the rows above span every direction (a posture task): nothing is left
                 break
-            A, b = terms.A[terms.slices[task]], terms.b[terms.slices[task]]
+            A, b = level_terms(terms, tasks)
             AZ = A @ basis
             H = 2.0 * (AZ.T @ AZ + w * self._eye[:d, :d])
             g = 2.0 * AZ.T @ (A @ x - b)
@@ -215,7 +237,8 @@ class HQPController(QPController):
                 )
                 z, why = qp.solve(H, g, C, lower, upper, -free, free)
             if z is None:
-                return None, f"level {level + 1} ({terms.tasks[task].name}): {why}", level
+                names = " + ".join(terms.tasks[t].name for t in tasks)
+                return None, f"level {level + 1} ({names}): {why}", level
             x = x + basis @ z
             self.last_levels.append(x)
             above = np.vstack([above, A])
@@ -260,8 +283,9 @@ class HQPController(QPController):
         w, mass = self.regularization, skin.inertia
         lo, hi, low, up = bounds
         x, row_basis, failed = ca.SX.zeros(nv), ca.SX(nv, 0), ca.SX(0)
-        for level, task in enumerate(self._order_indices[k]):
-            a_k, b_k = terms.blocks[task]
+        for level, tasks in enumerate(self._order_indices[k]):
+            a_k = ca.vertcat(*[terms.blocks[t][0] for t in tasks])
+            b_k = ca.vertcat(*[terms.blocks[t][1] for t in tasks])
             columns = [row_basis[:, c] for c in range(row_basis.shape[1])]
             N = symbolic_null_projector(columns, nv) if level else None
             AN = a_k if N is None else a_k @ N
@@ -281,6 +305,6 @@ class HQPController(QPController):
             failed = ca.logic_or(failed, level_failed)
             new = symbolic_orthonormalised(columns, [a_k[r, :].T for r in range(a_k.shape[0])], self.rank_tol)
             row_basis = ca.horzcat(row_basis, *new)
-            if spans_everything(a_k):  # a posture task: nothing is left to the levels below
+            if any(spans_everything(terms.blocks[t][0]) for t in tasks):  # a posture task: nothing is left
                 break
         return x, failed

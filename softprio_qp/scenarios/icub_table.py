@@ -134,6 +134,27 @@ MANUAL_UF = np.array(
 ).ravel()
 
 
+#: The strict hierarchy's orders (``hqp``), five levels each, highest first; the joint limits
+#: are above every task (its level 0). First the arms clear of the table and of the body (the
+#: elbows out) on an upright torso, then the hands, then the head (gaze, neck, steadiness), the
+#: wrists, and the posture with the joint-limit margin (both span the joint space, so they end
+#: the stack); second, the hands first. The levels hold 9, 6, 7, 6 and 40 rows for 20 joints:
+#: the head's level gets what the arms leave, the wrists' and the posture's only what is left
+#: after it (at most the regularisation's least-norm choice).
+HQP_ORDERS = [
+    [
+        ["right elbow out", "left elbow out", "torso upright"], ["right hand", "left hand"],
+        ["gaze", "neck level", "head steady"], ["right wrist", "left wrist"], ["posture", "joint-limit margin"],
+    ],
+    [
+        ["right hand", "left hand"], ["right elbow out", "left elbow out", "torso upright"],
+        ["gaze", "neck level", "head steady"], ["right wrist", "left wrist"], ["joint-limit margin", "posture"],
+    ],
+]  # fmt: skip
+#: Its schedule (5 logits): the first order until about 1 s, the second after it.
+MANUAL_HQP = np.array([-6.0, 0.0, 6.0, 6.0, 6.0])
+
+
 def home(robot: robots.Robot) -> np.ndarray:
     """The start posture as joint angles (nv,) [rad]."""
     return np.array([HOME.get(name, 0.0) for name in robot.joint_names])
@@ -211,12 +232,13 @@ def icub_table_scenario(n_tasks: int = 12, horizon: float = HORIZON) -> Scenario
         self_collision=SELF_COLLISION,
         constraints=("collision", "joint-limit", "torque-limit"),
         n_basis=5,
-        manual_params={"uf": manual, "uf-qp": manual},
+        manual_params={"uf": manual, "uf-qp": manual, **({"hqp": MANUAL_HQP} if n_tasks == len(TASK_NAMES) else {})},
         joint_damping=JOINT_DAMPING,
         controller_options={
             "uf": {"metric": "resolved-acceleration", "lam": LAM, "bias": "once"},
             "uf-qp": {"metric": "resolved-acceleration", "lam": LAM},
             "ghc": {"pairs": "ranking"},
+            **({"hqp": {"orders": HQP_ORDERS}} if n_tasks == len(TASK_NAMES) else {}),
         },
         description="iCub (20 joints, legs locked): right hand over a table, left hand under it, 12 tasks.",
     )
