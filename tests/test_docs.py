@@ -1,7 +1,8 @@
 """Every code block of the README and of the documentation runs as written, so neither can drift.
 
-* ``console`` blocks: every ``$ command`` runs and exits 0, in one scratch folder (README first,
-  then Getting started, then the other pages, so ``plot runs/j`` finds the run ``learn`` wrote),
+* ``console`` blocks: every ``$ command`` runs and exits 0 (README first, then Getting started,
+  then the other pages), the commands that share a run folder in one scratch folder, in their
+  order (so ``plot runs/j`` finds the run ``learn`` wrote), each other command in its own,
   with the sizes the pages call long reduced (``--generations``, ``--restarts``, ``--contexts``);
 * ``python`` blocks: each is a whole script and runs, in the same kind of folder;
 * the command synopsis (``docs/cli.md``): every option it lists is in that command's ``--help``;
@@ -82,9 +83,22 @@ def test_the_pages_have_the_blocks_this_file_checks():
     assert len(_blocks("python")) >= 6 and _blocks("bash") and _blocks("toml")
 
 
-def test_every_console_command_runs(tmp_path):
+def _command_groups() -> list[list[str]]:
+    """The pages' commands, in their order, grouped by the run folder they share (``runs/j``:
+    the ``learn`` that writes it, then the ``plot``, ``replay`` and ``export`` that read it); a
+    command of no run folder is a group of its own. Each group runs in a scratch folder of its
+    own, so the groups can run apart (and on several test workers)."""
+    groups: dict[str, list[str]] = {}
+    for k, command in enumerate(_commands()):
+        folder = re.search(r"\bruns/([\w.-]+)", command)
+        groups.setdefault(folder.group(1) if folder else f"#{k}", []).append(command)
+    return list(groups.values())
+
+
+@pytest.mark.parametrize("group", _command_groups(), ids=lambda group: group[0][:60])
+def test_every_console_command_runs(tmp_path, group):
     work = _scratch(tmp_path)
-    for command in _commands():
+    for command in group:
         argv = shlex.split(_reduced(command))
         if argv[0] == "softprio":
             argv = [sys.executable, "-m", "softprio_qp.cli", *argv[1:]]
@@ -92,7 +106,8 @@ def test_every_console_command_runs(tmp_path):
             argv = [sys.executable, *argv[1:]]
         result = subprocess.run(argv, cwd=work, capture_output=True, text=True, timeout=600)
         assert result.returncode == 0, f"{command}\n{result.stdout[-2000:]}\n{result.stderr[-2000:]}"
-    assert (work / "runs" / "j" / "replay.html").is_file() and (work / "runs" / "j" / "summary.png").is_file()
+    if any("runs/j " in command or command.endswith("runs/j") for command in group):
+        assert (work / "runs" / "j" / "replay.html").is_file() and (work / "runs" / "j" / "summary.png").is_file()
 
 
 @pytest.mark.parametrize(
