@@ -26,6 +26,7 @@ Measures, medians over repeats (the machine is shared and noisy: compare ratios 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import platform
 import tempfile
@@ -265,7 +266,8 @@ def one_rollout(repeats: int, cache: Path, anchor: str | None, anchor_model: str
 
 def icub_ghc(repeats: int, generations: int) -> dict[str, object]:
     """icub-table (12 tasks, 20 joints): compiled ghc and uf per robot-step (16 candidates on 2
-    threads, interleaved), the compile time of ghc, and a whole ghc learning run (cache filled)."""
+    threads, interleaved), quiet and with a second process loading a core (a busy loop), the
+    compile time of ghc, and a whole ghc learning run (cache filled)."""
     scenario = scenarios.make("icub-table")
     engines, compile_s = {}, {}
     for ctrl in ("uf", "ghc"):
@@ -276,20 +278,44 @@ def icub_ghc(repeats: int, generations: int) -> dict[str, object]:
         population = candidates(_start(scenario, ctrl, compiled.n_params), 16)
         compiled.evaluate(population)
         engines[ctrl] = (compiled, population)
-    samples: dict[str, list[float]] = {c: [] for c in engines}
-    for _ in range(repeats):
-        for ctrl, (compiled, population) in engines.items():
-            seconds = median_time(lambda c=compiled, p=population: c.evaluate(p), 1)
-            samples[ctrl].append(seconds / scenario.n_steps / len(population) * 1e6)
-    per_step = {c: float(np.median(v)) for c, v in samples.items()}
+    quiet = _interleaved(engines, repeats, scenario.n_steps)
+    with _busy_core():
+        loaded = _interleaved(engines, repeats, scenario.n_steps)
     run = learn_wall("icub-table", "ghc", generations)
     return {
-        "us_per_robot_step": per_step,
-        "ghc_over_uf": per_step["ghc"] / per_step["uf"],
+        "us_per_robot_step": quiet,
+        "ghc_over_uf": quiet["ghc"] / quiet["uf"],
+        "loaded_us_per_robot_step": loaded,
+        "loaded_ghc_over_uf": loaded["ghc"] / loaded["uf"],
         "compile_s": compile_s,
         "learn_generations": generations,
         "learn": run,
     }
+
+
+def _interleaved(engines: dict, repeats: int, n_steps: int) -> dict[str, float]:
+    """us per robot-step of each engine's population, the median of interleaved rounds."""
+    samples: dict[str, list[float]] = {c: [] for c in engines}
+    for _ in range(repeats):
+        for ctrl, (compiled, population) in engines.items():
+            seconds = median_time(lambda c=compiled, p=population: c.evaluate(p), 1)
+            samples[ctrl].append(seconds / n_steps / len(population) * 1e6)
+    return {c: float(np.median(v)) for c, v in samples.items()}
+
+
+@contextlib.contextmanager
+def _busy_core():
+    """A second process spinning on one core for as long as the block runs."""
+    import subprocess
+    import sys
+
+    spinner = subprocess.Popen([sys.executable, "-c", "while True: pass"])
+    try:
+        time.sleep(0.5)
+        yield
+    finally:
+        spinner.kill()
+        spinner.wait()
 
 
 def main() -> None:

@@ -58,11 +58,16 @@ Controllers
     eq. 8 leaves the joints that no active task holds to fall under gravity (the neck pitched
     to 1.9 rad, outside its range, with the gaze task at 0.95 and the others near 0).
     ``uf-qp``: the same metric and lambda. ``ghc``: the ranking parametrisation (``pairs=
-    "ranking"``: 12 level profiles instead of 66 pair profiles). Its symbolic form sorts by
-    comparisons for any number of tasks, so it compiles, but a 12-task control step costs about
-    35x ``uf``'s (``docs/speed.md``): the standard benchmark leaves it out of this mission.
+    "ranking"``: 12 level profiles instead of 66 pair profiles); compiled, its projector sums
+    are hand-written C (:mod:`~softprio_qp.controllers.ghc_kernel`), about 3x ``uf``'s step
+    (``docs/speed.md``). ``hqp``: :data:`HQP_ORDERS`, five levels of several tasks each, the
+    joint limits above them all (its level 0); the self-collision pairs are not a level (no
+    controller here has a self-collision task): the elbows-out level keeps the forearms off
+    the body and the table.
 
-Manual profile (``uf`` and ``uf-qp``, 5 logits per task in ``TASK_NAMES`` order)
+Manual profile (``uf`` and ``uf-qp``, 5 logits per task in ``TASK_NAMES`` order; ``hqp``: its
+schedule, the first order until about 1 s, then the second: feasible, the right hand 0.5 mm from
+its goal, fitness -0.039, in Pinocchio)
     Tuned by hand with ``softprio evaluate icub-table``: both hands ramped in; the elbows out,
     gaze, torso, neck, wrists, posture, joint-limit margin and head steadiness on for the first
     two centres (the elbows and the margin hold the arms clear of the table and of the limits
