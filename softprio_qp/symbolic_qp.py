@@ -197,9 +197,7 @@ class SymbolicQP:
             result = ca.logic_or(result, flag)
         return result
 
-    def call(
-        self, function: ca.Function, reference: Callable[[], ca.Function], inputs: Sequence[ca.SX]
-    ) -> list[ca.SX]:
+    def call(self, function: ca.Function, reference: Callable[[], ca.Function], inputs: Sequence[ca.SX]) -> list[ca.SX]:
         """``function(*inputs)``, run as written in generated code, differentiated as
         ``reference()(*inputs)`` (``reference`` builds a CasADi function of the same inputs and
         outputs, when a derivative is asked for). Returns symbols
