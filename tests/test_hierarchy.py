@@ -234,7 +234,7 @@ def test_the_null_space_bases_are_orthonormal_annihilate_the_rows_above_and_see_
         vt = np.linalg.svd(rows)[2]
         np.testing.assert_allclose(basis @ basis.T, vt[rank:].T @ vt[rank:], atol=1e-10)
         columns = symbolic_orthonormalised([], [ca.SX(ca.DM(r)) for r in rows], 1e-6)
-        projector = np.asarray(ca.DM(ca.evalf(symbolic_null_projector(columns, nv))))
+        projector = np.asarray(ca.DM(ca.evalf(symbolic_null_projector(ca.horzcat(*columns)))))
         np.testing.assert_allclose(projector, basis @ basis.T, atol=1e-10)
 
 

@@ -11,7 +11,6 @@ from __future__ import annotations
 import hashlib
 import os
 import re
-import shutil
 import stat
 import subprocess
 import tempfile
@@ -23,6 +22,7 @@ from pathlib import Path
 import casadi as ca
 
 from ..errors import ConfigurationError
+from ..toolchain import compiler as compiler  # where the engine and its users look for it
 
 #: Bumped whenever the graph changes in a way the generated code's hash would not show.
 GRAPH_VERSION = 2
@@ -134,14 +134,6 @@ def patch_qp(source: str, persistent: bool = False) -> str:
             f"CasADi {ca.CasadiMeta.version()} generates a QP call this version of softprio_qp does not know"
         )
     return _LOCK + source
-
-
-def compiler() -> str | None:
-    """The C compiler the backend uses (``$CC``, else ``gcc``/``cc`` on the path), or ``None``."""
-    for candidate in (os.environ.get("CC"), "gcc", "cc", "clang"):
-        if candidate and shutil.which(candidate):
-            return candidate
-    return None
 
 
 def cache_dir() -> Path:

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import overload
+from typing import Any, overload
 
 import casadi as ca
 import numpy as np
@@ -23,7 +23,9 @@ INSIDE = 0.01
 def rounding_allowed(lower: np.ndarray, upper: np.ndarray, norms: np.ndarray) -> tuple[np.ndarray, np.ndarray]: ...
 @overload
 def rounding_allowed(lower: ca.SX, upper: ca.SX, norms: ca.SX) -> tuple[ca.SX, ca.SX]: ...
-def rounding_allowed(lower: Matrix, upper: Matrix, norms: Matrix) -> tuple[Matrix, Matrix]:
+@overload
+def rounding_allowed(lower: ca.MX, upper: ca.MX, norms: ca.MX) -> tuple[ca.MX, ca.MX]: ...
+def rounding_allowed(lower: Any, upper: Any, norms: Any) -> tuple[Any, Any]:
     """Rows ``lower <= C z <= upper`` (``norms`` the rows' norms) that ``z = 0`` (the point of a QP
     solved before) meets up to the solver's tolerance, with ``z = 0`` strictly inside them.
 
@@ -34,22 +36,28 @@ def rounding_allowed(lower: Matrix, upper: Matrix, norms: Matrix) -> tuple[Matri
     that two rows tight at ``z = 0`` do not pin the level to a slab thinner than DAQP resolves
     (antiparallel rows of two joints on their bounds made it report a feasible level
     infeasible), while ``z`` moves by at most that much through it; a side further than ``tol``
-    on the wrong side is left, to fail. Both forms; an infinite side is at or beyond :data:`BIG`.
+    on the wrong side is left, to fail. Both forms (symbolic: SX or MX); an infinite side is at or
+    beyond :data:`BIG`.
     """
-    if isinstance(lower, ca.SX) and isinstance(upper, ca.SX) and isinstance(norms, ca.SX):
-        sides = ca.fabs(ca.vertcat(lower, upper))
-        tol = DAQP_PRIMAL_TOL + FEASIBILITY_TOL * (1.0 + ca.mmax(ca.if_else(sides < 0.5 * BIG, sides, 0.0)))
-        inside = INSIDE * tol * norms
-        return (
-            ca.if_else(ca.logic_and(lower > -inside, lower <= tol), -inside, lower),
-            ca.if_else(ca.logic_and(upper < inside, upper >= -tol), inside, upper),
-        )
+    if isinstance(lower, (ca.SX, ca.MX)):
+        return _symbolic_rounding(lower, upper, norms)
     assert isinstance(lower, np.ndarray) and isinstance(upper, np.ndarray) and isinstance(norms, np.ndarray)
     magnitudes = np.abs(np.concatenate([lower, upper]))
     limit = DAQP_PRIMAL_TOL + FEASIBILITY_TOL * (1.0 + float(magnitudes[np.isfinite(magnitudes)].max(initial=0.0)))
     margin = INSIDE * limit * norms
     lower = np.where((lower > -margin) & (lower <= limit), -margin, lower)
     return lower, np.where((upper < margin) & (upper >= -limit), margin, upper)
+
+
+def _symbolic_rounding(lower: Any, upper: Any, norms: Any) -> tuple[Any, Any]:
+    """:func:`rounding_allowed` of CasADi expressions (SX or MX)."""
+    sides = ca.fabs(ca.vertcat(lower, upper))
+    tol = DAQP_PRIMAL_TOL + FEASIBILITY_TOL * (1.0 + ca.mmax(ca.if_else(sides < 0.5 * BIG, sides, 0.0)))
+    inside = INSIDE * tol * norms
+    return (
+        ca.if_else(ca.logic_and(lower > -inside, lower <= tol), -inside, lower),
+        ca.if_else(ca.logic_and(upper < inside, upper >= -tol), inside, upper),
+    )
 
 
 class AccelerationBounds:

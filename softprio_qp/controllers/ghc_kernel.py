@@ -35,6 +35,7 @@ import casadi as ca
 import numpy as np
 
 from ..errors import ConfigurationError
+from ..toolchain import compiler
 
 #: The C body (the constants are written above it).
 SOURCE = "ghc_kernel.c"
@@ -112,8 +113,6 @@ def kernel_inputs(
 def _jit_options() -> dict[str, Any]:
     """Compiled once in-process too (what an in-process evaluation runs), in a folder of this
     process's own, with the compiler the engine uses."""
-    from ..compiled.build import compiler
-
     cc = compiler()
     if cc is None:
         raise ConfigurationError("the ghc's compiled form needs a C compiler (gcc, cc or clang, or $CC)")

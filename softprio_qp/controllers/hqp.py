@@ -44,6 +44,7 @@ The symbolic form solves the same QPs: the elastic one, then the cascade of the 
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Sequence
 from typing import Any, cast
 
@@ -278,33 +279,67 @@ class HQPController(QPController):
         self, skin: SymbolicKinematics, terms: SymbolicTaskStack, k: int, bounds: tuple[ca.SX, ...], qp: SymbolicQP
     ) -> tuple[ca.SX, ca.SX]:
         """The acceleration of order ``k``'s cascade, and whether any of its QPs failed (symbolic:
-        each level over ``y`` in R^nv with ``qdd = x + N y``, :func:`~.null_space.symbolic_null_projector`)."""
+        each level over ``y`` in R^nv with ``qdd = x + N y``, :func:`~.null_space.symbolic_null_projector`).
+
+        The rows above are held as the columns of ``U`` (nv, every row above: orthonormal or zero),
+        carried past each QP; a level's data and its rows' Gram-Schmidt are functions written once
+        per level height (:func:`_level_data_function`, :func:`_level_rows_function`) and called
+        per level, so a stack of a dozen tasks is not a dozen copies of the same code."""
         nv = skin.theta.shape[0]
         w, mass = self.regularization, skin.inertia
         lo, hi, low, up = bounds
-        x, row_basis, failed = ca.SX.zeros(nv), ca.SX(nv, 0), ca.SX(0)
-        for level, tasks in enumerate(self._order_indices[k]):
+        levels = self._order_indices[k]
+        width = sum(sum(terms.blocks[t][0].shape[0] for t in tasks) for tasks in levels[:-1])
+        x, U, failed, filled = ca.SX.zeros(nv), ca.SX.zeros(nv, max(width, 1)), ca.SX(0), 0
+        for level, tasks in enumerate(levels):
             a_k = ca.vertcat(*[terms.blocks[t][0] for t in tasks])
             b_k = ca.vertcat(*[terms.blocks[t][1] for t in tasks])
-            columns = [row_basis[:, c] for c in range(row_basis.shape[1])]
-            N = symbolic_null_projector(columns, nv) if level else None
-            AN = a_k if N is None else a_k @ N
-            H = 2.0 * (AN.T @ AN + w * ca.SX.eye(nv))
-            g = 2.0 * AN.T @ (a_k @ x - b_k)
-            if N is None:
-                x, level_failed, _ = qp.solve(H, g, mass, low, up, lo, hi)
+            last = level == len(levels) - 1 or any(spans_everything(terms.blocks[t][0]) for t in tasks)
+            if level == 0:
+                H = 2.0 * (a_k.T @ a_k + w * ca.SX.eye(nv))
+                x, level_failed, (U,) = qp.solve(H, -2.0 * a_k.T @ b_k, mass, low, up, lo, hi, carry=[U])
             else:
+                data = _level_data_function(nv, a_k.shape[0], U.shape[1], w)
+                H, g, C, lower, upper, N = data(x, U, a_k, b_k, mass, lo, hi, low, up)
                 free = ca.DM.ones(nv) * BIG  # no box on y (the QP treats huge bounds as none)
-                C = ca.vertcat(N, mass @ N)
-                norms = ca.sqrt(ca.sum2(C * C))
-                lower, upper = rounding_allowed(
-                    ca.vertcat(lo - x, low - mass @ x), ca.vertcat(hi - x, up - mass @ x), norms
-                )
-                y, level_failed, (N, x) = qp.solve(H, g, C, lower, upper, -free, free, carry=[N, x])
+                y, level_failed, (N, x, U) = qp.solve(H, g, C, lower, upper, -free, free, carry=[N, x, U])
                 x = x + N @ y
             failed = ca.logic_or(failed, level_failed)
-            new = symbolic_orthonormalised(columns, [a_k[r, :].T for r in range(a_k.shape[0])], self.rank_tol)
-            row_basis = ca.horzcat(row_basis, *new)
-            if any(spans_everything(terms.blocks[t][0]) for t in tasks):  # a posture task: nothing is left
+            if last:  # a posture task: nothing is left to the levels below
                 break
+            U = _level_rows_function(nv, a_k.shape[0], U.shape[1], filled, self.rank_tol)(U, a_k)
+            filled += a_k.shape[0]
         return x, failed
+
+
+@functools.lru_cache(maxsize=64)
+def _level_data_function(nv: int, height: int, width: int, w: float) -> ca.Function:
+    """``(x, U, A, b, M, lo, hi, low, up) -> (H, g, C, lower, upper, N)``: a level's QP over ``y``
+    with ``qdd = x + N y``, ``N = I - U U^T`` (the columns of ``U`` the rows above, orthonormal or
+    zero), as one function (never inlined: its code is written once per shape), of dense matrix
+    products (MX: loops in the generated code; unrolled, an iCub level was 60 000 lines of C)."""
+    x, U, A, b = ca.MX.sym("x", nv), ca.MX.sym("U", nv, width), ca.MX.sym("A", height, nv), ca.MX.sym("b", height)
+    mass, lo, hi, low, up = ca.MX.sym("M", nv, nv), *(ca.MX.sym(n, nv) for n in ("lo", "hi", "low", "up"))
+    N = symbolic_null_projector(U)
+    AN = ca.mtimes(A, N)
+    H = 2.0 * (ca.mtimes(AN.T, AN) + w * ca.MX.eye(nv))
+    g = 2.0 * ca.mtimes(AN.T, ca.mtimes(A, x) - b)
+    MN = ca.mtimes(mass, N)
+    C = ca.vertcat(N, MN)
+    Mx = ca.mtimes(mass, x)
+    lower, upper = rounding_allowed(ca.vertcat(lo - x, low - Mx), ca.vertcat(hi - x, up - Mx), ca.sqrt(ca.sum2(C * C)))
+    inputs = [x, U, A, b, mass, lo, hi, low, up]
+    return ca.Function("softprio_hqp_level", inputs, [H, g, C, lower, upper, N], {"never_inline": True})
+
+
+@functools.lru_cache(maxsize=64)
+def _level_rows_function(nv: int, height: int, width: int, first: int, rank_tol: float) -> ca.Function:
+    """``(U, A) -> U'``: the rows of ``A`` orthonormalised against the columns of ``U`` and each
+    other, in order (:func:`~.projectors.symbolic_orthonormalised`'s rank rule: a dependent row
+    gives a zero column), written into columns ``first ..`` of ``U`` (never inlined)."""
+    U, A = ca.SX.sym("U", nv, width), ca.SX.sym("A", height, nv)
+    before = [U[:, c] for c in range(first)]
+    new = symbolic_orthonormalised(before, [A[r, :].T for r in range(height)], rank_tol)
+    columns = [*before, *new, *[U[:, c] for c in range(first + height, width)]]
+    name = f"softprio_hqp_rows_{first}"
+    return ca.Function(name, [U, A], [ca.horzcat(*columns)], {"never_inline": True})

@@ -19,7 +19,7 @@ reduced one.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from typing import overload
 
 import casadi as ca
 import numpy as np
@@ -39,7 +39,15 @@ def null_basis(rows: np.ndarray, rank_tol: float) -> np.ndarray:
     return np.ascontiguousarray(np.linalg.qr(basis.T, mode="complete")[0][:, r:])
 
 
-def symbolic_null_projector(row_basis: Sequence[ca.SX], nv: int) -> ca.SX:
+@overload
+def symbolic_null_projector(row_basis: ca.SX) -> ca.SX: ...
+@overload
+def symbolic_null_projector(row_basis: ca.MX) -> ca.MX: ...
+def symbolic_null_projector(row_basis: ca.SX | ca.MX) -> ca.SX | ca.MX:
     """``N = I - U^T U`` (nv, nv), ``Z Z^T`` of :func:`null_basis`, from the rows above already
-    orthonormalised (``row_basis``, columns (nv, 1), zero ones for dropped rows; symbolic)."""
-    return ca.SX.eye(nv) - sum((u @ u.T for u in row_basis), ca.SX.zeros(nv, nv))
+    orthonormalised: ``row_basis`` (nv, r) holds them as columns, zero ones for dropped rows
+    (symbolic, SX or MX)."""
+    nv = row_basis.shape[0]
+    if isinstance(row_basis, ca.MX):
+        return ca.MX.eye(nv) - ca.mtimes(row_basis, row_basis.T)
+    return ca.SX.eye(nv) - ca.mtimes(row_basis, row_basis.T)
