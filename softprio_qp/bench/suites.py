@@ -33,10 +33,11 @@ _SIGMA = {
     "iiwa-ball": 0.5,
 }
 #: The standard benchmark's missions and their controllers (``softprio bench standard``). The
-#: iCub runs the two controllers it has manual profiles for: its ``ghc`` (12 level profiles)
-#: costs 289 s per 80-generation learn compiled (``benchmarks/compiled.json``, ``icub_ghc``;
-#: ``docs/speed.md``), 15 of them 72 core-minutes, and no strict order of its 12 tasks is
-#: designed for ``hqp``.
+#: iCub runs ``uf`` and ``uf-qp`` only. Its ``ghc`` now costs 2.9x ``uf``'s step, but an
+#: 80-generation learn takes 141 s compiled (``benchmarks/compiled.json``, ``icub_ghc``). Its
+#: ``hqp`` has designed orders, but its compiled step costs 8.2x ``uf``'s, so an 80-generation
+#: learn takes about 5 minutes (``docs/speed.md``). Fifteen of each would take the suite past
+#: its 45 minutes on 2 cores, and the suite already takes 36 minutes without them.
 STANDARD_CONTROLLERS = ("uf", "uf-qp", "ghc", "hqp")
 STANDARD_MISSIONS: dict[str, tuple[str, ...]] = {
     "jaco-wall": STANDARD_CONTROLLERS,
