@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Any, overload
+from typing import Any, TypeVar, overload
 
 import casadi as ca
 import numpy as np
@@ -13,6 +13,9 @@ from ..robots import Robot
 from ..symbolic import SymbolicKinematics
 from ..symbolic_qp import DAQP_PRIMAL_TOL, FEASIBILITY_TOL
 from ..twins import Matrix
+
+#: A CasADi expression of either kind (a function of one kind returns that kind).
+Symbolic = TypeVar("Symbolic", ca.SX, ca.MX)
 
 #: The margin a bound within the solver's tolerance of ``z = 0`` is set to, as a fraction of
 #: that tolerance (:func:`rounding_allowed`).
@@ -49,7 +52,7 @@ def rounding_allowed(lower: Any, upper: Any, norms: Any) -> tuple[Any, Any]:
     return lower, np.where((upper < margin) & (upper >= -limit), margin, upper)
 
 
-def _symbolic_rounding(lower: Any, upper: Any, norms: Any) -> tuple[Any, Any]:
+def _symbolic_rounding(lower: Symbolic, upper: Symbolic, norms: Symbolic) -> tuple[Symbolic, Symbolic]:
     """:func:`rounding_allowed` of CasADi expressions (SX or MX)."""
     sides = ca.fabs(ca.vertcat(lower, upper))
     tol = DAQP_PRIMAL_TOL + FEASIBILITY_TOL * (1.0 + ca.mmax(ca.if_else(sides < 0.5 * BIG, sides, 0.0)))
