@@ -107,30 +107,30 @@
           const int col = first_row[task] + r, src = rc_base[col];
           const casadi_real *row = rows + NV * col, *start = row;
           casadi_real v[NV], norm = 0.0, residual = 0.0; /* apart from the pool: held in registers */
-          int j0 = 0, record = 0;
+          int j0 = 0, next = t + 1; /* next: the boundary whose point to keep next (none: t + 1) */
           if (src >= 0 && best > 0 && best < rc_upto[col] && base_count[src][best] == count) {
             for (j = 0; j < count && base_vectors[src][j] == base_vectors[g][j]; ++j) {}
             if (j == count) { j0 = count; start = rcache[col][best]; }
           } else if (src < 0 && count == 0) { /* from the start: keep its point at each boundary */
             rc_base[col] = g;
             rc_upto[col] = t + 1;
-            record = 1;
+            next = 1;
           }
           for (k = 0; k < NV; ++k) v[k] = start[k];
           SOFTPRIO_DOT(norm, row, row);
           for (j = j0; j < rank; ++j) {
             const casadi_real *u = pool[base_vectors[g][j]];
             casadi_real s;
-            if (record) for (k = 1; k <= t; ++k) if (base_count[g][k] == j) { /* boundary k begins at j */
+            for (; next <= t && base_count[g][next] == j; ++next) { /* boundary `next` begins at j */
               int m;
-              for (m = 0; m < NV; ++m) rcache[col][k][m] = v[m];
+              for (m = 0; m < NV; ++m) rcache[col][next][m] = v[m];
             }
             SOFTPRIO_DOT(s, u, v);
             for (k = 0; k < NV; ++k) v[k] -= s * u[k];
           }
-          if (record) for (k = 1; k <= t; ++k) if (base_count[g][k] == rank) {
+          for (; next <= t; ++next) { /* the boundaries at the current rank */
             int m;
-            for (m = 0; m < NV; ++m) rcache[col][k][m] = v[m];
+            for (m = 0; m < NV; ++m) rcache[col][next][m] = v[m];
           }
           SOFTPRIO_DOT(residual, v, v);
           norm = sqrt(norm);
