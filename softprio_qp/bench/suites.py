@@ -33,8 +33,8 @@ _SIGMA = {
     "iiwa-ball": 0.5,
 }
 #: The standard benchmark's missions and their controllers (``softprio bench standard``). The
-#: iCub runs ``uf`` and ``uf-qp`` only. Its ``ghc`` now costs 2.9x ``uf``'s step, but an
-#: 80-generation learn takes 141 s compiled (``benchmarks/compiled.json``, ``icub_ghc``). Its
+#: iCub runs ``uf`` and ``uf-qp`` only. Its ``ghc`` now costs 2.5x ``uf``'s step, but an
+#: 80-generation learn takes 123 s compiled (``benchmarks/compiled.json``, ``icub_ghc``). Its
 #: ``hqp`` has designed orders, but its compiled step costs 8.2x ``uf``'s, so an 80-generation
 #: learn takes about 5 minutes (``docs/speed.md``). Fifteen of each would take the suite past
 #: its 45 minutes on 2 cores, and the suite already takes 36 minutes without them.
