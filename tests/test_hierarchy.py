@@ -133,37 +133,11 @@ def levels_agree(ours, reference, stack, order, tol=1e-6, margin=1e-4) -> bool:
     return True
 
 
-@pytest.mark.parametrize("mission", ["kuka-table", "jaco-wall"])
-def test_each_level_is_the_optimum_of_the_full_space_problem_with_the_levels_above_held(mission):
-    engine = RolloutEngine(Problem.of(mission, "hqp"))
-    robot, controller = engine.scenario.robot, engine.controller
-    orders = controller.resolve_orders(engine.tasks)
-    order = orders[min(len(orders) // 2, len(orders) - 1)]  # the one the schedule 0.5 runs
-    rng = np.random.default_rng(3)
-    compared = 0
-    for _ in range(12):
-        q, qd = random_state(robot, rng, speed=0.3)
-        torques, lo, hi, mass, low, up, _ = step_at(engine, q, qd, int(rng.integers(engine.scenario.n_steps)))
-        if torques.failure is not None:
-            continue
-        reference = reference_levels(controller, engine.stack, order, lo, hi, mass, low, up)
-        assert reference is not None
-        assert levels_agree(controller.last_levels, reference, engine.stack, order)
-        compared += 1
-    assert compared >= 6
-
-
-def test_a_level_of_several_tasks_is_the_optimum_of_their_stacked_rows():
-    """jaco-wall with the end effector and link 4 sharing the first level: that level against
-    the full-space reference of their stacked rows, the posture below it."""
-    problem = Problem.of("jaco-wall", "hqp", controller_options={"orders": [[["end-effector", "link 4"], "posture"]]})
-    engine = RolloutEngine(problem)
-    controller = engine.controller
-    [order] = controller.resolve_orders(engine.tasks)
-    assert [len(level) for level in order] == [2, 1]
-    rng = np.random.default_rng(4)
-    compared = 0
-    for _ in range(8):
+def levels_checked(engine, order, rng, states):
+    """At ``states`` random states, every level of ``order`` against the full-space reference
+    (asserted); the number of states compared (those whose step did not fail)."""
+    controller, compared = engine.controller, 0
+    for _ in range(states):
         q, qd = random_state(engine.scenario.robot, rng, speed=0.3)
         torques, lo, hi, mass, low, up, _ = step_at(engine, q, qd, int(rng.integers(engine.scenario.n_steps)))
         if torques.failure is not None:
@@ -172,7 +146,25 @@ def test_a_level_of_several_tasks_is_the_optimum_of_their_stacked_rows():
         assert reference is not None
         assert levels_agree(controller.last_levels, reference, engine.stack, order)
         compared += 1
-    assert compared >= 4
+    return compared
+
+
+@pytest.mark.parametrize("mission", ["kuka-table", "jaco-wall"])
+def test_each_level_is_the_optimum_of_the_full_space_problem_with_the_levels_above_held(mission):
+    engine = RolloutEngine(Problem.of(mission, "hqp"))
+    orders = engine.controller.resolve_orders(engine.tasks)
+    order = orders[min(len(orders) // 2, len(orders) - 1)]  # the one the schedule 0.5 runs
+    assert levels_checked(engine, order, np.random.default_rng(3), 12) >= 6
+
+
+def test_a_level_of_several_tasks_is_the_optimum_of_their_stacked_rows():
+    """jaco-wall with the end effector and link 4 sharing the first level: that level against
+    the full-space reference of their stacked rows, the posture below it."""
+    problem = Problem.of("jaco-wall", "hqp", controller_options={"orders": [[["end-effector", "link 4"], "posture"]]})
+    engine = RolloutEngine(problem)
+    [order] = engine.controller.resolve_orders(engine.tasks)
+    assert [len(level) for level in order] == [2, 1]
+    assert levels_checked(engine, order, np.random.default_rng(4), 8) >= 4
 
 
 def test_a_compiled_level_of_several_tasks_follows_the_numpy_one():
