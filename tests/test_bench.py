@@ -11,6 +11,7 @@ from scipy.stats import ks_2samp
 
 from softprio_qp import bench
 from softprio_qp.bench import baseline, report
+from softprio_qp.bench.suites import STANDARD_FEWER
 from softprio_qp.cli import main
 from softprio_qp.errors import ConfigurationError
 
@@ -251,10 +252,14 @@ def test_the_standard_suite_is_every_mission_by_every_controller_from_both_start
     standard = bench.get_suite("standard")
     missions = {e.scenario for e in standard.entries}
     assert missions == {"jaco-wall", "kuka-table", "icub-table", "panda-shelf", "ur5-via", "iiwa-ball"}
-    for mission in missions - {"icub-table"}:
+    for mission in missions:
         mine = [e for e in standard.entries if e.scenario == mission]
         assert {e.controller for e in mine} == {"uf", "uf-qp", "ghc", "hqp"}
-        assert sorted((e.init, e.restarts) for e in mine if e.controller == "hqp") == [("manual", 5), ("random", 10)]
+        for controller in ("uf", "hqp"):
+            random, manual = STANDARD_FEWER.get((mission, controller), (10, 5))
+            seeds = sorted((e.init, e.restarts) for e in mine if e.controller == controller)
+            assert seeds == [("manual", manual), ("random", random)]
+    assert STANDARD_FEWER[("icub-table", "hqp")] == (2, 1)  # the few cells that cost minutes per learn
     assert standard.generations == 80
     assert {(e.init, e.optimizer) for e in standard.entries} == {("random", "cmaes-constrained"), ("manual", "cmaes")}
     ci = bench.get_suite("standard-ci")

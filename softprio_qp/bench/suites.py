@@ -32,20 +32,24 @@ _SIGMA = {
     "ur5-via": 1.5,
     "iiwa-ball": 0.5,
 }
-#: The standard benchmark's missions and their controllers (``softprio bench standard``). The
-#: iCub runs ``uf`` and ``uf-qp`` only. Its ``ghc`` now costs 2.5x ``uf``'s step, but an
-#: 80-generation learn takes 123 s compiled (``benchmarks/compiled.json``, ``icub_ghc``). Its
-#: ``hqp`` has designed orders, but its compiled step costs 8.2x ``uf``'s, so an 80-generation
-#: learn takes about 5 minutes (``docs/speed.md``). Fifteen of each would take the suite past
-#: its 45 minutes on 2 cores, and the suite already takes 36 minutes without them.
+#: The standard benchmark's missions and their controllers (``softprio bench standard``).
 STANDARD_CONTROLLERS = ("uf", "uf-qp", "ghc", "hqp")
 STANDARD_MISSIONS: dict[str, tuple[str, ...]] = {
     "jaco-wall": STANDARD_CONTROLLERS,
     "kuka-table": STANDARD_CONTROLLERS,
-    "icub-table": ("uf", "uf-qp"),
+    "icub-table": STANDARD_CONTROLLERS,
     "panda-shelf": STANDARD_CONTROLLERS,
     "ur5-via": STANDARD_CONTROLLERS,
     "iiwa-ball": STANDARD_CONTROLLERS,
+}
+#: Cells of the standard benchmark learned fewer times than the rest: ``(random, manual)``
+#: seeds. On one core an 80-generation icub-table learn takes about 3.3 minutes with ``ghc``
+#: (2.8x ``uf``'s step) and about 10 with ``hqp`` (five levels of QPs, 8.2x ``uf``'s step;
+#: ``benchmarks/compiled.json``, ``docs/speed.md``); fifteen of each would take longer than the
+#: rest of the suite together.
+STANDARD_FEWER: dict[tuple[str, str], tuple[int, int]] = {
+    ("icub-table", "ghc"): (4, 2),
+    ("icub-table", "hqp"): (2, 1),
 }
 
 
@@ -213,15 +217,18 @@ def _paper_suites() -> dict[str, Suite]:
 STANDARD_OPTIMIZER = {"random": "cmaes-constrained", "manual": "cmaes"}
 
 
-def _standard_entries(missions: tuple[str, ...], random: int, manual: int) -> tuple[Entry, ...]:
+def _standard_entries(
+    missions: tuple[str, ...], random: int, manual: int, fewer: dict[tuple[str, str], tuple[int, int]] | None = None
+) -> tuple[Entry, ...]:
     """Every controller on every mission, learned ``random`` times from random starts and
-    ``manual`` times from the mission's manual profile (an entry of no seeds is left out), each
-    start with its optimiser (:data:`STANDARD_OPTIMIZER`)."""
+    ``manual`` times from the mission's manual profile (or as many as ``fewer`` gives the cell;
+    an entry of no seeds is left out), each start with its optimiser (:data:`STANDARD_OPTIMIZER`)."""
     entries = []
     for mission in missions:
         sigma = _SIGMA.get(mission, 0.5)
         for controller in STANDARD_MISSIONS[mission]:
-            for init, seeds in (("random", random), ("manual", manual)):
+            counts = (fewer or {}).get((mission, controller), (random, manual))
+            for init, seeds in zip(("random", "manual"), counts, strict=True):
                 if seeds:
                     entries.append(Entry(mission, controller, STANDARD_OPTIMIZER[init], init, sigma, restarts=seeds))
     return tuple(entries)
@@ -230,10 +237,11 @@ def _standard_entries(missions: tuple[str, ...], random: int, manual: int) -> tu
 def _standard_suites() -> dict[str, Suite]:
     standard = Suite(
         "standard",
-        "the standard benchmark: jaco-wall, kuka-table, panda-shelf, ur5-via and iiwa-ball x uf, "
-        "uf-qp, ghc and hqp (icub-table x uf, uf-qp), each learned from 10 random starts "
-        "(cmaes-constrained) and 5 times from its manual profile (cmaes), 80 generations, compiled",
-        _standard_entries(tuple(STANDARD_MISSIONS), random=10, manual=5),
+        "the standard benchmark: jaco-wall, kuka-table, icub-table, panda-shelf, ur5-via and "
+        "iiwa-ball x uf, uf-qp, ghc and hqp, each learned from 10 random starts (cmaes-constrained) "
+        "and 5 times from its manual profile (cmaes; icub-table's ghc 4 + 2, its hqp 2 + 1), "
+        "80 generations, compiled",
+        _standard_entries(tuple(STANDARD_MISSIONS), random=10, manual=5, fewer=STANDARD_FEWER),
         restarts=10,
         generations=80,
     )

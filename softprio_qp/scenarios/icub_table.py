@@ -65,7 +65,7 @@ Controllers
     controller here has a self-collision task): the elbows-out level keeps the forearms off
     the body and the table.
 
-Manual profile (``uf`` and ``uf-qp``, 5 logits per task in ``TASK_NAMES`` order; ``hqp``: its
+Manual profile (``uf``, ``uf-qp`` and ``ghc``, 5 logits per task in ``TASK_NAMES`` order; ``hqp``: its
 schedule, the first order until about 1 s, then the second: feasible, the right hand 0.5 mm from
 its goal, fitness -0.039, in Pinocchio)
     Tuned by hand with ``softprio evaluate icub-table``: both hands ramped in; the elbows out,
@@ -74,8 +74,9 @@ its goal, fitness -0.039, in Pinocchio)
     while the hands set off), then all of them at logit -5 from 4 s on, so that the hands are
     not pulled off their goals: the right hand ends 0.8 cm from its goal with ``uf``, 3.2 cm
     with ``uf-qp``. With the late logits at -1 to -2 (this module's first profile) the hands
-    stayed about 5 cm short. The same logits as ``ghc`` levels make a forearm touch the table:
-    ``ghc`` learns from a random start.
+    stayed about 5 cm short. ``ghc`` reads the same logits as its task levels (the ranking
+    parametrisation): feasible, the right hand 0.45 cm from its goal, fitness -0.0523 (with the
+    table and goals as redesigned; on the first design they made a forearm touch the table).
 
 Success test
     The right hand (the end effector) within 2 cm of ``R_GOAL`` at the end of a feasible
@@ -237,7 +238,10 @@ def icub_table_scenario(n_tasks: int = 12, horizon: float = HORIZON) -> Scenario
         self_collision=SELF_COLLISION,
         constraints=("collision", "joint-limit", "torque-limit"),
         n_basis=5,
-        manual_params={"uf": manual, "uf-qp": manual, **({"hqp": MANUAL_HQP} if n_tasks == len(TASK_NAMES) else {})},
+        manual_params={
+            "uf": manual, "uf-qp": manual, "ghc": manual,
+            **({"hqp": MANUAL_HQP} if n_tasks == len(TASK_NAMES) else {}),
+        },  # fmt: skip
         joint_damping=JOINT_DAMPING,
         controller_options={
             "uf": {"metric": "resolved-acceleration", "lam": LAM, "bias": "once"},
