@@ -239,9 +239,11 @@ def icub_table_scenario(n_tasks: int = 12, horizon: float = HORIZON) -> Scenario
         constraints=("collision", "joint-limit", "torque-limit"),
         n_basis=5,
         manual_params={
-            "uf": manual, "uf-qp": manual, "ghc": manual,
+            "uf": manual,
+            "uf-qp": manual,
+            "ghc": manual,
             **({"hqp": MANUAL_HQP} if n_tasks == len(TASK_NAMES) else {}),
-        },  # fmt: skip
+        },
         joint_damping=JOINT_DAMPING,
         controller_options={
             "uf": {"metric": "resolved-acceleration", "lam": LAM, "bias": "once"},
