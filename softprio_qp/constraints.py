@@ -23,13 +23,14 @@ from .robots import Robot
 
 #: Constraints a scenario may enforce; each has a per-rollout worst margin (>= 0 satisfied).
 CONSTRAINTS = ("collision", "joint-limit", "torque-limit", "velocity-limit")
-#: Reasons a rollout can be infeasible: a violated constraint or a failure of the loop.
-REASONS = CONSTRAINTS + ("diverged", "qp-failed")
+#: Reasons a rollout can be infeasible: a violated constraint or a failure of the loop (a
+#: contact that cannot hold is a fall).
+REASONS = CONSTRAINTS + ("diverged", "qp-failed", "fall")
 #: Margin scales: a violation of one scale unit counts as one (m, rad, N.m, rad/s).
 SCALES = {"collision": 0.01, "joint-limit": 0.1, "torque-limit": 1.0, "velocity-limit": 0.1}
 #: Which failure is reported when several happen at the same step: a violated constraint
-#: before a failed QP before divergence.
-REASON_ORDER = ("torque-limit", "joint-limit", "velocity-limit", "collision", "qp-failed", "diverged")
+#: before a failed QP before a fall before divergence.
+REASON_ORDER = ("torque-limit", "joint-limit", "velocity-limit", "collision", "qp-failed", "fall", "diverged")
 #: Stands for an infinite limit inside compiled code.
 BIG = 1e300
 

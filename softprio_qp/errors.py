@@ -62,6 +62,21 @@ class SimulationDiverged(SoftPrioError):
         self.step = step
 
 
+class Fall(SimulationDiverged):
+    """A contact could not hold: the robot falls (a contact's own condition failed).
+
+    Attributes:
+        contact: The contact's name (its frame).
+        condition: Which condition failed: ``"normal force"``, ``"friction"``,
+            ``"centre of pressure"`` or ``"yaw torque"``.
+    """
+
+    def __init__(self, contact: str, condition: str, detail: str, step: int) -> None:
+        super().__init__(f"{contact}: {condition} ({detail})", step)
+        self.contact = contact
+        self.condition = condition
+
+
 class UnknownChoiceError(UnknownNameError, ConfigurationError):
     """An option value that is not one of its choices (a backend, a metric, a QP solver, ...)."""
 

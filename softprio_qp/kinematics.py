@@ -52,6 +52,9 @@ class Kinematics:
         self._rotations: dict[int, np.ndarray] = {}
         self._minv: np.ndarray | None = None
         self._angles: np.ndarray | None = None
+        self._com_drift: np.ndarray | None = None
+        self._momentum_drift: np.ndarray | None = None
+        self._momentum_data: pin.Data | None = None  # the momentum rate's own pass, made on first use
         self._memo: dict[Hashable, object] = {}
         self._selections: dict[tuple[int, ...] | None, np.ndarray] = {}
         # References into data.oMi / data.oMf stay valid and follow every update; holding them
@@ -88,6 +91,8 @@ class Kinematics:
         self._rotations.clear()
         self._minv = None
         self._angles = None
+        self._com_drift = None
+        self._momentum_drift = None
         if self._memo:
             self._memo.clear()
 
@@ -186,6 +191,42 @@ class Kinematics:
             acc = pin.getFrameClassicalAcceleration(self.model, self.data, frame_id, _LWA)
             a = self._bias_acc[frame_id] = acc.vector
         return a
+
+    # -- the whole body ----------------------------------------------------------------------
+    def com_position(self) -> np.ndarray:
+        """World position of the centre of mass, shape (3,) [m] (from the step's one pass)."""
+        return cast("np.ndarray", self.data.com[0])
+
+    def com_jacobian(self) -> np.ndarray:
+        """Jacobian of the centre of mass, shape (3, nv) (from the step's one pass)."""
+        return cast("np.ndarray", self.data.Jcom)
+
+    def com_bias_acceleration(self) -> np.ndarray:
+        """``Jdot_com qd``, the centre of mass's acceleration at ``qdd = 0``, shape (3,): from the
+        bias accelerations the step's pass left, without another pass of the kinematics."""
+        if self._com_drift is None:
+            com = self.data.com[0].copy()
+            pin.centerOfMass(self.model, self.data, pin.KinematicLevel.ACCELERATION, False)
+            self._com_drift = self.data.acom[0].copy()
+            self.data.com[0] = com
+        return self._com_drift
+
+    def centroidal_map(self) -> np.ndarray:
+        """The centroidal momentum matrix ``A_g`` (6, nv): ``h_g = A_g qd``, the whole body's linear
+        then angular momentum about its centre of mass (from the step's one pass)."""
+        return cast("np.ndarray", self.data.Ag)
+
+    def centroidal_bias(self) -> np.ndarray:
+        """``Adot_g qd`` (6,), the momentum's rate at ``qdd = 0`` (one forward pass of its own,
+        computed once per step when a task asks)."""
+        if self._momentum_drift is None:
+            if self._momentum_data is None:
+                self._momentum_data = self.model.createData()
+            data = self._momentum_data
+            zero = np.zeros(self.robot.nv)
+            pin.computeCentroidalMomentumTimeVariation(self.model, data, self.q, self.qd, zero)
+            self._momentum_drift = data.dhg.vector.copy()
+        return self._momentum_drift
 
     def joint_placements(self, joint_ids: Sequence[int] | np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
         """Homogeneous world placements of joints, shape (k, 4, 4), written into ``out``."""

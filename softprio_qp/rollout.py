@@ -21,13 +21,13 @@ import numpy as np
 
 from .constraints import ConstraintLog, Limits, first_failure
 from .controllers import Controller, as_torques
-from .errors import ConfigurationError, SimulationDiverged
+from .errors import ConfigurationError, Fall, SimulationDiverged
 from .kinematics import Kinematics
 from .priorities import Priorities
 from .problem import Problem, require_problem
 from .records import Rollout, read_only
 from .scenarios import Scenario
-from .simulators import PinocchioSimulator, Simulator
+from .simulators import ContactSimulator, PinocchioSimulator, Simulator
 from .stack import TaskStack
 
 
@@ -57,10 +57,16 @@ class RolloutEngine:
         self.kin = Kinematics(robot)
         # Tasks keep per-rollout references: each engine works on its own copies.
         self.tasks = copy.deepcopy(list(scenario.tasks))
-        if simulator is None:
+        if simulator is None and scenario.contacts:
+            simulator = ContactSimulator(
+                robot, scenario.dt, scenario.contacts, scenario.substeps, damping=scenario.joint_damping,
+                plant=scenario.plant,
+            )  # fmt: skip
+        elif simulator is None:
             simulator = PinocchioSimulator(
                 robot, scenario.dt, scenario.substeps, damping=scenario.joint_damping, plant=scenario.plant
             )
+        controller.hold_contacts(scenario.contacts)
         self.simulator: Simulator = simulator
         self.stack = TaskStack(self.tasks, robot.nv)
         self.priorities: Priorities = problem.priorities
@@ -152,7 +158,8 @@ class RolloutEngine:
                 kin.update(q, qd)
             except SimulationDiverged as exc:
                 if failure is None:
-                    failure = (k, "diverged", f"{exc} at t = {times[k]:.2f} s")
+                    what = "fall" if isinstance(exc, Fall) else "diverged"
+                    failure = (k, what, f"{exc} at t = {times[k]:.2f} s")
                 break
             logs.u[k] = u
             steps = k + 1

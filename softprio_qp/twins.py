@@ -12,7 +12,7 @@ to it: :mod:`softprio_qp.twin_checks`).
 from __future__ import annotations
 
 from collections.abc import Callable, Hashable, Sequence
-from typing import Protocol, TypeVar, Union
+from typing import Protocol, TypeVar, Union, cast
 
 import casadi as ca
 import numpy as np
@@ -81,6 +81,37 @@ class StepKinematics(Protocol[M]):
 
     def frame_bias_acceleration(self, frame_id: int) -> M:
         """``Jdot qd`` of the frame (6,)."""
+
+
+class WholeBody(StepKinematics[M], Protocol[M]):
+    """A step's kinematics that also knows the whole body: its centre of mass and centroidal
+    momentum (the numeric :class:`~softprio_qp.kinematics.Kinematics`; the compiled form does not
+    yet)."""
+
+    def com_position(self) -> M:
+        """World position of the centre of mass (3,) [m]."""
+
+    def com_jacobian(self) -> M:
+        """Jacobian of the centre of mass (3, nv)."""
+
+    def com_bias_acceleration(self) -> M:
+        """``Jdot_com qd`` (3,)."""
+
+    def centroidal_map(self) -> M:
+        """The centroidal momentum matrix ``A_g`` (6, nv)."""
+
+    def centroidal_bias(self) -> M:
+        """``Adot_g qd`` (6,)."""
+
+
+def whole_body(kin: StepKinematics[M], task: str) -> WholeBody[M]:
+    """``kin`` as a :class:`WholeBody`, or a :class:`~softprio_qp.errors.ConfigurationError`
+    naming ``task`` when this form of the kinematics has no centre of mass (the compiled one)."""
+    if not hasattr(kin, "com_jacobian"):
+        from .errors import ConfigurationError
+
+        raise ConfigurationError(f"{task}: this form of the kinematics has no whole-body terms (use backend='numpy')")
+    return cast("WholeBody[M]", kin)
 
 
 class Compilable(Protocol):

@@ -36,6 +36,8 @@ def supports(problem: Problem) -> str | None:
     """Why the casadi backend cannot run this problem (``None`` when it can): the first part of
     the scenario or the controller that has no symbolic form."""
     scenario, controller = problem.scenario, problem.controller
+    if scenario.contacts:
+        return "contacts have no compiled form yet (the constrained dynamics and the contact QP are numeric)"
     parts: list[Compilable] = [controller, *scenario.tasks, scenario.fitness, *scenario.obstacles]
     parts.append(problem.priorities)
     for part in parts:

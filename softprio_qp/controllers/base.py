@@ -102,6 +102,18 @@ class Controller(ABC):
         """Prepare for a rollout of ``robot`` with ``tasks`` at control period ``dt`` [s]
         (allocate buffers, warm starts, limits over the next period)."""
 
+    def hold_contacts(self, contacts: Sequence[Any]) -> None:
+        """Stand on ``contacts`` (:mod:`softprio_qp.contacts`) from the next :meth:`reset` on: the
+        contact wrenches become unknowns of the step, with each contact's conditions.
+
+        Raises:
+            ConfigurationError: This controller cannot (only ``uf-qp`` can, on the numpy path).
+        """
+        if contacts:
+            raise ConfigurationError(
+                f"controller {self.name!r} cannot stand on contacts yet (uf-qp can, on the numpy path)"
+            )
+
     @abstractmethod
     def torques(self, kin: Kinematics, terms: TaskStack, alpha: np.ndarray) -> Torques | np.ndarray:
         """Joint torques (nv,) [N.m] for this step, or :class:`Torques` with the reason when the

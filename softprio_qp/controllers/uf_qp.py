@@ -21,7 +21,7 @@ QP, assembled by the same formulas, is DAQP's.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import cast
+from typing import Any, cast
 
 import casadi as ca
 import numpy as np
@@ -33,7 +33,8 @@ from ..stack import SymbolicTaskStack, TaskStack
 from ..symbolic import SymbolicKinematics
 from ..symbolic_qp import SymbolicQP
 from ..tasks import Task
-from .base import StatedQP, register
+from .base import StatedQP, Torques, register
+from .contact_qp import ContactQP
 from .qp import QPController, QPOptions
 from .uf import MAX_LAMBDA, _resolve_metric
 
@@ -72,6 +73,14 @@ class UFQPController(QPController):
         super().__init__(qp)
         self.lam = lam_array
         self.regularization = float(regularization)
+        self.contacts: tuple[Any, ...] = ()
+        self._contact_qp: ContactQP | None = None
+
+    def hold_contacts(self, contacts: Sequence[Any]) -> None:
+        """Stand on ``contacts`` from the next :meth:`reset` on: the step's QP is over the joint
+        accelerations and the contact wrenches (:class:`~softprio_qp.controllers.contact_qp.ContactQP`),
+        its torques zero on a floating base. Numeric form only, for now."""
+        self.contacts = tuple(contacts)
 
     def reset(self, robot: Robot, tasks: Sequence[Task], dt: float) -> None:
         n_tasks = len(tasks)
@@ -83,13 +92,45 @@ class UFQPController(QPController):
         self._nv = nv
         self._prepare(robot, nv, nv, dt)
         self._diag = np.diag_indices(nv)
+        self._contact_qp = None
+        if self.contacts:
+            self._contact_qp = ContactQP(robot, self.contacts)
+            self._contact_solver = self.new_qp(nv + self._contact_qp.n_wrench, self._contact_qp.n_rows)
+
+    def torques(self, kin: Kinematics, terms: TaskStack, alpha: np.ndarray) -> Torques | np.ndarray:
+        """The optimum of the step's QP: over ``qdd`` (:meth:`stated_qp`), or over ``qdd`` and the
+        contact wrenches when the controller stands on contacts."""
+        if self._contact_qp is None:
+            return super().torques(kin, terms, alpha)
+        contact = self._contact_qp
+        problem = contact.problem(
+            kin, self._task_objective(terms, alpha), self.metric, self._torque_weights(alpha), self._bounds(kin)
+        )
+        x, why = self._contact_solver.solve(*problem)
+        if x is None:
+            fallback = np.clip(np.where(kin.robot.actuated, kin.bias, 0.0), -self._effort, self._effort)
+            return Torques(fallback, f"{why or 'the contact QP failed'}")
+        return contact.torques(x)
+
+    def _task_objective(self, terms: TaskStack, alpha: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(H, g)`` of ``sum_i alpha_i |A_i qdd - b_i|^2``."""
+        A, b = terms.A, terms.b
+        weight = alpha[self._row_task]  # alpha_i of each row
+        return 2.0 * (A.T @ (weight[:, None] * A)), -2.0 * (A.T @ (weight * b))
+
+    def _torque_weights(self, alpha: np.ndarray) -> tuple[float, float]:
+        """``(c, r)``: the metric's weight ``c = sum_i alpha_i / lambda_i`` and the plain ``|u|^2``
+        weight ``r`` (``c`` itself for the minimum-torque metric; the regularisation when every
+        priority is 0)."""
+        c = float(np.dot(alpha, self._inv_lam))
+        r = 0.0
+        if c <= 1e-12:
+            r += self.regularization
+        return c, r
 
     def stated_qp(self, kin: Kinematics, terms: TaskStack, alpha: np.ndarray) -> StatedQP:
         """The weighted UF objective in ``qdd`` with the robot's limits."""
-        A, b = terms.A, terms.b
-        weight = alpha[self._row_task]  # alpha_i of each row
-        H = 2.0 * (A.T @ (weight[:, None] * A))
-        g = -2.0 * (A.T @ (weight * b))
+        H, g = self._task_objective(terms, alpha)
         # c u^T N u with u = M qdd + f, c = sum_i alpha_i / lambda_i; plus r |u|^2
         c = float(np.dot(alpha, self._inv_lam))
         bias = kin.bias

@@ -15,6 +15,8 @@ from importlib import metadata
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from ..errors import SoftPrioError
 from ..registry import Registry
 from .cover import Capsule, CollisionCover, build_cover
@@ -32,6 +34,7 @@ __all__ = [
     "load",
     "names",
     "register",
+    "talos_half_sitting",
     "wrap_angles",
 ]
 
@@ -195,6 +198,35 @@ def _icub() -> Robot:
         urdf, name="icub", package_dirs=[example_robot_data_dir()], locked_joints=ICUB_LEG_JOINTS,
         sphere_spacing=0.03, armature=ICUB_ARMATURE, cover_segments=_icub_segments(),
     )  # fmt: skip
+
+
+#: The Talos' gripper joints, locked (their links weigh grams about the axis: 1.2e-3 kg m^2 on
+#: ``M``'s diagonal, the stiffest mode of the whole model) by :func:`_talos`.
+TALOS_LOCKED_JOINTS = ("gripper_left_joint", "gripper_right_joint")
+
+
+@register("talos")
+def _talos() -> Robot:
+    """PAL Robotics' Talos (``talos_data`` of example-robot-data, ``talos_reduced_box.urdf``:
+    TSID's reference humanoid, with box soles of 0.21 x 0.13 m), standing on a free-flyer root
+    (:attr:`Robot.floating`): 6 base + legs 2 x 6 + torso 2 + arms 2 x 7 + head 2 = 36 degrees of
+    freedom, 30 of them actuated, the grippers locked (:data:`TALOS_LOCKED_JOINTS`), 90.3 kg. Its
+    standing posture is the SRDF's ``half_sitting`` (:func:`talos_half_sitting`); the soles are
+    the frames ``left_sole_link`` and ``right_sole_link``."""
+    urdf = example_robot_urdf("talos_data/robots/talos_reduced_box.urdf")
+    return from_urdf(
+        urdf, name="talos", package_dirs=[example_robot_data_dir()], locked_joints=TALOS_LOCKED_JOINTS, floating=True
+    )
+
+
+def talos_half_sitting(robot: Robot) -> np.ndarray:
+    """The Talos' ``half_sitting`` configuration (nq,) from its SRDF (``talos_data/srdf/talos.srdf``):
+    the base 1.019 m above the floor, the soles on it (``z = 0``), the knees bent."""
+    import pinocchio as pin
+
+    model = robot.model.copy()
+    pin.loadReferenceConfigurations(model, str(example_robot_urdf("talos_data/srdf/talos.srdf")), False)
+    return np.array(model.referenceConfigurations["half_sitting"], dtype=float)
 
 
 DATA = Path(__file__).resolve().parent / "data"

@@ -79,6 +79,27 @@ class Robot:
         return int(self.model.nv)
 
     @property
+    def floating(self) -> bool:
+        """Whether the root is a free flyer: the base pose (position and unit quaternion, the
+        first 7 entries of ``q``) and twist (the first 6 of ``qd``) are part of the state, and
+        no torque acts on them."""
+        return bool(self.model.njoints > 1 and self.model.joints[1].shortname() == "JointModelFreeFlyer")
+
+    @property
+    def actuated(self) -> np.ndarray:
+        """Mask (nv,) of the degrees of freedom a torque acts on: all of them on a fixed base,
+        all but the base's 6 on a floating one."""
+        mask = np.ones(self.nv, dtype=bool)
+        if self.floating:
+            mask[:6] = False
+        return mask
+
+    @property
+    def n_actuated(self) -> int:
+        """Number of actuated degrees of freedom (the size of ``tau`` in ``S^T tau``)."""
+        return self.nv - 6 if self.floating else self.nv
+
+    @property
     def bounded(self) -> np.ndarray:
         """Mask (nv,) of the degrees of freedom that have a finite position range."""
         return cast("np.ndarray", np.isfinite(self.lower) & np.isfinite(self.upper))
@@ -124,8 +145,11 @@ class Robot:
 
     @property
     def joint_names(self) -> list[str]:
-        """Names of the moving joints, in velocity order."""
-        return [str(n) for n in self.model.names[1:]]
+        """Names of the degrees of freedom, in velocity order (one per entry of ``qd``): each
+        moving joint's own name, and for a free-flyer root its six, ``<root>_x``, ``_y``, ``_z``
+        (the base's linear velocity) and ``_rx``, ``_ry``, ``_rz`` (its angular velocity), both
+        in the base's frame."""
+        return _dof_names(self.model)
 
     def frame_id(self, name: str) -> int:
         """Index of frame ``name``.
@@ -192,6 +216,26 @@ def wrap_angles(d: Matrix, continuous: np.ndarray) -> Matrix:
     return wrapped
 
 
+@functools.lru_cache(maxsize=64)
+def _dof_names_cached(model_id: int, names: tuple[str, ...], kinds: tuple[tuple[str, int], ...]) -> tuple[str, ...]:
+    out: list[str] = []
+    for name, (kind, nv) in zip(names, kinds):
+        if nv == 1:
+            out.append(name)
+        elif kind == "JointModelFreeFlyer":
+            out += [f"{name}_{axis}" for axis in ("x", "y", "z", "rx", "ry", "rz")]
+        else:
+            out += [f"{name}[{k}]" for k in range(nv)]
+    return tuple(out)
+
+
+def _dof_names(model: pin.Model) -> list[str]:
+    """One name per velocity coordinate of ``model`` (:attr:`Robot.joint_names`)."""
+    names = tuple(str(n) for n in model.names[1:])
+    kinds = tuple((str(j.shortname()), int(j.nv)) for j in model.joints[1:])
+    return list(_dof_names_cached(id(model), names, kinds))
+
+
 def _angle_indices(model: pin.Model) -> tuple[np.ndarray, np.ndarray]:
     """Per velocity index: the q index and the kind (0 plain 1-D, 1 cos/sin, -1 other)."""
     q_index = np.zeros(model.nv, dtype=int)
@@ -227,8 +271,8 @@ def build_robot(
                 lower[v], upper[v] = lo, hi
     velocity = np.asarray(model.velocityLimit, dtype=float).copy()
     effort = np.asarray(model.effortLimit, dtype=float).copy()
-    velocity[~(velocity > 0)] = np.inf
-    effort[~(effort > 0)] = np.inf
+    velocity[~((velocity > 0) & (velocity < 1e300))] = np.inf  # a free flyer's twist has no limit
+    effort[~((effort > 0) & (effort < 1e300))] = np.inf
     for array in (lower, upper, velocity, effort):
         array.setflags(write=False)
     cover = build_cover(model, geometry_model, sphere_spacing=sphere_spacing)
@@ -258,8 +302,9 @@ def from_urdf(
     sphere_spacing: float = 0.03,
     armature: float | Sequence[float] | None = None,
     cover_segments: Sequence[tuple[str, Sequence[float], Sequence[float], float]] | None = None,
+    floating: bool = False,
 ) -> Robot:
-    """Load any fixed-base URDF as a :class:`Robot`.
+    """Load a URDF as a :class:`Robot`, its root fixed to the world or floating.
 
     Args:
         path: The URDF file.
@@ -275,6 +320,10 @@ def from_urdf(
             from ``a`` to ``b`` [m] in the joint's frame, swept by ``radius`` [m] — instead of
             the URDF's collision geometry (:func:`skeleton_geometry`; for a URDF whose collision
             meshes do not line up with its links). Links without a segment are not covered.
+        floating: Give the root a free-flyer joint (Pinocchio's ``JointModelFreeFlyer``): the
+            base's pose, a position and a unit quaternion, is the first 7 entries of ``q``, its
+            twist the first 6 of ``qd`` (in the base frame), integrated on the Lie group
+            (``pin.integrate``); no torque acts on them (:attr:`Robot.actuated`).
 
     Raises:
         FileNotFoundError: If the URDF does not exist.
@@ -282,7 +331,7 @@ def from_urdf(
     """
     path = Path(path)
     dirs = [str(p) for p in package_dirs]
-    model, geometry_model = _read_urdf(path, dirs, locked_joints)
+    model, geometry_model = _read_urdf(path, dirs, locked_joints, floating)
     if cover_segments is not None:
         geometry_model = skeleton_geometry(model, cover_segments)
     if armature is not None:
@@ -299,19 +348,25 @@ def from_urdf(
         "sphere_spacing": sphere_spacing,
         "armature": None if armature is None else np.asarray(armature, dtype=float).tolist(),
         "cover_segments": segments,
+        "floating": floating,
     }
     object.__setattr__(robot, "_recipe", ("urdf", str(path), options))
     return robot
 
 
-def _read_urdf(path: Path, dirs: list[str], locked_joints: Sequence[str]) -> tuple[Any, Any]:
-    """The model and collision geometry of the URDF at ``path``, ``locked_joints`` fixed at
-    their neutral position; relative mesh paths resolve against the URDF's own folder."""
+def _read_urdf(path: Path, dirs: list[str], locked_joints: Sequence[str], floating: bool = False) -> tuple[Any, Any]:
+    """The model and collision geometry of the URDF at ``path`` (its root on a free flyer when
+    ``floating``), ``locked_joints`` fixed at their neutral position; relative mesh paths resolve
+    against the URDF's own folder."""
     if not path.is_file():
         raise MissingFileError(f"URDF not found: {path}")
     search = [*dirs, str(path.resolve().parent)]
     try:
-        model = pin.buildModelFromUrdf(str(path))
+        model = (
+            pin.buildModelFromUrdf(str(path), pin.JointModelFreeFlyer())
+            if floating
+            else pin.buildModelFromUrdf(str(path))
+        )
         geometry_model = pin.buildGeomFromUrdf(model, str(path), pin.COLLISION, package_dirs=search)
     except (RuntimeError, ValueError) as exc:  # what Pinocchio raises on a file it cannot parse
         raise ConfigurationError(f"Pinocchio cannot read the URDF {path}: {str(exc).strip()[:300]}") from None

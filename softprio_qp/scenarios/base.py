@@ -9,6 +9,7 @@ from typing import Any
 
 import numpy as np
 
+from ..contacts import Contact
 from ..contexts import ContextSpace
 from ..errors import ConfigurationError, ShapeError, float_array
 from ..fitness import CONSTRAINTS, Fitness
@@ -99,6 +100,7 @@ class Scenario:
     reach_tolerance: float = 0.02
     plant: Plant | None = None
     dynamics: ContextSpace | None = None
+    contacts: Sequence[Contact] = ()
 
     def __post_init__(self) -> None:
         robot = self.robot
@@ -149,6 +151,7 @@ class Scenario:
             if not isinstance(self.plant, Plant):
                 raise ConfigurationError(f"scenario {self.name!r}: plant must be a Plant (Plant.of(robot, ...))")
             self.plant.check(robot)
+        self.contacts = _resolved_contacts(self.name, robot, self.contacts)
         if isinstance(self.manual_params, dict):
             self.manual_params = {k: np.asarray(v, dtype=float) for k, v in self.manual_params.items()}
         elif self.manual_params is not None:
@@ -254,3 +257,20 @@ class Scenario:
         if self.self_collision:
             summary["self_collision"] = [list(p) for p in self.self_collision]
         return summary
+
+
+def _resolved_contacts(name: str, robot: Robot, contacts: Sequence[Any]) -> tuple[Contact, ...]:
+    """The scenario's contacts, each checked and resolved on ``robot``.
+
+    Raises:
+        ConfigurationError: On something that is not a contact, or two on one frame.
+    """
+    from ..contacts import PointContact, SoleContact
+
+    bad = [c for c in contacts if not isinstance(c, (SoleContact, PointContact))]
+    if bad:
+        raise ConfigurationError(f"scenario {name!r}: contacts must be SoleContact or PointContact, got {bad[0]!r}")
+    frames = [c.frame for c in contacts]
+    if len(set(frames)) != len(frames):
+        raise ConfigurationError(f"scenario {name!r}: two contacts on one frame ({frames})")
+    return tuple(c.resolved(robot) for c in contacts)

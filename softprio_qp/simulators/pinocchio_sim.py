@@ -40,6 +40,7 @@ class PinocchioSimulator(Simulator):
         self._damped = np.zeros((robot.nv, robot.nv))
         self.q = pin.neutral(self.model)
         self.qd = np.zeros(robot.nv)
+        self._actuated = robot.actuated if robot.floating else None  # no torque acts on a free base
 
     def reset(self, q0: np.ndarray, qd0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Set the state; returns copies of ``(q, qd)``."""
@@ -52,7 +53,8 @@ class PinocchioSimulator(Simulator):
         """Advance one control period under torques ``u`` (nv,) [N.m].
 
         Args:
-            u: Joint torques held over the period.
+            u: Joint torques held over the period (on a floating base, the base's six entries
+                do not act).
             kin: Kinematics of the current state, to reuse its factorised ``M`` and ``f``.
             step: Control step index, reported on divergence.
 
@@ -60,6 +62,8 @@ class PinocchioSimulator(Simulator):
             SimulationDiverged: On a non-finite state or a joint speed above ``max_speed``.
         """
         u = self.applied(u)
+        if self._actuated is not None:
+            u = np.where(self._actuated, u, 0.0)
         h = self.dt / self.substeps
         q, qd = self.q, self.qd
         kin = kin if self._reuse else None

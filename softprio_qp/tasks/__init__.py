@@ -11,7 +11,9 @@ per-step data. A target with a ``duration`` is approached along a minimum-jerk p
 initial value; ``duration=None`` gives a step target (regulation).
 """
 
+from .angular_momentum import AngularMomentumTask
 from .base import Task, TaskError, TaskTerms, gain, pd_law
+from .com import CentreOfMassTask
 from .frame_orientation import FrameOrientationTask
 from .frame_pose import FramePoseTask
 from .frame_position import FramePositionTask
@@ -23,6 +25,8 @@ from .rotations import log3, matrix3, symbolic_log3
 from .twin import TwinTask
 
 __all__ = [
+    "AngularMomentumTask",
+    "CentreOfMassTask",
     "FrameOrientationTask",
     "FramePoseTask",
     "FramePositionTask",

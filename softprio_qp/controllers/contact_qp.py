@@ -1,0 +1,174 @@
+"""The QP of a robot standing on contacts: joint accelerations and contact wrenches together.
+
+Over ``x = (qdd, f)`` (``f`` every contact's wrench in its own frame, as the simulator reports
+it, :mod:`softprio_qp.contacts`)::
+
+    min  1/2 x^T H x + g^T x
+    s.t. (M qdd + h - J_c^T f)_base = 0          no torque on a floating base
+         J_c qdd + Jdot_c qd = 0                 the contacts do not move
+         -tau_max <= (M qdd + h - J_c^T f)_act <= tau_max
+         qdd_lo <= qdd <= qdd_hi                 the joint limits' bounds
+         C f <= d                                each contact's conditions (friction, centre of
+                                                 pressure, yaw torque, least normal force)
+
+The torques are ``u = M qdd + h - J_c^T f`` (``S^T tau``: zero on the base). A controller gives
+the objective's task part in ``qdd`` and how it weighs the torques: :func:`torque_objective`
+writes ``c u^T N u + r |u|^2`` in ``x`` for the UF metrics (``N = I``, ``M^-1``, ``M^-2``), the
+same terms ``uf-qp`` puts on a fixed base's torques, with ``u`` now depending on the wrenches.
+The controller solves it with its ``qp_solver`` (ProxSuite warm-started, DAQP, ...) on the numeric
+path; the compiled form is not written yet.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import replace
+
+import numpy as np
+import pinocchio as pin
+from scipy.linalg import block_diag
+
+from ..contacts import Contact, SoleContact
+from ..kinematics import Kinematics
+from ..robots import Robot
+
+#: What stands for an infinite bound in the QP (the solvers' own infinity).
+_INF = 1e30
+#: Weight of ``|f|^2`` that keeps the QP strictly convex in the wrenches whatever the priorities.
+WRENCH_REGULARIZATION = 1e-9
+#: How far inside each contact's conditions the QP keeps its wrenches, so that the simulator's
+#: check of the same conditions never fails on the QP's rounding or the drift correction's
+#: forces: ``(centre of pressure [m], friction [fraction of mu], normal force [N])``.
+SAFETY = (0.002, 0.02, 1.0)
+
+
+def tightened(contact: Contact) -> Contact:
+    """``contact`` as the QP holds it: :data:`SAFETY` inside the conditions it is checked on."""
+    cop, friction, normal = SAFETY
+    mu, least = contact.friction * (1.0 - friction), contact.min_normal + normal
+    if isinstance(contact, SoleContact):
+        return replace(contact, friction=mu, min_normal=least, cop_margin=contact.cop_margin + cop)
+    return replace(contact, friction=mu, min_normal=least)
+
+
+class ContactQP:
+    """The contact rows of one robot and its contacts, and the QP of a step.
+
+    Args:
+        robot: The robot (floating or fixed base).
+        contacts: Its contacts, resolved on it (a sole's size from its geometry).
+
+    Raises:
+        UnknownNameError: For a contact frame not in the model.
+        ConfigurationError: For a sole whose size cannot be read.
+    """
+
+    def __init__(self, robot: Robot, contacts: Sequence[Contact]) -> None:
+        self.robot = robot
+        self.contacts = tuple(c.resolved(robot) for c in contacts)
+        self.frame_ids = [robot.frame_id(c.frame) for c in self.contacts]
+        self.n_wrench = sum(c.size for c in self.contacts)
+        rows = [tightened(c).rows() for c in self.contacts]
+        self.cone = block_diag(*[C for C, _ in rows])
+        self.cone_bound = np.concatenate([d for _, d in rows])
+        self.actuated = robot.actuated
+        self.effort = np.minimum(np.asarray(robot.effort_limit, dtype=float), _INF)
+        #: The wrenches of the last solved step (n_f,), and its whole solution ``(qdd, f)``.
+        self.wrench = np.zeros(self.n_wrench)
+        self.solution = np.zeros(robot.nv + self.n_wrench)
+        self._torque = np.zeros((robot.nv, robot.nv + self.n_wrench))
+        self._bias = np.zeros(robot.nv)
+
+    def jacobian_and_drift(self, kin: Kinematics) -> tuple[np.ndarray, np.ndarray]:
+        """``J_c`` (n_f, nv) and ``Jdot_c qd`` (n_f,) of the contacts in their own frames, from the
+        step's pass (spatial acceleration for a 6-D contact, classical for a point: what
+        Pinocchio's constrained dynamics holds)."""
+        model, data = kin.model, kin.data
+        jacobians, drifts = [], []
+        for contact, fid in zip(self.contacts, self.frame_ids):
+            size = contact.size
+            jacobians.append(pin.getFrameJacobian(model, data, fid, pin.ReferenceFrame.LOCAL)[:size])
+            if isinstance(contact, SoleContact):
+                drift = pin.getFrameAcceleration(model, data, fid, pin.ReferenceFrame.LOCAL).vector
+            else:
+                drift = pin.getFrameClassicalAcceleration(model, data, fid, pin.ReferenceFrame.LOCAL).linear
+            drifts.append(drift[:size])
+        return np.vstack(jacobians), np.concatenate(drifts)
+
+    def torque_map(self, kin: Kinematics, jacobian: np.ndarray) -> np.ndarray:
+        """``W = [M, -J_c^T]`` (nv, nv + n_f): ``u = W x + h``."""
+        return np.hstack([kin.inertia, -jacobian.T])
+
+    @property
+    def n_rows(self) -> int:
+        """Rows of the step's QP: the base's equations, the contacts' accelerations, one torque
+        row per actuated joint and the contacts' conditions."""
+        base = int(np.count_nonzero(~self.actuated))
+        return base + self.n_wrench + int(np.count_nonzero(self.actuated)) + int(self.cone.shape[0])
+
+    def problem(
+        self,
+        kin: Kinematics,
+        tasks: tuple[np.ndarray, np.ndarray],
+        metric: str,
+        weights: tuple[float, float],
+        bounds: tuple[np.ndarray, np.ndarray],
+    ) -> tuple[np.ndarray, ...]:
+        """The step's QP ``min 1/2 x^T H x + g^T x  s.t.  l <= C x <= u,  lbx <= x <= ubx`` as
+        ``(H, g, C, l, u, lbx, ubx)`` (equations as rows with ``l = u``): the objective's task part
+        ``tasks = (H, g)`` in ``qdd``, the torques weighed by ``weights = (c, r)`` in ``metric``
+        (:func:`torque_objective`), the joint bounds ``bounds = (lo, hi)`` on ``qdd``. The step's
+        torque map is kept for :meth:`torques`."""
+        nv, n_f = kin.robot.nv, self.n_wrench
+        jacobian, drift = self.jacobian_and_drift(kin)
+        torque = self.torque_map(kin, jacobian)
+        H, g = torque_objective(kin, torque, metric, *weights)
+        H[:nv, :nv] += tasks[0]
+        g[:nv] += tasks[1]
+        H[nv:, nv:] += (2.0 * WRENCH_REGULARIZATION) * np.eye(n_f)
+        bias, base, act = kin.bias, ~self.actuated, self.actuated
+        effort = self.effort[act]
+        rows = np.vstack([
+            torque[base], np.hstack([jacobian, np.zeros((len(drift), n_f))]), torque[act],
+            np.hstack([np.zeros((self.cone.shape[0], nv)), self.cone]),
+        ])  # fmt: skip
+        lower = np.concatenate([-bias[base], -drift, -effort - bias[act], np.full(self.cone.shape[0], -_INF)])
+        upper = np.concatenate([-bias[base], -drift, effort - bias[act], self.cone_bound])
+        lbx = np.concatenate([np.maximum(bounds[0], -_INF), np.full(n_f, -_INF)])
+        ubx = np.concatenate([np.minimum(bounds[1], _INF), np.full(n_f, _INF)])
+        self._torque, self._bias = torque, bias
+        return H, g, rows, lower, upper, lbx, ubx
+
+    def torques(self, x: np.ndarray) -> np.ndarray:
+        """``u = W x + h`` (nv,) of the last :meth:`problem`'s solution ``x``, exactly zero on a
+        floating base, within the effort limits; the wrenches ``x[nv:]`` kept in :attr:`wrench`."""
+        self.solution = x.copy()
+        self.wrench = x[self.robot.nv :].copy()
+        u = self._torque @ x + self._bias
+        u[~self.actuated] = 0.0
+        return np.asarray(np.clip(u, -self.effort, self.effort))
+
+
+def torque_objective(
+    kin: Kinematics, torque: np.ndarray, metric: str, c: float, r: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """``(H, g)`` of ``c u^T N u + r |u|^2`` with ``u = W x + h`` (``W`` :meth:`ContactQP.torque_map`):
+    ``N = I`` (``minimum-torque``), ``M^-1`` (``operational-space``) or ``M^-2``
+    (``resolved-acceleration``), each written ``u^T N u = (Y x + y)^T (Z x + z)`` with the
+    inertia solved, never inverted."""
+    bias = kin.bias
+    H = (2.0 * r) * (torque.T @ torque)
+    g = (2.0 * r) * (torque.T @ bias)
+    if c > 0.0:
+        if metric == "minimum-torque":
+            H += (2.0 * c) * (torque.T @ torque)
+            g += (2.0 * c) * (torque.T @ bias)
+        else:
+            mapped, mapped_bias = kin.solve_inertia(torque), kin.solve_inertia(bias)  # M^-1 W, M^-1 h
+            if metric == "operational-space":
+                H += (2.0 * c) * (torque.T @ mapped)
+                g += (2.0 * c) * (torque.T @ mapped_bias)
+            else:
+                H += (2.0 * c) * (mapped.T @ mapped)
+                g += (2.0 * c) * (mapped.T @ mapped_bias)
+    return H, g

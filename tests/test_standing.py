@@ -1,0 +1,138 @@
+"""``uf-qp`` standing on contacts: the Talos balancing on both soles while a hand reaches.
+
+The contact QP is checked against an independent derivation (the KKT system of its equality-
+constrained form, where no inequality is active), its wrenches against the simulator's own
+constrained dynamics, and a whole episode through the rollout engine.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from softprio_qp import RolloutEngine, robots
+from softprio_qp.contacts import SoleContact
+from softprio_qp.controllers.uf_qp import UFQPController
+from softprio_qp.errors import ConfigurationError
+from softprio_qp.fitness import ReachingFitness
+from softprio_qp.kinematics import Kinematics
+from softprio_qp.problem import Problem
+from softprio_qp.scenarios import Scenario
+from softprio_qp.stack import TaskStack
+from softprio_qp.tasks import CentreOfMassTask, FramePositionTask, JointTask
+
+HAND = "gripper_right_base_link"
+FEET = ("left_sole_link", "right_sole_link")
+REACH = np.array([0.15, 0.0, -0.15])  # [m] forward and down from the hand's start
+
+
+@pytest.fixture(scope="module")
+def talos():
+    robot = robots.load("talos")
+    return robot, robots.talos_half_sitting(robot)
+
+
+def _standing(robot, q0, horizon=1.5, manual=(1.0, 2.0, -3.0)):
+    """The Talos on both soles: the centre of mass held where it starts, the right hand 15 cm
+    forward and 15 cm down, a weak posture; constant priorities ``manual`` (logits)."""
+    kin = Kinematics(robot)
+    kin.update(q0, np.zeros(robot.nv))
+    hand = kin.frame_position(robot.frame_id(HAND)) + REACH
+    joints = robot.joint_names[6:]  # the actuated joints
+    tasks = [
+        CentreOfMassTask(kin.com_position().copy(), kp=40.0),
+        FramePositionTask(HAND, hand, kp=20.0, duration=1.0, name="right hand"),
+        JointTask(joints, q0[7:], kp=10.0, name="posture"),
+    ]
+    steps = int(round(horizon / 0.01))
+    return Scenario(
+        name="talos-stand", robot=robot, tasks=tasks, q0=q0, fitness=ReachingFitness(hand, steps * 1.0, steps * 1e6),
+        end_effector=HAND, horizon=horizon, dt=0.01, constraints=("joint-limit", "torque-limit"), n_basis=2,
+        contacts=[SoleContact(f) for f in FEET], manual_params=np.repeat(manual, 2),
+        controller_options={"uf-qp": {"metric": "minimum-torque", "lam": 1e4, "qp_solver": "daqp"}},
+    )  # fmt: skip
+
+
+def test_uf_qp_keeps_the_talos_on_its_feet_while_its_hand_reaches(talos):
+    robot, q0 = talos
+    scenario = _standing(robot, q0)
+    engine = RolloutEngine(Problem.of(scenario, "uf-qp"))
+    result = engine.run("manual", detail=True)
+    assert result.feasible and result.reason is None, result.message
+    start, end = np.linalg.norm(REACH), scenario.miss(result.end_effector)
+    assert end < 0.5 * start  # the hand went most of the way
+    assert not np.asarray(result.u)[:, :6].any()  # no torque on the base, ever
+    data = robot.model.createData()
+    pin.framesForwardKinematics(robot.model, data, np.asarray(result.q)[-1])
+    for foot in FEET:
+        assert abs(data.oMf[robot.frame_id(foot)].translation[2]) < 1e-4  # the soles stayed on the floor
+    wrenches = np.array(engine.simulator.wrenches)
+    assert wrenches.shape == (scenario.n_steps, 12) and wrenches[:, [2, 8]].min() > 10.0
+
+
+@pytest.mark.parametrize(
+    ("alpha", "binds"), [((0.9, 0.5, 0.05), False), ((0.0, 1.0, 0.0), True)], ids=["balanced", "hand-only"]
+)
+def test_the_contact_qp_is_its_kkt_solution_and_the_simulator_agrees(talos, alpha, binds):
+    robot, q0 = talos
+    scenario = _standing(robot, q0)
+    controller = UFQPController(metric="minimum-torque", lam=1e4)
+    controller.hold_contacts(scenario.contacts)
+    controller.reset(robot, scenario.tasks, scenario.dt)
+    kin = Kinematics(robot)
+    kin.update(q0, np.zeros(robot.nv))
+    tasks = list(scenario.tasks)
+    for task in tasks:
+        task.reset(kin, scenario.times)
+    stack = TaskStack(tasks, robot.nv)
+    stack.update(kin, 10)
+    alpha = np.array(alpha)
+    u = controller.torques(kin, stack, alpha)
+    contact = controller._contact_qp
+    H, g, C, low, up, lbx, ubx = contact.problem(
+        kin, controller._task_objective(stack, alpha), "minimum-torque", controller._torque_weights(alpha),
+        controller._bounds(kin),
+    )  # fmt: skip
+    x = contact.solution
+    # the KKT conditions, on the rows the solution holds at a bound (independently of the solver)
+    rows = np.vstack([C, np.eye(len(g))])
+    lower, upper = np.r_[low, lbx], np.r_[up, ubx]
+    value = rows @ x
+    at_low, at_up = np.abs(value - lower) < 1e-6, np.abs(value - upper) < 1e-6
+    active = at_low | at_up
+    # the hand alone pulls the joints to their acceleration bounds: the active set is tested too
+    assert (active.sum() > np.count_nonzero(low == up)) == binds
+    kkt = np.block([[H, rows[active].T], [rows[active], np.zeros((active.sum(), active.sum()))]])
+    solution = np.linalg.solve(kkt, np.r_[-g, np.where(at_up, upper, lower)[active]])
+    assert np.allclose(solution[: len(g)], x, rtol=1e-6, atol=1e-6)
+    multipliers = solution[len(g) :]
+    only_up, only_low = (at_up & ~at_low)[active], (at_low & ~at_up)[active]
+    # H x + g + C_a^T nu = 0: nu >= 0 on a row at its upper bound, <= 0 at its lower one
+    assert np.all(multipliers[only_up] >= -1e-6) and np.all(multipliers[only_low] <= 1e-6)
+    # Pinocchio's constrained dynamics under these torques: the QP's accelerations and wrenches
+    qdd, wrench = _constrained_acceleration(robot, scenario, q0, u)
+    assert np.allclose(qdd, x[: robot.nv], atol=1e-8) and np.allclose(wrench, x[robot.nv :], atol=1e-6)
+
+
+def _constrained_acceleration(robot, scenario, q0, u):
+    """``qdd`` and the wrenches of Pinocchio's constrained dynamics under ``u`` at rest."""
+    from softprio_qp.simulators import ContactSimulator
+
+    sim = ContactSimulator(robot, scenario.dt, scenario.contacts)
+    sim.reset(q0, np.zeros(robot.nv))
+    sim.step(u)
+    return sim.last_acceleration, sim.wrench
+
+
+def test_a_controller_that_cannot_stand_says_so(talos):
+    robot, q0 = talos
+    with pytest.raises(ConfigurationError, match="uf-qp"):
+        RolloutEngine(Problem.of(_standing(robot, q0), "uf"))
+
+
+def test_contacts_keep_a_problem_on_the_numpy_backend(talos):
+    from softprio_qp.compiled.control import supports
+
+    robot, q0 = talos
+    assert "contacts" in supports(Problem.of(_standing(robot, q0), "uf-qp"))
