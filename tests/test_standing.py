@@ -136,3 +136,63 @@ def test_contacts_keep_a_problem_on_the_numpy_backend(talos):
 
     robot, q0 = talos
     assert "contacts" in supports(Problem.of(_standing(robot, q0), "uf-qp"))
+
+
+def test_hqp_on_contacts_meets_each_level_as_a_general_solver_does(talos):
+    """Each level of the cascade on contacts against the same level in the full space of
+    ``(qdd, f)``, solved by Clarabel (an interior point method) at tight tolerances with every
+    contact row, the same regularisation and the higher levels' accelerations held as equality
+    constraints; then a whole episode: the hand on its goal, the soles down."""
+    import qpsolvers
+    from scipy import sparse
+
+    from softprio_qp.controllers.contact_qp import WRENCH_REGULARIZATION
+    from softprio_qp.controllers.hqp import HQPController, level_terms
+
+    robot, q0 = talos
+    scenario = _standing(robot, q0)
+    controller = HQPController(orders="centre of mass>right hand>posture")
+    controller.hold_contacts(scenario.contacts)
+    controller.reset(robot, scenario.tasks, scenario.dt)
+    kin = Kinematics(robot)
+    kin.update(q0, np.zeros(robot.nv))
+    tasks = list(scenario.tasks)
+    for task in tasks:
+        task.reset(kin, scenario.times)
+    stack = TaskStack(tasks, robot.nv)
+    stack.update(kin, 10)
+    controller.torques(kin, stack, np.zeros(1))
+    cascade = controller._cascade_on_contacts
+    points = cascade.last_levels
+    nv, n = robot.nv, robot.nv + cascade.contact.n_wrench
+    zero = (np.zeros((nv, nv)), np.zeros(nv))
+    _, _, C, low, up, lbx, ubx = cascade.contact.problem(
+        kin, zero, "minimum-torque", (0.0, 0.0), controller._bounds(kin)
+    )
+    equal = low == up
+    rows, lower, upper = np.vstack([C[~equal], np.eye(n)]), np.r_[low[~equal], lbx], np.r_[up[~equal], ubx]
+    has_low, has_up = lower > -1e29, upper < 1e29  # the contact QP writes no bound as 1e30
+    G, h = sparse.csc_matrix(np.vstack([rows[has_up], -rows[has_low]])), np.r_[upper[has_up], -lower[has_low]]
+    weights = np.r_[np.full(nv, controller.regularization), np.full(n - nv, WRENCH_REGULARIZATION)]
+    above, x = C[equal], points[0]
+    for level, index in enumerate(([0], [1], [2]), start=1):
+        A, b = level_terms(stack, index)
+        task = np.hstack([A, np.zeros((A.shape[0], n - nv))])
+        _, sv, vt = np.linalg.svd(above)
+        span = vt[: int(np.sum(sv > 1e-9 * sv[0]))]  # the rows held, without their redundancy
+        P = 2.0 * (task.T @ task + np.diag(weights))
+        g = -2.0 * (task.T @ b + weights * x)
+        reference = qpsolvers.solve_qp(
+            sparse.csc_matrix(P), g, G, h, sparse.csc_matrix(span), span @ x,
+            solver="clarabel", tol_gap_abs=1e-12, tol_gap_rel=1e-12, tol_feas=1e-12,
+        )  # fmt: skip
+        assert reference is not None
+        mine, theirs = np.linalg.norm(task @ points[level] - b), np.linalg.norm(task @ reference - b)
+        assert -1e-4 * (1.0 + theirs) <= mine - theirs <= 1e-6 * (1.0 + theirs), (level, mine, theirs)
+        assert np.allclose(above @ points[level], above @ x, atol=1e-8)  # the levels above are held
+        x, above = points[level], np.vstack([above, task])
+    scenario.manual_params = {"hqp": np.zeros(2)}
+    scenario.controller_options["hqp"] = {"orders": "centre of mass>right hand>posture"}
+    result = RolloutEngine(Problem.of(scenario, "hqp")).run("manual")
+    assert result.feasible and scenario.miss(result.end_effector) < 0.005  # strict: the hand gets there
+    assert not np.asarray(result.u)[:, :6].any()

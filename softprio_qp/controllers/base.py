@@ -107,11 +107,11 @@ class Controller(ABC):
         contact wrenches become unknowns of the step, with each contact's conditions.
 
         Raises:
-            ConfigurationError: This controller cannot (only ``uf-qp`` can, on the numpy path).
+            ConfigurationError: This controller cannot (``uf-qp`` and ``hqp`` can, on the numpy path).
         """
         if contacts:
             raise ConfigurationError(
-                f"controller {self.name!r} cannot stand on contacts yet (uf-qp can, on the numpy path)"
+                f"controller {self.name!r} cannot stand on contacts yet (uf-qp and hqp can, on the numpy path)"
             )
 
     @abstractmethod

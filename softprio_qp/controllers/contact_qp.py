@@ -23,6 +23,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import replace
+from typing import Any
 
 import numpy as np
 import pinocchio as pin
@@ -31,6 +32,8 @@ from scipy.linalg import block_diag
 from ..contacts import Contact, SoleContact
 from ..kinematics import Kinematics
 from ..robots import Robot
+from .bounds import rounding_allowed
+from .null_space import null_basis
 
 #: What stands for an infinite bound in the QP (the solvers' own infinity).
 _INF = 1e30
@@ -172,3 +175,81 @@ def torque_objective(
                 H += (2.0 * c) * (mapped.T @ mapped)
                 g += (2.0 * c) * (mapped.T @ mapped_bias)
     return H, g
+
+
+class ContactCascade:
+    """A strict hierarchy on contacts (``hqp`` standing): the levels of an order solved one after
+    another over ``x = (qdd, f)``, each in the null space of the contacts' equations and of the
+    levels above, with the torque limits, the joint bounds and the contacts' conditions hard at
+    every level.
+
+    Level 0 finds the least acceleration that meets every row (no task: where the cascade starts,
+    ``z = 0`` feasible for every level below; at rest, the wrenches that hold the robot still);
+    level ``k`` then solves, over ``z``::
+
+        min_z |A_k (x_k + Z_k z)_qdd - b_k|^2 + eps |(Z_k z)_qdd|^2 + eps_f |(Z_k z)_f|^2
+        s.t.  l <= C (x_k + Z_k z) <= u,   lbx <= x_k + Z_k z <= ubx
+
+    with ``Z_k`` an orthonormal basis of the null space of the contacts' equations and of the
+    levels above's rows (:func:`~.null_space.null_basis`), ``x_{k+1} = x_k + Z_k z``.
+
+    Args:
+        contact: The contact rows (:class:`ContactQP`).
+        new_qp: Makes a QP of ``(variables, rows)`` (the controller's solver).
+        regularization: ``eps`` of every level (``eps_f`` is :data:`WRENCH_REGULARIZATION`).
+        rank_tol: The null spaces' rank rule.
+    """
+
+    def __init__(self, contact: ContactQP, new_qp: Any, regularization: float, rank_tol: float) -> None:
+        self.contact = contact
+        self.new_qp = new_qp
+        self.regularization = regularization
+        self.rank_tol = rank_tol
+        self._qps: dict[tuple[int, int], Any] = {}
+        self.last_levels: list[np.ndarray] = []
+
+    def _qp(self, level: int, d: int, rows: int) -> Any:
+        if (level, d) not in self._qps:
+            self._qps[(level, d)] = self.new_qp(d, rows)
+        return self._qps[(level, d)]
+
+    def solve(
+        self,
+        kin: Kinematics,
+        levels: Sequence[tuple[np.ndarray, np.ndarray, str]],
+        bounds: tuple[np.ndarray, np.ndarray],
+    ) -> tuple[np.ndarray | None, str | None]:
+        """The torques the order's ``levels`` (each ``(A, b, name)`` on ``qdd``) choose, or ``None``
+        and which level failed and why."""
+        nv, n = kin.robot.nv, kin.robot.nv + self.contact.n_wrench
+        # each level's regularisation: eps on the change of qdd, WRENCH_REGULARIZATION on the
+        # wrenches' (hundreds of newtons where the accelerations are a few rad/s^2)
+        weights = np.r_[np.full(nv, self.regularization), np.full(n - nv, WRENCH_REGULARIZATION)]
+        still = (2.0 * np.eye(nv), np.zeros(nv))  # level 0: the least acceleration that meets every row
+        H, g, C, low, up, lbx, ubx = self.contact.problem(kin, still, "minimum-torque", (0.0, 0.0), bounds)
+        equal = low == up
+        x, why = self._qp(0, n, C.shape[0]).solve(H, g, C, low, up, lbx, ubx)
+        if x is None:
+            return None, f"level 0 (the limits and the contacts): {why}"
+        rows, lower, upper = np.vstack([C[~equal], np.eye(n)]), np.r_[low[~equal], lbx], np.r_[up[~equal], ubx]
+        norms, above = np.linalg.norm(rows, axis=1), C[equal]
+        self.last_levels = [x]  # each level's point, for the reference checks
+        for level, (A, b, name) in enumerate(levels, start=1):
+            basis = null_basis(above, self.rank_tol)
+            d = basis.shape[1]
+            if d == 0:  # the rows above take every direction left: nothing more to move
+                break
+            task = np.hstack([A, np.zeros((A.shape[0], n - nv))])
+            AZ = task @ basis
+            H = 2.0 * (AZ.T @ AZ + basis.T @ (weights[:, None] * basis))
+            g = 2.0 * AZ.T @ (task @ x - b)
+            point = rows @ x
+            lo_z, hi_z = rounding_allowed(lower - point, upper - point, norms)
+            free = np.full(d, np.inf)
+            z, why = self._qp(level, d, rows.shape[0]).solve(H, g, rows @ basis, lo_z, hi_z, -free, free)
+            if z is None:
+                return None, f"level {level} ({name}): {why}"
+            x = x + basis @ z
+            self.last_levels.append(x)
+            above = np.vstack([above, task])
+        return self.contact.torques(x), None

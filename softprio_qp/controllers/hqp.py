@@ -40,6 +40,11 @@ single order the profile changes nothing and the controller is the fixed stack.
 
 The symbolic form solves the same QPs: the elastic one, then the cascade of the scheduled order
 (one DAQP QP per level in the generated code, each level's basis and point carried to the next).
+
+**On contacts** (:meth:`HQPController.hold_contacts`, a scenario's ``contacts``) every level is
+solved over the accelerations and the contact wrenches, the contacts' equations and conditions
+hard at every level (:class:`~softprio_qp.controllers.contact_qp.ContactCascade`); numeric form
+only, for now.
 """
 
 from __future__ import annotations
@@ -61,6 +66,7 @@ from ..symbolic_qp import SymbolicQP
 from ..tasks import Task
 from .base import Torques, register
 from .bounds import rounding_allowed
+from .contact_qp import ContactCascade, ContactQP
 from .elastic import describe, relax, symbolic_elastic_data, symbolic_slack_tol
 from .null_space import null_basis, symbolic_null_projector
 from .projectors import spans_everything, symbolic_orthonormalised
@@ -139,6 +145,14 @@ class HQPController(QPController):
         self.regularization = float(regularization)
         self.rank_tol = float(rank_tol)
         self._order_indices: list[list[tuple[int, ...]]] = []
+        self.contacts: tuple[Any, ...] = ()
+        self._cascade_on_contacts: ContactCascade | None = None
+
+    def hold_contacts(self, contacts: Sequence[Any]) -> None:
+        """Stand on ``contacts`` from the next :meth:`reset` on: every level is solved over the
+        joint accelerations and the contact wrenches
+        (:class:`~softprio_qp.controllers.contact_qp.ContactCascade`). Numeric form only, for now."""
+        self.contacts = tuple(contacts)
 
     def profiles(self, n_tasks: int) -> int:
         return 1  # the schedule s(t) of the orders
@@ -171,6 +185,10 @@ class HQPController(QPController):
         self._elastic = DaqpQP(2 * nv, 3 * nv)
         self._level_qps: dict[tuple[int, int, int], Any] = {}  # by (order, level, variables)
         self._free = [np.full(d, np.inf) for d in range(nv + 1)]
+        self._cascade_on_contacts = None
+        if self.contacts:
+            contact = ContactQP(robot, self.contacts)
+            self._cascade_on_contacts = ContactCascade(contact, self.new_qp, self.regularization, self.rank_tol)
 
     def _level_qp(self, k: int, level: int, d: int) -> Any:
         key = (k, level, d)
@@ -187,6 +205,8 @@ class HQPController(QPController):
         elastic level 0 moves the bounds and the cascade runs again under them (the same answer as
         always solving level 0 first: its slack is exactly 0 wherever the first level solves)."""
         k = self._pick(alpha[0])
+        if self._cascade_on_contacts is not None:
+            return self._torques_on_contacts(kin, terms, k)
         mass, bias = kin.inertia, kin.bias
         lo, hi = self._bounds(kin)
         low, up = -self._effort - bias, self._effort - bias
@@ -203,6 +223,20 @@ class HQPController(QPController):
         if x is None:
             return self._fallback(kin, why)
         return cast("np.ndarray", np.clip(kin.inertia_times(x) + bias, -self._effort, self._effort))
+
+    def _torques_on_contacts(self, kin: Kinematics, terms: TaskStack, k: int) -> Torques | np.ndarray:
+        """Order ``k``'s cascade over accelerations and contact wrenches; where a level fails,
+        gravity compensation of the actuated joints with the reason."""
+        assert self._cascade_on_contacts is not None
+        levels = [
+            (*level_terms(terms, tasks), " + ".join(terms.tasks[t].name for t in tasks))
+            for tasks in self._order_indices[k]
+        ]
+        u, why = self._cascade_on_contacts.solve(kin, levels, self._bounds(kin))
+        if u is None:
+            fallback = np.clip(np.where(kin.robot.actuated, kin.bias, 0.0), -self._effort, self._effort)
+            return Torques(fallback, why)
+        return u
 
     def _cascade(
         self,
