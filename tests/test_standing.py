@@ -171,7 +171,7 @@ def test_hqp_on_contacts_meets_each_level_as_a_general_solver_does(talos):
     )
     equal = low == up
     rows, lower, upper = np.vstack([C[~equal], np.eye(n)]), np.r_[low[~equal], lbx], np.r_[up[~equal], ubx]
-    has_low, has_up = lower > -1e29, upper < 1e29  # the contact QP writes no bound as 1e30
+    has_low, has_up = np.isfinite(lower), np.isfinite(upper)
     G, h = sparse.csc_matrix(np.vstack([rows[has_up], -rows[has_low]])), np.r_[upper[has_up], -lower[has_low]]
     weights = np.r_[np.full(nv, controller.regularization), np.full(n - nv, WRENCH_REGULARIZATION)]
     above, x = C[equal], points[0]
@@ -196,3 +196,25 @@ def test_hqp_on_contacts_meets_each_level_as_a_general_solver_does(talos):
     result = RolloutEngine(Problem.of(scenario, "hqp")).run("manual")
     assert result.feasible and scenario.miss(result.end_effector) < 0.005  # strict: the hand gets there
     assert not np.asarray(result.u)[:, :6].any()
+
+
+def test_hqp_on_contacts_holds_the_soles_through_a_long_reach(talos):
+    """A reach that bends the whole body (30 cm forward, 28 cm down, the centre of mass 10 cm
+    lower): every level's rows hold the contacts' conditions, so the robot never falls (the
+    levels once counted an absent bound as a finite one and let the soles' pressure out)."""
+    robot, q0 = talos
+    scenario = _standing(robot, q0, horizon=1.0)
+    kin = Kinematics(robot)
+    kin.update(q0, np.zeros(robot.nv))
+    scenario.tasks[0].target = kin.com_position() - [0.0, 0.0, 0.10]
+    scenario.tasks[1].target = np.array([0.40, -0.30, 0.50])
+    scenario.manual_params = {"hqp": np.zeros(2)}
+    scenario.controller_options["hqp"] = {"orders": "centre of mass>right hand>posture"}
+    engine = RolloutEngine(Problem.of(scenario, "hqp", stop_on_violation=False))
+    result = engine.run("manual")
+    assert result.steps == scenario.n_steps and result.reason != "fall", result.message
+    cone = engine.controller._cascade_on_contacts.contact
+    wrenches = np.array(engine.simulator.wrenches)
+    for k, contact in enumerate(cone.contacts):
+        C, d = contact.rows()
+        assert np.all(wrenches[:, 6 * k : 6 * k + 6] @ C.T <= d + 1e-9)

@@ -35,8 +35,9 @@ from ..robots import Robot
 from .bounds import rounding_allowed
 from .null_space import null_basis
 
-#: What stands for an infinite bound in the QP (the solvers' own infinity).
-_INF = 1e30
+#: An absent bound (each solver wrapper maps it to its own infinity; a finite stand-in would
+#: count as a bound in the levels' rounding rule, :func:`~.bounds.rounding_allowed`).
+_INF = np.inf
 #: Weight of ``|f|^2`` that keeps the QP strictly convex in the wrenches whatever the priorities.
 WRENCH_REGULARIZATION = 1e-9
 #: How far inside each contact's conditions the QP keeps its wrenches, so that the simulator's
