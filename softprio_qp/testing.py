@@ -243,9 +243,35 @@ def check_controller(
         stated = engine.controller.stated_qp(engine.kin, engine.stack, _alpha(engine, step, params))
         if stated is not None and (optimum := _independent_optimum(stated)) is not None:
             report.book("optimality", _relative(u, stated.torques(optimum)), OPTIMALITY_TOLERANCE, where)
+        _check_contact_optimality(engine, step, params, u, report, where)
         if graph is not None:
             report.book("symbolic torques", _relative(_symbolic_torques(graph, q, qd, step, params), u), 1e-6, where)
     return report.finish(raise_on_failure)
+
+
+def _check_contact_optimality(
+    engine: Any, step: int, params: np.ndarray, u: np.ndarray, report: CheckReport, where: str
+) -> None:
+    """On contacts, ``optimality`` of the QP over accelerations and wrenches the controller
+    states (``stated_contact_qp``), its optimum found by Clarabel."""
+    state = getattr(engine.controller, "stated_contact_qp", None)
+    stated = state(engine.kin, engine.stack, _alpha(engine, step, params)) if state is not None else None
+    if stated is None:
+        return
+    import qpsolvers
+    from scipy import sparse
+
+    H, g, C, low, up, lbx, ubx = stated
+    rows, lower, upper = np.vstack([C, np.eye(len(g))]), np.r_[low, lbx], np.r_[up, ubx]
+    equal = lower == upper
+    has_up, has_low = ~equal & np.isfinite(upper), ~equal & np.isfinite(lower)
+    x = qpsolvers.solve_qp(
+        sparse.csc_matrix(0.5 * (H + H.T)), g, sparse.csc_matrix(np.vstack([rows[has_up], -rows[has_low]])),
+        np.r_[upper[has_up], -lower[has_low]], sparse.csc_matrix(rows[equal]), upper[equal], solver="clarabel",
+    )  # fmt: skip
+    if x is not None and np.all(np.isfinite(x)):
+        torques = engine.controller.contact_torques(np.asarray(x, dtype=float))
+        report.book("optimality", _relative(u, torques), OPTIMALITY_TOLERANCE, where)
 
 
 def _alpha(engine: Any, step: int, params: np.ndarray) -> np.ndarray:

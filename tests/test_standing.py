@@ -218,3 +218,23 @@ def test_hqp_on_contacts_holds_the_soles_through_a_long_reach(talos):
     for k, contact in enumerate(cone.contacts):
         C, d = contact.rows()
         assert np.all(wrenches[:, 6 * k : 6 * k + 6] @ C.T <= d + 1e-9)
+
+
+@pytest.mark.parametrize("name", ["uf-qp", "hqp"])
+def test_check_controller_takes_a_robot_on_contacts(talos, name):
+    """The controller contract on the floating Talos standing: finite, deterministic torques
+    within the limits, and for ``uf-qp`` the optimum of the QP it states over accelerations and
+    wrenches (Clarabel's)."""
+    from softprio_qp.controllers import make as make_controller
+    from softprio_qp.testing import check_controller
+
+    robot, q0 = talos
+    scenario = _standing(robot, q0)
+    options = {
+        "uf-qp": {"metric": "minimum-torque", "lam": 1e4},
+        "hqp": {"orders": "centre of mass>right hand>posture"},
+    }
+    report = check_controller(make_controller(name, **options[name]), scenario, states=3)
+    checks = set(report.checked)
+    assert report.ok and {"finite", "deterministic", "torque-limit"} <= checks, report.problems
+    assert ("optimality" in checks) == (name == "uf-qp")

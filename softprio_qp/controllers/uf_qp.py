@@ -128,8 +128,26 @@ class UFQPController(QPController):
             r += self.regularization
         return c, r
 
-    def stated_qp(self, kin: Kinematics, terms: TaskStack, alpha: np.ndarray) -> StatedQP:
-        """The weighted UF objective in ``qdd`` with the robot's limits."""
+    def stated_contact_qp(self, kin: Kinematics, terms: TaskStack, alpha: np.ndarray) -> tuple[np.ndarray, ...] | None:
+        """On contacts, the QP the step solves over ``x = (qdd, f)`` as ``(H, g, C, l, u, lbx,
+        ubx)`` (:meth:`~softprio_qp.controllers.contact_qp.ContactQP.problem`; its torques
+        ``contact_torques(x)``); ``None`` on a fixed base."""
+        if self._contact_qp is None:
+            return None
+        return self._contact_qp.problem(
+            kin, self._task_objective(terms, alpha), self.metric, self._torque_weights(alpha), self._bounds(kin)
+        )
+
+    def contact_torques(self, x: np.ndarray) -> np.ndarray:
+        """The torques of a solution ``x`` of :meth:`stated_contact_qp`'s last QP."""
+        assert self._contact_qp is not None
+        return self._contact_qp.torques(x)
+
+    def stated_qp(self, kin: Kinematics, terms: TaskStack, alpha: np.ndarray) -> StatedQP | None:
+        """The weighted UF objective in ``qdd`` with the robot's limits (``None`` on contacts:
+        that QP is :meth:`stated_contact_qp`)."""
+        if self._contact_qp is not None:
+            return None
         H, g = self._task_objective(terms, alpha)
         # c u^T N u with u = M qdd + f, c = sum_i alpha_i / lambda_i; plus r |u|^2
         c = float(np.dot(alpha, self._inv_lam))
