@@ -211,11 +211,14 @@ def check_controller(
     and priority parameters.
 
     Checks: ``finite`` torques, ``deterministic`` (the same step twice after a reset gives the
-    same torques, bit for bit), the ``torque-limit`` when the controller says it enforces it,
+    same torques, bit for bit), ``no base torque`` on a floating base, the ``torque-limit`` when
+    the controller says it enforces it,
     ``optimality`` when it states the QP a step solves (``Controller.stated_qp``: the torques
     are those of that QP's optimum found by another solver, Clarabel's interior point, see
     :data:`OPTIMALITY_TOLERANCE`), and, when it has a symbolic form, ``symbolic torques`` (the
-    CasADi step, evaluated without compiling, gives the numeric torques).
+    CasADi step, evaluated without compiling, gives the numeric torques). On contacts
+    (``scenario.contacts``) ``optimality`` is of the QP over accelerations and wrenches a
+    controller states by ``stated_contact_qp``.
 
     Raises:
         ContractError: Listing every failed check (unless ``raise_on_failure`` is false).
@@ -237,6 +240,8 @@ def check_controller(
         where = f"at state {i} (step {step})"
         report.book("finite", 0.0 if np.all(np.isfinite(u)) else np.inf, 0.0, where)
         report.book("deterministic", _relative(_numeric_torques(engine, q, qd, step, params), u), 0.0, where)
+        if scenario.robot.floating:  # no torque acts on a floating base: a controller puts none there
+            report.book("no base torque", float(np.max(np.abs(u[~scenario.robot.actuated]))), 0.0, where)
         if "torque-limit" in controller.enforces:
             over = np.max(np.abs(u) - np.asarray(scenario.robot.effort_limit), initial=0.0)
             report.book("torque-limit", max(float(over), 0.0), 1e-6, where)

@@ -236,5 +236,5 @@ def test_check_controller_takes_a_robot_on_contacts(talos, name):
     }
     report = check_controller(make_controller(name, **options[name]), scenario, states=3)
     checks = set(report.checked)
-    assert report.ok and {"finite", "deterministic", "torque-limit"} <= checks, report.problems
+    assert report.ok and {"finite", "deterministic", "no base torque", "torque-limit"} <= checks, report.problems
     assert ("optimality" in checks) == (name == "uf-qp")
