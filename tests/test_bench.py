@@ -259,7 +259,7 @@ def test_the_standard_suite_is_every_mission_by_every_controller_from_both_start
             random, manual = STANDARD_FEWER.get((mission, controller), (10, 5))
             seeds = sorted((e.init, e.restarts) for e in mine if e.controller == controller)
             assert seeds == [("manual", manual), ("random", random)]
-    assert STANDARD_FEWER[("icub-table", "hqp")] == (2, 1)  # the few cells that cost minutes per learn
+    assert STANDARD_FEWER[("icub-table", "hqp")] == (1, 1)  # the few cells that cost minutes per learn
     assert standard.generations == 80
     assert {(e.init, e.optimizer) for e in standard.entries} == {("random", "cmaes-constrained"), ("manual", "cmaes")}
     ci = bench.get_suite("standard-ci")

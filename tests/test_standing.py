@@ -54,6 +54,22 @@ def _standing(robot, q0, horizon=1.5, manual=(1.0, 2.0, -3.0)):
     )  # fmt: skip
 
 
+def _standing_step(controller, scenario, q0):
+    """``controller`` on ``scenario``'s contacts, reset, and the kinematics and task rows of its
+    control step 10 at rest in ``q0``."""
+    robot = scenario.robot
+    controller.hold_contacts(scenario.contacts)
+    controller.reset(robot, scenario.tasks, scenario.dt)
+    kin = Kinematics(robot)
+    kin.update(q0, np.zeros(robot.nv))
+    tasks = list(scenario.tasks)
+    for task in tasks:
+        task.reset(kin, scenario.times)
+    stack = TaskStack(tasks, robot.nv)
+    stack.update(kin, 10)
+    return kin, stack
+
+
 def test_uf_qp_keeps_the_talos_on_its_feet_while_its_hand_reaches(talos):
     robot, q0 = talos
     scenario = _standing(robot, q0)
@@ -78,15 +94,7 @@ def test_the_contact_qp_is_its_kkt_solution_and_the_simulator_agrees(talos, alph
     robot, q0 = talos
     scenario = _standing(robot, q0)
     controller = UFQPController(metric="minimum-torque", lam=1e4)
-    controller.hold_contacts(scenario.contacts)
-    controller.reset(robot, scenario.tasks, scenario.dt)
-    kin = Kinematics(robot)
-    kin.update(q0, np.zeros(robot.nv))
-    tasks = list(scenario.tasks)
-    for task in tasks:
-        task.reset(kin, scenario.times)
-    stack = TaskStack(tasks, robot.nv)
-    stack.update(kin, 10)
+    kin, stack = _standing_step(controller, scenario, q0)
     alpha = np.array(alpha)
     u = controller.torques(kin, stack, alpha)
     contact = controller._contact_qp
@@ -152,15 +160,7 @@ def test_hqp_on_contacts_meets_each_level_as_a_general_solver_does(talos):
     robot, q0 = talos
     scenario = _standing(robot, q0)
     controller = HQPController(orders="centre of mass>right hand>posture")
-    controller.hold_contacts(scenario.contacts)
-    controller.reset(robot, scenario.tasks, scenario.dt)
-    kin = Kinematics(robot)
-    kin.update(q0, np.zeros(robot.nv))
-    tasks = list(scenario.tasks)
-    for task in tasks:
-        task.reset(kin, scenario.times)
-    stack = TaskStack(tasks, robot.nv)
-    stack.update(kin, 10)
+    kin, stack = _standing_step(controller, scenario, q0)
     controller.torques(kin, stack, np.zeros(1))
     cascade = controller._cascade_on_contacts
     points = cascade.last_levels

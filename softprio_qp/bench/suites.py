@@ -43,13 +43,12 @@ STANDARD_MISSIONS: dict[str, tuple[str, ...]] = {
     "iiwa-ball": STANDARD_CONTROLLERS,
 }
 #: Cells of the standard benchmark learned fewer times than the rest: ``(random, manual)``
-#: seeds. On one core an 80-generation icub-table learn takes about 3.3 minutes with ``ghc``
-#: (2.8x ``uf``'s step) and about 10 with ``hqp`` (five levels of QPs, 8.2x ``uf``'s step;
-#: ``benchmarks/compiled.json``, ``docs/speed.md``); fifteen of each would take longer than the
-#: rest of the suite together.
+#: seeds. An 80-generation icub-table learn on one core costs about 4.5x ``uf``'s with ``ghc``
+#: and about 13x with ``hqp`` (five levels of QPs, 8.2x ``uf``'s step; ``benchmarks/compiled.json``,
+#: ``docs/speed.md``): fifteen of each would take longer than the rest of the suite together.
 STANDARD_FEWER: dict[tuple[str, str], tuple[int, int]] = {
     ("icub-table", "ghc"): (4, 2),
-    ("icub-table", "hqp"): (2, 1),
+    ("icub-table", "hqp"): (1, 1),
 }
 
 
@@ -239,7 +238,7 @@ def _standard_suites() -> dict[str, Suite]:
         "standard",
         "the standard benchmark: jaco-wall, kuka-table, icub-table, panda-shelf, ur5-via and "
         "iiwa-ball x uf, uf-qp, ghc and hqp, each learned from 10 random starts (cmaes-constrained) "
-        "and 5 times from its manual profile (cmaes; icub-table's ghc 4 + 2, its hqp 2 + 1), "
+        "and 5 times from its manual profile (cmaes; icub-table's ghc 4 + 2, its hqp 1 + 1), "
         "80 generations, compiled",
         _standard_entries(tuple(STANDARD_MISSIONS), random=10, manual=5, fewer=STANDARD_FEWER),
         restarts=10,
