@@ -43,9 +43,9 @@ STANDARD_MISSIONS: dict[str, tuple[str, ...]] = {
     "iiwa-ball": STANDARD_CONTROLLERS,
 }
 #: Cells of the standard benchmark learned fewer times than the rest: ``(random, manual)``
-#: seeds. An 80-generation icub-table learn on one core costs about 4.5x ``uf``'s with ``ghc``
-#: and about 13x with ``hqp`` (five levels of QPs, 8.2x ``uf``'s step; ``benchmarks/compiled.json``,
-#: ``docs/speed.md``): fifteen of each would take longer than the rest of the suite together.
+#: seeds. An 80-generation icub-table learn on one core took 183 s with ``ghc`` and 272 s with
+#: ``hqp`` (five levels of QPs) against ``uf``'s 62 s (2026-12-24, ``docs/benchmark.md``): fifteen
+#: of each would take longer than the rest of the suite together.
 STANDARD_FEWER: dict[tuple[str, str], tuple[int, int]] = {
     ("icub-table", "ghc"): (4, 2),
     ("icub-table", "hqp"): (1, 1),

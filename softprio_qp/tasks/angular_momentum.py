@@ -28,6 +28,7 @@ class AngularMomentumTask(Task):
     """
 
     dim = 3
+    not_compiled = "the compiled kinematics has no centroidal momentum yet (use backend='numpy')"
 
     def __init__(self, kd: float | np.ndarray = 5.0, *, name: str | None = None) -> None:
         super().__init__(Toward(np.zeros(3), "vector", None), 0.0, kd, name=name or "angular momentum")
@@ -43,7 +44,3 @@ class AngularMomentumTask(Task):
     def twin_drift(self, kin: StepKinematics[M], x_ref: M) -> M:
         drift: M = whole_body(kin, self.name).centroidal_bias()[3:]
         return drift
-
-    def symbolic_form(self) -> str | None:
-        """The compiled kinematics has no centroidal momentum yet."""
-        return "the compiled kinematics has no centroidal momentum yet (use backend='numpy')"

@@ -119,6 +119,10 @@ class Task:
 
     dim: int
     constants: tuple[str, ...] = ()
+    #: Why the compiled form cannot take this task (``None``: its twin methods are its symbolic
+    #: form); a task that reads what the compiled kinematics lacks (the whole body's centre of
+    #: mass, its momentum) says so here.
+    not_compiled: str | None = None
 
     def __init__(
         self,
@@ -231,8 +235,9 @@ class Task:
         return (type(self).__name__, self.frame, joints, self.dim, self.reference.structure(), constants)
 
     def symbolic_form(self) -> str | None:
-        """Why this task cannot be compiled: never (its twin methods are its symbolic form)."""
-        return None
+        """Why this task cannot be compiled: :attr:`not_compiled` (``None`` for every task whose
+        twin methods read only what both forms of the kinematics have)."""
+        return self.not_compiled
 
     # -- the reference -----------------------------------------------------------------------------
     def reference_values(self, kin: Kinematics, times: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

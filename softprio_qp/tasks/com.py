@@ -30,6 +30,7 @@ class CentreOfMassTask(Task):
     """
 
     dim = 3
+    not_compiled = "the compiled kinematics has no centre of mass yet (use backend='numpy')"
 
     def __init__(
         self,
@@ -55,7 +56,3 @@ class CentreOfMassTask(Task):
 
     def twin_drift(self, kin: StepKinematics[M], x_ref: M) -> M:
         return whole_body(kin, self.name).com_bias_acceleration()
-
-    def symbolic_form(self) -> str | None:
-        """The compiled kinematics has no centre of mass yet."""
-        return "the compiled kinematics has no centre of mass yet (use backend='numpy')"
