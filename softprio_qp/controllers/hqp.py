@@ -234,8 +234,7 @@ class HQPController(QPController):
         ]
         u, why = self._cascade_on_contacts.solve(kin, levels, self._bounds(kin))
         if u is None:
-            fallback = np.clip(np.where(kin.robot.actuated, kin.bias, 0.0), -self._effort, self._effort)
-            return Torques(fallback, why)
+            return self._fallback_standing(kin, why)
         return u
 
     def _cascade(

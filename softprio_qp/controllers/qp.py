@@ -160,6 +160,12 @@ class QPController(Controller):
         low, up = -self._effort - kin.bias, self._effort - kin.bias
         return self._failed(kin, why, relax(self._diagnosis, lo, hi, kin.inertia, low, up))
 
+    def _fallback_standing(self, kin: Kinematics, why: str | None) -> Torques:
+        """The torque applied when a QP on contacts fails: the actuated joints' gravity
+        compensation clipped to the limits (none on a floating base), with the solver's reason."""
+        u = np.clip(np.where(kin.robot.actuated, kin.bias, 0.0), -self._effort, self._effort)
+        return Torques(u, why or "the contact QP failed")
+
     def _failed(self, kin: Kinematics, why: str | None, relaxation: Relaxation | None) -> Torques:
         """:meth:`_fallback` with the step's elastic QP already solved (``None``: it failed too)."""
         u = np.clip(kin.bias, -self._effort, self._effort)

@@ -108,8 +108,7 @@ class UFQPController(QPController):
         )
         x, why = self._contact_solver.solve(*problem)
         if x is None:
-            fallback = np.clip(np.where(kin.robot.actuated, kin.bias, 0.0), -self._effort, self._effort)
-            return Torques(fallback, f"{why or 'the contact QP failed'}")
+            return self._fallback_standing(kin, why)
         return contact.torques(x)
 
     def _task_objective(self, terms: TaskStack, alpha: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -216,24 +216,17 @@ def wrap_angles(d: Matrix, continuous: np.ndarray) -> Matrix:
     return wrapped
 
 
-@functools.lru_cache(maxsize=64)
-def _dof_names_cached(model_id: int, names: tuple[str, ...], kinds: tuple[tuple[str, int], ...]) -> tuple[str, ...]:
-    out: list[str] = []
-    for name, (kind, nv) in zip(names, kinds):
-        if nv == 1:
-            out.append(name)
-        elif kind == "JointModelFreeFlyer":
-            out += [f"{name}_{axis}" for axis in ("x", "y", "z", "rx", "ry", "rz")]
-        else:
-            out += [f"{name}[{k}]" for k in range(nv)]
-    return tuple(out)
-
-
 def _dof_names(model: pin.Model) -> list[str]:
     """One name per velocity coordinate of ``model`` (:attr:`Robot.joint_names`)."""
-    names = tuple(str(n) for n in model.names[1:])
-    kinds = tuple((str(j.shortname()), int(j.nv)) for j in model.joints[1:])
-    return list(_dof_names_cached(id(model), names, kinds))
+    out: list[str] = []
+    for name, joint in zip(model.names[1:], model.joints[1:]):
+        if joint.nv == 1:
+            out.append(str(name))
+        elif joint.shortname() == "JointModelFreeFlyer":
+            out += [f"{name}_{axis}" for axis in ("x", "y", "z", "rx", "ry", "rz")]
+        else:
+            out += [f"{name}[{k}]" for k in range(joint.nv)]
+    return out
 
 
 def _angle_indices(model: pin.Model) -> tuple[np.ndarray, np.ndarray]:
