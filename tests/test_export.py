@@ -25,6 +25,8 @@ from softprio_qp.run_config import Execution, Keep
 from softprio_qp.userfiles import read_arrays
 
 needs_cc = pytest.mark.skipif(compiler() is None, reason="no C compiler")
+# one worker runs the whole module, so its module fixtures (the runs and their exports) are built once
+pytestmark = pytest.mark.xdist_group("export")
 
 
 @pytest.fixture(scope="module")

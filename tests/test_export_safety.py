@@ -19,7 +19,8 @@ from softprio_qp.problem import Problem
 from softprio_qp.run_config import Execution, Keep
 from softprio_qp.userfiles import read_arrays
 
-pytestmark = pytest.mark.skipif(compiler() is None, reason="no C compiler")
+# one worker runs the whole module, so its module fixture (four exports, ~2 min) is built once
+pytestmark = [pytest.mark.skipif(compiler() is None, reason="no C compiler"), pytest.mark.xdist_group("export-safety")]
 
 OK, QP_FAILED, BAD_INPUT, NOT_FINITE = 0, 1, -1, -3
 
