@@ -163,6 +163,8 @@ def cmd_replay(args: argparse.Namespace) -> int:
     table.add_row(
         escape("end-effector path difference, RMS / max [m]"), "", f"{report.path_rms_m:.4f} / {report.path_max_m:.4f}"
     )
+    if report.standing is not None:
+        _standing_rows(table, report.standing, sim)
     new_console().print(table)
     out = record
     from .records import json_text
@@ -171,6 +173,18 @@ def cmd_replay(args: argparse.Namespace) -> int:
     written = [str(out), *(str(p) for p in (args.render, args.html) if p)]
     print("wrote " + ", ".join(written))
     return 0
+
+
+def _standing_rows(table: Any, standing: Any, sim: str) -> None:
+    """The replay's standing figures (:class:`~softprio_qp.standing.StandingReport`) as rows."""
+    from rich.markup import escape
+
+    for name in standing.sole_slip_m:
+        moved = f"{standing.sole_slip_m[name]:.4f} / {standing.sole_lift_m[name]:.4f}"
+        table.add_row(escape(f"{name}: slip / lift, largest [m] ({sim})"), "-", moved)
+    table.add_row(escape("base height from Pinocchio's, largest [m]"), "", f"{standing.base_height_gap_m:.4f}")
+    table.add_row(escape("centre-of-mass path difference, RMS [m]"), "", f"{standing.com_path_rms_m:.4f}")
+    table.add_row("stayed up (soles within 1 cm, base within 5 cm)", "", "yes" if standing.stayed_up else "no")
 
 
 def add_figure_commands(command: Callable[[str, str], argparse.ArgumentParser]) -> None:

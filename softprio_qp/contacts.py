@@ -101,6 +101,22 @@ class SoleContact:
             centre=centre if self.centre is None else self.centre,
         )
 
+    def rectangle(self) -> tuple[float, float, tuple[float, float]]:
+        """The sole's half length and half width [m] and its centre in the frame's ``(x, y)`` [m].
+
+        Raises:
+            ConfigurationError: When the sole's size is not known yet (call :meth:`resolved`).
+        """
+        if self.half_length is None or self.half_width is None:
+            raise ConfigurationError(f"sole contact {self.frame}: its size is not known; resolve it on the robot first")
+        return self.half_length, self.half_width, self.centre if self.centre is not None else (0.0, 0.0)
+
+    def corners(self) -> np.ndarray:
+        """The rectangle's four corners in the sole's frame (4, 3) [m], counter-clockwise, ``z = 0``."""
+        big_x, big_y, (cx, cy) = self.rectangle()
+        signs = np.array([[1.0, 1.0], [-1.0, 1.0], [-1.0, -1.0], [1.0, -1.0]])
+        return np.column_stack([cx + signs[:, 0] * big_x, cy + signs[:, 1] * big_y, np.zeros(4)])
+
     def margins(self, wrench: np.ndarray) -> dict[str, float]:
         """Each condition's margin for ``wrench`` ``(f_x, f_y, f_z, tau_x, tau_y, tau_z)`` in the
         sole's frame at its origin: ``>= 0`` when it holds. Normal force and friction in N, the
@@ -109,14 +125,11 @@ class SoleContact:
         Raises:
             ConfigurationError: When the sole's size is not known yet (call :meth:`resolved`).
         """
-        if self.half_length is None or self.half_width is None:
-            raise ConfigurationError(f"sole contact {self.frame}: its size is not known; resolve it on the robot first")
+        big_x, big_y, (cx, cy) = self.rectangle()
         fx, fy, fz, tx, ty, tz = (float(w) for w in wrench)
-        cx, cy = self.centre if self.centre is not None else (0.0, 0.0)
         # about the rectangle's centre: tau_c = tau - c x f
         tx, ty, tz = tx - cy * fz, ty + cx * fz, tz - (cx * fy - cy * fx)
         mu = self.friction / math.sqrt(2.0)
-        big_x, big_y = self.half_length, self.half_width
         if fz > 0.0:
             cop = min(big_x - self.cop_margin - abs(ty / fz), big_y - self.cop_margin - abs(tx / fz))
         else:
@@ -134,14 +147,11 @@ class SoleContact:
         for the centre of pressure (``|tau| <= (half-size - margin) f_z``) and the eight faces
         of the two yaw bounds (their absolute values unfolded). A wrench meets every row exactly
         when every margin of :meth:`margins` is ``>= 0``: the form a QP takes them in."""
-        if self.half_length is None or self.half_width is None:
-            raise ConfigurationError(f"sole contact {self.frame}: its size is not known; resolve it on the robot first")
-        cx, cy = self.centre if self.centre is not None else (0.0, 0.0)
+        big_x, big_y, (cx, cy) = self.rectangle()
         # the wrench about the rectangle's centre, as a matrix on the wrench about the origin
         about = np.eye(6)
         about[3, 2], about[4, 2], about[5, 0], about[5, 1] = -cy, cx, cy, -cx
         mu = self.friction / math.sqrt(2.0)
-        big_x, big_y = self.half_length, self.half_width
         rows: list[list[float]] = [[0, 0, -1, 0, 0, 0]]  # -f_z <= -f_min
         for s in (1.0, -1.0):
             rows += [[s, 0, -mu, 0, 0, 0], [0, s, -mu, 0, 0, 0]]

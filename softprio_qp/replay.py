@@ -25,6 +25,7 @@ from .rollout import RolloutEngine
 from .scenarios import Scenario
 from .scenarios import make as make_scenario
 from .simulators.base import check_substeps
+from .standing import StandingReport, standing_report
 from .userfiles import field, number_vector, read_json
 
 #: pybullet (or MuJoCo) steps per control period of a replay (the CLI's default too).
@@ -49,6 +50,8 @@ class ReplayReport:
             the value of an obstacle without contact).
         simulator: ``"pybullet"`` or ``"mujoco"``. With MuJoCo the "mesh" figures are its
             contacts of the cover spheres (it reports penetrations, not distances apart).
+        standing: On a mission with contacts, how the replay stood (its soles, base and centre
+            of mass against the Pinocchio run: :mod:`softprio_qp.standing`); else ``None``.
     """
 
     reference: Rollout
@@ -59,6 +62,7 @@ class ReplayReport:
     mesh_contact_time_s: float | None
     query_distance_m: float = 0.1
     simulator: str = "pybullet"
+    standing: StandingReport | None = None
 
     @property
     def reference_collides(self) -> bool:
@@ -89,6 +93,7 @@ class ReplayReport:
             },
             "path_rms_m": self.path_rms_m,
             "path_max_m": self.path_max_m,
+            **({"standing": self.standing.to_dict()} if self.standing is not None else {}),
         }
 
 
@@ -129,7 +134,7 @@ def replay(
             or ``render`` with MuJoCo.
     """
     scenario = make_scenario(scenario) if isinstance(scenario, str) else scenario
-    _check_outputs(sim, render, html)
+    _check_outputs(sim, render, html, bool(scenario.contacts))
     substeps = check_substeps(substeps)  # before any work
     problem = Problem.of(scenario, controller, stop_on_violation=False, controller_options=controller_options)
     if reference is None:
@@ -146,12 +151,15 @@ def replay(
         if html is not None:
             from .viewer import write_html
 
-            write_html(scenario, replayed, html)
+            write_html(scenario, replayed, html, sole_forces=getattr(simulator, "sole_forces", None) or None)
     finally:
         simulator.close()
     gap = _path_gap(reference, replayed)
     rms, worst = float(np.sqrt(np.mean(gap**2))), float(gap.max())
-    return ReplayReport(reference, replayed, rms, worst, mesh, contact_time, simulator.query_distance, sim)
+    standing = (
+        standing_report(scenario.robot, scenario.contacts, reference.q, replayed.q) if scenario.contacts else None
+    )
+    return ReplayReport(reference, replayed, rms, worst, mesh, contact_time, simulator.query_distance, sim, standing)
 
 
 def _path_gap(reference: Rollout, replayed: Rollout) -> np.ndarray:
@@ -160,10 +168,15 @@ def _path_gap(reference: Rollout, replayed: Rollout) -> np.ndarray:
     return np.asarray(np.linalg.norm(reference.end_effector[:n] - replayed.end_effector[:n], axis=1))
 
 
-def _check_outputs(sim: str, render: str | Path | None, html: str | Path | None) -> None:
-    """Refuse an unknown simulator, or a render or HTML file of another kind, before any work."""
+def _check_outputs(sim: str, render: str | Path | None, html: str | Path | None, contacts: bool = False) -> None:
+    """Refuse an unknown simulator, pybullet for a mission on contacts, or a render or HTML file
+    of another kind, before any work."""
     if sim not in SIMULATORS:
         raise ConfigurationError(f"the replay's simulator must be one of {list(SIMULATORS)}, got {sim!r}")
+    if contacts and sim != "mujoco":
+        raise ConfigurationError(
+            "a mission on contacts replays on MuJoCo's floor (--sim mujoco); its pybullet replay has no floor contact"
+        )
     if render is not None and sim != "pybullet":
         raise ConfigurationError("--render draws pybullet's frames: replay with --sim pybullet (or use --html)")
     if render is not None and Path(render).suffix.lower() not in (".gif", ".png"):
@@ -191,7 +204,12 @@ def _validation_simulator(sim: str, scenario: Scenario, substeps: int) -> Any:
     else:
         from .simulators.pybullet_sim import PybulletSimulator as Kind  # type: ignore[assignment]
     robot, dt, damping = scenario.robot, scenario.dt, scenario.joint_damping
-    return Kind(robot, dt, substeps=substeps, damping=damping, obstacles=scenario.obstacles, plant=scenario.plant)
+    common: dict[str, Any] = {
+        "substeps": substeps, "damping": damping, "obstacles": scenario.obstacles, "plant": scenario.plant
+    }  # fmt: skip
+    if scenario.contacts:  # MuJoCo only (checked): its floor under the soles
+        common["contacts"] = scenario.contacts
+    return Kind(robot, dt, **common)
 
 
 def _check_reference(reference: Rollout, scenario: Scenario, params: np.ndarray | str) -> None:

@@ -21,9 +21,15 @@ from .errors import ConfigurationError
 from .obstacles import Box, MovingSphere
 from .records import Rollout, write_atomically
 from .scenarios import Scenario
+from .viewer_contacts import ContactMarks
 
 #: Frames per second of the animation (MeshCat interpolates between them).
 FPS = 25
+#: Where the camera looks at a robot standing on the floor from: its direction from the hips, and
+#: how far [m] (front right, a little above).
+STANDING_VIEW, STANDING_DISTANCE = (0.6, -1.0, 0.8), 2.0
+#: How opaque a standing robot's links are drawn (the contact marks under it show through).
+STANDING_OPACITY = 0.6
 #: Colours [r, g, b] in 0-1.
 OBSTACLE_RGB = (0.55, 0.55, 0.6)
 GOAL_RGB = (0.9, 0.1, 0.1)
@@ -121,8 +127,14 @@ def _add_moving_obstacles(scene: Any, g: Any, scenario: Scenario) -> list[tuple[
     return balls
 
 
-def write_html(scenario: Scenario, rollout: Rollout, path: str | Path, title: str = "") -> Path:
+def write_html(
+    scenario: Scenario, rollout: Rollout, path: str | Path, title: str = "", sole_forces: np.ndarray | None = None
+) -> Path:
     """Write the animated replay of ``rollout`` (a run of ``scenario``) to ``path`` (``.html``).
+
+    On a mission with contacts it also draws the floor, the support polygon, the centre of mass's
+    ground projection and, given ``sole_forces`` (states, soles, 6: each sole's force and centre
+    of pressure, world frame), the forces as arrows (:mod:`softprio_qp.viewer_contacts`).
 
     Raises:
         ConfigurationError: On another suffix, or a geometry the viewer cannot draw.
@@ -140,7 +152,10 @@ def write_html(scenario: Scenario, rollout: Rollout, path: str | Path, title: st
         colour = np.asarray(getattr(obj, "meshColor", (0.8, 0.8, 0.8, 1.0)), dtype=float)
         if np.max(colour[:3]) < 0.15:  # a black material (the iCub's) would vanish in the shadows
             colour[:3] = 0.4
-        material = g.MeshLambertMaterial(color=_colour(colour), opacity=float(colour[3]) if len(colour) > 3 else 1.0)
+        opacity = float(colour[3]) if len(colour) > 3 else 1.0
+        if scenario.contacts:  # see-through, so the centre of mass's mark under the body shows
+            opacity = min(opacity, STANDING_OPACITY)
+        material = g.MeshLambertMaterial(color=_colour(colour), opacity=opacity, transparent=opacity < 1.0)
         links.append((scene.add(f"robot/{k:02d}_{obj.name}", shape, material), local))
     for k, obstacle in enumerate(o for o in scenario.obstacles if isinstance(o, Box)):
         transform = np.eye(4)
@@ -159,8 +174,9 @@ def write_html(scenario: Scenario, rollout: Rollout, path: str | Path, title: st
     if len(trail) > 1:
         points = g.PointsGeometry(trail.T.astype(np.float32))
         scene.add("trail", g.Line(points, g.LineBasicMaterial(color=_colour(TRAIL_RGB), linewidth=2)))
-    _animate(mc, scene, scenario.robot, geometry, links, balls, rollout)
-    _place_camera(mc, scene, goals)
+    marks = ContactMarks(scene, scenario, rollout, sole_forces, _colour) if scenario.contacts else None
+    _animate(mc, scene, scenario.robot, geometry, links, balls, rollout, marks)
+    _place_camera(mc, scene, goals, standing=bool(scenario.contacts))
     write_atomically(path, scene.html().encode())
     return path
 
@@ -179,10 +195,17 @@ def _drawn_geometry(robot: Any) -> Any:
 
 
 def _animate(
-    mc: Any, scene: _Scene, robot: Any, geometry: Any, links: list[Any], balls: list[Any], rollout: Rollout
+    mc: Any,
+    scene: _Scene,
+    robot: Any,
+    geometry: Any,
+    links: list[Any],
+    balls: list[Any],
+    rollout: Rollout,
+    marks: ContactMarks | None = None,
 ) -> None:
-    """Every link's world placement (and every moving ball's) at ``FPS`` frames per second of the
-    rollout, the robot placed at its start pose before the animation plays."""
+    """Every link's world placement (and every moving ball's, and the contact marks') at ``FPS``
+    frames per second of the rollout, the robot placed at its start pose before the animation plays."""
     import pinocchio as pin
     from meshcat.commands import SetAnimation, SetTransform
 
@@ -202,6 +225,8 @@ def _animate(
             placed = np.eye(4)
             placed[:3, 3] = ball.centre_at(np.array([t]))[0]
             mc.animation.AnimationFrameVisualizer(animation, ball_path, frame).set_transform(placed)
+        if marks is not None:
+            marks.frame(mc, animation, frame, rollout.q[step], step)
     pin.forwardKinematics(model, data, rollout.q[0])
     pin.updateGeometryPlacements(model, data, geometry, geom_data)
     for k, (link_path, local) in enumerate(links):
@@ -209,13 +234,21 @@ def _animate(
     scene.send(SetAnimation(animation, play=True, repetitions=1))
 
 
-def _place_camera(mc: Any, scene: _Scene, goals: np.ndarray | None) -> None:
-    """The camera across the base-to-goal line, a little above (three.js frame: y up, z = -y_world)."""
-    from meshcat.commands import SetProperty
+def _place_camera(mc: Any, scene: _Scene, goals: np.ndarray | None, standing: bool = False) -> None:
+    """The camera across the base-to-goal line, a little above (three.js frame: y up, z = -y_world).
+    A robot standing on the floor is seen whole: the view turns about a point at its hips, 2 m off
+    to its front right, from above."""
+    from meshcat.commands import SetProperty, SetTransform
 
     target = goals[0] if goals is not None else np.array([0.0, 0.5, 0.5])
-    side = np.array([-target[1], target[0], 0.0])
-    side = side / (np.linalg.norm(side) or 1.0)
-    eye = 0.5 * target + 1.8 * side + np.array([0.0, 0.0, 0.9])
+    if standing:
+        centre = np.eye(4)
+        centre[:3, 3] = [0.5 * target[0], 0.5 * target[1], 0.7]
+        scene.send(SetTransform(centre, mc.path.Path(("Cameras", "default"))))
+        eye = STANDING_DISTANCE * np.array(STANDING_VIEW) / np.linalg.norm(STANDING_VIEW)
+    else:
+        side = np.array([-target[1], target[0], 0.0])
+        side = side / (np.linalg.norm(side) or 1.0)
+        eye = 0.5 * target + 1.8 * side + np.array([0.0, 0.0, 0.9])
     camera = mc.path.Path(("Cameras", "default", "rotated", "<object>"))
     scene.send(SetProperty("position", [float(eye[0]), float(eye[2]), float(-eye[1])], camera))

@@ -6,10 +6,13 @@ the same copy pybullet loads), so its masses, inertias, joint axes and placement
 reading of the file, not Pinocchio's. Its visual and collision meshes are dropped (MuJoCo does not
 read COLLADA ``.dae``, the Jaco's format): the robot collides through the spheres of the
 package's collision cover instead, attached to the links they cover, and the scenario's obstacles
-are geoms (a box, a plane, a sphere moved along its path as a mocap body). Joint ranges are not
+are geoms (a box, a plane, a sphere moved along its path as a mocap body). A floating robot
+stands on a floor through its soles (:mod:`~softprio_qp.simulators.mujoco_floor`). Joint ranges are not
 stops (a range is a constraint the fitness checks, in every simulator). Torques are applied as
 generalised forces, held over ``substeps`` Euler steps per control period; MuJoCo's Euler
-integrator treats joint damping implicitly, so the joint friction ``D`` is ``dof_damping``, and
+integrator treats joint damping implicitly, so the joint friction ``D`` is ``dof_damping`` (the
+dry friction MuJoCo reads from a URDF's ``<dynamics friction>``, which Pinocchio's dynamics do not
+have, is cleared: the Talos' file gives every joint 1 N.m), and
 the drives' rotor inertia ``model.armature`` is ``dof_armature``, as Pinocchio adds both.
 
 After every control step the deepest contact of the cover spheres with each obstacle is recorded
@@ -27,12 +30,14 @@ from typing import Any
 
 import numpy as np
 
+from ..contacts import Contact
 from ..errors import ConfigurationError
 from ..kinematics import Kinematics
 from ..obstacles import Box, HalfSpace, MovingSphere, Obstacle
 from ..plant import Plant
 from ..robots import Robot
 from .base import Simulator, check_speed
+from .mujoco_floor import add_floor, add_free_root, base_from_mujoco, base_to_mujoco, place_floor
 from .pybullet_sim import _quaternion as _xyzw
 from .pybullet_sim import resolved_urdf
 
@@ -71,6 +76,8 @@ class MujocoSimulator(Simulator):
         plant: How the simulated robot differs from the model (:mod:`softprio_qp.plant`): every
             body moving with joint ``j`` has its mass and inertia scaled by the plant's factor
             ``j``, the armature and friction are the plant's, the torques go through its channel.
+        contacts: Sole contacts: a floor under them and a box under each sole
+            (:mod:`~softprio_qp.simulators.mujoco_floor`); a floating robot's root gets a free joint.
 
     Raises:
         ConfigurationError: On a bad period, substeps or friction, an obstacle of another kind, or a
@@ -88,6 +95,7 @@ class MujocoSimulator(Simulator):
         max_speed: float = 50.0,
         query_distance: float = 0.1,
         plant: Plant | None = None,
+        contacts: Sequence[Contact] = (),
     ) -> None:
         super().__init__(robot, dt, substeps, damping, max_speed, plant)
         mujoco = import_mujoco()
@@ -98,6 +106,11 @@ class MujocoSimulator(Simulator):
         spec.option.gravity = np.asarray(robot.model.gravity.linear, dtype=float)
         for joint in spec.joints:
             joint.limited = mujoco.mjtLimited.mjLIMITED_FALSE
+        if robot.floating:
+            add_free_root(spec, robot, mujoco)
+        self.contacts = tuple(contacts)
+        if self.contacts:
+            add_floor(spec, robot, self.contacts, mujoco, {j.name: j.parent for j in spec.joints})
         self._add_cover(spec)
         self.obstacles = list(obstacles)
         for k, obstacle in enumerate(self.obstacles):
@@ -105,8 +118,10 @@ class MujocoSimulator(Simulator):
         self.model = spec.compile()
         self.data = mujoco.MjData(self.model)
         self._map_joints()
-        self.model.dof_damping[self._dofs] = self.damping
-        self.model.dof_armature[self._dofs] = np.asarray(self.plant_model.armature, dtype=float)
+        moving = robot.actuated
+        self.model.dof_frictionloss[:] = 0.0  # a URDF's <dynamics friction>: no model here has dry friction
+        self.model.dof_damping[self._dofs[moving]] = self.damping[moving]
+        self.model.dof_armature[self._dofs[moving]] = np.asarray(self.plant_model.armature, dtype=float)[moving]
         if plant is not None and self.plant_model is not robot.model:
             self._scale_bodies(plant.mass_scale)
         self._moving = [
@@ -118,20 +133,32 @@ class MujocoSimulator(Simulator):
         self._obstacle_of = {self.model.geom(f"obstacle{k}").id: k for k in range(len(self.obstacles))}
         self._time = 0.0
         self._log: list[list[float]] = []
+        #: Per recorded state, each sole's floor force [N] and centre of pressure [m], both in
+        #: the world frame: shape (soles, 6) (none without contacts).
+        self.sole_forces: list[np.ndarray] = []
+        self._sole_geoms = {self.model.geom(f"sole{k}").id: k for k in range(len(self.contacts))}
         self.q = np.zeros(robot.nq)
         self.qd = np.zeros(robot.nv)
 
     def _map_joints(self) -> None:
-        """The MuJoCo joint of each of the model's joints, by name; nothing else may move."""
+        """The MuJoCo joint of each of the model's joints, by name (a floating base's root: the
+        free joint of its name); nothing else may move."""
         names = [self.model.joint(i).name for i in range(self.model.njnt)]
-        missing = [name for name in self.robot.joint_names if name not in names]
-        if missing or len(names) != self.robot.nv:
+        own = self.robot.joint_names[6:] if self.robot.floating else self.robot.joint_names
+        missing = [name for name in own if name not in names]
+        if missing or len(names) != len(own) + self.robot.floating:
             raise ConfigurationError(
                 f"MuJoCo's reading of {self.robot.urdf} moves joints {names}; the model's are {self.robot.joint_names}"
             )
-        joints = [self.model.joint(name) for name in self.robot.joint_names]
+        joints = [self.model.joint(name) for name in own]
         self._qpos = np.array([int(j.qposadr[0]) for j in joints])
         self._dofs = np.array([int(j.dofadr[0]) for j in joints])
+        if self.robot.floating:  # the base's six velocity coordinates first, as in Pinocchio
+            if self.robot.nq != self.robot.nv + 1:
+                raise ConfigurationError("the MuJoCo replay of a floating robot takes one coordinate per joint")
+            free = self.model.joint(str(self.robot.model.names[1]))
+            self._free = (int(free.qposadr[0]), int(free.dofadr[0]))
+            self._dofs = np.r_[np.arange(self._free[1], self._free[1] + 6), self._dofs]
 
     def _scale_bodies(self, mass_scale: np.ndarray) -> None:
         """Scale the mass and inertia of every body by the factor of the joint it moves with (the
@@ -207,25 +234,69 @@ class MujocoSimulator(Simulator):
                     row[k] = min(row[k], float(contact.dist))
         self._log.append(row)
 
+    def _record_soles(self) -> None:
+        """Each sole's total floor force and centre of pressure now (world frame), from MuJoCo's
+        contacts of its box with the floor."""
+        if not self.contacts:
+            return
+        row = np.zeros((len(self.contacts), 6))
+        moment = np.zeros((len(self.contacts), 2))
+        local = np.zeros(6)
+        for i, contact in enumerate(self.data.contact[: self.data.ncon]):
+            first, second = (self._sole_geoms.get(int(g)) for g in contact.geom)
+            k = first if first is not None else second
+            if k is None:
+                continue
+            self.mujoco.mj_contactForce(self.model, self.data, i, local)
+            force = np.asarray(contact.frame).reshape(3, 3).T @ local[:3]  # on geom 2, from geom 1
+            force = -force if first is not None else force  # on the sole
+            row[k, :3] += force
+            moment[k] += force[2] * np.asarray(contact.pos)[:2]
+        for k in range(len(self.contacts)):
+            row[k, 3:5] = moment[k] / row[k, 2] if row[k, 2] > 1e-9 else np.nan
+            row[k, 5] = float(self.model.geom("floor").pos[2])
+        self.sole_forces.append(row)
+
     def _place_moving(self, t: float) -> None:
         """Put every moving obstacle where it is at time ``t`` [s]."""
         for obstacle, mocap in self._moving:
             self.data.mocap_pos[mocap] = obstacle.centre_at(np.array([t]))[0]
 
     def _read(self) -> tuple[np.ndarray, np.ndarray]:
-        return self.data.qpos[self._qpos].copy(), self.data.qvel[self._dofs].copy()
+        """The state in Pinocchio's coordinates: configuration (nq,) and speeds (nv,)."""
+        qd = self.data.qvel[self._dofs].copy()
+        if not self.robot.floating:
+            return self.robot.configuration(self.data.qpos[self._qpos]), qd
+        a, b = self._free
+        base, twist = base_from_mujoco(self.data.qpos[a : a + 7], self.data.qvel[b : b + 6])
+        q = np.r_[base, self.data.qpos[self._qpos]]  # a floating robot's joints are plain angles (checked)
+        return q, np.r_[twist, qd[6:]]
+
+    def _write(self, q: np.ndarray, qd: np.ndarray) -> None:
+        """Set MuJoCo's state from Pinocchio's ``q`` (nq,) and ``qd`` (nv,)."""
+        if not self.robot.floating:
+            self.data.qpos[self._qpos] = self.robot.joint_angles(q)
+            self.data.qvel[self._dofs] = qd
+            return
+        a, b = self._free
+        self.data.qpos[a : a + 7], self.data.qvel[b : b + 6] = base_to_mujoco(q, qd)
+        self.data.qpos[self._qpos] = q[7:]
+        self.data.qvel[self._dofs[6:]] = qd[6:]
 
     def reset(self, q0: np.ndarray, qd0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Set the state (pinocchio coordinates); returns copies of ``(q, qd)``."""
         mujoco = self.mujoco
         mujoco.mj_resetData(self.model, self.data)
-        self.data.qpos[self._qpos] = self.robot.joint_angles(np.asarray(q0, dtype=float))
-        self.data.qvel[self._dofs] = np.asarray(qd0, dtype=float)
+        q0 = self.robot.check_configuration(q0, "q0")
+        if self.contacts:
+            place_floor(self.model, self.robot, self.contacts, q0)
+        self._write(q0, np.asarray(qd0, dtype=float))
         self._time = 0.0
         self._place_moving(0.0)
         mujoco.mj_forward(self.model, self.data)
-        self._log = []
+        self._log, self.sole_forces = [], []
         self._record_distances()
+        self._record_soles()
         self.q, self.qd = np.array(q0, dtype=float), np.array(qd0, dtype=float)
         self.start_channel(self.q, self.qd)
         return self.q.copy(), self.qd.copy()
@@ -237,12 +308,14 @@ class MujocoSimulator(Simulator):
             SimulationDiverged: On a non-finite state or a joint speed above ``max_speed``.
         """
         self.data.qfrc_applied[:] = 0.0
-        self.data.qfrc_applied[self._dofs] = self.applied(np.asarray(u, dtype=float))
+        applied = np.where(self.robot.actuated, self.applied(np.asarray(u, dtype=float)), 0.0)
+        self.data.qfrc_applied[self._dofs] = applied
         h = self.dt / self.substeps
         for k in range(self.substeps):
             self._place_moving(self._time + k * h)
             self.mujoco.mj_step(self.model, self.data)
-        angles, speeds = self._read()
+        self._record_soles()  # the last substep's contact forces, before the contacts are found again
+        q, speeds = self._read()
         check_speed(speeds, self.max_speed, step)
         self._time += self.dt
         self._place_moving(self._time)
@@ -250,7 +323,7 @@ class MujocoSimulator(Simulator):
             self.mujoco.mj_kinematics(self.model, self.data)
             self.mujoco.mj_collision(self.model, self.data)
         self._record_distances()
-        self.q, self.qd = self.robot.configuration(angles), speeds
+        self.q, self.qd = q, speeds
         return self.q, self.qd
 
     def close(self) -> None:
