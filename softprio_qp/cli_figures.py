@@ -145,6 +145,8 @@ def cmd_replay(args: argparse.Namespace) -> int:
     table.add_row("fitness", f"{ref.fitness:.4f}", f"{rep.fitness:.4f}")
     table.add_row("feasible", str(ref.feasible), str(rep.feasible))
     table.add_row("reason", ref.reason or "-", rep.reason or "-")
+    table.add_row(escape("end effector to its goal at the end [m]"), *(f"{m:.4f}" for m in report.miss_m))
+    table.add_row("accomplished (the mission's success test)", *(str(r) for r in report.reached))
     table.add_row(
         escape("collision (sphere cover), worst margin [m]"),
         f"{ref.margins['collision']:.4f}",

@@ -52,6 +52,10 @@ class ReplayReport:
             contacts of the cover spheres (it reports penetrations, not distances apart).
         standing: On a mission with contacts, how the replay stood (its soles, base and centre
             of mass against the Pinocchio run: :mod:`softprio_qp.standing`); else ``None``.
+        miss_m: The end effector's distance to its goal at the end, in Pinocchio and in the
+            replay [m].
+        reached: The mission's success test (:meth:`~softprio_qp.scenarios.Scenario.reached`)
+            in Pinocchio and in the replay.
     """
 
     reference: Rollout
@@ -63,6 +67,8 @@ class ReplayReport:
     query_distance_m: float = 0.1
     simulator: str = "pybullet"
     standing: StandingReport | None = None
+    miss_m: tuple[float, float] = (float("nan"), float("nan"))
+    reached: tuple[bool, bool] = (False, False)
 
     @property
     def reference_collides(self) -> bool:
@@ -80,12 +86,16 @@ class ReplayReport:
             "pinocchio": {
                 "fitness": self.reference.fitness,
                 "feasible": self.reference.feasible,
+                "miss_m": self.miss_m[0],
+                "reached": self.reached[0],
                 "reason": self.reference.reason,
                 "margins": self.reference.margins,
             },
             self.simulator: {
                 "fitness": self.replay.fitness,
                 "feasible": self.replay.feasible,
+                "miss_m": self.miss_m[1],
+                "reached": self.reached[1],
                 "reason": self.replay.reason,
                 "margins": self.replay.margins,
                 "mesh_distance_m": self.mesh_distance_m,
@@ -159,7 +169,14 @@ def replay(
     standing = (
         standing_report(scenario.robot, scenario.contacts, reference.q, replayed.q) if scenario.contacts else None
     )
-    return ReplayReport(reference, replayed, rms, worst, mesh, contact_time, simulator.query_distance, sim, standing)
+    miss = (float(scenario.miss(reference.end_effector)), float(scenario.miss(replayed.end_effector)))
+    reached = (
+        scenario.reached(reference.feasible, reference.end_effector),
+        scenario.reached(replayed.feasible, replayed.end_effector),
+    )
+    return ReplayReport(
+        reference, replayed, rms, worst, mesh, contact_time, simulator.query_distance, sim, standing, miss, reached
+    )
 
 
 def _path_gap(reference: Rollout, replayed: Rollout) -> np.ndarray:
