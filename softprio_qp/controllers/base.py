@@ -88,6 +88,8 @@ class Controller(ABC):
     #: gradient says something (``False`` for a controller that only reads them through a step
     #: function, as ``hqp``'s switching times).
     smooth_in_priorities: bool = True
+    #: Whether :meth:`hold_contacts` takes contacts (a floating robot standing on them).
+    stands_on_contacts: bool = False
 
     @property
     def enforces(self) -> frozenset[str]:

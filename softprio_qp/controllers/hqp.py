@@ -126,6 +126,7 @@ class HQPController(QPController):
     #: the profile picks an order through ``floor(s n_orders)``: the fitness is piecewise
     #: constant in the parameters, its gradient zero wherever it exists
     smooth_in_priorities = False
+    stands_on_contacts = True
 
     own_options = ("orders", "regularization", "rank_tol")
     default_qp = QPOptions(qp_solver="daqp")

@@ -56,6 +56,7 @@ class UFQPController(QPController):
     """
 
     own_options = ("metric", "lam", "regularization")
+    stands_on_contacts = True
 
     def __init__(
         self,
