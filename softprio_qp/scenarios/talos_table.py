@@ -12,9 +12,9 @@ Robot
 
 Contacts
     Both soles (``left_sole_link``, ``right_sole_link``), 6-D, 0.21 x 0.13 m from the feet's
-    collision boxes, friction coefficient 0.5 (the default: a cautious figure for rubber soles on a hard floor), the
-    normal force at least 10 N, the centre of pressure 1 cm inside the sole. A wrench outside
-    them ends the episode as a fall (:mod:`softprio_qp.contacts`).
+    collision boxes, friction coefficient 0.5 (the default: a cautious figure for rubber soles
+    on a hard floor), the normal force at least 10 N, the centre of pressure 1 cm inside the
+    sole. A wrench outside them ends the episode as a fall (:mod:`softprio_qp.contacts`).
 
 Table and goal
     A top 4 cm thick, its upper face at ``z = 0.72`` m, from ``x = 0.45`` m (front edge) to
