@@ -1,5 +1,7 @@
 """uf-qp and ghc: the QP controllers against closed forms, limits and each other."""
 
+import pickle
+
 import numpy as np
 import pytest
 
@@ -162,6 +164,10 @@ def test_proxsuite_and_daqp_agree_and_repeat(jaco_wall, name):
             theta
         )
         np.testing.assert_array_equal(results[solver].u, again.u)  # bit for bit
+        # a problem whose controller has run still pickles (the process executor ships it to
+        # its workers between restarts) and its copy repeats the run
+        shipped = pickle.loads(pickle.dumps(engine.problem))
+        np.testing.assert_array_equal(RolloutEngine(shipped).run(theta).u, again.u)
     np.testing.assert_allclose(results["proxsuite"].u, results["daqp"].u, atol=1e-6)
     with pytest.raises(ConfigurationError, match="daqp"):
         controllers.make(name, qp_solver="no-such-solver")

@@ -289,9 +289,10 @@ class DaqpQP:
     _INF = 1e30
 
     def __init__(self, n: int, n_in: int, eps_abs: float = 1e-7, max_iter: int = 1000) -> None:
-        import daqp
+        import daqp  # noqa: F401 - fails here, at construction, when DAQP is missing
 
-        self._daqp = daqp
+        # no reference to the module is kept: a controller that has run still pickles (the
+        # process executor ships the problem, its controller included, to the workers)
         self._sense = np.zeros(n + n_in, dtype=np.int32)
         self.iterations = 0
         self.polished = 0
@@ -310,8 +311,10 @@ class DaqpQP:
         """The solution, or ``None`` with the reason it failed."""
         upper = np.minimum(np.concatenate([u_box, u]), self._INF)
         lower = np.maximum(np.concatenate([l_box, l]), -self._INF)
+        import daqp
+
         sense = self._sense.copy()
-        x, _, exitflag, info = self._daqp.solve(H, g, C, upper, lower, sense)
+        x, _, exitflag, info = daqp.solve(H, g, C, upper, lower, sense)
         self.iterations = int(info.get("iterations", 0)) if isinstance(info, dict) else 0
         if exitflag < 1 or x is None or not np.all(np.isfinite(x)):
             self._sense[:] = 0
