@@ -55,7 +55,8 @@ class ReplayReport:
         miss_m: The end effector's distance to its goal at the end, in Pinocchio and in the
             replay [m].
         reached: The mission's success test (:meth:`~softprio_qp.scenarios.Scenario.reached`)
-            in Pinocchio and in the replay.
+            in Pinocchio and in the replay; on contacts, the replay's also asks that the robot
+            stayed up (:attr:`StandingReport.stayed_up <softprio_qp.standing.StandingReport>`).
     """
 
     reference: Rollout
@@ -172,7 +173,7 @@ def replay(
     miss = (float(scenario.miss(reference.end_effector)), float(scenario.miss(replayed.end_effector)))
     reached = (
         scenario.reached(reference.feasible, reference.end_effector),
-        scenario.reached(replayed.feasible, replayed.end_effector),
+        scenario.reached(replayed.feasible, replayed.end_effector) and (standing is None or standing.stayed_up),
     )
     return ReplayReport(
         reference, replayed, rms, worst, mesh, contact_time, simulator.query_distance, sim, standing, miss, reached

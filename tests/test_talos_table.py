@@ -84,6 +84,7 @@ def test_hqp_reaches_the_goal_on_its_feet_in_pinocchio_and_in_mujoco(mission, hq
     assert standing is not None and standing.stayed_up
     assert max(standing.sole_slip_m.values()) < FOOT_TOLERANCE and standing.base_height_gap_m < 0.01
     assert report.path_rms_m < 0.005 and standing.com_path_rms_m < 0.005
+    assert report.reached == (True, True) and max(report.miss_m) < 0.02
 
 
 def test_the_mujoco_state_is_pinocchios_on_the_floor_and_the_soles_carry_the_weight(mission):

@@ -1,0 +1,121 @@
+"""talos-table learned from its manual profiles, 80 generations, 5 seeds, ``uf-qp`` and ``hqp``:
+reached / fell / collided in Pinocchio and in a MuJoCo replay on a real floor (issue 34).
+
+With ``--run`` it runs, for each controller, the commands a user would::
+
+    softprio learn talos-table --controller C --generations 80 --seed 0 --restarts 5 \\
+        --init manual --workers 2 --quiet --out DIR/C
+    softprio replay DIR/C/seedK --sim mujoco          # K = 0 ... 4
+
+then reads every ``result.json`` and ``replay-mujoco.json`` under ``DIR`` and writes the table.
+In Pinocchio a seed *fell* on the reason ``"fall"`` and *collided* on ``"collision"``; in MuJoCo it
+fell when it did not stay up (a sole slipped or lifted by more than 1 cm, or the base left its
+planned height by more than 5 cm) and collided on a contact of the cover with the table. It is
+*accomplished* when the mission's success test holds (feasible, the hand within 2 cm of the goal
+at the end) and, in MuJoCo, the robot stayed up.
+
+    python benchmarks/talos_table.py --runs /tmp/talos-runs --run --json benchmarks/talos_table.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import time
+from pathlib import Path
+from typing import Any
+
+CONTROLLERS = ("uf-qp", "hqp")
+SEEDS = 5
+
+
+def run(folder: Path, controller: str) -> float:
+    """Learn and replay one controller's five seeds; the learn's wall time [s]."""
+    out = folder / controller
+    learn = ["softprio", "learn", "talos-table", "--controller", controller, "--generations", "80"]
+    learn += ["--seed", "0", "--restarts", str(SEEDS), "--init", "manual", "--workers", "2", "--quiet"]
+    start = time.perf_counter()
+    subprocess.run([*learn, "--out", str(out), "--overwrite"], check=True)
+    wall = time.perf_counter() - start
+    for k in range(SEEDS):
+        replay = ["softprio", "replay", str(out / f"seed{k}"), "--sim", "mujoco"]
+        subprocess.run(replay, check=True, capture_output=True)
+    return wall
+
+
+def outcome(run_dir: Path) -> dict[str, Any]:
+    """One seed's learned and manual fitness and its outcome in both simulators."""
+    result = json.loads((run_dir / "result.json").read_text())
+    replay = json.loads((run_dir / "replay-mujoco.json").read_text())
+    pin_run, mj_run, standing = replay["pinocchio"], replay["mujoco"], replay["standing"]
+    mj_collided = mj_run.get("mesh_contact_time_s") is not None or mj_run["reason"] == "collision"
+    return {
+        "learned_fitness": result["fitness"],
+        "learn_wall_s": result["wall_time_s"],
+        "rollouts": result["evaluations"],
+        "manual_fitness": result["manual_fitness"],
+        "beats_manual": result["fitness"] > result["manual_fitness"],
+        "pinocchio": {
+            "reached": bool(pin_run["reached"]),
+            "fell": pin_run["reason"] == "fall",
+            "collided": pin_run["reason"] == "collision",
+            "miss_m": pin_run["miss_m"],
+        },
+        "mujoco": {
+            "reached": bool(mj_run["reached"]) and bool(standing["stayed_up"]),
+            "fell": not standing["stayed_up"],
+            "collided": bool(mj_collided),
+            "miss_m": mj_run["miss_m"],
+            "sole_slip_m": max(standing["sole_slip_m"].values()),
+            "sole_lift_m": max(standing["sole_lift_m"].values()),
+            "base_height_gap_m": standing["base_height_gap_m"],
+        },
+    }
+
+
+def table(rows: dict[str, list[dict[str, Any]]]) -> str:
+    """The Markdown table: per controller, counts over the seeds in both simulators."""
+    columns = [
+        "controller", "learned beats manual", "Pinocchio: reached / fell / collided",
+        "MuJoCo: reached / fell / collided", "miss [mm], Pinocchio / MuJoCo (median)", "learn [s] (median)",
+    ]  # fmt: skip
+    lines = ["| " + " | ".join(columns) + " |", "|---|:---:|:---:|:---:|---:|---:|"]
+    for controller, seeds in rows.items():
+        n = len(seeds)
+
+        def counts(sim: str, seeds: list[dict[str, Any]] = seeds) -> str:
+            return " / ".join(str(sum(s[sim][k] for s in seeds)) for k in ("reached", "fell", "collided"))
+
+        def median(sim: str, seeds: list[dict[str, Any]] = seeds) -> float:
+            values = sorted(1000.0 * s[sim]["miss_m"] for s in seeds)
+            return values[len(values) // 2]
+
+        walls = sorted(s["learn_wall_s"] for s in seeds)
+
+        beats = sum(s["beats_manual"] for s in seeds)
+        lines.append(
+            f"| `{controller}` | {beats}/{n} | {counts('pinocchio')} of {n} | {counts('mujoco')} of {n} "
+            f"| {median('pinocchio'):.1f} / {median('mujoco'):.1f} | {walls[len(walls) // 2]:.0f} |"
+        )
+    return "\n".join(lines)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--runs", type=Path, required=True, help="folder of the runs (DIR/C/seedK)")
+    parser.add_argument("--run", action="store_true", help="learn and replay first")
+    parser.add_argument("--json", type=Path)
+    args = parser.parse_args()
+    walls = {c: run(args.runs, c) for c in CONTROLLERS} if args.run else {}
+    rows = {c: [outcome(args.runs / c / f"seed{k}") for k in range(SEEDS)] for c in CONTROLLERS}
+    text = table(rows)
+    print(text)
+    if args.json:
+        out = {"mission": "talos-table", "generations": 80, "seeds": SEEDS, "learn_wall_s": walls, "rows": rows}
+        out["table"] = text
+        args.json.write_text(json.dumps(out, indent=2) + "\n")
+
+
+if __name__ == "__main__":
+    main()
