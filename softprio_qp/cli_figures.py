@@ -123,7 +123,7 @@ def cmd_replay(args: argparse.Namespace) -> int:
     from rich.table import Table
 
     from .cli_support import console as new_console
-    from .replay import REPLAY_SUBSTEPS, SIMULATORS, replay_run
+    from .replay import REPLAY_SUBSTEPS, SIMULATORS
 
     if args.sim not in SIMULATORS:
         raise SoftPrioError(f"--sim must be one of {', '.join(SIMULATORS)}, got {args.sim!r}")
@@ -131,12 +131,12 @@ def cmd_replay(args: argparse.Namespace) -> int:
     substeps = REPLAY_SUBSTEPS if args.substeps is None else args.substeps
     from .outputs import check_file
 
-    for option, target in (("--render", args.render), ("--html", args.html)):
+    for option, target in (("--render", args.render), ("--html", args.html), ("--screenshot", args.screenshot)):
         if target:  # checked before the replay, not after it
             check_file(target, option)
     record = Path(args.folder) / ("replay.json" if sim == "pybullet" else f"replay-{sim}.json")
     check_file(record, "the replay's record")
-    report = replay_run(args.folder, substeps=substeps, render=args.render, html=args.html, sim=sim)
+    report = _replay_and_shoot(args, substeps)
     ref, rep = report.reference, report.replay
     table = Table(title=escape(f"replay of {args.folder}: Pinocchio vs {sim}"))
     table.add_column("quantity")
@@ -172,9 +172,29 @@ def cmd_replay(args: argparse.Namespace) -> int:
     from .records import json_text
 
     out.write_text(json_text(report.to_dict()))
-    written = [str(out), *(str(p) for p in (args.render, args.html) if p)]
+    written = [str(out), *(str(p) for p in (args.render, args.html, args.screenshot) if p)]
     print("wrote " + ", ".join(written))
     return 0
+
+
+def _replay_and_shoot(args: argparse.Namespace, substeps: int) -> Any:
+    """The replay (:func:`~softprio_qp.replay.replay_run`) and, with ``--screenshot``, a PNG of
+    its HTML page in headless Chromium (the page written beside it only when ``--html`` asks)."""
+    import tempfile
+
+    from .browser import find_chromium, screenshot
+    from .replay import replay_run
+
+    if args.screenshot and Path(args.screenshot).suffix.lower() != ".png":
+        raise SoftPrioError(f"--screenshot takes a .png file, got {args.screenshot}")
+    if args.screenshot and find_chromium() is None:  # before the replay, not after it
+        raise SoftPrioError("--screenshot needs Chromium (chromium, chromium-browser or google-chrome on PATH)")
+    with tempfile.TemporaryDirectory() as tmp:
+        html = args.html or (Path(tmp) / "replay.html" if args.screenshot else None)
+        report = replay_run(args.folder, substeps=substeps, render=args.render, html=html, sim=args.sim)
+        if args.screenshot and html is not None:
+            screenshot(html, args.screenshot)
+    return report
 
 
 def _standing_rows(table: Any, standing: Any, sim: str) -> None:
@@ -213,5 +233,10 @@ def add_figure_commands(command: Callable[[str, str], argparse.ArgumentParser]) 
         metavar="FILE.html",
         help="write the replay as one self-contained interactive 3D page (MeshCat: meshes, obstacles, goal, "
         "trail, time slider)",
+    )
+    p_replay.add_argument(
+        "--screenshot",
+        metavar="FILE.png",
+        help="a PNG of the HTML page in headless Chromium after its animation has played (needs Chromium)",
     )
     p_replay.set_defaults(func=cmd_replay)

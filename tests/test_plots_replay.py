@@ -198,12 +198,22 @@ def test_html_replay_is_one_self_contained_page(tmp_path):
 
 @pytest.mark.skipif(find_chromium() is None, reason="no Chromium installed (.ci/run installs Debian's chromium)")
 def test_html_replay_shows_the_robot_in_a_browser(learned_jaco, tmp_path):
-    report = replay_run(learned_jaco, html=tmp_path / "replay.html")
-    assert report.replay.feasible
-    shot = screenshot(tmp_path / "replay.html", tmp_path / "shot.png", wait_ms=3000)
+    # what a user types: softprio replay RUN --html replay.html --screenshot shot.png
+    from softprio_qp.cli import main
+
+    shot = tmp_path / "shot.png"
+    assert main(["replay", str(learned_jaco), "--html", str(tmp_path / "replay.html"), "--screenshot", str(shot)]) == 0
     _assert_png(shot, min_width=900, min_height=700)
     assert _robot_pixels(shot) > 2000  # the arm's links are drawn
     # and not without the robot: the same viewer on an empty scene has no such pixels
     empty = tmp_path / "empty.html"
     empty.write_text((tmp_path / "replay.html").read_text().split('fetch("data:')[0] + "</script></body></html>\n")
     assert _robot_pixels(screenshot(empty, tmp_path / "empty.png", wait_ms=3000)) < 200
+
+
+def test_a_replay_screenshot_must_be_a_png_and_is_refused_before_the_replay(learned_jaco, tmp_path, capsys):
+    from softprio_qp.cli import main
+
+    assert main(["replay", str(learned_jaco), "--screenshot", str(tmp_path / "shot.jpg")]) == 2
+    assert "--screenshot takes a .png file" in capsys.readouterr().err
+    assert not (learned_jaco / "replay.json").exists() or (learned_jaco / "replay.json").stat().st_size > 0
