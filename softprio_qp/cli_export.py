@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 
 def add_export_command(command: Callable[[str, str], argparse.ArgumentParser]) -> None:
@@ -24,6 +25,13 @@ def add_export_command(command: Callable[[str, str], argparse.ArgumentParser]) -
         help="torque agreement the harness checks [N.m] (default: 1e-9; 1e-6 for a run whose QPs another solver "
         "than DAQP solved)",
     )
+    p.add_argument(
+        "--check-random",
+        type=int,
+        default=0,
+        metavar="N",
+        help="also compare the built C with the Python controller at N random states (seeded; default: none)",
+    )
     p.set_defaults(func=cmd_export)
 
 
@@ -35,6 +43,8 @@ def cmd_export(args: argparse.Namespace) -> int:
 
     if args.calls < 1:
         raise SoftPrioError(f"--calls must be >= 1, got {args.calls}")
+    if args.check_random < 0 or (args.check_random and args.no_build):
+        raise SoftPrioError(f"--check-random takes N >= 0 states of a built export, got {args.check_random}")
     if not (Path(args.folder) / "result.json").is_file():
         raise SoftPrioError(f"{args.folder} holds no learning run (expected {Path(args.folder) / 'result.json'})")
     report = export_c(
@@ -60,5 +70,26 @@ def cmd_export(args: argparse.Namespace) -> int:
     if not report.passed:
         raise SoftPrioError(
             f"the exported controller does not reproduce the run's torques to {check['tolerance_Nm']:.0e} N.m"
+        )
+    return _check_random(args, report, out)
+
+
+def _check_random(args: argparse.Namespace, report: Any, out: Any) -> int:
+    """``--check-random N``: the built C against the Python controller at N random states."""
+    from .errors import SoftPrioError
+    from .export_check import check_random_states
+
+    if not args.check_random:
+        return 0
+    random = check_random_states(report.folder, args.folder, args.check_random, report.tolerance)
+    statuses = ", ".join(f"{n} with status {s}" for s, n in random.statuses.items())
+    out.print(
+        f"random states: {random.states} (seed {random.seed}; {statuses}), largest torque difference "
+        f"{random.max_abs_error_Nm:.2e} N.m (tolerance {random.tolerance_Nm:.0e})"
+    )
+    if not random.passed:
+        raise SoftPrioError(
+            f"at random states the exported controller differs from the Python one by {random.max_abs_error_Nm:.2e} "
+            f"N.m (t = {random.worst_state[0]:.3f} s), or refused some: {random.statuses}"
         )
     return 0

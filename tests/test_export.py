@@ -8,6 +8,7 @@ loader is checked the same way and on its error paths. The figures of the README
 
 from __future__ import annotations
 
+import json
 import re
 import shutil
 import subprocess
@@ -148,6 +149,35 @@ def test_the_command_writes_builds_and_checks(runs, tmp_path):
         made = subprocess.run(["make", "-s", "clean", "check"], cwd=tmp_path / "c", capture_output=True, text=True)
         assert made.returncode == 0, made.stderr
         assert '"states": 2000' in made.stdout
+
+
+@needs_cc
+@pytest.mark.parametrize("name", ["uf", "qp"])
+def test_the_export_matches_the_python_controller_at_random_states(runs, tmp_path, name):
+    # softprio export RUN --c DIR --check-random N: away from the run's own path too
+    argv = [sys.executable, "-m", "softprio_qp.cli", "export", str(runs / name), "--c", str(tmp_path / "c")]
+    result = subprocess.run([*argv, "--calls", "100", "--check-random", "200"], capture_output=True, text=True)
+    assert result.returncode == 0, result.stderr
+    line = next(x for x in result.stdout.splitlines() if x.startswith("random states: 200"))
+    assert float(re.search(r"largest torque difference (\S+) N.m", line).group(1)) <= 1e-9
+    from softprio_qp.export_check import check_random_states
+
+    check = check_random_states(tmp_path / "c", runs / name, 200, 1e-9)
+    assert check.passed and sum(check.statuses.values()) == 200
+    if name == "qp":  # random states bind the QP's bounds: both branches were compared
+        assert check.statuses.get("0", 0) > 0 or check.statuses.get("1", 0) > 0
+    # a wrong answer is caught: the same run with its profile shifted is not this export
+    shifted = tmp_path / "shifted"
+    shutil.copytree(runs / name, shifted)
+    record = json.loads((shifted / "result.json").read_text())
+    record["params"] = [p + 1.0 for p in record["params"]]
+    (shifted / "result.json").write_text(json.dumps(record))
+    wrong = check_random_states(tmp_path / "c", shifted, 50, 1e-9)
+    assert not wrong.passed and wrong.max_abs_error_Nm > 1e-3
+    # and another robot's run is refused, naming the joints
+    other = runs / ("qp" if name == "uf" else "uf")
+    with pytest.raises(ConfigurationError, match="export of joints"):
+        check_random_states(tmp_path / "c", other, 10, 1e-9)
 
 
 @needs_cc
