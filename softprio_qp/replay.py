@@ -165,6 +165,14 @@ def replay(
             write_html(scenario, replayed, html, sole_forces=getattr(simulator, "sole_forces", None) or None)
     finally:
         simulator.close()
+    return _compared(scenario, reference, replayed, (mesh, contact_time, simulator.query_distance), sim)
+
+
+def _compared(
+    scenario: Scenario, reference: Rollout, replayed: Rollout, contacts: tuple[Any, Any, float], sim: str
+) -> ReplayReport:
+    """The :class:`ReplayReport` of the two runs: their paths, how the replay stood (on contacts),
+    the misses and the success test in both; ``contacts`` the replay's mesh figures."""
     gap = _path_gap(reference, replayed)
     rms, worst = float(np.sqrt(np.mean(gap**2))), float(gap.max())
     standing = (
@@ -175,9 +183,8 @@ def replay(
         scenario.reached(reference.feasible, reference.end_effector),
         scenario.reached(replayed.feasible, replayed.end_effector) and (standing is None or standing.stayed_up),
     )
-    return ReplayReport(
-        reference, replayed, rms, worst, mesh, contact_time, simulator.query_distance, sim, standing, miss, reached
-    )
+    mesh, contact_time, query = contacts
+    return ReplayReport(reference, replayed, rms, worst, mesh, contact_time, query, sim, standing, miss, reached)
 
 
 def _path_gap(reference: Rollout, replayed: Rollout) -> np.ndarray:
