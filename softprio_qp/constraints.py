@@ -326,7 +326,7 @@ class ConstraintLog:
             if i is not None:
                 j = int(np.argmin(limits.torque(u[i])))
                 text = (
-                    f"joint {j + 1} torque {u[i, j]:.3g} N.m exceeds "
+                    f"{robot.joint_names[j]} torque {u[i, j]:.3g} N.m exceeds "
                     f"{limits.effort[j]:g} N.m at t = {self._times[i]:.2f} s"
                 )
                 found.append((i + 1, "torque-limit", text))
