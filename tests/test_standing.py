@@ -136,7 +136,7 @@ def _constrained_acceleration(robot, scenario, q0, u):
 def test_a_controller_that_cannot_stand_says_so(talos):
     robot, q0 = talos
     with pytest.raises(ConfigurationError, match="uf-qp"):
-        RolloutEngine(Problem.of(_standing(robot, q0), "uf"))
+        RolloutEngine(Problem.of(_standing(robot, q0), "ghc"))
 
 
 def test_contacts_keep_a_problem_on_the_numpy_backend(talos):

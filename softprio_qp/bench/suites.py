@@ -156,7 +156,7 @@ def _controllers_suite() -> Suite:
         scenario = scenarios.make(scenario_name)
         for name in controllers.names():
             if scenario.contacts and not controllers.make(name).stands_on_contacts:
-                continue  # uf and ghc do not stand on contacts yet
+                continue  # ghc does not stand on contacts yet
             n_params = Problem.of(scenario, name).n_params
             init = "manual" if scenario.manual_for(name, n_params) is not None else "random"
             entries.append(Entry(scenario_name, name, "cmaes", init, _SIGMA.get(scenario_name, 0.3)))

@@ -18,6 +18,16 @@ with the metric ``N`` one of (Peters et al. 2008):
 One Cholesky solve gives ``M^-1 [A^T | f]`` for all task rows at once; the small systems of all
 tasks are solved together as one block-diagonal positive definite system. The symbolic form
 (:meth:`UFController.symbolic_torques`) writes the same law task by task in CasADi.
+
+On contacts (:meth:`UFController.hold_contacts`) the same closed form runs on the
+contact-consistent dynamics ``qdd = B tau + c`` of the actuated torques ``tau``
+(:mod:`~softprio_qp.controllers.contact_dynamics`, Aghili 2005): ``M_i = A_i B`` replaces
+``A_i M^-1``, ``-c`` the bias acceleration ``M^-1 f``, and the metric acts on the actuated
+torques (``S N S^T``). ``u_i`` is then the minimiser of ``|tau|_N^2 + lambda_i |A_i qdd - b_i|^2``
+over the torques, accelerations and wrenches that satisfy the dynamics and hold the contacts;
+with ``bias="once"`` the torque that holds the robot still (the least-norm ``tau`` of least
+``|qdd|``) replaces ``f``. The closed form cannot keep the wrenches inside the contacts'
+conditions: the simulator checks them at every step, and a wrench outside them is a fall.
 """
 
 from __future__ import annotations
@@ -27,7 +37,7 @@ from typing import Any, cast, overload
 
 import casadi as ca
 import numpy as np
-from scipy.linalg import lapack
+from scipy.linalg import cho_factor, cho_solve, lapack
 
 from ..errors import ConfigurationError, check_choice, check_flag, check_number
 from ..kinematics import Kinematics
@@ -37,6 +47,8 @@ from ..symbolic import SymbolicKinematics, cholesky_solve, smallest_eigenvalue
 from ..symbolic_qp import SymbolicQP
 from ..tasks import Task
 from .base import Controller, register
+from .contact_dynamics import contact_dynamics
+from .contact_qp import ContactQP
 
 METRICS = {
     "minimum-torque": "minimum-torque",
@@ -81,6 +93,8 @@ class UFController(Controller):
             weights; the null space of all tasks then moves only under the tasks' torques).
     """
 
+    stands_on_contacts = True
+
     def __init__(
         self,
         metric: str = "operational-space",
@@ -100,6 +114,8 @@ class UFController(Controller):
         self.damping = check_number("damping", damping, 0.0, 1e12)
         self.bias = check_choice("UF bias rule", bias, BIAS)
         self._mask = np.zeros((0, 0))
+        self.contacts: tuple[Any, ...] = ()
+        self._contact: ContactQP | None = None
 
     def options(self) -> dict[str, Any]:
         return {
@@ -130,8 +146,16 @@ class UFController(Controller):
             self._slices.append(slice(start, start + d))
             start += d
         self._rhs = np.zeros((robot.nv, rows + 1))
+        self._contact = ContactQP(robot, self.contacts) if self.contacts else None
+
+    def hold_contacts(self, contacts: Sequence[Any]) -> None:
+        """Stand on ``contacts`` from the next :meth:`reset` on: the closed form on the
+        contact-consistent dynamics (the module's docstring), no torque on a floating base."""
+        self.contacts = tuple(contacts)
 
     def torques(self, kin: Kinematics, terms: TaskStack, alpha: np.ndarray) -> np.ndarray:
+        if self._contact is not None:
+            return self._standing_torques(kin, terms, alpha)
         A, b = terms.A, terms.b
         metric = self.metric
         once = self.bias == "once"
@@ -162,6 +186,35 @@ class UFController(Controller):
         else:
             u = minv_at @ weighted  # N^-1 M_i^T = M^-1 A_i^T
         return cast("np.ndarray", u + kin.bias if once else u)
+
+    def _standing_torques(self, kin: Kinematics, terms: TaskStack, alpha: np.ndarray) -> np.ndarray:
+        """Eq. 6 and eq. 8 on contacts: ``M_i = A_i B`` in the actuated torques (nv,: zero on a
+        floating base)."""
+        assert self._contact is not None
+        dyn = contact_dynamics(kin, *self._contact.jacobian_and_drift(kin))
+        A, b = terms.A, terms.b
+        mapped = A @ dyn.B  # every task's M_i = A_i B, stacked
+        metric = self._actuated_metric(kin, dyn.select)
+        n_inv_mt = mapped.T if metric is None else cho_solve(metric, mapped.T)  # N^-1 M_i^T
+        gram = (mapped @ n_inv_mt) * self._mask  # block diagonal: one M_i N^-1 M_i^T per task
+        if self.adaptive:
+            gram[self._diag, self._diag] += self._adaptive_inv_lam(gram)
+        else:
+            gram += self._inv_lam_matrix
+        once = self.bias == "once"
+        y = lapack.dposv(gram, b if once else b - A @ dyn.c, overwrite_a=1)[1]  # eq. 6, all tasks
+        tau = n_inv_mt @ (alpha[self._row_task] * y)  # eq. 8
+        if once:  # the torque that holds the robot still: least |qdd|, then least |tau|
+            tau = tau + np.linalg.lstsq(dyn.B, -dyn.c, rcond=None)[0]
+        return dyn.torques(tau)
+
+    def _actuated_metric(self, kin: Kinematics, select: np.ndarray) -> Any:
+        """The Cholesky factor of ``S N S^T`` on the actuated torques, ``None`` for ``N = I``."""
+        if self.metric == "minimum-torque":
+            return None
+        minv_s = kin.solve_inertia(select)
+        metric = select.T @ minv_s if self.metric == "operational-space" else minv_s.T @ minv_s
+        return cho_factor(metric)
 
     def _adaptive_inv_lam(self, gram: np.ndarray) -> np.ndarray:
         inv_lam = self._inv_lam_rows.copy()

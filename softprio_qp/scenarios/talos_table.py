@@ -49,7 +49,10 @@ Controllers
     DAQP. ``hqp``: :data:`HQP_ORDERS`, the contacts and every bound hard at every level; the CoM
     first (with the angular momentum at that level, the cascade swings the left arm as a reaction
     wheel until ``arm_left_4_joint`` leaves its range), then the hand, then the posture with the
-    angular momentum. ``uf`` and ``ghc`` cannot stand yet (issue 35).
+    angular momentum. ``uf`` stands (its closed form on the contact-consistent dynamics,
+    ``metric="minimum-torque"``, ``bias="once"``) but has no manual profile: none found keeps
+    its torques within their limits and the soles' wrenches inside their conditions (issue 35).
+    ``ghc`` cannot stand yet.
 
 Manual profile (3 logits per task, centres at 0, 1 and 2 s)
     ``uf-qp``: the hand ramped up (3, 5, 6), the CoM on (4), the momentum fading (0, -1, -3),
@@ -148,6 +151,7 @@ def talos_table() -> Scenario:
         controller_options={
             "uf-qp": {"metric": "minimum-torque", "lam": LAM, "qp_solver": "daqp"},
             "hqp": {"orders": HQP_ORDERS, "qp_solver": "daqp"},
+            "uf": {"metric": "minimum-torque", "lam": LAM, "bias": "once"},
         },
         description="Talos (36 DoF, on both feet): the right hand low and forward past a table's edge, balancing.",
     )
