@@ -40,6 +40,10 @@ from .robots import Robot
 #: another solver: measured 1e-9 to 4e-8 (``uf-qp``) and up to 1e-6 (``ghc``, whose reduced
 #: objective is worse conditioned) on the shipped missions; the solvers' own tolerances are 1e-7.
 OPTIMALITY_TOLERANCE = 1e-5
+#: Clarabel's gaps and feasibility for the contact QPs' reference optimum: at its default settings (1e-8)
+#: its optimum of ``ghc``'s QP on the Talos (condition number about 3e6) was 1e-3 off in the
+#: torques and its objective above DAQP's; at these, within 1e-7 of DAQP's in the variables.
+CLARABEL_TIGHT: dict[str, Any] = {"tol_gap_abs": 1e-12, "tol_gap_rel": 1e-12, "tol_feas": 1e-12}
 
 #: The duration given to the task's reference path: from the state, it does not move within the
 #: finite differences [s].
@@ -273,6 +277,7 @@ def _check_contact_optimality(
     x = qpsolvers.solve_qp(
         sparse.csc_matrix(0.5 * (H + H.T)), g, sparse.csc_matrix(np.vstack([rows[has_up], -rows[has_low]])),
         np.r_[upper[has_up], -lower[has_low]], sparse.csc_matrix(rows[equal]), upper[equal], solver="clarabel",
+        **CLARABEL_TIGHT,
     )  # fmt: skip
     if x is not None and np.all(np.isfinite(x)):
         torques = engine.controller.contact_torques(np.asarray(x, dtype=float))

@@ -134,9 +134,17 @@ def _constrained_acceleration(robot, scenario, q0, u):
 
 
 def test_a_controller_that_cannot_stand_says_so(talos):
+    from softprio_qp.controllers.base import Controller
+
+    class Plain(Controller):  # a user's controller that says nothing about contacts
+        name = "plain"
+
+        def torques(self, kin, terms, alpha):  # type: ignore[no-untyped-def]
+            return np.zeros(kin.robot.nv)
+
     robot, q0 = talos
-    with pytest.raises(ConfigurationError, match="uf-qp"):
-        RolloutEngine(Problem.of(_standing(robot, q0), "ghc"))
+    with pytest.raises(ConfigurationError, match="'plain' cannot stand on contacts yet.*uf-qp"):
+        RolloutEngine(Problem.of(_standing(robot, q0), Plain()))
 
 
 def test_contacts_keep_a_problem_on_the_numpy_backend(talos):

@@ -180,11 +180,3 @@ def test_at_rest_the_holding_torque_keeps_the_talos_still(mission):
     )
     weight = pin.computeTotalMass(robot.model) * np.linalg.norm(robot.model.gravity.linear)
     assert lifted == pytest.approx(weight, rel=1e-9)
-
-
-def test_uf_stands_and_ghc_still_cannot(mission):
-    from softprio_qp import ConfigurationError, controllers
-
-    assert controllers.make("uf").stands_on_contacts and not controllers.make("ghc").stands_on_contacts
-    with pytest.raises(ConfigurationError, match="cannot stand on contacts yet"):
-        controllers.make("ghc").hold_contacts(mission.contacts)

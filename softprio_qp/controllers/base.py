@@ -113,7 +113,7 @@ class Controller(ABC):
         """
         if contacts:
             raise ConfigurationError(
-                f"controller {self.name!r} cannot stand on contacts yet (uf, uf-qp and hqp can, on the numpy path)"
+                f"controller {self.name!r} cannot stand on contacts yet (uf, uf-qp, ghc and hqp can, on the numpy path)"
             )
 
     @abstractmethod

@@ -30,6 +30,19 @@ logit r_i)`` (:func:`~softprio_qp.controllers.projectors.ranked_pair_values`): `
 instead of ``n (n - 1) / 2`` — 12 instead of 66 for a dozen tasks — at the price of pair
 priorities that are transitive (a ranking that may change over time, with soft ties).
 
+On contacts (:meth:`~.qp.QPController.hold_contacts`) the QP is over ``z`` and the contact
+wrenches (:class:`~softprio_qp.controllers.contact_qp.ContactQP`): the same task part
+``(z - c)^T S^-1 (z - c)``, ``w |u|^2`` on torques that now hold the wrenches
+(``u = M z + h - J_c^T f``), no torque on the floating base, the contacts held, the torque and
+joint bounds and each contact's conditions (friction, centre of pressure, yaw torque, least
+normal force) as rows. This is Liu, Tan and Padois's formulation for a humanoid on contacts
+(accelerations, torques and wrenches in one QP, the equation of motion with the contact
+wrenches as its constraint, after Salini, Padois and Bidaud, ICRA 2011), with two differences:
+the QP keeps ``z`` and the wrenches as its variables, the torques substituted (the same
+minimiser, fewer variables), and the projectors act on the whole velocity space, the base's six
+coordinates included, as on a fixed base: a task such as the centre of mass moves through the
+base, so a projector of the actuated joints alone could not rank it. Numeric form only, for now.
+
 The symbolic form (:meth:`GHCController.symbolic_torques`) assembles the same QP and leaves it
 to DAQP in the generated code. ``S`` and ``c`` come from hand-written C
 (:mod:`~softprio_qp.controllers.ghc_kernel`: a real sort, one Gram-Schmidt per distinct order)
@@ -40,7 +53,7 @@ from the symbolic projectors), which the inertia metric uses directly.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import overload
+from typing import Any, overload
 
 import casadi as ca
 import numpy as np
@@ -54,7 +67,7 @@ from ..symbolic import SymbolicKinematics, cholesky_solve, symmetric_product
 from ..symbolic_qp import SymbolicQP
 from ..tasks import Task
 from ..twins import Matrix
-from .base import StatedQP, register
+from .base import StatedQP, Torques, register
 from .ghc_kernel import ghc_function, kernel_applies, kernel_inputs
 from .projectors import (
     generalized_projectors,
@@ -88,6 +101,7 @@ class GHCController(QPController):
 
     own_options = ("metric", "activations", "regularization", "rank_tol", "pairs")
     default_qp = QPOptions(eps_abs=1e-6)
+    stands_on_contacts = True
 
     def __init__(
         self,
@@ -134,6 +148,14 @@ class GHCController(QPController):
         self._prepare(robot, nv, nv, dt)
         self._eye = np.eye(nv)
         self.last_projectors: list[np.ndarray] = []
+        self._prepare_contacts(robot)
+
+    def torques(self, kin: Kinematics, terms: TaskStack, alpha: np.ndarray) -> Torques | np.ndarray:
+        """The optimum of the reduced QP over ``z`` (:meth:`stated_qp`), or on contacts of the QP
+        over ``z`` and the contact wrenches (:meth:`contact_objective`)."""
+        if self._contact_qp is None:
+            return super().torques(kin, terms, alpha)
+        return self._standing_torques(kin, terms, alpha)
 
     def priority_matrix(self, alpha: np.ndarray) -> np.ndarray:
         """``alpha[i, j]`` of this step from the profile values."""
@@ -143,6 +165,20 @@ class GHCController(QPController):
     def reduced_qp(self, kin: Kinematics, terms: TaskStack, alpha: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The Hessian and gradient of the QP over ``z`` (the module note): ``2 (S^-1 + w M^2)``
         and ``2 (w M f - S^-1 c)``."""
+        (H, g), w = self._task_part(kin, terms, alpha), self.regularization
+        mass, bias = kin.inertia, kin.bias
+        H = H + 2.0 * w * (mass @ mass)
+        g = g + 2.0 * w * kin.inertia_times(bias)
+        return 0.5 * (H + H.T), g
+
+    def contact_objective(self, kin: Kinematics, terms: TaskStack, alpha: np.ndarray) -> Any:
+        """On contacts, the projectors' task part ``(z - c)^T S^-1 (z - c)`` in ``z = qdd`` and
+        ``w |u|^2`` on the torques, which now hold the contact wrenches."""
+        H, g = self._task_part(kin, terms, alpha)
+        return (0.5 * (H + H.T), g), "minimum-torque", (self.regularization, 0.0)
+
+    def _task_part(self, kin: Kinematics, terms: TaskStack, alpha: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(2 S^-1, -2 S^-1 c)``: the projected tasks' part of the QP over ``z``."""
         w, eye = self.regularization, self._eye
         chol = kin.cholesky if self.metric == "inertia" else None
         jacobians = [terms.A[s] for s in terms.slices]
@@ -160,13 +196,13 @@ class GHCController(QPController):
             c += P @ solved[:, -1]
         S = 0.5 * (S + S.T) + (S_RIDGE * np.trace(S) / len(S)) * eye
         s_inv = lapack.dposv(S, eye)[1]
-        mass, bias = kin.inertia, kin.bias
-        H = 2.0 * (s_inv + w * (mass @ mass))
-        g = 2.0 * (w * kin.inertia_times(bias) - s_inv @ c)
-        return 0.5 * (H + H.T), g
+        return 2.0 * s_inv, -2.0 * (s_inv @ c)
 
-    def stated_qp(self, kin: Kinematics, terms: TaskStack, alpha: np.ndarray) -> StatedQP:
-        """The GHC projectors' reduced QP in ``qdd`` with the robot's limits."""
+    def stated_qp(self, kin: Kinematics, terms: TaskStack, alpha: np.ndarray) -> StatedQP | None:
+        """The GHC projectors' reduced QP in ``qdd`` with the robot's limits (``None`` on
+        contacts: that QP is :meth:`stated_contact_qp`)."""
+        if self._contact_qp is not None:
+            return None
         return self.stated(kin, *self.reduced_qp(kin, terms, alpha))
 
     # -- symbolic form ---------------------------------------------------------------------------

@@ -7,6 +7,7 @@ is DAQP's (:mod:`softprio_qp.symbolic_qp`).
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass, fields, replace
 from typing import Any
 
@@ -21,6 +22,7 @@ from ..stack import TaskStack
 from ..symbolic import SymbolicKinematics
 from .base import Controller, StatedQP, Torques
 from .bounds import AccelerationBounds
+from .contact_qp import ContactQP
 from .elastic import Relaxation, explain, relax
 from .qp_solvers import DaqpQP, QpsolversQP, WarmQP, make_qp, qp_solver_names
 
@@ -96,6 +98,8 @@ class QPController(Controller):
             raise ConfigurationError(f"qp must be a QPOptions, got {qp!r}")
         self.qp = type(self).default_qp if qp is None else qp
         self.period = self.qp.dt  # the control period the bounds use; reset() sets it when None
+        self.contacts: tuple[Any, ...] = ()
+        self._contact_qp: ContactQP | None = None
 
     @classmethod
     def from_options(cls, **options: Any) -> Controller:
@@ -159,6 +163,51 @@ class QPController(Controller):
         lo, hi = self._bounds(kin)
         low, up = -self._effort - kin.bias, self._effort - kin.bias
         return self._failed(kin, why, relax(self._diagnosis, lo, hi, kin.inertia, low, up))
+
+    # -- on contacts: one QP over accelerations and wrenches (uf-qp, ghc) ------------------------
+    def hold_contacts(self, contacts: Sequence[Any]) -> None:
+        """Stand on ``contacts`` from the next :meth:`reset` on (a controller that
+        :attr:`stands_on_contacts`): the step's QP is over the joint accelerations and the contact
+        wrenches (:class:`~softprio_qp.controllers.contact_qp.ContactQP`), its torques zero on a
+        floating base. Numeric form only, for now."""
+        if contacts and not self.stands_on_contacts:
+            super().hold_contacts(contacts)  # refuses, naming the controllers that can
+        self.contacts = tuple(contacts)
+
+    def _prepare_contacts(self, robot: Robot) -> None:
+        """The contact QP and its solver for the next rollout (none without contacts)."""
+        self._contact_qp = None
+        if self.contacts:
+            self._contact_qp = ContactQP(robot, self.contacts)
+            self._contact_solver = self.new_qp(robot.nv + self._contact_qp.n_wrench, self._contact_qp.n_rows)
+
+    def contact_objective(self, kin: Kinematics, terms: TaskStack, alpha: np.ndarray) -> Any:
+        """On contacts, the step's objective as ``((H, g), metric, (c, r))``: its task part in
+        ``qdd`` and how it weighs the torques (:func:`~.contact_qp.torque_objective`)."""
+        raise NotImplementedError(f"{self.name} writes no objective on contacts")
+
+    def stated_contact_qp(self, kin: Kinematics, terms: TaskStack, alpha: np.ndarray) -> tuple[np.ndarray, ...] | None:
+        """On contacts, the QP the step solves over ``x = (qdd, f)`` as ``(H, g, C, l, u, lbx,
+        ubx)`` (:meth:`~softprio_qp.controllers.contact_qp.ContactQP.problem`; its torques
+        :meth:`contact_torques`); ``None`` on a fixed base."""
+        if self._contact_qp is None:
+            return None
+        task, metric, weights = self.contact_objective(kin, terms, alpha)
+        return self._contact_qp.problem(kin, task, metric, weights, self._bounds(kin))
+
+    def contact_torques(self, x: np.ndarray) -> np.ndarray:
+        """The torques of a solution ``x`` of :meth:`stated_contact_qp`'s last QP."""
+        assert self._contact_qp is not None
+        return self._contact_qp.torques(x)
+
+    def _standing_torques(self, kin: Kinematics, terms: TaskStack, alpha: np.ndarray) -> Torques | np.ndarray:
+        """The optimum of :meth:`stated_contact_qp`, or the standing fallback where it has none."""
+        problem = self.stated_contact_qp(kin, terms, alpha)
+        assert problem is not None and self._contact_qp is not None
+        x, why = self._contact_solver.solve(*problem)
+        if x is None:
+            return self._fallback_standing(kin, why)
+        return self._contact_qp.torques(x)
 
     def _fallback_standing(self, kin: Kinematics, why: str | None) -> Torques:
         """The torque applied when a QP on contacts fails: the actuated joints' gravity

@@ -34,7 +34,6 @@ from ..symbolic import SymbolicKinematics
 from ..symbolic_qp import SymbolicQP
 from ..tasks import Task
 from .base import StatedQP, Torques, register
-from .contact_qp import ContactQP
 from .qp import QPController, QPOptions
 from .uf import MAX_LAMBDA, _resolve_metric
 
@@ -74,14 +73,6 @@ class UFQPController(QPController):
         super().__init__(qp)
         self.lam = lam_array
         self.regularization = float(regularization)
-        self.contacts: tuple[Any, ...] = ()
-        self._contact_qp: ContactQP | None = None
-
-    def hold_contacts(self, contacts: Sequence[Any]) -> None:
-        """Stand on ``contacts`` from the next :meth:`reset` on: the step's QP is over the joint
-        accelerations and the contact wrenches (:class:`~softprio_qp.controllers.contact_qp.ContactQP`),
-        its torques zero on a floating base. Numeric form only, for now."""
-        self.contacts = tuple(contacts)
 
     def reset(self, robot: Robot, tasks: Sequence[Task], dt: float) -> None:
         n_tasks = len(tasks)
@@ -93,24 +84,18 @@ class UFQPController(QPController):
         self._nv = nv
         self._prepare(robot, nv, nv, dt)
         self._diag = np.diag_indices(nv)
-        self._contact_qp = None
-        if self.contacts:
-            self._contact_qp = ContactQP(robot, self.contacts)
-            self._contact_solver = self.new_qp(nv + self._contact_qp.n_wrench, self._contact_qp.n_rows)
+        self._prepare_contacts(robot)
 
     def torques(self, kin: Kinematics, terms: TaskStack, alpha: np.ndarray) -> Torques | np.ndarray:
         """The optimum of the step's QP: over ``qdd`` (:meth:`stated_qp`), or over ``qdd`` and the
         contact wrenches when the controller stands on contacts."""
         if self._contact_qp is None:
             return super().torques(kin, terms, alpha)
-        contact = self._contact_qp
-        problem = contact.problem(
-            kin, self._task_objective(terms, alpha), self.metric, self._torque_weights(alpha), self._bounds(kin)
-        )
-        x, why = self._contact_solver.solve(*problem)
-        if x is None:
-            return self._fallback_standing(kin, why)
-        return contact.torques(x)
+        return self._standing_torques(kin, terms, alpha)
+
+    def contact_objective(self, kin: Kinematics, terms: TaskStack, alpha: np.ndarray) -> Any:
+        """The weighted task objective in ``qdd`` and the torques in the controller's metric."""
+        return self._task_objective(terms, alpha), self.metric, self._torque_weights(alpha)
 
     def _task_objective(self, terms: TaskStack, alpha: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``(H, g)`` of ``sum_i alpha_i |A_i qdd - b_i|^2``."""
@@ -127,21 +112,6 @@ class UFQPController(QPController):
         if c <= 1e-12:
             r += self.regularization
         return c, r
-
-    def stated_contact_qp(self, kin: Kinematics, terms: TaskStack, alpha: np.ndarray) -> tuple[np.ndarray, ...] | None:
-        """On contacts, the QP the step solves over ``x = (qdd, f)`` as ``(H, g, C, l, u, lbx,
-        ubx)`` (:meth:`~softprio_qp.controllers.contact_qp.ContactQP.problem`; its torques
-        ``contact_torques(x)``); ``None`` on a fixed base."""
-        if self._contact_qp is None:
-            return None
-        return self._contact_qp.problem(
-            kin, self._task_objective(terms, alpha), self.metric, self._torque_weights(alpha), self._bounds(kin)
-        )
-
-    def contact_torques(self, x: np.ndarray) -> np.ndarray:
-        """The torques of a solution ``x`` of :meth:`stated_contact_qp`'s last QP."""
-        assert self._contact_qp is not None
-        return self._contact_qp.torques(x)
 
     def stated_qp(self, kin: Kinematics, terms: TaskStack, alpha: np.ndarray) -> StatedQP | None:
         """The weighted UF objective in ``qdd`` with the robot's limits (``None`` on contacts:

@@ -52,7 +52,7 @@ Controllers
     angular momentum. ``uf`` stands (its closed form on the contact-consistent dynamics,
     ``metric="minimum-torque"``, ``bias="once"``) but has no manual profile: none found keeps
     its torques within their limits and the soles' wrenches inside their conditions (issue 35).
-    ``ghc`` cannot stand yet.
+    ``ghc`` stands (its QP over the acceleration and the wrenches), no profile found yet.
 
 Manual profile (3 logits per task, centres at 0, 1 and 2 s)
     ``uf-qp``: the hand ramped up (3, 5, 6), the CoM on (4), the momentum fading (0, -1, -3),
