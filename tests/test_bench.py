@@ -338,3 +338,75 @@ def test_a_bench_replays_in_the_simulators_it_is_told_and_refuses_others(tmp_pat
     assert row["mujoco_reached_fraction"] == row["pybullet_reached_fraction"]  # both replays at 4 substeps
     assert 0.0 < row["mujoco_path_rms_max_m"] < 5e-3 and "reached in MuJoCo" in result.markdown()
     assert "reached in MuJoCo" not in bench.run(suite, timing_repeats=1).markdown()
+
+
+def _suite_schema_validator():
+    import jsonschema
+
+    schema = json.loads(bench.suites.SCHEMA.read_text())
+    jsonschema.Draft202012Validator.check_schema(schema)
+    return jsonschema.Draft202012Validator(schema)
+
+
+def test_the_sample_suite_and_every_built_in_suite_meet_the_shipped_schema(tmp_path):
+    from dataclasses import asdict, fields
+
+    from .conftest import ROOT
+
+    validator = _suite_schema_validator()
+    sample = json.loads((ROOT / "examples" / "suite.json").read_text())
+    validator.validate(sample)
+    assert len(bench.load_suite(ROOT / "examples" / "suite.json").entries) == 5
+    for name in bench.suites.suite_names():
+        suite = bench.get_suite(name)
+        data = {"name": suite.name, "description": suite.description, "restarts": suite.restarts,
+                "generations": suite.generations, "entries": [asdict(e) for e in suite.entries]}  # fmt: skip
+        validator.validate(json.loads(json.dumps(data)))
+    schema = validator.schema
+    assert set(schema["$defs"]["entry"]["properties"]) == {f.name for f in fields(bench.Entry)}
+    assert set(schema["properties"]) == set(bench.suites.SUITE_KEYS)
+
+
+@pytest.mark.parametrize(
+    "change",
+    [
+        {"init": "warm"},
+        {"sigma0": -1},
+        {"sigma0": True},
+        {"restarts": 0},
+        {"label": "a/b"},
+        {"controller_options": "lam=3"},
+        {"seed": 3},
+        {"scenario": ""},
+    ],
+    ids=lambda c: next(iter(c)),
+)
+def test_the_schema_refuses_what_load_suite_refuses(tmp_path, change):
+    validator = _suite_schema_validator()
+    entry = {"scenario": "jaco-wall", "controller": "uf", **change}
+    for data in ({"entries": [entry]}, {"entries": [{"scenario": "jaco-wall"}], "seeds": 3}):
+        path = tmp_path / "suite.json"
+        path.write_text(json.dumps(data))
+        assert not validator.is_valid(data)
+        with pytest.raises(ConfigurationError):
+            bench.load_suite(path)
+
+
+def test_a_labelled_entry_is_its_own_row_and_an_evaluation_hides_no_pair():
+    from softprio_qp.bench.summary import controller_name, pairwise_p_values, standings
+
+    def row(controller, optimizer="cmaes", label=None, fitness=-0.1):
+        runs = [{"fitness": fitness, "reached": True, "feasible": True}]
+        return {"scenario": "m", "controller": controller, "optimizer": optimizer, "init": "manual",
+                "label": label, "runs": runs}  # fmt: skip
+
+    rows = [
+        row("uf"),
+        row("uf", "none", fitness=-0.3),
+        row("uf-qp", fitness=-0.2),
+        row("uf", label="lam300", fitness=-0.05),
+    ]
+    assert controller_name(rows[3]) == "uf [lam300]" and controller_name(rows[0]) == "uf"
+    assert [s.controller for s in standings(rows)["m"]] == ["uf [lam300]", "uf", "uf-qp"]
+    ks = [{"scenario": "m", "a": "uf (cmaes, manual)", "b": "uf-qp (cmaes, manual)", "p_value": 0.1}]
+    assert pairwise_p_values(rows, ks, "m") == {"uf vs uf-qp (manual)": 0.1}

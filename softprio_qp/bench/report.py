@@ -18,7 +18,7 @@ from ..errors import ConfigurationError
 from ..records import json_text, jsonable, write_together
 from ..userfiles import read_json
 from .suites import Entry
-from .summary import label, summary_markdown
+from .summary import controller_name, label, summary_markdown
 
 #: Tolerances of :func:`~softprio_qp.bench.baseline.check` when the baseline does not state its own.
 DEFAULT_TOLERANCES = {
@@ -259,7 +259,7 @@ def _cells(row: dict[str, Any], mujoco: bool = False) -> list[str]:
         ]
     return [
         row["scenario"],
-        row["controller"],
+        controller_name(row),
         row["optimizer"],
         row["init"],
         str(row["restarts"]),
@@ -302,6 +302,7 @@ def _summarise(entry: Entry, all_runs: list[dict[str, Any]], step_us: float) -> 
         "key": entry.key,
         "scenario": entry.scenario,
         "controller": entry.controller,
+        "label": entry.label,
         "optimizer": entry.optimizer,
         "init": "manual" if entry.optimizer == "none" else entry.init,
         "sigma0": entry.sigma0,

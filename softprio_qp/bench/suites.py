@@ -19,6 +19,12 @@ from ..userfiles import read_json
 MAX_RESTARTS = 10_000
 #: What a suite's name and an entry's label may be: a name, never a path.
 NAME = re.compile(r"[A-Za-z0-9_][A-Za-z0-9._-]{0,99}")
+#: Where an entry's search may start.
+INITS = ("manual", "random", "auto")
+#: The keys of a suite file (``softprio_qp/bench/suite.schema.json`` says what each holds).
+SUITE_KEYS = ("$schema", "name", "description", "restarts", "generations", "entries")
+#: The JSON Schema of a suite file, shipped with the package.
+SCHEMA = Path(__file__).with_name("suite.schema.json")
 #: Exploration rate per scenario for suites that do not fix one: the paper's values for its two
 #: missions; for ours, the rate at which random starts found the missions most often (4 seeds x
 #: 80 generations, sigma0 0.5 against 1.5: ur5-via uf reached 2/4 against 4/4, panda-shelf uf
@@ -86,6 +92,10 @@ class Entry:
                 raise ConfigurationError(
                     f"bench entry: {name!r} must be a non-empty string, got {getattr(self, name)!r}"
                 )
+        if self.init not in INITS:
+            raise ConfigurationError(
+                f"bench entry {self.scenario}: 'init' must be one of {list(INITS)}, got {self.init!r}"
+            )
         sigma = self.sigma0
         if isinstance(sigma, bool) or not isinstance(sigma, (int, float)) or not 0 < sigma < math.inf:
             raise ConfigurationError(f"bench entry {self.scenario}: 'sigma0' must be a positive number, got {sigma!r}")
@@ -263,16 +273,28 @@ def suite_names() -> list[str]:
 
 
 def load_suite(path: str | Path) -> Suite:
-    """A suite from a JSON file: ``{"name", "restarts", "generations", "entries": [{"scenario",
-    "controller", "optimizer", "init", "sigma0", "controller_options", "restarts"}, ...]}``."""
+    """A suite from a JSON file: ``{"name", "description", "restarts", "generations", "entries":
+    [{"scenario", "controller", "optimizer", "init", "sigma0", "controller_options", "restarts",
+    "label"}, ...]}``, every key but ``entries`` and each entry's ``scenario`` optional. Its JSON
+    Schema is :data:`SCHEMA` (``softprio_qp/bench/suite.schema.json``), which refuses what this
+    function refuses; the Benchmark page explains every field with a sample.
+
+    Raises:
+        ConfigurationError: On a file that is not such JSON, naming the key or field at fault.
+    """
     path = Path(path)
     data = read_json(path, "bench suite (JSON)")
     expected = (
         "expected JSON with 'entries': a list of {'scenario', 'controller', 'optimizer', 'init', 'sigma0', "
-        "'controller_options', 'restarts', 'label'}"
+        "'controller_options', 'restarts', 'label'} (the schema: " + str(SCHEMA) + ")"
     )
     if not isinstance(data, dict) or not isinstance(data.get("entries"), list):
         raise ConfigurationError(f"cannot read bench suite {path}: {expected}")
+    unknown = sorted(set(data) - set(SUITE_KEYS))
+    if unknown:
+        raise ConfigurationError(
+            f"cannot read bench suite {path}: unknown keys {unknown}; a suite has {list(SUITE_KEYS)}"
+        )
     known = set(Entry.__dataclass_fields__)
     for item in data["entries"]:
         if not isinstance(item, dict) or not set(item) <= known or "scenario" not in item:

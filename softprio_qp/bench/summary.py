@@ -35,9 +35,16 @@ class Standing:
         return f"{self.controller} {self.reached}/{self.runs} ({parts}), {self.fitness_mean:.4f}"
 
 
+def controller_name(row: dict[str, Any]) -> str:
+    """A row's controller as the tables show it: ``uf``, or ``uf [lam300]`` for an entry with a
+    label (two entries of one controller told apart)."""
+    tag = row.get("label")
+    return f"{row['controller']} [{tag}]" if tag else str(row["controller"])
+
+
 def label(row: dict[str, Any]) -> str:
     """An entry's name in the K-S tables: ``uf (cmaes, random)``."""
-    return f"{row['controller']} ({row['optimizer']}, {row['init']})"
+    return f"{controller_name(row)} ({row['optimizer']}, {row['init']})"
 
 
 def accomplished(run: dict[str, Any]) -> bool:
@@ -57,8 +64,8 @@ def standings(rows: list[dict[str, Any]]) -> dict[str, list[Standing]]:
     for mission in dict.fromkeys(r["scenario"] for r in rows):
         learned = [r for r in rows if r["scenario"] == mission and r["optimizer"] != "none"]
         table = []
-        for controller in dict.fromkeys(r["controller"] for r in learned):
-            mine = [r for r in learned if r["controller"] == controller]
+        for controller in dict.fromkeys(controller_name(r) for r in learned):
+            mine = [r for r in learned if controller_name(r) == controller]
             by_init = {r["init"]: (sum(map(accomplished, _runs(r))), len(_runs(r))) for r in mine}
             fitness = [x["fitness"] for r in mine for x in _runs(r)]
             reached, runs = sum(v[0] for v in by_init.values()), sum(v[1] for v in by_init.values())
@@ -76,7 +83,11 @@ def _or_low(value: float) -> float:
 def pairwise_p_values(rows: list[dict[str, Any]], ks: list[dict[str, Any]], mission: str) -> dict[str, float]:
     """K-S p-value per controller pair ``"a vs b"`` on ``mission``, between their runs from random
     starts (from manual starts where a pair has no random ones)."""
-    labels = {(r["controller"], r["init"]): label(r) for r in rows if r["scenario"] == mission}
+    labels = {  # learned entries only: an evaluation of the manual profile has init "manual" too
+        (controller_name(r), r["init"]): label(r)
+        for r in rows
+        if r["scenario"] == mission and r["optimizer"] != "none"
+    }
     tests = {(t["a"], t["b"]): t["p_value"] for t in ks if t["scenario"] == mission}
     controllers = list(dict.fromkeys(c for c, _ in labels))
     out: dict[str, float] = {}
