@@ -84,9 +84,7 @@ def pairwise_p_values(rows: list[dict[str, Any]], ks: list[dict[str, Any]], miss
     """K-S p-value per controller pair ``"a vs b"`` on ``mission``, between their runs from random
     starts (from manual starts where a pair has no random ones)."""
     labels = {  # learned entries only: an evaluation of the manual profile has init "manual" too
-        (controller_name(r), r["init"]): label(r)
-        for r in rows
-        if r["scenario"] == mission and r["optimizer"] != "none"
+        (controller_name(r), r["init"]): label(r) for r in rows if r["scenario"] == mission and r["optimizer"] != "none"
     }
     tests = {(t["a"], t["b"]): t["p_value"] for t in ks if t["scenario"] == mission}
     controllers = list(dict.fromkeys(c for c, _ in labels))
