@@ -141,11 +141,16 @@ def test_the_command_synopsis_matches_every_help():
         assert options <= known, (command, options - known)
 
 
-def test_the_entry_point_block_names_the_scanned_groups():
-    [(_, toml)] = _blocks("toml")
-    from softprio_qp.controllers import REGISTRY
+def test_the_entry_point_blocks_name_the_scanned_groups():
+    from softprio_qp.controllers import REGISTRY as controllers
+    from softprio_qp.optimizers.base import REGISTRY as optimizers
+    from softprio_qp.scenarios.registry import REGISTRY as scenarios
 
-    assert f'"{REGISTRY.entry_point_group}"' in toml
+    groups = {r.entry_point_group for r in (controllers, scenarios, optimizers)}
+    blocks = _blocks("toml")
+    named = {m for _, toml in blocks for m in re.findall(r'\[project\.entry-points\."([^"]+)"\]', toml)}
+    assert len(blocks) >= 2 and named and named <= groups, (named, groups)
+    assert {controllers.entry_point_group, scenarios.entry_point_group} <= named
 
 
 def test_the_quick_start_commands_are_the_projects_own():
