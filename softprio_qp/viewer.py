@@ -20,6 +20,7 @@ import numpy as np
 from .errors import ConfigurationError
 from .obstacles import Box, MovingSphere
 from .records import Rollout, write_atomically
+from .robots.collada import upright_geometry
 from .scenarios import Scenario
 from .viewer_contacts import ContactMarks
 
@@ -187,6 +188,7 @@ def _drawn_geometry(robot: Any) -> Any:
 
     dirs = [*robot.package_dirs, str(Path(robot.urdf).resolve().parent)]
     geometry = pin.buildGeomFromUrdf(robot.model, robot.urdf, pin.VISUAL, package_dirs=dirs)
+    upright_geometry(geometry)  # a Y_UP COLLADA mesh turned as its URDF means it (robots.collada)
     if not len(geometry.geometryObjects):
         geometry = robot.geometry_model
     if geometry is None or not len(geometry.geometryObjects):

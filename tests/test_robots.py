@@ -1,4 +1,5 @@
 import pickle
+import re
 
 import numpy as np
 import pinocchio as pin
@@ -6,7 +7,7 @@ import pytest
 
 from softprio_qp import ConfigurationError, UnknownNameError, robots
 from softprio_qp.errors import ShapeError
-from softprio_qp.robots import example_robot_urdf, from_urdf
+from softprio_qp.robots import example_robot_data_dir, example_robot_urdf, from_urdf
 
 
 def test_jaco_model_and_limits(jaco):
@@ -162,3 +163,67 @@ def test_armature_is_the_drives_inertia_on_the_diagonal_of_m():
         from_urdf(urdf, package_dirs=[example_robot_data_dir()], armature=[0.1, 0.2])
     with pytest.raises(ConfigurationError, match="non-negative"):
         from_urdf(urdf, package_dirs=[example_robot_data_dir()], armature=-1.0)
+
+
+# the iCub's bones: (mesh of the link, the joint it moves with, the next joint down the chain)
+ICUB_BONES = [
+    ("r_upper_arm", "r_shoulder_yaw", "r_elbow"), ("l_upper_arm", "l_shoulder_yaw", "l_elbow"),
+    ("r_upper_leg", "r_hip_yaw", "r_knee"), ("l_upper_leg", "l_hip_yaw", "l_knee"),
+    ("r_lower_leg", "r_knee", "r_ankle_pitch"), ("l_lower_leg", "l_knee", "l_ankle_pitch"),
+]  # fmt: skip
+
+
+def _farthest_from_bones(model, geometry_model):
+    """Per bone, the largest distance of its collision mesh's points from the segment between
+    its two joints at the neutral posture [m]."""
+    data = model.createData()
+    pin.forwardKinematics(model, data, pin.neutral(model))
+    out = {}
+    for mesh, joint, child in ICUB_BONES:
+        obj = next(o for o in geometry_model.geometryObjects if o.name.startswith(mesh))
+        placed = data.oMi[obj.parentJoint] * obj.placement
+        points = np.asarray(obj.geometry.vertices()) @ placed.rotation.T + placed.translation
+        a, b = data.oMi[model.getJointId(joint)].translation, data.oMi[model.getJointId(child)].translation
+        t = np.clip((points - a) @ (b - a) / ((b - a) @ (b - a)), 0.0, 1.0)
+        out[mesh] = float(np.linalg.norm(points - (a + t[:, None] * (b - a)), axis=1).max())
+    return out
+
+
+def test_the_icubs_y_up_meshes_sit_on_their_links():
+    """The iCub's COLLADA meshes declare Y_UP; turned upright (robots.collada) each lies along
+    its bone, within the link's radius; as assimp reads them (raw) some are 15-30 cm off."""
+    from softprio_qp.robots.collada import up_axis
+
+    urdf = str(example_robot_urdf("icub_description/robots/icub.urdf"))
+    robot = from_urdf(urdf, package_dirs=[example_robot_data_dir()])
+    meshes = [o.meshPath for o in robot.geometry_model.geometryObjects]
+    assert meshes and all(up_axis(m) == "Y_UP" for m in meshes)
+    upright = _farthest_from_bones(robot.model, robot.geometry_model)
+    assert max(upright.values()) < 0.08, upright
+    raw = pin.buildGeomFromUrdf(robot.model, urdf, pin.COLLISION, package_dirs=[str(example_robot_data_dir())])
+    assert max(_farthest_from_bones(robot.model, raw).values()) > 0.15
+    # the shipped arms' meshes are Z_UP: nothing turned
+    for name in ("jaco", "panda", "ur5"):
+        assert all(up_axis(o.meshPath) == "Z_UP" for o in robots.load(name).geometry_model.geometryObjects)
+
+
+def test_a_y_up_mesh_in_a_urdf_copy_gets_the_same_turn(tmp_path):
+    from softprio_qp.robots.collada import upright, upright_urdf
+
+    mesh = tmp_path / "m.dae"
+    mesh.write_text('<?xml version="1.0"?><COLLADA version="1.4.1"><asset><up_axis>Y_UP</up_axis></asset></COLLADA>')
+    text = (
+        f'<robot><link name="a"><visual><origin xyz="0.1 0 0" rpy="0.3 0 0"/><geometry><mesh filename="{mesh}"/>'
+        f'</geometry></visual><collision><geometry><mesh filename="{mesh}"/></geometry></collision></link></robot>'
+    )
+    turned = upright_urdf(text)
+    rpys = [np.array(r.split(), dtype=float) for r in re.findall(r'rpy="([^"]+)"', turned)]
+    assert len(rpys) == 2 and 'xyz="0.1 0.0 0.0"' in turned
+    expected = pin.rpy.rpyToMatrix(0.3, 0.0, 0.0) @ upright(str(mesh))
+    assert np.allclose(pin.rpy.rpyToMatrix(*rpys[0]), expected, atol=1e-12)
+    assert np.allclose(pin.rpy.rpyToMatrix(*rpys[1]), upright(str(mesh)), atol=1e-12)
+    flat = tmp_path / "z.dae"  # a Z_UP mesh keeps its origin as written
+    flat.write_text(mesh.read_text().replace("Y_UP", "Z_UP"))
+    assert upright_urdf(text.replace(str(mesh), str(flat))) == text.replace(str(mesh), str(flat))
+    with pytest.raises(ConfigurationError, match="three finite numbers"):
+        upright_urdf(text.replace('rpy="0.3 0 0"', 'rpy="0.3 nan"'))

@@ -190,9 +190,11 @@ def _icub() -> Robot:
     locked straight (Pinocchio's ``buildReducedModel``): torso 3 + arms 2 x 7 + neck 3 = 20
     joints, with the estimated drive inertia :data:`ICUB_ARMATURE`. The locked legs are part of
     the fixed base (not covered, like any link fixed to the world). The cover is built from the
-    kinematic chain (:func:`_icub_segments`), not from the URDF's collision meshes: those do not
-    line up with the links in this model (with the arm raised forward, Pinocchio places the
-    upper arm's mesh hanging down beside the chest and the straight legs' meshes horizontal)."""
+    kinematic chain (:func:`_icub_segments`). Its COLLADA meshes are ``Y_UP`` and placed upright
+    on loading (:mod:`softprio_qp.robots.collada`; read raw they sat up to 30 cm off their
+    links, the upper arm hanging down beside the chest, the straight legs horizontal); the
+    skeleton cover stays, so that icub-table's margins and results stay what they were measured
+    with."""
     urdf = example_robot_urdf("icub_description/robots/icub.urdf")
     return from_urdf(
         urdf, name="icub", package_dirs=[example_robot_data_dir()], locked_joints=ICUB_LEG_JOINTS,

@@ -14,6 +14,7 @@ import pinocchio as pin
 
 from ..errors import ConfigurationError, MissingFileError, ShapeError, UnknownNameError
 from ..twins import Matrix
+from .collada import upright_geometry
 from .cover import CollisionCover, build_cover
 
 
@@ -311,8 +312,8 @@ def from_urdf(
             controllers, both simulators and the compiled code all see it.
         cover_segments: Cover the links with these capsules ``(joint, a, b, radius)`` — a segment
             from ``a`` to ``b`` [m] in the joint's frame, swept by ``radius`` [m] — instead of
-            the URDF's collision geometry (:func:`skeleton_geometry`; for a URDF whose collision
-            meshes do not line up with its links). Links without a segment are not covered.
+            the URDF's collision geometry (:func:`skeleton_geometry`; for a URDF whose meshes
+            are too coarse or too loose a cover). Links without a segment are not covered.
         floating: Give the root a free-flyer joint (Pinocchio's ``JointModelFreeFlyer``): the
             base's pose, a position and a unit quaternion, is the first 7 entries of ``q``, its
             twist the first 6 of ``qd`` (in the base frame), integrated on the Lie group
@@ -361,6 +362,7 @@ def _read_urdf(path: Path, dirs: list[str], locked_joints: Sequence[str], floati
             else pin.buildModelFromUrdf(str(path))
         )
         geometry_model = pin.buildGeomFromUrdf(model, str(path), pin.COLLISION, package_dirs=search)
+        upright_geometry(geometry_model)  # a Y_UP COLLADA mesh turned as its URDF means it
     except (RuntimeError, ValueError) as exc:  # what Pinocchio raises on a file it cannot parse
         raise ConfigurationError(f"Pinocchio cannot read the URDF {path}: {str(exc).strip()[:300]}") from None
     if locked_joints:

@@ -41,9 +41,10 @@ Self-collision
     are not covered). Not the forearms against the chest: the chest's capsule (radius 12.7 cm,
     the cover of a wide, flat mesh) already reaches the forearms in the start posture, where
     the meshes are centimetres apart. The cover is built from the kinematic chain
-    (:func:`softprio_qp.robots._icub_segments`), not from the URDF's meshes, which do not line up
-    with the links in this model; for the same reason ``softprio replay`` of this mission compares
-    the paths in pybullet, but its mesh contacts are not meaningful.
+    (:func:`softprio_qp.robots._icub_segments`), in pybullet too (its collision shapes are those
+    capsules). The URDF's COLLADA meshes are ``Y_UP`` and were read raw, up to 30 cm off their
+    links; they are now turned upright on loading (:mod:`softprio_qp.robots.collada`) and the
+    replays draw them on their links, but the cover stays the skeleton's.
 
 Fitness
     ``phi = -1/2 (sum_t (|p_r - p_r*| + |p_l - p_l*|) / eps_max + sum_t |u_t|^2 / (2 u_max))``

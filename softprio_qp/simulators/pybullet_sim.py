@@ -37,6 +37,7 @@ from ..kinematics import Kinematics
 from ..obstacles import Box, HalfSpace, MovingSphere, Obstacle
 from ..plant import Plant
 from ..robots import Robot
+from ..robots.collada import upright_urdf
 from .base import Simulator, check_speed
 
 
@@ -103,7 +104,7 @@ def resolved_urdf(robot: Robot, folder: str | Path) -> Path:
         lambda m: f'filename="{Path(robot.urdf).parent / m.group(1)}"',
         text,
     )
-    text = _with_negligible_inertials(text)
+    text = upright_urdf(_with_negligible_inertials(text))  # Y_UP COLLADA meshes (robots.collada)
     path = Path(folder) / Path(robot.urdf).name
     path.write_text(text)
     return path
