@@ -18,7 +18,8 @@ from softprio_qp.browser import find_chromium
 from softprio_qp.kinematics import Kinematics
 from softprio_qp.problem import Problem
 from softprio_qp.replay import replay
-from softprio_qp.scenarios.talos_table import FEET, GOAL, TASK_NAMES
+from softprio_qp.scenarios.balancing import TASK_NAMES
+from softprio_qp.scenarios.talos_table import FEET, GOAL
 from softprio_qp.simulators import ContactSimulator
 from softprio_qp.simulators.mujoco_sim import MujocoSimulator
 from softprio_qp.standing import FOOT_TOLERANCE, standing_report

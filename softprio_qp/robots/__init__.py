@@ -202,6 +202,26 @@ def _icub() -> Robot:
     )  # fmt: skip
 
 
+#: The iCub's leg drives' reflected rotor inertia [kg m^2], each: the torso's estimate (the legs
+#: carry the same class of motor and gear).
+ICUB_LEG_ARMATURE = 0.05
+
+
+@register("icub-standing")
+def _icub_standing() -> Robot:
+    """The iCub of example-robot-data on its own feet: its root on a free flyer, the 12 leg
+    joints free (32 actuated joints: legs 2 x 6, torso 3, arms 2 x 7, neck 3), the drive inertia
+    :data:`ICUB_LEG_ARMATURE` on the legs and :data:`ICUB_ARMATURE` on the rest. Its cover is
+    built from the URDF's collision meshes, placed upright (:mod:`softprio_qp.robots.collada`):
+    the soles' size is read from the feet's meshes (15.6 x 6.1 cm)."""
+    urdf = example_robot_urdf("icub_description/robots/icub.urdf")
+    armature = (ICUB_LEG_ARMATURE,) * len(ICUB_LEG_JOINTS) + ICUB_ARMATURE
+    return from_urdf(
+        urdf, name="icub-standing", package_dirs=[example_robot_data_dir()], floating=True,
+        sphere_spacing=0.03, armature=(0.0,) * 6 + armature,
+    )  # fmt: skip
+
+
 #: The Talos' gripper joints, locked (their links weigh grams about the axis: 1.2e-3 kg m^2 on
 #: ``M``'s diagonal, the stiffest mode of the whole model) by :func:`_talos`.
 TALOS_LOCKED_JOINTS = ("gripper_left_joint", "gripper_right_joint")

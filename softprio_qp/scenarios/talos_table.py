@@ -31,9 +31,11 @@ Table and goal
 Tasks (4; minimum-jerk references over ``DURATION``)
     1. right hand (``gripper_right_base_link``) to ``GOAL``;
     2. centre of mass to its start over the soles, lowered by ``COM_DROP``;
-    3. angular momentum about the CoM damped to zero (``KD_MOMENTUM``, the authors'
-       BalanceController's gains are diag(1, 5, 1) on two feet; one value here);
+    3. angular momentum about the CoM damped to zero;
     4. posture: the 30 actuated joints to ``half_sitting``.
+    Built by :func:`~softprio_qp.scenarios.balancing.balance_tasks` with its gains (hand 20,
+    CoM 40 as the authors' BalanceController on two feet, posture 10 /s^2, the momentum's
+    damping 5 /s: the BalanceController's diag(1, 5, 1) as one value).
     A pelvis-level task (the base's orientation held) was tried and dropped: with it, the goal
     needs the knees at 1.65 rad and the CoM 14 cm lower, and ``uf-qp``'s weighted compromise
     stayed 7 to 16 cm short.
@@ -67,16 +69,12 @@ Success test
 
 from __future__ import annotations
 
-from typing import cast
-
 import numpy as np
 
 from .. import robots
 from ..contacts import SoleContact
-from ..fitness import ReachingFitness
-from ..kinematics import Kinematics
 from ..obstacles import Box
-from ..tasks import AngularMomentumTask, CentreOfMassTask, FramePositionTask, JointTask
+from .balancing import REACH_WHILE_BALANCING, balance_tasks, balancing_fitness, balancing_options
 from .base import Scenario
 from .registry import register
 
@@ -85,21 +83,11 @@ FEET = ("left_sole_link", "right_sole_link")
 TABLE = Box(center=[0.65, 0.0, 0.70], half_extents=[0.20, 0.20, 0.02], name="table")
 GOAL = np.array([0.45, -0.32, 0.62])  # [m] right of the table's edge, under its top
 COM_DROP = 0.07  # [m] how far the centre of mass goes down (the kinematic solution's: 5.6 cm)
-KP_HAND, KP_COM, KP_POSTURE = 20.0, 40.0, 10.0  # [1/s^2] (CoM: the BalanceController's kp ~ 40)
-KD_MOMENTUM = 5.0  # [1/s]
 DURATION = 1.2  # [s]
 HORIZON, DT = 2.0, 0.01  # [s]
 N_BASIS = 3
 LAM = 1e4
-TASK_NAMES = ("right hand", "centre of mass", "angular momentum", "posture")
-MANUAL_UF_QP = np.array(
-    [
-        [3.0, 5.0, 6.0],  # right hand
-        [4.0, 4.0, 4.0],  # centre of mass
-        [0.0, -1.0, -3.0],  # angular momentum
-        [-4.0, -7.0, -9.0],  # posture
-    ]
-).ravel()
+MANUAL_UF_QP = REACH_WHILE_BALANCING
 #: The strict hierarchy's orders (``hqp``), highest first: the balance first, then the hand;
 #: second, the hand above the balance (the CoM still holds in the hand's null space, which
 #: leaves it all but three directions).
@@ -110,36 +98,18 @@ HQP_ORDERS = [
 MANUAL_HQP = np.full(N_BASIS, -6.0)  # the first order throughout
 
 
-def talos_tasks(robot: robots.Robot, q0: np.ndarray) -> list:  # type: ignore[type-arg]
-    """The mission's four tasks for ``robot`` standing in ``q0``."""
-
-    def kd(kp: float) -> float:
-        return cast("float", 2.0 * np.sqrt(kp))
-
-    kin = Kinematics(robot)
-    kin.update(q0, np.zeros(robot.nv))
-    com = kin.com_position().copy() - [0.0, 0.0, COM_DROP]
-    return [
-        FramePositionTask(HAND, GOAL, kp=KP_HAND, kd=kd(KP_HAND), duration=DURATION, name="right hand"),
-        CentreOfMassTask(com, kp=KP_COM, kd=kd(KP_COM), duration=DURATION),
-        AngularMomentumTask(kd=KD_MOMENTUM),
-        JointTask(robot.joint_names[6:], q0[7:], kp=KP_POSTURE, kd=kd(KP_POSTURE), name="posture"),
-    ]
-
-
 @register("talos-table")
 def talos_table() -> Scenario:
     """The talos-table scenario (every constant documented in this module)."""
     robot = robots.load("talos")
     q0 = robots.talos_half_sitting(robot)
     n_steps = int(round(HORIZON / DT))
-    torque_scale = float(np.sum(np.asarray(robot.effort_limit)[robot.actuated] ** 2))
     return Scenario(
         name="talos-table",
         robot=robot,
-        tasks=talos_tasks(robot, q0),
+        tasks=balance_tasks(robot, q0, HAND, GOAL, com_drop=COM_DROP, duration=DURATION),
         q0=q0,
-        fitness=ReachingFitness(GOAL, eps_max=n_steps * 1.0, u_max=n_steps * torque_scale / 2.0),
+        fitness=balancing_fitness(robot, GOAL, n_steps),
         end_effector=HAND,
         horizon=HORIZON,
         dt=DT,
@@ -148,10 +118,6 @@ def talos_table() -> Scenario:
         n_basis=N_BASIS,
         contacts=[SoleContact(foot) for foot in FEET],
         manual_params={"uf-qp": MANUAL_UF_QP, "hqp": MANUAL_HQP},
-        controller_options={
-            "uf-qp": {"metric": "minimum-torque", "lam": LAM, "qp_solver": "daqp"},
-            "hqp": {"orders": HQP_ORDERS, "qp_solver": "daqp"},
-            "uf": {"metric": "minimum-torque", "lam": LAM, "bias": "once"},
-        },
+        controller_options=balancing_options(LAM, HQP_ORDERS),
         description="Talos (36 DoF, on both feet): the right hand low and forward past a table's edge, balancing.",
     )

@@ -56,10 +56,46 @@ def import_mujoco() -> Any:
 
 def mujoco_urdf(robot: Robot) -> str:
     """The robot's URDF as MuJoCo reads it here: resolved and locked joints fixed (the copy
-    pybullet loads), without its visual and collision geometry."""
+    pybullet loads), without its visual and collision geometry, every body's inertia positive
+    definite (:func:`solid_inertials`)."""
     with tempfile.TemporaryDirectory() as folder:
         text = resolved_urdf(robot, folder).read_text()
-    return re.sub(r"<visual\b.*?</visual>|<collision\b.*?</collision>", "", text, flags=re.S)
+    return solid_inertials(re.sub(r"<visual\b.*?</visual>|<collision\b.*?</collision>", "", text, flags=re.S))
+
+
+#: The radius of gyration given to a body whose URDF inertia is not positive definite [m].
+POINT_MASS_GYRATION = 1e-3
+
+
+def solid_inertials(text: str) -> str:
+    """``text`` with each ``<inertia>`` that is not positive definite (a point mass: the iCub's
+    ankles and hips give ``ixx = iyy = izz = 0`` with a quarter kilogram) raised to
+    ``mass * POINT_MASS_GYRATION^2`` on each principal axis where it is lower: MuJoCo refuses
+    such a body, Pinocchio takes it as a point mass; the two then differ by that inertia
+    (2.7e-7 kg m^2 on a 0.27 kg body)."""
+
+    def solid(match: re.Match[str]) -> str:
+        block = match.group(0)
+        mass = re.search(r"<mass\b[^>]*value=\"([^\"]+)\"", block)
+        tensor = re.search(r"<inertia\b[^>]*/>", block)
+        if mass is None or tensor is None:
+            return block
+        values = {k: float(v) for k, v in re.findall(r"\b(i[xyz]{2})=\"([^\"]+)\"", tensor.group(0))}
+        inertia = np.array([
+            [values.get("ixx", 0.0), values.get("ixy", 0.0), values.get("ixz", 0.0)],
+            [values.get("ixy", 0.0), values.get("iyy", 0.0), values.get("iyz", 0.0)],
+            [values.get("ixz", 0.0), values.get("iyz", 0.0), values.get("izz", 0.0)],
+        ])  # fmt: skip
+        least = float(mass.group(1)) * POINT_MASS_GYRATION**2
+        moments, axes = np.linalg.eigh(inertia)
+        if least <= 0.0 or moments.min() >= least:
+            return block
+        raised = axes @ np.diag(np.maximum(moments, least)) @ axes.T
+        names = (("ixx", 0, 0), ("ixy", 0, 1), ("ixz", 0, 2), ("iyy", 1, 1), ("iyz", 1, 2), ("izz", 2, 2))
+        new = "<inertia " + " ".join(f'{n}="{float(raised[i, j])!r}"' for n, i, j in names) + " />"
+        return block.replace(tensor.group(0), new, 1)
+
+    return re.sub(r"<inertial\b.*?</inertial>", solid, text, flags=re.S)
 
 
 class MujocoSimulator(Simulator):
@@ -223,7 +259,7 @@ class MujocoSimulator(Simulator):
     def distances(self) -> np.ndarray:
         """Per recorded state, the deepest contact of the cover spheres with each obstacle [m]
         (negative), or ``query_distance`` without contact; shape (states, obstacles)."""
-        return np.asarray(self._log, dtype=float).reshape(-1, len(self.obstacles))
+        return np.asarray(self._log, dtype=float).reshape(len(self._log), len(self.obstacles))
 
     def _record_distances(self) -> None:
         row = [self.query_distance] * len(self.obstacles)

@@ -1,9 +1,10 @@
-"""talos-table learned from its manual profiles, 80 generations, 5 seeds, ``uf-qp`` and ``hqp``:
-reached / fell / collided in Pinocchio and in a MuJoCo replay on a real floor (issue 34).
+"""A mission on two feet (talos-table, icub-stand) learned from its manual profiles, 80
+generations, 5 seeds, ``uf-qp`` and ``hqp``: reached / fell / collided in Pinocchio and in a
+MuJoCo replay on a real floor (issues 34 and 35).
 
 With ``--run`` it runs, for each controller, the commands a user would::
 
-    softprio learn talos-table --controller C --generations 80 --seed 0 --restarts 5 \\
+    softprio learn MISSION --controller C --generations 80 --seed 0 --restarts 5 \\
         --init manual --workers 2 --quiet --out DIR/C
     softprio replay DIR/C/seedK --sim mujoco          # K = 0 ... 4
 
@@ -14,7 +15,8 @@ planned height by more than 5 cm) and collided on a contact of the cover with th
 *accomplished* when the mission's success test holds (feasible, the hand within 2 cm of the goal
 at the end) and, in MuJoCo, the robot stayed up.
 
-    python benchmarks/talos_table.py --runs /tmp/talos-runs --run --json benchmarks/talos_table.json
+    python benchmarks/standing_learn.py --mission talos-table --runs /tmp/talos --run \\
+        --json benchmarks/standing_learn_talos-table.json
 """
 
 from __future__ import annotations
@@ -30,10 +32,10 @@ CONTROLLERS = ("uf-qp", "hqp")
 SEEDS = 5
 
 
-def run(folder: Path, controller: str) -> float:
+def run(folder: Path, mission: str, controller: str) -> float:
     """Learn and replay one controller's five seeds; the learn's wall time [s]."""
     out = folder / controller
-    learn = ["softprio", "learn", "talos-table", "--controller", controller, "--generations", "80"]
+    learn = ["softprio", "learn", mission, "--controller", controller, "--generations", "80"]
     learn += ["--seed", "0", "--restarts", str(SEEDS), "--init", "manual", "--workers", "2", "--quiet"]
     start = time.perf_counter()
     subprocess.run([*learn, "--out", str(out), "--overwrite"], check=True)
@@ -103,16 +105,17 @@ def table(rows: dict[str, list[dict[str, Any]]]) -> str:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--mission", default="talos-table", help="a mission with contacts")
     parser.add_argument("--runs", type=Path, required=True, help="folder of the runs (DIR/C/seedK)")
     parser.add_argument("--run", action="store_true", help="learn and replay first")
     parser.add_argument("--json", type=Path)
     args = parser.parse_args()
-    walls = {c: run(args.runs, c) for c in CONTROLLERS} if args.run else {}
+    walls = {c: run(args.runs, args.mission, c) for c in CONTROLLERS} if args.run else {}
     rows = {c: [outcome(args.runs / c / f"seed{k}") for k in range(SEEDS)] for c in CONTROLLERS}
     text = table(rows)
     print(text)
     if args.json:
-        out = {"mission": "talos-table", "generations": 80, "seeds": SEEDS, "learn_wall_s": walls, "rows": rows}
+        out = {"mission": args.mission, "generations": 80, "seeds": SEEDS, "learn_wall_s": walls, "rows": rows}
         out["table"] = text
         args.json.write_text(json.dumps(out, indent=2) + "\n")
 
