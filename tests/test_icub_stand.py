@@ -25,7 +25,8 @@ def mission():
 
 def test_the_icub_starts_on_both_soles_with_its_legs_free(mission):
     robot = mission.robot
-    assert robot.floating and robot.n_actuated == 32 and "l_knee" in robot.joint_names
+    assert robot.floating and robot.n_actuated == 29 and "l_knee" in robot.joint_names
+    assert "neck_pitch" not in robot.joint_names  # locked: the head is carried
     assert [t.name for t in mission.tasks] == list(TASK_NAMES)
     data = robot.model.createData()
     pin.framesForwardKinematics(robot.model, data, mission.q0)

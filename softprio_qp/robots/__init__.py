@@ -165,6 +165,37 @@ ICUB_ARMATURE = (
 )
 
 
+#: The joints :data:`ICUB_ARMATURE` is given for, in its order.
+_ICUB_UPPER_BODY = (
+    ("torso_pitch", "torso_roll", "torso_yaw")
+    + tuple(
+        f"l_{j}"
+        for j in (
+            "shoulder_pitch",
+            "shoulder_roll",
+            "shoulder_yaw",
+            "elbow",
+            "wrist_prosup",
+            "wrist_pitch",
+            "wrist_yaw",
+        )
+    )
+    + ("neck_pitch", "neck_roll", "neck_yaw")
+    + tuple(
+        f"r_{j}"
+        for j in (
+            "shoulder_pitch",
+            "shoulder_roll",
+            "shoulder_yaw",
+            "elbow",
+            "wrist_prosup",
+            "wrist_pitch",
+            "wrist_yaw",
+        )
+    )
+)
+
+
 def _icub_segments() -> list[tuple[str, tuple[float, ...], tuple[float, ...], float]]:
     """The iCub's cover: capsules on its kinematic chain, in each joint's frame [m]. Lengths are
     the model's joint offsets (upper arm 0.152 m, forearm 0.137 m, neck 0.193 m above the torso
@@ -207,18 +238,26 @@ def _icub() -> Robot:
 ICUB_LEG_ARMATURE = 0.05
 
 
+#: The iCub's neck joints, locked on its feet (:func:`_icub_standing`).
+ICUB_NECK_JOINTS = ("neck_pitch", "neck_roll", "neck_yaw")
+
+
 @register("icub-standing")
 def _icub_standing() -> Robot:
     """The iCub of example-robot-data on its own feet: its root on a free flyer, the 12 leg
-    joints free (32 actuated joints: legs 2 x 6, torso 3, arms 2 x 7, neck 3), the drive inertia
-    :data:`ICUB_LEG_ARMATURE` on the legs and :data:`ICUB_ARMATURE` on the rest. Its cover is
-    built from the URDF's collision meshes, placed upright (:mod:`softprio_qp.robots.collada`):
-    the soles' size is read from the feet's meshes (15.6 x 6.1 cm)."""
+    joints free, the neck locked (29 actuated joints: legs 2 x 6, torso 3, arms 2 x 7), the drive
+    inertia :data:`ICUB_LEG_ARMATURE` on the legs and :data:`ICUB_ARMATURE` on the rest. The
+    neck is locked because the head is only carried here: free, a profile that lets the posture
+    fade lets the light head sag onto its pitch stop (0.524 rad), which the joint-limit bounds
+    hold in Pinocchio and MuJoCo's replay then overshoots by up to 2 mrad. Its cover is built from
+    the URDF's collision meshes, placed upright (:mod:`softprio_qp.robots.collada`): the soles'
+    size is read from the feet's meshes (15.6 x 6.1 cm)."""
     urdf = example_robot_urdf("icub_description/robots/icub.urdf")
-    armature = (ICUB_LEG_ARMATURE,) * len(ICUB_LEG_JOINTS) + ICUB_ARMATURE
+    upper = [a for a, n in zip(ICUB_ARMATURE, _ICUB_UPPER_BODY) if n not in ICUB_NECK_JOINTS]
+    armature = (ICUB_LEG_ARMATURE,) * len(ICUB_LEG_JOINTS) + tuple(upper)
     return from_urdf(
         urdf, name="icub-standing", package_dirs=[example_robot_data_dir()], floating=True,
-        sphere_spacing=0.03, armature=(0.0,) * 6 + armature,
+        locked_joints=ICUB_NECK_JOINTS, sphere_spacing=0.03, armature=(0.0,) * 6 + armature,
     )  # fmt: skip
 
 

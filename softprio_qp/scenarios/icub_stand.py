@@ -5,12 +5,12 @@ Charbonneau et al., Humanoids 2018): standing on both feet, the legs free, reach
 whole body keeps its balance (issue 35). Every constant is here, with why it was chosen.
 
 Robot
-    ``robots.load("icub-standing")``: the iCub of example-robot-data on a free-flyer root, 38
-    degrees of freedom, 32 actuated (legs 2 x 6, torso 3, arms 2 x 7, neck 3), 28.3 kg, its
-    COLLADA meshes upright (:mod:`softprio_qp.robots.collada`). It starts at rest with the legs
-    straight, the arms as in ``icub-table`` (:data:`~softprio_qp.scenarios.icub_table.HOME`:
-    the right forearm raised in front, the left arm out), the base 0.5975 m up so that both
-    soles lie on ``z = 0``. The robot faces ``-x``; ``+y`` is its right.
+    ``robots.load("icub-standing")``: the iCub of example-robot-data on a free-flyer root, 35
+    degrees of freedom, 29 actuated (legs 2 x 6, torso 3, arms 2 x 7; the neck locked), 28.3 kg,
+    its COLLADA meshes upright (:mod:`softprio_qp.robots.collada`). It starts at rest with the
+    legs straight, the arms at :data:`START` (``icub-table``'s: the right forearm raised in
+    front, the left arm out), the base 0.5975 m up so that both soles lie on ``z = 0``. The
+    robot faces ``-x``; ``+y`` is its right.
 
 Contacts
     Both soles (``l_sole``, ``r_sole``), 6-D, 15.6 x 6.1 cm read from the feet's meshes,
@@ -26,7 +26,7 @@ Tasks (4; minimum-jerk references over ``DURATION``)
     1. right hand (``r_hand``) to ``GOAL``;
     2. centre of mass to its start over the soles, ``COM_DROP`` lower;
     3. angular momentum about the CoM damped;
-    4. posture: the 32 actuated joints to the start.
+    4. posture: the 29 actuated joints to the start.
     The gains are :class:`~softprio_qp.scenarios.balancing.BalanceGains`' (the CoM's 40 and the
     momentum's 5 from the authors' BalanceController on two feet).
 
@@ -42,8 +42,8 @@ Controllers
 
 Manual profiles (3 logits per task, centres at 0, 1.25 and 2.5 s)
     ``uf-qp``: talos-table's shape, the hand ramped up (3, 5, 6), the CoM on (4), the momentum
-    (0, -1, -3) and the posture (-4, -7, -9) fading: feasible, the hand 1.25 cm from the goal
-    (constant profiles of 3: 7.6 cm). ``hqp``: its order throughout: 0.2 mm.
+    (0, -1, -3) and the posture (-4, -7, -9) fading: feasible, the hand 1.8 cm from the goal,
+    fitness -0.0761. ``hqp``: its order throughout: 0.2 mm, -0.0662.
 
 Success test
     The hand within 2 cm of ``GOAL`` at the end of a feasible episode; in a MuJoCo replay also
@@ -78,11 +78,16 @@ HQP_ORDERS = [[["centre of mass"], ["right hand"], ["posture", "angular momentum
 MANUAL_HQP = np.full(N_BASIS, -6.0)
 
 
+#: The start posture's arms [rad]: ``icub-table``'s ``HOME`` with the right elbow 0.1 rad off
+#: its stop (1.85 there is 5e-5 rad from it: the joint-limit bounds then push it out at once).
+START = {**HOME, "r_elbow": 1.75}
+
+
 def standing_start(robot: robots.Robot) -> np.ndarray:
-    """The start configuration (nq,): legs straight, the arms at ``HOME``, the base raised so
-    that the lower sole is on ``z = 0``."""
+    """The start configuration (nq,): legs straight, the arms at :data:`START`, the base raised
+    so that the lower sole is on ``z = 0``."""
     q0 = pin.neutral(robot.model)
-    for name, value in HOME.items():
+    for name, value in START.items():
         q0[robot.model.joints[robot.model.getJointId(name)].idx_q] = value
     data = robot.model.createData()
     pin.framesForwardKinematics(robot.model, data, q0)
