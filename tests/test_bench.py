@@ -410,3 +410,17 @@ def test_a_labelled_entry_is_its_own_row_and_an_evaluation_hides_no_pair():
     assert [s.controller for s in standings(rows)["m"]] == ["uf [lam300]", "uf", "uf-qp"]
     ks = [{"scenario": "m", "a": "uf (cmaes, manual)", "b": "uf-qp (cmaes, manual)", "p_value": 0.1}]
     assert pairwise_p_values(rows, ks, "m") == {"uf vs uf-qp (manual)": 0.1}
+
+
+def test_a_mission_on_contacts_replays_on_mujocos_floor_and_counts_falls(tmp_path):
+    suite = tmp_path / "stand.json"
+    suite.write_text(json.dumps({"name": "stand", "restarts": 1, "generations": 1, "entries": [
+        {"scenario": "talos-table", "controller": "hqp", "optimizer": "none"},
+    ]}))  # fmt: skip
+    result = bench.run(bench.load_suite(suite), backend="numpy", out=tmp_path / "out", timing_repeats=1)
+    [row] = result.rows
+    run = row["runs"][0]
+    assert "pybullet_reached" not in run and run["mujoco_reached"] and not run["mujoco_fell"] and not run["fell"]
+    assert row["fell_fraction"] == 0.0 and row["mujoco_fell_fraction"] == 0.0 and row["mujoco_reached_fraction"] == 1.0
+    table = (tmp_path / "out" / "table.md").read_text()
+    assert "| fell | fell in MuJoCo |" in table and "reached in MuJoCo" in table

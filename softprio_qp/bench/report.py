@@ -153,12 +153,13 @@ class BenchResult:
     def _mission_table(self, mission: str) -> list[str]:
         rows = [row for row in self.rows if row["scenario"] == mission]
         mujoco = any(not math.isnan(row.get("mujoco_reached_fraction", float("nan"))) for row in rows)
-        columns = _COLUMNS + (_MUJOCO_COLUMNS if mujoco else ())
+        standing = any(not math.isnan(row.get("fell_fraction", float("nan"))) for row in rows)
+        columns = _COLUMNS + (_MUJOCO_COLUMNS if mujoco else ()) + (_STANDING_COLUMNS if standing else ())
         lines = [
             "| " + " | ".join(columns) + " |",
             "|" + "|".join("---" if c in _TEXT_COLUMNS else "---:" for c in columns) + "|",
         ]
-        lines += ["| " + " | ".join(_cells(row, mujoco)) + " |" for row in rows]
+        lines += ["| " + " | ".join(_cells(row, mujoco, standing)) + " |" for row in rows]
         tests = [t for t in self.ks if t["scenario"] == mission]
         if tests:
             lines += ["", "| scenario | a | b | K-S statistic | p-value |", "|---|---|---|---:|---:|"]
@@ -210,6 +211,8 @@ _NUMERIC = (
     "mujoco_feasible_fraction",
     "mujoco_reached_fraction",
     "mujoco_path_rms_max_m",
+    "fell_fraction",
+    "mujoco_fell_fraction",
 )
 
 _TEXT_COLUMNS = ("scenario", "controller", "optimizer", "init")
@@ -235,6 +238,9 @@ _COLUMNS = (
 )
 #: The columns of a bench that also replayed in MuJoCo (``--replay-sims pybullet,mujoco``).
 _MUJOCO_COLUMNS = ("reached in MuJoCo", "MuJoCo path RMS [mm]")
+#: On a mission with contacts: the runs that fell (Pinocchio's reason ``fall``; in MuJoCo, a sole
+#: moved more than 1 cm or the base 5 cm from its planned height).
+_STANDING_COLUMNS = ("fell", "fell in MuJoCo")
 
 
 def plus_minus(mean: float, std: float) -> str:
@@ -250,13 +256,15 @@ def _scaled(value: float, factor: float, digits: int) -> str:
     return "-" if value is None or math.isnan(value) else f"{value * factor:.{digits}f}"
 
 
-def _cells(row: dict[str, Any], mujoco: bool = False) -> list[str]:
+def _cells(row: dict[str, Any], mujoco: bool = False, standing: bool = False) -> list[str]:
     extra = []
     if mujoco:
         extra = [
             _percent(row.get("mujoco_reached_fraction", float("nan"))),
             _scaled(row.get("mujoco_path_rms_max_m", float("nan")), 1000.0, 2),
         ]
+    if standing:
+        extra += [_percent(row.get(key, float("nan"))) for key in ("fell_fraction", "mujoco_fell_fraction")]
     return [
         row["scenario"],
         controller_name(row),
@@ -341,8 +349,11 @@ def _summarise(entry: Entry, all_runs: list[dict[str, Any]], step_us: float) -> 
 
 
 def _mujoco_columns(runs: list[dict[str, Any]]) -> dict[str, float]:
-    """The MuJoCo replay's fractions and path gap of an entry's runs (NaN without a MuJoCo replay)."""
+    """The MuJoCo replay's fractions and path gap of an entry's runs (NaN without a MuJoCo replay),
+    and on contacts the share of runs that fell in Pinocchio and in MuJoCo (NaN elsewhere)."""
     return {
+        "fell_fraction": _mean([r["fell"] for r in runs if "fell" in r]),
+        "mujoco_fell_fraction": _mean([r["mujoco_fell"] for r in runs if "mujoco_fell" in r]),
         "mujoco_feasible_fraction": _mean([r["mujoco_feasible"] for r in runs if "mujoco_feasible" in r]),
         "mujoco_reached_fraction": _mean([r["mujoco_reached"] for r in runs if "mujoco_reached" in r]),
         "mujoco_path_rms_max_m": _max(

@@ -84,6 +84,7 @@ def _episode_checks(
     checks: dict[str, Any] = {}
     if done is not None and done.steps < scenario.n_steps:
         done = None  # stopped at a violation: the rest of the episode is still to run
+    replay = _replay_sims(scenario, replay)
     if replay:  # its Pinocchio run is the whole episode: no second rollout for the checks
         episode = done
         for sim in replay:
@@ -100,7 +101,17 @@ def _episode_checks(
     if scenario.goal_points is not None:
         checks["final_distance_m"] = scenario.miss(episode.end_effector)
         checks["reached"] = scenario.reached(episode.feasible, episode.end_effector)
+    if scenario.contacts:
+        checks["fell"] = episode.reason == "fall"
     return bool(episode.margins.get("collision", np.inf) >= 0.0), checks
+
+
+def _replay_sims(scenario: Any, replay: Sequence[str]) -> tuple[str, ...]:
+    """The simulators a run of ``scenario`` replays in: a mission on contacts replays on
+    MuJoCo's floor instead of pybullet (which has no floor contact)."""
+    if not scenario.contacts or not replay:
+        return tuple(replay)
+    return tuple(dict.fromkeys("mujoco" if sim == "pybullet" else sim for sim in replay))
 
 
 def _replay_record(
@@ -115,12 +126,15 @@ def _replay_record(
     report = replay(scenario, entry.controller, params, controller_options=options, reference=reference, sim=sim)
     feasible = bool(report.replay.feasible and not report.replay_collides)
     contact = "mesh contact" if sim == "pybullet" else "cover contact"
+    stayed_up = report.standing is None or report.standing.stayed_up
     record = {
         f"{sim}_feasible": feasible,
         f"{sim}_reason": report.replay.reason or (contact if report.replay_collides else None),
         f"{sim}_path_rms_m": report.path_rms_m,
-        f"{sim}_reached": scenario.reached(feasible, report.replay.end_effector),
+        f"{sim}_reached": scenario.reached(feasible, report.replay.end_effector) and stayed_up,
     }
+    if report.standing is not None:  # on contacts: whether the robot fell in the replay
+        record[f"{sim}_fell"] = not stayed_up
     return record, report.reference
 
 

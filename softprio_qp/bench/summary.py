@@ -49,8 +49,9 @@ def label(row: dict[str, Any]) -> str:
 
 def accomplished(run: dict[str, Any]) -> bool:
     """Whether a run accomplished its mission: reached (and feasible) in Pinocchio, and in its
-    pybullet replay when it had one."""
-    return bool(run.get("reached")) and bool(run.get("pybullet_reached", True))
+    pybullet replay when it had one (a mission on contacts: its MuJoCo replay, standing)."""
+    replayed = run.get("pybullet_reached", run.get("mujoco_reached", True) if "fell" in run else True)
+    return bool(run.get("reached")) and bool(replayed)
 
 
 def _runs(row: dict[str, Any]) -> list[dict[str, Any]]:
