@@ -251,14 +251,18 @@ def test_per_step_costs_are_the_fastest_of_interleaved_rounds():
 def test_the_standard_suite_is_every_mission_by_every_controller_from_both_starts():
     standard = bench.get_suite("standard")
     missions = {e.scenario for e in standard.entries}
-    assert missions == {"jaco-wall", "kuka-table", "icub-table", "panda-shelf", "ur5-via", "iiwa-ball"}
+    standing = {"talos-table", "icub-stand"}
+    assert missions == {"jaco-wall", "kuka-table", "icub-table", "panda-shelf", "ur5-via", "iiwa-ball"} | standing
     for mission in missions:
         mine = [e for e in standard.entries if e.scenario == mission]
         assert {e.controller for e in mine} == {"uf", "uf-qp", "ghc", "hqp"}
         for controller in ("uf", "hqp"):
             random, manual = STANDARD_FEWER.get((mission, controller), (10, 5))
             seeds = sorted((e.init, e.restarts) for e in mine if e.controller == controller)
-            assert seeds == [("manual", manual), ("random", random)]
+            if mission in standing and controller == "uf":  # no manual profile on two feet
+                assert seeds == [("random", random)]
+            else:
+                assert seeds == [("manual", manual), ("random", random)]
     assert STANDARD_FEWER[("icub-table", "hqp")] == (1, 1)  # the few cells that cost minutes per learn
     assert standard.generations == 80
     assert {(e.init, e.optimizer) for e in standard.entries} == {("random", "cmaes-constrained"), ("manual", "cmaes")}

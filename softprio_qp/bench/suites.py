@@ -37,6 +37,8 @@ _SIGMA = {
     "panda-shelf": 1.5,
     "ur5-via": 1.5,
     "iiwa-ball": 0.5,
+    "talos-table": 0.5,
+    "icub-stand": 0.5,
 }
 #: The standard benchmark's missions and their controllers (``softprio bench standard``).
 STANDARD_CONTROLLERS = ("uf", "uf-qp", "ghc", "hqp")
@@ -47,6 +49,8 @@ STANDARD_MISSIONS: dict[str, tuple[str, ...]] = {
     "panda-shelf": STANDARD_CONTROLLERS,
     "ur5-via": STANDARD_CONTROLLERS,
     "iiwa-ball": STANDARD_CONTROLLERS,
+    "talos-table": STANDARD_CONTROLLERS,
+    "icub-stand": STANDARD_CONTROLLERS,
 }
 #: Cells of the standard benchmark learned fewer times than the rest: ``(random, manual)``
 #: seeds. An 80-generation icub-table learn on one core took 183 s with ``ghc`` and 272 s with
@@ -55,6 +59,10 @@ STANDARD_MISSIONS: dict[str, tuple[str, ...]] = {
 STANDARD_FEWER: dict[tuple[str, str], tuple[int, int]] = {
     ("icub-table", "ghc"): (4, 2),
     ("icub-table", "hqp"): (1, 1),
+    # on two feet (numpy backend: contacts have no compiled form yet), hqp's four QPs per step:
+    # 64 s per 80-generation learn on talos-table, 93 s on icub-stand (benchmarks/standing_learn_*.json)
+    ("talos-table", "hqp"): (2, 2),
+    ("icub-stand", "hqp"): (2, 2),
 }
 
 
@@ -234,12 +242,17 @@ def _standard_entries(
     """Every controller on every mission, learned ``random`` times from random starts and
     ``manual`` times from the mission's manual profile (or as many as ``fewer`` gives the cell;
     an entry of no seeds is left out), each start with its optimiser (:data:`STANDARD_OPTIMIZER`)."""
+    from .. import scenarios
+
     entries = []
     for mission in missions:
         sigma = _SIGMA.get(mission, 0.5)
+        scenario = scenarios.make(mission)
         for controller in STANDARD_MISSIONS[mission]:
             counts = (fewer or {}).get((mission, controller), (random, manual))
             for init, seeds in zip(("random", "manual"), counts, strict=True):
+                if init == "manual" and scenario.manual_for(controller) is None:
+                    continue  # no manual profile for it (uf and ghc on two feet): random starts only
                 if seeds:
                     entries.append(Entry(mission, controller, STANDARD_OPTIMIZER[init], init, sigma, restarts=seeds))
     return tuple(entries)
@@ -248,10 +261,11 @@ def _standard_entries(
 def _standard_suites() -> dict[str, Suite]:
     standard = Suite(
         "standard",
-        "the standard benchmark: jaco-wall, kuka-table, icub-table, panda-shelf, ur5-via and "
-        "iiwa-ball x uf, uf-qp, ghc and hqp, each learned from 10 random starts (cmaes-constrained) "
-        "and 5 times from its manual profile (cmaes; icub-table's ghc 4 + 2, its hqp 1 + 1), "
-        "80 generations, compiled",
+        "the standard benchmark: jaco-wall, kuka-table, icub-table, panda-shelf, ur5-via, "
+        "iiwa-ball and, on two feet, talos-table and icub-stand x uf, uf-qp, ghc and hqp, each "
+        "learned from 10 random starts (cmaes-constrained) and 5 times from its manual profile "
+        "(cmaes; icub-table's ghc 4 + 2, its hqp 1 + 1; on two feet hqp 2 + 2, and no manual "
+        "start for uf and ghc, which have none there), 80 generations, compiled where it can",
         _standard_entries(tuple(STANDARD_MISSIONS), random=10, manual=5, fewer=STANDARD_FEWER),
         restarts=10,
         generations=80,
