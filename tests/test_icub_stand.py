@@ -27,6 +27,12 @@ def test_the_icub_starts_on_both_soles_with_its_legs_free(mission):
     robot = mission.robot
     assert robot.floating and robot.n_actuated == 29 and "l_knee" in robot.joint_names
     assert "neck_pitch" not in robot.joint_names  # locked: the head is carried
+    from softprio_qp.robots import ICUB_ARMATURE, ICUB_LEG_ARMATURE, load
+
+    fixed = load("icub").joint_names  # ICUB_ARMATURE's order: the drives keep their inertia
+    armature = dict(zip(robot.joint_names, robot.model.armature))
+    assert all(armature[n] == a for n, a in zip(fixed, ICUB_ARMATURE) if n in armature)
+    assert armature["l_knee"] == ICUB_LEG_ARMATURE
     assert [t.name for t in mission.tasks] == list(TASK_NAMES)
     data = robot.model.createData()
     pin.framesForwardKinematics(robot.model, data, mission.q0)

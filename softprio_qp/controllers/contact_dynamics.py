@@ -40,6 +40,7 @@ class ContactDynamics:
         F: ``d f / d tau`` (n_f, n_act).
         f0: The wrenches at zero torque (n_f,).
         select: ``S^T`` (nv, n_act): the actuated joints' columns of the identity.
+        minv_select: ``M^-1 S^T`` (nv, n_act), from the same solve (the UF metrics read it).
     """
 
     B: np.ndarray
@@ -47,6 +48,7 @@ class ContactDynamics:
     F: np.ndarray
     f0: np.ndarray
     select: np.ndarray
+    minv_select: np.ndarray
 
     def torques(self, tau: np.ndarray) -> np.ndarray:
         """The generalized torques ``S^T tau`` (nv,) of actuated torques ``tau``."""
@@ -72,4 +74,4 @@ def contact_dynamics(kin: Kinematics, jacobian: np.ndarray, drift: np.ndarray) -
         raise SimulationDiverged("the contacts' inverse inertia J_c M^-1 J_c^T is singular", step=-1) from None
     F = -cho_solve(factor, jacobian @ minv_s)
     f0 = cho_solve(factor, jacobian @ minv_h - drift)
-    return ContactDynamics(minv_s + minv_jt @ F, minv_jt @ f0 - minv_h, F, f0, select)
+    return ContactDynamics(minv_s + minv_jt @ F, minv_jt @ f0 - minv_h, F, f0, select, minv_s)

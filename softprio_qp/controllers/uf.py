@@ -47,7 +47,7 @@ from ..symbolic import SymbolicKinematics, cholesky_solve, smallest_eigenvalue
 from ..symbolic_qp import SymbolicQP
 from ..tasks import Task
 from .base import Controller, register
-from .contact_dynamics import contact_dynamics
+from .contact_dynamics import ContactDynamics, contact_dynamics
 from .contact_qp import ContactQP
 
 METRICS = {
@@ -194,7 +194,7 @@ class UFController(Controller):
         dyn = contact_dynamics(kin, *self._contact.jacobian_and_drift(kin))
         A, b = terms.A, terms.b
         mapped = A @ dyn.B  # every task's M_i = A_i B, stacked
-        metric = self._actuated_metric(kin, dyn.select)
+        metric = self._actuated_metric(dyn)
         n_inv_mt = mapped.T if metric is None else cho_solve(metric, mapped.T)  # N^-1 M_i^T
         gram = (mapped @ n_inv_mt) * self._mask  # block diagonal: one M_i N^-1 M_i^T per task
         if self.adaptive:
@@ -208,12 +208,12 @@ class UFController(Controller):
             tau = tau + np.linalg.lstsq(dyn.B, -dyn.c, rcond=None)[0]
         return dyn.torques(tau)
 
-    def _actuated_metric(self, kin: Kinematics, select: np.ndarray) -> Any:
+    def _actuated_metric(self, dyn: ContactDynamics) -> Any:
         """The Cholesky factor of ``S N S^T`` on the actuated torques, ``None`` for ``N = I``."""
         if self.metric == "minimum-torque":
             return None
-        minv_s = kin.solve_inertia(select)
-        metric = select.T @ minv_s if self.metric == "operational-space" else minv_s.T @ minv_s
+        minv_s = dyn.minv_select
+        metric = dyn.select.T @ minv_s if self.metric == "operational-space" else minv_s.T @ minv_s
         return cho_factor(metric)
 
     def _adaptive_inv_lam(self, gram: np.ndarray) -> np.ndarray:

@@ -165,34 +165,13 @@ ICUB_ARMATURE = (
 )
 
 
+_ICUB_ARM = ("shoulder_pitch", "shoulder_roll", "shoulder_yaw", "elbow", "wrist_prosup", "wrist_pitch", "wrist_yaw")
 #: The joints :data:`ICUB_ARMATURE` is given for, in its order.
 _ICUB_UPPER_BODY = (
     ("torso_pitch", "torso_roll", "torso_yaw")
-    + tuple(
-        f"l_{j}"
-        for j in (
-            "shoulder_pitch",
-            "shoulder_roll",
-            "shoulder_yaw",
-            "elbow",
-            "wrist_prosup",
-            "wrist_pitch",
-            "wrist_yaw",
-        )
-    )
+    + tuple(f"l_{j}" for j in _ICUB_ARM)
     + ("neck_pitch", "neck_roll", "neck_yaw")
-    + tuple(
-        f"r_{j}"
-        for j in (
-            "shoulder_pitch",
-            "shoulder_roll",
-            "shoulder_yaw",
-            "elbow",
-            "wrist_prosup",
-            "wrist_pitch",
-            "wrist_yaw",
-        )
-    )
+    + tuple(f"r_{j}" for j in _ICUB_ARM)
 )
 
 
