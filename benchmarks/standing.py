@@ -9,10 +9,13 @@ centre of mass, angular momentum and posture tasks, torque and joint bounds), th
 * ``robot-step``: the whole step, the dynamics pass, the controller, the constrained dynamics of
   the simulator and the contact checks, the constraint log.
 
-Both on the numpy backend (contacts have no compiled form yet), one core. For scale, TSID 1.10
-takes about 220 us per control step from Python on this kind of machine for a Talos with two
-6-D sole contacts, CoM, hand and posture tasks (issue 34; TSID is not on PyPI, so it is not run
-here). The size of ``uf-qp``'s QP is printed beside it.
+Both on the numpy backend, one core. Then ``uf-qp``'s compiled control step (the floating base's
+kinematics and dynamics, the task rows and the contact QP in generated C, DAQP in it) at every
+state of the same episode, called through ``ctypes``: its torques against the numeric ones, its
+cost, and the cost of the step up to its QP. For scale, TSID 1.10 takes about 220 us per control
+step from Python on this kind of machine for a Talos with two 6-D sole contacts, CoM, hand and
+posture tasks (issue 34; TSID is not on PyPI, so it is not run here). The size of ``uf-qp``'s QP
+is printed beside it.
 
     python benchmarks/standing.py --json benchmarks/standing.json
 """
@@ -20,20 +23,30 @@ here). The size of ``uf-qp``'s QP is printed beside it.
 from __future__ import annotations
 
 import argparse
+import ctypes
 import json
 import platform
+import tempfile
 import time
 from pathlib import Path
 from typing import Any
 
+import casadi as ca
 import numpy as np
 
 from softprio_qp import scenarios
+from softprio_qp.compiled.build import build_library
+from softprio_qp.compiled.control import ControlGraph
 from softprio_qp.controllers.contact_qp import ContactQP
+from softprio_qp.controllers.qp_solvers import DaqpQP
 from softprio_qp.problem import Problem
 from softprio_qp.rollout import RolloutEngine
+from softprio_qp.symbolic import SymbolicKinematics, SymbolicRobot, theta_of
+from softprio_qp.testing import prepare_step
 
 MISSION = "talos-table"
+#: The controllers whose control step compiles on contacts.
+COMPILED = ("uf-qp",)
 
 
 class _Timed:
@@ -77,6 +90,131 @@ def time_controller(controller: str, repeats: int) -> dict[str, Any]:
     return row
 
 
+class _CompiledStep:
+    """A generated control step called through its C interface (``ctypes``, the buffers set up
+    once): what one call costs in C, without CasADi's Python layer."""
+
+    def __init__(self, library: Path, name: str, sizes: list[int]) -> None:
+        lib = ctypes.CDLL(str(library))
+        self.fn = getattr(lib, name)
+        counts = [ctypes.c_longlong() for _ in range(4)]  # casadi_int: long long
+        getattr(lib, f"{name}_work")(*[ctypes.byref(c) for c in counts])
+        n_arg, n_res, n_iw, n_w = (c.value for c in counts)
+        getattr(lib, f"{name}_incref")()
+        self.mem = getattr(lib, f"{name}_checkout")()
+        self.inputs = [np.zeros(n) for n in sizes]
+        self.u = np.zeros(2 * 64)
+        self.failed = np.zeros(1)
+        double_p = ctypes.POINTER(ctypes.c_double)
+        self.arg = (double_p * n_arg)(*[x.ctypes.data_as(double_p) for x in self.inputs])
+        outputs = [self.u.ctypes.data_as(double_p), self.failed.ctypes.data_as(double_p)][:n_res]
+        self.res = (double_p * n_res)(*outputs)
+        self.iw = (ctypes.c_longlong * max(1, n_iw))()
+        self.w = (ctypes.c_double * max(1, n_w))()
+
+    def __call__(self, *values: np.ndarray) -> np.ndarray:
+        for buffer, value in zip(self.inputs, values):
+            buffer[:] = value
+        if self.fn(self.arg, self.res, self.iw, self.w, self.mem) != 0:
+            raise RuntimeError("the compiled step returned an error")
+        return self.u
+
+
+def time_compiled(controller: str, repeats: int, optimise: str) -> dict[str, Any]:
+    """The compiled control step, as the compiled rollout builds it (DAQP's workspace set up at
+    each solve), at every state of the manual profile's numeric episode: its torques against the
+    numeric ones, and the median microseconds of one call over ``repeats`` passes (a ``ctypes``
+    call's own cost included, measured beside it), and of the step up to its QP alone
+    (``qp_data_us``: the rest is DAQP's). The C export keeps DAQP's workspace between calls
+    instead; that patch does not hold this QP yet (its second solve fails: issue 34)."""
+    problem = Problem.of(MISSION, controller)
+    engine = RolloutEngine(Problem.of(MISSION, controller))
+    run, params = engine.run("manual"), engine.resolve_params("manual")
+    graph = ControlGraph(problem)
+    function, with_qp = graph.control_function()
+    with tempfile.TemporaryDirectory() as cache:
+        library, _, seconds = build_library([function], "standing_step", Path(cache), optimise, with_qp)
+        step = _CompiledStep(library, function.name(), [function.size1_in(i) for i in range(4)])
+        robot, nv = problem.scenario.robot, problem.scenario.robot.nv
+        states = [np.concatenate([theta_of(robot, run.q[k]), run.qd[k]]) for k in range(run.steps)]
+        error = max(
+            float(np.abs(step(x, graph.data[:, k], params, graph.param_values)[:nv] - run.u[k]).max())
+            for k, x in enumerate(states)
+        )
+        passes, numeric = [], []
+        for _ in range(repeats):  # the numeric step timed in turn with it: their ratio is the figure
+            start = time.perf_counter()
+            for k, x in enumerate(states):
+                step(x, graph.data[:, k], params, graph.param_values)
+            passes.append((time.perf_counter() - start) / len(states))
+            numeric.append(time_controller(controller, 1)["controller_us"])
+        null = _ctypes_call_cost(step, states[0], graph, params)
+        data_fn = _qp_data_function(graph)
+        data_lib, _, _ = build_library([data_fn], "standing_qp_data", Path(cache), optimise)
+        data = _CompiledStep(data_lib, data_fn.name(), [data_fn.size1_in(i) for i in range(4)])
+        data.u = np.zeros(data_fn.size1_out(0))
+        data.res[0] = data.u.ctypes.data_as(ctypes.POINTER(ctypes.c_double))
+        data_passes = []
+        for _ in range(repeats):
+            start = time.perf_counter()
+            for k, x in enumerate(states):
+                data(x, graph.data[:, k], params, graph.param_values)
+            data_passes.append((time.perf_counter() - start) / len(states))
+    row = {
+        "step_us": 1e6 * float(np.median(passes)),
+        "numeric_step_us": float(np.median(numeric)),
+        "qp_data_us": 1e6 * float(np.median(data_passes)),
+        "daqp_python_us": _daqp_python_us(engine, run, params),
+        "ctypes_call_us": 1e6 * null,
+        "max_abs_torque_error_Nm": error,
+        "compile_s": seconds,
+        "flags": optimise,
+    }
+    print(controller, "compiled", {k: round(v, 3) if isinstance(v, float) else v for k, v in row.items()}, flush=True)
+    return row
+
+
+def _qp_data_function(graph: ControlGraph) -> ca.Function:
+    """``(state, d, pi, p) -> QP data``: the step up to its QP (the kinematics and dynamics, the
+    task rows, the QP's matrices and bounds, flattened), without DAQP."""
+    n = graph.n_config
+    state, d = ca.SX.sym("state", n + graph.nv), ca.SX.sym("d", graph.data.shape[0])
+    pi, p = ca.SX.sym("pi", graph.n_params), ca.SX.sym("p", graph.n_p)
+    skin = SymbolicKinematics(SymbolicRobot(graph.robot), state[:n], state[n:])
+    _, qp = graph.symbolic_control(skin, d, pi, p)
+    flat = ca.vertcat(*[ca.vec(x) for x in skin.substitute(qp.problems[0].inputs)])
+    return ca.Function("standing_qp_data", [state, d, pi, p], [flat], {"cse": True})
+
+
+def _daqp_python_us(engine: RolloutEngine, run: Any, params: np.ndarray, step: int = 50) -> float:
+    """Microseconds of one cold DAQP solve (PyPI's ``daqp``, its setup included) of the step's QP
+    at ``step`` of the episode, as the numeric controller states it."""
+    prepare_step(engine, run.q[step], run.qd[step], step)
+    alpha = engine.priorities.profile(params, engine.times)[step]
+    problem = engine.controller.stated_contact_qp(engine.kin, engine.stack, alpha)
+    solver = DaqpQP(problem[0].shape[0], problem[2].shape[0])
+    times = []
+    for _ in range(7):
+        start = time.perf_counter()
+        for _ in range(100):
+            solver._sense[:] = 0  # cold, as the generated code starts
+            solver.solve(*problem)
+        times.append((time.perf_counter() - start) / 100)
+    return 1e6 * float(np.median(times))
+
+
+def _ctypes_call_cost(step: _CompiledStep, state: np.ndarray, graph: ControlGraph, params: np.ndarray) -> float:
+    """Seconds of the Python side of one call (copying the inputs, ``ctypes``' own call) without
+    the step: a C function of no work (``abs``) called the same way."""
+    libc, values = ctypes.CDLL(None), (state, graph.data[:, 0], params, graph.param_values)
+    calls, start = 2000, time.perf_counter()
+    for _ in range(calls):
+        for buffer, value in zip(step.inputs, values):
+            buffer[:] = value
+        libc.abs(-1)
+    return (time.perf_counter() - start) / calls
+
+
 def qp_size() -> dict[str, int]:
     """Variables, equality and inequality rows of ``uf-qp``'s step QP on the mission."""
     mission = scenarios.make(MISSION)
@@ -96,6 +234,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=7)
     parser.add_argument("--json", type=Path)
+    parser.add_argument("--optimise", default="-O3", help="the C compiler's optimisation flag")
     args = parser.parse_args()
     out = {
         "mission": MISSION,
@@ -105,6 +244,7 @@ def main() -> None:
         "tsid_reference_us": 220.0,
         "uf_qp_size": qp_size(),
         "controllers": {c: time_controller(c, args.repeats) for c in ("uf-qp", "hqp")},
+        "compiled": {c: time_compiled(c, args.repeats, args.optimise) for c in COMPILED},
     }
     print(json.dumps(out["uf_qp_size"]))
     if args.json:

@@ -20,6 +20,7 @@ from .errors import SimulationDiverged
 from .robots import Robot
 
 _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+_LOCAL = pin.ReferenceFrame.LOCAL
 T = TypeVar("T")
 
 
@@ -191,6 +192,18 @@ class Kinematics:
             acc = pin.getFrameClassicalAcceleration(self.model, self.data, frame_id, _LWA)
             a = self._bias_acc[frame_id] = acc.vector
         return a
+
+    def frame_local_jacobian(self, frame_id: int) -> np.ndarray:
+        """Jacobian of the frame in its own frame (Pinocchio's ``LOCAL``), shape (6, nv), linear
+        rows first: what a contact's wrench, in the contact's frame, acts through."""
+        return cast("np.ndarray", pin.getFrameJacobian(self.model, self.data, frame_id, _LOCAL))
+
+    def frame_local_drift(self, frame_id: int, classical: bool) -> np.ndarray:
+        """The frame's acceleration at ``qdd = 0`` in its own frame, shape (6,): the spatial one
+        (what a 6-D contact holds at zero), or with ``classical`` the origin's classical
+        acceleration in the linear rows (what a point contact holds)."""
+        get = pin.getFrameClassicalAcceleration if classical else pin.getFrameAcceleration
+        return cast("np.ndarray", get(self.model, self.data, frame_id, _LOCAL).vector)
 
     # -- the whole body ----------------------------------------------------------------------
     def com_position(self) -> np.ndarray:

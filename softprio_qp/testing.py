@@ -35,6 +35,7 @@ import pinocchio as pin
 from .errors import ConfigurationError, SoftPrioError
 from .kinematics import Kinematics
 from .robots import Robot
+from .symbolic import theta_of
 
 #: Relative agreement of a controller's torques with those of its stated QP's optimum found by
 #: another solver: measured 1e-9 to 4e-8 (``uf-qp``) and up to 1e-6 (``ghc``, whose reduced
@@ -187,10 +188,10 @@ def _symbolic_rows(task: Any, robot: Robot) -> Any:
 
     from .symbolic import SymbolicKinematics, SymbolicRobot
 
-    nv, width = robot.nv, task.ref_size + 2 * task.dim
-    theta, qd, ref = ca.SX.sym("theta", nv), ca.SX.sym("qd", nv), ca.SX.sym("ref", width)
+    nv, width, sym = robot.nv, task.ref_size + 2 * task.dim, SymbolicRobot(robot)
+    theta, qd, ref = ca.SX.sym("theta", sym.n_config), ca.SX.sym("qd", nv), ca.SX.sym("ref", width)
     kp, kd = ca.SX.sym("kp", task.dim), ca.SX.sym("kd", task.dim)
-    skin = SymbolicKinematics(SymbolicRobot(robot), theta, qd)
+    skin = SymbolicKinematics(sym, theta, qd)
     rows = skin.substitute(list(task.symbolic_terms(skin, ref, kp, kd)))
     return ca.Function("rows", [theta, qd, ref, kp, kd], rows)
 
@@ -202,7 +203,7 @@ def _check_twin(
     kin = Kinematics(robot)
     kin.update(q, qd)
     A, b = task.terms(kin, 1)
-    A_s, b_s = (np.asarray(v) for v in rows(robot.joint_angles(q), qd, task.ref[1], task.kp, task.kd))
+    A_s, b_s = (np.asarray(v) for v in rows(theta_of(robot, q), qd, task.ref[1], task.kp, task.kd))
     error = max(_relative(A_s, A), _relative(b_s.ravel(), b))
     report.book("symbolic rows", error, TWIN_TOLERANCE, where)
 
@@ -328,7 +329,7 @@ def _control_graph(problem: Any) -> Any:
     """The controller's symbolic step of ``problem`` with its function, or ``None`` without one."""
     from .compiled.control import ControlGraph, supports
 
-    if supports(problem) is not None:
+    if supports(problem, rollout=False) is not None:
         return None
     graph = ControlGraph(problem)
     return graph, graph.control_function("check")[0]
@@ -336,7 +337,7 @@ def _control_graph(problem: Any) -> Any:
 
 def _symbolic_torques(graph: Any, q: np.ndarray, qd: np.ndarray, step: int, params: np.ndarray) -> np.ndarray:
     graph, function = graph
-    state = np.concatenate([graph.robot.joint_angles(q), qd])
+    state = np.concatenate([theta_of(graph.robot, q), qd])
     graph.controller.reset(graph.robot, graph.tasks, graph.scenario.dt)
     u = function(state, graph.data[:, step], params, graph.param_values)[0]
     return np.asarray(u).ravel()

@@ -82,11 +82,16 @@ class StepKinematics(Protocol[M]):
     def frame_bias_acceleration(self, frame_id: int) -> M:
         """``Jdot qd`` of the frame (6,)."""
 
+    def frame_local_jacobian(self, frame_id: int) -> M:
+        """The frame's Jacobian in its own frame (6, nv), linear rows first."""
+
+    def frame_local_drift(self, frame_id: int, classical: bool) -> M:
+        """The frame's spatial (or ``classical``) acceleration at ``qdd = 0``, in its own frame (6,)."""
+
 
 class WholeBody(StepKinematics[M], Protocol[M]):
     """A step's kinematics that also knows the whole body: its centre of mass and centroidal
-    momentum (the numeric :class:`~softprio_qp.kinematics.Kinematics`; the compiled form does not
-    yet)."""
+    momentum (both forms)."""
 
     def com_position(self) -> M:
         """World position of the centre of mass (3,) [m]."""

@@ -267,5 +267,5 @@ def test_the_balance_tasks_rows_are_the_rates_of_their_values(talos):
         predicted = task.jacobian(kin) @ qdd + task.drift(kin)
         assert predicted == pytest.approx(_path_rate(robot, q0, qd, qdd, value), abs=1e-5)
     assert momentum.error(kin) == pytest.approx(np.zeros(3))  # a rate task: no position error
-    # neither has a compiled form yet, and each says why (the casadi backend falls back to numpy)
-    assert "centre of mass" in com.symbolic_form() and "momentum" in momentum.symbolic_form()
+    # both have a symbolic form (tests/test_symbolic_floating.py holds its terms to Pinocchio's)
+    assert com.symbolic_form() is None and momentum.symbolic_form() is None

@@ -147,11 +147,15 @@ def test_a_controller_that_cannot_stand_says_so(talos):
         RolloutEngine(Problem.of(_standing(robot, q0), Plain()))
 
 
-def test_contacts_keep_a_problem_on_the_numpy_backend(talos):
+def test_contacts_take_the_compiled_backend_where_the_controller_compiles_on_them(talos):
     from softprio_qp.compiled.control import supports
+    from softprio_qp.evaluation import resolve_backend
 
     robot, q0 = talos
-    assert "contacts" in supports(Problem.of(_standing(robot, q0), "uf-qp"))
+    assert supports(Problem.of(_standing(robot, q0), "uf-qp")) is None
+    closed_form = Problem.of(_standing(robot, q0), "uf")  # stands on contacts, numerically only
+    assert "no compiled form on contacts" in supports(closed_form)
+    assert resolve_backend("auto", closed_form)[0] == "numpy"
 
 
 def test_hqp_on_contacts_meets_each_level_as_a_general_solver_does(talos):

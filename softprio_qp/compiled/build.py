@@ -25,7 +25,7 @@ from ..errors import ConfigurationError
 from ..toolchain import compiler as compiler  # where the engine and its users look for it
 
 #: Bumped whenever the graph changes in a way the generated code's hash would not show.
-GRAPH_VERSION = 2
+GRAPH_VERSION = 3
 
 # CasADi's generated call of a QP solver returns an error when the QP did not converge, which
 # would abort the whole population map. The engine detects a failed QP from its solution (see
@@ -151,7 +151,12 @@ def _generate(functions: list[ca.Function], stem: str) -> str:
 
 
 def build_library(
-    functions: list[ca.Function], stem: str, cache: Path, optimise: str = "-O3", with_qp: bool = False
+    functions: list[ca.Function],
+    stem: str,
+    cache: Path,
+    optimise: str = "-O3",
+    with_qp: bool = False,
+    persistent: bool = False,
 ) -> tuple[Path, bool, float]:
     """Generate C for ``functions`` and compile it, or find it in ``cache``.
 
@@ -161,6 +166,8 @@ def build_library(
         cache: Cache folder.
         optimise: The compiler's optimisation flag.
         with_qp: The graph calls DAQP: link it and let a failed QP return its point.
+        persistent: Keep each QP's DAQP workspace between calls (:func:`patch_qp`), as the C
+            export does: no allocation after the first call.
 
     Returns:
         ``(library path, found in the cache, seconds spent compiling)``.
@@ -176,7 +183,7 @@ def build_library(
     flags = [optimise, "-fPIC", "-shared"]
     libraries = ["-lm"]
     if with_qp:
-        source = patch_qp(source)
+        source = patch_qp(source, persistent)
         root = Path(ca.__file__).parent
         flags += [f"-I{root / 'include'}", f"-DCASADI_MAX_NUM_THREADS={MAX_THREADS}"]
         libraries = [str(root / "libdaqpstat.a"), "-lm"]
@@ -188,6 +195,15 @@ def build_library(
     if library.exists() and _trusted(library) and _intact(library):
         return library, True, 0.0
     start = time.perf_counter()
+    _compile(cc, flags, libraries, source, folder, stem, library)
+    return library, False, time.perf_counter() - start
+
+
+def _compile(
+    cc: str, flags: list[str], libraries: list[str], source: str, folder: Path, stem: str, library: Path
+) -> None:
+    """Compile ``source`` into ``library`` in ``folder``, atomically (a half-written file is never
+    seen), its checksum first; the source is kept beside it."""
     folder.mkdir(parents=True, exist_ok=True)
     _remove_orphans(folder)
     tag = f"{os.getpid()}.{threading.get_ident()}"  # concurrent builds never share a file
@@ -208,7 +224,6 @@ def build_library(
     finally:
         for leftover in (c_file, partial, checksum):  # an error or a signal leaves nothing behind
             leftover.unlink(missing_ok=True)
-    return library, False, time.perf_counter() - start
 
 
 def usable_cache(cache: Path) -> Path:

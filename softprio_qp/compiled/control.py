@@ -4,7 +4,9 @@ C export (:mod:`softprio_qp.export`) generates it alone.
 
 The inputs of the control graph, in order:
 
-* the state ``[theta, qd]`` (2 nv): joint angles [rad or m] and velocities;
+* the state ``[theta, qd]`` (2 nv): joint angles [rad or m] and velocities; on a floating
+  base ``theta`` is the configuration (the base's position and unit quaternion, then the joint
+  angles: nv + 1 entries) and ``qd`` starts with the base's twist in its own frame;
 * ``d``, one column of the step data (:meth:`ControlGraph.step_data`): the step index, the
   weight of the state's distance term, the priorities' data at that step, then every task's
   reference at that step (tabulated over the horizon from the initial state, as the numpy
@@ -19,11 +21,13 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
+from ..contacts import SoleContact
 from ..errors import ConfigurationError
 from ..kinematics import Kinematics
 from ..problem import Problem, require_problem
 from ..scenarios import Scenario
 from ..simulators import PinocchioSimulator
+from ..simulators.contact_sim import ContactSimulator
 from ..stack import SymbolicTaskStack
 from ..symbolic import SymbolicKinematics, SymbolicRobot
 from ..symbolic_qp import SymbolicQP
@@ -32,12 +36,18 @@ from .parts import Packer
 from .qp import split_step
 
 
-def supports(problem: Problem) -> str | None:
+def supports(problem: Problem, rollout: bool = True) -> str | None:
     """Why the casadi backend cannot run this problem (``None`` when it can): the first part of
-    the scenario or the controller that has no symbolic form."""
+    the scenario or the controller that has no symbolic form. With ``rollout=False``, whether
+    its control step compiles (what the C export and the step benchmark build), whatever the
+    compiled simulator takes."""
     scenario, controller = problem.scenario, problem.controller
-    if scenario.contacts:
-        return "contacts have no compiled form yet (the constrained dynamics and the contact QP are numeric)"
+    if scenario.contacts and rollout and (scenario.substeps != 1 or scenario.plant is not None):
+        return "the compiled contact simulator takes one substep and no plant"
+    if scenario.contacts and rollout and not all(isinstance(c, SoleContact) for c in scenario.contacts):
+        return "the compiled contact simulator takes sole (6-D) contacts only; point contacts are numeric"
+    if scenario.contacts and not controller.compiles_on_contacts:
+        return f"controller {controller.name!r} has no compiled form on contacts yet (use backend='numpy')"
     parts: list[Compilable] = [controller, *scenario.tasks, scenario.fitness, *scenario.obstacles]
     parts.append(problem.priorities)
     for part in parts:
@@ -49,6 +59,22 @@ def supports(problem: Problem) -> str | None:
     except ConfigurationError as exc:
         return str(exc)
     return None
+
+
+def simulator_of(scenario: Scenario, max_speed: float) -> PinocchioSimulator | ContactSimulator:
+    """The simulator whose step the compiled rollout holds, set at the scenario's start (a
+    contact simulator holds its contacts where they are at ``q0``)."""
+    if not scenario.contacts:
+        return PinocchioSimulator(
+            scenario.robot, scenario.dt, scenario.substeps, damping=scenario.joint_damping, max_speed=max_speed,
+            plant=scenario.plant,
+        )  # fmt: skip
+    simulator = ContactSimulator(
+        scenario.robot, scenario.dt, scenario.contacts, scenario.substeps, damping=scenario.joint_damping,
+        max_speed=max_speed,
+    )  # fmt: skip
+    simulator.reset(scenario.q0, np.asarray(scenario.qd0, dtype=float))
+    return simulator
 
 
 class ControlGraph:
@@ -63,28 +89,26 @@ class ControlGraph:
         ConfigurationError: On anything but a Problem, or when a part has no symbolic form.
     """
 
+    #: Whether the graph is a whole rollout (its simulator's step compiled too), or a control step.
+    rollout = False
+
     def __init__(self, problem: Problem, max_speed: float = 50.0) -> None:
         problem = require_problem(problem, type(self).__name__)
         scenario, controller = problem.scenario, problem.controller
-        why = supports(problem)
+        why = supports(problem, self.rollout)
         if why is not None:
             raise ConfigurationError(why)
         self.problem = problem
         self.scenario, self.controller = scenario, controller
         self.robot = scenario.robot
         self.nv = self.robot.nv
+        #: Entries of the state's configuration part (nv angles; nq on a floating base).
+        self.n_config = SymbolicRobot(self.robot).n_config
         self.n_steps = scenario.n_steps
         self.tasks = list(scenario.tasks)
         self.priorities = problem.priorities
         self.n_params = self.priorities.n_params
-        self.simulator = PinocchioSimulator(
-            self.robot,
-            scenario.dt,
-            scenario.substeps,
-            damping=scenario.joint_damping,
-            max_speed=max_speed,
-            plant=scenario.plant,
-        )
+        self.simulator = simulator_of(scenario, max_speed)
         self.data, self.task_slices, self.prio_slice = self.step_data(scenario)
         packer = Packer()
         values = iter(self.parameter_parts(scenario))
@@ -95,6 +119,7 @@ class ControlGraph:
         self.obstacle_parts = [packer.add(next(values)) for _ in scenario.obstacles]
         self.p, self.param_values = packer.finish()
         self.n_p = packer.size
+        self.controller.hold_contacts(scenario.contacts)
         self.controller.reset(self.robot, self.tasks, scenario.dt)  # what its symbolic form reads too
 
     def step_data(self, scenario: Scenario) -> tuple[np.ndarray, list[slice], slice]:
@@ -122,14 +147,7 @@ class ControlGraph:
     def parameter_parts(self, scenario: Scenario) -> list[np.ndarray | float]:
         """The values of the parameter vector, part by part, in the order they are packed:
         every task's gains, the controller's numbers, the simulator's, the fitness', the obstacles'."""
-        simulator = PinocchioSimulator(
-            self.robot,
-            scenario.dt,
-            scenario.substeps,
-            damping=scenario.joint_damping,
-            max_speed=self.simulator.max_speed,
-            plant=scenario.plant,
-        )
+        simulator = simulator_of(scenario, self.simulator.max_speed)
         parts: list[np.ndarray | float] = []
         for task in scenario.tasks:
             parts += [task.kp, task.kd]
@@ -160,12 +178,12 @@ class ControlGraph:
         """``(state, d, pi, p) -> (u, failed)`` as one function (MX around the QPs when there are
         any; ``failed`` is 1 where a QP failed and ``u`` is the controller's fallback), and
         whether it calls DAQP."""
-        nv = self.nv
-        state = ca.SX.sym("state", 2 * nv)
+        n = self.n_config
+        state = ca.SX.sym("state", n + self.nv)
         d = ca.SX.sym("d", self.data.shape[0])
         pi = ca.SX.sym("pi", self.n_params)
         p = ca.SX.sym("p", self.n_p)
-        skin = SymbolicKinematics(SymbolicRobot(self.robot), state[:nv], state[nv:])
+        skin = SymbolicKinematics(SymbolicRobot(self.robot), state[:n], state[n:])
         u, qp = self.symbolic_control(skin, d, pi, p)
         head = [state, d, pi, p]
         outputs = [u, ca.SX(qp.failed)]

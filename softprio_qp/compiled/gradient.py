@@ -36,7 +36,7 @@ def smooth_loss(engine: CasadiRollout, final: ca.MX, weights: ca.MX, soft_effort
     ``soft_effort`` in place of a max-norm one, when given), plus ``weights[c] / T`` times the
     summed squared violations of each enforced constraint (in units of
     :data:`~softprio_qp.constraints.SCALES`)."""
-    index, base = engine.layout.index, 2 * engine.nv
+    index, base = engine.layout.index, engine.layout.n_state
     fitness = engine.scenario.fitness
     acc = [final[base + i] for i in range(engine.layout.n_fitness)]
     loss = -(fitness.from_accumulators(acc) if soft_effort is None else fitness.smoothed(acc, soft_effort))

@@ -21,22 +21,26 @@ class Layout:
     plant's torque buffer (``buffer`` entries, :func:`~softprio_qp.plant.symbolic_channel`) ends
     the accumulators."""
 
-    def __init__(self, nv: int, fitness_accumulators: Sequence[str], buffer: int = 0) -> None:
+    def __init__(
+        self, nv: int, fitness_accumulators: Sequence[str], buffer: int = 0, n_config: int | None = None
+    ) -> None:
         names = [f"fitness-{a}" for a in fitness_accumulators]
         for c in CONSTRAINTS:
             names += [f"margin-{c}", f"first-{c}", f"penalty-{c}"]
-        names += ["first-qp-failed", "first-diverged"]
+        names += ["first-qp-failed", "first-diverged", "first-fell"]
         names += [f"delayed-{i}" for i in range(buffer)]
         self.buffer = slice(len(names) - buffer, len(names))  # of the accumulators
         self.names = names
         self.nv = nv
-        self.index = {name: 2 * nv + i for i, name in enumerate(names)}
-        self.n_x = 2 * nv + len(names)
+        #: Entries of the state ``[theta, qd]``: ``2 nv``, or ``nq + nv`` on a floating base.
+        self.n_state = (nv if n_config is None else n_config) + nv
+        self.index = {name: self.n_state + i for i, name in enumerate(names)}
+        self.n_x = self.n_state + len(names)
         self.n_fitness = len(fitness_accumulators)
 
     def slot(self, name: str) -> int:
         """Position of accumulator ``name`` in the list of accumulators (after the state)."""
-        return self.index[name] - 2 * self.nv
+        return self.index[name] - self.n_state
 
     def initial(self, fitness_initial: np.ndarray) -> np.ndarray:
         acc = np.zeros(len(self.names))

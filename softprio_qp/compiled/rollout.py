@@ -37,7 +37,9 @@ from ..problem import Problem, require_problem
 from ..records import Evaluation
 from ..scenarios import Scenario
 from ..signals import HeldSignals
-from ..symbolic import SymbolicKinematics, SymbolicRobot
+from ..simulators import PinocchioSimulator
+from ..simulators.contact_sim import ContactSimulator
+from ..symbolic import SymbolicKinematics, SymbolicRobot, theta_of
 from .build import build_library, cache_dir, compiler
 from .control import ControlGraph, supports
 from .parts import EpisodeInputs, Layout, call, first_index, structure_differs
@@ -67,6 +69,8 @@ class CasadiRollout(ControlGraph):
             no C compiler is found.
     """
 
+    rollout = True
+
     def __init__(
         self,
         problem: Problem,
@@ -85,7 +89,8 @@ class CasadiRollout(ControlGraph):
         self.early_stop = bool(early_stop)
         self.limits = Limits(self.robot, scenario.obstacles, scenario.self_collision)
         plant = scenario.plant
-        self.layout = Layout(self.nv, scenario.fitness.accumulators, 0 if plant is None else plant.max_delay * self.nv)
+        buffer = 0 if plant is None else plant.max_delay * self.nv
+        self.layout = Layout(self.nv, scenario.fitness.accumulators, buffer, self.n_config)
         self.compile_seconds = 0.0
         self.cached = False
         self._gradients: dict[bool, ca.Function] = {}  # without and with the smooth effort
@@ -99,7 +104,7 @@ class CasadiRollout(ControlGraph):
         if scenario.plant is not None:  # the drives hold f(q0, qd0) until the first command arrives
             hold = hold_torque(self.robot, scenario.q0, np.asarray(scenario.qd0, float))
             acc[self.layout.buffer] = np.tile(hold, scenario.plant.max_delay)
-        return np.concatenate([self.robot.joint_angles(scenario.q0), np.asarray(scenario.qd0, float), acc])
+        return np.concatenate([theta_of(self.robot, scenario.q0), np.asarray(scenario.qd0, float), acc])
 
     def inputs_for(self, variant: Scenario) -> EpisodeInputs:
         """What an episode of ``variant`` feeds the compiled library: a scenario of the same
@@ -149,8 +154,9 @@ class CasadiRollout(ControlGraph):
         x = ca.SX.sym("x", layout.n_x)
         d = ca.SX.sym("d", self.data.shape[0])
         pi = ca.SX.sym("pi", self.n_params)
-        acc = [x[i] for i in range(2 * nv, layout.n_x)]
-        skin = SymbolicKinematics(sym, x[:nv], x[nv : 2 * nv])
+        n = self.n_config
+        acc = [x[i] for i in range(layout.n_state, layout.n_x)]
+        skin = SymbolicKinematics(sym, x[:n], x[n : n + nv])
         k = d[0]
         obstacle_params = [self.part(p, b) for b in self.obstacle_parts]
         # state k: distance term and margins (held, so a QP step computes them before its QP)
@@ -167,11 +173,17 @@ class CasadiRollout(ControlGraph):
         applied = u
         if self.scenario.plant is not None:
             buffer = layout.buffer
+            assert isinstance(self.simulator, PinocchioSimulator)  # a plant has no contacts
             delay = self.simulator.symbolic_delay(simulator_params)
             noise = d[self.data.shape[0] - nv :]
             applied, shifted = symbolic_channel(u, ca.vertcat(*acc[buffer]), delay, noise)
             acc[buffer] = [shifted[i] for i in range(shifted.shape[0])]
-        theta_next, qd_next, diverged = self.simulator.symbolic_step(skin, applied, simulator_params)
+        if isinstance(self.simulator, ContactSimulator):  # a contact that cannot hold: a fall
+            theta_next, qd_next, diverged, margins = self.simulator.symbolic_step(skin, applied, simulator_params)
+            i_fell = layout.slot("first-fell")
+            acc[i_fell] = first_index(acc[i_fell], ca.logic_not(ca.mmin(margins) >= 0), k)
+        else:
+            theta_next, qd_next, diverged = self.simulator.symbolic_step(skin, applied, simulator_params)
         i_div = layout.slot("first-diverged")
         acc[i_div] = first_index(acc[i_div], diverged, k)
         outputs = [ca.vertcat(theta_next, qd_next, *acc), u, ee]
@@ -189,13 +201,14 @@ class CasadiRollout(ControlGraph):
         """``(x_T, p) -> (final state, ee)``: the terminal state's distance term and margins."""
         layout, nv, p = self.layout, self.nv, self.p
         xt = ca.SX.sym("xT", layout.n_x)
-        skin_t = SymbolicKinematics(sym, xt[:nv], xt[nv : 2 * nv])
-        acc_t = [xt[i] for i in range(2 * nv, layout.n_x)]
+        n = self.n_config
+        skin_t = SymbolicKinematics(sym, xt[:n], xt[n : n + nv])
+        acc_t = [xt[i] for i in range(layout.n_state, layout.n_x)]
         ee_t = skin_t.frame_position(self.scenario.end_effector_id)
         obstacle_params = [self.part(p, b) for b in self.obstacle_parts]
         fitness_params = self.part(p, self.fitness_part)
         self._account_state(acc_t, skin_t, ca.SX(1), ca.SX(self.n_steps), fitness_params, obstacle_params)
-        final = ca.vertcat(xt[: 2 * nv], *acc_t)
+        final = ca.vertcat(xt[: layout.n_state], *acc_t)
         terminal = ca.Function("softprio_terminal", [xt, p], skin_t.substitute([final, ee_t]))
         self._terminal_sx = terminal
         return terminal
@@ -248,8 +261,9 @@ class CasadiRollout(ControlGraph):
         points = ca.vertcat(ee, *[skin.frame_position(i) for i in scenario.fitness_frame_ids])
         scenario.fitness.symbolic_state(acc, points, weight, fitness_params)
         margins: dict[str, ca.SX] = {"velocity-limit": limits.velocity(skin.qd)}
-        if len(limits.bounded):
-            margins["joint-limit"] = limits.joint(skin.theta[limits.bounded.tolist()])
+        if len(limits.bounded):  # theta: the angles, or a floating base's configuration
+            where = self.robot.angle_q_index[limits.bounded] if self.robot.floating else limits.bounded
+            margins["joint-limit"] = limits.joint(skin.theta[where.tolist()])
         if limits.checks_collision:
             t = index * scenario.dt  # the state's time places the moving obstacles
             clearances = limits.symbolic_clearances(skin.placements, obstacle_params, t)
@@ -285,11 +299,11 @@ class CasadiRollout(ControlGraph):
     def _failed(self, rows: np.ndarray) -> np.ndarray:
         """Which candidates (rows of states) have failed for good."""
         index = self.layout.index
-        names = [f"first-{c}" for c in self.scenario.constraints] + ["first-qp-failed", "first-diverged"]
+        names = [f"first-{c}" for c in self.scenario.constraints] + ["first-qp-failed", "first-diverged", "first-fell"]
         failed = np.zeros(len(rows), dtype=bool)
         for name in names:
             failed |= rows[:, index[name]] >= 0
-        return cast("np.ndarray", failed | ~np.all(np.isfinite(rows[:, : 2 * self.nv]), axis=1))
+        return cast("np.ndarray", failed | ~np.all(np.isfinite(rows[:, : self.layout.n_state]), axis=1))
 
     def accumulators(
         self, candidates: Sequence[np.ndarray], inputs: Sequence[EpisodeInputs] | None = None
@@ -352,10 +366,11 @@ class CasadiRollout(ControlGraph):
         """An :class:`Evaluation` from a final state and its accumulators (``ran``: steps run)."""
         index, scenario = self.layout.index, self.scenario
         ran = self.n_steps if ran is None else ran
-        acc = row[2 * self.nv :]
+        acc = row[self.layout.n_state :]
         raw = scenario.fitness.from_accumulators(acc[: self.layout.n_fitness])
         events = [(row[index[f"first-{c}"]], c) for c in scenario.constraints]
         events += [(row[index["first-qp-failed"]], "qp-failed"), (row[index["first-diverged"]], "diverged")]
+        events += [(row[index["first-fell"]], "fall")]
         first = first_failure(events)
         reason = None if first is None else first[1]
         if reason is None and ran < self.n_steps:
@@ -364,8 +379,8 @@ class CasadiRollout(ControlGraph):
         for c in CONSTRAINTS:
             m = float(row[index[f"margin-{c}"]])
             margins[c] = float("inf") if m >= BIG / 2 else m
-        diverged = row[index["first-diverged"]]
-        steps = ran if diverged < 0 else int(diverged)
+        ended = [int(row[index[name]]) for name in ("first-diverged", "first-fell") if row[index[name]] >= 0]
+        steps = min(ended) if ended else ran  # the simulation stopped there
         feasible = reason is None
         return Evaluation(raw if feasible else -1.0, raw, feasible, reason, margins, steps, self.penalties(row))
 
@@ -374,14 +389,15 @@ class CasadiRollout(ControlGraph):
         return {c: float(row[self.layout.index[f"penalty-{c}"]]) for c in CONSTRAINTS}
 
     def trajectory(self, params: np.ndarray) -> dict[str, np.ndarray]:
-        """One episode in detail: joint ``angles``, velocities (T + 1, nv), torques (T, nv),
+        """One episode in detail: joint ``angles`` (on a floating base the configurations, T + 1, nq),
+        velocities (T + 1, nv), torques (T, nv),
         end-effector path (T + 1, 3) and the final accumulators."""
         pi = self.priorities.check(params)
         xs, us, ees = self._external["softprio_detail"](pi, self.x0, self.data, self.param_values)
         xs = np.asarray(xs).T
         return {
-            "angles": xs[:, : self.nv],
-            "qd": xs[:, self.nv : 2 * self.nv],
+            "angles": xs[:, : self.n_config],
+            "qd": xs[:, self.n_config : self.layout.n_state],
             "u": np.asarray(us).T,
             "end_effector": np.asarray(ees).T,
             "final": xs[-1],

@@ -90,6 +90,8 @@ class Controller(ABC):
     smooth_in_priorities: bool = True
     #: Whether :meth:`hold_contacts` takes contacts (a floating robot standing on them).
     stands_on_contacts: bool = False
+    #: Whether its symbolic form (:meth:`symbolic_torques`) stands on contacts too.
+    compiles_on_contacts: bool = False
 
     @property
     def enforces(self) -> frozenset[str]:

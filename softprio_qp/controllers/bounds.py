@@ -142,7 +142,8 @@ class AccelerationBounds:
         return [(name(lo[j], v_lo[j]), name(hi[j], v_hi[j])) for j in range(len(qd))]
 
     def symbolic(self, skin: SymbolicKinematics) -> tuple[ca.SX, ca.SX]:
-        """The same bounds on a symbolic state (joint angles ``skin.theta``, speeds ``skin.qd``)."""
+        """The same bounds on a symbolic state (joint angles or a floating base's configuration
+        ``skin.theta``, speeds ``skin.qd``)."""
         nv = skin.robot.nv
         qd = skin.qd
         lo: list[ca.SX | float] = [-BIG] * nv
@@ -151,8 +152,10 @@ class AccelerationBounds:
             lo = [(-self._vmax[j] - qd[j]) * self._inv_dt for j in range(nv)]
             hi = [(self._vmax[j] - qd[j]) * self._inv_dt for j in range(nv)]
         if self.position:
+            # theta holds the angles in velocity order, or on a floating base the configuration
+            where = self._bounded_q if skin.sym.floating else self._bounded_v
             for k, j in enumerate(self._bounded_v):
-                ahead = skin.theta[int(j)] + self.h * qd[int(j)]  # where the joint coasts to
+                ahead = skin.theta[int(where[k])] + self.h * qd[int(j)]  # where the joint coasts to
                 lo[j] = ca.fmax(lo[j], (self._lower[k] - ahead) * self._position_gain)
                 hi[j] = ca.fmin(hi[j], (self._upper[k] - ahead) * self._position_gain)
         return self._braking(ca.SX(ca.vertcat(*lo)), ca.SX(ca.vertcat(*hi)), qd)

@@ -16,24 +16,31 @@ the objective's task part in ``qdd`` and how it weighs the torques: :func:`torqu
 writes ``c u^T N u + r |u|^2`` in ``x`` for the UF metrics (``N = I``, ``M^-1``, ``M^-2``), the
 same terms ``uf-qp`` puts on a fixed base's torques, with ``u`` now depending on the wrenches.
 The controller solves it with its ``qp_solver`` (ProxSuite warm-started, DAQP, ...) on the numeric
-path; the compiled form is not written yet.
+path; :meth:`ContactQP.symbolic_problem` writes the same QP in CasADi for the compiled step, where
+DAQP solves it in the generated code.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import replace
-from typing import Any
+from typing import Any, TypeVar
 
+import casadi as ca
 import numpy as np
-import pinocchio as pin
 from scipy.linalg import block_diag
 
 from ..contacts import Contact, SoleContact
+from ..forms import stack
 from ..kinematics import Kinematics
 from ..robots import Robot
+from ..symbolic import SymbolicKinematics
+from ..symbolic_linalg import symmetric_product
+from ..twins import StepKinematics
 from .bounds import rounding_allowed
 from .null_space import null_basis
+
+M = TypeVar("M", np.ndarray, ca.SX)
 
 #: An absent bound (each solver wrapper maps it to its own infinity; a finite stand-in would
 #: count as a bound in the levels' rounding rule, :func:`~.bounds.rounding_allowed`).
@@ -83,21 +90,16 @@ class ContactQP:
         self._torque = np.zeros((robot.nv, robot.nv + self.n_wrench))
         self._bias = np.zeros(robot.nv)
 
-    def jacobian_and_drift(self, kin: Kinematics) -> tuple[np.ndarray, np.ndarray]:
-        """``J_c`` (n_f, nv) and ``Jdot_c qd`` (n_f,) of the contacts in their own frames, from the
-        step's pass (spatial acceleration for a 6-D contact, classical for a point: what
+    def jacobian_and_drift(self, kin: StepKinematics[M]) -> tuple[M, M]:
+        """``J_c`` (n_f, nv) and ``Jdot_c qd`` (n_f,) of the contacts in their own frames, in the
+        form of ``kin`` (spatial acceleration for a 6-D contact, classical for a point: what
         Pinocchio's constrained dynamics holds)."""
-        model, data = kin.model, kin.data
         jacobians, drifts = [], []
         for contact, fid in zip(self.contacts, self.frame_ids):
             size = contact.size
-            jacobians.append(pin.getFrameJacobian(model, data, fid, pin.ReferenceFrame.LOCAL)[:size])
-            if isinstance(contact, SoleContact):
-                drift = pin.getFrameAcceleration(model, data, fid, pin.ReferenceFrame.LOCAL).vector
-            else:
-                drift = pin.getFrameClassicalAcceleration(model, data, fid, pin.ReferenceFrame.LOCAL).linear
-            drifts.append(drift[:size])
-        return np.vstack(jacobians), np.concatenate(drifts)
+            jacobians.append(kin.frame_local_jacobian(fid)[:size, :])
+            drifts.append(kin.frame_local_drift(fid, not isinstance(contact, SoleContact))[:size])
+        return stack(*jacobians), stack(*drifts)
 
     def torque_map(self, kin: Kinematics, jacobian: np.ndarray) -> np.ndarray:
         """``W = [M, -J_c^T]`` (nv, nv + n_f): ``u = W x + h``."""
@@ -151,6 +153,77 @@ class ContactQP:
         u = self._torque @ x + self._bias
         u[~self.actuated] = 0.0
         return np.asarray(np.clip(u, -self.effort, self.effort))
+
+    # -- the symbolic form ---------------------------------------------------------------------
+    def symbolic_problem(
+        self,
+        skin: SymbolicKinematics,
+        tasks: tuple[ca.SX, ca.SX],
+        metric: str,
+        weights: tuple[ca.SX, ca.SX],
+        bounds: tuple[ca.SX, ca.SX],
+    ) -> tuple[ca.SX, ...]:
+        """:meth:`problem` in CasADi: the same rows and objective (:func:`symbolic_torque_objective`)
+        from the step's symbolic kinematics, the weights ``(c, r)`` expressions of the priorities."""
+        nv, n_f = self.robot.nv, self.n_wrench
+        jacobian, drift = self.jacobian_and_drift(skin)
+        torque = self.symbolic_torque_map(skin, jacobian)
+        H, g = symbolic_torque_objective(skin, torque, metric, *weights)
+        wrench = (2.0 * WRENCH_REGULARIZATION) * ca.DM.eye(n_f)
+        H = H + ca.diagcat(tasks[0], wrench)
+        g = g + ca.vertcat(tasks[1], ca.DM.zeros(n_f))
+        bias = skin.bias
+        base, act = _rows(~self.actuated), _rows(self.actuated)
+        effort = ca.DM(np.minimum(self.effort[self.actuated], 1e20))
+        n_cone = int(self.cone.shape[0])
+        rows = ca.vertcat(
+            torque[base, :], ca.horzcat(jacobian, ca.DM.zeros(n_f, n_f)), torque[act, :],
+            ca.horzcat(ca.DM.zeros(n_cone, nv), ca.DM(self.cone)),
+        )  # fmt: skip
+        free = ca.DM.ones(n_cone) * -1e20
+        lower = ca.vertcat(-bias[base], -drift, -effort - bias[act], free)
+        upper = ca.vertcat(-bias[base], -drift, effort - bias[act], ca.DM(self.cone_bound))
+        lbx = ca.vertcat(bounds[0], ca.DM.ones(n_f) * -1e20)
+        ubx = ca.vertcat(bounds[1], ca.DM.ones(n_f) * 1e20)
+        return H, g, rows, lower, upper, lbx, ubx
+
+    def symbolic_torque_map(self, skin: SymbolicKinematics, jacobian: ca.SX) -> ca.SX:
+        """``W = [M, -J_c^T]`` (nv, nv + n_f) in CasADi: ``u = W x + h``."""
+        return ca.horzcat(skin.inertia, -jacobian.T)
+
+    def symbolic_torques(self, skin: SymbolicKinematics, x: ca.SX) -> ca.SX:
+        """:meth:`torques` in CasADi: ``u = W x + h`` of a solution ``x``, zero on a floating
+        base, clipped to the effort limits."""
+        jacobian, _ = self.jacobian_and_drift(skin)
+        u = self.symbolic_torque_map(skin, jacobian) @ x + skin.bias
+        u = u * ca.DM(self.actuated.astype(float))
+        effort = ca.DM(np.minimum(self.effort, 1e20))
+        return ca.fmin(ca.fmax(u, -effort), effort)
+
+
+def _rows(mask: np.ndarray) -> list[int]:
+    return [int(i) for i in np.flatnonzero(mask)]
+
+
+def symbolic_torque_objective(
+    skin: SymbolicKinematics, torque: ca.SX, metric: str, c: ca.SX, r: ca.SX
+) -> tuple[ca.SX, ca.SX]:
+    """:func:`torque_objective` in CasADi, for weights ``c, r >= 0`` that are expressions (a zero
+    weight's terms vanish in value): ``(r + c) |u|^2`` for the minimum-torque metric, else
+    ``r |u|^2 + c u^T N u``."""
+    bias = skin.bias
+    plain = r + c if metric == "minimum-torque" else r
+    H = (2.0 * plain) * symmetric_product(torque.T, torque)
+    g = (2.0 * plain) * (torque.T @ bias)
+    if metric != "minimum-torque":
+        mapped, mapped_bias = skin.solve_inertia(torque), skin.solve_inertia(bias)  # M^-1 W, M^-1 h
+        if metric == "operational-space":
+            H += (2.0 * c) * symmetric_product(torque.T, mapped)
+            g += (2.0 * c) * (torque.T @ mapped_bias)
+        else:
+            H += (2.0 * c) * symmetric_product(mapped.T, mapped)
+            g += (2.0 * c) * (mapped.T @ mapped_bias)
+    return H, g
 
 
 def torque_objective(

@@ -63,7 +63,8 @@ from ..errors import ConfigurationError, check_choice, check_flag, check_number
 from ..kinematics import Kinematics
 from ..robots import Robot
 from ..stack import SymbolicTaskStack, TaskStack
-from ..symbolic import SymbolicKinematics, cholesky_solve, symmetric_product
+from ..symbolic import SymbolicKinematics
+from ..symbolic_linalg import cholesky_solve, symmetric_product
 from ..symbolic_qp import SymbolicQP
 from ..tasks import Task
 from ..twins import Matrix

@@ -42,7 +42,7 @@ import casadi as ca
 import numpy as np
 from scipy.linalg import solve_triangular
 
-from ..symbolic import solve_lower
+from ..symbolic_linalg import solve_lower
 from ..twins import Matrix, Scalar
 
 

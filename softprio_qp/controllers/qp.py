@@ -20,6 +20,7 @@ from ..kinematics import Kinematics
 from ..robots import Robot
 from ..stack import TaskStack
 from ..symbolic import SymbolicKinematics
+from ..symbolic_qp import SymbolicQP
 from .base import Controller, StatedQP, Torques
 from .bounds import AccelerationBounds
 from .contact_qp import ContactQP
@@ -220,6 +221,26 @@ class QPController(Controller):
         u = np.clip(kin.bias, -self._effort, self._effort)
         cause = explain(relaxation, self._joint_names, self._bounds.sources(kin))
         return Torques(u, f"{why or 'the QP failed'}; {cause}")
+
+    def symbolic_standing(
+        self,
+        skin: SymbolicKinematics,
+        task: tuple[ca.SX, ca.SX],
+        metric: str,
+        weights: tuple[ca.SX, ca.SX],
+        qp: SymbolicQP,
+    ) -> ca.SX:
+        """The symbolic twin of :meth:`_standing_torques`: the contact QP over ``(qdd, f)``
+        (:meth:`~.contact_qp.ContactQP.symbolic_problem`) from its task part ``task`` in ``qdd``,
+        solved by DAQP in the generated code; its torques, or the standing fallback (the
+        actuated joints' gravity compensation, clipped) where it failed."""
+        assert self._contact_qp is not None
+        problem = self._contact_qp.symbolic_problem(skin, task, metric, weights, self.symbolic_bounds(skin))
+        H, g, C, lower, upper, lbx, ubx = problem
+        x, failed, _ = qp.solve(H, g, C, lower, upper, lbx, ubx)
+        effort = self.symbolic_effort(skin)
+        fallback = ca.fmin(ca.fmax(skin.bias * ca.DM(skin.robot.actuated.astype(float)), -effort), effort)
+        return ca.if_else(failed, fallback, self._contact_qp.symbolic_torques(skin, x))
 
     @staticmethod
     def symbolic_effort(skin: SymbolicKinematics) -> ca.DM:

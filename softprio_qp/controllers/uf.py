@@ -43,7 +43,8 @@ from ..errors import ConfigurationError, check_choice, check_flag, check_number
 from ..kinematics import Kinematics
 from ..robots import Robot
 from ..stack import SymbolicTaskStack, TaskStack
-from ..symbolic import SymbolicKinematics, cholesky_solve, smallest_eigenvalue
+from ..symbolic import SymbolicKinematics
+from ..symbolic_linalg import cholesky_solve, smallest_eigenvalue
 from ..symbolic_qp import SymbolicQP
 from ..tasks import Task
 from .base import Controller, register

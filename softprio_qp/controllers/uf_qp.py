@@ -15,7 +15,8 @@ half the variables and no equality (``u^T M^-1 u`` becomes ``qdd^T M qdd + 2 f^T
 so no inverse is needed for the operational-space metric), and the torque limits become
 ``-tau_max - f <= M qdd <= tau_max - f``. One ProxSuite dense QP per rollout, updated and
 warm-started every step; in compiled code (:meth:`UFQPController.symbolic_torques`) the same
-QP, assembled by the same formulas, is DAQP's.
+QP, assembled by the same formulas, is DAQP's. On contacts the QP is over ``(qdd, f)``
+(:mod:`~softprio_qp.controllers.contact_qp`), in both forms.
 """
 
 from __future__ import annotations
@@ -56,6 +57,7 @@ class UFQPController(QPController):
 
     own_options = ("metric", "lam", "regularization")
     stands_on_contacts = True
+    compiles_on_contacts = True
 
     def __init__(
         self,
@@ -153,6 +155,9 @@ class UFQPController(QPController):
         H = 2.0 * (A.T @ (ca.repmat(weight, 1, A.shape[1]) * A))
         g = -2.0 * (A.T @ (weight * b))
         c = ca.dot(alpha, params)  # sum_i alpha_i / lambda_i
+        if self._contact_qp is not None:  # over (qdd, f), the torques weighed as _torque_weights
+            r_standing = ca.if_else(c <= 1e-12, self.regularization, 0.0)
+            return self.symbolic_standing(skin, (H, g), self.metric, (c, r_standing), qp)
         mass, bias = skin.inertia, skin.bias
         if self.metric == "operational-space":
             H += (2.0 * c) * mass

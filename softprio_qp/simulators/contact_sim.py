@@ -21,16 +21,34 @@ from __future__ import annotations
 from collections.abc import Sequence
 from typing import Any
 
+import casadi as ca
 import numpy as np
 import pinocchio as pin
 
 from ..contacts import Contact, SoleContact
 from ..errors import ConfigurationError, Fall, SimulationDiverged
 from ..robots import Robot
+from ..symbolic_linalg import cholesky_solve
 from .base import Simulator, check_speed
 
 #: Baumgarte's correction of the contacts' drift ``(Kp [1/s^2], Kd [1/s])``.
 CORRECTOR = (100.0, 20.0)
+
+
+def log6(rotation: ca.SX, translation: ca.SX) -> ca.SX:
+    """``log6`` of a placement ``(R, p)`` near the identity, ``(V(w)^-1 p, w)`` with ``w = log3(R)``,
+    in CasADi: every coefficient a series in ``sin^2`` of the angle, smooth at zero (so its
+    derivative is finite there), exact to 1e-12 up to 0.1 rad; what a held contact drifts by."""
+    w = 0.5 * ca.vertcat(
+        rotation[2, 1] - rotation[1, 2], rotation[0, 2] - rotation[2, 0], rotation[1, 0] - rotation[0, 1]
+    )
+    s2 = ca.dot(w, w)  # sin^2 of the angle
+    omega = w * (1 + s2 / 6 + 3 * s2**2 / 40 + 5 * s2**3 / 112 + 35 * s2**4 / 1152)  # asin(s) / s
+    angle2 = ca.dot(omega, omega)
+    skew = ca.skew(omega)
+    beta = 1.0 / 12 + angle2 / 720 + angle2**2 / 30240
+    linear = translation - 0.5 * (skew @ translation) + beta * (skew @ (skew @ translation))
+    return ca.vertcat(linear, omega)
 
 
 class ContactSimulator(Simulator):
@@ -146,6 +164,52 @@ class ContactSimulator(Simulator):
         self.wrenches.append(self.wrench.copy())
         self.q, self.qd = q, qd
         return q, qd
+
+    # -- the symbolic form -----------------------------------------------------------------------
+    def parameters(self) -> np.ndarray:
+        """What the symbolic step reads as parameters: the friction (nv,), ``max_speed``, then
+        where each contact holds (its frame's world rotation, column by column, and position:
+        12 numbers), set at :meth:`reset`."""
+        if self._models is None:
+            raise ConfigurationError("reset the contact simulator before reading its parameters")
+        holds = [np.r_[c.joint2_placement.rotation.T.ravel(), c.joint2_placement.translation] for c in self._models]
+        return np.concatenate([self.damping, [self.max_speed], *holds])
+
+    def symbolic_step(self, skin: Any, u: ca.SX, params: ca.SX) -> tuple[ca.SX, ca.SX, ca.SX, ca.SX]:
+        """The same step on a :class:`~softprio_qp.symbolic.SymbolicKinematics` state, from the
+        control step's one pass (``M``, ``f``, the contacts' Jacobians and drifts):
+        ``(theta+, qd+, diverged, margins)``. The contact forces solve
+        ``J_c M^-1 J_c^T f = a* - Jdot_c qd - J_c M^-1 (tau - h)`` with Baumgarte's
+        ``a* = -Kd v_c - Kp log6(M_ref^-1 M_c)`` (the error Pinocchio's constrained dynamics
+        corrects, in the contact's frame); ``margins`` are every contact's conditions as the
+        rows ``d - C f`` (:meth:`~softprio_qp.contacts.SoleContact.rows`): the step falls where
+        one is negative. One substep, 6-D contacts."""
+        if self.substeps != 1 or not all(isinstance(c, SoleContact) for c in self.contacts):
+            raise ConfigurationError("the compiled contact step takes one substep and sole (6-D) contacts")
+        nv, h = self.robot.nv, self.dt
+        damping, max_speed = params[:nv], params[nv]
+        qd = skin.qd
+        tau = u * ca.DM(self.actuated.astype(float)) - damping * qd
+        jacobians, desired = [], []
+        kp, kd = self.corrector
+        for k, contact in enumerate(self.contacts):
+            fid = self.robot.frame_id(contact.frame)
+            hold = params[nv + 1 + 12 * k : nv + 13 + 12 * k]
+            turn = ca.reshape(hold[:9], 3, 3).T @ skin.frame_rotation(fid)  # M_ref^-1 M_c
+            shift = ca.reshape(hold[:9], 3, 3).T @ (skin.frame_position(fid) - hold[9:])
+            jacobian = skin.frame_local_jacobian(fid)
+            jacobians.append(jacobian)
+            error = log6(turn, shift)
+            desired.append(-kd * (jacobian @ qd) - kp * error - skin.frame_local_drift(fid, False))
+        jacobian = ca.vertcat(*jacobians)
+        mapped, free = skin.solve_inertia(jacobian.T), skin.solve_inertia(tau - skin.bias)
+        force = cholesky_solve(jacobian @ mapped, ca.vertcat(*desired) - jacobian @ free)
+        qd_next = qd + h * (free + mapped @ force)
+        theta_next = skin.sym.integrate(skin.theta, h * qd_next)
+        diverged = ca.logic_not(ca.mmax(ca.fabs(qd_next)) <= max_speed)
+        rows = [(c.rows(), force[self.offsets[k] : self.offsets[k + 1]]) for k, c in enumerate(self.contacts)]
+        margins = ca.vertcat(*[ca.DM(d) - ca.DM(C) @ f for (C, d), f in rows])
+        return theta_next, qd_next, diverged, margins
 
     def check_contacts(self, wrench: np.ndarray, step: int = -1) -> None:
         """Raise :class:`Fall` at the first contact whose share of ``wrench`` breaks a condition."""

@@ -11,7 +11,7 @@ from scipy.linalg import lapack
 
 from ..errors import SimulationDiverged
 from ..kinematics import Kinematics
-from ..symbolic import cholesky_solve
+from ..symbolic_linalg import cholesky_solve
 from .base import Simulator, check_speed
 
 

@@ -28,7 +28,6 @@ class AngularMomentumTask(Task):
     """
 
     dim = 3
-    not_compiled = "the compiled kinematics has no centroidal momentum yet (use backend='numpy')"
 
     def __init__(self, kd: float | np.ndarray = 5.0, *, name: str | None = None) -> None:
         super().__init__(Toward(np.zeros(3), "vector", None), 0.0, kd, name=name or "angular momentum")

@@ -317,7 +317,8 @@ class Task:
         robot = self._require_bound()
         if self._drift_function is None:
             self._drift_function = self._derived_drift(robot)
-        return np.asarray(self._drift_function(kin.joint_angles, kin.qd, x_ref), dtype=float).ravel()
+        theta = kin.q if robot.floating else kin.joint_angles  # the symbolic state's (theta_of)
+        return np.asarray(self._drift_function(theta, kin.qd, x_ref), dtype=float).ravel()
 
     # -- the symbolic form, derived --------------------------------------------------------------
     def symbolic_terms(self, skin: SymbolicKinematics, ref: ca.SX, kp: ca.SX, kd: ca.SX) -> tuple[ca.SX, ca.SX]:
@@ -340,7 +341,7 @@ class Task:
         if closed is not None:
             return ca.SX(closed)
         jacobian = skin.substitute([ca.SX(self.twin_jacobian(skin, x_ref))])[0]  # in the joint angles and speeds
-        return skin.hold(("drift", id(self)), ca.jtimes(jacobian @ skin.qd, skin.theta, skin.qd))
+        return skin.hold(("drift", id(self)), skin.time_derivative(jacobian @ skin.qd))
 
     def _derived_drift(self, robot: Robot) -> ca.Function:
         """``(theta, qd, x_ref) -> Jdot qd``: the symbolic drift as a function, for the numeric form."""
@@ -351,7 +352,7 @@ class Task:
                 f"task {self.name!r}: its drift is derived from the symbolic Jacobian, which {robot.name} cannot "
                 f"have ({exc}); write twin_drift"
             ) from None
-        theta, qd = ca.SX.sym("theta", robot.nv), ca.SX.sym("qd", robot.nv)
+        theta, qd = ca.SX.sym("theta", sym.n_config), ca.SX.sym("qd", robot.nv)
         x_ref = ca.SX.sym("x_ref", self.ref_size)
         skin = SymbolicKinematics(sym, theta, qd)
         drift = skin.substitute([self.symbolic_drift(skin, x_ref)])[0]

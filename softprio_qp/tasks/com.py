@@ -30,7 +30,6 @@ class CentreOfMassTask(Task):
     """
 
     dim = 3
-    not_compiled = "the compiled kinematics has no centre of mass yet (use backend='numpy')"
 
     def __init__(
         self,

@@ -1,0 +1,153 @@
+"""The compiled control step on two feet: ``uf-qp``'s contact QP in CasADi, DAQP's in the graph.
+
+The symbolic step (the floating base's kinematics and dynamics, the balance tasks' rows, the QP
+over accelerations and wrenches with its cone and centre-of-pressure rows) is evaluated without
+compiling and held to the numeric controller's torques: along the manual profile's episode of
+``talos-table`` and at random states (``check_controller``'s ``symbolic torques``); the symbolic
+contact simulator's step (constrained dynamics, Baumgarte's correction, the Lie-group integration,
+the contacts' conditions) against ``ContactSimulator``'s. Compiling the Talos' episode takes a
+minute or two, so the compiled rollout against the numeric one is a slow test, and the compiled
+control step is timed in ``benchmarks/standing.py``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from softprio_qp import ConfigurationError, controllers, scenarios
+from softprio_qp.compiled.control import ControlGraph, supports
+from softprio_qp.compiled.rollout import CasadiRollout
+from softprio_qp.contacts import PointContact
+from softprio_qp.errors import Fall
+from softprio_qp.problem import Problem
+from softprio_qp.rollout import RolloutEngine
+from softprio_qp.symbolic import theta_of
+from softprio_qp.testing import check_controller
+
+#: Torque agreement of the symbolic and the numeric step [N.m] (both solve the same QP exactly:
+#: DAQP's active set; the difference is rounding, 1e-10 measured).
+TOLERANCE = 1e-6
+
+
+@pytest.fixture(scope="module")
+def talos_uf_qp() -> Problem:
+    return Problem.of("talos-table", "uf-qp")
+
+
+def test_compiled_uf_qp_step_on_contacts_follows_the_numeric_episode(talos_uf_qp):
+    engine = RolloutEngine(Problem.of("talos-table", "uf-qp"))
+    run, params = engine.run("manual"), engine.resolve_params("manual")
+    assert run.feasible
+    graph = ControlGraph(talos_uf_qp)
+    step, with_qp = graph.control_function()
+    assert with_qp
+    robot = talos_uf_qp.scenario.robot
+    for k in range(0, run.steps, 40):
+        state = np.concatenate([theta_of(robot, run.q[k]), run.qd[k]])
+        u, failed = (np.asarray(v).ravel() for v in step(state, graph.data[:, k], params, graph.param_values))
+        assert failed[0] == 0.0
+        assert np.all(u[:6] == 0.0)  # no torque on the floating base
+        np.testing.assert_allclose(u, run.u[k], atol=TOLERANCE, rtol=0)
+
+
+def test_check_controller_holds_the_symbolic_step_on_contacts_at_random_states():
+    mission = scenarios.make("talos-table")
+    controller = controllers.make("uf-qp", **mission.controller_options["uf-qp"])
+    report = check_controller(controller, mission, states=3)
+    assert report.checked["symbolic torques"] == 3
+    assert report.worst["symbolic torques"] <= 1e-8
+
+
+def test_what_has_no_compiled_form_on_contacts_says_so(talos_uf_qp):
+    assert supports(talos_uf_qp, rollout=False) is None and supports(talos_uf_qp) is None
+    hqp = Problem.of("talos-table", "hqp")
+    assert "no compiled form on contacts" in str(supports(hqp, rollout=False))
+    with pytest.raises(ConfigurationError, match="no compiled form on contacts"):
+        CasadiRollout(hqp)
+    mission = scenarios.make("talos-table")
+    point = dataclasses.replace(mission, contacts=[*mission.contacts, PointContact("gripper_left_base_link")])
+    assert "sole (6-D) contacts only" in str(supports(Problem.of(point, "uf-qp")))
+
+
+def test_the_symbolic_contact_step_is_the_contact_simulators():
+    """One step of the constrained dynamics (Baumgarte's correction of a drifted pose included),
+    the Lie-group integration and the contacts' conditions, against ContactSimulator's."""
+    import casadi as ca
+    import pinocchio as pin
+
+    from softprio_qp.simulators.contact_sim import ContactSimulator
+    from softprio_qp.symbolic import SymbolicKinematics, SymbolicRobot
+
+    mission = scenarios.make("talos-table")
+    robot, model = mission.robot, mission.robot.model
+    simulator = ContactSimulator(robot, mission.dt, mission.contacts, damping=mission.joint_damping)
+    simulator.reset(mission.q0, np.zeros(robot.nv))
+    params = simulator.parameters()
+    sym = SymbolicRobot(robot)
+    theta, qd = ca.SX.sym("theta", sym.n_config), ca.SX.sym("qd", robot.nv)
+    u, p = ca.SX.sym("u", robot.nv), ca.SX.sym("p", params.size)
+    skin = SymbolicKinematics(sym, theta, qd)
+    step = ca.Function("step", [theta, qd, u, p], skin.substitute(list(simulator.symbolic_step(skin, u, p))))
+    rng = np.random.default_rng(2)
+    run = RolloutEngine(Problem.of("talos-table", "uf-qp")).run("manual")  # states and torques that stand
+    for drift, push in ((1e-4, 0.1), (1e-4, 40.0)):  # within the conditions, then outside them
+        q = pin.integrate(model, run.q[50], drift * rng.normal(size=robot.nv))  # the soles drifted
+        v, tau = run.qd[50], run.u[50] + push * rng.normal(size=robot.nv)
+        simulator.q, simulator.qd = q.copy(), v.copy()
+        fell = None
+        try:
+            q_next, v_next = simulator.step(tau)
+        except Fall as exc:
+            fell = exc
+        theta_next, v_sym, diverged, margins = (np.asarray(x).ravel() for x in step(q, v, tau, params))
+        assert (margins.min() < 0) == (fell is not None) == (push > 1.0)
+        if fell is None:
+            assert diverged[0] == 0.0
+            np.testing.assert_allclose(theta_next, q_next, atol=1e-12, rtol=0)
+            np.testing.assert_allclose(v_sym, v_next, atol=1e-10, rtol=0)
+
+
+def test_the_symbolic_integration_is_pinocchios_on_the_free_flyer():
+    import casadi as ca
+    import pinocchio as pin
+
+    from softprio_qp import robots
+    from softprio_qp.symbolic import SymbolicRobot
+
+    robot = robots.load("talos")
+    sym = SymbolicRobot(robot)
+    theta, step = ca.SX.sym("theta", sym.n_config), ca.SX.sym("step", robot.nv)
+    integrate = ca.Function("integrate", [theta, step], [sym.integrate(theta, step)])
+    rng = np.random.default_rng(0)
+    for scale in (1e-5, 1e-2, 0.5, 2.0):  # both branches of the exponential's coefficients
+        q = pin.randomConfiguration(robot.model, -np.ones(robot.nq), np.ones(robot.nq))
+        dv = scale * rng.normal(size=robot.nv)
+        got = np.asarray(integrate(q, dv)).ravel()
+        np.testing.assert_allclose(got, pin.integrate(robot.model, q, dv), atol=1e-14, rtol=0)
+
+
+@pytest.mark.slow
+def test_the_compiled_rollout_on_two_feet_follows_the_numeric_one(tmp_path):
+    """The whole episode compiled (a minute or two of C compilation): the trajectories agree to
+    1e-6 (3e-13 measured), and a profile that tips the robot over falls at the same step."""
+    problem = Problem.of("talos-table", "uf-qp")
+    compiled = CasadiRollout(problem, cache=tmp_path)
+    engine = RolloutEngine(Problem.of("talos-table", "uf-qp"))
+    run, params = engine.run("manual"), engine.resolve_params("manual")
+    traj = compiled.trajectory(params)
+    np.testing.assert_allclose(traj["angles"], run.q, atol=1e-6, rtol=0)
+    np.testing.assert_allclose(traj["qd"], run.qd, atol=1e-6, rtol=0)
+    evaluation = compiled.evaluate([params])[0]
+    assert evaluation.feasible and evaluation.fitness == pytest.approx(run.fitness, abs=1e-9)
+    # the hand weighed alone: the CoM leaves the soles' support and the compiled step says "fall"
+    # where the numeric one does
+    tipping = np.array([9.0, 9.0, 9.0] + [-9.0] * 9)
+    fell = engine.run(tipping)
+    assert fell.reason == "fall"
+    evaluation = compiled.evaluate([tipping])[0]
+    assert evaluation.reason == "fall" and evaluation.steps == fell.failure_step and evaluation.fitness == -1.0
+    until = fell.failure_step + 1
+    np.testing.assert_allclose(compiled.trajectory(tipping)["angles"][:until], fell.q[:until], atol=1e-6, rtol=0)
