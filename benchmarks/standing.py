@@ -149,6 +149,8 @@ def time_compiled(controller: str, repeats: int, optimise: str) -> dict[str, Any
             passes.append((time.perf_counter() - start) / len(states))
             numeric.append(time_controller(controller, 1)["controller_us"])
         null = _ctypes_call_cost(step, states[0], graph, params)
+        if controller != "uf-qp":  # one QP to take apart: uf-qp's (hqp solves a cascade of them)
+            return _row(controller, passes, numeric, None, None, null, error, seconds, optimise)
         data_fn = _qp_data_function(graph)
         data_lib, _, _ = build_library([data_fn], "standing_qp_data", Path(cache), optimise)
         data = _CompiledStep(data_lib, data_fn.name(), [data_fn.size1_in(i) for i in range(4)])
@@ -160,17 +162,33 @@ def time_compiled(controller: str, repeats: int, optimise: str) -> dict[str, Any
             for k, x in enumerate(states):
                 data(x, graph.data[:, k], params, graph.param_values)
             data_passes.append((time.perf_counter() - start) / len(states))
+    daqp = _daqp_python_us(engine, run, params)
+    return _row(controller, passes, numeric, float(np.median(data_passes)), daqp, null, error, seconds, optimise)
+
+
+def _row(
+    controller: str,
+    passes: list[float],
+    numeric: list[float],
+    data: float | None,
+    daqp: float | None,
+    null: float,
+    error: float,
+    seconds: float,
+    optimise: str,
+) -> dict[str, Any]:
     row = {
         "step_us": 1e6 * float(np.median(passes)),
         "numeric_step_us": float(np.median(numeric)),
-        "qp_data_us": 1e6 * float(np.median(data_passes)),
-        "daqp_python_us": _daqp_python_us(engine, run, params),
+        "qp_data_us": None if data is None else 1e6 * data,
+        "daqp_python_us": daqp,
         "ctypes_call_us": 1e6 * null,
         "max_abs_torque_error_Nm": error,
         "compile_s": seconds,
         "flags": optimise,
     }
-    print(controller, "compiled", {k: round(v, 3) if isinstance(v, float) else v for k, v in row.items()}, flush=True)
+    shown = {k: round(v, 3) if isinstance(v, float) else v for k, v in row.items()}
+    print(controller, "compiled", shown, flush=True)
     return row
 
 

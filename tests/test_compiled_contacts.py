@@ -63,10 +63,11 @@ def test_check_controller_holds_the_symbolic_step_on_contacts_at_random_states()
 
 def test_what_has_no_compiled_form_on_contacts_says_so(talos_uf_qp):
     assert supports(talos_uf_qp, rollout=False) is None and supports(talos_uf_qp) is None
-    hqp = Problem.of("talos-table", "hqp")
-    assert "no compiled form on contacts" in str(supports(hqp, rollout=False))
+    closed_form = Problem.of("talos-table", "uf")  # stands on contacts, numerically only
+    assert "no compiled form on contacts" in str(supports(closed_form, rollout=False))
+    assert "no compiled form on contacts" in str(supports(Problem.of("talos-table", "hqp"), rollout=False))
     with pytest.raises(ConfigurationError, match="no compiled form on contacts"):
-        CasadiRollout(hqp)
+        CasadiRollout(closed_form)
     mission = scenarios.make("talos-table")
     point = dataclasses.replace(mission, contacts=[*mission.contacts, PointContact("gripper_left_base_link")])
     assert "sole (6-D) contacts only" in str(supports(Problem.of(point, "uf-qp")))

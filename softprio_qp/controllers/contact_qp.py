@@ -30,6 +30,7 @@ import casadi as ca
 import numpy as np
 from scipy.linalg import block_diag
 
+from ..constraints import BIG
 from ..contacts import Contact, SoleContact
 from ..forms import stack
 from ..kinematics import Kinematics
@@ -174,17 +175,17 @@ class ContactQP:
         g = g + ca.vertcat(tasks[1], ca.DM.zeros(n_f))
         bias = skin.bias
         base, act = _rows(~self.actuated), _rows(self.actuated)
-        effort = ca.DM(np.minimum(self.effort[self.actuated], 1e20))
+        effort = ca.DM(np.minimum(self.effort[self.actuated], BIG))
         n_cone = int(self.cone.shape[0])
         rows = ca.vertcat(
             torque[base, :], ca.horzcat(jacobian, ca.DM.zeros(n_f, n_f)), torque[act, :],
             ca.horzcat(ca.DM.zeros(n_cone, nv), ca.DM(self.cone)),
         )  # fmt: skip
-        free = ca.DM.ones(n_cone) * -1e20
+        free = ca.DM.ones(n_cone) * -BIG  # no bound (the QP's own infinity, below BIG)
         lower = ca.vertcat(-bias[base], -drift, -effort - bias[act], free)
         upper = ca.vertcat(-bias[base], -drift, effort - bias[act], ca.DM(self.cone_bound))
-        lbx = ca.vertcat(bounds[0], ca.DM.ones(n_f) * -1e20)
-        ubx = ca.vertcat(bounds[1], ca.DM.ones(n_f) * 1e20)
+        lbx = ca.vertcat(bounds[0], ca.DM.ones(n_f) * -BIG)
+        ubx = ca.vertcat(bounds[1], ca.DM.ones(n_f) * BIG)
         return H, g, rows, lower, upper, lbx, ubx
 
     def symbolic_torque_map(self, skin: SymbolicKinematics, jacobian: ca.SX) -> ca.SX:
@@ -197,7 +198,7 @@ class ContactQP:
         jacobian, _ = self.jacobian_and_drift(skin)
         u = self.symbolic_torque_map(skin, jacobian) @ x + skin.bias
         u = u * ca.DM(self.actuated.astype(float))
-        effort = ca.DM(np.minimum(self.effort, 1e20))
+        effort = ca.DM(np.minimum(self.effort, BIG))
         return ca.fmin(ca.fmax(u, -effort), effort)
 
 
