@@ -59,7 +59,7 @@ STANDARD_MISSIONS: dict[str, tuple[str, ...]] = {
 STANDARD_FEWER: dict[tuple[str, str], tuple[int, int]] = {
     ("icub-table", "ghc"): (4, 2),
     ("icub-table", "hqp"): (1, 1),
-    # on two feet (numpy backend: contacts have no compiled form yet), hqp's four QPs per step:
+    # on two feet (hqp on the numpy backend: its cascade on contacts is numeric), four QPs per step:
     # 64 s per 80-generation learn on talos-table, 93 s on icub-stand (benchmarks/standing_learn_*.json)
     ("talos-table", "hqp"): (2, 2),
     ("icub-stand", "hqp"): (2, 2),
