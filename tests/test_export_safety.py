@@ -296,3 +296,38 @@ def test_random_and_extreme_inputs_under_the_sanitizers(exports, tmp_path, name)
 @pytest.mark.parametrize("name", ["uf", "qp", "ghc"])
 def test_a_million_random_and_extreme_inputs_under_the_sanitizers(exports, tmp_path, name):
     _check_fuzz(exports, tmp_path, name, 1_000_000)
+
+
+def test_item2_the_kept_workspace_holds_a_qps_equality_rows(tmp_path):
+    """DAQP's workspace kept between solves (the export's) solves a QP with an equality row as a
+    fresh setup does, every call: this DAQP's update of a kept workspace copies the rows' sense
+    but activates nothing, which left the equality out of every solve after the first (the
+    unconstrained optimum came back)."""
+    import casadi as ca
+
+    from softprio_qp.compiled.build import build_library
+    from softprio_qp.symbolic_qp import RecordedQP
+
+    n, m = 4, 3
+    record = RecordedQP([ca.SX(n, n), ca.SX(n, 1), ca.SX(m, n)], ca.SX.sym("x", n), ca.SX.sym("failed"))
+    shapes = [(n, n), (n, 1), (m, n), (m, 1), (m, 1), (n, 1), (n, 1)]
+    flat = ca.MX.sym("qp", sum(r * c for r, c in shapes))
+    parts, start = [], 0
+    for rows, cols in shapes:
+        parts.append(ca.reshape(flat[start : start + rows * cols], rows, cols))
+        start += rows * cols
+    x, failed = record.solve_mx(parts, 0)
+    function = ca.Function("kept", [flat], [x, failed])
+    H, g = 2.0 * np.eye(n), np.array([1.0, -2.0, 0.5, 0.3])
+    C = np.array([[1.0, 1.0, 0.0, 0.0], [0.0, 1.0, 1.0, 0.0], [1.0, 0.0, 0.0, 1.0]])
+    low, up = np.array([0.2, -1.0, -1.0]), np.array([0.2, 1.0, 1.0])  # the first row an equation
+    data = np.concatenate([H.ravel("F"), g, C.ravel("F"), low, up, -np.ones(n), np.ones(n)])
+    answers = {}
+    for kept in (False, True):
+        library, _, _ = build_library([function], f"kept{int(kept)}", tmp_path, "-O1", True, persistent=kept)
+        step = ca.external("kept", str(library))
+        answers[kept] = [np.asarray(step(data)[0]).ravel() for _ in range(3)]
+        assert all(float(step(data)[1]) == 0.0 for _ in range(2))
+    for solution in answers[True]:
+        np.testing.assert_allclose(solution, answers[False][0], atol=1e-12)
+        assert solution[0] + solution[1] == pytest.approx(0.2, abs=1e-12)

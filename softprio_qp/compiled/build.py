@@ -88,6 +88,9 @@ _PERSISTENT_SETUP = (
     "    flag = update_ldp((d->work.Rinv ? UPDATE_Rinv : 0) + UPDATE_M + (d->work.v ? UPDATE_v : 0)\n"
     "                      + UPDATE_d + UPDATE_sense, &d->work); /* the parts its setup formed */\n"
     "    if (flag<0) return 1;\n"
+    "    /* the equality rows (sense 5) into the working set: this DAQP's update_ldp copies the\n"
+    "     * sense but activates nothing (its setup does), which left them out of every later solve */\n"
+    "    if (d->work.n_active == 0) { flag = activate_constraints(&d->work); if (flag<0) return 1; }\n"
     "  }"
 )
 _FREE_AFTER_SOLVE = re.compile(
@@ -109,7 +112,9 @@ def _persistent(source: str) -> str:
     source = source.replace(_SETUP_FAILURE_FREED, _PERSISTENT_SETUP)
     source, kept = _FREE_AFTER_SOLVE.subn("/* softprio_qp: the workspace is kept for the next solve */", source)
     source, frees = _FREE_MEM.subn(_FREE_MEM_BODY.replace("\\", "\\\\"), source)
-    source, includes = re.subn(r"#include <daqp/api\.h>", "#include <daqp/api.h>\n#include <daqp/utils.h>", source)
+    source, includes = re.subn(
+        r"#include <daqp/api\.h>", "#include <daqp/api.h>\n#include <daqp/utils.h>\n#include <daqp/auxiliary.h>", source
+    )
     ready = "struct casadi_daqp_data {\n  int softprio_ready; /* softprio_qp: its workspace is set up */\n"
     source, fields = _DATA.subn(ready, source)
     if not (start == kept == frees == fields and includes == 1 and start > 0):
