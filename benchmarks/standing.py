@@ -121,19 +121,20 @@ class _CompiledStep:
 
 
 def time_compiled(controller: str, repeats: int, optimise: str) -> dict[str, Any]:
-    """The compiled control step, as the compiled rollout builds it (DAQP's workspace set up at
-    each solve), at every state of the manual profile's numeric episode: its torques against the
+    """The compiled control step, as the C export builds it (DAQP's workspace set up once and
+    kept), at every state of the manual profile's numeric episode: its torques against the
     numeric ones, and the median microseconds of one call over ``repeats`` passes (a ``ctypes``
     call's own cost included, measured beside it), and of the step up to its QP alone
-    (``qp_data_us``: the rest is DAQP's). The C export keeps DAQP's workspace between calls
-    instead; that patch does not hold this QP yet (its second solve fails: issue 34)."""
+    (``qp_data_us``: the rest is DAQP's)."""
     problem = Problem.of(MISSION, controller)
     engine = RolloutEngine(Problem.of(MISSION, controller))
     run, params = engine.run("manual"), engine.resolve_params("manual")
     graph = ControlGraph(problem)
     function, with_qp = graph.control_function()
     with tempfile.TemporaryDirectory() as cache:
-        library, _, seconds = build_library([function], "standing_step", Path(cache), optimise, with_qp)
+        library, _, seconds = build_library(
+            [function], "standing_step", Path(cache), optimise, with_qp, persistent=True
+        )
         step = _CompiledStep(library, function.name(), [function.size1_in(i) for i in range(4)])
         robot, nv = problem.scenario.robot, problem.scenario.robot.nv
         states = [np.concatenate([theta_of(robot, run.q[k]), run.qd[k]]) for k in range(run.steps)]

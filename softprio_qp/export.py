@@ -46,6 +46,7 @@ from .problem import Problem
 from .records import json_text, write_atomically
 from .replay import learned_run
 from .signals import die_with_parent
+from .symbolic import theta_of
 from .userfiles import read_arrays, read_json
 
 #: The hand-written sources copied into every export.
@@ -66,6 +67,9 @@ TIMED_CALLS = 100_000
 Q_MARGIN = 0.5
 #: The range given to a joint that has none [rad or m] (continuous joints).
 UNBOUNDED = 1e6
+#: How far from 1 a floating base's quaternion's squared norm may be (the exported controller
+#: refuses a state beyond: a pose that is not one).
+QUATERNION_TOL = 1e-6
 
 
 @dataclass
@@ -156,7 +160,7 @@ def _export(run: Path, folder: Path, build: bool, tolerance: float | None, calls
         stage = Path(tmp) / "export"
         stage.mkdir()
         _write_sources(stage, graph, function, learned.params, with_qp, len(states))
-        _write_states(stage / "states.txt", states)
+        _write_states(stage / "states.txt", states, learned.scenario.robot.nv)
         if with_qp:
             _copy_daqp(stage / "daqp")
         for name in TEMPLATE_FILES:
@@ -221,17 +225,29 @@ def _logged_states(run: Path, robot: Any) -> np.ndarray:
         raise ConfigurationError(
             f"{run / 'rollout.npz'}: 'q' {q.shape}, 'qd' {qd.shape} and 't' {t.shape} do not match 'u' {u.shape}"
         )
-    theta = robot.joint_angles_trajectory(q[:steps])
+    theta = np.array([theta_of(robot, config) for config in q[:steps]])  # the compiled state's
     rows = np.column_stack([t[:steps], theta, qd[:steps], u])
     if not np.all(np.isfinite(rows)):
         raise ConfigurationError(f"{run / 'rollout.npz'} holds values that are not finite")
     return rows
 
 
-def _write_states(path: Path, rows: np.ndarray) -> None:
-    nv = (rows.shape[1] - 1) // 3
-    lines = [f"{len(rows)} {nv}"] + [" ".join(repr(float(v)) for v in row) for row in rows]
+def _write_states(path: Path, rows: np.ndarray, nv: int) -> None:
+    """The harness's file: the count and the configuration's size, then ``t q qd u`` per row."""
+    n_config = rows.shape[1] - 1 - 2 * nv
+    lines = [f"{len(rows)} {n_config}"] + [" ".join(repr(float(v)) for v in row) for row in rows]
     path.write_text("\n".join(lines) + "\n")
+
+
+def _configuration_ranges(robot: Any) -> tuple[np.ndarray, np.ndarray]:
+    """The range of each entry of the compiled state's configuration: the joints' (+-UNBOUNDED
+    without one); on a floating base first the base's position (unbounded) and quaternion (+-1)."""
+    lower = np.where(np.isfinite(robot.lower), robot.lower, -UNBOUNDED)
+    upper = np.where(np.isfinite(robot.upper), robot.upper, UNBOUNDED)
+    if not robot.floating:
+        return lower, upper
+    base = np.r_[np.full(3, UNBOUNDED), np.ones(4)]
+    return np.r_[-base, lower[6:]], np.r_[base, upper[6:]]
 
 
 def _c_array(values: np.ndarray) -> str:
@@ -253,17 +269,19 @@ def _write_sources(
         path = stage / "softprio_control_graph.c"
         path.write_text(patch_qp(path.read_text(), persistent=True))
     theta = graph.priorities.check(params)
-    lower = np.where(np.isfinite(graph.robot.lower), graph.robot.lower, -UNBOUNDED)
-    upper = np.where(np.isfinite(graph.robot.upper), graph.robot.upper, UNBOUNDED)
+    lower, upper = _configuration_ranges(graph.robot)
+    start = theta_of(graph.robot, graph.scenario.q0)
     (stage / "softprio_model.h").write_text(_model_header(graph, with_qp, n_logged))
     names = ", ".join(json.dumps(n) for n in graph.robot.joint_names)
     (stage / "softprio_tables.c").write_text(
         "/* softprio_qp: the run's tables (written by softprio export). */\n"
         '#include "softprio_model.h"\n\n'
         f"const char *const softprio_joint_names[SOFTPRIO_NV] = {{{names}}};\n\n"
-        "/* each joint's range [rad or m] (a joint without one: +-1e6) */\n"
-        f"const double softprio_q_lower[SOFTPRIO_NV] = {{\n{_c_array(lower)}\n}};\n"
-        f"const double softprio_q_upper[SOFTPRIO_NV] = {{\n{_c_array(upper)}\n}};\n\n"
+        "/* each configuration entry's range [rad or m] (a joint without one, a base's position: +-1e6) */\n"
+        f"const double softprio_q_lower[SOFTPRIO_NQ] = {{\n{_c_array(lower)}\n}};\n"
+        f"const double softprio_q_upper[SOFTPRIO_NQ] = {{\n{_c_array(upper)}\n}};\n"
+        "/* the mission's start, where softprio_init sets the QP workspaces up */\n"
+        f"const double softprio_q_start[SOFTPRIO_NQ] = {{\n{_c_array(start)}\n}};\n\n"
         "/* the learned priority parameters */\n"
         f"const double softprio_priority_parameters[SOFTPRIO_N_PI] = {{\n{_c_array(theta)}\n}};\n\n"
         "/* the parameters: every task's gains, the controller's numbers, then numbers it does not read */\n"
@@ -281,7 +299,10 @@ def _model_header(graph: ControlGraph, with_qp: bool, n_logged: int) -> str:
         "#ifndef SOFTPRIO_MODEL_H",
         "#define SOFTPRIO_MODEL_H",
         f"/* mission {scenario.name}, robot {graph.robot.name}, controller {graph.controller.name} */",
-        f"#define SOFTPRIO_NV {graph.nv}          /* joints */",
+        f"#define SOFTPRIO_NV {graph.nv}          /* joints (velocity coordinates) */",
+        f"#define SOFTPRIO_NQ {graph.n_config}          /* configuration entries (nv; nv + 1 on a floating base) */",
+        f"#define SOFTPRIO_FLOATING {int(graph.robot.floating)}  /* a free-flyer root: q starts with its pose */",
+        f"#define SOFTPRIO_QUATERNION_TOL {QUATERNION_TOL!r}  /* |quat|^2 - 1 accepted on a floating base */",
         f"#define SOFTPRIO_N_STEPS {graph.n_steps}  /* control steps of the horizon */",
         f"#define SOFTPRIO_DT {scenario.dt!r}       /* control period [s] */",
         f"#define SOFTPRIO_N_DATA {graph.data.shape[0]}    /* values of a step's data */",
@@ -394,7 +415,7 @@ class ExportedController:
             raise ConfigurationError(f"{folder} holds no built export (no {path.name}: run 'make' there)")
         lib = ctypes.CDLL(str(path))
         vector = ctypes.POINTER(ctypes.c_double)
-        for name in ("softprio_nv", "softprio_n_data", "softprio_n_steps", "softprio_init"):
+        for name in ("softprio_nv", "softprio_nq", "softprio_n_data", "softprio_n_steps", "softprio_init"):
             getattr(lib, name).restype = ctypes.c_int
         lib.softprio_dt.restype = ctypes.c_double
         lib.softprio_joint_name.restype = ctypes.c_char_p
@@ -405,7 +426,7 @@ class ExportedController:
         lib.softprio_control_data.restype = ctypes.c_int
         lib.softprio_step_data.argtypes = [ctypes.c_double, vector]
         self._lib = lib
-        self.nv, self.n_data = lib.softprio_nv(), lib.softprio_n_data()
+        self.nv, self.nq, self.n_data = lib.softprio_nv(), lib.softprio_nq(), lib.softprio_n_data()
         self.n_steps, self.dt = lib.softprio_n_steps(), lib.softprio_dt()
         self.joint_names = [lib.softprio_joint_name(i).decode() for i in range(self.nv)]
         if lib.softprio_init() != 0:
@@ -422,11 +443,12 @@ class ExportedController:
         return array.ctypes.data_as(ctypes.POINTER(ctypes.c_double))
 
     def torques(self, t: float, q: Any, qd: Any, data: Any = None) -> tuple[np.ndarray, int]:
-        """``(u, status)`` at time ``t`` from joint angles ``q`` and velocities ``qd``, or from a
+        """``(u, status)`` at time ``t`` from joint angles ``q`` (:attr:`nq` of them: on a floating
+        base the configuration, :func:`~softprio_qp.symbolic.theta_of`) and velocities ``qd``, or from a
         step's ``data`` instead of ``t``'s (:meth:`step_data`). ``status`` (the header's
         ``SOFTPRIO_*``): 0 the controller's torques, 1 its QP failed (the fallback), -1 an input
         refused, -2 no memory, -3 torques that are not finite; ``u`` is zeros on a negative one."""
-        q, qd = self._vector(q, self.nv, "q"), self._vector(qd, self.nv, "qd")
+        q, qd = self._vector(q, self.nq, "q"), self._vector(qd, self.nv, "qd")
         u = np.zeros(self.nv)
         if data is None:
             status = self._lib.softprio_control(float(t), self._pointer(q), self._pointer(qd), self._pointer(u))

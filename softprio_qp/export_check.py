@@ -19,6 +19,7 @@ import numpy as np
 
 from .errors import ConfigurationError
 from .policy import Policy
+from .symbolic import theta_of
 
 #: Standard deviation of the random joint speeds [rad/s].
 SPEED = 0.5
@@ -79,7 +80,7 @@ def check_random_states(
     for _ in range(states):
         t = float(rng.uniform(0.0, horizon))
         q, qd = random_state(robot, rng, speed=SPEED)
-        theta = robot.joint_angles_trajectory(q[None, :])[0]
+        theta = theta_of(robot, q)  # the exported controller's configuration
         u, status = exported.torques(t, theta, qd)
         statuses[str(status)] = statuses.get(str(status), 0) + 1
         if status < 0:

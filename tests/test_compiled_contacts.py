@@ -171,3 +171,29 @@ def test_the_gradient_through_uf_qp_on_two_feet_matches_finite_differences(tmp_p
         step[i] = 1e-5
         up, down = (value_and_gradient(compiled, params + s, weights)[0] for s in (step, -step))
         assert grad[i] == pytest.approx((up - down) / 2e-5, rel=1e-5)
+
+
+@pytest.mark.slow
+def test_the_talos_on_its_feet_exports_to_c(tmp_path):
+    """A floating-base controller as C (a minute of compilation): the configuration (the base's
+    pose, its unit quaternion) as q, every logged torque reproduced, random states too, and a
+    quaternion that is not a unit one refused."""
+    from softprio_qp import learn
+    from softprio_qp.export import ExportedController, export_c
+    from softprio_qp.export_check import check_random_states
+    from softprio_qp.run_config import Execution, Keep
+
+    run = tmp_path / "run"
+    learn(Problem.of("talos-table", "uf-qp"), generations=1, seed=0, popsize=4, init="manual",
+          execution=Execution(backend="numpy"), keep=Keep(out=run))  # fmt: skip
+    report = export_c(run, tmp_path / "c", calls=200)
+    assert report.check["states"] == 200 and report.check["max_abs_error_Nm"] <= 1e-9 and report.check["qp_failed"] == 0
+    assert check_random_states(tmp_path / "c", run, 20, 1e-6).passed
+    controller = ExportedController(tmp_path / "c")
+    mission = scenarios.make("talos-table")
+    assert (controller.nq, controller.nv) == (37, 36)
+    q = mission.q0.copy()
+    assert controller.torques(0.0, q, np.zeros(36))[1] == 0
+    q[3:7] *= 1.01  # not a pose
+    u, status = controller.torques(0.0, q, np.zeros(36))
+    assert status == -1 and not u.any()

@@ -23,6 +23,11 @@ from softprio_qp.userfiles import read_arrays
 pytestmark = [pytest.mark.skipif(compiler() is None, reason="no C compiler"), pytest.mark.xdist_group("export-safety")]
 
 OK, QP_FAILED, BAD_INPUT, NOT_FINITE = 0, 1, -1, -3
+#: How close a fuzzed status-0 answer is to the Python controller's (relative to 1 + |u|). ghc's
+#: QPs at the fuzzer's extreme states are ill-conditioned (cond(H) 5.5e7 where a joint's braking
+#: bounds meet): there the CasADi wheel's DAQP and PyPI's daqp 0.11 end 8e-5 apart, Clarabel at
+#: 1e-12 gaps agreeing with the latter, the export agreeing with a fresh CasADi solve to 1e-9.
+PYTHON_AGREEMENT = {"uf": 1e-6, "qp": 1e-6, "ghc": 1e-4}
 
 
 @pytest.fixture(scope="module")
@@ -279,12 +284,20 @@ def _check_fuzz(exports, tmp_path, name, calls):  # type: ignore[no-untyped-def]
     # torque within its limits brakes a joint in time from them)
     assert counts["ok"] > calls // 50 and counts["ok"] + counts["qp_failed"] > calls // 5
     assert counts["bad_input"] > calls // 5
-    # a status-0 answer at an effort limit is one the Python controller gives too
+    # a status-0 answer at an effort limit is the generated step's with a fresh DAQP setup (what
+    # the kept workspace must give), and one the Python controller gives too
+    from softprio_qp.compiled.control import ControlGraph
+
     policy = Policy.from_run(Path(report.folder).parent / name)
     nv = policy.robot.nv
+    graph = ControlGraph(policy.problem)
+    fresh = graph.control_function()[0]
     for row in pinned:
         t, q, qd, u = row[0], row[1 : 1 + nv], row[1 + nv : 1 + 2 * nv], row[1 + 2 * nv :]
-        np.testing.assert_allclose(u, policy(t, q, qd), rtol=0, atol=1e-6 * (1 + np.abs(u).max()))
+        step = graph.data[:, policy.step(t)]
+        again = np.asarray(fresh(np.r_[q, qd], step, policy.params, graph.param_values)[0]).ravel()
+        np.testing.assert_allclose(u, again, rtol=0, atol=1e-9 * (1 + np.abs(u).max()))
+        np.testing.assert_allclose(u, policy(t, q, qd), rtol=0, atol=PYTHON_AGREEMENT[name] * (1 + np.abs(u).max()))
 
 
 @pytest.mark.parametrize("name", ["uf", "qp", "ghc"])

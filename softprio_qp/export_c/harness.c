@@ -4,7 +4,8 @@
  *
  *     ./harness [states.txt] [tolerance N.m, 1e-9] [timed calls, 100000] [states expected]
  *
- * The file holds a count and the row size, then one row per state (t q qd u); the count must be
+ * The file holds a count and the configuration's size (SOFTPRIO_NQ: the joints' count, or a floating
+ * base's nv + 1), then one row per state (t q qd u); the count must be
  * the number of states expected (by default SOFTPRIO_N_LOGGED, every state the run logged: a
  * file cut short is refused, not passed), at most SOFTPRIO_MAX_STATES. Prints one JSON line:
  * states replayed, largest torque difference [N.m], QP failures, and the per-call cost over the
@@ -19,11 +20,12 @@
 #include "softprio_controller.h"
 
 #define NV SOFTPRIO_NV
+#define NQ SOFTPRIO_NQ
 /* The most states a file may hold: a bound that keeps the allocation small and its size exact. */
 #define SOFTPRIO_MAX_STATES 10000000L
 
 typedef struct {
-    double t, q[NV], qd[NV], u[NV];
+    double t, q[NQ], qd[NV], u[NV];
 } state_t;
 
 static int compare(const void *a, const void *b) {
@@ -33,18 +35,18 @@ static int compare(const void *a, const void *b) {
 
 static state_t *read_states(const char *path, long expected, long *count) {
     FILE *file = fopen(path, "r");
-    long n = 0, nv = 0;
+    long n = 0, nq = 0;
     state_t *states;
     if (!file) return NULL;
     /* the count is checked before it sizes anything: positive, the one expected, bounded */
-    if (fscanf(file, "%ld %ld", &n, &nv) != 2 || n <= 0 || n != expected || n > SOFTPRIO_MAX_STATES || nv != NV) {
+    if (fscanf(file, "%ld %ld", &n, &nq) != 2 || n <= 0 || n != expected || n > SOFTPRIO_MAX_STATES || nq != NQ) {
         fclose(file);
         return NULL;
     }
     states = calloc((size_t)n, sizeof(state_t)); /* calloc checks n * size for overflow too */
     for (long k = 0; states && k < n; ++k) {
         int ok = fscanf(file, "%lf", &states[k].t) == 1;
-        for (int i = 0; ok && i < NV; ++i) ok = fscanf(file, "%lf", &states[k].q[i]) == 1;
+        for (int i = 0; ok && i < NQ; ++i) ok = fscanf(file, "%lf", &states[k].q[i]) == 1;
         for (int i = 0; ok && i < NV; ++i) ok = fscanf(file, "%lf", &states[k].qd[i]) == 1;
         for (int i = 0; ok && i < NV; ++i) ok = fscanf(file, "%lf", &states[k].u[i]) == 1;
         if (!ok) {
@@ -86,7 +88,7 @@ int main(int argc, char **argv) {
     states = read_states(path, expected, &n);
     if (!states || softprio_init() != 0) {
         fprintf(stderr, "harness: cannot read %s (expected the count %ld, %d, then %ld rows of t q qd u)\n", path,
-                expected, NV, expected);
+                expected, NQ, expected);
         return 2;
     }
     for (long k = 0; k < n; ++k) {

@@ -10,6 +10,7 @@ extern const double softprio_table[SOFTPRIO_N_STEPS][SOFTPRIO_N_DATA];
 extern const double softprio_priority_parameters[SOFTPRIO_N_PI];
 extern const double softprio_parameters[SOFTPRIO_N_P];
 extern const char *const softprio_joint_names[SOFTPRIO_NV];
+extern const double softprio_q_start[SOFTPRIO_NQ];
 
 #define SOFTPRIO_ATLEAST1(n) ((n) > 0 ? (n) : 1)
 static const casadi_real *arg_[SOFTPRIO_ATLEAST1(softprio_control_graph_SZ_ARG)];
@@ -26,14 +27,11 @@ int softprio_init(void) {
     mem_ = softprio_control_graph_checkout();
     if (mem_ < 0) return SOFTPRIO_NO_MEMORY;
 #if SOFTPRIO_HAS_QP
-    { /* every step once, at rest in the middle of the joints' ranges: each QP's DAQP workspace is
-       * set up here (the generated step keeps it), so that no call of the loop allocates */
-        double q[SOFTPRIO_NV], qd[SOFTPRIO_NV], u[SOFTPRIO_NV];
-        for (int i = 0; i < SOFTPRIO_NV; ++i) {
-            q[i] = 0.5 * (softprio_q_lower[i] + softprio_q_upper[i]);
-            qd[i] = 0.0;
-        }
-        for (int k = 0; k < SOFTPRIO_N_STEPS; ++k) softprio_control_data(softprio_table[k], q, qd, u);
+    { /* every step once, at rest in the mission's start: each QP's DAQP workspace is set up
+       * here (the generated step keeps it), so that no call of the loop allocates */
+        double qd[SOFTPRIO_NV], u[SOFTPRIO_NV];
+        for (int i = 0; i < SOFTPRIO_NV; ++i) qd[i] = 0.0;
+        for (int k = 0; k < SOFTPRIO_N_STEPS; ++k) softprio_control_data(softprio_table[k], softprio_q_start, qd, u);
     }
 #endif
     return 0;
@@ -63,14 +61,21 @@ static int finite_values(const double *x, int n) {
     return 1;
 }
 
-/* Whether a state is one the model allows: finite, each joint within its range widened by
- * SOFTPRIO_Q_MARGIN, each speed at most SOFTPRIO_MAX_SPEED. */
+/* Whether a state is one the model allows: finite, each configuration entry within its range
+ * widened by SOFTPRIO_Q_MARGIN, each speed at most SOFTPRIO_MAX_SPEED; on a floating base the
+ * base's quaternion a unit one to SOFTPRIO_QUATERNION_TOL. */
 static int state_allowed(const double *q, const double *qd) {
-    for (int i = 0; i < SOFTPRIO_NV; ++i) {
+    for (int i = 0; i < SOFTPRIO_NQ; ++i)
         if (!(q[i] >= softprio_q_lower[i] - SOFTPRIO_Q_MARGIN && q[i] <= softprio_q_upper[i] + SOFTPRIO_Q_MARGIN))
             return 0; /* NaN fails too */
+    for (int i = 0; i < SOFTPRIO_NV; ++i)
         if (!(fabs(qd[i]) <= SOFTPRIO_MAX_SPEED)) return 0;
+#if SOFTPRIO_FLOATING
+    {
+        double norm2 = q[3] * q[3] + q[4] * q[4] + q[5] * q[5] + q[6] * q[6];
+        if (!(fabs(norm2 - 1.0) <= SOFTPRIO_QUATERNION_TOL)) return 0;
     }
+#endif
     return 1;
 }
 
@@ -80,15 +85,15 @@ static int refuse(double *u, int status) {
 }
 
 int softprio_control_data(const double *d, const double *q, const double *qd, double *u) {
-    double state[2 * SOFTPRIO_NV];
+    double state[SOFTPRIO_NQ + SOFTPRIO_NV];
     double failed = 0.0;
     if (!u) return SOFTPRIO_BAD_INPUT;
     if (!d || !q || !qd || !state_allowed(q, qd) || !finite_values(d, SOFTPRIO_N_DATA))
         return refuse(u, SOFTPRIO_BAD_INPUT);
     if (!(d[SOFTPRIO_D_STEP] >= 0.0 && d[SOFTPRIO_D_STEP] <= SOFTPRIO_N_STEPS - 1)) return refuse(u, SOFTPRIO_BAD_INPUT);
     if (mem_ < 0 && softprio_init() != 0) return refuse(u, SOFTPRIO_NO_MEMORY);
-    memcpy(state, q, sizeof(double) * SOFTPRIO_NV);
-    memcpy(state + SOFTPRIO_NV, qd, sizeof(double) * SOFTPRIO_NV);
+    memcpy(state, q, sizeof(double) * SOFTPRIO_NQ);
+    memcpy(state + SOFTPRIO_NQ, qd, sizeof(double) * SOFTPRIO_NV);
     arg_[0] = state;
     arg_[1] = d;
     arg_[2] = softprio_priority_parameters;
@@ -107,6 +112,7 @@ int softprio_control(double t, const double *q, const double *qd, double *u) {
 }
 
 int softprio_nv(void) { return SOFTPRIO_NV; }
+int softprio_nq(void) { return SOFTPRIO_NQ; }
 int softprio_n_data(void) { return SOFTPRIO_N_DATA; }
 int softprio_n_steps(void) { return SOFTPRIO_N_STEPS; }
 double softprio_dt(void) { return SOFTPRIO_DT; }

@@ -5,9 +5,12 @@
  * t   time since the start of the mission [s]: it selects the control step k = round(t / DT)
  *     (held at the last step after the horizon), hence the priorities of the learned profile and
  *     the tasks' references at that step;
- * q   joint angles [rad, or m for a prismatic joint], SOFTPRIO_NV of them, in the model's joint
- *     order (softprio_joint_name(i));
- * qd  joint velocities [rad/s or m/s], same order;
+ * q   joint angles [rad, or m for a prismatic joint], SOFTPRIO_NQ of them, in the model's joint
+ *     order (softprio_joint_name(i)); on a floating base (SOFTPRIO_FLOATING) the configuration:
+ *     the base's position [m] and unit quaternion (x, y, z, w) in the world, then the joints'
+ *     angles (SOFTPRIO_NQ = SOFTPRIO_NV + 1);
+ * qd  joint velocities [rad/s or m/s], SOFTPRIO_NV of them (on a floating base the base's twist
+ *     in its own frame first, linear then angular);
  * u   the torques [N.m or N] written by the call, same order.
  *
  * The references (the goal, the tasks' paths, a moving obstacle's path) are those of the run,
@@ -23,8 +26,10 @@
  *                            effort limits (finite);
  *  -1  SOFTPRIO_BAD_INPUT    t, q, qd or a step's data is not finite, a pointer is null, a joint
  *                            is further than SOFTPRIO_Q_MARGIN outside its range (softprio_q_lower,
- *                            softprio_q_upper), a speed is above SOFTPRIO_MAX_SPEED, or a step's
- *                            data names a step outside 0 .. SOFTPRIO_N_STEPS - 1;
+ *                            softprio_q_upper), a speed is above SOFTPRIO_MAX_SPEED, a floating
+ *                            base's quaternion is not a unit one (SOFTPRIO_QUATERNION_TOL on its
+ *                            squared norm), or a step's data names a step outside
+ *                            0 .. SOFTPRIO_N_STEPS - 1;
  *  -2  SOFTPRIO_NO_MEMORY    the generated code's memory could not be taken (softprio_init);
  *  -3  SOFTPRIO_NOT_FINITE   the step computed torques that are not finite (an overflow).
  *
@@ -36,7 +41,7 @@
  *
  * Not reentrant: the work memory is static. Call from one thread (the control loop's). Nothing
  * is allocated after softprio_init(): a QP controller's DAQP workspaces are set up there (it runs
- * every step once, at rest in the middle of the joints' ranges) and kept, each solve reading its
+ * every step once, at rest in the mission's start softprio_q_start) and kept, each solve reading its
  * QP into them. No iteration runs but the QP solver's active-set loop, bounded by DAQP's
  * iteration limit.
  */
@@ -70,13 +75,17 @@ int softprio_control_data(const double *d, const double *q, const double *qd, do
 /* After the loop: gives the memory back. */
 void softprio_release(void);
 
-/* Each joint's range [rad or m] (+-1e6 for a joint without one): a state further than
- * SOFTPRIO_Q_MARGIN outside it is refused (SOFTPRIO_BAD_INPUT). */
-extern const double softprio_q_lower[SOFTPRIO_NV];
-extern const double softprio_q_upper[SOFTPRIO_NV];
+/* Each configuration entry's range [rad or m] (+-1e6 for a joint without one, a floating base's
+ * position; +-1 for its quaternion): a state further than SOFTPRIO_Q_MARGIN outside it is refused
+ * (SOFTPRIO_BAD_INPUT). */
+extern const double softprio_q_lower[SOFTPRIO_NQ];
+extern const double softprio_q_upper[SOFTPRIO_NQ];
+/* The mission's start (SOFTPRIO_NQ), where softprio_init() sets the QP workspaces up. */
+extern const double softprio_q_start[SOFTPRIO_NQ];
 
 /* What the model is, for a caller that links the library (the Python ctypes loader does). */
 int softprio_nv(void);
+int softprio_nq(void);
 int softprio_n_data(void);
 int softprio_n_steps(void);
 double softprio_dt(void);
