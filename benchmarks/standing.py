@@ -12,7 +12,8 @@ centre of mass, angular momentum and posture tasks, torque and joint bounds), th
 Both on the numpy backend, one core. Then ``uf-qp``'s compiled control step (the floating base's
 kinematics and dynamics, the task rows and the contact QP in generated C, DAQP in it) at every
 state of the same episode, called through ``ctypes``: its torques against the numeric ones, its
-cost, and the cost of the step up to its QP. For scale, TSID 1.10 takes about 220 us per control
+cost, and the cost of the step up to its QP; the same on ``icub-stand`` (the authors' iCub on
+its feet, 35 degrees of freedom). For scale, TSID 1.10 takes about 220 us per control
 step from Python on this kind of machine for a Talos with two 6-D sole contacts, CoM, hand and
 posture tasks (issue 34; TSID is not on PyPI, so it is not run here). The size of ``uf-qp``'s QP
 is printed beside it.
@@ -62,9 +63,9 @@ class _Timed:
         return out
 
 
-def time_controller(controller: str, repeats: int) -> dict[str, Any]:
+def time_controller(controller: str, repeats: int, mission: str = MISSION) -> dict[str, Any]:
     """Median microseconds per control step and per robot-step over ``repeats`` episodes."""
-    engine = RolloutEngine(Problem.of(MISSION, controller))
+    engine = RolloutEngine(Problem.of(mission, controller))
     engine.run("manual")  # warm: imports, the QP solver's first call
     timed = _Timed(engine.controller.torques)
     engine.controller.torques = timed  # type: ignore[method-assign]
@@ -120,14 +121,14 @@ class _CompiledStep:
         return self.u
 
 
-def time_compiled(controller: str, repeats: int, optimise: str) -> dict[str, Any]:
+def time_compiled(controller: str, repeats: int, optimise: str, mission: str = MISSION) -> dict[str, Any]:
     """The compiled control step, as the C export builds it (DAQP's workspace set up once and
     kept), at every state of the manual profile's numeric episode: its torques against the
     numeric ones, and the median microseconds of one call over ``repeats`` passes (a ``ctypes``
     call's own cost included, measured beside it), and of the step up to its QP alone
     (``qp_data_us``: the rest is DAQP's)."""
-    problem = Problem.of(MISSION, controller)
-    engine = RolloutEngine(Problem.of(MISSION, controller))
+    problem = Problem.of(mission, controller)
+    engine = RolloutEngine(Problem.of(mission, controller))
     run, params = engine.run("manual"), engine.resolve_params("manual")
     graph = ControlGraph(problem)
     function, with_qp = graph.control_function()
@@ -148,7 +149,7 @@ def time_compiled(controller: str, repeats: int, optimise: str) -> dict[str, Any
             for k, x in enumerate(states):
                 step(x, graph.data[:, k], params, graph.param_values)
             passes.append((time.perf_counter() - start) / len(states))
-            numeric.append(time_controller(controller, 1)["controller_us"])
+            numeric.append(time_controller(controller, 1, mission)["controller_us"])
         null = _ctypes_call_cost(step, states[0], graph, params)
         if controller != "uf-qp":  # one QP to take apart: uf-qp's (hqp solves a cascade of them)
             return _row(controller, passes, numeric, None, None, null, error, seconds, optimise)
@@ -264,6 +265,7 @@ def main() -> None:
         "uf_qp_size": qp_size(),
         "controllers": {c: time_controller(c, args.repeats) for c in ("uf-qp", "hqp")},
         "compiled": {c: time_compiled(c, args.repeats, args.optimise) for c in COMPILED},
+        "compiled_icub_stand": {c: time_compiled(c, args.repeats, args.optimise, "icub-stand") for c in COMPILED},
     }
     print(json.dumps(out["uf_qp_size"]))
     if args.json:
