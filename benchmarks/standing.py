@@ -38,6 +38,7 @@ import numpy as np
 from softprio_qp import scenarios
 from softprio_qp.compiled.build import build_library
 from softprio_qp.compiled.control import ControlGraph
+from softprio_qp.controllers.base import as_torques
 from softprio_qp.controllers.contact_qp import ContactQP
 from softprio_qp.controllers.qp_solvers import DaqpQP
 from softprio_qp.problem import Problem
@@ -46,8 +47,8 @@ from softprio_qp.symbolic import SymbolicKinematics, SymbolicRobot, theta_of
 from softprio_qp.testing import prepare_step
 
 MISSION = "talos-table"
-#: The controllers whose control step compiles on contacts.
-COMPILED = ("uf-qp",)
+#: The controllers whose control step compiles on contacts (``hqp``'s cascade does not yet).
+COMPILED = ("uf-qp", "ghc")
 
 
 class _Timed:
@@ -123,24 +124,33 @@ class _CompiledStep:
 
 def time_compiled(controller: str, repeats: int, optimise: str, mission: str = MISSION) -> dict[str, Any]:
     """The compiled control step, as the C export builds it (DAQP's workspace set up once and
-    kept), at every state of the manual profile's numeric episode: its torques against the
-    numeric ones, and the median microseconds of one call over ``repeats`` passes (a ``ctypes``
-    call's own cost included, measured beside it), and of the step up to its QP alone
-    (``qp_data_us``: the rest is DAQP's)."""
+    kept), at every state of ``uf-qp``'s manual episode (the controller's manual profile, or
+    zeros where the mission has none): its torques against the numeric controller's at the same
+    states, the median microseconds of one call over ``repeats`` passes (a ``ctypes`` call's own
+    cost included, measured beside it) and of the numeric step at the same states, timed in turn
+    (the dynamics pass, the tasks' rows and the controller's torques); for ``uf-qp``, also of the
+    step up to its QP alone (``qp_data_us``: the rest is DAQP's)."""
     problem = Problem.of(mission, controller)
     engine = RolloutEngine(Problem.of(mission, controller))
-    run, params = engine.run("manual"), engine.resolve_params("manual")
+    run = RolloutEngine(Problem.of(mission, "uf-qp")).run("manual")
+    has_manual = problem.scenario.manual_for(controller, engine.n_params) is not None
+    params = engine.resolve_params("manual") if has_manual else np.zeros(engine.n_params)
     graph = ControlGraph(problem)
     function, with_qp = graph.control_function()
+    robot, nv = problem.scenario.robot, problem.scenario.robot.nv
+    states = [np.concatenate([theta_of(robot, run.q[k]), run.qd[k]]) for k in range(run.steps)]
+    alphas = engine.priorities.profile(params, engine.times)
     with tempfile.TemporaryDirectory() as cache:
         library, _, seconds = build_library(
             [function], "standing_step", Path(cache), optimise, with_qp, persistent=True
         )
         step = _CompiledStep(library, function.name(), [function.size1_in(i) for i in range(4)])
-        robot, nv = problem.scenario.robot, problem.scenario.robot.nv
-        states = [np.concatenate([theta_of(robot, run.q[k]), run.qd[k]]) for k in range(run.steps)]
         error = max(
-            float(np.abs(step(x, graph.data[:, k], params, graph.param_values)[:nv] - run.u[k]).max())
+            float(
+                np.abs(
+                    step(x, graph.data[:, k], params, graph.param_values)[:nv] - _numeric(engine, run, k, alphas)
+                ).max()
+            )
             for k, x in enumerate(states)
         )
         passes, numeric = [], []
@@ -149,9 +159,9 @@ def time_compiled(controller: str, repeats: int, optimise: str, mission: str = M
             for k, x in enumerate(states):
                 step(x, graph.data[:, k], params, graph.param_values)
             passes.append((time.perf_counter() - start) / len(states))
-            numeric.append(time_controller(controller, 1, mission)["controller_us"])
+            numeric.append(_numeric_pass(engine, run, alphas))
         null = _ctypes_call_cost(step, states[0], graph, params)
-        if controller != "uf-qp":  # one QP to take apart: uf-qp's (hqp solves a cascade of them)
+        if controller != "uf-qp":  # one QP to take apart: uf-qp's
             return _row(controller, passes, numeric, None, None, null, error, seconds, optimise)
         data_fn = _qp_data_function(graph)
         data_lib, _, _ = build_library([data_fn], "standing_qp_data", Path(cache), optimise)
@@ -166,6 +176,25 @@ def time_compiled(controller: str, repeats: int, optimise: str, mission: str = M
             data_passes.append((time.perf_counter() - start) / len(states))
     daqp = _daqp_python_us(engine, run, params)
     return _row(controller, passes, numeric, float(np.median(data_passes)), daqp, null, error, seconds, optimise)
+
+
+def _numeric(engine: RolloutEngine, run: Any, k: int, alphas: np.ndarray) -> np.ndarray:
+    """The numeric controller's torques at the episode's state ``k``, as a rollout has them."""
+    prepare_step(engine, run.q[k], run.qd[k], k)
+    return as_torques(engine.controller.torques(engine.kin, engine.stack, alphas[k])).u
+
+
+def _numeric_pass(engine: RolloutEngine, run: Any, alphas: np.ndarray) -> float:
+    """Microseconds per state of the numeric step over the episode's states: the dynamics pass,
+    the tasks' rows and the controller's torques (the tasks' references set once, before)."""
+    prepare_step(engine, run.q[0], run.qd[0], 0)
+    kin, stack, controller = engine.kin, engine.stack, engine.controller
+    start = time.perf_counter()
+    for k in range(run.steps):
+        kin.update(run.q[k], run.qd[k])
+        stack.update(kin, k)
+        controller.torques(kin, stack, alphas[k])
+    return 1e6 * (time.perf_counter() - start) / run.steps
 
 
 def _row(

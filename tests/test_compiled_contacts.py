@@ -66,6 +66,7 @@ def test_what_has_no_compiled_form_on_contacts_says_so(talos_uf_qp):
     closed_form = Problem.of("talos-table", "uf")  # stands on contacts, numerically only
     assert "no compiled form on contacts" in str(supports(closed_form, rollout=False))
     assert "no compiled form on contacts" in str(supports(Problem.of("talos-table", "hqp"), rollout=False))
+    assert supports(Problem.of("talos-table", "ghc"), rollout=False) is None  # ghc's QP on contacts compiles
     with pytest.raises(ConfigurationError, match="no compiled form on contacts"):
         CasadiRollout(closed_form)
     mission = scenarios.make("talos-table")
@@ -197,3 +198,19 @@ def test_the_talos_on_its_feet_exports_to_c(tmp_path):
     q[3:7] *= 1.01  # not a pose
     u, status = controller.torques(0.0, q, np.zeros(36))
     assert status == -1 and not u.any()
+
+
+@pytest.mark.slow
+def test_the_compiled_ghc_on_two_feet_follows_the_numeric_one(tmp_path):
+    """ghc's compiled episode on contacts (no manual profile: every pair's priority at its
+    middle) against the numeric one, to the step where the numeric one ends."""
+    problem = Problem.of("talos-table", "ghc")
+    compiled = CasadiRollout(problem, cache=tmp_path)
+    engine = RolloutEngine(Problem.of("talos-table", "ghc"))
+    params = np.zeros(engine.n_params)
+    run = engine.run(params)
+    traj = compiled.trajectory(params)
+    until = len(run.q)
+    np.testing.assert_allclose(traj["angles"][:until], run.q, atol=1e-6, rtol=0)
+    evaluation = compiled.evaluate([params])[0]
+    assert evaluation.reason == run.reason and evaluation.feasible == run.feasible

@@ -97,3 +97,6 @@ def test_ghc_over_z_and_the_wrenches_is_the_qp_over_every_tasks_acceleration(mis
 def test_ghc_on_contacts_passes_check_controllers_optimality(mission, pairs):
     report = check_controller(controllers.make("ghc", pairs=pairs, qp_solver="daqp"), mission, states=4)
     assert report.checked["optimality"] == 4 and report.checked["no base torque"] == 4
+    # its symbolic form on contacts (the same QP over accelerations and wrenches, DAQP's in the
+    # generated code) gives the numeric torques (1e-11 relative measured)
+    assert report.checked["symbolic torques"] == 4 and report.worst["symbolic torques"] <= 1e-8

@@ -103,6 +103,7 @@ class GHCController(QPController):
     own_options = ("metric", "activations", "regularization", "rank_tol", "pairs")
     default_qp = QPOptions(eps_abs=1e-6)
     stands_on_contacts = True
+    compiles_on_contacts = True
 
     def __init__(
         self,
@@ -221,6 +222,10 @@ class GHCController(QPController):
         else:
             chol = skin.cholesky if self.metric == "inertia" else None
             s_inv, s_inv_c = _inverse_terms(*self._symbolic_sums(jacobians, rhs, priorities, chol))
+        if self._contact_qp is not None:  # contact_objective's terms, over (qdd, f)
+            task = 2.0 * s_inv
+            weights = (ca.SX(w), ca.SX(0.0))
+            return self.symbolic_standing(skin, (0.5 * (task + task.T), -2.0 * s_inv_c), "minimum-torque", weights, qp)
         mass, bias = skin.inertia, skin.bias
         H = 2.0 * (s_inv + w * symmetric_product(mass, mass))
         g = 2.0 * (w * (mass @ bias) - s_inv_c)
