@@ -36,7 +36,7 @@ from ..forms import stack
 from ..kinematics import Kinematics
 from ..robots import Robot
 from ..symbolic import SymbolicKinematics
-from ..symbolic_linalg import cholesky_lower, solve_factored, symmetric_product
+from ..symbolic_linalg import symmetric_product
 from ..twins import StepKinematics
 from .bounds import rounding_allowed
 from .null_space import null_basis
@@ -187,32 +187,6 @@ class ContactQP:
         lbx = ca.vertcat(bounds[0], ca.DM.ones(n_f) * -BIG)
         ubx = ca.vertcat(bounds[1], ca.DM.ones(n_f) * BIG)
         return H, g, rows, lower, upper, lbx, ubx
-
-    def symbolic_reduced(
-        self, skin: SymbolicKinematics, problem: tuple[ca.SX, ...]
-    ) -> tuple[tuple[ca.SX, ...], ca.SX, ca.SX]:
-        """:meth:`symbolic_problem`'s QP with the floating base's accelerations eliminated: its six
-        equations ``M_b qdd + h_b = J_b^T f`` give ``qdd_b = K y + k`` (``K = M_bb^-1 [-M_bj, J_b^T]``,
-        ``k = -M_bb^-1 h_b``) in the other variables ``y = (qdd_j, f)``, so the QP over ``y`` has six
-        variables and six equations fewer and the same minimiser (about a fifth of DAQP's work on
-        the Talos). Returns the reduced QP and ``(K, k)``: ``x = (K y + k, y)``. The base's own
-        bounds are none (a free flyer has no joint limits)."""
-        H, g, C, lower, upper, lbx, ubx = problem
-        mass, bias = skin.inertia, skin.bias
-        jacobian, _ = self.jacobian_and_drift(skin)
-        low = cholesky_lower(mass[:6, :6])
-        K = solve_factored(low, ca.horzcat(-mass[:6, 6:], jacobian[:, :6].T))
-        k = -solve_factored(low, bias[:6])
-        # x = T y + t with T = [K; I], t = [k; 0]
-        H_rb, H_bb = H[6:, :6], H[:6, :6]
-        cross = K.T @ H_rb.T
-        H_y = H[6:, 6:] + cross + cross.T + symmetric_product(K.T, H_bb @ K)
-        g_full = g + H[:, :6] @ k  # g + H t
-        g_y = g_full[6:] + K.T @ g_full[:6]
-        rows = C[6:, :]  # the base's six equations hold by construction
-        C_y = rows[:, 6:] + rows[:, :6] @ K
-        shift = rows[:, :6] @ k
-        return (H_y, g_y, C_y, lower[6:] - shift, upper[6:] - shift, lbx[6:], ubx[6:]), K, k
 
     def symbolic_torque_map(self, skin: SymbolicKinematics, jacobian: ca.SX) -> ca.SX:
         """``W = [M, -J_c^T]`` (nv, nv + n_f) in CasADi: ``u = W x + h``."""

@@ -236,13 +236,8 @@ class QPController(Controller):
         actuated joints' gravity compensation, clipped) where it failed."""
         assert self._contact_qp is not None
         problem = self._contact_qp.symbolic_problem(skin, task, metric, weights, self.symbolic_bounds(skin))
-        if skin.robot.floating:  # the base's accelerations eliminated: the same minimiser, a smaller QP
-            (H, g, C, lower, upper, lbx, ubx), K, k = self._contact_qp.symbolic_reduced(skin, problem)
-            y, failed, (K, k) = qp.solve(H, g, C, lower, upper, lbx, ubx, carry=[K, k])
-            x = ca.vertcat(K @ y + k, y)
-        else:
-            H, g, C, lower, upper, lbx, ubx = problem
-            x, failed, _ = qp.solve(H, g, C, lower, upper, lbx, ubx)
+        H, g, C, lower, upper, lbx, ubx = problem
+        x, failed, _ = qp.solve(H, g, C, lower, upper, lbx, ubx)
         effort = self.symbolic_effort(skin)
         fallback = ca.fmin(ca.fmax(skin.bias * ca.DM(skin.robot.actuated.astype(float)), -effort), effort)
         return ca.if_else(failed, fallback, self._contact_qp.symbolic_torques(skin, x))
