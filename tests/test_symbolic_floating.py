@@ -93,3 +93,30 @@ def test_a_fixed_base_keeps_its_angles_and_rates():
     theta, qd = ca.SX.sym("theta", robot.nv), ca.SX.sym("qd", robot.nv)
     assert sym.n_config == robot.nv
     assert ca.is_equal(sym.configuration_rate(theta, qd), qd)
+
+
+def test_the_balance_and_hand_tasks_pass_check_task_on_a_floating_base():
+    """The tasks' symbolic rows equal their numeric ones on the free-flying Talos, and their rows
+    are the rates of their values along paths (the momentum is a rate task: only its symbolic
+    rows are checked here; tests/test_contacts.py holds its rows to the momentum's rate)."""
+    from softprio_qp.tasks import AngularMomentumTask, CentreOfMassTask, FramePositionTask
+    from softprio_qp.testing import check_task
+
+    robot = robots.load("talos")
+    for task in (CentreOfMassTask(np.array([0.0, 0.0, 0.8])), FramePositionTask(FRAMES["talos"][0], [0.4, -0.3, 0.8])):
+        report = check_task(task, robot, states=3)
+        assert report.checked["symbolic rows"] == 3 and report.checked["rows"] > 0
+    report = check_task(AngularMomentumTask(), robot, states=3, raise_on_failure=False)
+    assert report.checked["symbolic rows"] == 3 and report.worst["symbolic rows"] <= 1e-9
+
+
+def test_the_symbolic_log6_is_pinocchios():
+    from softprio_qp.simulators.contact_sim import log6
+
+    rotation, translation = ca.SX.sym("R", 3, 3), ca.SX.sym("p", 3)
+    function = ca.Function("log6", [rotation, translation], [log6(rotation, translation)])
+    rng = np.random.default_rng(0)
+    for scale in (1e-7, 1e-4, 1e-2, 0.5, 2.0):  # both branches of its coefficient
+        placement = pin.exp6(pin.Motion(scale * rng.normal(size=6)))
+        got = np.asarray(function(placement.rotation, placement.translation)).ravel()
+        np.testing.assert_allclose(got, pin.log6(placement).vector, atol=1e-12, rtol=0)

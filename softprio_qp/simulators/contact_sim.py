@@ -29,6 +29,7 @@ from ..contacts import Contact, SoleContact
 from ..errors import ConfigurationError, Fall, SimulationDiverged
 from ..robots import Robot
 from ..symbolic_linalg import cholesky_solve
+from ..tasks.rotations import log3
 from .base import Simulator, check_speed
 
 #: Baumgarte's correction of the contacts' drift ``(Kp [1/s^2], Kd [1/s])``.
@@ -36,19 +37,17 @@ CORRECTOR = (100.0, 20.0)
 
 
 def log6(rotation: ca.SX, translation: ca.SX) -> ca.SX:
-    """``log6`` of a placement ``(R, p)`` near the identity, ``(V(w)^-1 p, w)`` with ``w = log3(R)``,
-    in CasADi: every coefficient a series in ``sin^2`` of the angle, smooth at zero (so its
-    derivative is finite there), exact to 1e-12 up to 0.1 rad; what a held contact drifts by."""
-    w = 0.5 * ca.vertcat(
-        rotation[2, 1] - rotation[1, 2], rotation[0, 2] - rotation[2, 0], rotation[1, 0] - rotation[0, 1]
-    )
-    s2 = ca.dot(w, w)  # sin^2 of the angle
-    omega = w * (1 + s2 / 6 + 3 * s2**2 / 40 + 5 * s2**3 / 112 + 35 * s2**4 / 1152)  # asin(s) / s
+    """``log6`` of a placement ``(R, p)`` in CasADi, like ``pin.log6``: ``(V(w)^-1 p, w)`` with
+    ``w = log3(R)`` (:func:`~softprio_qp.tasks.rotations.log3`) and
+    ``V^-1 = I - [w]/2 + beta [w]^2``, ``beta`` in closed form, its series below 1e-8 rad^2."""
+    omega = log3(rotation)
     angle2 = ca.dot(omega, omega)
+    small = angle2 < 1e-8
+    angle = ca.sqrt(ca.if_else(small, 1.0, angle2))
+    closed = (1.0 - angle * ca.sin(angle) / (2.0 * (1.0 - ca.cos(angle)))) / ca.if_else(small, 1.0, angle2)
+    beta = ca.if_else(small, 1.0 / 12 + angle2 / 720, closed)
     skew = ca.skew(omega)
-    beta = 1.0 / 12 + angle2 / 720 + angle2**2 / 30240
-    linear = translation - 0.5 * (skew @ translation) + beta * (skew @ (skew @ translation))
-    return ca.vertcat(linear, omega)
+    return ca.vertcat(translation - 0.5 * (skew @ translation) + beta * (skew @ (skew @ translation)), omega)
 
 
 class ContactSimulator(Simulator):
