@@ -111,11 +111,12 @@ class Controller(ABC):
         contact wrenches become unknowns of the step, with each contact's conditions.
 
         Raises:
-            ConfigurationError: This controller cannot (``uf-qp`` and ``hqp`` can, on the numpy path).
+            ConfigurationError: This controller cannot (``uf``, ``uf-qp``, ``ghc`` and ``hqp`` can;
+                ``uf-qp`` and ``ghc`` compiled too, :attr:`compiles_on_contacts`).
         """
         if contacts:
             raise ConfigurationError(
-                f"controller {self.name!r} cannot stand on contacts yet (uf, uf-qp, ghc and hqp can, on the numpy path)"
+                f"controller {self.name!r} cannot stand on contacts yet (uf, uf-qp, ghc and hqp can)"
             )
 
     @abstractmethod

@@ -41,7 +41,8 @@ wrenches as its constraint, after Salini, Padois and Bidaud, ICRA 2011), with tw
 the QP keeps ``z`` and the wrenches as its variables, the torques substituted (the same
 minimiser, fewer variables), and the projectors act on the whole velocity space, the base's six
 coordinates included, as on a fixed base: a task such as the centre of mass moves through the
-base, so a projector of the actuated joints alone could not rank it. Numeric form only, for now.
+base, so a projector of the actuated joints alone could not rank it. Both forms: the symbolic one
+hands the same terms to the shared contact QP (:meth:`~.qp.QPController.symbolic_standing`).
 
 The symbolic form (:meth:`GHCController.symbolic_torques`) assembles the same QP and leaves it
 to DAQP in the generated code. ``S`` and ``c`` come from hand-written C

@@ -170,7 +170,7 @@ class QPController(Controller):
         """Stand on ``contacts`` from the next :meth:`reset` on (a controller that
         :attr:`stands_on_contacts`): the step's QP is over the joint accelerations and the contact
         wrenches (:class:`~softprio_qp.controllers.contact_qp.ContactQP`), its torques zero on a
-        floating base. Numeric form only, for now."""
+        floating base; in the symbolic form the same QP (:meth:`symbolic_standing`)."""
         if contacts and not self.stands_on_contacts:
             super().hold_contacts(contacts)  # refuses, naming the controllers that can
         self.contacts = tuple(contacts)
