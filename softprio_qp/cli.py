@@ -1,4 +1,4 @@
-"""The ``softprio`` command: list, evaluate, learn, bench, plot, replay and export.
+"""The ``softprio`` command: list, evaluate, learn, bench, plot, replay, export and check-robot.
 
 Every bad input ends with a one-line ``error: ...`` message and exit code 2, never a traceback.
 """
@@ -15,6 +15,7 @@ from pathlib import Path
 from .cli_export import add_export_command
 from .cli_figures import add_figure_commands
 from .cli_learn import Command, add_learn_command, controller_arguments
+from .cli_robot import add_check_robot_command
 from .errors import SoftPrioError
 
 # Everything heavy (NumPy, Pinocchio, CasADi, the registries) is imported by the command that
@@ -128,6 +129,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_bench(command)
     add_figure_commands(command)
     add_export_command(command)
+    add_check_robot_command(command)
     return parser
 
 

@@ -141,12 +141,6 @@ def patch_qp(source: str, persistent: bool = False) -> str:
     return _LOCK + source
 
 
-def cache_dir() -> Path:
-    """Folder of compiled rollouts: ``$SOFTPRIO_CACHE``, else ``~/.cache/softprio_qp``."""
-    root = os.environ.get("SOFTPRIO_CACHE")
-    return Path(root) if root else Path.home() / ".cache" / "softprio_qp"
-
-
 def _generate(functions: list[ca.Function], stem: str) -> str:
     gen = ca.CodeGenerator(f"{stem}.c", {"with_header": False})
     for fn in functions:

@@ -30,6 +30,7 @@ from typing import Any, cast
 import casadi as ca
 import numpy as np
 
+from ..cache import cache_dir
 from ..constraints import BIG, CONSTRAINTS, Limits, first_failure, squared_violation, worst
 from ..errors import ConfigurationError
 from ..plant import hold_torque, symbolic_channel
@@ -40,7 +41,7 @@ from ..signals import HeldSignals
 from ..simulators import PinocchioSimulator
 from ..simulators.contact_sim import ContactSimulator
 from ..symbolic import SymbolicKinematics, SymbolicRobot, theta_of
-from .build import build_library, cache_dir, compiler
+from .build import build_library, compiler
 from .control import ControlGraph, supports
 from .parts import EpisodeInputs, Layout, call, first_index, structure_differs
 from .qp import split_step

@@ -24,6 +24,7 @@ import numpy as np
 import pinocchio as pin
 
 from ..errors import ConfigurationError
+from .cover_fit import cached_fit, primitive_balls, primitive_triangles
 
 
 @dataclass(frozen=True)
@@ -167,12 +168,13 @@ def build_cover(
     for obj in geometry_model.geometryObjects:
         if obj.parentJoint == 0:
             continue
+        # A mesh's vertices are scaled already: Pinocchio's loader applies the URDF's scale
+        # (``meshScale`` only records it). Scaling again mirrored back every link a URDF mirrors
+        # with ``scale="1 -1 1"`` (the Talos's right legs and arm) until softprio check-robot
+        # compared the cover with coal's distances.
         points, radius = _primitive_points(obj.geometry)
-        scale = np.asarray(getattr(obj, "meshScale", np.ones(3)), dtype=float)
-        if not hasattr(obj.geometry, "vertices"):
-            scale = np.ones(3)  # primitives carry their own dimensions
         placement = obj.placement
-        points = (points * scale) @ placement.rotation.T + placement.translation
+        points = points @ placement.rotation.T + placement.translation
         pts, infl = per_joint.setdefault(obj.parentJoint, ([], []))
         pts.append(points)
         infl.append(np.full(len(points), radius))
@@ -198,6 +200,88 @@ def build_cover(
         sphere_joint=_frozen(np.asarray(joints, dtype=int)),
         sphere_center=_frozen(np.asarray(centres, dtype=float).reshape(-1, 3)),
         sphere_radius=_frozen(np.asarray(radii, dtype=float)),
+        sphere_link=_frozen(np.asarray(link_index, dtype=int)),
+    )
+
+
+def link_triangles(geometry_model: pin.GeometryModel) -> dict[int, LinkGeometry]:
+    """Per moving joint, its links' collision geometry in the joint frame: triangles (meshes,
+    boxes, circumscribed cylinders) and balls (spheres, capsules)."""
+    parts: dict[int, LinkGeometry] = {}
+    for obj in geometry_model.geometryObjects:
+        if obj.parentJoint == 0:
+            continue
+        link = parts.setdefault(obj.parentJoint, LinkGeometry())
+        rotation, translation = obj.placement.rotation, obj.placement.translation
+        triangles = primitive_triangles(obj.geometry)
+        if triangles is None:
+            centres, radii = primitive_balls(obj.geometry, spacing=0.01)
+            link.add_balls(centres @ rotation.T + translation, radii)
+            continue
+        vertices, tris = triangles  # a mesh's already scaled by the loader (see build_cover)
+        link.add_triangles(vertices @ rotation.T + translation, tris)
+    return parts
+
+
+class LinkGeometry:
+    """The triangles and balls of one joint's links, gathered in its frame."""
+
+    def __init__(self) -> None:
+        self.vertices = np.zeros((0, 3))
+        self.triangles = np.zeros((0, 3), dtype=int)
+        self.ball_centres = np.zeros((0, 3))
+        self.ball_radii = np.zeros(0)
+
+    def add_triangles(self, vertices: np.ndarray, triangles: np.ndarray) -> None:
+        self.triangles = np.vstack([self.triangles, triangles + len(self.vertices)])
+        self.vertices = np.vstack([self.vertices, vertices])
+
+    def add_balls(self, centres: np.ndarray, radii: np.ndarray) -> None:
+        self.ball_centres = np.vstack([self.ball_centres, centres])
+        self.ball_radii = np.concatenate([self.ball_radii, radii])
+
+    def hull_points(self) -> np.ndarray:
+        """Points whose hull lies inside the geometry: the vertices, and on each ball the 6 ends
+        of its axes (the excess against this hull is never less than the true one)."""
+        ends = np.vstack([np.eye(3), -np.eye(3)])
+        on_balls = (self.ball_centres[:, None, :] + self.ball_radii[:, None, None] * ends).reshape(-1, 3)
+        return np.vstack([self.vertices, on_balls])
+
+
+def build_fitted_cover(
+    model: pin.Model, geometry_model: pin.GeometryModel, *, tolerance: float = 0.009, max_edge: float = 0.02
+) -> CollisionCover:
+    """Cover every moving link by balls fitted to its collision geometry
+    (:func:`~softprio_qp.robots.cover_fit.fit_balls`): each ball reaches at most ``tolerance``
+    past the link's convex hull, and the balls contain every triangle of the link.
+
+    Args:
+        model: The kinematic model.
+        geometry_model: Its collision geometry.
+        tolerance: The largest excess of a ball over its link's hull [m].
+        max_edge: Triangles are split until no edge is longer [m] (a ball can be no tighter
+            than the triangle it must hold).
+
+    Returns:
+        The cover; its capsules are :func:`build_cover`'s (they name the links, and a physics
+        engine's replay collides with them).
+    """
+    if not (tolerance > 0.0 and max_edge > 0.0):
+        raise ConfigurationError(f"tolerance and max_edge must be positive [m], got {tolerance} and {max_edge}")
+    capsules = build_cover(model, geometry_model).capsules
+    parts = link_triangles(geometry_model)
+    joints, centres, radii, link_index = [], [], [], []
+    for k, capsule in enumerate(capsules):
+        fit = cached_fit(parts[capsule.joint_id], tolerance, max_edge)
+        joints += [capsule.joint_id] * len(fit.radii)
+        centres.append(fit.centres)
+        radii.append(fit.radii)
+        link_index += [k] * len(fit.radii)
+    return CollisionCover(
+        capsules=capsules,
+        sphere_joint=_frozen(np.asarray(joints, dtype=int)),
+        sphere_center=_frozen(np.vstack(centres).reshape(-1, 3) if centres else np.zeros((0, 3))),
+        sphere_radius=_frozen(np.concatenate(radii) if radii else np.zeros(0)),
         sphere_link=_frozen(np.asarray(link_index, dtype=int)),
     )
 

@@ -15,7 +15,7 @@ import pinocchio as pin
 from ..errors import ConfigurationError, MissingFileError, ShapeError, UnknownNameError
 from ..twins import Matrix
 from .collada import upright_geometry
-from .cover import CollisionCover, build_cover
+from .cover import CollisionCover, build_cover, build_fitted_cover
 
 
 @dataclass(frozen=True, eq=False)
@@ -253,8 +253,10 @@ def build_robot(
     package_dirs: Sequence[str] = (),
     sphere_spacing: float = 0.03,
     locked_joints: Sequence[str] = (),
+    cover_tolerance: float | None = None,
 ) -> Robot:
-    """Assemble a :class:`Robot` from a model and its collision geometry."""
+    """Assemble a :class:`Robot` from a model and its collision geometry (the cover as
+    :func:`from_urdf` says)."""
     q_index, kind = _angle_indices(model)
     lower = np.full(model.nv, -np.inf)
     upper = np.full(model.nv, np.inf)
@@ -269,7 +271,10 @@ def build_robot(
     effort[~((effort > 0) & (effort < 1e300))] = np.inf
     for array in (lower, upper, velocity, effort):
         array.setflags(write=False)
-    cover = build_cover(model, geometry_model, sphere_spacing=sphere_spacing)
+    if cover_tolerance is None:
+        cover = build_cover(model, geometry_model, sphere_spacing=sphere_spacing)
+    else:
+        cover = build_fitted_cover(model, geometry_model, tolerance=cover_tolerance)
     return Robot(
         name=name,
         model=model,
@@ -297,6 +302,7 @@ def from_urdf(
     armature: float | Sequence[float] | None = None,
     cover_segments: Sequence[tuple[str, Sequence[float], Sequence[float], float]] | None = None,
     floating: bool = False,
+    cover_tolerance: float | None = None,
 ) -> Robot:
     """Load a URDF as a :class:`Robot`, its root fixed to the world or floating.
 
@@ -305,7 +311,8 @@ def from_urdf(
         name: Short name; the file's stem by default.
         package_dirs: Folders resolving ``package://`` mesh URIs.
         locked_joints: Joints to fix at their neutral position (e.g. fingers).
-        sphere_spacing: Spacing of the collision spheres along each link's capsule [m].
+        sphere_spacing: Spacing of the collision spheres along each link's capsule [m] (the
+            capsule cover, :func:`~softprio_qp.robots.cover.build_cover`).
         armature: Reflected rotor inertia of each joint's drive (``N^2 J_rotor`` for a gear
             ratio ``N``), scalar or one per degree of freedom [kg m^2]; URDF has no field for
             it. It is added to the diagonal of ``M`` (Pinocchio's ``model.armature``), so the
@@ -318,6 +325,9 @@ def from_urdf(
             base's pose, a position and a unit quaternion, is the first 7 entries of ``q``, its
             twist the first 6 of ``qd`` (in the base frame), integrated on the Lie group
             (``pin.integrate``); no torque acts on them (:attr:`Robot.actuated`).
+        cover_tolerance: Cover each link with balls fitted to its meshes, none reaching more
+            than this past the link's convex hull [m] (:func:`.cover.build_fitted_cover`).
+            ``None``: a capsule per link, spheres along it (``softprio check-robot`` says how loose).
 
     Raises:
         FileNotFoundError: If the URDF does not exist.
@@ -330,22 +340,26 @@ def from_urdf(
         geometry_model = skeleton_geometry(model, cover_segments)
     if armature is not None:
         model.armature[:] = _armature(armature, model.nv)
-    robot = build_robot(name or path.stem, model, geometry_model, str(path), dirs, sphere_spacing, locked_joints)
+    if cover_tolerance is not None and not cover_tolerance > 0.0:
+        raise ConfigurationError(f"cover_tolerance must be a positive distance [m] or None, got {cover_tolerance}")
+    robot = build_robot(
+        name or path.stem, model, geometry_model, str(path), dirs, sphere_spacing, locked_joints, cover_tolerance
+    )
+    _remember(robot, path, cover_segments, {
+        "name": name, "package_dirs": dirs, "locked_joints": list(locked_joints), "sphere_spacing": sphere_spacing,
+        "armature": None if armature is None else np.asarray(armature, dtype=float).tolist(),
+        "floating": floating, "cover_tolerance": cover_tolerance,
+    })  # fmt: skip
+    return robot
+
+
+def _remember(robot: Robot, path: Path, cover_segments: Any, options: dict[str, Any]) -> None:
+    """Keep on ``robot`` its capsules and the recipe that rebuilds it (for pickling)."""
     segments = None
     if cover_segments is not None:
         segments = [(str(j), list(map(float, a)), list(map(float, b)), float(r)) for j, a, b, r in cover_segments]
         object.__setattr__(robot, "cover_segments", tuple((j, tuple(a), tuple(b), r) for j, a, b, r in segments))
-    options = {
-        "name": name,
-        "package_dirs": dirs,
-        "locked_joints": list(locked_joints),
-        "sphere_spacing": sphere_spacing,
-        "armature": None if armature is None else np.asarray(armature, dtype=float).tolist(),
-        "cover_segments": segments,
-        "floating": floating,
-    }
-    object.__setattr__(robot, "_recipe", ("urdf", str(path), options))
-    return robot
+    object.__setattr__(robot, "_recipe", ("urdf", str(path), {**options, "cover_segments": segments}))
 
 
 def _read_urdf(path: Path, dirs: list[str], locked_joints: Sequence[str], floating: bool = False) -> tuple[Any, Any]:

@@ -1,0 +1,160 @@
+"""How far a robot's collision cover reaches past its links, checked two ways.
+
+* :func:`cover_excess`: per link, the largest excess of its spheres over the convex hull of the
+  link's collision geometry (``r - depth``, exact from the hull's facets): in no direction does
+  the cover reach further past the link's hull, so against a half-space (a floor, a wall) the
+  cover's margin is the link's true distance minus at most this.
+* :func:`compare_with_coal`: at sampled configurations, each link's cover margin against coal's
+  exact distance from the link's collision meshes to an obstacle (a half-space of random normal
+  and a box at a random place). A cover must never claim more clearance than coal finds (that
+  would hide a contact); how much less it claims is the price of the cover.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+import pinocchio as pin
+
+from .robots.cover import link_triangles
+from .robots.cover_fit import convex_hull
+
+if TYPE_CHECKING:
+    from .robots.robot import Robot
+
+
+@dataclass(frozen=True)
+class LinkExcess:
+    """One link's cover against the link.
+
+    Attributes:
+        link: The link's name.
+        spheres: How many spheres cover it.
+        excess: How far the cover reaches past the link's convex hull, at most [m].
+    """
+
+    link: str
+    spheres: int
+    excess: float
+
+
+@dataclass(frozen=True)
+class LinkAgainstCoal:
+    """One link's cover margins against coal's mesh distances over sampled configurations.
+
+    Attributes:
+        link: The link's name.
+        samples: Link-obstacle pairs compared.
+        overclaims: Pairs where the cover's margin exceeds coal's distance by more than 1e-9 m
+            (a cover that is not a superset; must be 0).
+        plane_gap: The largest ``coal distance - cover margin`` to the half-spaces where coal
+            finds the link clear [m]: never more than the link's excess (a half-space's distance
+            to a link is its hull's).
+        box_gap: The same to the boxes [m]: up to the excess plus how far a box reaches into the
+            link's hollows (its distance to the mesh exceeds that to the hull there).
+    """
+
+    link: str
+    samples: int
+    overclaims: int
+    plane_gap: float
+    box_gap: float
+
+
+def cover_excess(robot: Robot) -> list[LinkExcess]:
+    """Per covered link: its spheres and their largest excess over the link's convex hull."""
+    if robot.geometry_model is None:
+        return []
+    parts = link_triangles(robot.geometry_model)
+    cover, rows = robot.cover, []
+    for k, capsule in enumerate(cover.capsules):
+        hull = convex_hull(parts[capsule.joint_id].hull_points())
+        mine = np.flatnonzero(cover.sphere_link == k)
+        excess = cover.sphere_radius[mine] - hull.depth(cover.sphere_center[mine])
+        rows.append(LinkExcess(capsule.link, len(mine), float(max(0.0, excess.max()))))
+    return rows
+
+
+def random_configurations(robot: Robot, count: int, seed: int = 0) -> np.ndarray:
+    """``count`` configurations (count, nq): every joint uniform in its range (``[-pi, pi]``
+    where it has none), a floating base at the origin."""
+    rng = np.random.default_rng(seed)
+    low = np.where(np.isfinite(robot.lower), robot.lower, -np.pi)
+    high = np.where(np.isfinite(robot.upper), robot.upper, np.pi)
+    qd_like = rng.uniform(low, high, size=(count, robot.nv))
+    if robot.floating:
+        qd_like[:, :6] = 0.0
+    neutral = pin.neutral(robot.model)
+    return np.array([pin.integrate(robot.model, neutral, v) for v in qd_like])
+
+
+def compare_with_coal(robot: Robot, configurations: np.ndarray, seed: int = 0) -> list[LinkAgainstCoal]:
+    """Each link's cover margin against coal's mesh distance, at every configuration, to a
+    half-space of random normal through a point 0.5-1.5 m from the root and to a box of sides
+    5-50 cm placed uniformly within 1 m of it (one of each per configuration, seeded)."""
+    import coal
+
+    from .obstacles import Box, HalfSpace
+
+    if robot.geometry_model is None:
+        return []
+    rng = np.random.default_rng(seed)
+    model, geometry = robot.model, robot.geometry_model
+    data, geometry_data = model.createData(), geometry.createData()
+    cover, links = robot.cover, [c.joint_id for c in robot.cover.capsules]
+    stats = {j: [0, 0, 0.0, 0.0] for j in links}
+    request = coal.DistanceRequest()
+    for q in configurations:
+        pin.forwardKinematics(model, data, q)
+        pin.updateGeometryPlacements(model, data, geometry, geometry_data)
+        normal = rng.normal(size=3)
+        normal /= np.linalg.norm(normal)
+        plane = HalfSpace(normal, -rng.uniform(0.5, 1.5))
+        half = rng.uniform(0.025, 0.25, size=3)
+        box = Box(
+            rng.uniform(-1.0, 1.0, size=3), half, rotation=pin.Quaternion(rng.normal(size=4)).normalized().matrix()
+        )
+        shapes = [
+            (plane, coal.Halfspace(plane.normal, plane.offset), coal.Transform3s()),
+            (box, coal.Box(*(2.0 * half)), coal.Transform3s(box.rotation, box.center)),
+        ]
+        centres = np.array([data.oMi[int(j)].act(c) for j, c in zip(cover.sphere_joint, cover.sphere_center)])
+        for slot, (obstacle, shape, placement) in enumerate(shapes, start=2):
+            margins = obstacle.signed_distance(centres) - cover.sphere_radius
+            exact = _mesh_distances(geometry, geometry_data, shape, placement, request)
+            for k, joint in enumerate(links):
+                if joint not in exact:
+                    continue
+                margin = float(margins[cover.sphere_link == k].min())
+                _tally(stats[joint], slot, margin, exact[joint])
+    return [
+        LinkAgainstCoal(c.link, int(s[0]), int(s[1]), float(s[2]), float(s[3]))
+        for c, s in ((c, stats[c.joint_id]) for c in cover.capsules)
+    ]
+
+
+def _mesh_distances(
+    geometry: pin.GeometryModel, geometry_data: pin.GeometryData, shape: object, placement: object, request: object
+) -> dict[int, float]:
+    """Per moving joint, coal's distance from its collision objects to one obstacle shape."""
+    import coal
+
+    out: dict[int, float] = {}
+    for index, obj in enumerate(geometry.geometryObjects):
+        if obj.parentJoint == 0:
+            continue
+        where = coal.Transform3s(geometry_data.oMg[index].rotation, geometry_data.oMg[index].translation)
+        d = coal.distance(obj.geometry, where, shape, placement, request, coal.DistanceResult())
+        out[obj.parentJoint] = min(out.get(obj.parentJoint, np.inf), float(d))
+    return out
+
+
+def _tally(stat: list[Any], slot: int, margin: float, exact: float) -> None:
+    """One link-obstacle pair into ``[samples, overclaims, plane gap, box gap]`` (its gap at ``slot``)."""
+    stat[0] += 1
+    if margin > (exact if exact > 0.0 else 0.0) + 1e-9:
+        stat[1] += 1
+    if exact > 0.0:
+        stat[slot] = max(stat[slot], exact - margin)
