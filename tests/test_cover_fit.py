@@ -171,3 +171,26 @@ def test_a_mirrored_mesh_is_covered_where_it_is():
     for left in [link for link in covers if "_left_" in link]:
         right = covers[left.replace("_left_", "_right_")]
         assert right.spheres == covers[left].spheres and right.excess == pytest.approx(covers[left].excess, abs=1e-3)
+
+
+SHIPPED = ["jaco", "panda", "ur5", "iiwa", "kuka_lwr", "icub", "icub-standing", "talos"]
+
+
+def _never_above_coal(name: str, count: int) -> None:
+    robot = sp.robots.load(name)
+    rows = compare_with_coal(robot, random_configurations(robot, count, seed=11), seed=12)
+    assert rows and all(row.samples == 2 * count for row in rows), name
+    assert [row.link for row in rows if row.overclaims] == [], name
+
+
+@pytest.mark.parametrize("name", SHIPPED)
+def test_no_shipped_cover_claims_more_clearance_than_coal(name):
+    """20 random configurations, a random half-space and a random box each: every link's cover
+    margin at most coal's exact distance from its meshes (the slow test takes 10,000)."""
+    _never_above_coal(name, 20)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", SHIPPED)
+def test_no_shipped_cover_claims_more_clearance_than_coal_in_10000_configurations(name):
+    _never_above_coal(name, 10_000)

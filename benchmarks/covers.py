@@ -1,0 +1,94 @@
+"""What a tight collision cover costs: the capsule cover against balls fitted to the meshes.
+
+For each arm (the shipped robots' URDFs): the spheres of each cover, how far each reaches past
+its links (the largest excess over a link's hull), and on a mission of that arm one episode's
+wall time with either cover, numeric (Pinocchio) and compiled (one thread), medians over
+repeats; the compiled library's build time too (an empty cache per cover). The missions are
+the shipped ones with only their robot's cover changed.
+
+    python benchmarks/covers.py --json benchmarks/covers.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+from speed import median_time  # benchmarks/ is on the path when this script runs
+
+from softprio_qp import RolloutEngine, controllers, robots, scenarios
+from softprio_qp.compiled.rollout import CasadiRollout
+from softprio_qp.cover_check import cover_excess
+from softprio_qp.problem import Problem
+
+MISSIONS = {"jaco": "jaco-wall", "ur5": "ur5-via", "panda": "panda-shelf"}
+TOLERANCE = 0.009  # [m]
+
+
+def fitted(robot: robots.Robot) -> robots.Robot:
+    return robots.from_urdf(
+        robot.urdf, name=robot.name, package_dirs=robot.package_dirs, locked_joints=robot.locked_joints,
+        armature=np.asarray(robot.model.armature).tolist(), cover_tolerance=TOLERANCE,
+    )  # fmt: skip
+
+
+def episode_times(scenario: scenarios.Scenario, repeats: int) -> dict[str, float]:
+    controller = controllers.for_scenario(scenario, "uf")
+    problem = Problem.of(scenario, controller, stop_on_violation=False)
+    theta = scenario.manual_for("uf")
+    theta = np.zeros(RolloutEngine(problem).n_params) if theta is None else theta
+    engine = RolloutEngine(problem)
+    engine.run(theta)
+    with tempfile.TemporaryDirectory() as cache:
+        start = time.perf_counter()
+        compiled = CasadiRollout(problem, threads=1, cache=cache)
+        compiled.evaluate([theta])
+        build = time.perf_counter() - start
+        return {
+            "numeric_episode_s": median_time(lambda: engine.run(theta), repeats),
+            "compiled_episode_s": median_time(lambda: compiled.evaluate([theta]), repeats),
+            "compiled_build_s": build,
+        }
+
+
+def row(name: str, repeats: int) -> dict[str, object]:
+    capsule = robots.load(name)
+    tight = fitted(capsule)
+    scenario = scenarios.make(MISSIONS[name])
+    out: dict[str, object] = {"robot": name, "mission": MISSIONS[name]}
+    for label, robot in (("capsule", capsule), ("fitted", tight)):
+        excess = cover_excess(robot)
+        out[label] = {
+            "spheres": len(robot.cover.sphere_radius),
+            "largest_excess_mm": 1e3 * max(r.excess for r in excess),
+            **episode_times(dataclasses.replace(scenario, robot=robot), repeats),
+        }
+    return out
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeats", type=int, default=7)
+    parser.add_argument("--json", type=Path)
+    args = parser.parse_args()
+    rows = [row(name, args.repeats) for name in MISSIONS]
+    for r in rows:
+        c, f = r["capsule"], r["fitted"]
+        print(
+            f"{r['robot']:6s} {r['mission']:12s} spheres {c['spheres']:4d} -> {f['spheres']:4d}, excess "
+            f"{c['largest_excess_mm']:5.1f} -> {f['largest_excess_mm']:4.1f} mm, numeric episode x"
+            f"{f['numeric_episode_s'] / c['numeric_episode_s']:.2f}, compiled x"
+            f"{f['compiled_episode_s'] / c['compiled_episode_s']:.2f}, build {c['compiled_build_s']:.0f} -> "
+            f"{f['compiled_build_s']:.0f} s"
+        )
+    if args.json:
+        args.json.write_text(json.dumps({"tolerance_m": TOLERANCE, "rows": rows}, indent=2) + "\n")
+
+
+if __name__ == "__main__":
+    main()
