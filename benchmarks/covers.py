@@ -1,12 +1,15 @@
 """What a tight collision cover costs: the capsule cover against balls fitted to the meshes.
 
-For each arm (the shipped robots' URDFs): the spheres of each cover, how far each reaches past
+Per shipped robot (``--robots``): its capsule cover's spheres and largest excess over a link's
+hull, and the same for balls fitted at 9 mm with the fit's time (an empty cache). For each arm
+of :data:`MISSIONS`: the spheres of each cover, how far each reaches past
 its links (the largest excess over a link's hull), and on a mission of that arm one episode's
 wall time with either cover, numeric (Pinocchio) and compiled (one thread), medians over
 repeats; the compiled library's build time too (an empty cache per cover). The missions are
 the shipped ones with only their robot's cover changed.
 
     python benchmarks/covers.py --json benchmarks/covers.json
+    python benchmarks/covers.py --robots --json benchmarks/covers_robots.json
 """
 
 from __future__ import annotations
@@ -71,11 +74,51 @@ def row(name: str, repeats: int) -> dict[str, object]:
     return out
 
 
+#: The shipped robots whose covers are built from their URDF's meshes (the iCub's is hand-written).
+MESH_COVERED = ["jaco", "panda", "ur5", "iiwa", "kuka_lwr", "icub-standing", "talos"]
+
+
+def robot_rows() -> list[dict[str, object]]:
+    """Per shipped robot: the capsule cover and the fitted one, spheres and largest excess."""
+    import os
+
+    rows = []
+    with tempfile.TemporaryDirectory() as cache:
+        os.environ["SOFTPRIO_CACHE"] = cache
+        for name in MESH_COVERED:
+            capsule = robots.load(name)
+            start = time.perf_counter()
+            tight = robots.from_urdf(
+                capsule.urdf, name=name, package_dirs=capsule.package_dirs, locked_joints=capsule.locked_joints,
+                floating=capsule.floating, cover_tolerance=TOLERANCE,
+            )  # fmt: skip
+            seconds = time.perf_counter() - start
+            worst = {label: max(r.excess for r in cover_excess(r_)) for label, r_ in (("c", capsule), ("f", tight))}
+            rows.append({
+                "robot": name, "links": len(capsule.cover.capsules),
+                "capsule_spheres": len(capsule.cover.sphere_radius), "capsule_excess_mm": 1e3 * worst["c"],
+                "fitted_spheres": len(tight.cover.sphere_radius), "fitted_excess_mm": 1e3 * worst["f"],
+                "fit_s": seconds,
+            })  # fmt: skip
+            r = rows[-1]
+            print(
+                f"| {name} | {r['links']} | {r['capsule_spheres']} | {r['capsule_excess_mm']:.1f} | "
+                f"{r['fitted_spheres']} | {r['fitted_excess_mm']:.1f} | {seconds:.0f} |"
+            )
+    return rows
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=7)
+    parser.add_argument("--robots", action="store_true", help="the covers of every shipped robot instead")
     parser.add_argument("--json", type=Path)
     args = parser.parse_args()
+    if args.robots:
+        table = robot_rows()
+        if args.json:
+            args.json.write_text(json.dumps({"tolerance_m": TOLERANCE, "rows": table}, indent=2) + "\n")
+        return
     rows = [row(name, args.repeats) for name in MISSIONS]
     for r in rows:
         c, f = r["capsule"], r["fitted"]

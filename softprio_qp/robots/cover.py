@@ -241,10 +241,13 @@ class LinkGeometry:
         self.ball_radii = np.concatenate([self.ball_radii, radii])
 
     def hull_points(self) -> np.ndarray:
-        """Points whose hull lies inside the geometry: the vertices, and on each ball the 6 ends
-        of its axes (the excess against this hull is never less than the true one)."""
-        ends = np.vstack([np.eye(3), -np.eye(3)])
-        on_balls = (self.ball_centres[:, None, :] + self.ball_radii[:, None, None] * ends).reshape(-1, 3)
+        """Points whose hull lies inside the geometry: the vertices, and 512 points on each ball
+        (a Fibonacci lattice, whose hull holds the ball shrunk by 0.73 %): the excess against
+        this hull is never less than the true one."""
+        k = np.arange(512) + 0.5
+        polar, azimuth = np.arccos(1.0 - 2.0 * k / 512), np.pi * (1.0 + 5.0**0.5) * k
+        lattice = np.column_stack([np.sin(polar) * np.cos(azimuth), np.sin(polar) * np.sin(azimuth), np.cos(polar)])
+        on_balls = (self.ball_centres[:, None, :] + self.ball_radii[:, None, None] * lattice).reshape(-1, 3)
         return np.vstack([self.vertices, on_balls])
 
 

@@ -242,7 +242,7 @@ def primitive_balls(geometry: Any, spacing: float) -> tuple[np.ndarray, np.ndarr
 
 
 #: Bump when the fit changes: cached fits of another version are not read.
-FIT_VERSION = 1
+FIT_VERSION = 2
 
 
 def fit_link(geometry: Any, tolerance: float, max_edge: float) -> LinkFit:
