@@ -152,6 +152,8 @@ def cmd_replay(args: argparse.Namespace) -> int:
         f"{ref.margins['collision']:.4f}",
         f"{rep.margins['collision']:.4f}",
     )
+    for name, value in report.coal_distance_m.items():
+        table.add_row(escape(f"link meshes to {name}, closest [m] (coal)"), f"{value:.4f}", "")
     shapes = "link shapes" if sim == "pybullet" else "cover spheres"
     for name, value in report.mesh_distance_m.items():
         if sim == "pybullet":

@@ -12,6 +12,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
@@ -158,3 +159,46 @@ def _tally(stat: list[Any], slot: int, margin: float, exact: float) -> None:
         stat[1] += 1
     if exact > 0.0:
         stat[slot] = max(stat[slot], exact - margin)
+
+
+def mesh_clearances(
+    robot: Robot, obstacles: Sequence[Any], configurations: np.ndarray, times: np.ndarray
+) -> dict[str, float]:
+    """Per obstacle, the smallest distance coal finds from the robot's collision meshes over the
+    configurations (k, nq) at times (k,) [s] — the exact figure the cover's margins bound from
+    below (negative: the meshes overlap). The links the margins leave out are left out here too:
+    those fixed to the world, and a link whose height above a half-space no joint changes (a
+    shoulder turning on the floor it is bolted to: :func:`~softprio_qp.constraints.invariant_clearances`)."""
+    import coal
+
+    from .constraints import invariant_clearances
+    from .obstacles import Box, HalfSpace, MovingSphere
+
+    if robot.geometry_model is None or not obstacles:
+        return {}
+    exempt = invariant_clearances(robot, obstacles)  # (spheres, obstacles)
+    joint_of = robot.cover.sphere_joint
+    skipped = {
+        (int(j), k) for k in range(len(obstacles)) for j in np.unique(joint_of) if exempt[joint_of == j, k].all()
+    }
+    model, geometry = robot.model, robot.geometry_model
+    data, geometry_data = model.createData(), geometry.createData()
+    request, nearest = coal.DistanceRequest(), {o.name: np.inf for o in obstacles}
+    for q, t in zip(configurations, times):
+        pin.forwardKinematics(model, data, q)
+        pin.updateGeometryPlacements(model, data, geometry, geometry_data)
+        for k, obstacle in enumerate(obstacles):
+            if isinstance(obstacle, Box):
+                shape = coal.Box(*(2.0 * obstacle.half_extents))
+                where = coal.Transform3s(obstacle.rotation, obstacle.center)
+            elif isinstance(obstacle, HalfSpace):
+                shape, where = coal.Halfspace(obstacle.normal, obstacle.offset), coal.Transform3s()
+            elif isinstance(obstacle, MovingSphere):
+                shape = coal.Sphere(obstacle.radius)
+                where = coal.Transform3s(np.eye(3), obstacle.centre_at([t])[0])
+            else:  # an obstacle of a user's own kind: no exact shape to ask coal about
+                continue
+            distances = _mesh_distances(geometry, geometry_data, shape, where, request)
+            kept = [d for joint, d in distances.items() if (joint, k) not in skipped]
+            nearest[obstacle.name] = min([nearest[obstacle.name], *kept])
+    return {name: float(d) for name, d in nearest.items() if np.isfinite(d)}

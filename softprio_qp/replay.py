@@ -3,7 +3,8 @@
 The same controller, tasks and priorities drive both simulations (the controller reads the
 state of the simulator it runs in, closed loop); both run to the horizon whatever happens.
 The report gives the two fitnesses, the end-effector path difference (RMS and worst), the
-collisions our sphere cover sees in each, and the collisions pybullet sees between the
+collisions our sphere cover sees in each, the exact distance of the links' collision meshes to
+each obstacle along the Pinocchio run (coal), and the collisions pybullet sees between the
 links' own collision meshes and the obstacles. ``render`` draws frames offscreen
 (TinyRenderer) into a GIF or a PNG contact sheet. ``sim="mujoco"`` replays in MuJoCo instead
 (:mod:`softprio_qp.simulators.mujoco_sim`).
@@ -11,6 +12,7 @@ links' own collision meshes and the obstacles. ``render`` draws frames offscreen
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, NamedTuple
@@ -18,6 +20,7 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from .contexts import replayed_problem
+from .cover_check import mesh_clearances
 from .errors import ConfigurationError
 from .problem import Problem
 from .records import Rollout
@@ -57,6 +60,10 @@ class ReplayReport:
         reached: The mission's success test (:meth:`~softprio_qp.scenarios.Scenario.reached`)
             in Pinocchio and in the replay; on contacts, the replay's also asks that the robot
             stayed up (:attr:`StandingReport.stayed_up <softprio_qp.standing.StandingReport>`).
+        coal_distance_m: The Pinocchio run's smallest exact distance from the links' collision
+            meshes to each obstacle, by name [m] (coal, every step:
+            :func:`softprio_qp.cover_check.mesh_clearances`): what the cover's margin bounds.
+            The fitness and the feasibility read the cover; this is the mesh's own figure beside it.
     """
 
     reference: Rollout
@@ -70,6 +77,7 @@ class ReplayReport:
     standing: StandingReport | None = None
     miss_m: tuple[float, float] = (float("nan"), float("nan"))
     reached: tuple[bool, bool] = (False, False)
+    coal_distance_m: dict[str, float] = dataclasses.field(default_factory=dict)
 
     @property
     def reference_collides(self) -> bool:
@@ -91,6 +99,7 @@ class ReplayReport:
                 "reached": self.reached[0],
                 "reason": self.reference.reason,
                 "margins": self.reference.margins,
+                "coal_distance_m": self.coal_distance_m,
             },
             self.simulator: {
                 "fitness": self.replay.fitness,
@@ -165,7 +174,9 @@ def replay(
             write_html(scenario, replayed, html, sole_forces=getattr(simulator, "sole_forces", None) or None)
     finally:
         simulator.close()
-    return _compared(scenario, reference, replayed, (mesh, contact_time, simulator.query_distance), sim)
+    report = _compared(scenario, reference, replayed, (mesh, contact_time, simulator.query_distance), sim)
+    exact = mesh_clearances(scenario.robot, scenario.obstacles, reference.q, reference.t)
+    return dataclasses.replace(report, coal_distance_m=exact)
 
 
 def _compared(

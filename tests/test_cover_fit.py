@@ -194,3 +194,15 @@ def test_no_shipped_cover_claims_more_clearance_than_coal(name):
 @pytest.mark.parametrize("name", SHIPPED)
 def test_no_shipped_cover_claims_more_clearance_than_coal_in_10000_configurations(name):
     _never_above_coal(name, 10_000)
+
+
+def test_the_replay_reports_the_meshes_exact_distance_beside_the_covers_margin(fitted_ur5):
+    """`softprio replay`'s coal row: the Pinocchio run's closest mesh distance to the floor, never
+    below the cover's worst margin and within the cover's excess of it (the floor is the only
+    obstacle, and the shoulder turning on it is left out of both)."""
+    from softprio_qp.replay import replay
+
+    report = replay(_ur5_on_the_floor(fitted_ur5), "uf", "manual")
+    margin, exact = report.reference.margins["collision"], report.coal_distance_m["ground"]
+    assert margin <= exact <= margin + TOLERANCE + 1e-9
+    assert report.to_dict()["pinocchio"]["coal_distance_m"] == {"ground": exact}
