@@ -206,3 +206,39 @@ def test_the_replay_reports_the_meshes_exact_distance_beside_the_covers_margin(f
     margin, exact = report.reference.margins["collision"], report.coal_distance_m["ground"]
     assert margin <= exact <= margin + TOLERANCE + 1e-9
     assert report.to_dict()["pinocchio"]["coal_distance_m"] == {"ground": exact}
+
+
+def test_a_fit_is_kept_on_disk_and_refit_when_its_file_is_unreadable(tmp_path, monkeypatch):
+    """The cache holds three arrays read without pickle; a damaged file is fitted again."""
+    from softprio_qp.robots.cover import LinkGeometry
+    from softprio_qp.robots.cover_fit import cached_fit
+
+    monkeypatch.setenv("SOFTPRIO_CACHE", str(tmp_path))
+    part = LinkGeometry()
+    box = np.array([[x, y, z] for x in (0.0, 0.3) for y in (0.0, 0.1) for z in (0.0, 0.05)])
+    from scipy.spatial import ConvexHull
+
+    part.add_triangles(box, ConvexHull(box).simplices)
+    first = cached_fit(part, 0.009, 0.02)
+    [kept] = list((tmp_path / "covers").glob("*.npz"))
+    again = cached_fit(part, 0.009, 0.02)
+    assert np.array_equal(first.centres, again.centres) and np.array_equal(first.radii, again.radii)
+    kept.write_bytes(b"not an npz file")
+    refit = cached_fit(part, 0.009, 0.02)
+    assert np.allclose(refit.radii, first.radii) and first.largest_excess <= 0.009 + 1e-9
+    corners = box[None, :, :]  # every corner of the box in some ball
+    assert np.all(
+        (np.linalg.norm(corners - first.centres[:, None, :], axis=-1) - first.radii[:, None]).min(axis=0) <= 1e-12
+    )
+
+
+def test_check_robot_on_a_urdf_of_ones_own(tmp_path, capsys):
+    """A URDF file with a fitted cover (the UR5's, through --package-dir), and bad options."""
+    urdf = str(example_robot_urdf("ur_description/urdf/ur5_robot.urdf"))
+    share = str(example_robot_data_dir())
+    args = ["check-robot", urdf, "--package-dir", share, "--cover-tolerance", "0.009", "--samples", "3"]
+    assert main(args) == 0
+    assert "490 spheres" in capsys.readouterr().out
+    assert main(["check-robot", urdf, "--package-dir", share, "--cover-tolerance", "-1"]) == 2
+    assert "cover_tolerance" in capsys.readouterr().err
+    assert main(["check-robot", str(tmp_path / "missing.urdf")]) == 2

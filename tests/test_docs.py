@@ -144,9 +144,10 @@ def test_the_command_synopsis_matches_every_help():
 def test_the_entry_point_blocks_name_the_scanned_groups():
     from softprio_qp.controllers import REGISTRY as controllers
     from softprio_qp.optimizers.base import REGISTRY as optimizers
+    from softprio_qp.robots import REGISTRY as robots
     from softprio_qp.scenarios.registry import REGISTRY as scenarios
 
-    groups = {r.entry_point_group for r in (controllers, scenarios, optimizers)}
+    groups = {r.entry_point_group for r in (controllers, scenarios, optimizers, robots)}
     blocks = _blocks("toml")
     named = {m for _, toml in blocks for m in re.findall(r'\[project\.entry-points\."([^"]+)"\]', toml)}
     assert len(blocks) >= 2 and named and named <= groups, (named, groups)
