@@ -137,14 +137,20 @@ def compare_with_coal(robot: Robot, configurations: np.ndarray, seed: int = 0) -
 
 
 def _mesh_distances(
-    geometry: pin.GeometryModel, geometry_data: pin.GeometryData, shape: object, placement: object, request: object
+    geometry: pin.GeometryModel,
+    geometry_data: pin.GeometryData,
+    shape: object,
+    placement: object,
+    request: object,
+    joints: set[int] | None = None,
 ) -> dict[int, float]:
-    """Per moving joint, coal's distance from its collision objects to one obstacle shape."""
+    """Per moving joint (of ``joints``, default all), coal's distance from its collision objects
+    to one obstacle shape."""
     import coal
 
     out: dict[int, float] = {}
     for index, obj in enumerate(geometry.geometryObjects):
-        if obj.parentJoint == 0:
+        if obj.parentJoint == 0 or (joints is not None and obj.parentJoint not in joints):
             continue
         where = coal.Transform3s(geometry_data.oMg[index].rotation, geometry_data.oMg[index].translation)
         d = coal.distance(obj.geometry, where, shape, placement, request, coal.DistanceResult())
@@ -168,37 +174,73 @@ def mesh_clearances(
     configurations (k, nq) at times (k,) [s] — the exact figure the cover's margins bound from
     below (negative: the meshes overlap). The links the margins leave out are left out here too:
     those fixed to the world, and a link whose height above a half-space no joint changes (a
-    shoulder turning on the floor it is bolted to: :func:`~softprio_qp.constraints.invariant_clearances`)."""
-    import coal
+    shoulder turning on the floor it is bolted to: :func:`~softprio_qp.constraints.invariant_clearances`).
 
-    from .constraints import invariant_clearances
-    from .obstacles import Box, HalfSpace, MovingSphere
-
+    Exact and cheap by branch and bound: every (step, link)'s cover margin is a lower bound of
+    its mesh distance, so coal is asked in the order of those bounds and no more once the next
+    bound is above the smallest distance found."""
     if robot.geometry_model is None or not obstacles:
         return {}
-    exempt = invariant_clearances(robot, obstacles)  # (spheres, obstacles)
-    joint_of = robot.cover.sphere_joint
-    skipped = {
-        (int(j), k) for k in range(len(obstacles)) for j in np.unique(joint_of) if exempt[joint_of == j, k].all()
-    }
+    import coal
+
+    bounds = _cover_bounds(robot, obstacles, configurations, times)  # (steps, links, obstacles)
+    links = [c.joint_id for c in robot.cover.capsules]
     model, geometry = robot.model, robot.geometry_model
     data, geometry_data = model.createData(), geometry.createData()
-    request, nearest = coal.DistanceRequest(), {o.name: np.inf for o in obstacles}
-    for q, t in zip(configurations, times):
+    request, out = coal.DistanceRequest(), {}
+    for k, obstacle in enumerate(obstacles):
+        best, bound = np.inf, bounds[:, :, k]
+        for flat in np.argsort(bound, axis=None):
+            step, link = divmod(int(flat), len(links))
+            if not bound[step, link] < best:
+                break
+            placed = _coal_shape(obstacle, float(times[step]))
+            if placed is None:  # an obstacle of a user's own kind: no exact shape to ask coal about
+                break
+            pin.forwardKinematics(model, data, configurations[step])
+            pin.updateGeometryPlacements(model, data, geometry, geometry_data)
+            distances = _mesh_distances(geometry, geometry_data, *placed, request, joints={links[link]})
+            best = min(best, distances.get(links[link], np.inf))
+        if np.isfinite(best):
+            out[obstacle.name] = float(best)
+    return out
+
+
+def _cover_bounds(robot: Robot, obstacles: Sequence[Any], configurations: np.ndarray, times: np.ndarray) -> np.ndarray:
+    """Each link's cover margin to each obstacle at each configuration (steps, links, obstacles)
+    [m]; ``inf`` where the margins leave the pair out (:func:`~softprio_qp.constraints.invariant_clearances`)."""
+    from .constraints import Limits
+
+    limits = Limits(robot, obstacles)
+    model, data, cover = robot.model, robot.model.createData(), robot.cover
+    placements = np.empty((len(configurations), len(limits.cover_joints), 4, 4))
+    for step, q in enumerate(configurations):
         pin.forwardKinematics(model, data, q)
-        pin.updateGeometryPlacements(model, data, geometry, geometry_data)
-        for k, obstacle in enumerate(obstacles):
-            if isinstance(obstacle, Box):
-                shape = coal.Box(*(2.0 * obstacle.half_extents))
-                where = coal.Transform3s(obstacle.rotation, obstacle.center)
-            elif isinstance(obstacle, HalfSpace):
-                shape, where = coal.Halfspace(obstacle.normal, obstacle.offset), coal.Transform3s()
-            elif isinstance(obstacle, MovingSphere):
-                shape = coal.Sphere(obstacle.radius)
-                where = coal.Transform3s(np.eye(3), obstacle.centre_at([t])[0])
-            else:  # an obstacle of a user's own kind: no exact shape to ask coal about
-                continue
-            distances = _mesh_distances(geometry, geometry_data, shape, where, request)
-            kept = [d for joint, d in distances.items() if (joint, k) not in skipped]
-            nearest[obstacle.name] = min([nearest[obstacle.name], *kept])
-    return {name: float(d) for name, d in nearest.items() if np.isfinite(d)}
+        placements[step] = [data.oMi[j].homogeneous for j in limits.cover_joints]
+    centres = limits.sphere_centres(placements)  # (steps, spheres, 3)
+    bounds = np.full((len(configurations), len(cover.capsules), len(obstacles)), np.inf)
+    at = np.asarray(times, dtype=float)[:, None]
+    for k, obstacle in enumerate(obstacles):
+        margins = obstacle.signed_distance_at(centres, at) - limits.sphere_radius
+        margins = np.where(limits.exempt[:, k], np.inf, margins)
+        for link in range(len(cover.capsules)):
+            mine = cover.sphere_link == link
+            if mine.any():
+                bounds[:, link, k] = margins[:, mine].min(axis=1)
+    return bounds
+
+
+def _coal_shape(obstacle: Any, t: float) -> tuple[Any, Any] | None:
+    """Coal's shape of an obstacle and its placement at time ``t`` [s] (``None``: a kind coal
+    has no shape for). A moving ball is its own radius, without the clearance it asks for."""
+    import coal
+
+    from .obstacles import Box, HalfSpace, MovingSphere
+
+    if isinstance(obstacle, Box):
+        return coal.Box(*(2.0 * obstacle.half_extents)), coal.Transform3s(obstacle.rotation, obstacle.center)
+    if isinstance(obstacle, HalfSpace):
+        return coal.Halfspace(obstacle.normal, obstacle.offset), coal.Transform3s()
+    if isinstance(obstacle, MovingSphere):
+        return coal.Sphere(obstacle.radius), coal.Transform3s(np.eye(3), obstacle.centre_at([t])[0])
+    return None

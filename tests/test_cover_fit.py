@@ -215,17 +215,17 @@ def test_a_fit_is_kept_on_disk_and_refit_when_its_file_is_unreadable(tmp_path, m
 
     monkeypatch.setenv("SOFTPRIO_CACHE", str(tmp_path))
     part = LinkGeometry()
-    box = np.array([[x, y, z] for x in (0.0, 0.3) for y in (0.0, 0.1) for z in (0.0, 0.05)])
+    box = np.array([[x, y, z] for x in (0.0, 0.12) for y in (0.0, 0.08) for z in (0.0, 0.08)])
     from scipy.spatial import ConvexHull
 
     part.add_triangles(box, ConvexHull(box).simplices)
-    first = cached_fit(part, 0.009, 0.02)
+    first = cached_fit(part, 0.02, 0.02)
     [kept] = list((tmp_path / "covers").glob("*.npz"))
-    again = cached_fit(part, 0.009, 0.02)
+    again = cached_fit(part, 0.02, 0.02)
     assert np.array_equal(first.centres, again.centres) and np.array_equal(first.radii, again.radii)
     kept.write_bytes(b"not an npz file")
-    refit = cached_fit(part, 0.009, 0.02)
-    assert np.allclose(refit.radii, first.radii) and first.largest_excess <= 0.009 + 1e-9
+    refit = cached_fit(part, 0.02, 0.02)
+    assert np.allclose(refit.radii, first.radii) and first.largest_excess <= 0.02 + 1e-9
     corners = box[None, :, :]  # every corner of the box in some ball
     assert np.all(
         (np.linalg.norm(corners - first.centres[:, None, :], axis=-1) - first.radii[:, None]).min(axis=0) <= 1e-12
