@@ -242,3 +242,33 @@ def test_check_robot_on_a_urdf_of_ones_own(tmp_path, capsys):
     assert main(["check-robot", urdf, "--package-dir", share, "--cover-tolerance", "-1"]) == 2
     assert "cover_tolerance" in capsys.readouterr().err
     assert main(["check-robot", str(tmp_path / "missing.urdf")]) == 2
+
+
+def test_the_branch_and_bound_finds_the_exhaustive_minimum():
+    """mesh_clearances asks coal only where the cover's bound could beat the best found; the
+    iiwa-ball episode (a moving ball, a floor) checked against coal at every step and link."""
+    import coal
+
+    from softprio_qp.cover_check import mesh_clearances
+
+    scenario = sp.scenarios.make("iiwa-ball")
+    run = sp.rollout(scenario, "uf", "manual")
+    fast = mesh_clearances(scenario.robot, scenario.obstacles, run.q, run.t)
+    robot = scenario.robot
+    model, geometry = robot.model, robot.geometry_model
+    data, geometry_data = model.createData(), geometry.createData()
+    ball = next(o for o in scenario.obstacles if isinstance(o, sp.MovingSphere))
+    slowest = np.inf
+    for q, t in zip(run.q, run.t):
+        pin.forwardKinematics(model, data, q)
+        pin.updateGeometryPlacements(model, data, geometry, geometry_data)
+        where = coal.Transform3s(np.eye(3), ball.centre_at([t])[0])
+        for index, obj in enumerate(geometry.geometryObjects):
+            if obj.parentJoint == 0:
+                continue
+            placed = coal.Transform3s(geometry_data.oMg[index].rotation, geometry_data.oMg[index].translation)
+            d = coal.distance(
+                obj.geometry, placed, coal.Sphere(ball.radius), where, coal.DistanceRequest(), coal.DistanceResult()
+            )
+            slowest = min(slowest, d)
+    assert fast[ball.name] == pytest.approx(slowest, abs=1e-12)
