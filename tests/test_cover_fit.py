@@ -272,3 +272,18 @@ def test_the_branch_and_bound_finds_the_exhaustive_minimum():
             )
             slowest = min(slowest, d)
     assert fast[ball.name] == pytest.approx(slowest, abs=1e-12)
+
+
+def test_a_flat_link_is_covered_too(tmp_path, monkeypatch):
+    """A plate of two triangles spans no volume: its balls still hold it, their excess measured
+    from its corners (the conservative reading, no hull facets to be inside of)."""
+    from softprio_qp.robots.cover import LinkGeometry
+    from softprio_qp.robots.cover_fit import cached_fit
+
+    monkeypatch.setenv("SOFTPRIO_CACHE", str(tmp_path))
+    plate = LinkGeometry()
+    corners = np.array([[0.0, 0.0, 0.0], [0.1, 0.0, 0.0], [0.1, 0.06, 0.0], [0.0, 0.06, 0.0]])
+    plate.add_triangles(corners, np.array([[0, 1, 2], [0, 2, 3]]))
+    fit = cached_fit(plate, 0.03, 0.02)
+    inside = np.linalg.norm(corners[:, None, :] - fit.centres, axis=-1) - fit.radii
+    assert np.all(inside.min(axis=1) <= 1e-12) and fit.largest_excess >= fit.radii.min()

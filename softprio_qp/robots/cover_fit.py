@@ -8,15 +8,16 @@ vertices, so the ball contains every triangle of the group (a ball is convex), a
 the balls contains the link's whole surface — the cover is a superset by construction.
 
 *How far a ball reaches past the link* is measured against the link's convex hull ``H``: a ball
-``B(c, r)`` lies inside ``H`` dilated by ``e`` exactly when ``r - depth_H(c) <= e``, where
-``depth_H(c)`` is the signed distance of ``c`` inside ``H`` (the least distance to a hull facet,
-from :class:`scipy.spatial.ConvexHull`'s facet equations). So ``r - depth_H(c)`` is the ball's
-*excess*: in every direction the cover reaches past the hull by at most the largest excess, and
-its distance to any convex obstacle is the hull's distance minus at most that. A group whose
-ball has an excess above ``tolerance`` is split in two along its widest principal axis, and
-each ball's centre is placed where the excess is least on the segment from the group's
-smallest enclosing ball's centre to the hull's deepest point (the excess is convex in the
-centre: a largest distance minus a concave depth).
+``B(c, r)`` with ``c`` inside ``H`` lies inside ``H`` dilated by ``e`` exactly when
+``r - depth_H(c) <= e``, where ``depth_H(c)`` is the distance of ``c`` to the nearest hull facet
+(from :class:`scipy.spatial.ConvexHull`'s facet equations; outside ``H``, minus the distance to
+the nearest hull vertex, which never understates the excess). So ``r - depth_H(c)`` is the
+ball's *excess*: in every direction the cover reaches past the hull by at most the largest
+excess, and its distance to any convex obstacle is the hull's distance minus at most that. Each
+ball's centre is where its excess is least (Nelder-Mead from the group's enclosing centre: the
+excess is convex in the centre, a largest distance minus a concave depth). A group whose ball
+has an excess above ``tolerance`` is halved at the median of its triangles along whichever of
+its principal axes gives the halves the smaller excess.
 
 Spheres (and capsules) of the URDF are not triangulated: a sphere is its own ball, a capsule
 gets balls along its segment ``spacing`` apart, each ``spacing / 2`` larger than it.
@@ -28,7 +29,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from scipy.optimize import linprog, minimize
+from scipy.optimize import minimize
 from scipy.spatial import ConvexHull, QhullError
 
 from ..errors import ConfigurationError
@@ -61,41 +62,32 @@ class LinkFit:
 
 @dataclass(frozen=True)
 class _Hull:
-    """A convex hull's facets ``n . x + d <= 0`` and its deepest point."""
+    """A convex hull's facets ``n . x + d <= 0`` (none for a flat set) and its vertices."""
 
     normals: np.ndarray
     offsets: np.ndarray
-    deepest: np.ndarray
     vertices: np.ndarray
 
     def depth(self, centres: np.ndarray) -> np.ndarray:
-        """Distance inside the hull of points (..., 3), exact (the nearest facet's); outside,
-        minus the distance to the nearest hull vertex (at least the true distance, so an excess
-        ``r - depth`` is never understated)."""
+        """Distance inside the hull of points (..., 3), exact (the nearest facet's); outside (and
+        anywhere for a flat set), minus the distance to the nearest hull vertex (at least the
+        true distance, so an excess ``r - depth`` is never understated)."""
+        centres = np.asarray(centres, dtype=float)
+        gaps = np.linalg.norm(centres[..., None, :] - self.vertices, axis=-1).min(axis=-1)
+        if not len(self.offsets):
+            return np.asarray(-gaps)
         inside = np.min(-(centres @ self.normals.T + self.offsets), axis=-1)
-        if np.all(inside >= 0.0):
-            return np.asarray(inside)
-        gaps = np.linalg.norm(np.asarray(centres)[..., None, :] - self.vertices, axis=-1).min(axis=-1)
         return np.asarray(np.where(inside >= 0.0, inside, -gaps))
 
 
 def convex_hull(points: np.ndarray) -> _Hull:
-    """The hull of ``points``: its facets and deepest point (a flat set raises)."""
+    """The hull of ``points``: its facets and vertices (a flat or tiny set: no facets, its points)."""
+    points = np.asarray(points, dtype=float).reshape(-1, 3)
     try:
         hull = ConvexHull(points)
-    except (QhullError, ValueError) as exc:  # flat or too few points: no volume to measure in
-        raise ConfigurationError(f"a link's geometry spans no volume ({len(points)} points): {exc}") from exc
-    normals, offsets = hull.equations[:, :3], hull.equations[:, 3]
-    # The hull's deepest point (Chebyshev centre): max t subject to n . x + d + t <= 0.
-    res = linprog(
-        c=[0.0, 0.0, 0.0, -1.0],
-        A_ub=np.hstack([normals, np.ones((len(normals), 1))]),
-        b_ub=-offsets,
-        bounds=[(None, None)] * 3 + [(0.0, None)],
-        method="highs",
-    )
-    deepest = res.x[:3] if res.success else points.mean(axis=0)
-    return _Hull(normals, offsets, np.asarray(deepest, dtype=float), points[hull.vertices])
+    except (QhullError, ValueError):  # a flat plate, a segment: no volume to be inside of
+        return _Hull(np.zeros((0, 3)), np.zeros(0), points)
+    return _Hull(hull.equations[:, :3], hull.equations[:, 3], points[hull.vertices])
 
 
 def _enclosing_centre(points: np.ndarray, iterations: int = 60) -> np.ndarray:
