@@ -33,13 +33,6 @@ MISSIONS = {"jaco": "jaco-wall", "ur5": "ur5-via", "panda": "panda-shelf"}
 TOLERANCE = 0.009  # [m]
 
 
-def fitted(robot: robots.Robot) -> robots.Robot:
-    return robots.from_urdf(
-        robot.urdf, name=robot.name, package_dirs=robot.package_dirs, locked_joints=robot.locked_joints,
-        armature=np.asarray(robot.model.armature).tolist(), cover_tolerance=TOLERANCE,
-    )  # fmt: skip
-
-
 def episode_times(scenario: scenarios.Scenario, repeats: int) -> dict[str, float]:
     controller = controllers.for_scenario(scenario, "uf")
     problem = Problem.of(scenario, controller, stop_on_violation=False)
@@ -61,7 +54,7 @@ def episode_times(scenario: scenarios.Scenario, repeats: int) -> dict[str, float
 
 def row(name: str, repeats: int) -> dict[str, object]:
     capsule = robots.load(name)
-    tight = fitted(capsule)
+    tight = robots.with_fitted_cover(capsule, TOLERANCE)
     scenario = scenarios.make(MISSIONS[name])
     out: dict[str, object] = {"robot": name, "mission": MISSIONS[name]}
     for label, robot in (("capsule", capsule), ("fitted", tight)):
@@ -81,17 +74,14 @@ MESH_COVERED = ["jaco", "panda", "ur5", "iiwa", "kuka_lwr", "icub-standing", "ta
 def robot_rows() -> list[dict[str, object]]:
     """Per shipped robot: the capsule cover and the fitted one, spheres and largest excess."""
     import os
+    from unittest import mock
 
     rows = []
-    with tempfile.TemporaryDirectory() as cache:
-        os.environ["SOFTPRIO_CACHE"] = cache
+    with tempfile.TemporaryDirectory() as cache, mock.patch.dict(os.environ, {"SOFTPRIO_CACHE": cache}):
         for name in MESH_COVERED:
             capsule = robots.load(name)
             start = time.perf_counter()
-            tight = robots.from_urdf(
-                capsule.urdf, name=name, package_dirs=capsule.package_dirs, locked_joints=capsule.locked_joints,
-                floating=capsule.floating, cover_tolerance=TOLERANCE,
-            )  # fmt: skip
+            tight = robots.with_fitted_cover(capsule, TOLERANCE)
             seconds = time.perf_counter() - start
             worst = {label: max(r.excess for r in cover_excess(r_)) for label, r_ in (("c", capsule), ("f", tight))}
             rows.append({

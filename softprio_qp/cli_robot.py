@@ -85,16 +85,7 @@ def _robot(args: argparse.Namespace) -> Any:
             f"--floating, --lock and --package-dir apply to a URDF file, not to the registered robot {args.robot!r}"
         )
     robot = robots.load(args.robot)
-    if args.cover_tolerance is None:
-        return robot
-    if robot.cover_segments is not None:
-        raise SoftPrioError(
-            f"{robot.name}'s cover is its hand-written capsules (cover_segments): --cover-tolerance fits none"
-        )
-    return robots.from_urdf(
-        robot.urdf, name=robot.name, package_dirs=robot.package_dirs, floating=robot.floating,
-        locked_joints=robot.locked_joints, cover_tolerance=args.cover_tolerance,
-    )  # fmt: skip
+    return robot if args.cover_tolerance is None else robots.with_fitted_cover(robot, args.cover_tolerance)
 
 
 def _table(name: str, excess: list[Any], against: list[Any], samples: int) -> Any:

@@ -97,6 +97,7 @@ def compare_with_coal(robot: Robot, configurations: np.ndarray, seed: int = 0) -
     5-50 cm placed uniformly within 1 m of it (one of each per configuration, seeded)."""
     import coal
 
+    from .constraints import Limits
     from .obstacles import Box, HalfSpace
 
     if robot.geometry_model is None:
@@ -104,11 +105,11 @@ def compare_with_coal(robot: Robot, configurations: np.ndarray, seed: int = 0) -
     rng = np.random.default_rng(seed)
     model, geometry = robot.model, robot.geometry_model
     data, geometry_data = model.createData(), geometry.createData()
-    cover, links = robot.cover, [c.joint_id for c in robot.cover.capsules]
+    cover, links, limits = robot.cover, [c.joint_id for c in robot.cover.capsules], Limits(robot)
     stats = {j: [0, 0, 0.0, 0.0] for j in links}
     request = coal.DistanceRequest()
     for q in configurations:
-        pin.forwardKinematics(model, data, q)
+        centres = limits.sphere_centres(_cover_placements(robot, data, limits.cover_joints, q))
         pin.updateGeometryPlacements(model, data, geometry, geometry_data)
         normal = rng.normal(size=3)
         normal /= np.linalg.norm(normal)
@@ -117,13 +118,9 @@ def compare_with_coal(robot: Robot, configurations: np.ndarray, seed: int = 0) -
         box = Box(
             rng.uniform(-1.0, 1.0, size=3), half, rotation=pin.Quaternion(rng.normal(size=4)).normalized().matrix()
         )
-        shapes = [
-            (plane, coal.Halfspace(plane.normal, plane.offset), coal.Transform3s()),
-            (box, coal.Box(*(2.0 * half)), coal.Transform3s(box.rotation, box.center)),
-        ]
-        centres = np.array([data.oMi[int(j)].act(c) for j, c in zip(cover.sphere_joint, cover.sphere_center)])
-        for slot, (obstacle, shape, placement) in enumerate(shapes, start=2):
-            margins = obstacle.signed_distance(centres) - cover.sphere_radius
+        for slot, obstacle in enumerate((plane, box), start=2):
+            margins = obstacle.signed_distance(centres) - limits.sphere_radius
+            shape, placement = _coal_shape(obstacle, 0.0) or (None, None)  # a box and a half-space: never None
             exact = _mesh_distances(geometry, geometry_data, shape, placement, request)
             for k, joint in enumerate(links):
                 if joint not in exact:
@@ -188,6 +185,7 @@ def mesh_clearances(
     model, geometry = robot.model, robot.geometry_model
     data, geometry_data = model.createData(), geometry.createData()
     request, out = coal.DistanceRequest(), {}
+    posed = -1  # the step geometry_data holds
     for k, obstacle in enumerate(obstacles):
         best, bound = np.inf, bounds[:, :, k]
         for flat in np.argsort(bound, axis=None):
@@ -197,8 +195,10 @@ def mesh_clearances(
             placed = _coal_shape(obstacle, float(times[step]))
             if placed is None:  # an obstacle of a user's own kind: no exact shape to ask coal about
                 break
-            pin.forwardKinematics(model, data, configurations[step])
-            pin.updateGeometryPlacements(model, data, geometry, geometry_data)
+            if step != posed:
+                pin.forwardKinematics(model, data, configurations[step])
+                pin.updateGeometryPlacements(model, data, geometry, geometry_data)
+                posed = step
             distances = _mesh_distances(geometry, geometry_data, *placed, request, joints={links[link]})
             best = min(best, distances.get(links[link], np.inf))
         if np.isfinite(best):
@@ -212,11 +212,8 @@ def _cover_bounds(robot: Robot, obstacles: Sequence[Any], configurations: np.nda
     from .constraints import Limits
 
     limits = Limits(robot, obstacles)
-    model, data, cover = robot.model, robot.model.createData(), robot.cover
-    placements = np.empty((len(configurations), len(limits.cover_joints), 4, 4))
-    for step, q in enumerate(configurations):
-        pin.forwardKinematics(model, data, q)
-        placements[step] = [data.oMi[j].homogeneous for j in limits.cover_joints]
+    data, cover = robot.model.createData(), robot.cover
+    placements = np.array([_cover_placements(robot, data, limits.cover_joints, q) for q in configurations])
     centres = limits.sphere_centres(placements)  # (steps, spheres, 3)
     bounds = np.full((len(configurations), len(cover.capsules), len(obstacles)), np.inf)
     at = np.asarray(times, dtype=float)[:, None]
@@ -228,6 +225,12 @@ def _cover_bounds(robot: Robot, obstacles: Sequence[Any], configurations: np.nda
             if mine.any():
                 bounds[:, link, k] = margins[:, mine].min(axis=1)
     return bounds
+
+
+def _cover_placements(robot: Robot, data: pin.Data, joints: list[int], q: np.ndarray) -> np.ndarray:
+    """The cover joints' world placements (J, 4, 4) at ``q`` (``data`` holds its kinematics after)."""
+    pin.forwardKinematics(robot.model, data, q)
+    return np.array([data.oMi[j].homogeneous for j in joints])
 
 
 def _coal_shape(obstacle: Any, t: float) -> tuple[Any, Any] | None:

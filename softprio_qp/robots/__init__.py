@@ -20,7 +20,7 @@ import numpy as np
 from ..errors import SoftPrioError
 from ..registry import Registry
 from .cover import Capsule, CollisionCover, build_cover
-from .robot import Robot, build_robot, from_urdf, wrap_angles
+from .robot import Robot, build_robot, from_urdf, with_fitted_cover, wrap_angles
 
 __all__ = [
     "Capsule",
@@ -35,6 +35,7 @@ __all__ = [
     "names",
     "register",
     "talos_half_sitting",
+    "with_fitted_cover",
     "wrap_angles",
 ]
 

@@ -24,7 +24,7 @@ import numpy as np
 import pinocchio as pin
 
 from ..errors import ConfigurationError
-from .cover_fit import cached_fit, primitive_balls, primitive_triangles
+from .cover_fit import box_corners, cached_fit, primitive_balls, primitive_triangles
 
 
 @dataclass(frozen=True)
@@ -93,8 +93,7 @@ def _primitive_points(geometry: Any) -> tuple[np.ndarray, float]:
         return np.asarray(geometry.vertices(), dtype=float).reshape(-1, 3), 0.0
     if name == "Box":
         half = np.asarray(geometry.halfSide, dtype=float)
-        corners = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)])
-        return corners * half, 0.0
+        return box_corners(half), 0.0
     if name == "Sphere":
         return np.zeros((1, 3)), float(geometry.radius)
     if name == "Capsule":

@@ -205,7 +205,7 @@ def primitive_triangles(geometry: Any) -> tuple[np.ndarray, np.ndarray] | None:
         return vertices, np.asarray([[t[0], t[1], t[2]] for t in tris], dtype=int).reshape(-1, 3)
     if name == "Box":
         half = np.asarray(geometry.halfSide, dtype=float)
-        points = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]) * half
+        points = box_corners(half)
     elif name == "Cylinder":
         h, r, n = float(geometry.halfLength), float(geometry.radius), CYLINDER_SIDES
         angles = np.linspace(0.0, 2.0 * np.pi, n, endpoint=False)
@@ -218,6 +218,12 @@ def primitive_triangles(geometry: Any) -> tuple[np.ndarray, np.ndarray] | None:
             f"cannot cover collision geometry of type {name} (meshes, boxes, cylinders, spheres, capsules)"
         )
     return points, ConvexHull(points).simplices
+
+
+def box_corners(half_sides: np.ndarray) -> np.ndarray:
+    """The 8 corners (8, 3) of a box centred at the origin with these half sides [m]."""
+    signs = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], dtype=float)
+    return np.asarray(signs * np.asarray(half_sides, dtype=float))
 
 
 def primitive_balls(geometry: Any, spacing: float) -> tuple[np.ndarray, np.ndarray]:

@@ -353,6 +353,23 @@ def from_urdf(
     return robot
 
 
+def with_fitted_cover(robot: Robot, tolerance: float) -> Robot:
+    """``robot`` loaded again from its URDF with the same options, its links covered by balls
+    fitted to their meshes (``from_urdf(..., cover_tolerance=tolerance)``).
+
+    Raises:
+        ConfigurationError: For a robot covered by hand-written capsules (``cover_segments``).
+    """
+    if robot.cover_segments is not None:
+        raise ConfigurationError(
+            f"{robot.name}'s cover is its hand-written capsules (cover_segments): --cover-tolerance fits none"
+        )
+    return from_urdf(
+        robot.urdf, name=robot.name, package_dirs=robot.package_dirs, locked_joints=robot.locked_joints,
+        floating=robot.floating, armature=np.asarray(robot.model.armature).tolist(), cover_tolerance=tolerance,
+    )  # fmt: skip
+
+
 def _remember(robot: Robot, path: Path, cover_segments: Any, options: dict[str, Any]) -> None:
     """Keep on ``robot`` its capsules and the recipe that rebuilds it (for pickling)."""
     segments = None
