@@ -11,7 +11,7 @@ nothing of the controllers.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import Protocol
+from typing import Any, Protocol, runtime_checkable
 
 import casadi as ca
 import numpy as np
@@ -50,3 +50,25 @@ class ControlLaw(Protocol):
 
     def symbolic_form(self) -> str | None:
         """Why it cannot be compiled (``None`` when it can)."""
+
+
+@runtime_checkable
+class CarriesState(Protocol):
+    """A controller whose sent torque depends on a state carried from one step to the next (a
+    disturbance observer, :class:`~softprio_qp.controllers.compensated.Compensated`): the compiled
+    step holds the state among its accumulators and calls :meth:`symbolic_sent` after
+    :meth:`ControlLaw.symbolic_torques`."""
+
+    def state_size(self, nv: int) -> int:
+        """Entries of the carried state (zeros before the first step)."""
+
+    def symbolic_sent(
+        self, state: ca.SX, u: ca.SX, skin: SymbolicKinematics, params: ca.SX, dt: float
+    ) -> tuple[ca.SX, ca.SX]:
+        """``(sent torque, next state)`` from the state, the symbolic torques and the
+        controller's parameters."""
+
+
+def carried_state(controller: Any) -> CarriesState | None:
+    """``controller`` as a :class:`CarriesState`, or ``None`` when its step carries nothing."""
+    return controller if isinstance(controller, CarriesState) else None

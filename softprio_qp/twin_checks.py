@@ -7,8 +7,8 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
-from .control_law import ControlLaw
-from .controllers import Controller
+from .control_law import CarriesState, ControlLaw
+from .controllers import Compensated, Controller
 from .kinematics import Kinematics
 from .symbolic import SymbolicKinematics
 from .twins import StepKinematics
@@ -26,4 +26,9 @@ def symbolic_twin(skin: SymbolicKinematics) -> StepKinematics[ca.SX]:
 
 def control_law(controller: Controller) -> ControlLaw:
     """A controller, as the engines see it."""
+    return controller
+
+
+def carries_state(controller: Compensated) -> CarriesState:
+    """A controller with a disturbance observer, as the compiled step sees its carried state."""
     return controller

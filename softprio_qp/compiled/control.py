@@ -22,6 +22,7 @@ import casadi as ca
 import numpy as np
 
 from ..contacts import SoleContact
+from ..control_law import carried_state
 from ..errors import ConfigurationError
 from ..kinematics import Kinematics
 from ..problem import Problem, require_problem
@@ -177,7 +178,17 @@ class ControlGraph:
     def control_function(self, name: str = "softprio_control") -> tuple[ca.Function, bool]:
         """``(state, d, pi, p) -> (u, failed)`` as one function (MX around the QPs when there are
         any; ``failed`` is 1 where a QP failed and ``u`` is the controller's fallback), and
-        whether it calls DAQP."""
+        whether it calls DAQP.
+
+        Raises:
+            ConfigurationError: For a controller with a disturbance observer, whose torques
+                depend on a state carried across steps (the compiled rollout carries it).
+        """
+        if carried_state(self.controller) is not None:
+            raise ConfigurationError(
+                f"controller {self.controller.name!r} with observer_gain > 0 carries a state across steps; "
+                "its control step alone (the C export, the step benchmark) is not built yet (observer_gain=0)"
+            )
         n = self.n_config
         state = ca.SX.sym("state", n + self.nv)
         d = ca.SX.sym("d", self.data.shape[0])

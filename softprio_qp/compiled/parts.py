@@ -18,11 +18,17 @@ from ..plant import plant_structure
 
 class Layout:
     """Names and slices of the flat state ``[theta, qd, accumulators]`` and parameter vector; a
-    plant's torque buffer (``buffer`` entries, :func:`~softprio_qp.plant.symbolic_channel`) ends
-    the accumulators."""
+    plant's torque buffer (``buffer`` entries, :func:`~softprio_qp.plant.symbolic_channel`) and a
+    disturbance observer's state (``observer`` entries, :mod:`softprio_qp.compensation`) end the
+    accumulators."""
 
     def __init__(
-        self, nv: int, fitness_accumulators: Sequence[str], buffer: int = 0, n_config: int | None = None
+        self,
+        nv: int,
+        fitness_accumulators: Sequence[str],
+        buffer: int = 0,
+        n_config: int | None = None,
+        observer: int = 0,
     ) -> None:
         names = [f"fitness-{a}" for a in fitness_accumulators]
         for c in CONSTRAINTS:
@@ -30,6 +36,8 @@ class Layout:
         names += ["first-qp-failed", "first-diverged", "first-fell"]
         names += [f"delayed-{i}" for i in range(buffer)]
         self.buffer = slice(len(names) - buffer, len(names))  # of the accumulators
+        names += [f"observer-{i}" for i in range(observer)]
+        self.observer = slice(len(names) - observer, len(names))  # of the accumulators
         self.names = names
         self.nv = nv
         #: Entries of the state ``[theta, qd]``: ``2 nv``, or ``nq + nv`` on a floating base.

@@ -32,6 +32,7 @@ import numpy as np
 
 from ..cache import cache_dir
 from ..constraints import BIG, CONSTRAINTS, Limits, first_failure, squared_violation, worst
+from ..control_law import carried_state
 from ..errors import ConfigurationError
 from ..plant import hold_torque, symbolic_channel
 from ..problem import Problem, require_problem
@@ -91,7 +92,9 @@ class CasadiRollout(ControlGraph):
         self.limits = Limits(self.robot, scenario.obstacles, scenario.self_collision)
         plant = scenario.plant
         buffer = 0 if plant is None else plant.max_delay * self.nv
-        self.layout = Layout(self.nv, scenario.fitness.accumulators, buffer, self.n_config)
+        carried = carried_state(self.controller)
+        observer = 0 if carried is None else carried.state_size(self.nv)
+        self.layout = Layout(self.nv, scenario.fitness.accumulators, buffer, self.n_config, observer)
         self.compile_seconds = 0.0
         self.cached = False
         self._gradients: dict[bool, ca.Function] = {}  # without and with the smooth effort
@@ -165,6 +168,13 @@ class CasadiRollout(ControlGraph):
         self._account_state(acc, skin, d[1], k, self.part(p, self.fitness_part), obstacle_params)
         # control: priorities, task rows, controller
         u, qp = self.symbolic_control(skin, d, pi, p)
+        carried = carried_state(self.controller)
+        if carried is not None:  # a disturbance observer's estimate fed forward
+            watch = layout.observer
+            u, state = carried.symbolic_sent(
+                ca.vertcat(*acc[watch]), u, skin, self.part(p, self.controller_part), self.scenario.dt
+            )
+            acc[watch] = [state[i] for i in range(state.shape[0])]
         self._account_torques(acc, u, k)
         if qp.used:
             i_qp = layout.slot("first-qp-failed")

@@ -4,17 +4,9 @@
 >>> ctrl = controllers.make("uf", metric="operational-space", lam=100.0)
 """
 
-from .base import (
-    REGISTRY,
-    Controller,
-    ControllerOptionsError,
-    Torques,
-    as_torques,
-    for_scenario,
-    make,
-    names,
-    register,
-)
+from .base import REGISTRY, Controller, Torques, as_torques, names, register
+from .compensated import Compensated
+from .factory import ControllerOptionsError, for_scenario, make
 from .ghc import GHCController
 from .hqp import HQPController
 from .projectors import generalized_projectors, pair_priority_matrix
@@ -23,6 +15,7 @@ from .uf_qp import UFQPController
 
 __all__ = [
     "REGISTRY",
+    "Compensated",
     "Controller",
     "ControllerOptionsError",
     "GHCController",

@@ -30,7 +30,7 @@ import casadi as ca
 import numpy as np
 from scipy.linalg import blas
 
-from ..errors import ConfigurationError, SoftPrioError
+from ..errors import ConfigurationError
 from ..forms import missing_symbolic
 from ..kinematics import Kinematics
 from ..registry import Registry
@@ -169,60 +169,6 @@ class Controller(ABC):
 
 REGISTRY: Registry[Controller] = Registry("controller", "softprio_qp.controllers")
 register = REGISTRY.register
-
-
-def make(name: str, /, **options: Any) -> Controller:
-    """Build the controller registered as ``name``.
-
-    Raises:
-        UnknownNameError: Listing the registered controllers.
-        ControllerOptionsError: When the constructor refuses an option (an unknown key or a value
-            of the wrong kind), listing the controller's options.
-    """
-    factory = REGISTRY.get(name)
-    build = getattr(factory, "from_options", factory)  # a QP controller splits off its QPOptions
-    try:
-        return build(**options)
-    except (TypeError, ValueError, OverflowError) as exc:
-        if isinstance(exc, SoftPrioError):
-            raise
-        raise ControllerOptionsError(name, dict(options), sorted(factory().options()), exc) from None
-
-
-class ControllerOptionsError(ConfigurationError):
-    """Options a controller does not take, or values it cannot use.
-
-    Attributes:
-        name: The controller.
-        overrides: The options given on top of the scenario's.
-        valid: The controller's options, sorted.
-        cause: What the constructor said.
-    """
-
-    def __init__(self, name: str, overrides: dict[str, Any], valid: list[str], cause: Exception) -> None:
-        self.name, self.overrides, self.valid, self.cause = name, overrides, valid, cause
-        super().__init__(f"bad options {overrides} for controller {name!r}: {cause}. Its options: {', '.join(valid)}")
-
-
-def for_scenario(scenario: Any, name: str, overrides: dict[str, Any] | None = None) -> Controller:
-    """The one way to build a controller for a scenario: the controller registered as ``name``
-    with the options the scenario is tuned for (``scenario.controller_options[name]``), updated
-    by ``overrides``.
-
-    Raises:
-        UnknownNameError: Listing the registered controllers.
-        ControllerOptionsError: When the constructor refuses an option (an unknown key or a value
-            of the wrong kind), listing the controller's options.
-    """
-    if overrides is not None and not (isinstance(overrides, dict) and all(isinstance(k, str) for k in overrides)):
-        raise ConfigurationError(f"controller options must map option names to values, got {overrides!r}")
-    options = dict(scenario.controller_options.get(name, {}))
-    options.update(overrides or {})
-    try:
-        return make(name, **options)
-    except ControllerOptionsError as exc:
-        valid = sorted(make(name, **scenario.controller_options.get(name, {})).options())
-        raise ControllerOptionsError(name, dict(overrides or {}), valid, exc.cause) from None
 
 
 def names() -> list[str]:

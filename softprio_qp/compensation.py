@@ -1,0 +1,146 @@
+"""Model-error compensation: a disturbance observer that estimates the torque the model misses.
+
+Every controller computes its torques on the nominal model. On a robot whose bodies are 20 %
+lighter, whose drives have friction the model lacks or whose commands arrive late, the robot
+obeys ``M qdd + f = u + d``, where ``d`` is the torque the nominal ``M`` and ``f`` miss. The
+tasks' PD springs then hold the error at an offset that no priority profile removes.
+
+The observer is the generalized-momentum residual of De Luca and Mattone (ICRA 2003; De Luca
+et al., IROS 2006). With ``p = M qd`` the generalized momentum,
+``pdot = u + C^T qd - g + d``, and the residual ``r = K (p(t) - p(0) - int (u + C^T qd - g + r))``
+obeys ``rdot = K (d - r)``: a first-order filter of ``d`` at bandwidth ``K`` [1/s] that needs no
+acceleration. In discrete time, over one control period ``[t_{k-1}, t_k]`` with the torque held,
+``Mdot qd + C^T qd - g`` is ``-f`` to first order (``Mdot = C + C^T``), so the momentum balance
+of the period is ``M_{k-1} (qd_k - qd_{k-1}) = (u_{k-1} - f_{k-1} + d) dt`` and::
+
+    s_{k-1} = M_{k-1} qd_{k-1} + (u_{k-1} - f_{k-1}) dt            # recorded after command k-1
+    r_k     = r_{k-1} + K (M_{k-1} qd_k - s_{k-1} - r_{k-1} dt)     # at state k
+
+It reads only the step's ``M`` and ``f`` (the one dynamics pass), and on the nominal model under
+the semi-implicit Euler simulator with one substep it is zero to rounding: the observer then
+changes nothing. ``K dt = 1`` is the per-period estimate itself (no filtering); ``K dt`` must lie
+in ``(0, 1]``. The estimate is fed forward: the torque sent is ``clip(u - r)`` to the effort
+limits, so that the robot moves as the model says the controller's ``u`` moves it.
+
+The state carried from one step to the next is ``(r, M_{k-1}, s_{k-1})``; before the first
+command ``r = 0``. :class:`MomentumObserver` is the numeric form, :func:`symbolic_update` and
+:func:`symbolic_compensate` the CasADi form of the same two lines (:func:`residual` holds them
+once, for either).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+from .errors import ConfigurationError
+
+
+def residual(r: Any, mass_prev: Any, s_prev: Any, qd: Any, gain: Any, dt: float) -> Any:
+    """``r_k = r_{k-1} + K (M_{k-1} qd_k - s_{k-1} - r_{k-1} dt)``, on numpy arrays or CasADi
+    expressions alike (``@`` is the matrix product of both)."""
+    return r + gain * (mass_prev @ qd - s_prev - r * dt)
+
+
+def balance(mass: Any, qd: Any, u: Any, bias: Any, dt: float) -> Any:
+    """``s_k = M_k qd_k + (u_k - f_k) dt``: what the model says the momentum is one period on."""
+    return mass @ qd + (u - bias) * dt
+
+
+def check_gain(gain: float, dt: float) -> float:
+    """``gain`` [1/s] as a float, checked against the control period ``dt`` [s].
+
+    Raises:
+        ConfigurationError: Unless ``0 <= gain`` and ``gain * dt <= 1`` (0 is off).
+    """
+    try:
+        gain = float(gain)
+    except (TypeError, ValueError):
+        raise ConfigurationError(f"observer_gain must be a number [1/s], got {gain!r}") from None
+    if not (np.isfinite(gain) and gain >= 0.0):
+        raise ConfigurationError(f"observer_gain must be finite and >= 0 [1/s] (0 is off), got {gain}")
+    if gain * dt > 1.0 + 1e-12:
+        raise ConfigurationError(
+            f"observer_gain {gain} [1/s] is above 1/dt = {1.0 / dt:g} for a control period of {dt} s "
+            f"(the discrete observer needs gain * dt <= 1)"
+        )
+    return gain
+
+
+@dataclass
+class ObserverState:
+    """What the observer carries from one control step to the next.
+
+    Attributes:
+        r: The residual: the estimated missing torque ``d`` (nv,) [N.m].
+        mass: ``M`` of the previous step (nv, nv), full.
+        s: The previous step's momentum balance ``s`` (nv,).
+        started: Whether a command has been recorded (before the first, ``r`` stays 0).
+    """
+
+    r: np.ndarray
+    mass: np.ndarray
+    s: np.ndarray
+    started: bool = False
+
+    @classmethod
+    def zero(cls, nv: int) -> ObserverState:
+        """The state before the first command."""
+        return cls(np.zeros(nv), np.zeros((nv, nv)), np.zeros(nv))
+
+    def as_vector(self) -> np.ndarray:
+        """``[r, M (row-major), s, started]`` (nv + nv^2 + nv + 1,): the compiled step's layout."""
+        return np.concatenate([self.r, self.mass.ravel(), self.s, [float(self.started)]])
+
+
+class MomentumObserver:
+    """The numeric form: estimate ``d`` at each state, feed it forward, record the command.
+
+    Args:
+        gain: ``K`` [1/s], ``0 < K dt <= 1`` (checked at :meth:`reset`).
+    """
+
+    def __init__(self, gain: float) -> None:
+        self.gain = float(gain)
+        self.state = ObserverState.zero(0)
+        self.dt = 0.0
+        self.effort = np.zeros(0)
+
+    def reset(self, nv: int, dt: float, effort: np.ndarray) -> None:
+        """Start a rollout: ``r = 0``, nothing recorded.
+
+        Raises:
+            ConfigurationError: On a gain outside ``(0, 1/dt]``.
+        """
+        check_gain(self.gain, dt)
+        self.state, self.dt, self.effort = ObserverState.zero(nv), float(dt), np.asarray(effort, float)
+
+    def compensate(self, kin: Any, u: np.ndarray) -> np.ndarray:
+        """The torque to send for the controller's ``u`` at ``kin``'s state: ``clip(u - r_k)``,
+        ``r_k`` updated from the previous step's record; the sent torque is then recorded."""
+        state = self.state
+        if state.started:
+            state.r = residual(state.r, state.mass, state.s, kin.qd, self.gain, self.dt)
+        sent = np.clip(u - state.r, -self.effort, self.effort)
+        state.mass = kin.inertia.copy()
+        state.s = balance(state.mass, kin.qd, sent, kin.bias, self.dt)
+        state.started = True
+        return np.asarray(sent)
+
+
+def symbolic_compensate(
+    x: ca.SX, u: ca.SX, mass: ca.SX, qd: ca.SX, bias: ca.SX, gain: ca.SX, dt: float, effort: np.ndarray
+) -> tuple[ca.SX, ca.SX]:
+    """The CasADi form of :meth:`MomentumObserver.compensate`: ``x`` is the observer's state as
+    :meth:`ObserverState.as_vector` lays it out; returns ``(sent torque, next state)``."""
+    nv = u.shape[0]
+    r, mass_prev = x[:nv], ca.reshape(x[nv : nv + nv * nv], nv, nv).T  # row-major
+    s_prev, started = x[nv + nv * nv : 2 * nv + nv * nv], x[2 * nv + nv * nv]
+    r = ca.if_else(started > 0.5, residual(r, mass_prev, s_prev, qd, gain, dt), r)
+    finite = np.where(np.isfinite(effort), effort, 1e300)
+    sent = ca.fmin(ca.fmax(u - r, -finite), finite)
+    s = balance(mass, qd, sent, bias, dt)
+    return sent, ca.vertcat(r, ca.reshape(mass.T, nv * nv, 1), s, 1.0)

@@ -1,0 +1,130 @@
+"""Any controller with model-error compensation: its torques minus the disturbance observer's
+estimate of the torque the model misses (:mod:`softprio_qp.compensation`).
+
+The option ``observer_gain`` (``K`` [1/s], 0 for none) of every controller builds one::
+
+    ctrl = controllers.make("uf-qp", observer_gain=30.0)   # or --option observer_gain=30
+
+It is the inner controller in every respect (name, profiles, options, its symbolic form) but the
+torque it sends, ``clip(u - r)``, and a state that it carries from one step to the next of a
+rollout (reset with the rollout). The compiled step carries the same state
+(:func:`~softprio_qp.compensation.symbolic_compensate`).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+from ..compensation import MomentumObserver, ObserverState, symbolic_compensate
+from ..errors import ConfigurationError
+from ..kinematics import Kinematics
+from ..robots import Robot
+from ..stack import SymbolicTaskStack, TaskStack
+from ..symbolic import SymbolicKinematics
+from ..symbolic_qp import SymbolicQP
+from ..tasks import Task
+from .base import Controller, StatedQP, Torques, as_torques
+
+#: The option that adds the observer to a controller.
+OBSERVER_OPTION = "observer_gain"
+
+
+class Compensated(Controller):
+    """``inner``'s torques with the momentum observer's estimate fed forward.
+
+    Args:
+        inner: The controller.
+        gain: The observer's ``K`` [1/s] (``0 < K dt <= 1``, checked at :meth:`reset`).
+    """
+
+    def __init__(self, inner: Controller, gain: float) -> None:
+        self.inner = inner
+        self.observer = MomentumObserver(gain)
+        self.name = inner.name
+        self.smooth_in_priorities = inner.smooth_in_priorities
+        self.stands_on_contacts = False
+        self.compiles_on_contacts = False
+        self._effort = np.zeros(0)
+
+    @property
+    def gain(self) -> float:
+        """The observer's ``K`` [1/s]."""
+        return self.observer.gain
+
+    @property
+    def enforces(self) -> frozenset[str]:
+        """The inner controller's, but for the effort limits, which the sent torque still keeps."""
+        return self.inner.enforces
+
+    def profiles(self, n_tasks: int) -> int:
+        return self.inner.profiles(n_tasks)
+
+    def reset(self, robot: Robot, tasks: Sequence[Task], dt: float) -> None:
+        self.inner.reset(robot, tasks, dt)
+        self.observer.reset(robot.nv, dt, robot.effort_limit)
+        self._effort = np.asarray(robot.effort_limit, dtype=float)
+
+    def hold_contacts(self, contacts: Sequence[Any]) -> None:
+        """Refuses contacts: on a floating base the residual's base rows hold the contact
+        wrenches, which the observer would take for model error."""
+        if contacts:
+            raise ConfigurationError(
+                f"observer_gain: the disturbance observer is for fixed-base robots; {self.name!r} on contacts "
+                "takes none (set observer_gain=0)"
+            )
+
+    def torques(self, kin: Kinematics, terms: TaskStack, alpha: np.ndarray) -> Torques:
+        u, failure = as_torques(self.inner.torques(kin, terms, alpha))
+        return Torques(self.observer.compensate(kin, np.asarray(u, dtype=float)), failure)
+
+    def options(self) -> dict[str, Any]:
+        return {**self.inner.options(), OBSERVER_OPTION: self.gain}
+
+    def stated_qp(self, kin: Kinematics, terms: TaskStack, alpha: np.ndarray) -> StatedQP | None:
+        """None: the torque sent is not the optimum of one step's QP (it carries the estimate)."""
+        return None
+
+    def parameters(self, n_tasks: int) -> np.ndarray:
+        """The inner controller's numbers, then the observer's gain (a parameter of the compiled
+        step: another gain needs no recompilation)."""
+        return np.concatenate([self.inner.parameters(n_tasks), [self.gain]])
+
+    def symbolic_torques(
+        self, skin: SymbolicKinematics, terms: SymbolicTaskStack, alpha: ca.SX, params: ca.SX, qp: SymbolicQP
+    ) -> ca.SX:
+        """The inner controller's symbolic torques, before the observer: the compiled step adds
+        it with its state (:meth:`symbolic_sent`)."""
+        return self.inner.symbolic_torques(skin, terms, alpha, params[: params.shape[0] - 1], qp)
+
+    def symbolic_sent(
+        self, state: ca.SX, u: ca.SX, skin: SymbolicKinematics, params: ca.SX, dt: float
+    ) -> tuple[ca.SX, ca.SX]:
+        """``(sent torque, next observer state)`` from the observer's ``state``
+        (:attr:`state_size` entries, laid out as :meth:`ObserverState.as_vector`), the inner
+        controller's symbolic ``u`` and the controller's parameters ``params``."""
+        gain = params[params.shape[0] - 1]
+        return symbolic_compensate(state, u, skin.inertia, skin.qd, skin.bias, gain, dt, self._effort)
+
+    def state_size(self, nv: int) -> int:
+        """Entries of the observer's state in the compiled step."""
+        return ObserverState.zero(nv).as_vector().size
+
+    def symbolic_form(self) -> str | None:
+        return self.inner.symbolic_form()
+
+    def __getattr__(self, name: str) -> Any:
+        # what else the inner controller offers (its lambda, its QP options) reads through
+        if name == "inner":
+            raise AttributeError(name)
+        return getattr(self.inner, name)
+
+
+def with_observer(controller: Controller, gain: float) -> Controller:
+    """``controller`` with the observer at ``gain`` [1/s], or itself when ``gain`` is 0."""
+    if isinstance(controller, Compensated):
+        controller = controller.inner
+    return controller if float(gain) == 0.0 else Compensated(controller, gain)
