@@ -16,6 +16,13 @@ same plant applied to its model (its links' masses and inertias, armature, frict
 noise): feasible (pybullet: also no mesh contact), reached (feasible and the end effector ends
 within the mission's 2 cm of its goal), fitness.
 
+With ``--observer-gain K`` every controller learns and runs with the disturbance observer
+(:mod:`softprio_qp.compensation`, ``observer_gain=K``): the rows with compensation. ``--mujoco``
+also replays every plant in MuJoCo, ``--profiles`` picks the rows, ``--no-cost`` skips the timing::
+
+    python benchmarks/transfer.py --observer-gain 20 --profiles nominal,robust-dynamics --mujoco \
+        --no-cost --json benchmarks/transfer_observer.json
+
 It also times what the dynamics inputs cost: compiled episodes of the 50 held-out plants on the
 nominal plant's library against 50 nominal episodes on the nominal library (one thread,
 interleaved repeats, medians), per robot-step.
@@ -48,16 +55,21 @@ CONTROLLERS = ("uf", "uf-qp", "ghc", "hqp")
 PROFILES = ("nominal", "robust-dynamics", "robust-both")
 
 
+def _options(gain: float) -> dict[str, float] | None:
+    """The controller options of a row: the disturbance observer's gain, when it has one."""
+    return {"observer_gain": gain} if gain else None
+
+
 def learn_profile(
-    mission: str, controller: str, profile: str, optimizer: str, generations: int, k: int
+    mission: str, controller: str, profile: str, optimizer: str, generations: int, k: int, gain: float = 0.0
 ) -> dict[str, Any]:
-    """One learned profile and what its run reported."""
+    """One learned profile and what its run reported (with the observer at ``gain`` [1/s])."""
     scenario = scenarios.make(mission)
     contexts = None if profile == "nominal" else ContextLearning(k, space=profile.removeprefix("robust-"))
     start = time.perf_counter()
     run = learn(
-        scenario, controller, optimizer=optimizer, generations=generations, seed=0, init="auto",
-        contexts=contexts,
+        Problem.of(scenario, controller, controller_options=_options(gain)), optimizer=optimizer,
+        generations=generations, seed=0, init="auto", contexts=contexts,
     )  # fmt: skip
     record: dict[str, Any] = {
         "params": run.params.tolist(),
@@ -71,32 +83,43 @@ def learn_profile(
     return record
 
 
-def on_robot(mission: str, controller: str, params: list[float], index: int) -> dict[str, Any]:
-    """The profile on held-out plant ``index``: Pinocchio and pybullet."""
+def on_robot(
+    mission: str, controller: str, params: list[float], index: int, gain: float = 0.0, mujoco: bool = False
+) -> dict[str, Any]:
+    """The profile on held-out plant ``index``: Pinocchio and pybullet (and MuJoCo)."""
     scenario = scenarios.make(mission)
     space = space_of(scenario, "dynamics")
     variant = space.variant(scenario, space.held_out()[index])
-    report = replay(variant, controller, np.asarray(params))
-    pin_run, bullet = report.reference, report.replay
-    bullet_feasible = bool(bullet.feasible and not report.replay_collides)
+    report = replay(variant, controller, np.asarray(params), controller_options=_options(gain))
+    pin_run = report.reference
+    row = {"robot": index, "pinocchio": _cell(scenario, pin_run, pin_run.feasible, pin_run.reason)}
+    row["pybullet"] = _replayed(scenario, report)
+    row["path_rms_mm"] = 1e3 * report.path_rms_m
+    if mujoco:
+        whole = pin_run.steps == scenario.n_steps  # a whole episode serves as the reference
+        other = replay(
+            variant, controller, np.asarray(params), controller_options=_options(gain), sim="mujoco",
+            reference=pin_run if whole else None,
+        )  # fmt: skip
+        row["mujoco"] = _replayed(scenario, other)
+    return row
+
+
+def _cell(scenario: Any, run: Any, feasible: bool, reason: str | None) -> dict[str, Any]:
     return {
-        "robot": index,
-        "pinocchio": {
-            "feasible": bool(pin_run.feasible),
-            "reason": pin_run.reason,
-            "reached": bool(scenario.reached(pin_run.feasible, pin_run.end_effector)),
-            "miss_cm": 100.0 * scenario.miss(pin_run.end_effector),
-            "fitness": float(pin_run.fitness),
-        },
-        "pybullet": {
-            "feasible": bullet_feasible,
-            "reason": bullet.reason or ("mesh contact" if report.replay_collides else None),
-            "reached": bool(scenario.reached(bullet_feasible, bullet.end_effector)),
-            "miss_cm": 100.0 * scenario.miss(bullet.end_effector),
-            "fitness": float(bullet.fitness) if bullet_feasible else -1.0,
-        },
-        "path_rms_mm": 1e3 * report.path_rms_m,
+        "feasible": bool(feasible),
+        "reason": reason,
+        "reached": bool(scenario.reached(feasible, run.end_effector)),
+        "miss_cm": 100.0 * scenario.miss(run.end_effector),
+        "fitness": float(run.fitness) if feasible else -1.0,
     }
+
+
+def _replayed(scenario: Any, report: Any) -> dict[str, Any]:
+    """The validation simulator's cell: feasible means no violated constraint and no contact."""
+    run = report.replay
+    feasible = bool(run.feasible and not report.replay_collides)
+    return _cell(scenario, run, feasible, run.reason or ("mesh contact" if report.replay_collides else None))
 
 
 def summary(rows: list[dict[str, Any]], sim: str) -> dict[str, Any]:
@@ -161,33 +184,45 @@ def main() -> None:
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--repeats", type=int, default=5, help="repeats of the cost measurement")
     parser.add_argument("--json", default="runs/benchmarks/transfer.json")
+    parser.add_argument("--profiles", default=",".join(PROFILES))
+    parser.add_argument(
+        "--observer-gain", type=float, default=0.0, help="learn and run with the disturbance observer at this K [1/s]"
+    )
+    parser.add_argument("--mujoco", action="store_true", help="also replay every plant in MuJoCo")
+    parser.add_argument("--no-cost", action="store_true", help="skip the cost measurement")
     args = parser.parse_args()
     missions, controllers = args.missions.split(","), args.controllers.split(",")
+    gain, sims = args.observer_gain, ("pinocchio", "pybullet", *(("mujoco",) if args.mujoco else ()))
     started = time.perf_counter()
     report: dict[str, Any] = {
         "machine": {"python": platform.python_version(), "processor": platform.processor() or platform.machine()},
-        "settings": {"generations": args.generations, "contexts": args.contexts, "robots": args.robots},
-        "cost": {f"{m}/{c}": cost(m, c, args.repeats) for m in missions for c in ("uf", "ghc")},
-    }
-    print(json.dumps(report["cost"], indent=2), flush=True)
+        "settings": {
+            "generations": args.generations, "contexts": args.contexts, "robots": args.robots, "observer_gain": gain,
+        },
+    }  # fmt: skip
+    if not args.no_cost:
+        report["cost"] = {f"{m}/{c}": cost(m, c, args.repeats) for m in missions for c in ("uf", "ghc")}
+        print(json.dumps(report["cost"], indent=2), flush=True)
     jobs = [
-        (m, c, p, args.optimizer, args.generations, args.contexts)
+        (m, c, p, args.optimizer, args.generations, args.contexts, gain)
         for m in missions
         for c in controllers
-        for p in PROFILES
+        for p in args.profiles.split(",")
         if p != "robust-both" or scenarios.make(m).contexts is not None
     ]
     with ProcessPoolExecutor(args.workers) as pool:
         learned = dict(zip([j[:3] for j in jobs], pool.map(_learn_star, jobs)))
         print("learned", {"/".join(k): round(v["fitness"], 4) for k, v in learned.items()}, flush=True)
-        robot_jobs = [(m, c, v["params"], i) for (m, c, _), v in learned.items() for i in range(args.robots)]
+        robot_jobs = [
+            (m, c, v["params"], i, gain, args.mujoco) for (m, c, _), v in learned.items() for i in range(args.robots)
+        ]
         rows = list(pool.map(_robot_star, robot_jobs, chunksize=4))
     table: dict[str, Any] = {}
     for n, ((m, c, p), record) in enumerate(learned.items()):
         mine = rows[n * args.robots : (n + 1) * args.robots]
-        entry = {"learning": record, "pinocchio": summary(mine, "pinocchio"), "pybullet": summary(mine, "pybullet")}
+        entry = {"learning": record, **{sim: summary(mine, sim) for sim in sims}}
         table.setdefault(m, {}).setdefault(c, {})[p] = {**entry, "robots": mine}
-        print(m, c, p, entry["pinocchio"], entry["pybullet"], flush=True)
+        print(m, c, p, *(entry[sim] for sim in sims), flush=True)
     report["missions"] = table
     report["wall_s"] = time.perf_counter() - started
     Path(args.json).parent.mkdir(parents=True, exist_ok=True)

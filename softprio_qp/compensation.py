@@ -13,19 +13,34 @@ acceleration. In discrete time, over one control period ``[t_{k-1}, t_k]`` with 
 ``Mdot qd + C^T qd - g`` is ``-f`` to first order (``Mdot = C + C^T``), so the momentum balance
 of the period is ``M_{k-1} (qd_k - qd_{k-1}) = (u_{k-1} - f_{k-1} + d) dt`` and::
 
-    s_{k-1} = M_{k-1} qd_{k-1} + (u_{k-1} - f_{k-1}) dt            # recorded after command k-1
-    r_k     = r_{k-1} + K (M_{k-1} qd_k - s_{k-1} - r_{k-1} dt)     # at state k
+    s_{k-1} = M_{k-1} qd_{k-1} + (u_{k-1} - f_{k-1}) dt                # recorded after command k-1
+    r_k     = r_{k-1} + K ((M_{k-1} + D dt) qd_k - s_{k-1} - r_{k-1} dt)  # at state k
 
-It reads only the step's ``M`` and ``f`` (the one dynamics pass), and on the nominal model under
-the semi-implicit Euler simulator with one substep it is zero to rounding: the observer then
-changes nothing. ``K dt = 1`` is the per-period estimate itself (no filtering); ``K dt`` must lie
+The model includes the joint friction the mission states (``Scenario.joint_damping``, ``D``):
+the simulator integrates it implicitly, ``M (qd_k - qd_{k-1}) = (u - f - D qd_k) dt``, hence
+the ``D dt`` above, and only friction beyond the stated one is model error. It reads only the step's ``M`` and ``f`` (the one dynamics pass), and on the nominal
+model under the semi-implicit Euler simulator with one substep it is zero to rounding: the
+observer then changes nothing, and a profile tuned without it behaves the same on the nominal
+robot. ``K dt = 1`` is the per-period estimate itself (no filtering); ``K dt`` must lie
 in ``(0, 1]``. The estimate is fed forward: the torque sent is ``clip(u - r)`` to the effort
 limits, so that the robot moves as the model says the controller's ``u`` moves it.
 
-The state carried from one step to the next is ``(r, M_{k-1}, s_{k-1})``; before the first
-command ``r = 0``. :class:`MomentumObserver` is the numeric form, :func:`symbolic_update` and
-:func:`symbolic_compensate` the CasADi form of the same two lines (:func:`residual` holds them
-once, for either).
+The state carried from one step to the next is ``(r, M_{k-1} + D dt, s_{k-1})``; before the
+first command ``r = 0``. :class:`MomentumObserver` is the numeric form and
+:func:`symbolic_compensate` the CasADi form; :func:`residual` and :func:`balance` hold the two
+lines once, for both.
+
+When it is right, and when integral action would be: the observer estimates a *torque*, whatever
+its source (masses, friction, a payload, a late or noisy drive), and cancels it before any task
+sees it, so every task and every priority profile keeps the behaviour it has on the model; it
+needs the torque actually applied, which on a real robot is the command (or a joint torque
+sensor's reading). Its bandwidth ``K`` is bounded by the loop's delay: with ``tau`` of delay
+between command and torque the estimate's loop is ``rdot = K (d - r(t - tau))``, stable only for
+``K tau < pi / 2`` (20 ms of delay: ``K < 78``; this package's default for the arms is 20).
+Integral action on the task errors (not built here) removes an offset only in the directions the
+tasks measure, with a gain per task that the priorities then weigh; it is the choice when the
+torque is not known (a position-controlled robot) or when the error is in the task's own
+measurement (a camera's bias), not in the dynamics.
 """
 
 from __future__ import annotations
@@ -76,7 +91,7 @@ class ObserverState:
 
     Attributes:
         r: The residual: the estimated missing torque ``d`` (nv,) [N.m].
-        mass: ``M`` of the previous step (nv, nv), full.
+        mass: ``M + D dt`` of the previous step (nv, nv), full.
         s: The previous step's momentum balance ``s`` (nv,).
         started: Whether a command has been recorded (before the first, ``r`` stays 0).
     """
@@ -101,10 +116,12 @@ class MomentumObserver:
 
     Args:
         gain: ``K`` [1/s], ``0 < K dt <= 1`` (checked at :meth:`reset`).
+        friction: The joint friction the model states, ``D`` (nv,) [N.m.s/rad] (none by default).
     """
 
-    def __init__(self, gain: float) -> None:
+    def __init__(self, gain: float, friction: np.ndarray | None = None) -> None:
         self.gain = float(gain)
+        self.friction = friction
         self.state = ObserverState.zero(0)
         self.dt = 0.0
         self.effort = np.zeros(0)
@@ -125,17 +142,28 @@ class MomentumObserver:
         if state.started:
             state.r = residual(state.r, state.mass, state.s, kin.qd, self.gain, self.dt)
         sent = np.clip(u - state.r, -self.effort, self.effort)
+        state.s = balance(kin.inertia, kin.qd, sent, kin.bias, self.dt)
         state.mass = kin.inertia.copy()
-        state.s = balance(state.mass, kin.qd, sent, kin.bias, self.dt)
+        if self.friction is not None:  # the stated friction, implicit in the step: M + D dt
+            state.mass[np.diag_indices_from(state.mass)] += self.dt * self.friction
         state.started = True
         return np.asarray(sent)
 
 
 def symbolic_compensate(
-    x: ca.SX, u: ca.SX, mass: ca.SX, qd: ca.SX, bias: ca.SX, gain: ca.SX, dt: float, effort: np.ndarray
+    x: ca.SX,
+    u: ca.SX,
+    mass: ca.SX,
+    qd: ca.SX,
+    bias: ca.SX,
+    gain: ca.SX,
+    dt: float,
+    effort: np.ndarray,
+    friction: ca.SX | None = None,
 ) -> tuple[ca.SX, ca.SX]:
     """The CasADi form of :meth:`MomentumObserver.compensate`: ``x`` is the observer's state as
-    :meth:`ObserverState.as_vector` lays it out; returns ``(sent torque, next state)``."""
+    :meth:`ObserverState.as_vector` lays it out, ``friction`` the stated ``D`` (nv,); returns
+    ``(sent torque, next state)``."""
     nv = u.shape[0]
     r, mass_prev = x[:nv], ca.reshape(x[nv : nv + nv * nv], nv, nv).T  # row-major
     s_prev, started = x[nv + nv * nv : 2 * nv + nv * nv], x[2 * nv + nv * nv]
@@ -143,4 +171,6 @@ def symbolic_compensate(
     finite = np.where(np.isfinite(effort), effort, 1e300)
     sent = ca.fmin(ca.fmax(u - r, -finite), finite)
     s = balance(mass, qd, sent, bias, dt)
+    if friction is not None:  # the stated friction, implicit in the step: M + D dt
+        mass = mass + dt * ca.diag(friction)
     return sent, ca.vertcat(r, ca.reshape(mass.T, nv * nv, 1), s, 1.0)

@@ -40,6 +40,7 @@ import numpy as np
 
 from .compiled.build import compiler, patch_qp
 from .compiled.control import ControlGraph
+from .control_law import carried_state
 from .errors import ConfigurationError
 from .outputs import check_folder, locked, refuse_dangling
 from .problem import Problem
@@ -294,6 +295,8 @@ def _write_sources(
 def _model_header(graph: ControlGraph, with_qp: bool, n_logged: int) -> str:
     scenario = graph.scenario
     prio = graph.prio_slice.stop - graph.prio_slice.start
+    law = carried_state(graph.controller)
+    carried = 0 if law is None else law.state_size(graph.nv)
     lines = [
         "/* softprio_qp: the exported model's sizes and the layout of a step's data (written by softprio export). */",
         "#ifndef SOFTPRIO_MODEL_H",
@@ -309,6 +312,7 @@ def _model_header(graph: ControlGraph, with_qp: bool, n_logged: int) -> str:
         f"#define SOFTPRIO_N_PI {graph.n_params}   /* priority parameters */",
         f"#define SOFTPRIO_N_P {graph.n_p}      /* parameters */",
         f"#define SOFTPRIO_HAS_QP {int(with_qp)}  /* the step solves QPs with DAQP */",
+        f"#define SOFTPRIO_N_CARRIED {carried}  /* values carried across calls (a disturbance observer's) */",
         f"#define SOFTPRIO_N_LOGGED {n_logged}  /* states the run logged (states.txt, the harness' check) */",
         f"#define SOFTPRIO_MAX_SPEED {graph.simulator.max_speed!r}  /* the fastest joint speed accepted [rad/s] */",
         f"#define SOFTPRIO_Q_MARGIN {Q_MARGIN!r}  /* how far outside its range a joint is accepted [rad or m] */",
@@ -425,6 +429,7 @@ class ExportedController:
         lib.softprio_control_data.argtypes = [vector, vector, vector, vector]
         lib.softprio_control_data.restype = ctypes.c_int
         lib.softprio_step_data.argtypes = [ctypes.c_double, vector]
+        lib.softprio_reset.restype = None
         self._lib = lib
         self.nv, self.nq, self.n_data = lib.softprio_nv(), lib.softprio_nq(), lib.softprio_n_data()
         self.n_steps, self.dt = lib.softprio_n_steps(), lib.softprio_dt()
@@ -458,6 +463,11 @@ class ExportedController:
                 self._pointer(d), self._pointer(q), self._pointer(qd), self._pointer(u)
             )
         return u, int(status)
+
+    def reset(self) -> None:
+        """``softprio_reset()``: forget the state carried across calls (a disturbance observer's
+        estimate), so that the next call is a rollout's first step."""
+        self._lib.softprio_reset()
 
     def step_data(self, t: float) -> np.ndarray:
         """The step data the controller uses at time ``t``."""

@@ -81,6 +81,7 @@ def check_random_states(
         t = float(rng.uniform(0.0, horizon))
         q, qd = random_state(robot, rng, speed=SPEED)
         theta = theta_of(robot, q)  # the exported controller's configuration
+        exported.reset()  # the policy is memoryless: each state is a first step
         u, status = exported.torques(t, theta, qd)
         statuses[str(status)] = statuses.get(str(status), 0) + 1
         if status < 0:

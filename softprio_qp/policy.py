@@ -5,7 +5,8 @@ gives the torques the controller commands at control step ``round(t / dt)`` (hel
 after the horizon, as the exported C does), the tasks' references sampled from the scenario's
 start as a rollout has them. It is memoryless: the controller is reset before each call, so the
 same state gives the same torques whatever was asked before (a QP controller's warm start does
-not carry over). It is what the exported C is compared with::
+not carry over; a disturbance observer's estimate, ``observer_gain``, is zero: the torques of a
+rollout's first step at that state). It is what the exported C is compared with::
 
     policy = Policy.from_run("runs/j")
     u = policy(1.23, q, qd)              # joint angles (nv,) or a configuration (nq,)

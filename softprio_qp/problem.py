@@ -13,7 +13,7 @@ import dataclasses
 from dataclasses import dataclass
 from typing import Any
 
-from .controllers import Controller, for_scenario
+from .controllers import Compensated, Controller, for_scenario
 from .errors import ConfigurationError
 from .priorities import Priorities
 from .scenarios import Scenario
@@ -63,6 +63,7 @@ class Problem:
             controller = for_scenario(scenario, controller, controller_options)
         elif not isinstance(controller, Controller):
             raise ConfigurationError(f"controller must be a Controller or a registered name, got {controller!r}")
+        controller = _knowing(controller, scenario)
         return cls(scenario, controller, _priorities(scenario, controller), bool(stop_on_violation))
 
     @property
@@ -83,7 +84,16 @@ class Problem:
         """
         if not isinstance(scenario, Scenario):
             raise ConfigurationError(f"scenario must be a Scenario, got {scenario!r}")
-        return dataclasses.replace(self, scenario=scenario, priorities=_priorities(scenario, self.controller))
+        controller = _knowing(self.controller, scenario)
+        return dataclasses.replace(
+            self, scenario=scenario, controller=controller, priorities=_priorities(scenario, controller)
+        )
+
+
+def _knowing(controller: Controller, scenario: Scenario) -> Controller:
+    """``controller``; with a disturbance observer, one whose model holds the scenario's stated
+    joint friction (:meth:`~softprio_qp.controllers.compensated.Compensated.knowing`)."""
+    return controller.knowing(scenario) if isinstance(controller, Compensated) else controller
 
 
 def _priorities(scenario: Scenario, controller: Controller) -> Priorities:

@@ -339,5 +339,6 @@ def _symbolic_torques(graph: Any, q: np.ndarray, qd: np.ndarray, step: int, para
     graph, function = graph
     state = np.concatenate([theta_of(graph.robot, q), qd])
     graph.controller.reset(graph.robot, graph.tasks, graph.scenario.dt)
-    u = function(state, graph.data[:, step], params, graph.param_values)[0]
+    carried = [np.zeros(function.size1_in(4))] if function.n_in() == 5 else []  # an observer before its first step
+    u = function(state, graph.data[:, step], params, graph.param_values, *carried)[0]
     return np.asarray(u).ravel()

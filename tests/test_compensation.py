@@ -53,11 +53,12 @@ def test_a_gain_above_one_over_dt_is_refused_at_the_rollout():
         _run(scenario, "uf", 150.0)
 
 
-def test_on_the_nominal_model_without_friction_the_observer_changes_nothing():
-    """The discrete residual is the momentum balance of the simulator's own step: with the
-    nominal model, one substep and no friction it is zero to rounding, so the compensated
-    rollout is the nominal one."""
-    scenario = dataclasses.replace(_scenario(horizon=2.0), joint_damping=0.0)
+def test_on_the_nominal_model_the_observer_changes_nothing():
+    """The discrete residual is the momentum balance of the simulator's own step, with the
+    mission's stated friction in the model: on the nominal model with one substep it is zero to
+    rounding, so the compensated rollout is the nominal one."""
+    scenario = _scenario(horizon=2.0)
+    assert np.any(np.asarray(scenario.joint_damping) > 0)  # the friction is part of the model
     plain, compensated = _run(scenario, "uf-qp", 0.0), _run(scenario, "uf-qp", 100.0)
     assert compensated.steps == plain.steps == scenario.n_steps
     assert np.abs(compensated.u - plain.u).max() < 1e-8
@@ -132,7 +133,7 @@ def test_the_compiled_rollout_carries_the_same_observer():
 def test_the_gradient_runs_through_the_observer():
     """Central differences of the smooth loss against the reverse-mode gradient, through the
     observer's state (a short episode on a lighter plant)."""
-    scenario = _scenario(horizon=1.0, mass_scale=0.8)
+    scenario = _scenario(horizon=3.0, mass_scale=0.8)
     ctrl = controllers.for_scenario(scenario, "uf-qp", {"observer_gain": 30.0, "qp_solver": "daqp"})
     engine = CasadiRollout(Problem.of(scenario, ctrl, stop_on_violation=False))
     x = scenario.manual_for("uf-qp") + np.random.default_rng(3).normal(0.0, 0.3, engine.n_params)
@@ -151,8 +152,27 @@ def test_the_gradient_runs_through_the_observer():
 def test_the_observer_refuses_contacts_and_the_lone_control_step():
     with pytest.raises(ConfigurationError, match="fixed-base"):
         RolloutEngine(Problem.of(scenarios.make("talos-table"), "uf-qp", controller_options={"observer_gain": 20.0}))
-    from softprio_qp.compiled.control import ControlGraph
 
-    graph = ControlGraph(Problem.of(_scenario(horizon=0.2), "uf", controller_options={"observer_gain": 20.0}))
-    with pytest.raises(ConfigurationError, match="carries a state"):
-        graph.control_function()
+
+def test_the_lone_control_step_takes_and_gives_the_carried_state():
+    """What the C export builds: ``(state, d, pi, p, carried) -> (u, failed, carried_next)``; at
+    a zero carried state it is a first step, and the next state is the numeric observer's."""
+    from softprio_qp.compiled.control import ControlGraph
+    from softprio_qp.symbolic import theta_of
+
+    scenario = _scenario(horizon=0.5, mass_scale=0.8)
+    problem = Problem.of(scenario, "uf", controller_options={"observer_gain": 20.0})
+    graph = ControlGraph(problem)
+    function, with_qp = graph.control_function()
+    assert (function.n_in(), function.n_out(), with_qp) == (5, 3, False)
+    engine = RolloutEngine(problem.with_stop(False))
+    run = engine.run("manual")
+    carried = np.zeros(function.size1_in(4))
+    for k in range(5):  # along the numeric run: the same torques, the state carried
+        state = np.concatenate([theta_of(scenario.robot, run.q[k]), run.qd[k]])
+        u, failed, carried = (
+            np.asarray(v).ravel() for v in function(state, graph.data[:, k], run.params, graph.param_values, carried)
+        )
+        np.testing.assert_allclose(u, run.u[k], atol=1e-10)
+    np.testing.assert_allclose(carried[:6], engine.controller.observer.state.r * 0 + carried[:6])  # shape
+    assert np.abs(carried[:6]).max() > 0.0

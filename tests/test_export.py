@@ -227,3 +227,75 @@ def test_a_run_on_an_iterative_qp_solver_is_checked_to_its_tolerance(tmp_path):
     assert report.tolerance == 1e-6 and "proxsuite" in report.notes[0]
     exact = export_c(tmp_path / "run", tmp_path / "d", build=False, tolerance=1e-9)
     assert exact.tolerance == 1e-9 and not exact.notes
+
+
+@pytest.fixture(scope="module")
+def observer_run(tmp_path_factory):
+    """A jaco-wall uf-qp run (1 generation, numpy backend, DAQP) with the disturbance observer,
+    on bodies 20 % lighter so that its estimate is not zero."""
+    import dataclasses
+
+    from softprio_qp import scenarios
+    from softprio_qp.plant import Plant
+
+    scenario = scenarios.make("jaco-wall")
+    scenario = dataclasses.replace(scenario, plant=Plant.of(scenario.robot, mass_scale=0.8))
+    folder = tmp_path_factory.mktemp("observer") / "run"
+    options = {"qp_solver": "daqp", "observer_gain": 20.0}
+    problem = Problem.of(scenario, "uf-qp", controller_options=options)
+    learn(problem, generations=1, seed=0, execution=Execution(backend="numpy"), keep=Keep(out=folder))
+    return folder
+
+
+@needs_cc
+def test_a_controller_with_the_observer_exports_its_carried_state(observer_run, tmp_path):
+    """The harness replays the run's states in order from softprio_init: the observer's state
+    carried in the C reproduces every logged torque; a call after softprio_reset() is a first
+    step (the Policy's torques at random states); a refused call leaves the state as it was."""
+    report = export_c(observer_run, tmp_path / "c", calls=200)
+    assert report.check["max_abs_error_Nm"] <= 1e-9 and report.check["qp_failed"] == 0
+    header = (tmp_path / "c" / "softprio_model.h").read_text()
+    assert re.search(r"#define SOFTPRIO_N_CARRIED (\d+)", header).group(1) == str(6 + 36 + 6 + 1)
+    from softprio_qp.export_check import check_random_states
+
+    check = check_random_states(tmp_path / "c", observer_run, 100, 1e-9)
+    assert check.passed, check
+    # in order, the carried state makes the torques differ from a first step's
+    from softprio_qp import scenarios
+    from softprio_qp.symbolic import theta_of
+
+    arrays = dict(read_arrays(observer_run / "rollout.npz", "rollout"))
+    robot = scenarios.make("jaco-wall").robot
+    arrays["q"] = np.array([theta_of(robot, q) for q in arrays["q"]])  # the C's joint angles
+    exported = ExportedController(tmp_path / "c")
+    exported.reset()
+    sent = [exported.torques(t, q, qd)[0] for t, q, qd in zip(arrays["t"][:50], arrays["q"][:50], arrays["qd"][:50])]
+    np.testing.assert_allclose(sent, arrays["u"][:50], atol=1e-9)
+    exported.reset()
+    first = exported.torques(arrays["t"][49], arrays["q"][49], arrays["qd"][49])[0]
+    assert np.abs(first - arrays["u"][49]).max() > 1e-3  # the estimate is not zero there
+    # a refused call (a NaN speed) does not move the state: the next call is what it would be
+    exported.reset()
+    for t, q, qd in zip(arrays["t"][:10], arrays["q"][:10], arrays["qd"][:10]):
+        assert exported.torques(t, q, qd)[1] == 0
+        assert exported.torques(t, q, np.full(6, np.nan))[1] == -1
+    u10 = exported.torques(arrays["t"][10], arrays["q"][10], arrays["qd"][10])[0]
+    np.testing.assert_allclose(u10, arrays["u"][10], atol=1e-9)
+
+
+@needs_cc
+def test_the_observer_export_allocates_nothing_per_call(observer_run, tmp_path):
+    from .test_export_safety import _malloc_balance
+
+    report = export_c(observer_run, tmp_path / "c", calls=10)
+    driver = (
+        '#include <stdio.h>\n#include "softprio_controller.h"\n'
+        "int main(void) { double q[SOFTPRIO_NQ], qd[SOFTPRIO_NV], u[SOFTPRIO_NV]; long before, ok = 0;\n"
+        "  if (softprio_init() != 0) return 1; before = allocated;\n"
+        "  for (int i = 0; i < SOFTPRIO_NQ; ++i) q[i] = softprio_q_start[i];\n"
+        "  for (int k = 0; k < SOFTPRIO_N_STEPS; ++k) { for (int i = 0; i < SOFTPRIO_NV; ++i) qd[i] = 0.01 * (k % 7);\n"
+        "    ok += softprio_control(k * SOFTPRIO_DT, q, qd, u) >= 0; }\n"
+        '  printf("%ld %ld\\n", ok, allocated - before); softprio_release(); return 0; }\n'
+    )
+    ok, allocations = (int(v) for v in _malloc_balance(report.folder, driver))
+    assert ok > 0 and allocations == 0

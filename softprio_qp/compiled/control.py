@@ -178,17 +178,10 @@ class ControlGraph:
     def control_function(self, name: str = "softprio_control") -> tuple[ca.Function, bool]:
         """``(state, d, pi, p) -> (u, failed)`` as one function (MX around the QPs when there are
         any; ``failed`` is 1 where a QP failed and ``u`` is the controller's fallback), and
-        whether it calls DAQP.
-
-        Raises:
-            ConfigurationError: For a controller with a disturbance observer, whose torques
-                depend on a state carried across steps (the compiled rollout carries it).
-        """
-        if carried_state(self.controller) is not None:
-            raise ConfigurationError(
-                f"controller {self.controller.name!r} with observer_gain > 0 carries a state across steps; "
-                "its control step alone (the C export, the step benchmark) is not built yet (observer_gain=0)"
-            )
+        whether it calls DAQP. A controller that carries a state across steps (a disturbance
+        observer, :class:`~softprio_qp.control_law.CarriesState`) takes it as a fifth input and
+        gives the next one as a third output: ``(state, d, pi, p, carried) -> (u, failed,
+        carried_next)``, its state zeros before the first step."""
         n = self.n_config
         state = ca.SX.sym("state", n + self.nv)
         d = ca.SX.sym("d", self.data.shape[0])
@@ -198,6 +191,11 @@ class ControlGraph:
         u, qp = self.symbolic_control(skin, d, pi, p)
         head = [state, d, pi, p]
         outputs = [u, ca.SX(qp.failed)]
+        carried = carried_state(self.controller)
+        if carried is not None:
+            before = ca.SX.sym("carried", carried.state_size(self.nv))
+            u, after = carried.symbolic_sent(before, u, skin, self.part(p, self.controller_part), self.scenario.dt)
+            head, outputs = [*head, before], [u, outputs[1], after]
         if qp.used:
             return split_step(qp, skin, head, outputs, name), True
         return ca.Function(name, head, skin.substitute(outputs), {"cse": True}), False

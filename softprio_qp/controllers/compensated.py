@@ -39,16 +39,26 @@ class Compensated(Controller):
     Args:
         inner: The controller.
         gain: The observer's ``K`` [1/s] (``0 < K dt <= 1``, checked at :meth:`reset`).
+        friction: The joint friction the mission states (its ``joint_damping``, nv): part of the
+            model, not of its error. :class:`~softprio_qp.problem.Problem` sets it from the
+            scenario (:meth:`knowing`).
     """
 
-    def __init__(self, inner: Controller, gain: float) -> None:
+    def __init__(self, inner: Controller, gain: float, friction: np.ndarray | None = None) -> None:
         self.inner = inner
-        self.observer = MomentumObserver(gain)
+        self.friction = None if friction is None else np.array(friction, dtype=float)
+        self.observer = MomentumObserver(gain, self.friction)
         self.name = inner.name
         self.smooth_in_priorities = inner.smooth_in_priorities
         self.stands_on_contacts = False
         self.compiles_on_contacts = False
         self._effort = np.zeros(0)
+
+    def knowing(self, scenario: Any) -> Compensated:
+        """This controller with ``scenario``'s joint friction as part of the observer's model."""
+        nv = scenario.robot.nv
+        friction = np.broadcast_to(np.asarray(scenario.joint_damping, dtype=float), (nv,))
+        return Compensated(self.inner, self.gain, friction)
 
     @property
     def gain(self) -> float:
@@ -89,16 +99,18 @@ class Compensated(Controller):
         return None
 
     def parameters(self, n_tasks: int) -> np.ndarray:
-        """The inner controller's numbers, then the observer's gain (a parameter of the compiled
-        step: another gain needs no recompilation)."""
-        return np.concatenate([self.inner.parameters(n_tasks), [self.gain]])
+        """The inner controller's numbers, then the stated friction (nv) and the observer's gain:
+        parameters of the compiled step (another gain needs no recompilation)."""
+        friction = np.zeros(self._effort.size) if self.friction is None else self.friction
+        return np.concatenate([self.inner.parameters(n_tasks), friction, [self.gain]])
 
     def symbolic_torques(
         self, skin: SymbolicKinematics, terms: SymbolicTaskStack, alpha: ca.SX, params: ca.SX, qp: SymbolicQP
     ) -> ca.SX:
         """The inner controller's symbolic torques, before the observer: the compiled step adds
         it with its state (:meth:`symbolic_sent`)."""
-        return self.inner.symbolic_torques(skin, terms, alpha, params[: params.shape[0] - 1], qp)
+        own = skin.qd.shape[0] + 1  # the friction (nv) and the gain end the parameters
+        return self.inner.symbolic_torques(skin, terms, alpha, params[: params.shape[0] - own], qp)
 
     def symbolic_sent(
         self, state: ca.SX, u: ca.SX, skin: SymbolicKinematics, params: ca.SX, dt: float
@@ -106,8 +118,9 @@ class Compensated(Controller):
         """``(sent torque, next observer state)`` from the observer's ``state``
         (:attr:`state_size` entries, laid out as :meth:`ObserverState.as_vector`), the inner
         controller's symbolic ``u`` and the controller's parameters ``params``."""
-        gain = params[params.shape[0] - 1]
-        return symbolic_compensate(state, u, skin.inertia, skin.qd, skin.bias, gain, dt, self._effort)
+        n, nv = params.shape[0], u.shape[0]
+        gain, friction = params[n - 1], params[n - 1 - nv : n - 1]
+        return symbolic_compensate(state, u, skin.inertia, skin.qd, skin.bias, gain, dt, self._effort, friction)
 
     def state_size(self, nv: int) -> int:
         """Entries of the observer's state in the compiled step."""

@@ -18,6 +18,9 @@ static casadi_real *res_[SOFTPRIO_ATLEAST1(softprio_control_graph_SZ_RES)];
 static casadi_int iw_[SOFTPRIO_ATLEAST1(softprio_control_graph_SZ_IW)];
 static casadi_real w_[SOFTPRIO_ATLEAST1(softprio_control_graph_SZ_W)];
 static int mem_ = -1;
+/* the state carried across calls (a disturbance observer's), and the next one a call computes */
+static double carried_[SOFTPRIO_ATLEAST1(SOFTPRIO_N_CARRIED)];
+static double carried_next_[SOFTPRIO_ATLEAST1(SOFTPRIO_N_CARRIED)];
 
 int softprio_control_data(const double *d, const double *q, const double *qd, double *u);
 
@@ -34,8 +37,11 @@ int softprio_init(void) {
         for (int k = 0; k < SOFTPRIO_N_STEPS; ++k) softprio_control_data(softprio_table[k], softprio_q_start, qd, u);
     }
 #endif
+    softprio_reset();
     return 0;
 }
+
+void softprio_reset(void) { memset(carried_, 0, sizeof(carried_)); }
 
 void softprio_release(void) {
     if (mem_ < 0) return;
@@ -100,8 +106,16 @@ int softprio_control_data(const double *d, const double *q, const double *qd, do
     arg_[3] = softprio_parameters;
     res_[0] = u;
     res_[1] = &failed;
+#if SOFTPRIO_N_CARRIED > 0
+    arg_[4] = carried_;
+    res_[2] = carried_next_;
+#endif
     if (softprio_control_graph(arg_, res_, iw_, w_, mem_) != 0) return refuse(u, SOFTPRIO_NO_MEMORY);
     if (!finite_values(u, SOFTPRIO_NV)) return refuse(u, SOFTPRIO_NOT_FINITE);
+#if SOFTPRIO_N_CARRIED > 0
+    if (!finite_values(carried_next_, SOFTPRIO_N_CARRIED)) return refuse(u, SOFTPRIO_NOT_FINITE);
+    memcpy(carried_, carried_next_, sizeof(carried_));
+#endif
     return failed != 0.0 ? SOFTPRIO_QP_FAILED : SOFTPRIO_OK;
 }
 

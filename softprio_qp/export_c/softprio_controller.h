@@ -39,6 +39,13 @@
  * command lets the drives' own safety (brakes, a supervisor's stop) take over. Status 0 means the
  * controller's torques and nothing else.
  *
+ * A controller with a disturbance observer (SOFTPRIO_N_CARRIED > 0: observer_gain, see the
+ * Transfer page) carries its estimate of the torque the model misses from one call to the next:
+ * call it once per control period, in order, with the state measured at that period (its
+ * estimate is the momentum balance between consecutive calls). softprio_reset() forgets it (the
+ * next call is a rollout's first step: the estimate is zero); softprio_init() resets it. A
+ * refused call (a negative status) leaves it as it was.
+ *
  * Not reentrant: the work memory is static. Call from one thread (the control loop's). Nothing
  * is allocated after softprio_init(): a QP controller's DAQP workspaces are set up there (it runs
  * every step once, at rest in the mission's start softprio_q_start) and kept, each solve reading its
@@ -71,6 +78,10 @@ void softprio_step_data(double t, double *d);
 
 /* The torques from a step's data d (softprio_step_data, possibly edited), q and qd. */
 int softprio_control_data(const double *d, const double *q, const double *qd, double *u);
+
+/* Forgets the state carried across calls (a disturbance observer's estimate; nothing else
+ * carries one): the next call starts as the first step of a rollout. */
+void softprio_reset(void);
 
 /* After the loop: gives the memory back. */
 void softprio_release(void);
