@@ -18,12 +18,13 @@ of the period is ``M_{k-1} (qd_k - qd_{k-1}) = (u_{k-1} - f_{k-1} + d) dt`` and:
 
 The model includes the joint friction the mission states (``Scenario.joint_damping``, ``D``):
 the simulator integrates it implicitly, ``M (qd_k - qd_{k-1}) = (u - f - D qd_k) dt``, hence
-the ``D dt`` above, and only friction beyond the stated one is model error. It reads only the step's ``M`` and ``f`` (the one dynamics pass), and on the nominal
-model under the semi-implicit Euler simulator with one substep it is zero to rounding: the
-observer then changes nothing, and a profile tuned without it behaves the same on the nominal
-robot. ``K dt = 1`` is the per-period estimate itself (no filtering); ``K dt`` must lie
-in ``(0, 1]``. The estimate is fed forward: the torque sent is ``clip(u - r)`` to the effort
-limits, so that the robot moves as the model says the controller's ``u`` moves it.
+the ``D dt`` above, and only friction beyond the stated one is model error. It reads only the
+step's ``M`` and ``f`` (the one dynamics pass), and on the nominal model under the semi-implicit
+Euler simulator with one substep it is zero to rounding: the observer then changes nothing, and a
+profile tuned without it behaves the same on the nominal robot. ``K dt = 1`` is the per-period
+estimate itself (no filtering); ``K dt`` must lie in ``(0, 1]``. The estimate is fed forward:
+the torque sent is ``clip(u - r)`` to the effort limits, so that the robot moves as the model
+says the controller's ``u`` moves it.
 
 The state carried from one step to the next is ``(r, M_{k-1} + D dt, s_{k-1})``; before the
 first command ``r = 0``. :class:`MomentumObserver` is the numeric form and
