@@ -192,8 +192,9 @@ def test_the_loop_of_the_docs_builds_and_keeps_its_period(uf_export, tmp_path):
         [compiler(), "-O2", "-I.", *sources, "-o", "loop", "-lm"], cwd=folder, capture_output=True, text=True
     )
     assert built.returncode == 0, built.stderr
-    ran = subprocess.run(["./loop"], cwd=folder, capture_output=True, text=True, timeout=60)
-    assert ran.returncode == 0 and ran.stdout.startswith("500 periods"), ran.stdout + ran.stderr
+    ran = subprocess.run(["./loop"], cwd=folder, capture_output=True, text=True, timeout=120)
+    assert ran.returncode == 0 and ran.stdout.startswith("10000 periods"), ran.stdout + ran.stderr
+    assert re.fullmatch(r"10000 periods, \d+ overran\n", ran.stdout)
 
 
 @needs_cc
