@@ -300,3 +300,28 @@ def test_the_observer_export_allocates_nothing_per_call(observer_run, tmp_path):
     )
     ok, allocations = (int(v) for v in _malloc_balance(report.folder, driver))
     assert ok > 0 and allocations == 0
+
+
+@needs_cc
+def test_a_kept_workspace_refactors_a_diagonal_hessian(tmp_path):
+    """jaco-wall's hqp: a level whose Hessian is diagonal at its first solve is kept by DAQP as
+    1/sqrt(H_ii) alone, which this DAQP's update cannot refactor. Before the kept workspace
+    recomputed it, later solves used the first Hessian: the export ended 3.4 N.m from the run's
+    torques. Now the logged torques agree to 1e-9 with no allocation per call."""
+    from .test_export_safety import _malloc_balance
+
+    run = tmp_path / "run"
+    learn("jaco-wall", "hqp", generations=1, seed=0, execution=Execution(backend="numpy"), keep=Keep(out=run))
+    report = export_c(run, tmp_path / "c", calls=10)
+    assert report.check["max_abs_error_Nm"] <= 1e-9, report.check
+    driver = (
+        '#include <stdio.h>\n#include "softprio_controller.h"\nextern long softprio_resetups;\n'
+        "int main(void) { double q[SOFTPRIO_NQ], qd[SOFTPRIO_NV], u[SOFTPRIO_NV]; long before;\n"
+        "  if (softprio_init() != 0) return 1; before = allocated;\n"
+        "  for (int i = 0; i < SOFTPRIO_NQ; ++i) q[i] = softprio_q_start[i];\n"
+        "  for (int i = 0; i < SOFTPRIO_NV; ++i) qd[i] = 0.0;\n"
+        "  for (int k = 0; k < SOFTPRIO_N_STEPS; ++k) softprio_control(k * SOFTPRIO_DT, q, qd, u);\n"
+        '  printf("%ld %ld\\n", allocated - before, softprio_resetups); softprio_release(); return 0; }\n'
+    )
+    allocations, resetups = (int(v) for v in _malloc_balance(report.folder, driver))
+    assert allocations == 0 and resetups == 0

@@ -83,8 +83,24 @@ _PERSISTENT_SETUP = (
     "    flag = setup_daqp(&d->daqp,&d->work,&(d->res.setup_time));\n"
     "    if (flag<0) { d->work.settings = 0; free_daqp_ldp(&d->work); free_daqp_workspace(&d->work); return 1; }\n"
     "    d->softprio_ready = 1;\n"
+    "  } else if (d->work.Rinv == 0 && d->work.RinvD != 0 && !softprio_diagonal(&d->daqp)) {\n"
+    "    /* its first Hessian was diagonal, so DAQP kept 1/sqrt(H_ii) only, and this one is not:\n"
+    "     * the workspace is set up again for it (this solve allocates, and says so) */\n"
+    "    d->work.settings = 0; free_daqp_ldp(&d->work); free_daqp_workspace(&d->work); d->softprio_ready = 0;\n"
+    "    softprio_resetups++;\n"
+    "    flag = setup_daqp(&d->daqp,&d->work,&(d->res.setup_time));\n"
+    "    if (flag<0) { d->work.settings = 0; free_daqp_ldp(&d->work); free_daqp_workspace(&d->work); return 1; }\n"
+    "    d->softprio_ready = 1;\n"
     "  } else { /* ... and every later one reads its QP into it */\n"
     "    reset_daqp_workspace(&d->work);\n"
+    "    if (d->work.Rinv == 0 && d->work.RinvD != 0) { /* a diagonal Hessian: its factor, as the setup forms it */\n"
+    "      int i; for (i = 0; i < d->daqp.n; ++i) {\n"
+    "        c_float hi = d->daqp.H[i * d->daqp.n + i] + d->work.settings->eps_prox;\n"
+    "        if (hi <= 0) return 1;\n"
+    "        hi = sqrt(hi); d->work.RinvD[i] = 1 / hi;\n"
+    "        if (d->work.scaling != 0 && i < d->work.ms) d->work.scaling[i] = hi;\n"
+    "      }\n"
+    "    }\n"
     "    flag = update_ldp((d->work.Rinv ? UPDATE_Rinv : 0) + UPDATE_M + (d->work.v ? UPDATE_v : 0)\n"
     "                      + UPDATE_d + UPDATE_sense, &d->work); /* the parts its setup formed */\n"
     "    if (flag<0) return 1;\n"
@@ -92,6 +108,18 @@ _PERSISTENT_SETUP = (
     "     * sense but activates nothing (its setup does), which left them out of every later solve */\n"
     "    if (d->work.n_active == 0) { flag = activate_constraints(&d->work); if (flag<0) return 1; }\n"
     "  }"
+)
+# DAQP keeps a Hessian that is diagonal at its setup as 1/sqrt(H_ii) alone (RinvD), and this
+# DAQP's update_ldp cannot refactor it: a kept workspace recomputes that factor at each solve, and
+# is set up again (allocating: counted in softprio_resetups) when a later Hessian is not diagonal.
+_DIAGONAL = (
+    "long softprio_resetups = 0; /* softprio_qp: kept workspaces set up again (a Hessian no longer diagonal) */\n"
+    "static int softprio_diagonal(const DAQPProblem *qp) { /* as DAQP's setup tells it */\n"
+    "  int i, j, n = qp->n;\n"
+    "  for (i = 0; i < n; ++i) for (j = i + 1; j < n; ++j)\n"
+    "    if (qp->H[i * n + j] > 1e-12 || qp->H[i * n + j] < -1e-12) return 0;\n"
+    "  return 1;\n"
+    "}\n"
 )
 _FREE_AFTER_SOLVE = re.compile(
     r"d->work\.settings = 0;\s*free_daqp_workspace\(&d->work\);\s*free_daqp_ldp\(&d->work\);"
@@ -113,7 +141,10 @@ def _persistent(source: str) -> str:
     source, kept = _FREE_AFTER_SOLVE.subn("/* softprio_qp: the workspace is kept for the next solve */", source)
     source, frees = _FREE_MEM.subn(_FREE_MEM_BODY.replace("\\", "\\\\"), source)
     source, includes = re.subn(
-        r"#include <daqp/api\.h>", "#include <daqp/api.h>\n#include <daqp/utils.h>\n#include <daqp/auxiliary.h>", source
+        r"#include <daqp/api\.h>",
+        "#include <daqp/api.h>\n#include <daqp/utils.h>\n#include <daqp/auxiliary.h>\n"
+        + _DIAGONAL.replace("\\", "\\\\"),
+        source,
     )
     ready = "struct casadi_daqp_data {\n  int softprio_ready; /* softprio_qp: its workspace is set up */\n"
     source, fields = _DATA.subn(ready, source)
