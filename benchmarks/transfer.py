@@ -18,7 +18,8 @@ within the mission's 2 cm of its goal), fitness.
 
 With ``--observer-gain K`` every controller learns and runs with the disturbance observer
 (:mod:`softprio_qp.compensation`, ``observer_gain=K``): the rows with compensation. ``--mujoco``
-also replays every plant in MuJoCo, ``--profiles`` picks the rows, ``--no-cost`` skips the timing::
+also replays every plant in MuJoCo, ``--profiles`` picks the rows, ``--no-cost`` skips the timing,
+``--replay-from`` runs an earlier table's profiles instead of learning them again::
 
     python benchmarks/transfer.py --observer-gain 20 --profiles nominal,robust-dynamics --mujoco \
         --no-cost --json benchmarks/transfer_observer.json
@@ -190,6 +191,9 @@ def main() -> None:
     )
     parser.add_argument("--mujoco", action="store_true", help="also replay every plant in MuJoCo")
     parser.add_argument("--no-cost", action="store_true", help="skip the cost measurement")
+    parser.add_argument(
+        "--replay-from", default=None, help="run the profiles of this earlier JSON instead of learning them again"
+    )
     args = parser.parse_args()
     missions, controllers = args.missions.split(","), args.controllers.split(",")
     gain, sims = args.observer_gain, ("pinocchio", "pybullet", *(("mujoco",) if args.mujoco else ()))
@@ -211,7 +215,11 @@ def main() -> None:
         if p != "robust-both" or scenarios.make(m).contexts is not None
     ]
     with ProcessPoolExecutor(args.workers) as pool:
-        learned = dict(zip([j[:3] for j in jobs], pool.map(_learn_star, jobs)))
+        if args.replay_from is None:
+            learned = dict(zip([j[:3] for j in jobs], pool.map(_learn_star, jobs)))
+        else:  # the profiles (and their learning records) of an earlier table
+            earlier = json.loads(Path(args.replay_from).read_text())["missions"]
+            learned = {j[:3]: earlier[j[0]][j[1]][j[2]]["learning"] for j in jobs}
         print("learned", {"/".join(k): round(v["fitness"], 4) for k, v in learned.items()}, flush=True)
         robot_jobs = [
             (m, c, v["params"], i, gain, args.mujoco) for (m, c, _), v in learned.items() for i in range(args.robots)

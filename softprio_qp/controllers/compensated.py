@@ -67,7 +67,8 @@ class Compensated(Controller):
 
     @property
     def enforces(self) -> frozenset[str]:
-        """The inner controller's, but for the effort limits, which the sent torque still keeps."""
+        """The inner controller's: the sent torque is clipped to the effort limits, and the
+        limits the inner controller plans for hold on the robot as far as the estimate is right."""
         return self.inner.enforces
 
     def profiles(self, n_tasks: int) -> int:
