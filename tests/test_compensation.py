@@ -176,3 +176,10 @@ def test_the_lone_control_step_takes_and_gives_the_carried_state():
         np.testing.assert_allclose(u, run.u[k], atol=1e-10)
     np.testing.assert_allclose(carried[:6], engine.controller.observer.state.r * 0 + carried[:6])  # shape
     assert np.abs(carried[:6]).max() > 0.0
+
+
+def test_check_controller_takes_a_controller_with_the_observer():
+    from softprio_qp.testing import check_controller
+
+    report = check_controller(controllers.make("uf-qp", observer_gain=10.0), scenarios.make("kuka-table"), states=2)
+    assert not report.problems and report.checked["symbolic torques"] == 2
