@@ -52,7 +52,6 @@ class Compensated(Controller):
         self.smooth_in_priorities = inner.smooth_in_priorities
         self.stands_on_contacts = False
         self.compiles_on_contacts = False
-        self._effort = np.zeros(0)
 
     def knowing(self, scenario: Any) -> Compensated:
         """This controller with ``scenario``'s joint friction as part of the observer's model."""
@@ -77,7 +76,6 @@ class Compensated(Controller):
     def reset(self, robot: Robot, tasks: Sequence[Task], dt: float) -> None:
         self.inner.reset(robot, tasks, dt)
         self.observer.reset(robot.nv, dt, robot.effort_limit)
-        self._effort = np.asarray(robot.effort_limit, dtype=float)
 
     def hold_contacts(self, contacts: Sequence[Any]) -> None:
         """Refuses contacts: on a floating base the residual's base rows hold the contact
@@ -102,7 +100,7 @@ class Compensated(Controller):
     def parameters(self, n_tasks: int) -> np.ndarray:
         """The inner controller's numbers, then the stated friction (nv) and the observer's gain:
         parameters of the compiled step (another gain needs no recompilation)."""
-        friction = np.zeros(self._effort.size) if self.friction is None else self.friction
+        friction = np.zeros(self.observer.effort.size) if self.friction is None else self.friction
         return np.concatenate([self.inner.parameters(n_tasks), friction, [self.gain]])
 
     def symbolic_torques(
@@ -121,7 +119,7 @@ class Compensated(Controller):
         controller's symbolic ``u`` and the controller's parameters ``params``."""
         n, nv = params.shape[0], u.shape[0]
         gain, friction = params[n - 1], params[n - 1 - nv : n - 1]
-        return symbolic_compensate(state, u, skin.inertia, skin.qd, skin.bias, gain, dt, self._effort, friction)
+        return symbolic_compensate(state, u, skin.inertia, skin.qd, skin.bias, gain, dt, self.observer.effort, friction)
 
     def state_size(self, nv: int) -> int:
         """Entries of the observer's state in the compiled step."""
