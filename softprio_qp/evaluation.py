@@ -62,11 +62,22 @@ def resolve_backend(backend: str, problem: Problem) -> tuple[str, str | None]:
     why = supports(problem)
     if why is None and compiler() is None:
         why = "no C compiler found (gcc, cc, clang or $CC)"
+    if why is None and backend == "auto" and _compiling_does_not_pay(problem):
+        return "numpy", (
+            f"controller {problem.controller.name!r} on contacts runs no faster compiled: using the numpy "
+            "backend (backend='casadi' compiles it)"
+        )
     if why is None:
         return "casadi", None
     if backend == "casadi":
         raise ConfigurationError(why)
     return "numpy", f"{why}: using the numpy backend"
+
+
+def _compiling_does_not_pay(problem: Problem) -> bool:
+    """Whether ``problem``'s controller stands on contacts where its compiled episode is measured
+    no faster than the numeric one (:attr:`~.controllers.base.Controller.auto_compiles_on_contacts`)."""
+    return bool(problem.scenario.contacts) and not getattr(problem.controller, "auto_compiles_on_contacts", True)
 
 
 class _Spec(NamedTuple):

@@ -14,9 +14,10 @@ it as written, and its derivative is that of a CasADi *reference* of the same ou
 
 A QP has *failed* when its point is not finite or violates a bound by more than DAQP's own
 primal tolerance (:data:`DAQP_PRIMAL_TOL`, absolute: a point it calls optimal may miss a bound
-by that much) plus :data:`FEASIBILITY_TOL` (relative): the numeric QP controllers fail on the
-solver's status; in the generated code there is no status to read, and an infeasible QP's point
-is the one that shows.
+by that much) plus :data:`FEASIBILITY_TOL` relative to the largest of its point's rows and its
+finite bounds (the scale its rounding grows with; a level of a strict hierarchy moves a little
+from a point with rows of hundreds): the numeric QP controllers fail on the solver's status; in
+the generated code there is no status to read, and an infeasible QP's point is the one that shows.
 
 This module sits below the controllers and the compiled engine, which both use it.
 """
@@ -31,8 +32,8 @@ import casadi as ca
 
 from .errors import ConfigurationError
 
-#: A QP whose point violates a bound by more than DAQP_PRIMAL_TOL + this (times 1 + its largest
-#: row) has failed.
+#: A QP whose point violates a bound by more than DAQP_PRIMAL_TOL + this (times 1 + the largest
+#: of its point's rows and its finite bounds) has failed.
 FEASIBILITY_TOL = 1e-6
 #: DAQP's primal feasibility tolerance (its ``DEFAULT_PRIM_TOL``, absolute), which the point of a
 #: solved QP meets.
@@ -76,9 +77,15 @@ class RecordedQP:
             x = differentiable_solution(inputs, x, solution["lam_a"], solution["lam_x"])
         cx = ca.mtimes(C, x)
         violation = ca.mmax(ca.vertcat(lbx - x, x - ubx, lower - cx, cx - upper))
-        scale = 1 + ca.mmax(ca.fabs(ca.vertcat(x, cx)))
+        scale = 1 + ca.mmax(ca.vertcat(ca.fabs(ca.vertcat(x, cx)), _finite(ca.vertcat(lbx, ubx, lower, upper))))
         failed = ca.logic_not(violation <= DAQP_PRIMAL_TOL + FEASIBILITY_TOL * scale)  # NaN fails too
         return x, failed
+
+
+def _finite(values: ca.MX) -> ca.MX:
+    """``|values|``, with the absent bounds (at :data:`INFINITE`) as zero."""
+    magnitudes = ca.fabs(values)
+    return ca.if_else(magnitudes < 0.5 * INFINITE, magnitudes, 0.0)
 
 
 def differentiable_solution(inputs: Sequence[ca.MX], x: ca.MX, lam_a: ca.MX, lam_x: ca.MX) -> ca.MX:

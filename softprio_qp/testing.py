@@ -32,7 +32,7 @@ from typing import Any
 import numpy as np
 import pinocchio as pin
 
-from .errors import ConfigurationError, SoftPrioError
+from .errors import ConfigurationError, SoftPrioError, check_number
 from .kinematics import Kinematics
 from .robots import Robot
 from .symbolic import theta_of
@@ -107,6 +107,21 @@ def random_state(robot: Robot, rng: np.random.Generator, speed: float = 1.0) -> 
     lo = np.where(np.isfinite(robot.lower), robot.lower, -np.pi)
     hi = np.where(np.isfinite(robot.upper), robot.upper, np.pi)
     return robot.configuration(rng.uniform(lo, hi)), rng.normal(0.0, speed, robot.nv)
+
+
+def state_around(
+    robot: Robot, q0: np.ndarray, rng: np.random.Generator, spread: float, speed: float = 1.0
+) -> tuple[np.ndarray, np.ndarray]:
+    """``q0`` with a normal spread of ``spread`` [rad] on each actuated joint (kept inside its
+    limits; a floating base stays where it is) and a random velocity of standard deviation
+    ``speed`` [rad/s]."""
+    spread = check_number("around_start", spread, 0.0, 10.0)
+    step = np.where(robot.actuated, rng.normal(0.0, spread, robot.nv), 0.0)
+    q = pin.integrate(robot.model, robot.check_configuration(np.asarray(q0, dtype=float)), step)
+    plain = robot.actuated & ~robot.continuous
+    index = robot.angle_q_index[plain]
+    q[index] = np.clip(q[index], robot.lower[plain], robot.upper[plain])
+    return q, rng.normal(0.0, speed, robot.nv)
 
 
 def _check_options(states: Any, seed: Any) -> None:
@@ -210,10 +225,18 @@ def _check_twin(
 
 # -- controllers --------------------------------------------------------------------------------
 def check_controller(
-    controller: Any, scenario: Any, *, states: int = 4, seed: int = 0, raise_on_failure: bool = True
+    controller: Any,
+    scenario: Any,
+    *,
+    states: int = 4,
+    seed: int = 0,
+    around_start: float | None = None,
+    raise_on_failure: bool = True,
 ) -> CheckReport:
     """Check ``controller`` on ``scenario``'s robot and tasks at ``states`` random states, steps
-    and priority parameters.
+    and priority parameters: configurations uniform in the joint limits, or, with
+    ``around_start`` [rad], the scenario's start posture with that spread on its actuated
+    joints (:func:`state_around`; a robot standing on its feet keeps its base where it stands).
 
     Checks: ``finite`` torques, ``deterministic`` (the same step twice after a reset gives the
     same torques, bit for bit), ``no base torque`` on a floating base, the ``torque-limit`` when
@@ -238,7 +261,10 @@ def check_controller(
     rng = np.random.default_rng(seed)
     graph = _control_graph(problem)
     for i in range(states):
-        q, qd = random_state(scenario.robot, rng, speed=0.3)
+        if around_start is None:
+            q, qd = random_state(scenario.robot, rng, speed=0.3)
+        else:
+            q, qd = state_around(scenario.robot, scenario.q0, rng, around_start, speed=0.3)
         step = int(rng.integers(scenario.n_steps))
         params = rng.normal(0.0, 1.0, engine.n_params)
         u = _numeric_torques(engine, q, qd, step, params)

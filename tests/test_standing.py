@@ -166,7 +166,7 @@ def test_hqp_on_contacts_meets_each_level_as_a_general_solver_does(talos):
     import qpsolvers
     from scipy import sparse
 
-    from softprio_qp.controllers.contact_qp import WRENCH_REGULARIZATION
+    from softprio_qp.controllers.contact_qp import LEVEL_WRENCH_REGULARIZATION
     from softprio_qp.controllers.hqp import HQPController, level_terms
 
     robot, q0 = talos
@@ -185,7 +185,7 @@ def test_hqp_on_contacts_meets_each_level_as_a_general_solver_does(talos):
     rows, lower, upper = np.vstack([C[~equal], np.eye(n)]), np.r_[low[~equal], lbx], np.r_[up[~equal], ubx]
     has_low, has_up = np.isfinite(lower), np.isfinite(upper)
     G, h = sparse.csc_matrix(np.vstack([rows[has_up], -rows[has_low]])), np.r_[upper[has_up], -lower[has_low]]
-    weights = np.r_[np.full(nv, controller.regularization), np.full(n - nv, WRENCH_REGULARIZATION)]
+    weights = np.r_[np.full(nv, controller.regularization), np.full(n - nv, LEVEL_WRENCH_REGULARIZATION)]
     above, x = C[equal], points[0]
     for level, index in enumerate(([0], [1], [2]), start=1):
         A, b = level_terms(stack, index)
@@ -234,9 +234,9 @@ def test_hqp_on_contacts_holds_the_soles_through_a_long_reach(talos):
 
 @pytest.mark.parametrize("name", ["uf-qp", "hqp"])
 def test_check_controller_takes_a_robot_on_contacts(talos, name):
-    """The controller contract on the floating Talos standing: finite, deterministic torques
-    within the limits, and for ``uf-qp`` the optimum of the QP it states over accelerations and
-    wrenches (Clarabel's)."""
+    """The controller contract on the floating Talos standing, at states around its standing
+    posture: finite, deterministic torques within the limits, the symbolic step's torques, and
+    for ``uf-qp`` the optimum of the QP it states over accelerations and wrenches (Clarabel's)."""
     from softprio_qp.controllers import make as make_controller
     from softprio_qp.testing import check_controller
 
@@ -246,7 +246,26 @@ def test_check_controller_takes_a_robot_on_contacts(talos, name):
         "uf-qp": {"metric": "minimum-torque", "lam": 1e4},
         "hqp": {"orders": "centre of mass>right hand>posture"},
     }
-    report = check_controller(make_controller(name, **options[name]), scenario, states=3)
+    report = check_controller(make_controller(name, **options[name]), scenario, states=3, around_start=0.1)
     checks = set(report.checked)
     assert report.ok and {"finite", "deterministic", "no base torque", "torque-limit"} <= checks, report.problems
+    assert "symbolic torques" in checks
     assert ("optimality" in checks) == (name == "uf-qp")
+
+
+def test_a_state_around_the_start_keeps_the_base_and_the_joint_limits(talos):
+    """``state_around``: the floating base where it stands, every joint within its limits and
+    within a few spreads of its start, and a spread that is not a number refused by name."""
+    from softprio_qp.errors import ConfigurationError
+    from softprio_qp.testing import state_around
+
+    robot, q0 = talos
+    rng = np.random.default_rng(3)
+    for _ in range(5):
+        q, qd = state_around(robot, q0, rng, 0.3, speed=0.1)
+        np.testing.assert_array_equal(q[:7], q0[:7])  # position and quaternion untouched
+        angles = robot.joint_angles(q)[6:]
+        assert np.all(angles >= robot.lower[6:] - 1e-12) and np.all(angles <= robot.upper[6:] + 1e-12)
+        assert np.max(np.abs(angles - robot.joint_angles(q0)[6:])) < 6 * 0.3 and qd.shape == (robot.nv,)
+    with pytest.raises(ConfigurationError, match="around_start"):
+        state_around(robot, q0, rng, -1.0)

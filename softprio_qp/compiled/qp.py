@@ -57,16 +57,15 @@ def _chain(
     for k, event in enumerate(qp.events):
         tag = f"{name}_{k}"
         if isinstance(event, RecordedQP):
-            stage = ca.Function(f"{tag}_data", known, event.inputs + event.carry, {"cse": True})
-            out = stage(*known_mx)
-            x, failed = event.solve_mx(list(out[: len(event.inputs)]), k, differentiable)
+            out = _stage(f"{tag}_data", known, known_mx, event.inputs + event.carry)
+            x, failed = event.solve_mx(out[: len(event.inputs)], k, differentiable)
             known += [event.solution, event.failed, *event.carried]
             known_mx += [x, failed, *out[len(event.inputs) :]]
             continue
         if isinstance(event, RecordedCall):
-            data = ca.Function(f"{tag}_data", known, event.inputs, {"cse": True})(*known_mx)
+            data = _stage(f"{tag}_data", known, known_mx, event.inputs)
             known += event.outputs
-            known_mx += event.call_mx(list(data), differentiable)
+            known_mx += event.call_mx(data, differentiable)
             continue
         index = ca.Function(f"{tag}_index", known, [event.index])(*known_mx)
         alternatives = []
@@ -79,3 +78,24 @@ def _chain(
         known += event.symbols
         known_mx += list(switch(index, *known_mx))
     return known, known_mx
+
+
+def _stage(name: str, known: list[ca.SX], known_mx: list[ca.MX], outputs: list[ca.SX]) -> list[ca.MX]:
+    """The MX values of ``outputs`` (SX in terms of ``known``): one that is a known symbol itself
+    (a QP's data that a call computed, a carried matrix) is that symbol's MX value, passed on as
+    it is; the others come from one SX function of the known (written element by element in the
+    generated code: passing a 112 x 48 matrix through a stage cost 5376 lines of C)."""
+    same = [_known_index(o, known) for o in outputs]
+    computed = [o for o, i in zip(outputs, same) if i is None]
+    values = iter(ca.Function(name, known, computed, {"cse": True})(*known_mx) if computed else [])
+    return [known_mx[i] if i is not None else next(values) for i in same]
+
+
+def _known_index(expression: ca.SX, known: list[ca.SX]) -> int | None:
+    """The index of the known symbol ``expression`` is, or ``None``."""
+    if not expression.is_valid_input() or expression.numel() == 0:
+        return None
+    for i, symbol in enumerate(known):
+        if symbol.shape == expression.shape and symbol.nnz() == expression.nnz() and ca.is_equal(symbol, expression):
+            return i
+    return None

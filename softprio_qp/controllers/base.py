@@ -92,6 +92,9 @@ class Controller(ABC):
     stands_on_contacts: bool = False
     #: Whether its symbolic form (:meth:`symbolic_torques`) stands on contacts too.
     compiles_on_contacts: bool = False
+    #: Whether ``backend="auto"`` compiles it on contacts (``False`` where the compiled episode
+    #: is measured no faster than the numeric one, so the compilation would not pay).
+    auto_compiles_on_contacts: bool = True
 
     @property
     def enforces(self) -> frozenset[str]:
@@ -112,7 +115,7 @@ class Controller(ABC):
 
         Raises:
             ConfigurationError: This controller cannot (``uf``, ``uf-qp``, ``ghc`` and ``hqp`` can;
-                ``uf-qp`` and ``ghc`` compiled too, :attr:`compiles_on_contacts`).
+                ``uf-qp``, ``ghc`` and ``hqp`` compiled too, :attr:`compiles_on_contacts`).
         """
         if contacts:
             raise ConfigurationError(

@@ -22,9 +22,10 @@ DAQP solves it in the generated code.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Sequence
 from dataclasses import replace
-from typing import Any, TypeVar
+from typing import Any, NamedTuple, TypeVar
 
 import casadi as ca
 import numpy as np
@@ -37,9 +38,11 @@ from ..kinematics import Kinematics
 from ..robots import Robot
 from ..symbolic import SymbolicKinematics
 from ..symbolic_linalg import symmetric_product
+from ..symbolic_qp import SymbolicQP
 from ..twins import StepKinematics
 from .bounds import rounding_allowed
-from .null_space import null_basis
+from .null_space import null_basis, symbolic_null_projector
+from .projectors import rows_into_basis_function
 
 M = TypeVar("M", np.ndarray, ca.SX)
 
@@ -48,6 +51,14 @@ M = TypeVar("M", np.ndarray, ca.SX)
 _INF = np.inf
 #: Weight of ``|f|^2`` that keeps the QP strictly convex in the wrenches whatever the priorities.
 WRENCH_REGULARIZATION = 1e-9
+#: Weight of the wrenches' change ``|(Z z)_f|^2`` in each level of the cascade below the first
+#: (:class:`ContactCascade`). Levels deep in the hierarchy leave mostly the wrenches' internal
+#: directions free, and at :data:`WRENCH_REGULARIZATION` their Hessian's condition reached 1e9:
+#: DAQP then called 5 of 30 level QPs of perturbed standing states infeasible (and 29 of 30 at
+#: uniform random states), although the level above's point is inside every row. At 1e-5
+#: (1 N of change weighs as much as 3 mrad/s^2 at the default ``eps``) the condition is ~1e6, no
+#: level failed at 60 perturbed states, and talos-table's manual episode moved by 4e-8 in fitness.
+LEVEL_WRENCH_REGULARIZATION = 1e-5
 #: How far inside each contact's conditions the QP keeps its wrenches, so that the simulator's
 #: check of the same conditions never fails on the QP's rounding or the drift correction's
 #: forces: ``(centre of pressure [m], friction [fraction of mu], normal force [N])``.
@@ -271,7 +282,7 @@ class ContactCascade:
     Args:
         contact: The contact rows (:class:`ContactQP`).
         new_qp: Makes a QP of ``(variables, rows)`` (the controller's solver).
-        regularization: ``eps`` of every level (``eps_f`` is :data:`WRENCH_REGULARIZATION`).
+        regularization: ``eps`` of every level (``eps_f`` is :data:`LEVEL_WRENCH_REGULARIZATION`).
         rank_tol: The null spaces' rank rule.
     """
 
@@ -282,6 +293,22 @@ class ContactCascade:
         self.rank_tol = rank_tol
         self._qps: dict[tuple[int, int], Any] = {}
         self.last_levels: list[np.ndarray] = []
+
+    @property
+    def n_equal(self) -> int:
+        """The QP's equality rows (the first ones): the floating base's equations and the
+        contacts' accelerations."""
+        return int(np.count_nonzero(~self.contact.actuated)) + self.contact.n_wrench
+
+    def level_weights(self) -> np.ndarray:
+        """Each level's regularisation (n,): ``eps`` on the change of ``qdd``,
+        :data:`LEVEL_WRENCH_REGULARIZATION` on the wrenches' (hundreds of newtons where the
+        accelerations are a few rad/s^2)."""
+        nv = self.contact.robot.nv
+        weights = np.concatenate(
+            [np.full(nv, self.regularization), np.full(self.contact.n_wrench, LEVEL_WRENCH_REGULARIZATION)]
+        )
+        return weights
 
     def _qp(self, level: int, d: int, rows: int) -> Any:
         if (level, d) not in self._qps:
@@ -297,9 +324,7 @@ class ContactCascade:
         """The torques the order's ``levels`` (each ``(A, b, name)`` on ``qdd``) choose, or ``None``
         and which level failed and why."""
         nv, n = kin.robot.nv, kin.robot.nv + self.contact.n_wrench
-        # each level's regularisation: eps on the change of qdd, WRENCH_REGULARIZATION on the
-        # wrenches' (hundreds of newtons where the accelerations are a few rad/s^2)
-        weights = np.r_[np.full(nv, self.regularization), np.full(n - nv, WRENCH_REGULARIZATION)]
+        weights = self.level_weights()
         still = (2.0 * np.eye(nv), np.zeros(nv))  # level 0: the least acceleration that meets every row
         H, g, C, low, up, lbx, ubx = self.contact.problem(kin, still, "minimum-torque", (0.0, 0.0), bounds)
         equal = low == up
@@ -328,3 +353,83 @@ class ContactCascade:
             self.last_levels.append(x)
             above = np.vstack([above, task])
         return self.contact.torques(x), None
+
+    # -- the symbolic form ---------------------------------------------------------------------
+    def symbolic_start(
+        self, skin: SymbolicKinematics, bounds: tuple[ca.SX, ca.SX], width: int, qp: SymbolicQP
+    ) -> CascadeStart:
+        """Level 0 of :meth:`solve` in CasADi, the same for every order (so a schedule of orders
+        solves it once): its point, whether it failed, and the rows every level below keeps,
+        with ``U`` (n, ``width``) holding the contacts' equations orthonormalised
+        (:func:`~.projectors.symbolic_orthonormalised`'s rank rule) and room for the levels'."""
+        nv, n = self.contact.robot.nv, self.contact.robot.nv + self.contact.n_wrench
+        still = (2.0 * ca.SX.eye(nv), ca.SX.zeros(nv))
+        none = (ca.SX(0.0), ca.SX(0.0))
+        H, g, C, low, up, lbx, ubx = self.contact.symbolic_problem(skin, still, "minimum-torque", none, bounds)
+        n_equal = self.n_equal
+        rows = ca.vertcat(C[n_equal:, :], ca.DM.eye(n))
+        lower, upper = ca.vertcat(low[n_equal:], lbx), ca.vertcat(up[n_equal:], ubx)
+        U = rows_into_basis_function(n, n_equal, width, 0, self.rank_tol)(ca.SX.zeros(n, width), C[:n_equal, :])
+        x, failed, (U, rows, lower, upper) = qp.solve(H, g, C, low, up, lbx, ubx, carry=[U, rows, lower, upper])
+        return CascadeStart(x, failed, U, rows, lower, upper, n_equal)
+
+    def symbolic_levels(
+        self, skin: SymbolicKinematics, start: CascadeStart, levels: Sequence[tuple[ca.SX, ca.SX]], qp: SymbolicQP
+    ) -> tuple[ca.SX, ca.SX]:
+        """The levels of :meth:`solve` below the first in CasADi, from ``start``
+        (:meth:`symbolic_start`): the torques and whether any QP failed. Each level is over ``y``
+        in R^n with ``x + N y``, ``N = I - U U^T`` the projector on the null space of the
+        contacts' equations and of the levels above, regularised by ``(N y)^T W (N y) + |U^T y|^2``
+        (the last term leaves the optimum's ``N y`` as the numeric level's ``Z z``: it only fixes
+        the part that moves nothing)."""
+        nv, n = self.contact.robot.nv, self.contact.robot.nv + self.contact.n_wrench
+        x, failed, U, filled = start.x, start.failed, start.U, start.filled
+        width, weights = int(U.shape[1]), tuple(self.level_weights())
+        for k, (A, b) in enumerate(levels):
+            task = ca.horzcat(A, ca.DM.zeros(A.shape[0], n - nv))
+            data = _contact_level(n, int(A.shape[0]), width, int(start.rows.shape[0]), weights)
+            # its data in one call, passed to DAQP as the call gives it (no copy through a stage)
+            inputs = [x, U, task, b, start.rows, start.lower, start.upper]
+            H, g, C, lo, hi = qp.call(data, functools.partial(_itself, data), inputs)
+            free = ca.DM.ones(n) * BIG
+            y, level_failed, (x, U) = qp.solve(H, g, C, lo, hi, -free, free, carry=[x, U])
+            x, failed = x + y - U @ (U.T @ y), ca.logic_or(failed, level_failed)  # x + N y
+            if k < len(levels) - 1:
+                U = rows_into_basis_function(n, int(A.shape[0]), width, filled, self.rank_tol)(U, task)
+                filled += int(A.shape[0])
+        return self.contact.symbolic_torques(skin, x), failed
+
+
+def _itself(function: ca.Function) -> ca.Function:
+    """``function`` as its own reference (:meth:`~softprio_qp.symbolic_qp.SymbolicQP.call`): a
+    CasADi function that CasADi differentiates itself."""
+    return function
+
+
+class CascadeStart(NamedTuple):
+    """Level 0 of the symbolic cascade on contacts (:meth:`ContactCascade.symbolic_start`)."""
+
+    x: ca.SX
+    failed: ca.SX
+    U: ca.SX
+    rows: ca.SX
+    lower: ca.SX
+    upper: ca.SX
+    filled: int
+
+
+@functools.lru_cache(maxsize=64)
+def _contact_level(n: int, height: int, width: int, n_rows: int, weights: tuple[float, ...]) -> ca.Function:
+    """``(x, U, T, b, R, lower, upper) -> (H, g, C, lo, hi)``: a level of the cascade on contacts
+    over ``y`` with ``x + N y`` (never inlined: dense products in loops of the generated code)."""
+    x, U, T, b = ca.MX.sym("x", n), ca.MX.sym("U", n, width), ca.MX.sym("T", height, n), ca.MX.sym("b", height)
+    R, lower, upper = ca.MX.sym("R", n_rows, n), ca.MX.sym("lower", n_rows), ca.MX.sym("upper", n_rows)
+    N = symbolic_null_projector(U)
+    TN = ca.mtimes(T, N)
+    WN = ca.mtimes(ca.diag(ca.DM(weights)), N)
+    H = 2.0 * (ca.mtimes(TN.T, TN) + ca.mtimes(N.T, WN) + ca.mtimes(U, U.T))
+    g = 2.0 * ca.mtimes(TN.T, ca.mtimes(T, x) - b)
+    point = ca.mtimes(R, x)
+    lo, hi = rounding_allowed(lower - point, upper - point, ca.sqrt(ca.sum2(R * R)))
+    inputs = [x, U, T, b, R, lower, upper]
+    return ca.Function("softprio_contact_level", inputs, [H, g, ca.mtimes(R, N), lo, hi], {"never_inline": True})

@@ -62,14 +62,14 @@ from ..kinematics import Kinematics
 from ..robots import Robot
 from ..stack import SymbolicTaskStack, TaskStack
 from ..symbolic import SymbolicKinematics
-from ..symbolic_qp import SymbolicQP
+from ..symbolic_qp import INFINITE, SymbolicQP
 from ..tasks import Task
 from .base import Torques, register
 from .bounds import rounding_allowed
 from .contact_qp import ContactCascade, ContactQP
 from .elastic import describe, relax, symbolic_elastic_data, symbolic_slack_tol
 from .null_space import null_basis, symbolic_null_projector
-from .projectors import spans_everything, symbolic_orthonormalised
+from .projectors import rows_into_basis_function, spans_everything
 from .qp import QPController, QPOptions
 from .qp_solvers import DaqpQP
 
@@ -127,6 +127,11 @@ class HQPController(QPController):
     #: constant in the parameters, its gradient zero wherever it exists
     smooth_in_priorities = False
     stands_on_contacts = True
+    compiles_on_contacts = True
+    #: talos-table, 2026-12-24: a compiled episode costs what the numeric one does per core
+    #: (0.27 s; the four DAQP solves of a step dominate both, and the DAQP CasADi ships is about 2x
+    #: slower than PyPI's), after a 131 s compilation: ``auto`` keeps the numpy backend.
+    auto_compiles_on_contacts = False
 
     own_options = ("orders", "regularization", "rank_tol")
     default_qp = QPOptions(qp_solver="daqp")
@@ -152,7 +157,7 @@ class HQPController(QPController):
     def hold_contacts(self, contacts: Sequence[Any]) -> None:
         """Stand on ``contacts`` from the next :meth:`reset` on: every level is solved over the
         joint accelerations and the contact wrenches
-        (:class:`~softprio_qp.controllers.contact_qp.ContactCascade`). Numeric form only, for now."""
+        (:class:`~softprio_qp.controllers.contact_qp.ContactCascade`), in both forms."""
         self.contacts = tuple(contacts)
 
     def profiles(self, n_tasks: int) -> int:
@@ -283,13 +288,20 @@ class HQPController(QPController):
     def symbolic_torques(
         self, skin: SymbolicKinematics, terms: SymbolicTaskStack, alpha: ca.SX, params: ca.SX, qp: SymbolicQP
     ) -> ca.SX:
+        if self._cascade_on_contacts is not None:
+            return self._symbolic_on_contacts(skin, terms, alpha, qp)
         nv = skin.theta.shape[0]
         mass, bias = skin.inertia, skin.bias
         lo, hi = self.symbolic_bounds(skin)
         effort = self.symbolic_effort(skin)
         low, up = -effort - bias, effort - bias
         H, g, C, lower, upper, lbx, ubx = symbolic_elastic_data(lo, hi, mass, low, up)
-        solution, elastic_failed, _ = qp.solve(H, g, C, lower, upper, lbx, ubx)
+        solution, _, _ = qp.solve(H, g, C, lower, upper, lbx, ubx)
+        # the elastic QP always has a solution (its slacks absorb any conflict), and with its
+        # slacks weighed 1e9 its point misses rows by rounding of 1e-4 (a conflict of 19 rad/s^2
+        # on the Jaco): only a point that is not finite fails it; a slack that came short by
+        # rounding shows in level 0
+        elastic_failed = ca.logic_not(ca.mmax(ca.fabs(solution)) < INFINITE)
         slack = ca.fmax(solution[nv:], 0.0)
         short = ca.mmax(slack) > symbolic_slack_tol(lo, hi)
         bounds = (lo - slack, hi + slack, low, up)
@@ -309,6 +321,39 @@ class HQPController(QPController):
         qp.report(ca.logic_or(failed, short))
         return self.symbolic_limited(skin, mass @ x + bias, failed)
 
+    def _symbolic_on_contacts(
+        self, skin: SymbolicKinematics, terms: SymbolicTaskStack, alpha: ca.SX, qp: SymbolicQP
+    ) -> ca.SX:
+        """The symbolic twin of :meth:`_torques_on_contacts`: level 0 once, then the scheduled
+        order's levels over accelerations and wrenches
+        (:meth:`~.contact_qp.ContactCascade.symbolic_levels`), or the standing fallback where a
+        level failed."""
+        cascade = self._cascade_on_contacts
+        assert cascade is not None
+        orders = self._order_indices
+
+        def levels(k: int) -> list[tuple[ca.SX, ca.SX]]:
+            return [
+                (ca.vertcat(*[terms.blocks[t][0] for t in tasks]), ca.vertcat(*[terms.blocks[t][1] for t in tasks]))
+                for tasks in orders[k]
+            ]
+
+        # room in U for the contacts' equations and every level above the last, in any order
+        above = max(sum(int(terms.blocks[t][0].shape[0]) for tasks in order[:-1] for t in tasks) for order in orders)
+        start = cascade.symbolic_start(skin, self.symbolic_bounds(skin), cascade.n_equal + above, qp)
+        if len(orders) == 1:
+            u, failed = cascade.symbolic_levels(skin, start, levels(0), qp)
+        else:  # only the scheduled order's QPs run
+            index = ca.fmin(ca.floor(alpha[0] * len(orders)), len(orders) - 1)
+            branches = [
+                lambda sub, k=k: list(cascade.symbolic_levels(skin, start, levels(k), sub)) for k in range(len(orders))
+            ]
+            u, failed = qp.select(index, branches)
+        qp.report(failed)
+        effort = self.symbolic_effort(skin)
+        fallback = ca.fmin(ca.fmax(skin.bias * ca.DM(skin.robot.actuated.astype(float)), -effort), effort)
+        return ca.if_else(failed, fallback, u)
+
     def _symbolic_cascade(
         self, skin: SymbolicKinematics, terms: SymbolicTaskStack, k: int, bounds: tuple[ca.SX, ...], qp: SymbolicQP
     ) -> tuple[ca.SX, ca.SX]:
@@ -317,8 +362,9 @@ class HQPController(QPController):
 
         The rows above are held as the columns of ``U`` (nv, every row above: orthonormal or zero),
         carried past each QP; a level's data and its rows' Gram-Schmidt are functions written once
-        per level height (:func:`_level_data_function`, :func:`_level_rows_function`) and called
-        per level, so a stack of a dozen tasks is not a dozen copies of the same code."""
+        per level height (:func:`_level_data_function`,
+        :func:`~.projectors.rows_into_basis_function`) and called per level, so a stack of a
+        dozen tasks is not a dozen copies of the same code."""
         nv = skin.theta.shape[0]
         w, mass = self.regularization, skin.inertia
         lo, hi, low, up = bounds
@@ -341,7 +387,7 @@ class HQPController(QPController):
             failed = ca.logic_or(failed, level_failed)
             if last:  # a posture task: nothing is left to the levels below
                 break
-            U = _level_rows_function(nv, a_k.shape[0], U.shape[1], filled, self.rank_tol)(U, a_k)
+            U = rows_into_basis_function(nv, a_k.shape[0], U.shape[1], filled, self.rank_tol)(U, a_k)
             filled += a_k.shape[0]
         return x, failed
 
@@ -364,16 +410,3 @@ def _level_data_function(nv: int, height: int, width: int, w: float) -> ca.Funct
     lower, upper = rounding_allowed(ca.vertcat(lo - x, low - Mx), ca.vertcat(hi - x, up - Mx), ca.sqrt(ca.sum2(C * C)))
     inputs = [x, U, A, b, mass, lo, hi, low, up]
     return ca.Function("softprio_hqp_level", inputs, [H, g, C, lower, upper, N], {"never_inline": True})
-
-
-@functools.lru_cache(maxsize=64)
-def _level_rows_function(nv: int, height: int, width: int, first: int, rank_tol: float) -> ca.Function:
-    """``(U, A) -> U'``: the rows of ``A`` orthonormalised against the columns of ``U`` and each
-    other, in order (:func:`~.projectors.symbolic_orthonormalised`'s rank rule: a dependent row
-    gives a zero column), written into columns ``first ..`` of ``U`` (never inlined)."""
-    U, A = ca.SX.sym("U", nv, width), ca.SX.sym("A", height, nv)
-    before = [U[:, c] for c in range(first)]
-    new = symbolic_orthonormalised(before, [A[r, :].T for r in range(height)], rank_tol)
-    columns = [*before, *new, *[U[:, c] for c in range(first + height, width)]]
-    name = f"softprio_hqp_rows_{first}"
-    return ca.Function(name, [U, A], [ca.horzcat(*columns)], {"never_inline": True})

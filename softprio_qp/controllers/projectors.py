@@ -34,6 +34,7 @@ The dynamically consistent variant works in the metric of ``M^-1 = L L^T``: it o
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Sequence
 from typing import Any
@@ -212,6 +213,30 @@ def _gram_schmidt_step_function(n: int, done: int, width: int, rank_tol: float) 
     return ca.Function("softprio_ghc_gram_schmidt", [block, row, unit, before], [block + u @ unit.T])
 
 
+def gram_schmidt_loop(before: ca.MX, columns: ca.MX, rank_tol: float) -> ca.MX:
+    """The columns of ``columns`` (n, k) orthonormalised against the orthonormal (or zero)
+    columns of ``before`` (n, m) and each other, in order, as :func:`symbolic_orthonormalised`
+    (a dependent one gives a zero column): a ``fold`` of the Gram-Schmidt step, a loop in the
+    generated code."""
+    n, k = columns.shape
+    step = _gram_schmidt_step_function(n, int(before.shape[1]), k, rank_tol).fold(k)
+    result: ca.MX = step(ca.MX.zeros(n, k), columns, ca.DM.eye(k), before)
+    return result
+
+
+@functools.lru_cache(maxsize=64)
+def rows_into_basis_function(n: int, height: int, width: int, first: int, rank_tol: float) -> ca.Function:
+    """``(U, A) -> U'``: the rows of ``A`` (height, n) orthonormalised against the columns
+    ``0 .. first`` of ``U`` (n, width; orthonormal or zero) and each other, in order
+    (:func:`symbolic_orthonormalised`'s rank rule: a dependent row gives a zero column), written
+    into columns ``first ..``: how a strict hierarchy's symbolic levels hold the rows above.
+    Never inlined, its Gram-Schmidt steps a loop (:func:`gram_schmidt_loop`)."""
+    U, A = ca.MX.sym("U", n, width), ca.MX.sym("A", height, n)
+    new = gram_schmidt_loop(U[:, :first], A.T, rank_tol)
+    columns = ca.horzcat(U[:, :first], new, U[:, first + height :])
+    return ca.Function(f"softprio_rows_into_basis_{first}", [U, A], [columns], {"never_inline": True})
+
+
 def _orthonormalised_columns(rows: ca.SX | ca.MX, rank_tol: float) -> ca.SX | ca.MX:
     """The columns of ``rows`` (n, k) orthonormalised in order, as :func:`symbolic_orthonormalised`
     (a dependent one gives a zero column), by blocks of :data:`GRAM_SCHMIDT_BLOCK` columns, each
@@ -225,8 +250,7 @@ def _orthonormalised_columns(rows: ca.SX | ca.MX, rank_tol: float) -> ca.SX | ca
         width = min(GRAM_SCHMIDT_BLOCK, k - first)
         if isinstance(rows, ca.MX):
             before_mx = ca.horzcat(*blocks) if blocks else ca.MX(n, 0)
-            step = _gram_schmidt_step_function(n, first, width, rank_tol).fold(width)
-            blocks.append(step(ca.MX.zeros(n, width), rows[:, first : first + width], ca.DM.eye(width), before_mx))
+            blocks.append(gram_schmidt_loop(before_mx, rows[:, first : first + width], rank_tol))
         else:
             before = ca.horzcat(*blocks) if blocks else ca.SX(n, 0)
             done = [before[:, c] for c in range(before.shape[1])]
