@@ -47,8 +47,8 @@ from softprio_qp.symbolic import SymbolicKinematics, SymbolicRobot, theta_of
 from softprio_qp.testing import prepare_step
 
 MISSION = "talos-table"
-#: The controllers whose control step compiles on contacts (``hqp``'s cascade does not yet).
-COMPILED = ("uf-qp", "ghc")
+#: The controllers whose control step compiles on contacts.
+COMPILED = ("uf-qp", "ghc", "hqp")
 
 
 class _Timed:
