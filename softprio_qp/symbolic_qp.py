@@ -126,7 +126,7 @@ class RecordedCall:
     call is the reference's."""
 
     function: ca.Function
-    reference: Callable[[], ca.Function]  # built when a derivative is asked for
+    reference: Callable[[], ca.Function] | None  # built when a derivative is asked for
     inputs: list[ca.SX]
     outputs: list[ca.SX]
 
@@ -135,7 +135,7 @@ class RecordedCall:
         reference's derivative (``stop_diff(f) + (r - stop_diff(r))``: exactly the function's
         value; CasADi would otherwise differentiate the C by finite differences as well)."""
         values = list(self.function(*inputs))
-        if not differentiable:
+        if not differentiable or self.reference is None:  # None: a CasADi function, its own derivative
             return values
         reference = self.reference()(*inputs)
         return [ca.stop_diff(v, 1) + (r - ca.stop_diff(r, 1)) for v, r in zip(values, reference)]
@@ -204,11 +204,14 @@ class SymbolicQP:
             result = ca.logic_or(result, flag)
         return result
 
-    def call(self, function: ca.Function, reference: Callable[[], ca.Function], inputs: Sequence[ca.SX]) -> list[ca.SX]:
+    def call(
+        self, function: ca.Function, reference: Callable[[], ca.Function] | None, inputs: Sequence[ca.SX]
+    ) -> list[ca.SX]:
         """``function(*inputs)``, run as written in generated code, differentiated as
         ``reference()(*inputs)`` (``reference`` builds a CasADi function of the same inputs and
-        outputs, when a derivative is asked for). Returns symbols
-        standing for its outputs."""
+        outputs, when a derivative is asked for; ``None`` for a CasADi function, which CasADi
+        differentiates itself). Its outputs reach a QP asked for after it as they are, without a
+        copy through the step's stages. Returns symbols standing for its outputs."""
         k = len(self.events)
         data = [ca.densify(ca.SX(v)) for v in inputs]
         outputs = [ca.SX.sym(f"call{k}_{i}", *function.size_out(i)) for i in range(function.n_out())]

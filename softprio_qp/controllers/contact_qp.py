@@ -390,7 +390,7 @@ class ContactCascade:
             data = _contact_level(n, int(A.shape[0]), width, int(start.rows.shape[0]), weights)
             # its data in one call, passed to DAQP as the call gives it (no copy through a stage)
             inputs = [x, U, task, b, start.rows, start.lower, start.upper]
-            H, g, C, lo, hi = qp.call(data, functools.partial(_itself, data), inputs)
+            H, g, C, lo, hi = qp.call(data, None, inputs)
             free = ca.DM.ones(n) * BIG
             y, level_failed, (x, U) = qp.solve(H, g, C, lo, hi, -free, free, carry=[x, U])
             x, failed = x + y - U @ (U.T @ y), ca.logic_or(failed, level_failed)  # x + N y
@@ -398,12 +398,6 @@ class ContactCascade:
                 U = rows_into_basis_function(n, int(A.shape[0]), width, filled, self.rank_tol)(U, task)
                 filled += int(A.shape[0])
         return self.contact.symbolic_torques(skin, x), failed
-
-
-def _itself(function: ca.Function) -> ca.Function:
-    """``function`` as its own reference (:meth:`~softprio_qp.symbolic_qp.SymbolicQP.call`): a
-    CasADi function that CasADi differentiates itself."""
-    return function
 
 
 class CascadeStart(NamedTuple):
