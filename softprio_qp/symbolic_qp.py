@@ -26,11 +26,13 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, TypeVar
 
 import casadi as ca
 
 from .errors import ConfigurationError
+
+Symbolic = TypeVar("Symbolic", ca.SX, ca.MX)
 
 #: A QP whose point violates a bound by more than DAQP_PRIMAL_TOL + this (times 1 + the largest
 #: of its point's rows and its finite bounds) has failed.
@@ -77,15 +79,18 @@ class RecordedQP:
             x = differentiable_solution(inputs, x, solution["lam_a"], solution["lam_x"])
         cx = ca.mtimes(C, x)
         violation = ca.mmax(ca.vertcat(lbx - x, x - ubx, lower - cx, cx - upper))
-        scale = 1 + ca.mmax(ca.vertcat(ca.fabs(ca.vertcat(x, cx)), _finite(ca.vertcat(lbx, ubx, lower, upper))))
+        bounds = finite_magnitudes(ca.vertcat(lbx, ubx, lower, upper))
+        scale = 1 + ca.mmax(ca.vertcat(ca.fabs(ca.vertcat(x, cx)), bounds))
         failed = ca.logic_not(violation <= DAQP_PRIMAL_TOL + FEASIBILITY_TOL * scale)  # NaN fails too
         return x, failed
 
 
-def _finite(values: ca.MX) -> ca.MX:
-    """``|values|``, with the absent bounds (at :data:`INFINITE`) as zero."""
+def finite_magnitudes(values: Symbolic, infinite: float = INFINITE) -> Symbolic:
+    """``|values|`` (SX or MX), with the absent bounds (at ``infinite`` or beyond, :data:`INFINITE`
+    once a QP's data are clipped) as zero: the scale of a QP's finite bounds."""
     magnitudes = ca.fabs(values)
-    return ca.if_else(magnitudes < 0.5 * INFINITE, magnitudes, 0.0)
+    finite: Symbolic = ca.if_else(magnitudes < 0.5 * infinite, magnitudes, 0.0)
+    return finite
 
 
 def differentiable_solution(inputs: Sequence[ca.MX], x: ca.MX, lam_a: ca.MX, lam_x: ca.MX) -> ca.MX:

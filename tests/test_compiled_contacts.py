@@ -159,19 +159,25 @@ def test_the_symbolic_integration_is_pinocchios_on_the_free_flyer():
         np.testing.assert_allclose(got, pin.integrate(robot.model, q, dv), atol=1e-14, rtol=0)
 
 
-@pytest.mark.slow
-def test_the_compiled_rollout_on_two_feet_follows_the_numeric_one(tmp_path):
-    """The whole episode compiled (a minute or two of C compilation): the trajectories agree to
-    1e-6 (3e-13 measured), and a profile that tips the robot over falls at the same step."""
-    problem = Problem.of("talos-table", "uf-qp")
-    compiled = CasadiRollout(problem, cache=tmp_path)
-    engine = RolloutEngine(Problem.of("talos-table", "uf-qp"))
+def _the_manual_episode_compiled_follows_the_numeric_one(controller, cache):
+    """talos-table's manual episode under ``controller``, compiled and numeric: the trajectories
+    agree to 1e-6, the fitness to 1e-9. Returns the compiled rollout and the numeric engine."""
+    compiled = CasadiRollout(Problem.of("talos-table", controller), cache=cache)
+    engine = RolloutEngine(Problem.of("talos-table", controller))
     run, params = engine.run("manual"), engine.resolve_params("manual")
     traj = compiled.trajectory(params)
     np.testing.assert_allclose(traj["angles"], run.q, atol=1e-6, rtol=0)
     np.testing.assert_allclose(traj["qd"], run.qd, atol=1e-6, rtol=0)
     evaluation = compiled.evaluate([params])[0]
     assert evaluation.feasible and evaluation.fitness == pytest.approx(run.fitness, abs=1e-9)
+    return compiled, engine
+
+
+@pytest.mark.slow
+def test_the_compiled_rollout_on_two_feet_follows_the_numeric_one(tmp_path):
+    """The whole episode compiled (a minute or two of C compilation): the trajectories agree to
+    1e-6 (3e-13 measured), and a profile that tips the robot over falls at the same step."""
+    compiled, engine = _the_manual_episode_compiled_follows_the_numeric_one("uf-qp", tmp_path)
     # the hand weighed alone: the CoM leaves the soles' support and the compiled step says "fall"
     # where the numeric one does
     tipping = np.array([9.0, 9.0, 9.0] + [-9.0] * 9)
@@ -248,15 +254,7 @@ def test_the_compiled_ghc_on_two_feet_follows_the_numeric_one(tmp_path):
 def test_the_compiled_hqp_on_two_feet_follows_the_numeric_one(tmp_path):
     """hqp's cascade on contacts compiled, over the manual profile's whole episode: the
     trajectories agree to 1e-6, the fitness to 1e-9."""
-    problem = Problem.of("talos-table", "hqp")
-    compiled = CasadiRollout(problem, cache=tmp_path)
-    engine = RolloutEngine(Problem.of("talos-table", "hqp"))
-    run, params = engine.run("manual"), engine.resolve_params("manual")
-    traj = compiled.trajectory(params)
-    np.testing.assert_allclose(traj["angles"], run.q, atol=1e-6, rtol=0)
-    np.testing.assert_allclose(traj["qd"], run.qd, atol=1e-6, rtol=0)
-    evaluation = compiled.evaluate([params])[0]
-    assert evaluation.feasible and evaluation.fitness == pytest.approx(run.fitness, abs=1e-9)
+    _the_manual_episode_compiled_follows_the_numeric_one("hqp", tmp_path)
 
 
 def test_auto_keeps_hqp_on_contacts_on_numpy_and_casadi_compiles_it():

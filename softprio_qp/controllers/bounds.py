@@ -11,7 +11,7 @@ from ..constraints import BIG
 from ..kinematics import Kinematics
 from ..robots import Robot
 from ..symbolic import SymbolicKinematics
-from ..symbolic_qp import DAQP_PRIMAL_TOL, FEASIBILITY_TOL
+from ..symbolic_qp import DAQP_PRIMAL_TOL, FEASIBILITY_TOL, finite_magnitudes
 from ..twins import Matrix
 
 #: A CasADi expression of either kind (a function of one kind returns that kind).
@@ -55,7 +55,7 @@ def rounding_allowed(lower: Any, upper: Any, norms: Any) -> tuple[Any, Any]:
 def _symbolic_rounding(lower: Symbolic, upper: Symbolic, norms: Symbolic) -> tuple[Symbolic, Symbolic]:
     """:func:`rounding_allowed` of CasADi expressions (SX or MX)."""
     sides = ca.fabs(ca.vertcat(lower, upper))
-    tol = DAQP_PRIMAL_TOL + FEASIBILITY_TOL * (1.0 + ca.mmax(ca.if_else(sides < 0.5 * BIG, sides, 0.0)))
+    tol = DAQP_PRIMAL_TOL + FEASIBILITY_TOL * (1.0 + ca.mmax(finite_magnitudes(sides, BIG)))
     inside = INSIDE * tol * norms
     return (
         ca.if_else(ca.logic_and(lower > -inside, lower <= tol), -inside, lower),

@@ -29,6 +29,7 @@ import casadi as ca
 import numpy as np
 
 from ..constraints import BIG
+from ..symbolic_qp import finite_magnitudes
 from .qp_solvers import DaqpQP
 
 #: The price of a unit of slack, in the elastic QP's objective: above the multipliers of the
@@ -158,5 +159,5 @@ def explain(relaxation: Relaxation | None, joint_names: list[str], sources: list
 def symbolic_slack_tol(lo: ca.SX, hi: ca.SX) -> ca.SX:
     """The symbolic twin of :func:`slack_tol` (a bound at :data:`BIG` is infinite)."""
     both = ca.vertcat(lo, hi)
-    finite = ca.if_else(ca.fabs(both) < 0.5 * BIG, ca.fabs(both), 0.0)
+    finite = finite_magnitudes(both, BIG)
     return SLACK_TOL * (1.0 + ca.mmax(finite))
