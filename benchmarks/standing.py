@@ -1,4 +1,4 @@
-"""The Talos on its feet: one control step of ``talos-table`` for ``uf-qp`` and ``hqp``, timed.
+"""The Talos on its feet: one control step of ``talos-table`` for each controller, timed.
 
 Per control step, over the manual profile's episode (200 steps, two 6-D sole contacts, the hand,
 centre of mass, angular momentum and posture tasks, torque and joint bounds), the median of
@@ -9,10 +9,11 @@ centre of mass, angular momentum and posture tasks, torque and joint bounds), th
 * ``robot-step``: the whole step, the dynamics pass, the controller, the constrained dynamics of
   the simulator and the contact checks, the constraint log.
 
-Both on the numpy backend, one core. Then ``uf-qp``'s compiled control step (the floating base's
-kinematics and dynamics, the task rows and the contact QP in generated C, DAQP in it) at every
+Both on the numpy backend, one core. Then each controller's compiled control step (the floating
+base's kinematics and dynamics, the task rows, and ``uf``'s closed form on the contact-consistent
+dynamics or the contact QP of ``uf-qp``, ``ghc`` and ``hqp`` in generated C, DAQP in it) at every
 state of the same episode, called through ``ctypes``: its torques against the numeric ones, its
-cost, and the cost of the step up to its QP; the same on ``icub-stand`` (the authors' iCub on
+cost, and for ``uf-qp`` the cost of the step up to its QP; the same on ``icub-stand`` (the authors' iCub on
 its feet, 35 degrees of freedom). For scale, TSID 1.10 takes about 220 us per control
 step from Python on this kind of machine for a Talos with two 6-D sole contacts, CoM, hand and
 posture tasks (issue 34; TSID is not on PyPI, so it is not run here). The size of ``uf-qp``'s QP
@@ -48,7 +49,7 @@ from softprio_qp.testing import prepare_step
 
 MISSION = "talos-table"
 #: The controllers whose control step compiles on contacts.
-COMPILED = ("uf-qp", "ghc", "hqp")
+COMPILED = ("uf", "uf-qp", "ghc", "hqp")
 
 
 class _Timed:
@@ -296,7 +297,11 @@ def main() -> None:
         "compiled": {c: time_compiled(c, args.repeats, args.optimise) for c in COMPILED},
         "compiled_icub_stand": {c: time_compiled(c, args.repeats, args.optimise, "icub-stand") for c in COMPILED},
     }
-    print(json.dumps(out["uf_qp_size"]))
+    out["over_uf"] = {  # each compiled step's cost over uf's (issue 35: ghc at most 4x uf)
+        key: {c: rows[c]["step_us"] / rows["uf"]["step_us"] for c in COMPILED}
+        for key, rows in (("talos-table", out["compiled"]), ("icub-stand", out["compiled_icub_stand"]))
+    }
+    print(json.dumps(out["uf_qp_size"]), json.dumps(out["over_uf"]))
     if args.json:
         args.json.write_text(json.dumps(out, indent=2) + "\n")
 

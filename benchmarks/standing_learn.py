@@ -1,11 +1,11 @@
 """A mission on two feet (talos-table, icub-stand) learned from its manual profiles, 80
-generations, 5 seeds, ``uf-qp`` and ``hqp``: reached / fell / collided in Pinocchio and in a
+generations, 5 seeds, all four controllers: reached / fell / collided in Pinocchio and in a
 MuJoCo replay on a real floor (issues 34 and 35).
 
 With ``--run`` it runs, for each controller, the commands a user would::
 
     softprio learn MISSION --controller C --generations 80 --seed 0 --restarts 5 \\
-        --init manual --workers 2 --quiet --out DIR/C
+        --init auto --workers 2 --quiet --out DIR/C
     softprio replay DIR/C/seedK --sim mujoco          # K = 0 ... 4
 
 then reads every ``result.json`` and ``replay-mujoco.json`` under ``DIR`` and writes the table.
@@ -13,10 +13,15 @@ In Pinocchio a seed *fell* on the reason ``"fall"`` and *collided* on ``"collisi
 fell when it did not stay up (a sole slipped or lifted by more than 1 cm, or the base left its
 planned height by more than 5 cm) and collided on a contact of the cover with the table. It is
 *accomplished* when the mission's success test holds (feasible, the hand within 2 cm of the goal
-at the end) and, in MuJoCo, the robot stayed up.
+at the end) and, in MuJoCo, the robot stayed up. ``--init auto`` starts from the manual profile
+where the mission has one for the controller (``uf-qp``, ``hqp``) and from every logit at 0
+where it has none (``uf``, ``ghc``: "learned beats manual" is then "-").
 
     python benchmarks/standing_learn.py --mission talos-table --runs /tmp/talos --run \\
         --json benchmarks/standing_learn_talos-table.json
+
+``--controllers uf ghc --merge benchmarks/standing_learn_talos-table.json`` learns only those and
+keeps the other controllers' rows (and learn times) from the file.
 """
 
 from __future__ import annotations
@@ -28,7 +33,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-CONTROLLERS = ("uf-qp", "hqp")
+CONTROLLERS = ("uf", "uf-qp", "ghc", "hqp")
 SEEDS = 5
 
 
@@ -36,7 +41,7 @@ def run(folder: Path, mission: str, controller: str) -> float:
     """Learn and replay one controller's five seeds; the learn's wall time [s]."""
     out = folder / controller
     learn = ["softprio", "learn", mission, "--controller", controller, "--generations", "80"]
-    learn += ["--seed", "0", "--restarts", str(SEEDS), "--init", "manual", "--workers", "2", "--quiet"]
+    learn += ["--seed", "0", "--restarts", str(SEEDS), "--init", "auto", "--workers", "2", "--quiet"]
     start = time.perf_counter()
     subprocess.run([*learn, "--out", str(out), "--overwrite"], check=True)
     wall = time.perf_counter() - start
@@ -57,7 +62,7 @@ def outcome(run_dir: Path) -> dict[str, Any]:
         "learn_wall_s": result["wall_time_s"],
         "rollouts": result["evaluations"],
         "manual_fitness": result["manual_fitness"],
-        "beats_manual": result["fitness"] > result["manual_fitness"],
+        "beats_manual": None if result["manual_fitness"] is None else result["fitness"] > result["manual_fitness"],
         "pinocchio": {
             "reached": bool(pin_run["reached"]),
             "fell": pin_run["reason"] == "fall",
@@ -95,9 +100,9 @@ def table(rows: dict[str, list[dict[str, Any]]]) -> str:
 
         walls = sorted(s["learn_wall_s"] for s in seeds)
 
-        beats = sum(s["beats_manual"] for s in seeds)
+        beats = "-" if seeds[0]["beats_manual"] is None else f"{sum(s['beats_manual'] for s in seeds)}/{n}"
         lines.append(
-            f"| `{controller}` | {beats}/{n} | {counts('pinocchio')} of {n} | {counts('mujoco')} of {n} "
+            f"| `{controller}` | {beats} | {counts('pinocchio')} of {n} | {counts('mujoco')} of {n} "
             f"| {median('pinocchio'):.1f} / {median('mujoco'):.1f} | {walls[len(walls) // 2]:.0f} |"
         )
     return "\n".join(lines)
@@ -109,9 +114,15 @@ def main() -> None:
     parser.add_argument("--runs", type=Path, required=True, help="folder of the runs (DIR/C/seedK)")
     parser.add_argument("--run", action="store_true", help="learn and replay first")
     parser.add_argument("--json", type=Path)
+    parser.add_argument("--controllers", nargs="+", choices=CONTROLLERS, default=list(CONTROLLERS))
+    parser.add_argument("--merge", type=Path, help="an earlier table's JSON: the other controllers' rows from it")
     args = parser.parse_args()
-    walls = {c: run(args.runs, args.mission, c) for c in CONTROLLERS} if args.run else {}
-    rows = {c: [outcome(args.runs / c / f"seed{k}") for k in range(SEEDS)] for c in CONTROLLERS}
+    walls = {c: run(args.runs, args.mission, c) for c in args.controllers} if args.run else {}
+    rows = {c: [outcome(args.runs / c / f"seed{k}") for k in range(SEEDS)] for c in args.controllers}
+    if args.merge:
+        earlier = json.loads(args.merge.read_text())
+        rows = {c: rows.get(c) or earlier["rows"][c] for c in CONTROLLERS if c in rows or c in earlier["rows"]}
+        walls = {c: walls.get(c) or earlier["learn_wall_s"][c] for c in rows}
     text = table(rows)
     print(text)
     if args.json:

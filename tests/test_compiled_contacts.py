@@ -21,6 +21,7 @@ from softprio_qp import ConfigurationError, controllers, scenarios
 from softprio_qp.compiled.control import ControlGraph, supports
 from softprio_qp.compiled.rollout import CasadiRollout
 from softprio_qp.contacts import PointContact
+from softprio_qp.controllers.uf import UFController
 from softprio_qp.errors import Fall
 from softprio_qp.problem import Problem
 from softprio_qp.rollout import RolloutEngine
@@ -78,6 +79,19 @@ def test_check_controller_holds_the_symbolic_step_on_contacts_at_random_states()
     assert report.worst["symbolic torques"] <= 1e-8
 
 
+@pytest.mark.parametrize("mission_name", ["talos-table", "icub-stand"])
+@pytest.mark.parametrize(
+    "options", [{"metric": "minimum-torque", "bias": "once", "lam": 1e3}, {"metric": "operational-space"}]
+)
+def test_check_controller_holds_ufs_symbolic_closed_form_on_contacts(mission_name, options):
+    """uf's closed form on the contact-consistent dynamics in CasADi (the holding torque's two
+    Cholesky solves included) against the numeric one: 2e-11 relative measured, both metrics."""
+    mission = scenarios.make(mission_name)
+    report = check_controller(controllers.make("uf", **options), mission, states=3, around_start=0.1)
+    assert report.checked["symbolic torques"] == 3
+    assert report.worst["symbolic torques"] <= 1e-9
+
+
 def test_check_controller_holds_hqps_symbolic_cascade_around_the_standing_posture():
     """hqp's compiled cascade against the numeric one at states around the Talos' standing
     posture (0.1 rad on every joint): 0 of 50 states more than 1e-6 apart, measured; at 0.2 rad
@@ -89,14 +103,20 @@ def test_check_controller_holds_hqps_symbolic_cascade_around_the_standing_postur
     assert report.checked["symbolic torques"] == 10
 
 
+class _NumericUF(UFController):
+    """A controller that stands on contacts numerically only (a user's, say)."""
+
+    compiles_on_contacts = False
+
+
 def test_what_has_no_compiled_form_on_contacts_says_so(talos_uf_qp):
     assert supports(talos_uf_qp, rollout=False) is None and supports(talos_uf_qp) is None
-    closed_form = Problem.of("talos-table", "uf")  # stands on contacts, numerically only
-    assert "no compiled form on contacts" in str(supports(closed_form, rollout=False))
-    assert supports(Problem.of("talos-table", "hqp"), rollout=False) is None  # its cascade on contacts compiles
-    assert supports(Problem.of("talos-table", "ghc"), rollout=False) is None  # ghc's QP on contacts compiles
+    for name in ("uf", "ghc", "hqp"):  # every controller's step on contacts compiles
+        assert supports(Problem.of("talos-table", name), rollout=False) is None
+    numeric_only = Problem.of("talos-table", _NumericUF())
+    assert "no compiled form on contacts" in str(supports(numeric_only, rollout=False))
     with pytest.raises(ConfigurationError, match="no compiled form on contacts"):
-        CasadiRollout(closed_form)
+        CasadiRollout(numeric_only)
     mission = scenarios.make("talos-table")
     point = dataclasses.replace(mission, contacts=[*mission.contacts, PointContact("gripper_left_base_link")])
     assert "sole (6-D) contacts only" in str(supports(Problem.of(point, "uf-qp")))
@@ -208,6 +228,29 @@ def test_the_gradient_through_uf_qp_on_two_feet_matches_finite_differences(tmp_p
         assert grad[i] == pytest.approx((up - down) / 2e-5, rel=1e-5)
 
 
+#: A uf profile that stands through talos-table's episode (found by a random search of 2000
+#: profiles, 17 feasible: the hand's weight low, the posture's rising; the hand does not reach).
+UF_STANDING = np.array([-5.3, -7.9, -6.7, -0.9, 1.0, -4.8, -0.4, -1.4, 2.7, 5.5, -6.9, 8.9])
+
+
+@pytest.mark.slow
+def test_the_gradient_through_uf_on_two_feet_matches_finite_differences(tmp_path):
+    """Reverse mode through uf's closed form on contacts (the contact-consistent dynamics, the
+    holding torque's Cholesky solves) and the contact simulator, over a whole standing episode:
+    against central differences."""
+    from softprio_qp.compiled.gradient import value_and_gradient
+
+    compiled = CasadiRollout(Problem.of("talos-table", "uf"), cache=tmp_path)
+    weights = [0.0] * 4
+    _, grad, evaluation = value_and_gradient(compiled, UF_STANDING, weights)
+    assert evaluation.feasible
+    for i in (0, 9):  # the hand's first logit, the posture's
+        step = np.zeros_like(UF_STANDING)
+        step[i] = 1e-5
+        up, down = (value_and_gradient(compiled, UF_STANDING + s, weights)[0] for s in (step, -step))
+        assert grad[i] == pytest.approx((up - down) / 2e-5, rel=1e-5)
+
+
 @pytest.mark.slow
 def test_the_talos_on_its_feet_exports_to_c(tmp_path):
     """A floating-base controller as C (a minute of compilation): the configuration (the base's
@@ -234,20 +277,32 @@ def test_the_talos_on_its_feet_exports_to_c(tmp_path):
     assert status == -1 and not u.any()
 
 
-@pytest.mark.slow
-def test_the_compiled_ghc_on_two_feet_follows_the_numeric_one(tmp_path):
-    """ghc's compiled episode on contacts (no manual profile: every pair's priority at its
-    middle) against the numeric one, to the step where the numeric one ends."""
-    problem = Problem.of("talos-table", "ghc")
-    compiled = CasadiRollout(problem, cache=tmp_path)
-    engine = RolloutEngine(Problem.of("talos-table", "ghc"))
+def _the_middle_profile_compiled_follows_the_numeric_one(controller, cache):
+    """talos-table under ``controller`` with every logit at 0 (no manual profile), compiled and
+    numeric: the trajectories agree to where the numeric one ends, on the same reason."""
+    problem = Problem.of("talos-table", controller)
+    compiled = CasadiRollout(problem, cache=cache)
+    engine = RolloutEngine(Problem.of("talos-table", controller))
     params = np.zeros(engine.n_params)
     run = engine.run(params)
-    traj = compiled.trajectory(params)
     until = len(run.q)
-    np.testing.assert_allclose(traj["angles"][:until], run.q, atol=1e-6, rtol=0)
+    np.testing.assert_allclose(compiled.trajectory(params)["angles"][:until], run.q, atol=1e-6, rtol=0)
     evaluation = compiled.evaluate([params])[0]
     assert evaluation.reason == run.reason and evaluation.feasible == run.feasible
+
+
+@pytest.mark.slow
+def test_the_compiled_ghc_on_two_feet_follows_the_numeric_one(tmp_path):
+    """ghc's compiled episode on contacts against the numeric one (every pair's priority at its
+    middle)."""
+    _the_middle_profile_compiled_follows_the_numeric_one("ghc", tmp_path)
+
+
+@pytest.mark.slow
+def test_the_compiled_uf_on_two_feet_follows_the_numeric_one(tmp_path):
+    """uf's closed form on contacts compiled (its middle profile tips the robot over within 30
+    steps: 6e-14 apart in q until then, measured, and both say "fall")."""
+    _the_middle_profile_compiled_follows_the_numeric_one("uf", tmp_path)
 
 
 @pytest.mark.slow

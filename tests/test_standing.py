@@ -13,6 +13,7 @@ import pytest
 
 from softprio_qp import RolloutEngine, robots
 from softprio_qp.contacts import SoleContact
+from softprio_qp.controllers.uf import UFController
 from softprio_qp.controllers.uf_qp import UFQPController
 from softprio_qp.errors import ConfigurationError
 from softprio_qp.fitness import ReachingFitness
@@ -153,9 +154,14 @@ def test_contacts_take_the_compiled_backend_where_the_controller_compiles_on_the
 
     robot, q0 = talos
     assert supports(Problem.of(_standing(robot, q0), "uf-qp")) is None
-    closed_form = Problem.of(_standing(robot, q0), "uf")  # stands on contacts, numerically only
-    assert "no compiled form on contacts" in supports(closed_form)
-    assert resolve_backend("auto", closed_form)[0] == "numpy"
+    assert supports(Problem.of(_standing(robot, q0), "uf")) is None  # the closed form compiles on contacts
+
+    class NumericOnly(UFController):  # a controller that stands on contacts numerically only
+        compiles_on_contacts = False
+
+    numeric_only = Problem.of(_standing(robot, q0), NumericOnly())
+    assert "no compiled form on contacts" in supports(numeric_only)
+    assert resolve_backend("auto", numeric_only)[0] == "numpy"
 
 
 def test_hqp_on_contacts_meets_each_level_as_a_general_solver_does(talos):

@@ -139,7 +139,7 @@ def test_the_bias_once_holds_the_robot_still_and_adds_each_tasks_own_solution(mi
     B = np.column_stack([_kkt_dynamics(kin, jacobian, drift, e)[0] - c for e in np.eye(n_a)])
     hold = np.linalg.pinv(B, rcond=1e-10) @ -c  # the least-norm torque of least |qdd|
     u0 = controller.torques(kin, stack, np.zeros(len(mission.tasks)))
-    assert np.allclose(u0[act], hold, rtol=0, atol=1e-7 * (1 + np.abs(hold).max()))
+    assert np.allclose(u0[act], hold, rtol=0, atol=1e-9 * (1 + np.abs(hold).max()))
     rows = np.cumsum([0] + [t.dim for t in mission.tasks])
     alpha = np.array([0.5, 1.0, 0.3, 0.8])
     expected = hold.copy()
@@ -180,3 +180,23 @@ def test_at_rest_the_holding_torque_keeps_the_talos_still(mission):
     )
     weight = pin.computeTotalMass(robot.model) * np.linalg.norm(robot.model.gravity.linear)
     assert lifted == pytest.approx(weight, rel=1e-9)
+
+
+@pytest.mark.parametrize("name", ["talos-table", "icub-stand"])
+def test_the_holding_torque_is_the_pseudo_inverse_of_the_kkt_map_at_random_states(name):
+    """``holding_torque``'s two small Cholesky solves against ``pinv(B) (-c)`` of the map the KKT
+    system gives column by column (SVD: no use of the contacts' structure), 6.6e-13 / 3.2e-12
+    relative measured over 30 states."""
+    from softprio_qp.controllers.contact_dynamics import holding_torque
+
+    mission = scenarios.make(name)
+    contact = ContactQP(mission.robot, mission.contacts)
+    n_a = int(mission.robot.actuated.sum())
+    for seed in range(3):
+        kin, _ = _random_step(mission, 30 + seed)
+        jacobian, drift = contact.jacobian_and_drift(kin)
+        c = _kkt_dynamics(kin, jacobian, drift, np.zeros(n_a))[0]
+        B = np.column_stack([_kkt_dynamics(kin, jacobian, drift, e)[0] - c for e in np.eye(n_a)])
+        expected = np.linalg.pinv(B, rcond=1e-10) @ -c
+        hold = holding_torque(kin, jacobian, drift)
+        assert np.allclose(hold, expected, rtol=0, atol=1e-9 * (1 + np.abs(expected).max()))

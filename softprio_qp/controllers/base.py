@@ -115,7 +115,7 @@ class Controller(ABC):
 
         Raises:
             ConfigurationError: This controller cannot (``uf``, ``uf-qp``, ``ghc`` and ``hqp`` can;
-                ``uf-qp``, ``ghc`` and ``hqp`` compiled too, :attr:`compiles_on_contacts`).
+                all four compiled too, :attr:`compiles_on_contacts`).
         """
         if contacts:
             raise ConfigurationError(

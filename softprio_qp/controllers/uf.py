@@ -44,11 +44,11 @@ from ..kinematics import Kinematics
 from ..robots import Robot
 from ..stack import SymbolicTaskStack, TaskStack
 from ..symbolic import SymbolicKinematics
-from ..symbolic_linalg import cholesky_solve, smallest_eigenvalue
+from ..symbolic_linalg import cholesky_lower, cholesky_solve, smallest_eigenvalue, solve_factored
 from ..symbolic_qp import SymbolicQP
 from ..tasks import Task
 from .base import Controller, register
-from .contact_dynamics import ContactDynamics, contact_dynamics
+from .contact_dynamics import ContactDynamics, contact_dynamics, holding_torque
 from .contact_qp import ContactQP
 
 METRICS = {
@@ -95,6 +95,7 @@ class UFController(Controller):
     """
 
     stands_on_contacts = True
+    compiles_on_contacts = True
 
     def __init__(
         self,
@@ -192,11 +193,12 @@ class UFController(Controller):
         """Eq. 6 and eq. 8 on contacts: ``M_i = A_i B`` in the actuated torques (nv,: zero on a
         floating base)."""
         assert self._contact is not None
-        dyn = contact_dynamics(kin, *self._contact.jacobian_and_drift(kin))
+        jacobian, drift = self._contact.jacobian_and_drift(kin)
+        dyn = contact_dynamics(kin, jacobian, drift)
         A, b = terms.A, terms.b
         mapped = A @ dyn.B  # every task's M_i = A_i B, stacked
         metric = self._actuated_metric(dyn)
-        n_inv_mt = mapped.T if metric is None else cho_solve(metric, mapped.T)  # N^-1 M_i^T
+        n_inv_mt = mapped.T if metric is None else cho_solve(cho_factor(metric), mapped.T)  # N^-1 M_i^T
         gram = (mapped @ n_inv_mt) * self._mask  # block diagonal: one M_i N^-1 M_i^T per task
         if self.adaptive:
             gram[self._diag, self._diag] += self._adaptive_inv_lam(gram)
@@ -206,16 +208,17 @@ class UFController(Controller):
         y = lapack.dposv(gram, b if once else b - A @ dyn.c, overwrite_a=1)[1]  # eq. 6, all tasks
         tau = n_inv_mt @ (alpha[self._row_task] * y)  # eq. 8
         if once:  # the torque that holds the robot still: least |qdd|, then least |tau|
-            tau = tau + np.linalg.lstsq(dyn.B, -dyn.c, rcond=None)[0]
+            tau = tau + holding_torque(kin, jacobian, drift)
         return dyn.torques(tau)
 
-    def _actuated_metric(self, dyn: ContactDynamics) -> Any:
-        """The Cholesky factor of ``S N S^T`` on the actuated torques, ``None`` for ``N = I``."""
+    def _actuated_metric(self, dyn: ContactDynamics[Any]) -> Any:
+        """``S N S^T`` on the actuated torques, in the form of ``dyn``; ``None`` for ``N = I``."""
         if self.metric == "minimum-torque":
             return None
         minv_s = dyn.minv_select
-        metric = dyn.select.T @ minv_s if self.metric == "operational-space" else minv_s.T @ minv_s
-        return cho_factor(metric)
+        if self.metric == "operational-space":
+            return minv_s[[int(i) for i in np.flatnonzero(dyn.select.any(axis=1))], :]  # S M^-1 S^T
+        return minv_s.T @ minv_s
 
     def _adaptive_inv_lam(self, gram: np.ndarray) -> np.ndarray:
         inv_lam = self._inv_lam_rows.copy()
@@ -246,6 +249,8 @@ class UFController(Controller):
     def symbolic_torques(
         self, skin: SymbolicKinematics, terms: SymbolicTaskStack, alpha: ca.SX, params: ca.SX, qp: SymbolicQP
     ) -> ca.SX:
+        if self._contact is not None:
+            return self._symbolic_standing(skin, terms, alpha, params)
         metric = self.metric
         once = self.bias == "once"
         minv_f = None if once else skin.solve_inertia(skin.bias)
@@ -269,3 +274,27 @@ class UFController(Controller):
             else:
                 u += minv_at @ weighted
         return u
+
+    def _symbolic_standing(
+        self, skin: SymbolicKinematics, terms: SymbolicTaskStack, alpha: ca.SX, params: ca.SX
+    ) -> ca.SX:
+        """The symbolic twin of :meth:`_standing_torques`, task by task: the closed form on the
+        contact-consistent dynamics (the same :func:`~.contact_dynamics.contact_dynamics` and
+        :func:`~.contact_dynamics.holding_torque`, in CasADi)."""
+        assert self._contact is not None
+        jacobian, drift = self._contact.jacobian_and_drift(skin)
+        dyn = contact_dynamics(skin, jacobian, drift)
+        metric = self._actuated_metric(dyn)
+        factor = None if metric is None else cholesky_lower(metric)
+        once = self.bias == "once"
+        tau = holding_torque(skin, jacobian, drift) if once else ca.SX.zeros(dyn.select.shape[1])
+        for i, (a_i, b_i) in enumerate(terms.blocks):
+            mapped = a_i @ dyn.B  # M_i = A_i B
+            n_inv_mt = mapped.T if factor is None else solve_factored(factor, mapped.T)  # N^-1 M_i^T
+            gram = mapped @ n_inv_mt
+            inv_lam = params[i]
+            if self.adaptive:
+                inv_lam = inv_lam + self._adaptive_extra(smallest_eigenvalue(gram))
+            y = cholesky_solve(gram + inv_lam * ca.SX.eye(a_i.shape[0]), b_i if once else b_i - a_i @ dyn.c)
+            tau += n_inv_mt @ (alpha[i] * y)  # eq. 6, eq. 8
+        return dyn.torques(tau)

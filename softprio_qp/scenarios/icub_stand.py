@@ -38,7 +38,9 @@ Fitness
 Controllers
     ``uf-qp``: the contact QP, minimum-torque metric, ``lambda = 1e4``, DAQP. ``hqp``: the CoM
     first, then the hand, then the posture with the angular momentum (one order). ``uf`` and
-    ``ghc`` stand (their forms on contacts) with no profile found yet (issue 35).
+    ``ghc`` stand (their forms on contacts) with no profile found yet: of 2000 random ``uf``
+    profiles (logits uniform in [-9, 9], compiled) 1 ends feasible, 1995 drive a joint out of its
+    range (the right wrist's yaw, +-0.44 rad, first), 4 fall.
 
 Manual profiles (3 logits per task, centres at 0, 1.25 and 2.5 s)
     ``uf-qp``: talos-table's shape, the hand ramped up (3, 5, 6), the CoM on (4), the momentum

@@ -52,8 +52,11 @@ Controllers
     first (with the angular momentum at that level, the cascade swings the left arm as a reaction
     wheel until ``arm_left_4_joint`` leaves its range), then the hand, then the posture with the
     angular momentum. ``uf`` stands (its closed form on the contact-consistent dynamics,
-    ``metric="minimum-torque"``, ``bias="once"``) but has no manual profile: none found keeps
-    its torques within their limits and the soles' wrenches inside their conditions (issue 35).
+    ``metric="minimum-torque"``, ``bias="once"``) but has no manual profile: of 2000 random
+    profiles (logits uniform in [-9, 9]) 17 stand through the episode, all with the hand's weight
+    low, and CMA-ES from the best of them (80 generations) moves the hand 4 of its 39 cm (fitness
+    -0.192); the rest fall (791: a sole's centre of pressure leaves its margin, the eq. 8 sum
+    moving the CoM), leave a joint's range (737) or exceed a torque limit (455).
     ``ghc`` stands (its QP over the acceleration and the wrenches), no profile found yet.
 
 Manual profile (3 logits per task, centres at 0, 1 and 2 s)
