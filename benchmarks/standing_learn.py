@@ -37,10 +37,12 @@ CONTROLLERS = ("uf", "uf-qp", "ghc", "hqp")
 SEEDS = 5
 
 
-def run(folder: Path, mission: str, controller: str) -> float:
-    """Learn and replay one controller's five seeds; the learn's wall time [s]."""
+def run(folder: Path, mission: str, controller: str, options: list[str]) -> float:
+    """Learn and replay one controller's five seeds (``options``: ``KEY=VALUE`` controller
+    options); the learn's wall time [s]."""
     out = folder / controller
     learn = ["softprio", "learn", mission, "--controller", controller, "--generations", "80"]
+    learn += [arg for option in options for arg in ("--option", option)]
     learn += ["--seed", "0", "--restarts", str(SEEDS), "--init", "auto", "--workers", "2", "--quiet"]
     start = time.perf_counter()
     subprocess.run([*learn, "--out", str(out), "--overwrite"], check=True)
@@ -115,9 +117,10 @@ def main() -> None:
     parser.add_argument("--run", action="store_true", help="learn and replay first")
     parser.add_argument("--json", type=Path)
     parser.add_argument("--controllers", nargs="+", choices=CONTROLLERS, default=list(CONTROLLERS))
+    parser.add_argument("--option", action="append", default=[], metavar="KEY=VALUE", help="a controller option")
     parser.add_argument("--merge", type=Path, help="an earlier table's JSON: the other controllers' rows from it")
     args = parser.parse_args()
-    walls = {c: run(args.runs, args.mission, c) for c in args.controllers} if args.run else {}
+    walls = {c: run(args.runs, args.mission, c, args.option) for c in args.controllers} if args.run else {}
     rows = {c: [outcome(args.runs / c / f"seed{k}") for k in range(SEEDS)] for c in args.controllers}
     if args.merge:
         earlier = json.loads(args.merge.read_text())

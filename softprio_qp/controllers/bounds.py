@@ -20,6 +20,8 @@ Symbolic = TypeVar("Symbolic", ca.SX, ca.MX)
 #: The margin a bound within the solver's tolerance of ``z = 0`` is set to, as a fraction of
 #: that tolerance (:func:`rounding_allowed`).
 INSIDE = 0.01
+#: What the position bound holds inside the range over its look-ahead (:class:`AccelerationBounds`).
+JOINT_BOUNDS = ("end", "path")
 
 
 @overload
@@ -72,6 +74,16 @@ class AccelerationBounds:
     has friction the bound does not know), hence the margin. Where the bounds disagree (a joint
     already moving too fast towards its limit) the bound that brakes hardest wins.
 
+    That bound holds the look-ahead's *end* inside the range. A joint braking towards its stop
+    (``qd < 0``, ``qdd > 0`` at the lower one) follows a parabola whose lowest point
+    ``q - qd^2 / (2 qdd)``, at ``t* = -qd / qdd``, can lie inside the window and past the stop
+    while its end is back inside: re-planned every step, the joint then creeps past the margin
+    (measured on ``talos-table``'s ``ghc``: an ankle 1 cm past its margin and 0.2 mrad past its
+    stop). With ``path=True`` the lowest point is held inside as well where it falls within the
+    window (``q - L < -qd h / 2`` for ``L = lower + margin``): ``qdd >= qd^2 / (2 (q - L))``, equal
+    to the end's bound where the two meet, so the bound stays continuous; the upper side mirrors
+    it. Then every point of the held parabola over the window is inside the range.
+
     Args:
         robot: The robot.
         dt: Control period [s].
@@ -79,6 +91,7 @@ class AccelerationBounds:
         velocity: Bound the joint speeds.
         position: Bound the joint positions.
         margin: Distance kept from the position limits [rad or m].
+        path: Hold the whole look-ahead inside the range, not only its end (above).
     """
 
     def __init__(
@@ -89,8 +102,10 @@ class AccelerationBounds:
         velocity: bool = True,
         position: bool = True,
         margin: float = 0.01,
+        path: bool = False,
     ) -> None:
         self.dt = float(dt)
+        self.path = bool(path)
         self.h = float(horizon) * self.dt
         self.velocity = velocity and bool(np.all(np.isfinite(robot.velocity_limit)))
         self.position = position
@@ -117,6 +132,8 @@ class AccelerationBounds:
             ahead = kin.q[self._bounded_q] + self.h * qd[v]  # where the joints coast to
             lo_p = (self._lower - ahead) * self._position_gain
             hi_p = (self._upper - ahead) * self._position_gain
+            if self.path:
+                lo_p, hi_p = self._turning(kin.q[self._bounded_q], qd[v], lo_p, hi_p)
             if self._all_bounded:
                 lo = np.maximum(lo, lo_p)
                 hi = np.minimum(hi, hi_p)
@@ -156,9 +173,36 @@ class AccelerationBounds:
             where = self._bounded_q if skin.sym.floating else self._bounded_v
             for k, j in enumerate(self._bounded_v):
                 ahead = skin.theta[int(where[k])] + self.h * qd[int(j)]  # where the joint coasts to
-                lo[j] = ca.fmax(lo[j], (self._lower[k] - ahead) * self._position_gain)
-                hi[j] = ca.fmin(hi[j], (self._upper[k] - ahead) * self._position_gain)
+                lo_p = (self._lower[k] - ahead) * self._position_gain
+                hi_p = (self._upper[k] - ahead) * self._position_gain
+                if self.path:
+                    q_j = skin.theta[int(where[k])]
+                    lo_p, hi_p = self._turning(q_j, qd[int(j)], lo_p, hi_p, self._lower[k], self._upper[k])
+                lo[j] = ca.fmax(lo[j], lo_p)
+                hi[j] = ca.fmin(hi[j], hi_p)
         return self._braking(ca.SX(ca.vertcat(*lo)), ca.SX(ca.vertcat(*hi)), qd)
+
+    def _turning(self, q: Any, qd: Any, lo_p: Any, hi_p: Any, lower: Any = None, upper: Any = None) -> tuple[Any, Any]:
+        """The position bounds ``lo_p, hi_p`` with the held parabola's turning point inside the
+        range where it falls within the window (the class text), in the form of ``q`` (NumPy
+        arrays of the bounded joints, or one joint's CasADi expressions with its ``lower`` and
+        ``upper``)."""
+        lower = self._lower if lower is None else lower
+        upper = self._upper if upper is None else upper
+        room_low, room_up = q - lower, upper - q  # how far inside the margins the joint is
+        half = 0.5 * self.h
+        if isinstance(q, (ca.SX, ca.MX)):
+            turn_low = ca.logic_and(ca.logic_and(qd < 0, room_low > 0), room_low < -qd * half)
+            turn_up = ca.logic_and(ca.logic_and(qd > 0, room_up > 0), room_up < qd * half)
+            lo_t = ca.if_else(turn_low, qd**2 / (2.0 * ca.fmax(room_low, 1e-12)), lo_p)
+            hi_t = ca.if_else(turn_up, -(qd**2) / (2.0 * ca.fmax(room_up, 1e-12)), hi_p)
+            return ca.fmax(lo_p, lo_t), ca.fmin(hi_p, hi_t)
+        turn_low = (qd < 0) & (room_low > 0) & (room_low < -qd * half)
+        turn_up = (qd > 0) & (room_up > 0) & (room_up < qd * half)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            lo_t = np.where(turn_low, qd**2 / (2.0 * np.maximum(room_low, 1e-12)), lo_p)
+            hi_t = np.where(turn_up, -(qd**2) / (2.0 * np.maximum(room_up, 1e-12)), hi_p)
+        return np.maximum(lo_p, lo_t), np.minimum(hi_p, hi_t)
 
     @overload
     @staticmethod

@@ -22,7 +22,7 @@ from ..stack import TaskStack
 from ..symbolic import SymbolicKinematics
 from ..symbolic_qp import SymbolicQP
 from .base import Controller, StatedQP, Torques
-from .bounds import AccelerationBounds
+from .bounds import JOINT_BOUNDS, AccelerationBounds
 from .contact_qp import ContactQP
 from .elastic import Relaxation, explain, relax
 from .qp_solvers import DaqpQP, QpsolversQP, WarmQP, make_qp, qp_solver_names
@@ -36,6 +36,10 @@ class QPOptions:
         joint_limits: Bound ``qdd`` so joint positions stay in range over ``horizon`` steps.
         velocity_limits: Bound ``qdd`` so joint speeds stay under their limits.
         horizon: Control periods the position bound looks ahead.
+        joint_bound: What the position bound holds inside the range over the look-ahead, with
+            ``qdd`` held (:class:`~.bounds.AccelerationBounds`): ``"end"`` (the default) the point
+            the joint coasts to at the horizon's end, ``"path"`` every point on the way, the
+            lowest too (where a joint braking towards a stop turns back).
         dt: Control period the bounds assume [s]; ``None``: the rollout's.
         eps_abs: ProxSuite accuracy.
         max_iter: ProxSuite iteration limit; a step that needs more counts as a QP failure.
@@ -55,6 +59,7 @@ class QPOptions:
     joint_limits: bool = True
     velocity_limits: bool = True
     horizon: int = 10
+    joint_bound: str = "end"
     dt: float | None = None
     eps_abs: float = 1e-7
     max_iter: int = 1000
@@ -63,6 +68,7 @@ class QPOptions:
 
     def __post_init__(self) -> None:
         check_choice("qp_solver", self.qp_solver, qp_solver_names())
+        check_choice("joint_bound", self.joint_bound, JOINT_BOUNDS)
         for flag in ("joint_limits", "velocity_limits", "reuse_active_set"):
             object.__setattr__(self, flag, check_flag(flag, getattr(self, flag)))
         object.__setattr__(self, "horizon", int(check_number("horizon", self.horizon, 1, 10_000, whole=True)))
@@ -148,8 +154,9 @@ class QPController(Controller):
         self.period = self.qp.dt if self.qp.dt is not None else float(dt)
         self._qp = self.new_qp(n, n_in)
         self._bounds = AccelerationBounds(
-            robot, self.period, self.horizon, velocity=self.velocity_limits, position=self.joint_limits
-        )
+            robot, self.period, self.horizon, velocity=self.velocity_limits, position=self.joint_limits,
+            path=self.qp.joint_bound == "path",
+        )  # fmt: skip
         self._effort = np.asarray(robot.effort_limit, dtype=float)
         self._joint_names = list(robot.joint_names)[-robot.nv :]
         self._diagnosis: DaqpQP | None = None
@@ -263,8 +270,9 @@ class QPController(Controller):
         if self.period is None:
             raise ConfigurationError(f"{self.name}: reset(robot, tasks, dt) before building the symbolic form")
         bounds = AccelerationBounds(
-            skin.robot, self.period, self.horizon, velocity=self.velocity_limits, position=self.joint_limits
-        )
+            skin.robot, self.period, self.horizon, velocity=self.velocity_limits, position=self.joint_limits,
+            path=self.qp.joint_bound == "path",
+        )  # fmt: skip
         return bounds.symbolic(skin)
 
     @property
