@@ -26,8 +26,10 @@ contact-consistent dynamics ``qdd = B tau + c`` of the actuated torques ``tau``
 torques (``S N S^T``). ``u_i`` is then the minimiser of ``|tau|_N^2 + lambda_i |A_i qdd - b_i|^2``
 over the torques, accelerations and wrenches that satisfy the dynamics and hold the contacts;
 with ``bias="once"`` the torque that holds the robot still (the least-norm ``tau`` of least
-``|qdd|``) replaces ``f``. The closed form cannot keep the wrenches inside the contacts'
-conditions: the simulator checks them at every step, and a wrench outside them is a fall.
+``|qdd|``, :func:`~.contact_dynamics.holding_torque`) replaces ``f``. The closed form cannot keep
+the wrenches inside the contacts' conditions: the simulator checks them at every step, and a
+wrench outside them is a fall. The symbolic form stands on contacts too, from the same
+:func:`~.contact_dynamics.contact_dynamics` in CasADi.
 """
 
 from __future__ import annotations
