@@ -209,15 +209,12 @@ def test_the_compiled_rollout_on_two_feet_follows_the_numeric_one(tmp_path):
     np.testing.assert_allclose(compiled.trajectory(tipping)["angles"][:until], fell.q[:until], atol=1e-6, rtol=0)
 
 
-@pytest.mark.slow
-def test_the_gradient_through_uf_qp_on_two_feet_matches_finite_differences(tmp_path):
-    """Reverse mode through the whole episode on contacts (the contact QP's solution
-    differentiated at its active set, the constrained dynamics, the Lie-group integration):
-    against central differences (7e-9 relative over all 12 parameters, measured)."""
+def _the_gradient_matches_central_differences(controller, params, cache):
+    """Reverse mode through talos-table's whole episode under ``controller`` at ``params`` (a
+    feasible one) against central differences of the hand's first logit and the posture's."""
     from softprio_qp.compiled.gradient import value_and_gradient
 
-    compiled = CasadiRollout(Problem.of("talos-table", "uf-qp"), cache=tmp_path)
-    params = RolloutEngine(Problem.of("talos-table", "uf-qp")).resolve_params("manual")
+    compiled = CasadiRollout(Problem.of("talos-table", controller), cache=cache)
     weights = [0.0] * 4
     _, grad, evaluation = value_and_gradient(compiled, params, weights)
     assert evaluation.feasible
@@ -226,6 +223,15 @@ def test_the_gradient_through_uf_qp_on_two_feet_matches_finite_differences(tmp_p
         step[i] = 1e-5
         up, down = (value_and_gradient(compiled, params + s, weights)[0] for s in (step, -step))
         assert grad[i] == pytest.approx((up - down) / 2e-5, rel=1e-5)
+
+
+@pytest.mark.slow
+def test_the_gradient_through_uf_qp_on_two_feet_matches_finite_differences(tmp_path):
+    """Reverse mode through the whole episode on contacts (the contact QP's solution
+    differentiated at its active set, the constrained dynamics, the Lie-group integration):
+    against central differences (7e-9 relative over all 12 parameters, measured)."""
+    params = RolloutEngine(Problem.of("talos-table", "uf-qp")).resolve_params("manual")
+    _the_gradient_matches_central_differences("uf-qp", params, tmp_path)
 
 
 #: A uf profile that stands through talos-table's episode (found by a random search of 2000
@@ -238,17 +244,7 @@ def test_the_gradient_through_uf_on_two_feet_matches_finite_differences(tmp_path
     """Reverse mode through uf's closed form on contacts (the contact-consistent dynamics, the
     holding torque's Cholesky solves) and the contact simulator, over a whole standing episode:
     against central differences."""
-    from softprio_qp.compiled.gradient import value_and_gradient
-
-    compiled = CasadiRollout(Problem.of("talos-table", "uf"), cache=tmp_path)
-    weights = [0.0] * 4
-    _, grad, evaluation = value_and_gradient(compiled, UF_STANDING, weights)
-    assert evaluation.feasible
-    for i in (0, 9):  # the hand's first logit, the posture's
-        step = np.zeros_like(UF_STANDING)
-        step[i] = 1e-5
-        up, down = (value_and_gradient(compiled, UF_STANDING + s, weights)[0] for s in (step, -step))
-        assert grad[i] == pytest.approx((up - down) / 2e-5, rel=1e-5)
+    _the_gradient_matches_central_differences("uf", UF_STANDING, tmp_path)
 
 
 @pytest.mark.slow

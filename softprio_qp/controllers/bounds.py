@@ -172,11 +172,11 @@ class AccelerationBounds:
             # theta holds the angles in velocity order, or on a floating base the configuration
             where = self._bounded_q if skin.sym.floating else self._bounded_v
             for k, j in enumerate(self._bounded_v):
-                ahead = skin.theta[int(where[k])] + self.h * qd[int(j)]  # where the joint coasts to
+                q_j = skin.theta[int(where[k])]
+                ahead = q_j + self.h * qd[int(j)]  # where the joint coasts to
                 lo_p = (self._lower[k] - ahead) * self._position_gain
                 hi_p = (self._upper[k] - ahead) * self._position_gain
                 if self.path:
-                    q_j = skin.theta[int(where[k])]
                     lo_p, hi_p = self._turning(q_j, qd[int(j)], lo_p, hi_p, self._lower[k], self._upper[k])
                 lo[j] = ca.fmax(lo[j], lo_p)
                 hi[j] = ca.fmin(hi[j], hi_p)
@@ -199,9 +199,8 @@ class AccelerationBounds:
             return ca.fmax(lo_p, lo_t), ca.fmin(hi_p, hi_t)
         turn_low = (qd < 0) & (room_low > 0) & (room_low < -qd * half)
         turn_up = (qd > 0) & (room_up > 0) & (room_up < qd * half)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            lo_t = np.where(turn_low, qd**2 / (2.0 * np.maximum(room_low, 1e-12)), lo_p)
-            hi_t = np.where(turn_up, -(qd**2) / (2.0 * np.maximum(room_up, 1e-12)), hi_p)
+        lo_t = np.where(turn_low, qd**2 / (2.0 * np.maximum(room_low, 1e-12)), lo_p)
+        hi_t = np.where(turn_up, -(qd**2) / (2.0 * np.maximum(room_up, 1e-12)), hi_p)
         return np.maximum(lo_p, lo_t), np.minimum(hi_p, hi_t)
 
     @overload
