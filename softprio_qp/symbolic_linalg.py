@@ -11,21 +11,21 @@ __all__ = [
 
 
 def cholesky_lower(matrix: ca.SX) -> ca.SX:
-    """Lower Cholesky factor ``L`` of a symmetric positive definite ``matrix = L L^T``, unrolled."""
+    """Lower Cholesky factor ``L`` of a symmetric positive definite ``matrix = L L^T``, unrolled
+    column by column (each column one product of the ones before, built in CasADi's core)."""
     n = matrix.shape[0]
-    low = [[ca.SX(0)] * n for _ in range(n)]
+    columns: list[ca.SX] = []
     for j in range(n):
-        s = matrix[j, j]
-        for k in range(j):
-            s = s - low[j][k] * low[j][k]
-        d = ca.sqrt(s)
-        low[j][j] = d
-        for i in range(j + 1, n):
-            s = matrix[i, j]
-            for k in range(j):
-                s = s - low[i][k] * low[j][k]
-            low[i][j] = s / d
-    return ca.vertcat(*[ca.horzcat(*row) for row in low])
+        if columns:
+            done = ca.horzcat(*columns)
+            row = done[j, :]
+            d = ca.sqrt(matrix[j, j] - row @ row.T)
+            below = (matrix[j + 1 :, j] - done[j + 1 :, :] @ row.T) / d
+        else:
+            d = ca.sqrt(matrix[j, j])
+            below = matrix[j + 1 :, j] / d
+        columns.append(ca.vertcat(ca.SX(j, 1), d, below))
+    return ca.horzcat(*columns)
 
 
 def symmetric_product(left: ca.SX, right: ca.SX) -> ca.SX:
@@ -44,20 +44,18 @@ def symmetric_product(left: ca.SX, right: ca.SX) -> ca.SX:
 
 
 def solve_lower(low: ca.SX, rhs: ca.SX, transpose: bool = False) -> ca.SX:
-    """``L^-1 rhs`` (or ``L^-T rhs``) for a lower triangular ``L``, by substitution."""
+    """``L^-1 rhs`` (or ``L^-T rhs``) for a lower triangular ``L``, by substitution, a row of
+    every column at a time."""
     n = low.shape[0]
-    columns = []
-    for c in range(rhs.shape[1]):
-        x = [ca.SX(0)] * n
-        order = range(n - 1, -1, -1) if transpose else range(n)
-        for i in order:
-            s = rhs[i, c]
-            others = range(i + 1, n) if transpose else range(i)
-            for k in others:
-                s = s - (low[k, i] if transpose else low[i, k]) * x[k]
-            x[i] = s / low[i, i]
-        columns.append(ca.vertcat(*x))
-    return ca.horzcat(*columns)
+    rows: list[ca.SX] = [ca.SX()] * n
+    for i in range(n - 1, -1, -1) if transpose else range(n):
+        s = rhs[i, :]
+        if transpose and i + 1 < n:
+            s = s - low[i + 1 :, i].T @ ca.vertcat(*rows[i + 1 :])
+        elif not transpose and i:
+            s = s - low[i, :i] @ ca.vertcat(*rows[:i])
+        rows[i] = s / low[i, i]
+    return ca.vertcat(*rows)
 
 
 def solve_factored(low: ca.SX, rhs: ca.SX) -> ca.SX:
