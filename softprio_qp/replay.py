@@ -129,6 +129,7 @@ def replay(
     html: str | Path | None = None,
     reference: Rollout | None = None,
     sim: str = "pybullet",
+    exact_distances: bool = True,
 ) -> ReplayReport:
     """Run ``params`` with ``controller`` in Pinocchio and in pybullet (or MuJoCo) and compare.
 
@@ -147,6 +148,9 @@ def replay(
         sim: ``"pybullet"`` (the links' own collision shapes) or ``"mujoco"``
             (:class:`~softprio_qp.simulators.mujoco_sim.MujocoSimulator`: MuJoCo's reading of the
             URDF, colliding through the package's cover spheres).
+        exact_distances: Also find the Pinocchio run's exact mesh distances with coal
+            (:attr:`ReplayReport.coal_distance_m`; left empty when ``False``: seconds on a run
+            that grazes an obstacle for long, which a caller not reading them need not spend).
 
     Raises:
         ConfigurationError: For a ``render`` or ``html`` file of another kind, or a
@@ -175,6 +179,8 @@ def replay(
     finally:
         simulator.close()
     report = _compared(scenario, reference, replayed, (mesh, contact_time, simulator.query_distance), sim)
+    if not exact_distances:
+        return report
     exact = mesh_clearances(scenario.robot, scenario.obstacles, reference.q, reference.t)
     return dataclasses.replace(report, coal_distance_m=exact)
 

@@ -123,7 +123,15 @@ def _replay_record(
     from ..replay import replay
 
     options = dict(entry.controller_options)
-    report = replay(scenario, entry.controller, params, controller_options=options, reference=reference, sim=sim)
+    report = replay(
+        scenario,
+        entry.controller,
+        params,
+        controller_options=options,
+        reference=reference,
+        sim=sim,
+        exact_distances=False,  # the bench books the cover's margins and the simulators' contacts
+    )
     feasible = bool(report.replay.feasible and not report.replay_collides)
     contact = "mesh contact" if sim == "pybullet" else "cover contact"
     stayed_up = report.standing is None or report.standing.stayed_up
