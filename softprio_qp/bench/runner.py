@@ -361,6 +361,20 @@ def _step_costs(
     return costs
 
 
+def _heaviest_first(jobs: list[tuple[int, tuple[Any, ...]]], entries: Sequence[Entry]) -> list[tuple[int, Any]]:
+    """The jobs in the order a pool should start them: the missions on contacts first, then by
+    the robot's size and the episode's length (``nv^2`` x steps), so the longest runs do not come
+    last and leave a worker idle (the records are booked by entry, whatever the order)."""
+    from ..scenarios import make as make_scenario
+
+    weight: dict[str, tuple[bool, int]] = {}
+    for entry in entries:
+        if entry.scenario not in weight:
+            scenario = make_scenario(entry.scenario)
+            weight[entry.scenario] = (bool(scenario.contacts), scenario.robot.nv**2 * scenario.n_steps)
+    return sorted(jobs, key=lambda job: weight[entries[job[0]].scenario], reverse=True)
+
+
 def _run_jobs(
     jobs: list[tuple[int, tuple[Any, ...]]],
     entries: Sequence[Entry],
@@ -398,7 +412,7 @@ def _run_jobs(
         from ..executors import one_core_pool
 
         pool = one_core_pool(workers)  # each run on one core, as the table's wall times say
-    futures = {pool.submit(_job_star, args): i for i, args in jobs}
+    futures = {pool.submit(_job_star, args): i for i, args in _heaviest_first(jobs, entries)}
     pending = set(futures)
     try:
         for future in as_completed(futures):

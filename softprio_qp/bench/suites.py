@@ -59,10 +59,18 @@ STANDARD_MISSIONS: dict[str, tuple[str, ...]] = {
 STANDARD_FEWER: dict[tuple[str, str], tuple[int, int]] = {
     ("icub-table", "ghc"): (4, 2),
     ("icub-table", "hqp"): (1, 1),
-    # on two feet (hqp on the numpy backend: its cascade on contacts is numeric), four QPs per step:
-    # 64 s per 80-generation learn on talos-table, 93 s on icub-stand (benchmarks/standing_learn_*.json)
-    ("talos-table", "hqp"): (2, 2),
-    ("icub-stand", "hqp"): (2, 2),
+    # on two feet every step solves the contacts' dynamics of a 38- or 32-DoF body: the cells of
+    # 2026-12-25 took 41 s (uf), 49-59 s (uf-qp), 80-90 s (ghc) and 240-306 s (hqp, four QPs a
+    # step, numeric) a run, and their 78 runs alone 55 minutes on 2 cores
+    # (benchmarks/standard_two_feet_2026-12-25.json): half the seeds keep the suite in an hour
+    ("talos-table", "uf"): (5, 0),
+    ("talos-table", "uf-qp"): (5, 3),
+    ("talos-table", "ghc"): (5, 0),
+    ("talos-table", "hqp"): (1, 1),
+    ("icub-stand", "uf"): (5, 0),
+    ("icub-stand", "uf-qp"): (5, 3),
+    ("icub-stand", "ghc"): (5, 0),
+    ("icub-stand", "hqp"): (1, 1),
 }
 
 
