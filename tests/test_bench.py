@@ -270,6 +270,17 @@ def test_the_standard_suite_is_every_mission_by_every_controller_from_both_start
     assert ci.generations <= 5 and all(e.restarts == 1 and e.init == "manual" for e in ci.entries)
 
 
+def test_a_pool_starts_the_runs_on_contacts_first_then_the_largest_robots_keeping_each_runs_entry():
+    from softprio_qp.bench.runner import _heaviest_first
+
+    entries = [bench.Entry("kuka-table"), bench.Entry("icub-table"), bench.Entry("talos-table"), bench.Entry("ur5-via")]
+    jobs = [(i, (entries[i], seed)) for i in range(len(entries)) for seed in (0, 1)]
+    ordered = _heaviest_first(jobs, entries)
+    assert sorted(ordered) == sorted(jobs)  # the same jobs, each still booked to its entry
+    assert [entries[i].scenario for i, _ in ordered[::2]] == ["talos-table", "icub-table", "kuka-table", "ur5-via"]
+    assert [args[1] for _, args in ordered[:2]] == [0, 1]  # an entry's seeds in their order
+
+
 def test_entries_run_their_own_restarts_unless_the_run_says_otherwise(tmp_path):
     suite = bench.Suite(
         "own",
