@@ -141,16 +141,13 @@ def replay(
         substeps: The validation simulator's steps per control period.
         render: ``.gif`` (an animation of ``frames`` frames) or ``.png`` (a sheet of 6); pybullet only.
         frames: Frames of the GIF.
-        html: Also write the replayed run as an interactive 3D scene to this ``.html`` file
-            (:func:`softprio_qp.viewer.write_html`).
+        html: Also write the replayed run as an interactive 3D scene to this ``.html`` file.
         reference: The Pinocchio rollout of these ``params`` when the caller already ran it (a
             whole detailed episode: a learning run's ``rollout`` that reached the horizon).
-        sim: ``"pybullet"`` (the links' own collision shapes) or ``"mujoco"``
-            (:class:`~softprio_qp.simulators.mujoco_sim.MujocoSimulator`: MuJoCo's reading of the
-            URDF, colliding through the package's cover spheres).
-        exact_distances: Also find the Pinocchio run's exact mesh distances with coal
-            (:attr:`ReplayReport.coal_distance_m`; left empty when ``False``: seconds on a run
-            that grazes an obstacle for long, which a caller not reading them need not spend).
+        sim: ``"pybullet"`` (the links' own collision shapes) or ``"mujoco"`` (MuJoCo's reading
+            of the URDF, colliding through the package's cover spheres).
+        exact_distances: Book coal's mesh distances (``coal_distance_m``; seconds on a run
+            that grazes an obstacle long), or leave them empty.
 
     Raises:
         ConfigurationError: For a ``render`` or ``html`` file of another kind, or a
@@ -179,9 +176,12 @@ def replay(
     finally:
         simulator.close()
     report = _compared(scenario, reference, replayed, (mesh, contact_time, simulator.query_distance), sim)
-    if not exact_distances:
-        return report
-    exact = mesh_clearances(scenario.robot, scenario.obstacles, reference.q, reference.t)
+    return _with_mesh_distances(report, scenario) if exact_distances else report
+
+
+def _with_mesh_distances(report: ReplayReport, scenario: Scenario) -> ReplayReport:
+    """``report`` with its Pinocchio run's exact mesh distances (coal) booked."""
+    exact = mesh_clearances(scenario.robot, scenario.obstacles, report.reference.q, report.reference.t)
     return dataclasses.replace(report, coal_distance_m=exact)
 
 
