@@ -238,6 +238,9 @@ class RunConfig:
 #: The largest initial exploration: the priority parameters are logits, a step of 1e3 already
 #: saturates every profile (a larger one overflows the optimiser's arithmetic mid-run).
 MAX_SIGMA0 = 1e3
+#: The smallest: a step of 1e-12 on logits of order one moves no profile past rounding, and a
+#: subnormal one (2.2e-311) overflows the optimiser's ``1 / sigma`` into NaN mid-run.
+MIN_SIGMA0 = 1e-12
 
 #: The most generations a run may ask for (a million generations of 10 candidates is already
 #: ten million rollouts).
@@ -252,7 +255,7 @@ def check_numbers(
     generations: Any, popsize: Any, sigma0: Any, seed: Any, optimizer: Any, optimizer_options: Any
 ) -> None:
     """The run's numbers and optimiser, checked alike wherever they come from (the command line,
-    the API, a checkpoint): whole numbers where counts are, a finite positive ``sigma0``, a known
+    the API, a checkpoint): whole numbers where counts are, a ``sigma0`` in ``[MIN_SIGMA0, MAX_SIGMA0]``, a known
     optimiser, and optimiser options of typed values — never text, which pycma would evaluate.
 
     Raises:
@@ -264,7 +267,7 @@ def check_numbers(
         raise ConfigurationError(f"seed must be a non-negative integer below 2**63, got {seed!r}")
     if popsize is not None and (not _whole(popsize) or popsize < 1):
         raise ConfigurationError(f"popsize must be a positive integer, got {popsize!r}")
-    check_number("sigma0 (the initial exploration)", sigma0, 0.0, MAX_SIGMA0, low_open=True)
+    check_number("sigma0 (the initial exploration)", sigma0, MIN_SIGMA0, MAX_SIGMA0)
     if not isinstance(optimizer, str):
         raise ConfigurationError(f"optimizer must be a name such as 'cmaes', got {optimizer!r}")
     resolve_optimizer(optimizer)  # fail early, listing the valid names

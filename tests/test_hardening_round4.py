@@ -95,9 +95,12 @@ def test_item5_an_option_of_the_run_given_as_an_optimizer_option_is_refused(opti
 def test_item5_the_same_check_on_every_route():
     # a flag and the Python API give the same message, naming the range
     done = cli("learn", "kuka-table", "--sigma0", "1e308")
-    assert done.returncode == 2 and "sigma0 (the initial exploration) must be a number in (0, 1000]" in done.stderr
-    with pytest.raises(ConfigurationError, match=r"sigma0 \(the initial exploration\) must be a number in \(0, 1000\]"):
-        learn("kuka-table", sigma0=1e308)
+    assert done.returncode == 2 and "sigma0 (the initial exploration) must be a number in [1e-12, 1000]" in done.stderr
+    for sigma0 in (1e308, 2.225073858507e-311):  # the second a subnormal, which overflowed CMA-ES's 1/sigma mid-run
+        with pytest.raises(
+            ConfigurationError, match=r"sigma0 \(the initial exploration\) must be a number in \[1e-12, 1000\]"
+        ):
+            learn("kuka-table", sigma0=sigma0)
     for options in ({"damping": float("inf")}, {"damping": "inf"}, {"damping": -1.0}):
         with pytest.raises(ConfigurationError, match=r"damping must be a number in \[0, 1e\+12\]"):
             Problem.of("kuka-table", "uf", controller_options=options)
