@@ -202,10 +202,13 @@ def test_the_replay_reports_the_meshes_exact_distance_beside_the_covers_margin(f
     obstacle, and the shoulder turning on it is left out of both)."""
     from softprio_qp.replay import replay
 
-    report = replay(_ur5_on_the_floor(fitted_ur5), "uf", "manual")
+    scenario = _ur5_on_the_floor(fitted_ur5)
+    report = replay(scenario, "uf", "manual")
     margin, exact = report.reference.margins["collision"], report.coal_distance_m["ground"]
     assert margin <= exact <= margin + TOLERANCE + 1e-9
     assert report.to_dict()["pinocchio"]["coal_distance_m"] == {"ground": exact}
+    bare = replay(scenario, "uf", "manual", reference=report.reference, exact_distances=False)  # as the bench asks
+    assert bare.coal_distance_m == {} and bare.path_rms_m == report.path_rms_m
 
 
 def test_a_fit_is_kept_on_disk_and_refit_when_its_file_is_unreadable(tmp_path, monkeypatch):
