@@ -14,18 +14,13 @@ def cholesky_lower(matrix: ca.SX) -> ca.SX:
     """Lower Cholesky factor ``L`` of a symmetric positive definite ``matrix = L L^T``, unrolled
     column by column (each column one product of the ones before, built in CasADi's core)."""
     n = matrix.shape[0]
-    columns: list[ca.SX] = []
+    done = ca.SX(n, 0)  # the columns so far
     for j in range(n):
-        if columns:
-            done = ca.horzcat(*columns)
-            row = done[j, :]
-            d = ca.sqrt(matrix[j, j] - row @ row.T)
-            below = (matrix[j + 1 :, j] - done[j + 1 :, :] @ row.T) / d
-        else:
-            d = ca.sqrt(matrix[j, j])
-            below = matrix[j + 1 :, j] / d
-        columns.append(ca.vertcat(ca.SX(j, 1), d, below))
-    return ca.horzcat(*columns)
+        row = done[j, :]
+        d = ca.sqrt(matrix[j, j] - row @ row.T)
+        below = (matrix[j + 1 :, j] - done[j + 1 :, :] @ row.T) / d
+        done = ca.horzcat(done, ca.vertcat(ca.SX(j, 1), d, below))
+    return done
 
 
 def symmetric_product(left: ca.SX, right: ca.SX) -> ca.SX:

@@ -6,7 +6,6 @@ a controller comparison and a reduced suite for CI, and a suite can be a JSON fi
 
 from __future__ import annotations
 
-import math
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -112,9 +111,14 @@ class Entry:
             raise ConfigurationError(
                 f"bench entry {self.scenario}: 'init' must be one of {list(INITS)}, got {self.init!r}"
             )
+        from ..run_config import MAX_SIGMA0, MIN_SIGMA0
+
         sigma = self.sigma0
-        if isinstance(sigma, bool) or not isinstance(sigma, (int, float)) or not 0 < sigma < math.inf:
-            raise ConfigurationError(f"bench entry {self.scenario}: 'sigma0' must be a positive number, got {sigma!r}")
+        if isinstance(sigma, bool) or not isinstance(sigma, (int, float)) or not MIN_SIGMA0 <= sigma <= MAX_SIGMA0:
+            raise ConfigurationError(
+                f"bench entry {self.scenario}: 'sigma0' must be a positive number from {MIN_SIGMA0:g} to "
+                f"{MAX_SIGMA0:g} (a run's range), got {sigma!r}"
+            )
         if not isinstance(self.controller_options, dict):
             raise ConfigurationError(
                 f"bench entry {self.scenario}: 'controller_options' must be an object such as {{\"lam\": 3}}, "
