@@ -20,6 +20,8 @@ from .errors import UnknownNameError
 from .forms import is_symbolic
 from .obstacles import HalfSpace, Obstacle
 from .robots import Robot
+from .sphere_groups import EXACT_BELOW, SymbolicGroups, group_spheres
+from .symbolic_qp import SymbolicQP
 
 #: Constraints a scenario may enforce; each has a per-rollout worst margin (>= 0 satisfied).
 CONSTRAINTS = ("collision", "joint-limit", "torque-limit", "velocity-limit")
@@ -128,6 +130,20 @@ class Limits:
         #: ``exempt[s, k]``: sphere ``s`` is not checked against obstacle ``k`` (its clearance to it
         #: does not depend on the configuration), (s, n_obstacles).
         self.exempt = invariant_clearances(robot, self.obstacles)
+        #: The spheres of a link fitted to its meshes, grouped under bounding balls
+        #: (:mod:`~softprio_qp.sphere_groups`: a group far from every obstacle stands for them).
+        self.groups = group_spheres(cover.sphere_joint, cover.sphere_center, self.sphere_radius, self.exempt)
+        self._group_slot = np.searchsorted(self.cover_joints, self.groups.joint)
+        self._group_center_h = np.hstack([self.groups.centre, np.ones((len(self.groups), 1))])
+        self._group_of = self.groups.group_of(len(self.sphere_radius))
+        self._symbolic_groups = SymbolicGroups(
+            self.groups,
+            cover.sphere_center,
+            self.sphere_radius,
+            [len(o.parameters()) for o in self.obstacles],
+            self._symbolic_nearest,
+            squared_violation,
+        )
 
     @property
     def checks_collision(self) -> bool:
@@ -187,51 +203,100 @@ class Limits:
     def clearances(self, placements: np.ndarray, times: Any = None) -> np.ndarray:
         """Signed distance of every cover sphere to the nearest obstacle (..., s), then of every
         self-collision sphere pair (..., p) [m]; ``times`` [s] (broadcast to the placements'
-        leading shape) place the moving obstacles."""
-        centres = self.sphere_centres(placements)
-        distance = np.full(centres.shape[:-1], np.inf)
+        leading shape) place the moving obstacles. A group of spheres whose bounding ball is
+        :data:`~softprio_qp.sphere_groups.EXACT_BELOW` or more from every obstacle gives its
+        members the ball's margin (:mod:`~softprio_qp.sphere_groups`)."""
         if times is not None:
             times = np.asarray(times, dtype=float).reshape(np.shape(times) + (1,))  # over the spheres
-        for k, obstacle in enumerate(self.obstacles):
-            to_obstacle = obstacle.signed_distance_at(centres, times)
-            if self.exempt[:, k].any():
-                to_obstacle = np.where(self.exempt[:, k], np.inf, to_obstacle)
-            distance = np.minimum(distance, to_obstacle)
-        clear = distance - self.sphere_radius
+        centres = None if len(self.groups) else self.sphere_centres(placements)
+        if centres is None:
+            clear = self._grouped_clearances(placements, times)
+        else:
+            clear = self._nearest(centres, times, self.exempt) - self.sphere_radius
         if not len(self.pair_a):
-            return cast("np.ndarray", clear)
+            return clear
+        centres = self.sphere_centres(placements) if centres is None else centres
         gap = np.linalg.norm(centres[..., self.pair_a, :] - centres[..., self.pair_b, :], axis=-1)
         own = gap - self.sphere_radius[self.pair_a] - self.sphere_radius[self.pair_b]
         return np.concatenate([clear, own], axis=-1)
 
+    def _grouped_clearances(self, placements: np.ndarray, times: Any) -> np.ndarray:
+        """The spheres' margins (..., s) by the groups' rule: only the members of a group whose
+        ball is near in some state are measured one by one."""
+        balls = np.einsum("...gij,gj->...gi", placements[..., self._group_slot, :3, :], self._group_center_h)
+        ball = self._nearest(balls, times, ~self.groups.checks) - self.groups.radius  # (..., g)
+        near = ball < EXACT_BELOW
+        group = np.maximum(self._group_of, 0)
+        clear = ball[..., group]  # the ungrouped are all measured below
+        needed = (self._group_of < 0) | near.reshape(-1, len(self.groups)).any(axis=0)[group]
+        need = np.flatnonzero(needed)
+        own = self._nearest(self._centres_of(placements, need), times, self.exempt[need]) - self.sphere_radius[need]
+        stands_in = (self._group_of[need] >= 0) & ~near[..., group[need]]
+        clear[..., need] = np.where(stands_in, clear[..., need], own)
+        return cast("np.ndarray", clear)
+
+    def _centres_of(self, placements: np.ndarray, spheres: np.ndarray) -> np.ndarray:
+        """World centres (..., k, 3) of the cover spheres ``spheres`` (k,)."""
+        per_sphere = placements[..., self._sphere_slot[spheres], :3, :]
+        return cast("np.ndarray", np.einsum("...sij,sj->...si", per_sphere, self._sphere_center_h[spheres]))
+
+    def _nearest(self, centres: np.ndarray, times: Any, exempt: np.ndarray) -> np.ndarray:
+        """Signed distance of centres (..., n, 3) to the nearest obstacle, leaving out obstacle
+        ``k`` for centre ``i`` where ``exempt[i, k]`` (``inf`` when none is left)."""
+        distance = np.full(centres.shape[:-1], np.inf)
+        for k, obstacle in enumerate(self.obstacles):
+            to_obstacle = obstacle.signed_distance_at(centres, times)
+            if exempt[:, k].any():
+                to_obstacle = np.where(exempt[:, k], np.inf, to_obstacle)
+            distance = np.minimum(distance, to_obstacle)
+        return distance
+
     # -- ... and symbolic ---------------------------------------------------------------------
     def symbolic_clearances(
-        self, placements: list[tuple[ca.SX, ca.SX]], obstacle_params: list[ca.SX], t: Any = 0.0
-    ) -> ca.SX:
-        """The clearances of :meth:`clearances`, symbolic: every cover sphere (s,) from the world
-        placements of all joints (index 0 the universe) and each obstacle's parameter vector, then
-        the self-collision pairs (p,) [m], the moving obstacles placed at time ``t`` [s]."""
-        cover = self.robot.cover
-        clear = []
-        centres = []
-        for s in range(len(self.sphere_radius)):
-            rotation, origin = placements[int(cover.sphere_joint[s])]
-            centre = origin + rotation @ ca.DM(cover.sphere_center[s])
-            centres.append(centre)
-            distance: Any = None
-            for k, (obstacle, params) in enumerate(zip(self.obstacles, obstacle_params)):
-                if self.exempt[s, k]:
-                    continue
-                value = obstacle.symbolic_signed_distance_at(centre, params, t)
-                distance = value if distance is None else ca.fmin(distance, value)
-            if distance is not None:
-                clear.append(distance - float(self.sphere_radius[s]))
-            else:
-                clear.append(ca.SX(BIG))
+        self,
+        placements: list[tuple[ca.SX, ca.SX]],
+        obstacle_params: list[ca.SX],
+        t: Any = 0.0,
+        recorder: SymbolicQP | None = None,
+    ) -> tuple[ca.SX, ca.SX]:
+        """The clearances of :meth:`clearances`, symbolic, from the world placements of all
+        joints (index 0 the universe) and each obstacle's parameter vector, the moving obstacles
+        placed at time ``t`` [s].
+
+        Returns:
+            ``(margins, groups)``: the margins of the ungrouped cover spheres and of the
+            self-collision pairs [m], and per group of spheres ``[least margin; sum of squared
+            violations]`` (2, g). With a ``recorder``, the groups are one call recorded on it
+            (:func:`~softprio_qp.sphere_groups.groups_function`: a far group's members are
+            skipped in the generated code); without, the same rule inline.
+        """
+        grouped = set(self.groups.grouped.tolist())
+        clear: list[Any] = []
+        centres = [self._symbolic_centre(placements, s) for s in range(len(self.sphere_radius))]
+        for s, centre in enumerate(centres):
+            if s in grouped:
+                continue
+            kept = [k for k in range(len(self.obstacles)) if not self.exempt[s, k]]
+            distance = self._symbolic_nearest(centre, kept, obstacle_params, t)
+            clear.append(ca.SX(BIG) if distance is None else distance - float(self.sphere_radius[s]))
         for a, b in zip(self.pair_a, self.pair_b):
             gap = ca.norm_2(centres[a] - centres[b])
             clear.append(gap - float(self.sphere_radius[a] + self.sphere_radius[b]))
-        return cast("ca.SX", ca.vertcat(*clear))
+        return ca.vertcat(*clear), self._symbolic_groups.margins(placements, obstacle_params, t, recorder)
+
+    def _symbolic_centre(self, placements: list[tuple[ca.SX, ca.SX]], s: int) -> ca.SX:
+        """The world centre of cover sphere ``s``."""
+        rotation, origin = placements[int(self.robot.cover.sphere_joint[s])]
+        return origin + rotation @ ca.DM(self.robot.cover.sphere_center[s])
+
+    def _symbolic_nearest(self, point: ca.SX, kept: Sequence[int], obstacle_params: list[Any], t: Any) -> Any:
+        """The signed distance of ``point`` to the nearest of the obstacles ``kept`` (``None``
+        for none), ``obstacle_params`` the parameters of every obstacle."""
+        distance: Any = None
+        for k in kept:
+            value = self.obstacles[k].symbolic_signed_distance_at(point, obstacle_params[k], t)
+            distance = value if distance is None else ca.fmin(distance, value)
+        return distance
 
 
 #: Configurations sampled to find the clearances that do not depend on the configuration.

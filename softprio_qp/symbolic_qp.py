@@ -139,10 +139,10 @@ class RecordedCall:
         """The outputs in an MX graph; with ``differentiable``, the function's value with the
         reference's derivative (``stop_diff(f) + (r - stop_diff(r))``: exactly the function's
         value; CasADi would otherwise differentiate the C by finite differences as well)."""
-        values = list(self.function(*inputs))
+        values = list(self.function.call(list(inputs)))  # a list whatever the number of outputs
         if not differentiable or self.reference is None:  # None: a CasADi function, its own derivative
             return values
-        reference = self.reference()(*inputs)
+        reference = self.reference().call(list(inputs))
         return [ca.stop_diff(v, 1) + (r - ca.stop_diff(r, 1)) for v, r in zip(values, reference)]
 
 

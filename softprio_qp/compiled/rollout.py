@@ -42,6 +42,7 @@ from ..signals import HeldSignals
 from ..simulators import PinocchioSimulator
 from ..simulators.contact_sim import ContactSimulator
 from ..symbolic import SymbolicKinematics, SymbolicRobot, theta_of
+from ..symbolic_qp import SymbolicQP
 from .build import build_library, compiler
 from .control import ControlGraph, supports
 from .parts import EpisodeInputs, Layout, call, first_index, structure_differs
@@ -134,7 +135,7 @@ class CasadiRollout(ControlGraph):
         step, qp_used = self._step_function(sym)
         terminal = self._terminal_function(sym)
         functions = self._library_functions(step, terminal)
-        self.step_instructions = int(step.n_instructions()) if not qp_used else -1
+        self.step_instructions = int(step.n_instructions()) if step.is_a("SXFunction") else -1
         self.x0 = self._initial_state(self.scenario)
         # the nominal episode's per-step data and parameters as CasADi matrices, converted once:
         # converting a chunk's data from NumPy cost more than running its 100 steps (350 us vs
@@ -165,7 +166,8 @@ class CasadiRollout(ControlGraph):
         obstacle_params = [self.part(p, b) for b in self.obstacle_parts]
         # state k: distance term and margins (held, so a QP step computes them before its QP)
         ee = skin.frame_position(self.scenario.end_effector_id)
-        self._account_state(acc, skin, d[1], k, self.part(p, self.fitness_part), obstacle_params)
+        groups = SymbolicQP()  # the cover's sphere groups, each a call whose far branch is skipped
+        self._account_state(acc, skin, d[1], k, self.part(p, self.fitness_part), obstacle_params, groups)
         # control: priorities, task rows, controller
         u, qp = self.symbolic_control(skin, d, pi, p)
         carried = carried_state(self.controller)
@@ -199,14 +201,16 @@ class CasadiRollout(ControlGraph):
         acc[i_div] = first_index(acc[i_div], diverged, k)
         outputs = [ca.vertcat(theta_next, qd_next, *acc), u, ee]
         head = [x, d, pi, p]
-        if qp.used:
-            step = split_step(qp, skin, head, outputs, "softprio_step")
+        events = SymbolicQP()
+        events.events = groups.events + qp.events
+        if events.used:
+            step = split_step(events, skin, head, outputs, "softprio_step")
         else:
             step = ca.Function("softprio_step", head, skin.substitute(outputs), {"cse": True})
-        self.with_qp = qp.used
+        self.with_qp = qp.used  # the controller calls DAQP (or C of its own): link it
         self.step = step
-        self._step_parts = (qp, skin, head, outputs)  # the gradient's differentiable step
-        return step, bool(qp.used)
+        self._step_parts = (events, skin, head, outputs)  # the gradient's differentiable step
+        return step, self.with_qp
 
     def _terminal_function(self, sym: SymbolicRobot) -> ca.Function:
         """``(x_T, p) -> (final state, ee)``: the terminal state's distance term and margins."""
@@ -218,9 +222,13 @@ class CasadiRollout(ControlGraph):
         ee_t = skin_t.frame_position(self.scenario.end_effector_id)
         obstacle_params = [self.part(p, b) for b in self.obstacle_parts]
         fitness_params = self.part(p, self.fitness_part)
-        self._account_state(acc_t, skin_t, ca.SX(1), ca.SX(self.n_steps), fitness_params, obstacle_params)
+        groups = SymbolicQP()
+        self._account_state(acc_t, skin_t, ca.SX(1), ca.SX(self.n_steps), fitness_params, obstacle_params, groups)
         final = ca.vertcat(xt[: layout.n_state], *acc_t)
-        terminal = ca.Function("softprio_terminal", [xt, p], skin_t.substitute([final, ee_t]))
+        if groups.used:
+            terminal = split_step(groups, skin_t, [xt, p], [final, ee_t], "softprio_terminal")
+        else:
+            terminal = ca.Function("softprio_terminal", [xt, p], skin_t.substitute([final, ee_t]))
         self._terminal_sx = terminal
         return terminal
 
@@ -264,8 +272,10 @@ class CasadiRollout(ControlGraph):
         index: ca.SX,
         fitness_params: ca.SX,
         obstacle_params: list[ca.SX],
+        recorder: SymbolicQP,
     ) -> None:
-        """Fold one state into the accumulators: the fitness' state term, the state margins."""
+        """Fold one state into the accumulators: the fitness' state term, the state margins (the
+        cover's sphere groups recorded as calls on ``recorder``)."""
         limits = self.limits
         scenario = self.scenario
         ee = skin.frame_position(scenario.end_effector_id)
@@ -277,10 +287,23 @@ class CasadiRollout(ControlGraph):
             margins["joint-limit"] = limits.joint(skin.theta[where.tolist()])
         if limits.checks_collision:
             t = index * scenario.dt  # the state's time places the moving obstacles
-            clearances = limits.symbolic_clearances(skin.placements, obstacle_params, t)
-            margins["collision"] = skin.hold("clearance", clearances)
+            placements = self._cover_placements(skin)
+            clearances, groups = limits.symbolic_clearances(placements, obstacle_params, t, recorder)
+            if clearances.numel():
+                clearances = skin.hold("clearance", clearances)
+            self._fold(acc, "collision", clearances, index, groups)
         for name, values in margins.items():
             self._fold(acc, name, values, index)
+
+    def _cover_placements(self, skin: SymbolicKinematics) -> list[tuple[ca.SX, ca.SX]]:
+        """The joints' world placements, those a sphere group moves with held (computed once
+        in the step's first stage, then handed to each group's call)."""
+        placements = list(skin.placements)
+        for joint in np.unique(self.limits.groups.joint).tolist():
+            rotation, origin = placements[joint]
+            held = skin.hold(("cover-placement", joint), ca.horzcat(rotation, origin))
+            placements[joint] = (held[:, :3], held[:, 3])
+        return placements
 
     def _account_torques(self, acc: list[ca.SX], u: ca.SX, k: ca.SX) -> None:
         """Fold one step's torques in: the fitness' effort, the torque margins (reported at the
@@ -288,12 +311,18 @@ class CasadiRollout(ControlGraph):
         self.scenario.fitness.symbolic_control(acc, u)
         self._fold(acc, "torque-limit", self.limits.torque(u), k + 1)
 
-    def _fold(self, acc: list[ca.SX], name: str, values: ca.SX, index: ca.SX) -> None:
+    def _fold(self, acc: list[ca.SX], name: str, values: ca.SX, index: ca.SX, groups: Any = None) -> None:
+        """Fold margins ``values`` into the worst, first-violation and penalty accumulators of
+        ``name``; ``groups`` (2, g): sphere groups' least margins and penalties besides."""
         i_m, i_f, i_p = (self.layout.slot(f"{w}-{name}") for w in ("margin", "first", "penalty"))
-        least = worst(values)
+        penalty = squared_violation(values) if values.numel() else 0.0
+        least = worst(values) if values.numel() else ca.SX(BIG)
+        if groups is not None and groups.shape[1]:
+            least = ca.fmin(least, ca.mmin(groups[0, :]))
+            penalty = penalty + ca.sum2(groups[1, :])
         acc[i_m] = ca.fmin(acc[i_m], least)
         acc[i_f] = first_index(acc[i_f], least < 0, index)
-        acc[i_p] = acc[i_p] + squared_violation(values)
+        acc[i_p] = acc[i_p] + penalty
 
     def _chunk_lengths(self) -> list[int]:
         full, rest = divmod(self.n_steps, CHUNK)
