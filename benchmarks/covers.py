@@ -30,7 +30,7 @@ from softprio_qp.cover_check import cover_excess
 from softprio_qp.problem import Problem
 
 MISSIONS = {"jaco": "jaco-wall", "ur5": "ur5-via", "panda": "panda-shelf"}
-TOLERANCE = 0.009  # [m]
+TOLERANCE = robots.COVER_TOLERANCE  # [m]
 
 
 def episode_times(scenario: scenarios.Scenario, repeats: int) -> dict[str, float]:
@@ -53,8 +53,8 @@ def episode_times(scenario: scenarios.Scenario, repeats: int) -> dict[str, float
 
 
 def row(name: str, repeats: int) -> dict[str, object]:
-    capsule = robots.load(name)
-    tight = robots.with_fitted_cover(capsule, TOLERANCE)
+    tight = robots.load(name)  # the shipped cover: fitted at robots.COVER_TOLERANCE
+    capsule = robots.with_capsule_cover(tight)
     scenario = scenarios.make(MISSIONS[name])
     out: dict[str, object] = {"robot": name, "mission": MISSIONS[name]}
     for label, robot in (("capsule", capsule), ("fitted", tight)):
@@ -79,9 +79,9 @@ def robot_rows() -> list[dict[str, object]]:
     rows = []
     with tempfile.TemporaryDirectory() as cache, mock.patch.dict(os.environ, {"SOFTPRIO_CACHE": cache}):
         for name in MESH_COVERED:
-            capsule = robots.load(name)
+            capsule = robots.with_capsule_cover(robots.load(name))
             start = time.perf_counter()
-            tight = robots.with_fitted_cover(capsule, TOLERANCE)
+            tight = robots.with_fitted_cover(capsule, TOLERANCE)  # an empty cache: fitted, not the shipped fit
             seconds = time.perf_counter() - start
             worst = {label: max(r.excess for r in cover_excess(r_)) for label, r_ in (("c", capsule), ("f", tight))}
             rows.append({

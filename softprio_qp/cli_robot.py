@@ -26,8 +26,11 @@ def add_check_robot_command(command: Callable[[str, str], argparse.ArgumentParse
         type=float,
         default=None,
         metavar="M",
-        help="a URDF's links covered by fitted balls reaching at most M metres past each link's hull "
-        "(default: one capsule per link and spheres along it)",
+        help="the links covered by fitted balls reaching at most M metres past each link's hull "
+        "(default: a registered robot's own cover; a URDF's fitted at 0.009)",
+    )
+    p.add_argument(
+        "--capsules", action="store_true", help="the links covered by one capsule each and spheres along it instead"
     )
     p.add_argument(
         "--samples", type=int, default=200, help="random configurations compared with coal (default: 200; 0: none)"
@@ -74,17 +77,22 @@ def _robot(args: argparse.Namespace) -> Any:
     from . import robots
     from .errors import SoftPrioError
 
+    if args.capsules and args.cover_tolerance is not None:
+        raise SoftPrioError("--capsules and --cover-tolerance choose two covers: give one")
     path = Path(args.robot)
     if path.suffix.lower() == ".urdf" or path.is_file():
+        tolerance = None if args.capsules else (args.cover_tolerance or robots.COVER_TOLERANCE)
         return robots.from_urdf(
             path, package_dirs=args.package_dir, floating=args.floating, locked_joints=args.lock,
-            cover_tolerance=args.cover_tolerance,
+            cover_tolerance=tolerance,
         )  # fmt: skip
     if args.floating or args.lock or args.package_dir:
         raise SoftPrioError(
             f"--floating, --lock and --package-dir apply to a URDF file, not to the registered robot {args.robot!r}"
         )
     robot = robots.load(args.robot)
+    if args.capsules:
+        return robots.with_capsule_cover(robot)
     return robot if args.cover_tolerance is None else robots.with_fitted_cover(robot, args.cover_tolerance)
 
 

@@ -328,8 +328,11 @@ def check_memory(popsize: int | None, n_params: int) -> None:
         return
     needed = popsize * (8 * n_params + BYTES_PER_CANDIDATE)
     if needed > memory / 4:
+        # a whole number of any size (a hand-edited checkpoint's): no float division, which overflows
+        size = f"{needed // 2**30} GiB" if needed >= 2**40 else f"{needed / 2**30:.1f} GiB"
+        shown = str(popsize) if len(str(popsize)) <= 20 else f"{str(popsize)[:12]}... ({len(str(popsize))} digits)"
         raise ConfigurationError(
-            f"popsize {popsize} needs about {needed / 2**30:.1f} GiB per generation, more than a quarter "
+            f"popsize {shown} needs about {size} per generation, more than a quarter "
             f"of this machine's {memory / 2**30:.0f} GiB"
         )
 

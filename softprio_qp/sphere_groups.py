@@ -145,21 +145,22 @@ def groups_function(
 ) -> ca.Function:
     """:func:`group_rule` for every group as one function ``(placements (3, 4 J), obstacle
     parameters, t) -> (2, g)``, whose generated code runs each group's members only when its
-    ball is near: ``balls(*inputs)`` gives the balls' margins (g,), ``members(g, placement,
-    *rest)`` group ``g``'s ``[least; sum of squared violations]`` from its joint's placement
-    (3, 4), the joint at column block ``slot[g]`` of the placements."""
+    ball is near: ``balls(*inputs)`` gives the balls' margins (g,) from SX inputs,
+    ``members(g, placement, *rest)`` group ``g``'s ``[least; sum of squared violations]`` from
+    MX ones, its joint's placement (3, 4) at column block ``slot[g]`` of the placements."""
     sx_in = [ca.SX.sym(f"{name}_in{i}", *shape) for i, shape in enumerate(shapes)]
     balls_f = ca.Function(f"{name}_balls", sx_in, [balls(*sx_in)], {"cse": True})
     mx_in = [ca.MX.sym(f"{name}_in{i}", *shape) for i, shape in enumerate(shapes)]
     margins = balls_f(*mx_in)
-    placement, margin = ca.SX.sym(f"{name}_placement", 3, 4), ca.SX.sym(f"{name}_margin")
-    inputs = [margin, placement, *sx_in[1:]]
+    margin, placement = ca.MX.sym(f"{name}_margin"), ca.MX.sym(f"{name}_placement", 3, 4)
+    rest = [ca.MX.sym(f"{name}_rest{i}", *shape) for i, shape in enumerate(shapes[1:])]
+    inputs = [margin, placement, *rest]
     far = ca.Function(f"{name}_far", inputs, [ca.vertcat(margin, 0.0)])
     columns = []
     for g, j in enumerate(slot):
         # a switch of two functions of explicit inputs: the ball's margin is handed in, not
         # recomputed inside the branch (an if_else would rebuild it from the inputs)
-        near = ca.Function(f"{name}_members{g}", inputs, [members(g, placement, *sx_in[1:])], {"cse": True})
+        near = ca.Function(f"{name}_members{g}", inputs, [members(g, placement, *rest)])
         switch = ca.Function.if_else(f"{name}_switch{g}", near, far)
         args = [margins[g], mx_in[0][:, 4 * j : 4 * j + 4], *mx_in[1:]]
         columns.append(switch(margins[g] < EXACT_BELOW, *args))
@@ -195,6 +196,7 @@ class SymbolicGroups:
         self.joints = np.unique(groups.joint).tolist()
         self.slot = [self.joints.index(int(j)) for j in groups.joint]
         self.function: ca.Function | None = None
+        self._sphere_maps: dict[tuple[int, ...], ca.Function] = {}
 
     def margins(self, placements: list[tuple[Any, Any]], obstacle_params: list[Any], t: Any, recorder: Any) -> ca.SX:
         """Every group's ``[least margin; sum of squared violations]`` (2, g) from the world
@@ -216,7 +218,7 @@ class SymbolicGroups:
             return cast("ca.SX", ca.horzcat(*columns))
         if self.function is None:
             shapes = [v.shape for v in inputs]
-            self.function = groups_function("softprio_cover_groups", shapes, self.balls, self.members, self.slot)
+            self.function = groups_function("softprio_cover_groups", shapes, self.balls, self.mapped_members, self.slot)
         return cast("ca.SX", recorder.call(self.function, None, inputs)[0])
 
     def _split(self, params: Any) -> list[Any]:
@@ -246,3 +248,29 @@ class SymbolicGroups:
             margins.append(self.nearest(centre, kept, per_obstacle, t) - float(self.sphere_radius[s]))
         values = ca.vertcat(*margins)
         return ca.vertcat(ca.mmin(values), self.penalty(values))
+
+    def mapped_members(self, g: int, placement: ca.MX, params: ca.MX, t: ca.MX) -> ca.MX:
+        """:meth:`members` for the generated code: one sphere's margin written once per set of
+        obstacles and mapped over the group's table of centres and radii (padded to
+        :data:`LEAF` with balls of radius -1 km, whose margins are neither least nor violated),
+        so the C holds a loop and a table instead of every sphere unrolled."""
+        kept = tuple(np.flatnonzero(self.groups.checks[g]).tolist())
+        members = self.groups.members[g]
+        pad = LEAF - len(members)
+        centres = np.vstack([self.sphere_center[members], np.repeat(self.sphere_center[members[:1]], pad, axis=0)])
+        radii = np.concatenate([self.sphere_radius[members], np.full(pad, -1000.0)])
+        margins = self._sphere_map(kept)(placement, ca.DM(centres.T), ca.DM(radii[None, :]), params, t)
+        return ca.vertcat(ca.mmin(margins), self.penalty(margins.T))
+
+    def _sphere_map(self, kept: tuple[int, ...]) -> ca.Function:
+        """One sphere's margin against the obstacles ``kept``, mapped over :data:`LEAF` spheres
+        (the placement, parameters and time shared)."""
+        if kept not in self._sphere_maps:
+            placement, centre, radius = ca.SX.sym("placement", 3, 4), ca.SX.sym("centre", 3), ca.SX.sym("radius")
+            params, t = ca.SX.sym("params", self.bounds[-1]), ca.SX.sym("t")
+            point = placement[:, 3] + placement[:, :3] @ centre
+            margin = self.nearest(point, list(kept), self._split(params), t) - radius
+            name = f"softprio_cover_sphere{len(self._sphere_maps)}"
+            one = ca.Function(name, [placement, centre, radius, params, t], [margin], {"cse": True})
+            self._sphere_maps[kept] = one.map(f"{name}_map", "serial", LEAF, [0, 3, 4], [])
+        return self._sphere_maps[kept]

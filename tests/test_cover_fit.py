@@ -70,7 +70,7 @@ def test_the_stated_excess_bounds_the_cover_in_every_direction(fitted_ur5):
 
 
 def test_the_capsule_cover_reaches_centimetres_past_the_ur5_and_the_fitted_one_does_not(fitted_ur5):
-    capsule = {row.link: row.excess for row in cover_excess(sp.robots.load("ur5"))}
+    capsule = {row.link: row.excess for row in cover_excess(sp.robots.with_capsule_cover(sp.robots.load("ur5")))}
     fitted = {row.link: row.excess for row in cover_excess(fitted_ur5)}
     assert capsule["upper_arm_link"] > 0.05  # the issue's 5.5 cm fatter upper arm
     assert max(fitted.values()) <= TOLERANCE + 1e-9
@@ -107,7 +107,7 @@ def _ur5_on_the_floor(robot: sp.Robot) -> sp.Scenario:
 def test_the_ur5_on_a_floor_in_its_ready_posture_has_no_false_contact(fitted_ur5):
     """The issue's case: the capsule cover's upper arm reaches 25.6 mm into the floor the mesh
     clears by 29.4 mm (coal); the fitted cover sees the clearance, within its excess."""
-    loose = sp.rollout(_ur5_on_the_floor(sp.robots.load("ur5")), "uf", "manual")
+    loose = sp.rollout(_ur5_on_the_floor(sp.robots.with_capsule_cover(sp.robots.load("ur5"))), "uf", "manual")
     assert not loose.feasible and "upper_arm_link penetrates the ground by 25.6 mm" in loose.message
     tight = sp.rollout(_ur5_on_the_floor(fitted_ur5), "uf", "manual")
     assert tight.feasible, tight.message
@@ -163,8 +163,10 @@ def test_check_robot_prints_the_table_and_refuses_bad_input(capsys):
 def test_a_mirrored_mesh_is_covered_where_it_is():
     """The Talos's right legs and arm are its left meshes under scale="1 -1 1"; the loader has
     applied the scale, so the cover must not apply it again (it did, and covered their mirror
-    images: coal found 3207 margins above its distances in 1000 configurations)."""
-    talos = sp.robots.load("talos")
+    images: coal found 3207 margins above its distances in 1000 configurations). The capsule
+    cover is built the same way on both sides (the fitted one, whose splits follow the meshes'
+    triangle order, differs by a ball here and there; coal checks it in the SHIPPED tests)."""
+    talos = sp.robots.with_capsule_cover(sp.robots.load("talos"))
     rows = compare_with_coal(talos, random_configurations(talos, 25, seed=4), seed=4)
     assert all(row.overclaims == 0 for row in rows), [row.link for row in rows if row.overclaims]
     covers = {row.link: row for row in cover_excess(talos)}
@@ -290,3 +292,20 @@ def test_a_flat_link_is_covered_too(tmp_path, monkeypatch):
     fit = cached_fit(plate, 0.03, 0.02)
     inside = np.linalg.norm(corners[:, None, :] - fit.centres, axis=-1) - fit.radii
     assert np.all(inside.min(axis=1) <= 1e-12) and fit.largest_excess >= fit.radii.min()
+
+
+def test_the_shipped_robots_read_their_shipped_fits(tmp_path, monkeypatch):
+    """Every shipped robot fitted to its meshes loads the fits shipped in the package (the Talos
+    would take minutes to fit): with an empty cache, no link is fitted anew."""
+    from softprio_qp.robots import REGISTRY, cover_fit
+
+    def refit(*args, **kwargs):
+        raise AssertionError("a shipped robot's link was fitted anew: run benchmarks/ship_cover_fits.py")
+
+    monkeypatch.setenv("SOFTPRIO_CACHE", str(tmp_path))
+    monkeypatch.setattr(cover_fit, "fit_link", refit)
+    for name in sp.robots.names():
+        robot = REGISTRY.make(name)  # built afresh, not the process's shared one
+        within_1_cm = max(r.excess for r in cover_excess(robot)) < 0.01  # every link
+        assert robot.cover_segments is not None or within_1_cm, name
+    assert not list(tmp_path.rglob("*.npz"))

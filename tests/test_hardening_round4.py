@@ -334,3 +334,12 @@ def test_the_public_entry_points_with_any_argument_raise_only_the_projects_error
         calls[which]()
     except SoftPrioError:
         pass
+
+
+def test_a_popsize_of_hundreds_of_digits_is_refused_not_overflowed():
+    """Found by tests/test_fuzz.py in a resumed checkpoint: the memory check divided the bytes a
+    300-digit population needs into a float, which overflowed (a traceback, not an error)."""
+    from softprio_qp.run_config import check_memory
+
+    with pytest.raises(ConfigurationError, match=r"popsize 888888888888\.\.\. \(300 digits\) needs about"):
+        check_memory(int("8" * 300), 20)

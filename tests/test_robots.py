@@ -77,12 +77,13 @@ def test_cover_contains_every_mesh_vertex(name):
         mine = cover.sphere_link == index
         centres, radii = cover.sphere_center[mine], cover.sphere_radius[mine]
         gaps = np.linalg.norm(vertices[:, None, :] - centres[None], axis=2) - radii[None]
-        assert np.max(gaps.min(axis=1)) <= 0.0
+        assert np.max(gaps.min(axis=1)) <= 1e-12  # a URDF sphere is its own ball, to rounding
         # and not absurdly large: the radius is below the diagonal of the vertices' bounding box
         assert capsule.radius <= np.linalg.norm(np.ptp(vertices, axis=0))
 
 
 def test_spheres_contain_the_capsule(jaco, rng):
+    jaco = robots.with_capsule_cover(jaco)
     for index, capsule in enumerate(jaco.cover.capsules):
         mine = jaco.cover.sphere_link == index
         centres, radii = jaco.cover.sphere_center[mine], jaco.cover.sphere_radius[mine]

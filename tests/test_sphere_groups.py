@@ -49,14 +49,17 @@ def test_a_group_ball_holds_its_members_and_bounds_their_margins():
             assert ball <= members.min() + 1e-12
 
 
-def test_capsule_covers_are_not_grouped_and_fitted_ones_are(fitted_ur5):
+def test_capsule_covers_are_not_grouped_and_fitted_ones_are():
     floor = [HalfSpace([0.0, 0.0, 1.0], -0.3)]
-    for name in ("jaco", "ur5", "panda", "iiwa", "kuka_lwr", "icub", "talos"):
+    for name in ("jaco", "ur5", "panda", "iiwa", "kuka_lwr", "talos"):  # the shipped covers are fitted
         robot = sp.robots.load(name)
-        assert np.bincount(robot.cover.sphere_link).max() <= GROUP_FROM
-        assert len(Limits(robot, floor).groups) == 0
-    groups = Limits(fitted_ur5, floor).groups
-    assert len(groups) > 20 and sorted(np.concatenate(groups.members)) == sorted(set(np.concatenate(groups.members)))
+        capsules = sp.robots.with_capsule_cover(robot)
+        assert np.bincount(capsules.cover.sphere_link).max() <= GROUP_FROM
+        assert len(Limits(capsules, floor).groups) == 0
+        groups = Limits(robot, floor).groups
+        members = np.concatenate(groups.members)
+        assert len(groups) > 20 and len(members) == len(set(members.tolist()))  # each sphere in one group
+    assert len(Limits(sp.robots.load("icub"), floor).groups) == 0  # its hand-written capsules
     assert group_spheres(np.zeros(30, int), np.zeros((30, 3)), np.ones(30), np.zeros((30, 0), bool)).members == ()
 
 

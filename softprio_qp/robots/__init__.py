@@ -20,9 +20,10 @@ import numpy as np
 from ..errors import SoftPrioError
 from ..registry import Registry
 from .cover import Capsule, CollisionCover, build_cover
-from .robot import Robot, build_robot, from_urdf, with_fitted_cover, wrap_angles
+from .robot import COVER_TOLERANCE, Robot, build_robot, from_urdf, with_capsule_cover, with_fitted_cover, wrap_angles
 
 __all__ = [
+    "COVER_TOLERANCE",
     "Capsule",
     "CollisionCover",
     "Robot",
@@ -35,6 +36,7 @@ __all__ = [
     "names",
     "register",
     "talos_half_sitting",
+    "with_capsule_cover",
     "with_fitted_cover",
     "wrap_angles",
 ]

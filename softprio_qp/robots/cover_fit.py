@@ -25,7 +25,10 @@ gets balls along its segment ``spacing`` apart, each ``spacing / 2`` larger than
 
 from __future__ import annotations
 
+import hashlib
+import os
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -263,26 +266,34 @@ def fit_link(geometry: Any, tolerance: float, max_edge: float) -> LinkFit:
     return LinkFit(np.vstack(centres), np.concatenate(radii), np.concatenate(excess))
 
 
-def cached_fit(geometry: Any, tolerance: float, max_edge: float) -> LinkFit:
-    """:func:`fit_link`, kept in ``<cache>/covers`` (:func:`~softprio_qp.cache.cache_dir`)
-    under a hash of the geometry and the options: a robot's fit costs seconds once per machine.
-    A cached file is data (three float arrays, read without pickle) and is refit when unreadable."""
-    import hashlib
-    import os
+#: The fits of the shipped robots' links, shipped with the package: read before the user's cache
+#: (``python benchmarks/ship_cover_fits.py`` writes them).
+SHIPPED_FITS = Path(__file__).resolve().parent / "data" / "covers"
 
-    from ..cache import cache_dir
 
+def fit_key(geometry: Any, tolerance: float, max_edge: float) -> str:
+    """The name a fit is kept under: a hash of the options and of the link's geometry rounded to
+    0.1 nm (a fit holds its triangles with 1 nm to spare, so it covers geometry that rounds the
+    same; the rounding keeps the name where two BLAS builds differ in a placement's last bit)."""
     digest = hashlib.sha256(repr((FIT_VERSION, float(tolerance), float(max_edge))).encode())
     for array in (geometry.vertices, geometry.triangles, geometry.ball_centres, geometry.ball_radii):
-        digest.update(np.ascontiguousarray(array).tobytes())
-    path = cache_dir() / "covers" / f"{digest.hexdigest()[:32]}.npz"
-    try:
-        with np.load(path, allow_pickle=False) as saved:
-            fit = LinkFit(saved["centres"], saved["radii"], saved["excess"])
-        if fit.centres.shape == (len(fit.radii), 3) and fit.excess.shape == fit.radii.shape:
+        digest.update(np.ascontiguousarray(np.round(np.asarray(array, dtype=float), 10) + 0.0).tobytes())
+    return digest.hexdigest()[:32]
+
+
+def cached_fit(geometry: Any, tolerance: float, max_edge: float) -> LinkFit:
+    """:func:`fit_link`, found among the shipped fits (:data:`SHIPPED_FITS`) or kept in
+    ``<cache>/covers`` (:func:`~softprio_qp.cache.cache_dir`) under :func:`fit_key`: a robot's
+    fit costs seconds once per machine. A kept file is data (three float arrays, read without
+    pickle) and is refit when unreadable."""
+    from ..cache import cache_dir
+
+    name = f"{fit_key(geometry, tolerance, max_edge)}.npz"
+    path = cache_dir() / "covers" / name
+    for candidate in (SHIPPED_FITS / name, path):
+        fit = _read_fit(candidate)
+        if fit is not None:
             return fit
-    except (OSError, KeyError, ValueError):
-        pass
     fit = fit_link(geometry, tolerance, max_edge)
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
@@ -292,3 +303,14 @@ def cached_fit(geometry: Any, tolerance: float, max_edge: float) -> LinkFit:
     except OSError:  # a read-only or full cache: the fit is simply not kept
         pass
     return fit
+
+
+def _read_fit(path: Path) -> LinkFit | None:
+    """The fit kept in ``path``, or ``None`` when it is missing or not a fit's three arrays."""
+    try:
+        with np.load(path, allow_pickle=False) as saved:
+            fit = LinkFit(saved["centres"], saved["radii"], saved["excess"])
+    except (OSError, KeyError, ValueError):
+        return None
+    shaped = fit.centres.shape == (len(fit.radii), 3) and fit.excess.shape == fit.radii.shape
+    return fit if shaped and np.all(np.isfinite(fit.centres)) and np.all(fit.radii > 0) else None

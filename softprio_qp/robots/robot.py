@@ -17,6 +17,11 @@ from ..twins import Matrix
 from .collada import upright_geometry
 from .cover import CollisionCover, build_cover, build_fitted_cover
 
+#: How far a robot's cover reaches past each link's convex hull, at most, by default [m]: balls
+#: fitted to the collision meshes (:func:`~softprio_qp.robots.cover.build_fitted_cover`). The
+#: shipped robots' fits ship with the package (``robots/data/covers``).
+COVER_TOLERANCE = 0.009
+
 
 @dataclass(frozen=True, eq=False)
 class Robot:
@@ -253,7 +258,7 @@ def build_robot(
     package_dirs: Sequence[str] = (),
     sphere_spacing: float = 0.03,
     locked_joints: Sequence[str] = (),
-    cover_tolerance: float | None = None,
+    cover_tolerance: float | None = COVER_TOLERANCE,
 ) -> Robot:
     """Assemble a :class:`Robot` from a model and its collision geometry (the cover as
     :func:`from_urdf` says)."""
@@ -302,7 +307,7 @@ def from_urdf(
     armature: float | Sequence[float] | None = None,
     cover_segments: Sequence[tuple[str, Sequence[float], Sequence[float], float]] | None = None,
     floating: bool = False,
-    cover_tolerance: float | None = None,
+    cover_tolerance: float | None = COVER_TOLERANCE,
 ) -> Robot:
     """Load a URDF as a :class:`Robot`, its root fixed to the world or floating.
 
@@ -325,9 +330,9 @@ def from_urdf(
             base's pose, a position and a unit quaternion, is the first 7 entries of ``q``, its
             twist the first 6 of ``qd`` (in the base frame), integrated on the Lie group
             (``pin.integrate``); no torque acts on them (:attr:`Robot.actuated`).
-        cover_tolerance: Cover each link with balls fitted to its meshes, none reaching more
-            than this past the link's convex hull [m] (:func:`.cover.build_fitted_cover`).
-            ``None``: a capsule per link, spheres along it (``softprio check-robot`` says how loose).
+        cover_tolerance: How far the balls fitted to each link's meshes may reach past its convex
+            hull [m] (:func:`.cover.build_fitted_cover`); ``None``: a capsule per link, spheres
+            along it (``check-robot --capsules``). Unread with ``cover_segments``.
 
     Raises:
         FileNotFoundError: If the URDF does not exist.
@@ -338,6 +343,7 @@ def from_urdf(
     model, geometry_model = _read_urdf(path, dirs, locked_joints, floating)
     if cover_segments is not None:
         geometry_model = skeleton_geometry(model, cover_segments)
+        cover_tolerance = None  # the hand-written capsules are the cover
     if armature is not None:
         model.armature[:] = _armature(armature, model.nv)
     if cover_tolerance is not None and not cover_tolerance > 0.0:
@@ -353,9 +359,10 @@ def from_urdf(
     return robot
 
 
-def with_fitted_cover(robot: Robot, tolerance: float) -> Robot:
+def with_fitted_cover(robot: Robot, tolerance: float | None) -> Robot:
     """``robot`` loaded again from its URDF with the same options, its links covered by balls
-    fitted to their meshes (``from_urdf(..., cover_tolerance=tolerance)``).
+    fitted to their meshes (``from_urdf(..., cover_tolerance=tolerance)``); ``tolerance=None``:
+    by a capsule per link and spheres along it instead (:func:`with_capsule_cover`).
 
     Raises:
         ConfigurationError: For a robot covered by hand-written capsules (``cover_segments``).
@@ -368,6 +375,17 @@ def with_fitted_cover(robot: Robot, tolerance: float) -> Robot:
         robot.urdf, name=robot.name, package_dirs=robot.package_dirs, locked_joints=robot.locked_joints,
         floating=robot.floating, armature=np.asarray(robot.model.armature).tolist(), cover_tolerance=tolerance,
     )  # fmt: skip
+
+
+def with_capsule_cover(robot: Robot) -> Robot:
+    """``robot`` loaded again from its URDF with the same options, each link covered by one
+    capsule around its collision geometry and spheres along it (the cover before the fitted one:
+    cheaper, looser by centimetres).
+
+    Raises:
+        ConfigurationError: For a robot covered by hand-written capsules (``cover_segments``).
+    """
+    return with_fitted_cover(robot, None)
 
 
 def _remember(robot: Robot, path: Path, cover_segments: Any, options: dict[str, Any]) -> None:
