@@ -380,12 +380,9 @@ def with_fitted_cover(robot: Robot, tolerance: float | None) -> Robot:
 def with_capsule_cover(robot: Robot) -> Robot:
     """``robot`` loaded again from its URDF with the same options, each link covered by one
     capsule around its collision geometry and spheres along it (the cover before the fitted one:
-    cheaper, looser by centimetres).
-
-    Raises:
-        ConfigurationError: For a robot covered by hand-written capsules (``cover_segments``).
-    """
-    return with_fitted_cover(robot, None)
+    cheaper, looser by centimetres); a robot covered by hand-written capsules (``cover_segments``)
+    as it is."""
+    return robot if robot.cover_segments is not None else with_fitted_cover(robot, None)
 
 
 def _remember(robot: Robot, path: Path, cover_segments: Any, options: dict[str, Any]) -> None:
