@@ -90,9 +90,13 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     for task, err in zip(scenario.tasks, final):
         table.add_row(f"final error, {task.name}", f"{err:.4f}")
     units = {"collision": "m", "joint-limit": "rad", "torque-limit": "N.m", "velocity-limit": "rad/s"}
+    from .sphere_groups import EXACT_BELOW
+
+    grouped = len(engine.limits.groups) > 0  # a fitted cover: margins from 5 cm up are bounds
     for name, value in result.margins.items():
         enforced = "" if name in scenario.constraints else " (not enforced)"
-        table.add_row(escape(f"worst margin, {name} [{units[name]}]{enforced}"), f"{value:.4f}")
+        bound = ">= " if name == "collision" and grouped and value >= EXACT_BELOW else ""
+        table.add_row(escape(f"worst margin, {name} [{units[name]}]{enforced}"), f"{bound}{value:.4f}")
     new_console().print(table)
     if args.out:
         Path(args.out).parent.mkdir(parents=True, exist_ok=True)
