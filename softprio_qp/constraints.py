@@ -20,7 +20,7 @@ from .errors import UnknownNameError
 from .forms import is_symbolic
 from .obstacles import HalfSpace, Obstacle
 from .robots import Robot
-from .sphere_groups import EXACT_BELOW, SymbolicGroups, group_spheres
+from .sphere_groups import SymbolicGroups, group_spheres, numeric_rule
 from .symbolic_qp import SymbolicQP
 
 #: Constraints a scenario may enforce; each has a per-rollout worst margin (>= 0 satisfied).
@@ -225,15 +225,12 @@ class Limits:
         ball is near in some state are measured one by one."""
         balls = np.einsum("...gij,gj->...gi", placements[..., self._group_slot, :3, :], self._group_center_h)
         ball = self._nearest(balls, times, ~self.groups.checks) - self.groups.radius  # (..., g)
-        near = ball < EXACT_BELOW
-        group = np.maximum(self._group_of, 0)
-        clear = ball[..., group]  # the ungrouped are all measured below
-        needed = (self._group_of < 0) | near.reshape(-1, len(self.groups)).any(axis=0)[group]
-        need = np.flatnonzero(needed)
-        own = self._nearest(self._centres_of(placements, need), times, self.exempt[need]) - self.sphere_radius[need]
-        stands_in = (self._group_of[need] >= 0) & ~near[..., group[need]]
-        clear[..., need] = np.where(stands_in, clear[..., need], own)
-        return cast("np.ndarray", clear)
+
+        def measure(need: np.ndarray) -> np.ndarray:
+            centres = self._centres_of(placements, need)
+            return cast("np.ndarray", self._nearest(centres, times, self.exempt[need]) - self.sphere_radius[need])
+
+        return numeric_rule(ball, self._group_of, measure)
 
     def _centres_of(self, placements: np.ndarray, spheres: np.ndarray) -> np.ndarray:
         """World centres (..., k, 3) of the cover spheres ``spheres`` (k,)."""

@@ -129,6 +129,22 @@ def group_spheres(
     )
 
 
+def numeric_rule(ball: np.ndarray, group_of: np.ndarray, measure: Callable[[np.ndarray], np.ndarray]) -> np.ndarray:
+    """The rule, numeric: every sphere's margin (..., s) from the groups' ball margins ``ball``
+    (..., g), each sphere's group ``group_of`` (s,; -1 for none) and ``measure(spheres)``, the own
+    margins (..., k) of the spheres asked for — only the ungrouped ones and the members of a group
+    near in some state."""
+    near: np.ndarray = np.asarray(ball < EXACT_BELOW)
+    group = np.maximum(group_of, 0)
+    clear = ball[..., group]  # the ungrouped are all measured below
+    near_somewhere = np.asarray(near.reshape(-1, ball.shape[-1]).any(axis=0))
+    need = np.flatnonzero((group_of < 0) | near_somewhere[group])
+    own = measure(need)
+    stands_in = (group_of[need] >= 0) & ~near[..., group[need]]
+    clear[..., need] = np.where(stands_in, clear[..., need], own)
+    return clear
+
+
 def group_rule(ball: Any, members: Any) -> Any:
     """The rule for one group, inline (SX; both branches computed): ``[least margin; sum of
     squared violations]``, the members' ``members`` (2,) when the ball's margin ``ball`` is below
@@ -218,7 +234,7 @@ class SymbolicGroups:
             return cast("ca.SX", ca.horzcat(*columns))
         if self.function is None:
             shapes = [v.shape for v in inputs]
-            self.function = groups_function("softprio_cover_groups", shapes, self.balls, self.mapped_members, self.slot)
+            self.function = groups_function("softprio_cover_groups", shapes, self.balls, self.members, self.slot)
         return cast("ca.SX", recorder.call(self.function, None, inputs)[0])
 
     def _split(self, params: Any) -> list[Any]:
@@ -238,22 +254,10 @@ class SymbolicGroups:
 
     def members(self, g: int, placement: Any, params: Any, t: Any) -> Any:
         """Group ``g``'s members' ``[least margin; sum of squared violations]`` (2,) from its
-        joint's placement (3, 4)."""
-        rotation, origin = placement[:, :3], placement[:, 3]
-        per_obstacle = self._split(params)
-        kept = np.flatnonzero(self.groups.checks[g]).tolist()
-        margins = []
-        for s in self.groups.members[g]:
-            centre = origin + rotation @ ca.DM(self.sphere_center[s])
-            margins.append(self.nearest(centre, kept, per_obstacle, t) - float(self.sphere_radius[s]))
-        values = ca.vertcat(*margins)
-        return ca.vertcat(ca.mmin(values), self.penalty(values))
-
-    def mapped_members(self, g: int, placement: ca.MX, params: ca.MX, t: ca.MX) -> ca.MX:
-        """:meth:`members` for the generated code: one sphere's margin written once per set of
-        obstacles and mapped over the group's table of centres and radii (padded to
-        :data:`LEAF` with balls of radius -1 km, whose margins are neither least nor violated),
-        so the C holds a loop and a table instead of every sphere unrolled."""
+        joint's placement (3, 4), the obstacles' parameters and the time (SX or MX): one sphere's
+        margin written once per set of obstacles and mapped over the group's table of centres and
+        radii (padded to :data:`LEAF` with balls of radius -1 km, whose margins are neither least
+        nor violated), so the C holds a loop and a table instead of every sphere unrolled."""
         kept = tuple(np.flatnonzero(self.groups.checks[g]).tolist())
         members = self.groups.members[g]
         pad = LEAF - len(members)

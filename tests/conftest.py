@@ -28,6 +28,15 @@ def jaco() -> robots.Robot:
 
 
 @pytest.fixture(scope="session")
+def fitted_ur5() -> robots.Robot:
+    """A UR5 loaded from its URDF under its own name, its cover fitted at 9 mm (the fit cached on disk)."""
+    return robots.from_urdf(
+        robots.example_robot_urdf("ur_description/urdf/ur5_robot.urdf"), name="ur5-fitted",
+        package_dirs=[robots.example_robot_data_dir()], armature=0.05, cover_tolerance=0.009,
+    )  # fmt: skip
+
+
+@pytest.fixture(scope="session")
 def jaco_wall() -> scenarios.Scenario:
     return scenarios.make("jaco-wall")
 

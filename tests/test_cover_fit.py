@@ -16,14 +16,6 @@ TOLERANCE = 0.009  # [m] the fitted cover's stated excess over each link's hull
 UR5_READY = np.array([0.0, -np.pi / 2, 0.0, -np.pi / 2, 0.0, 0.0])  # upper arm up, its elbow housing on the base
 
 
-@pytest.fixture(scope="module")
-def fitted_ur5() -> sp.Robot:
-    return sp.from_urdf(
-        example_robot_urdf("ur_description/urdf/ur5_robot.urdf"), name="ur5-fitted",
-        package_dirs=[example_robot_data_dir()], armature=0.05, cover_tolerance=TOLERANCE,
-    )  # fmt: skip
-
-
 def _world_spheres(robot: sp.Robot, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     data = robot.model.createData()
     pin.forwardKinematics(robot.model, data, q)

@@ -17,18 +17,7 @@ from softprio_qp.compiled.rollout import CasadiRollout
 from softprio_qp.constraints import Limits, squared_violation
 from softprio_qp.obstacles import Box, HalfSpace, MovingSphere
 from softprio_qp.problem import Problem
-from softprio_qp.robots import example_robot_data_dir, example_robot_urdf
 from softprio_qp.sphere_groups import EXACT_BELOW, GROUP_FROM, bounding_ball, group_spheres
-
-TOLERANCE = 0.009  # the fitted cover of tests/test_cover_fit.py (the fit is cached on disk)
-
-
-@pytest.fixture(scope="module")
-def fitted_ur5() -> sp.Robot:
-    return sp.from_urdf(
-        example_robot_urdf("ur_description/urdf/ur5_robot.urdf"), name="ur5-fitted",
-        package_dirs=[example_robot_data_dir()], armature=0.05, cover_tolerance=TOLERANCE,
-    )  # fmt: skip
 
 
 def test_a_group_ball_holds_its_members_and_bounds_their_margins():
