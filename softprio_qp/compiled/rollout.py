@@ -166,7 +166,7 @@ class CasadiRollout(ControlGraph):
         obstacle_params = [self.part(p, b) for b in self.obstacle_parts]
         # state k: distance term and margins (held, so a QP step computes them before its QP)
         ee = skin.frame_position(self.scenario.end_effector_id)
-        groups = SymbolicQP()  # the cover's sphere groups, each a call whose far branch is skipped
+        groups = SymbolicQP()  # the cover's sphere groups: one call, whose far groups' members are skipped
         self._account_state(acc, skin, d[1], k, self.part(p, self.fitness_part), obstacle_params, groups)
         # control: priorities, task rows, controller
         u, qp = self.symbolic_control(skin, d, pi, p)
