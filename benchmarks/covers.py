@@ -2,7 +2,8 @@
 
 Per shipped robot (``--robots``): its capsule cover's spheres and largest excess over a link's
 hull, and the same for balls fitted at 9 mm with the fit's time (an empty cache). For each arm
-of :data:`MISSIONS`: the spheres of each cover, how far each reaches past
+of :data:`MISSIONS` (the iCub's icub-table: 12 self-collision link pairs besides the table):
+the spheres of each cover, how far each reaches past
 its links (the largest excess over a link's hull), and on a mission of that arm one episode's
 wall time with either cover, numeric (Pinocchio) and compiled (one thread), medians over
 repeats; the compiled library's build time too (an empty cache per cover). The missions are
@@ -10,6 +11,7 @@ the shipped ones with only their robot's cover changed.
 
     python benchmarks/covers.py --json benchmarks/covers.json
     python benchmarks/covers.py --robots --json benchmarks/covers_robots.json
+    python benchmarks/covers.py --only icub --repeats 5
 """
 
 from __future__ import annotations
@@ -29,7 +31,7 @@ from softprio_qp.compiled.rollout import CasadiRollout
 from softprio_qp.cover_check import cover_excess
 from softprio_qp.problem import Problem
 
-MISSIONS = {"jaco": "jaco-wall", "ur5": "ur5-via", "panda": "panda-shelf"}
+MISSIONS = {"jaco": "jaco-wall", "ur5": "ur5-via", "panda": "panda-shelf", "icub": "icub-table"}
 TOLERANCE = robots.COVER_TOLERANCE  # [m]
 
 
@@ -67,18 +69,24 @@ def row(name: str, repeats: int) -> dict[str, object]:
     return out
 
 
-#: The shipped robots whose covers are built from their URDF's meshes (the iCub's is hand-written).
-MESH_COVERED = ["jaco", "panda", "ur5", "iiwa", "kuka_lwr", "icub-standing", "talos"]
+#: The shipped robots (all covered from their URDF's meshes).
+MESH_COVERED = ["jaco", "panda", "ur5", "iiwa", "kuka_lwr", "icub", "icub-standing", "talos"]
 
 
-def robot_rows() -> list[dict[str, object]]:
+def robot_rows(names: list[str]) -> list[dict[str, object]]:
     """Per shipped robot: the capsule cover and the fitted one, spheres and largest excess."""
     import os
     from unittest import mock
 
+    from softprio_qp.robots import cover_fit
+
     rows = []
-    with tempfile.TemporaryDirectory() as cache, mock.patch.dict(os.environ, {"SOFTPRIO_CACHE": cache}):
-        for name in MESH_COVERED:
+    with (
+        tempfile.TemporaryDirectory() as cache,
+        mock.patch.dict(os.environ, {"SOFTPRIO_CACHE": cache}),
+        mock.patch.object(cover_fit, "SHIPPED_FITS", Path(cache) / "none"),  # fitted, not read
+    ):
+        for name in names:
             capsule = robots.with_capsule_cover(robots.load(name))
             start = time.perf_counter()
             tight = robots.with_fitted_cover(capsule, TOLERANCE)  # an empty cache: fitted, not the shipped fit
@@ -102,14 +110,20 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=7)
     parser.add_argument("--robots", action="store_true", help="the covers of every shipped robot instead")
+    parser.add_argument(
+        "--only",
+        nargs="+",
+        choices=MESH_COVERED,
+        help="these robots only (an existing --json file keeps the others' rows)",
+    )
     parser.add_argument("--json", type=Path)
     args = parser.parse_args()
     if args.robots:
-        table = robot_rows()
+        table = robot_rows(args.only or MESH_COVERED)
         if args.json:
-            args.json.write_text(json.dumps({"tolerance_m": TOLERANCE, "rows": table}, indent=2) + "\n")
+            _write(args.json, table)
         return
-    rows = [row(name, args.repeats) for name in MISSIONS]
+    rows = [row(name, args.repeats) for name in args.only or MISSIONS if name in MISSIONS]
     for r in rows:
         c, f = r["capsule"], r["fitted"]
         print(
@@ -120,7 +134,15 @@ def main() -> None:
             f"{f['compiled_build_s']:.0f} s"
         )
     if args.json:
-        args.json.write_text(json.dumps({"tolerance_m": TOLERANCE, "rows": rows}, indent=2) + "\n")
+        _write(args.json, rows)
+
+
+def _write(path: Path, rows: list[dict[str, object]]) -> None:
+    """Write ``rows`` to ``path``, keeping the rows of other robots an existing file holds."""
+    if path.exists():
+        done = {r["robot"] for r in rows}
+        rows = [r for r in json.loads(path.read_text())["rows"] if r["robot"] not in done] + rows
+    path.write_text(json.dumps({"tolerance_m": TOLERANCE, "rows": rows}, indent=2) + "\n")
 
 
 if __name__ == "__main__":

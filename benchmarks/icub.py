@@ -46,13 +46,12 @@ TORSO = ("torso_pitch", "torso_roll", "torso_yaw")
 
 
 def icub_variant(locked: tuple[str, ...]) -> robots.Robot:
-    """The iCub with more joints locked; cover segments on locked joints are dropped."""
-    segments = [s for s in robots._icub_segments() if s[0] not in locked]
+    """The iCub with more joints locked (links fixed to the world are not covered)."""
     return from_urdf(
         example_robot_urdf("icub_description/robots/icub.urdf"), name=f"icub-{20 - len(locked)}",
         package_dirs=[example_robot_data_dir()], locked_joints=ICUB_LEG_JOINTS + locked,
         armature=[a for a, n in zip(robots.ICUB_ARMATURE, robots.load("icub").joint_names) if n not in locked],
-        cover_segments=segments,
+        sphere_spacing=0.03,
     )  # fmt: skip
 
 

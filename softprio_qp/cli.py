@@ -92,7 +92,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     units = {"collision": "m", "joint-limit": "rad", "torque-limit": "N.m", "velocity-limit": "rad/s"}
     from .sphere_groups import EXACT_BELOW
 
-    grouped = len(engine.limits.groups) > 0  # a fitted cover: margins from 5 cm up are bounds
+    grouped = engine.limits.grouped  # a fitted cover: margins from 5 cm up are bounds
     for name, value in result.margins.items():
         enforced = "" if name in scenario.constraints else " (not enforced)"
         bound = ">= " if name == "collision" and grouped and value >= EXACT_BELOW else ""

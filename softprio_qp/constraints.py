@@ -20,7 +20,7 @@ from .errors import UnknownNameError
 from .forms import is_symbolic
 from .obstacles import HalfSpace, Obstacle
 from .robots import Robot
-from .sphere_groups import SymbolicGroups, group_spheres, numeric_rule
+from .sphere_groups import SymbolicGroups, SymbolicPairs, group_pairs, group_spheres, numeric_rule
 from .symbolic_qp import SymbolicQP
 
 #: Constraints a scenario may enforce; each has a per-rollout worst margin (>= 0 satisfied).
@@ -64,8 +64,13 @@ def squared_violation(margins: Any) -> Any:
     satisfied), or of a symbolic column."""
     if is_symbolic(margins):
         return ca.sumsqr(ca.fmin(margins, 0))
-    below = np.minimum(np.where(np.isfinite(margins), margins, 0.0), 0.0)
-    return np.einsum("ij,ij->i", below, below)
+    below = np.minimum(margins, 0.0)
+    total = np.einsum("ij,ij->i", below, below)
+    odd = ~np.isfinite(total)  # a row with a -inf or NaN margin: those count as satisfied
+    if odd.any():
+        rows = np.minimum(np.where(np.isfinite(margins[odd]), margins[odd], 0.0), 0.0)
+        total[odd] = np.einsum("ij,ij->i", rows, rows)
+    return total
 
 
 def worst(margins: Any) -> Any:
@@ -112,20 +117,21 @@ class Limits:
         self._sphere_center_h = np.hstack([cover.sphere_center, np.ones((len(cover.sphere_center), 1))])
         self.sphere_radius = np.asarray(cover.sphere_radius, dtype=float)
         links = [c.link for c in cover.capsules]
-        pair_a: list[int] = []
-        pair_b: list[int] = []
+        pair_a: list[np.ndarray] = []
+        pair_b: list[np.ndarray] = []
+        link_pairs: list[tuple[np.ndarray, np.ndarray, int]] = []
         for a, b in self_collision:
             for name in (a, b):
                 if name not in links:
                     raise UnknownNameError("covered link", name, links)
             spheres_a = np.flatnonzero(np.asarray(cover.sphere_link) == links.index(a))
             spheres_b = np.flatnonzero(np.asarray(cover.sphere_link) == links.index(b))
-            for i in spheres_a:
-                for j in spheres_b:
-                    pair_a.append(int(i))
-                    pair_b.append(int(j))
+            link_pairs.append((spheres_a, spheres_b, sum(len(v) for v in pair_a)))
+            pair_a.append(np.repeat(spheres_a, len(spheres_b)))  # spheres_a's major
+            pair_b.append(np.tile(spheres_b, len(spheres_a)))
         #: Sphere indices of the self-collision pairs, (p,) each.
-        self.pair_a, self.pair_b = np.asarray(pair_a, dtype=int), np.asarray(pair_b, dtype=int)
+        self.pair_a = np.concatenate(pair_a).astype(int) if pair_a else np.zeros(0, dtype=int)
+        self.pair_b = np.concatenate(pair_b).astype(int) if pair_b else np.zeros(0, dtype=int)
         self.self_collision = [tuple(p) for p in self_collision]
         #: ``exempt[s, k]``: sphere ``s`` is not checked against obstacle ``k`` (its clearance to it
         #: does not depend on the configuration), (s, n_obstacles).
@@ -144,6 +150,26 @@ class Limits:
             self._symbolic_nearest,
             squared_violation,
         )
+        #: The self-collision pairs of a fitted link, grouped by the groups of the two links'
+        #: spheres (a unit of two balls far apart stands for its member pairs).
+        self.pair_groups = group_pairs(link_pairs, cover.sphere_joint, cover.sphere_center, self.sphere_radius)
+        self._pair_slot = np.searchsorted(self.cover_joints, self.pair_groups.joint)
+        self._pair_center_h = np.concatenate([self.pair_groups.centre, np.ones((len(self.pair_groups), 2, 1))], axis=2)
+        self._pair_group_of = self.pair_groups.group_of(len(self.pair_a))
+        self._symbolic_pairs = SymbolicPairs(
+            self.pair_groups, cover.sphere_center, self.sphere_radius, squared_violation
+        )
+
+    @property
+    def grouped(self) -> bool:
+        """Whether some margins are grouped (:mod:`~softprio_qp.sphere_groups`): a worst collision
+        margin of :data:`~softprio_qp.sphere_groups.EXACT_BELOW` or more is then a lower bound."""
+        return len(self.groups) + len(self.pair_groups) > 0
+
+    @property
+    def group_joints(self) -> list[int]:
+        """The joints the groups' balls move with."""
+        return [int(j) for j in np.unique(np.concatenate([self.groups.joint, self.pair_groups.joint.ravel()]))]
 
     @property
     def checks_collision(self) -> bool:
@@ -215,10 +241,30 @@ class Limits:
             clear = self._nearest(centres, times, self.exempt) - self.sphere_radius
         if not len(self.pair_a):
             return clear
+        if len(self.pair_groups):
+            return np.concatenate([clear, self._grouped_pairs(placements)], axis=-1)
         centres = self.sphere_centres(placements) if centres is None else centres
-        gap = np.linalg.norm(centres[..., self.pair_a, :] - centres[..., self.pair_b, :], axis=-1)
-        own = gap - self.sphere_radius[self.pair_a] - self.sphere_radius[self.pair_b]
+        every = np.arange(len(self.pair_a))
+        own = self._pair_clearances(centres[..., self.pair_a, :], centres[..., self.pair_b, :], every)
         return np.concatenate([clear, own], axis=-1)
+
+    def _pair_clearances(self, centres_a: np.ndarray, centres_b: np.ndarray, pairs: np.ndarray) -> np.ndarray:
+        """The clearances (..., k) of the self-collision pairs ``pairs`` (k,) from the world
+        centres of their first and of their second spheres (..., k, 3)."""
+        radii = self.sphere_radius[self.pair_a[pairs]] + self.sphere_radius[self.pair_b[pairs]]
+        return cast("np.ndarray", np.linalg.norm(centres_a - centres_b, axis=-1) - radii)
+
+    def _grouped_pairs(self, placements: np.ndarray) -> np.ndarray:
+        """The self-collision pairs' clearances (..., p) by the groups' rule."""
+        units = placements[..., self._pair_slot, :3, :]  # (..., u, 2, 3, 4)
+        balls = np.einsum("...uvij,uvj->...uvi", units, self._pair_center_h)
+        unit = np.linalg.norm(balls[..., 0, :] - balls[..., 1, :], axis=-1) - self.pair_groups.radius.sum(axis=1)
+
+        def measure(need: np.ndarray) -> np.ndarray:
+            ends_a, ends_b = (self._centres_of(placements, side[need]) for side in (self.pair_a, self.pair_b))
+            return self._pair_clearances(ends_a, ends_b, need)
+
+        return numeric_rule(unit, self._pair_group_of, measure)
 
     def _grouped_clearances(self, placements: np.ndarray, times: Any) -> np.ndarray:
         """The spheres' margins (..., s) by the groups' rule: only the members of a group whose
@@ -261,9 +307,10 @@ class Limits:
         placed at time ``t`` [s].
 
         Returns:
-            ``(margins, groups)``: the margins of the ungrouped cover spheres and of the
-            self-collision pairs [m], and per group of spheres ``[least margin; sum of squared
-            violations]`` (2, g). With a ``recorder``, the groups are one call recorded on it
+            ``(margins, groups)``: the margins of the ungrouped cover spheres and self-collision
+            pairs [m], and per group of spheres, then per unit of grouped pairs, ``[least
+            margin; sum of squared violations]`` (2, g + u). With a ``recorder``, the groups and
+            the units are a call each recorded on it
             (:func:`~softprio_qp.sphere_groups.groups_function`: a far group's members are
             skipped in the generated code); without, the same rule inline.
         """
@@ -276,10 +323,15 @@ class Limits:
             kept = [k for k in range(len(self.obstacles)) if not self.exempt[s, k]]
             distance = self._symbolic_nearest(centre, kept, obstacle_params, t)
             clear.append(ca.SX(BIG) if distance is None else distance - float(self.sphere_radius[s]))
-        for a, b in zip(self.pair_a, self.pair_b):
+        paired = set(self.pair_groups.grouped.tolist())
+        for k, (a, b) in enumerate(zip(self.pair_a, self.pair_b)):
+            if k in paired:
+                continue
             gap = ca.norm_2(centres[a] - centres[b])
             clear.append(gap - float(self.sphere_radius[a] + self.sphere_radius[b]))
-        return ca.vertcat(*clear), self._symbolic_groups.margins(placements, obstacle_params, t, recorder)
+        groups = self._symbolic_groups.obstacle_margins(placements, obstacle_params, t, recorder)
+        pairs = self._symbolic_pairs.margins(placements, [], recorder)
+        return ca.vertcat(*clear), ca.horzcat(groups, pairs)
 
     def _symbolic_centre(self, placements: list[tuple[ca.SX, ca.SX]], s: int) -> ca.SX:
         """The world centre of cover sphere ``s``."""

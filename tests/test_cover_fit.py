@@ -148,8 +148,6 @@ def test_check_robot_prints_the_table_and_refuses_bad_input(capsys):
     assert main(["check-robot", "no-such-robot"]) == 2
     assert "jaco" in capsys.readouterr().err
     assert main(["check-robot", "ur5", "--samples", "-1"]) == 2
-    assert main(["check-robot", "icub", "--cover-tolerance", "0.01"]) == 2
-    assert "cover_segments" in capsys.readouterr().err
 
 
 def test_a_mirrored_mesh_is_covered_where_it_is():
@@ -298,6 +296,6 @@ def test_the_shipped_robots_read_their_shipped_fits(tmp_path, monkeypatch):
     monkeypatch.setattr(cover_fit, "fit_link", refit)
     for name in sp.robots.names():
         robot = REGISTRY.make(name)  # built afresh, not the process's shared one
-        within_1_cm = max(r.excess for r in cover_excess(robot)) < 0.01  # every link
-        assert robot.cover_segments is not None or within_1_cm, name
+        assert robot.cover_segments is None, name  # every shipped robot is covered from its meshes
+        assert max(r.excess for r in cover_excess(robot)) < 0.01, name  # every link within 1 cm
     assert not list(tmp_path.rglob("*.npz"))

@@ -1,4 +1,4 @@
-"""The humanoid's parts: gaze and joint-subset tasks, self-collision, the skeleton cover, the
+"""The humanoid's parts: gaze and joint-subset tasks, self-collision, a skeleton cover, the
 two-point fitness, and the icub-table mission on both backends."""
 
 from __future__ import annotations
@@ -10,7 +10,7 @@ from softprio_qp import learn, plots, robots, scenarios
 from softprio_qp.compiled.rollout import CasadiRollout, compiler
 from softprio_qp.constraints import Limits
 from softprio_qp.controllers import for_scenario
-from softprio_qp.errors import ShapeError, UnknownNameError
+from softprio_qp.errors import ConfigurationError, ShapeError, UnknownNameError
 from softprio_qp.fitness import ReachingFitness
 from softprio_qp.kinematics import Kinematics
 from softprio_qp.problem import Problem
@@ -40,15 +40,21 @@ def test_the_icub_is_the_20_joint_upper_body(icub):
     assert np.all(icub.model.armature > 0)
 
 
-def test_the_skeleton_cover_lies_along_the_links(icub, rng):
-    # each arm capsule's segment runs between the joint origins it was built from, at any posture
+def test_a_skeleton_cover_lies_where_its_segments_say(rng):
+    # from_urdf(..., cover_segments=...): capsules on the kinematic chain instead of the meshes;
+    # the forearms' segments run from the elbow's joint to the wrist's (0.137 m along y)
+    segments = [
+        (f"{side}_wrist_prosup", (0.0, 0.0, 0.0), (0.0, s * 0.137, 0.0), 0.03) for side, s in (("l", 1.0), ("r", -1.0))
+    ]
+    icub = robots.from_urdf(
+        robots.example_robot_urdf("icub_description/robots/icub.urdf"), name="icub-skeleton",
+        package_dirs=[robots.example_robot_data_dir()], locked_joints=robots.ICUB_LEG_JOINTS, cover_segments=segments,
+    )  # fmt: skip
+    assert [c.link for c in icub.cover.capsules] == ["l_forearm", "r_forearm"]
     kin = Kinematics(icub)
     q, _ = random_state(icub, rng)
     kin.update(q, np.zeros(20))
-    cover = icub.cover
-    for side in ("l", "r"):
-        i = [c.link for c in cover.capsules].index(f"{side}_forearm")
-        cap = cover.capsules[i]
+    for cap, side in zip(icub.cover.capsules, ("l", "r")):
         placement = kin.data.oMi[cap.joint_id]
         ends = sorted([placement.act(cap.a), placement.act(cap.b)], key=lambda p: float(np.linalg.norm(p)))
         elbow = kin.frame_position(icub.frame_id(f"{side}_forearm"))
@@ -56,6 +62,11 @@ def test_the_skeleton_cover_lies_along_the_links(icub, rng):
         assert min(np.linalg.norm(e - elbow) for e in ends) < 0.02
         assert min(np.linalg.norm(e - wrist) for e in ends) < 0.02
         assert cap.radius == pytest.approx(0.03)
+    with pytest.raises(
+        ConfigurationError, match="hand-written capsules \\(cover_segments\\): --cover-tolerance fits none"
+    ):
+        robots.with_fitted_cover(icub, 0.01)
+    assert robots.with_capsule_cover(icub) is icub
 
 
 def test_gaze_rows_against_finite_differences(icub, rng):
@@ -108,7 +119,11 @@ def test_a_joint_task_selects_its_joints(icub, rng):
 
 
 def test_self_collision_clearance_is_the_sphere_gap(icub, rng):
+    # the capsule cover: few enough pairs that none is grouped (the fitted cover's grouped pairs:
+    # tests/test_sphere_groups.py)
+    icub = robots.with_capsule_cover(icub)
     limits = Limits(icub, (), [("l_hand", "r_hand")])
+    assert len(limits.pair_groups) == 0
     cover = icub.cover
     links = [c.link for c in cover.capsules]
     left = np.flatnonzero(cover.sphere_link == links.index("l_hand"))
@@ -132,18 +147,28 @@ def test_self_collision_clearance_is_the_sphere_gap(icub, rng):
         Limits(icub, (), [("l_foot", "r_hand")])
 
 
-def test_hands_that_meet_collide_with_a_message_naming_both(mission):
-    # both hands driven to the same point: the self-collision pair stops the episode
+def test_hands_that_meet_collide_with_a_message_naming_both(mission, tmp_path):
+    # the hands driven across each other (the right one to the left of the left one's goal):
+    # the self-collision pair stops the episode (at t = 3.00 s)
     tasks = it.icub_tasks(mission.robot, 2)
-    tasks[0].target = tasks[1].target = np.array([-0.2, 0.0, 0.15])
+    tasks[0].target, tasks[1].target = np.array([-0.2, -0.03, 0.15]), np.array([-0.2, 0.03, 0.15])
     bumping = scenarios.Scenario(
         "hands-meet", mission.robot, tasks, mission.q0, ReachingFitness(np.zeros(3), 800.0, 1e6),
-        "r_hand", horizon=3.0, self_collision=[("l_hand", "r_hand")], n_basis=2, constraints=("collision",),
+        "r_hand", horizon=4.0, self_collision=[("l_hand", "r_hand")], n_basis=2, constraints=("collision",),
         controller_options={"uf": {"metric": "resolved-acceleration", "lam": 1000.0, "bias": "once"}},
     )  # fmt: skip
-    result = RolloutEngine(Problem.of(bumping, for_scenario(bumping, "uf"))).run(np.full(4, 4.0))
+    problem = Problem.of(bumping, for_scenario(bumping, "uf"))
+    result = RolloutEngine(problem).run(np.full(4, 4.0))
     assert result.reason == "collision"
     assert "the covers of l_hand and r_hand overlap by" in result.message
+    if compiler() is not None:  # the compiled step finds it too, through the grouped sphere pairs
+        assert len(Limits(bumping.robot, (), bumping.self_collision).pair_groups) > 10
+        whole = Problem.of(bumping, for_scenario(bumping, "uf"), stop_on_violation=False)
+        reference = RolloutEngine(whole).run(np.full(4, 4.0))
+        [compiled] = CasadiRollout(whole, cache=tmp_path).evaluate([np.full(4, 4.0)])
+        assert compiled.reason == reference.reason == "collision"
+        assert compiled.margins["collision"] == pytest.approx(reference.margins["collision"], abs=1e-9)
+        assert compiled.violations["collision"] == pytest.approx(reference.violations["collision"], rel=1e-6)
 
 
 def test_a_two_point_fitness_sums_both_distances(mission):
@@ -177,7 +202,7 @@ def test_icub_table_learns_past_its_manual_profile_and_can_be_looked_at(mission,
     result = learn(mission, "uf", generations=12, seed=0, keep=Keep(out=tmp_path / "run"))
     assert result.backend == "casadi" and result.feasible
     assert result.fitness > result.manual_fitness + 0.005
-    # its figures (a two-handed goal), its pybullet replay (the legs locked, the skeleton cover as
+    # its figures (a two-handed goal), its pybullet replay (the legs locked, the meshes as
     # pybullet's collision shapes) and its HTML page
     written = plots.write_plots(tmp_path / "run")
     assert {p.name for p in written} >= {"summary.png", "end_effector_path.png"}

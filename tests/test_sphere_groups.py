@@ -17,7 +17,8 @@ from softprio_qp.compiled.rollout import CasadiRollout
 from softprio_qp.constraints import Limits, squared_violation
 from softprio_qp.obstacles import Box, HalfSpace, MovingSphere
 from softprio_qp.problem import Problem
-from softprio_qp.sphere_groups import EXACT_BELOW, GROUP_FROM, bounding_ball, group_spheres
+from softprio_qp.scenarios.icub_table import SELF_COLLISION
+from softprio_qp.sphere_groups import EXACT_BELOW, GROUP_FROM, LEAF, bounding_ball, group_pairs, group_spheres
 
 
 def test_a_group_ball_holds_its_members_and_bounds_their_margins():
@@ -48,7 +49,6 @@ def test_capsule_covers_are_not_grouped_and_fitted_ones_are():
         groups = Limits(robot, floor).groups
         members = np.concatenate(groups.members)
         assert len(groups) > 20 and len(members) == len(set(members.tolist()))  # each sphere in one group
-    assert len(Limits(sp.robots.load("icub"), floor).groups) == 0  # its hand-written capsules
     assert group_spheres(np.zeros(30, int), np.zeros((30, 3)), np.ones(30), np.zeros((30, 0), bool)).members == ()
 
 
@@ -120,6 +120,93 @@ def test_the_symbolic_rule_inline_and_as_a_call_equals_the_numeric(fitted_ur5):
             squared_violation(numeric[None])[0], rel=1e-12, abs=1e-15
         )
         near += int(np.sum(inline_v[1]) > 0 or inline_v[0].min() < EXACT_BELOW)
+    assert near >= 5
+
+
+@pytest.fixture(scope="module")
+def icub_limits() -> Limits:
+    """The fitted iCub's limits with icub-table's 12 self-collision link pairs (15,026 sphere pairs)."""
+    return Limits(sp.robots.load("icub"), (), SELF_COLLISION)
+
+
+def _own_pair_clearances(limits: Limits, q: np.ndarray) -> np.ndarray:
+    """Every self-collision sphere pair's clearance, from Pinocchio's placements."""
+    robot = limits.robot
+    data = robot.model.createData()
+    pin.forwardKinematics(robot.model, data, q)
+    cover = robot.cover
+    centres = np.array([data.oMi[int(j)].act(c) for j, c in zip(cover.sphere_joint, cover.sphere_center)])
+    gaps = np.linalg.norm(centres[limits.pair_a] - centres[limits.pair_b], axis=1)
+    return gaps - cover.sphere_radius[limits.pair_a] - cover.sphere_radius[limits.pair_b]
+
+
+def test_sphere_pairs_are_grouped_by_units_that_hold_them(icub_limits):
+    limits = icub_limits
+    units = limits.pair_groups
+    assert len(limits.pair_a) > 10_000 and 100 < len(units) < 400
+    members = np.concatenate(units.members)
+    assert len(members) == len(set(members.tolist()))  # each pair in one unit
+    for g, (spheres_a, spheres_b) in enumerate(units.spheres):
+        assert len(spheres_a) <= LEAF and len(spheres_b) <= LEAF
+        assert set(zip(limits.pair_a[units.members[g]], limits.pair_b[units.members[g]])) == {
+            (int(a), int(b)) for a in spheres_a for b in spheres_b
+        }
+    # two capsule-sized links (at most GROUP_FROM sphere pairs) are not grouped
+    few = np.arange(4)
+    assert len(group_pairs([(few, few + 4, 0)], np.zeros(8, int), np.zeros((8, 3)), np.ones(8))) == 0
+
+
+def test_grouped_pair_clearances_are_exact_below_the_threshold_and_a_lower_bound_above(icub_limits):
+    limits, robot = icub_limits, icub_limits.robot
+    rng = np.random.default_rng(5)
+    cases = {"exact": 0, "bound": 0, "violated": 0}
+    for _ in range(300):
+        q = robot.configuration(rng.uniform(robot.lower, robot.upper))
+        data = robot.model.createData()
+        pin.forwardKinematics(robot.model, data, q)
+        placements = np.array([data.oMi[j].homogeneous for j in limits.cover_joints])
+        grouped = limits.clearances(placements)[len(limits.sphere_radius) :]
+        own = _own_pair_clearances(limits, q)
+        assert np.all(grouped <= own + 1e-12)
+        if own.min() < EXACT_BELOW:
+            assert grouped.min() == pytest.approx(own.min(), abs=1e-12)
+            cases["exact"] += 1
+        else:
+            assert EXACT_BELOW <= grouped.min() <= own.min() + 1e-12
+            cases["bound"] += 1
+        assert squared_violation(grouped[None])[0] == pytest.approx(
+            squared_violation(own[None])[0], rel=1e-12, abs=1e-15
+        )
+        cases["violated"] += own.min() < 0
+    assert min(cases.values()) >= 5, cases
+
+
+def test_the_symbolic_pair_rule_inline_and_as_a_call_equals_the_numeric(icub_limits):
+    limits, robot = icub_limits, icub_limits.robot
+    q_sym = ca.SX.sym("q", robot.nv)
+    sym = sp.symbolic.SymbolicKinematics(sp.symbolic.SymbolicRobot(robot), q_sym, ca.SX.zeros(robot.nv))
+    flat, inline = limits.symbolic_clearances(sym.placements, [], 0.0)
+    recorder = sp.symbolic_qp.SymbolicQP()
+    _, called = limits.symbolic_clearances(sym.placements, [], 0.0, recorder)
+    [event] = recorder.events  # no obstacle: the pairs' call only
+    f_inline = ca.Function("inline", [q_sym], [flat, inline])
+    f_call = ca.Function("call", [q_sym], event.inputs)
+    rng = np.random.default_rng(6)
+    near = 0
+    for _ in range(80):
+        angles = rng.uniform(robot.lower, robot.upper)
+        flat_v, inline_v = (np.asarray(v) for v in f_inline(angles))
+        called_v = np.asarray(event.function.call([f_call(angles)])[0])
+        np.testing.assert_allclose(called_v, inline_v, atol=1e-12)
+        data = robot.model.createData()
+        pin.forwardKinematics(robot.model, data, robot.configuration(angles))
+        placements = np.array([data.oMi[j].homogeneous for j in limits.cover_joints])
+        numeric = limits.clearances(placements)[len(limits.sphere_radius) :]
+        assert min(flat_v.min(initial=np.inf), inline_v[0].min()) == pytest.approx(numeric.min(), abs=1e-12)
+        assert np.sum(inline_v[1]) + np.sum(np.minimum(flat_v, 0.0) ** 2) == pytest.approx(
+            squared_violation(numeric[None])[0], rel=1e-12, abs=1e-15
+        )
+        near += int(inline_v[0].min() < EXACT_BELOW)
     assert near >= 5
 
 

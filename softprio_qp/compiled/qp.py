@@ -87,7 +87,7 @@ def _stage(name: str, known: list[ca.SX], known_mx: list[ca.MX], outputs: list[c
     generated code: passing a 112 x 48 matrix through a stage cost 5376 lines of C)."""
     same = [_known_index(o, known) for o in outputs]
     computed = [o for o, i in zip(outputs, same) if i is None]
-    values = iter(ca.Function(name, known, computed, {"cse": True})(*known_mx) if computed else [])
+    values = iter(ca.Function(name, known, computed, {"cse": True}).call(known_mx) if computed else [])
     return [known_mx[i] if i is not None else next(values) for i in same]
 
 

@@ -289,8 +289,8 @@ class CasadiRollout(ControlGraph):
             t = index * scenario.dt  # the state's time places the moving obstacles
             placements = self._cover_placements(skin)
             clearances, groups = limits.symbolic_clearances(placements, obstacle_params, t, recorder)
-            if clearances.numel():
-                clearances = skin.hold("clearance", clearances)
+            if clearances.numel():  # held in terms of the state, not of the held placements
+                clearances = skin.hold("clearance", skin.substitute([clearances])[0])
             self._fold(acc, "collision", clearances, index, groups)
         for name, values in margins.items():
             self._fold(acc, name, values, index)
@@ -299,7 +299,7 @@ class CasadiRollout(ControlGraph):
         """The joints' world placements, those a sphere group moves with held (computed once
         in the step's first stage, then handed to each group's call)."""
         placements = list(skin.placements)
-        for joint in np.unique(self.limits.groups.joint).tolist():
+        for joint in self.limits.group_joints:
             rotation, origin = placements[joint]
             held = skin.hold(("cover-placement", joint), ca.horzcat(rotation, origin))
             placements[joint] = (held[:, :3], held[:, 3])

@@ -178,40 +178,21 @@ _ICUB_UPPER_BODY = (
 )
 
 
-def _icub_segments() -> list[tuple[str, tuple[float, ...], tuple[float, ...], float]]:
-    """The iCub's cover: capsules on its kinematic chain, in each joint's frame [m]. Lengths are
-    the model's joint offsets (upper arm 0.152 m, forearm 0.137 m, neck 0.193 m above the torso
-    yaw axis); radii are our reading of the robot's outer dimensions (chest about 16 cm wide and
-    deep without the shoulders, arms 6-7 cm thick, hand 6 cm, head about 14 cm)."""
-    segments: list[tuple[str, tuple[float, ...], tuple[float, ...], float]] = [
-        ("torso_yaw", (0.0, 0.05, 0.0), (0.0, 0.14, 0.0), 0.08),  # chest (local y points up)
-        ("neck_yaw", (0.018, -0.08, 0.0), (0.018, -0.13, 0.0), 0.07),  # head, about its centre of mass
-    ]
-    for side, s in (("l", 1.0), ("r", -1.0)):
-        segments += [
-            (f"{side}_shoulder_yaw", (0.0, 0.0, 0.02), (0.015, 0.0, 0.152), 0.035),  # upper arm
-            (f"{side}_wrist_prosup", (0.0, 0.0, 0.0), (0.0, s * 0.137, 0.0), 0.03),  # forearm
-            (f"{side}_wrist_yaw", (0.01, 0.0, 0.0), (0.09, -0.01, -s * 0.01), 0.03),  # hand
-        ]
-    return segments
-
-
 @register("icub")
 def _icub() -> Robot:
     """iCub (``icub_description`` of example-robot-data; upstream robotology/icub-models,
     CC-BY-SA-4.0), its root link fixed to the world as the URDF declares, the 12 leg joints
     locked straight (Pinocchio's ``buildReducedModel``): torso 3 + arms 2 x 7 + neck 3 = 20
     joints, with the estimated drive inertia :data:`ICUB_ARMATURE`. The locked legs are part of
-    the fixed base (not covered, like any link fixed to the world). The cover is built from the
-    kinematic chain (:func:`_icub_segments`). Its COLLADA meshes are ``Y_UP`` and placed upright
-    on loading (:mod:`softprio_qp.robots.collada`; read raw they sat up to 30 cm off their
-    links, the upper arm hanging down beside the chest, the straight legs horizontal); the
-    skeleton cover stays, so that icub-table's margins and results stay what they were measured
-    with."""
+    the fixed base (not covered, like any link fixed to the world). Its COLLADA meshes are
+    ``Y_UP`` and placed upright on loading (:mod:`softprio_qp.robots.collada`; read raw they sat
+    up to 30 cm off their links), and its cover is fitted to them like every shipped robot's
+    (until 2026-12-25 it was hand-written capsules on the kinematic chain, 2-12 cm past the
+    meshes); icub-table's self-collision pairs are grouped (:mod:`softprio_qp.sphere_groups`)."""
     urdf = example_robot_urdf("icub_description/robots/icub.urdf")
     return from_urdf(
         urdf, name="icub", package_dirs=[example_robot_data_dir()], locked_joints=ICUB_LEG_JOINTS,
-        sphere_spacing=0.03, armature=ICUB_ARMATURE, cover_segments=_icub_segments(),
+        sphere_spacing=0.03, armature=ICUB_ARMATURE,
     )  # fmt: skip
 
 
