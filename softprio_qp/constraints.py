@@ -16,11 +16,10 @@ from typing import Any, cast
 import casadi as ca
 import numpy as np
 
-from .errors import UnknownNameError
 from .forms import is_symbolic
 from .obstacles import HalfSpace, Obstacle
 from .robots import Robot
-from .sphere_groups import SymbolicGroups, SymbolicPairs, group_pairs, group_spheres, numeric_rule
+from .sphere_groups import SymbolicGroups, SymbolicPairs, group_pairs, group_spheres, numeric_rule, sphere_pairs
 from .symbolic_qp import SymbolicQP
 
 #: Constraints a scenario may enforce; each has a per-rollout worst margin (>= 0 satisfied).
@@ -116,22 +115,10 @@ class Limits:
         self._sphere_slot = np.searchsorted(self.cover_joints, cover.sphere_joint)
         self._sphere_center_h = np.hstack([cover.sphere_center, np.ones((len(cover.sphere_center), 1))])
         self.sphere_radius = np.asarray(cover.sphere_radius, dtype=float)
-        links = [c.link for c in cover.capsules]
-        pair_a: list[np.ndarray] = []
-        pair_b: list[np.ndarray] = []
-        link_pairs: list[tuple[np.ndarray, np.ndarray, int]] = []
-        for a, b in self_collision:
-            for name in (a, b):
-                if name not in links:
-                    raise UnknownNameError("covered link", name, links)
-            spheres_a = np.flatnonzero(np.asarray(cover.sphere_link) == links.index(a))
-            spheres_b = np.flatnonzero(np.asarray(cover.sphere_link) == links.index(b))
-            link_pairs.append((spheres_a, spheres_b, sum(len(v) for v in pair_a)))
-            pair_a.append(np.repeat(spheres_a, len(spheres_b)))  # spheres_a's major
-            pair_b.append(np.tile(spheres_b, len(spheres_a)))
         #: Sphere indices of the self-collision pairs, (p,) each.
-        self.pair_a = np.concatenate(pair_a).astype(int) if pair_a else np.zeros(0, dtype=int)
-        self.pair_b = np.concatenate(pair_b).astype(int) if pair_b else np.zeros(0, dtype=int)
+        self.pair_a, self.pair_b, link_pairs = sphere_pairs(
+            [c.link for c in cover.capsules], cover.sphere_link, self_collision
+        )
         self.self_collision = [tuple(p) for p in self_collision]
         #: ``exempt[s, k]``: sphere ``s`` is not checked against obstacle ``k`` (its clearance to it
         #: does not depend on the configuration), (s, n_obstacles).

@@ -38,6 +38,8 @@ from typing import Any, cast
 import casadi as ca
 import numpy as np
 
+from .errors import UnknownNameError
+
 #: Below this margin [m] a group's members are checked one by one (so margins below it are exact).
 EXACT_BELOW = 0.05
 #: A link with more spheres than this (per exemption pattern) has them grouped.
@@ -163,6 +165,30 @@ def group_spheres(
         np.asarray(radii, dtype=float),
         np.asarray(checks, dtype=bool).reshape(len(members), n_obstacles),
     )
+
+
+def sphere_pairs(
+    links: Sequence[str], sphere_link: np.ndarray, link_pairs: Sequence[tuple[str, str]]
+) -> tuple[np.ndarray, np.ndarray, list[tuple[np.ndarray, np.ndarray, int]]]:
+    """The sphere pairs of the self-collision pairs of links ``link_pairs``: their first and
+    second spheres (p,) each, every link pair's pairs ``spheres_a``'s major, and per link pair
+    ``(spheres_a, spheres_b, first)`` as :func:`group_pairs` takes them.
+
+    Raises:
+        UnknownNameError: For a link not in ``links`` (the covered links, listed).
+    """
+    pair_a: list[np.ndarray] = [np.zeros(0, dtype=int)]
+    pair_b: list[np.ndarray] = [np.zeros(0, dtype=int)]
+    spans: list[tuple[np.ndarray, np.ndarray, int]] = []
+    for a, b in link_pairs:
+        for name in (a, b):
+            if name not in links:
+                raise UnknownNameError("covered link", name, list(links))
+        spheres_a, spheres_b = (np.flatnonzero(np.asarray(sphere_link) == links.index(n)) for n in (a, b))
+        spans.append((spheres_a, spheres_b, sum(len(v) for v in pair_a)))
+        pair_a.append(np.repeat(spheres_a, len(spheres_b)))
+        pair_b.append(np.tile(spheres_b, len(spheres_a)))
+    return np.concatenate(pair_a).astype(int), np.concatenate(pair_b).astype(int), spans
 
 
 def group_pairs(

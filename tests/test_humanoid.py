@@ -3,12 +3,15 @@ two-point fitness, and the icub-table mission on both backends."""
 
 from __future__ import annotations
 
+import copy
+
 import numpy as np
 import pytest
 
 from softprio_qp import learn, plots, robots, scenarios
 from softprio_qp.compiled.rollout import CasadiRollout, compiler
 from softprio_qp.constraints import Limits
+from softprio_qp.contexts import variant
 from softprio_qp.controllers import for_scenario
 from softprio_qp.errors import ConfigurationError, ShapeError, UnknownNameError
 from softprio_qp.fitness import ReachingFitness
@@ -147,7 +150,7 @@ def test_self_collision_clearance_is_the_sphere_gap(icub, rng):
         Limits(icub, (), [("l_foot", "r_hand")])
 
 
-def test_hands_that_meet_collide_with_a_message_naming_both(mission, tmp_path):
+def test_hands_that_meet_collide_with_a_message_naming_both(mission):
     # the hands driven across each other (the right one to the left of the left one's goal):
     # the self-collision pair stops the episode (at t = 3.00 s)
     tasks = it.icub_tasks(mission.robot, 2)
@@ -157,18 +160,9 @@ def test_hands_that_meet_collide_with_a_message_naming_both(mission, tmp_path):
         "r_hand", horizon=4.0, self_collision=[("l_hand", "r_hand")], n_basis=2, constraints=("collision",),
         controller_options={"uf": {"metric": "resolved-acceleration", "lam": 1000.0, "bias": "once"}},
     )  # fmt: skip
-    problem = Problem.of(bumping, for_scenario(bumping, "uf"))
-    result = RolloutEngine(problem).run(np.full(4, 4.0))
+    result = RolloutEngine(Problem.of(bumping, for_scenario(bumping, "uf"))).run(np.full(4, 4.0))
     assert result.reason == "collision"
     assert "the covers of l_hand and r_hand overlap by" in result.message
-    if compiler() is not None:  # the compiled step finds it too, through the grouped sphere pairs
-        assert len(Limits(bumping.robot, (), bumping.self_collision).pair_groups) > 10
-        whole = Problem.of(bumping, for_scenario(bumping, "uf"), stop_on_violation=False)
-        reference = RolloutEngine(whole).run(np.full(4, 4.0))
-        [compiled] = CasadiRollout(whole, cache=tmp_path).evaluate([np.full(4, 4.0)])
-        assert compiled.reason == reference.reason == "collision"
-        assert compiled.margins["collision"] == pytest.approx(reference.margins["collision"], abs=1e-9)
-        assert compiled.violations["collision"] == pytest.approx(reference.violations["collision"], rel=1e-6)
 
 
 def test_a_two_point_fitness_sums_both_distances(mission):
@@ -188,13 +182,24 @@ def test_icub_table_manual_is_feasible_and_both_backends_agree(mission):
     controller = for_scenario(mission, "uf")
     manual = mission.manual_for("uf")
     numpy = RolloutEngine(Problem.of(mission, controller, stop_on_violation=False)).run(manual)
-    compiled = CasadiRollout(Problem.of(mission, controller, stop_on_violation=False), threads=2).evaluate([manual])[0]
+    rollout = CasadiRollout(Problem.of(mission, controller, stop_on_violation=False), threads=2)
+    compiled = rollout.evaluate([manual])[0]
     assert numpy.feasible and compiled.feasible
     assert compiled.fitness == pytest.approx(numpy.fitness, abs=1e-9)
     for name in ("collision", "joint-limit", "torque-limit"):
         assert compiled.margins[name] == pytest.approx(numpy.margins[name], abs=1e-7)
     # the self-collision pairs are in the margin: at the start, hands and chest are apart
     assert numpy.margins["collision"] > 0
+    # the hands driven across each other, on the mission's own library: the grouped sphere pairs
+    # come near and overlap (6 cm), and the compiled step's units measure them as numpy does
+    tasks = [copy.deepcopy(t) for t in mission.tasks]
+    tasks[0].target, tasks[1].target = np.array([-0.2, -0.03, 0.15]), np.array([-0.2, 0.03, 0.15])
+    crossing = variant(mission, tasks=tasks)
+    reference = RolloutEngine(Problem.of(crossing, controller, stop_on_violation=False)).run(manual)
+    [shared] = rollout.evaluate([manual], [rollout.inputs_for(crossing)])
+    assert reference.margins["collision"] < -0.05
+    assert shared.margins["collision"] == pytest.approx(reference.margins["collision"], abs=1e-7)
+    assert shared.violations["collision"] == pytest.approx(reference.violations["collision"], rel=1e-6)
 
 
 @pytest.mark.skipif(compiler() is None, reason="needs a C compiler")
