@@ -4,6 +4,7 @@ or what another test wrote cannot change its outcome."""
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import numpy as np
@@ -14,6 +15,10 @@ from softprio_qp.testing import random_state  # noqa: F401 - the tests' random s
 
 #: The checkout: tests read the project's own files from here, never from the current folder.
 ROOT = Path(__file__).resolve().parent.parent
+
+# the compiled rollouts built at -O1 (the package's default is -O3): about half the compile
+# time, which is most of the suite's; the same IEEE arithmetic, so every comparison holds as is
+os.environ.setdefault("SOFTPRIO_OPTIMISE", "-O1")
 
 
 @pytest.fixture(autouse=True)

@@ -398,3 +398,24 @@ def test_compiled_ghc_follows_the_numpy_trajectory_at_a_dozen_tasks():
     angles = np.unwrap(scenario.robot.joint_angles_trajectory(reference.q), axis=0)
     np.testing.assert_allclose(traj["angles"][: steps + 1], angles, atol=1e-6)
     np.testing.assert_allclose(traj["u"][:steps], reference.u, atol=1e-6)
+
+
+@pytest.mark.skipif(compiler() is None, reason="needs a C compiler")
+def test_the_optimisation_level_changes_the_speed_not_the_numbers(tmp_path, monkeypatch):
+    # the suite builds at -O1 (tests/conftest.py), the package at -O3: neither uses fast-math,
+    # so both libraries compute the same IEEE arithmetic
+    from softprio_qp.compiled.build import default_optimise
+
+    short = scenarios.make("ur5-via").with_horizon(1.0)
+    problem = Problem.of(short, controllers.for_scenario(short, "uf"), stop_on_violation=False)
+    rng = np.random.default_rng(3)
+    candidates = [short.manual_for("uf") + rng.normal(0.0, 0.5, short.manual_for("uf").size) for _ in range(4)]
+    rows = {}
+    for level in ("-O1", "-O3"):
+        monkeypatch.setenv("SOFTPRIO_OPTIMISE", level)
+        rows[level] = CasadiRollout(problem, cache=tmp_path).accumulators(candidates)[0]
+    np.testing.assert_array_equal(rows["-O1"], rows["-O3"])
+    assert len(list((tmp_path / "casadi").iterdir())) == 2  # two libraries, one per level
+    monkeypatch.setenv("SOFTPRIO_OPTIMISE", "-Ofast")
+    with pytest.raises(ConfigurationError, match=r"'-Ofast'; it may be one of -O0, -O1, -O2, -O3, -Os"):
+        default_optimise()

@@ -180,11 +180,29 @@ def _generate(functions: list[ca.Function], stem: str) -> str:
         return Path(gen.generate(f"{tmp}{os.sep}")).read_text()  # no chdir: the process keeps its folder
 
 
+#: The optimisation flags ``$SOFTPRIO_OPTIMISE`` may name (unset: ``-O3``). The test suite builds
+#: at ``-O1`` (``tests/conftest.py``): about half the compile time, the same IEEE arithmetic
+#: (no fast-math flag at any level), slower code.
+OPTIMISE_LEVELS = ("-O0", "-O1", "-O2", "-O3", "-Os")
+
+
+def default_optimise() -> str:
+    """``$SOFTPRIO_OPTIMISE``, else ``-O3``.
+
+    Raises:
+        ConfigurationError: For a value not in :data:`OPTIMISE_LEVELS` (listing them).
+    """
+    level = os.environ.get("SOFTPRIO_OPTIMISE", "-O3")
+    if level not in OPTIMISE_LEVELS:
+        raise ConfigurationError(f"$SOFTPRIO_OPTIMISE is {level!r}; it may be one of {', '.join(OPTIMISE_LEVELS)}")
+    return level
+
+
 def build_library(
     functions: list[ca.Function],
     stem: str,
     cache: Path,
-    optimise: str = "-O3",
+    optimise: str | None = None,
     with_qp: bool = False,
     persistent: bool = False,
 ) -> tuple[Path, bool, float]:
@@ -194,7 +212,7 @@ def build_library(
         functions: What the library exports, by name.
         stem: File name of the source and library.
         cache: Cache folder.
-        optimise: The compiler's optimisation flag.
+        optimise: The compiler's optimisation flag (``None``: :func:`default_optimise`).
         with_qp: The graph calls DAQP: link it and let a failed QP return its point.
         persistent: Keep each QP's DAQP workspace between calls (:func:`patch_qp`), as the C
             export does: no allocation after the first call.
@@ -210,7 +228,7 @@ def build_library(
     if cc is None:
         raise ConfigurationError("the casadi backend needs a C compiler (gcc, cc or clang, or $CC)")
     source = _generate(functions, stem)
-    flags = [optimise, "-fPIC", "-shared"]
+    flags = [optimise or default_optimise(), "-fPIC", "-shared"]
     libraries = ["-lm"]
     if with_qp:
         source = patch_qp(source, persistent)
