@@ -37,6 +37,7 @@ from softprio_qp.controllers import for_scenario
 from softprio_qp.problem import Problem
 from softprio_qp.robots import ICUB_LEG_JOINTS, example_robot_data_dir, example_robot_urdf, from_urdf
 from softprio_qp.rollout import RolloutEngine
+from softprio_qp.run_config import Execution
 from softprio_qp.scenarios import icub_table as it
 from softprio_qp.scenarios.base import Scenario
 
@@ -105,17 +106,17 @@ def costs(scenario: Scenario, repeats: int) -> dict[str, float]:
 
 def learning(generations: int, ghc_generations: int, controllers: list[str]) -> list[dict[str, object]]:
     rows = []
-    for controller, kwargs in (
-        ("uf", {"generations": generations}),
-        ("uf-qp", {"generations": generations}),
+    ghc = Problem.of("icub-table", "ghc", controller_options={"pairs": "ranking"})
+    for controller, problem, kwargs in (
+        ("uf", "icub-table", {"generations": generations}),
+        ("uf-qp", "icub-table", {"generations": generations}),
         (
             "ghc",
+            ghc,
             {
                 "generations": ghc_generations,
-                "backend": "numpy",
-                "workers": 2,
+                "execution": Execution(backend="numpy", workers=2),
                 "popsize": 8,
-                "controller_options": {"pairs": "ranking"},
                 "init": "random",
             },
         ),  # fmt: skip
@@ -123,7 +124,7 @@ def learning(generations: int, ghc_generations: int, controllers: list[str]) -> 
         if controller not in controllers:
             continue
         start = time.perf_counter()
-        result = learn("icub-table", controller, seed=0, **kwargs)
+        result = learn(problem, controller if isinstance(problem, str) else None, seed=0, **kwargs)
         rows.append(
             {
                 "controller": controller,
