@@ -19,7 +19,15 @@ import numpy as np
 from .forms import is_symbolic
 from .obstacles import HalfSpace, Obstacle
 from .robots import Robot
-from .sphere_groups import SymbolicGroups, SymbolicPairs, group_pairs, group_spheres, numeric_rule, sphere_pairs
+from .sphere_groups import (
+    SymbolicGroups,
+    SymbolicPairs,
+    group_pairs,
+    group_spheres,
+    numeric_rule,
+    pair_clearance,
+    sphere_pairs,
+)
 from .symbolic_qp import SymbolicQP
 
 #: Constraints a scenario may enforce; each has a per-rollout worst margin (>= 0 satisfied).
@@ -239,13 +247,13 @@ class Limits:
         """The clearances (..., k) of the self-collision pairs ``pairs`` (k,) from the world
         centres of their first and of their second spheres (..., k, 3)."""
         radii = self.sphere_radius[self.pair_a[pairs]] + self.sphere_radius[self.pair_b[pairs]]
-        return cast("np.ndarray", np.linalg.norm(centres_a - centres_b, axis=-1) - radii)
+        return cast("np.ndarray", pair_clearance(centres_a, centres_b, radii))
 
     def _grouped_pairs(self, placements: np.ndarray) -> np.ndarray:
         """The self-collision pairs' clearances (..., p) by the groups' rule."""
         units = placements[..., self._pair_slot, :3, :]  # (..., u, 2, 3, 4)
         balls = np.einsum("...uvij,uvj->...uvi", units, self._pair_center_h)
-        unit = np.linalg.norm(balls[..., 0, :] - balls[..., 1, :], axis=-1) - self.pair_groups.radius.sum(axis=1)
+        unit = pair_clearance(balls[..., 0, :], balls[..., 1, :], self.pair_groups.radius.sum(axis=1))
 
         def measure(need: np.ndarray) -> np.ndarray:
             ends_a, ends_b = (self._centres_of(placements, side[need]) for side in (self.pair_a, self.pair_b))
@@ -314,8 +322,7 @@ class Limits:
         for k, (a, b) in enumerate(zip(self.pair_a, self.pair_b)):
             if k in paired:
                 continue
-            gap = ca.norm_2(centres[a] - centres[b])
-            clear.append(gap - float(self.sphere_radius[a] + self.sphere_radius[b]))
+            clear.append(pair_clearance(centres[a], centres[b], float(self.sphere_radius[a] + self.sphere_radius[b])))
         groups = self._symbolic_groups.obstacle_margins(placements, obstacle_params, t, recorder)
         pairs = self._symbolic_pairs.margins(placements, [], recorder)
         return ca.vertcat(*clear), ca.horzcat(groups, pairs)

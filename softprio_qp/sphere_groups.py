@@ -39,6 +39,7 @@ import casadi as ca
 import numpy as np
 
 from .errors import UnknownNameError
+from .forms import is_symbolic
 
 #: Below this margin [m] a group's members are checked one by one (so margins below it are exact).
 EXACT_BELOW = 0.05
@@ -50,11 +51,8 @@ LEAF = 12
 
 @dataclass(frozen=True)
 class Groups:
-    """Groups of margins, each standing for its members when far (the rule of the module).
-
-    Attributes:
-        members: The indices of each group's members among the margins it stands for.
-    """
+    """Groups of margins, each standing for its ``members`` (their indices among the margins)
+    when far: the rule of the module."""
 
     members: tuple[np.ndarray, ...]
 
@@ -165,6 +163,14 @@ def group_spheres(
         np.asarray(radii, dtype=float),
         np.asarray(checks, dtype=bool).reshape(len(members), n_obstacles),
     )
+
+
+def pair_clearance(centres_a: Any, centres_b: Any, radii: Any) -> Any:
+    """``|c_a - c_b| - (r_a + r_b)`` of two balls, ``radii`` their radii's sum: numeric over the
+    last axis (..., 3), or symbolic over the rows of columns or blocks (3, n)."""
+    if is_symbolic(centres_a, centres_b):
+        return ca.sqrt(ca.sum1((centres_a - centres_b) ** 2)) - radii
+    return np.linalg.norm(centres_a - centres_b, axis=-1) - radii
 
 
 def sphere_pairs(
@@ -291,6 +297,16 @@ def _switch(name: str, near: ca.Function) -> ca.Function:
     return ca.Function.if_else(name, members, far)
 
 
+def table(sphere_center: np.ndarray, sphere_radius: np.ndarray, spheres: np.ndarray) -> list[ca.DM]:
+    """The centres (3, LEAF) and radii (1, LEAF) of ``spheres`` as a group's constant table,
+    padded to :data:`LEAF` with balls of radius -1 km (whose margins are neither least nor
+    violated)."""
+    pad = LEAF - len(spheres)
+    centres = np.vstack([sphere_center[spheres], np.repeat(sphere_center[spheres[:1]], pad, axis=0)])
+    radii = np.concatenate([sphere_radius[spheres], np.full(pad, -1000.0)])
+    return [ca.DM(centres.T), ca.DM(radii[None, :])]
+
+
 class SymbolicRule:
     """The rule in symbolic form for a set of groups whose balls move with some joints: a
     subclass gives :meth:`balls` and :meth:`members`.
@@ -396,15 +412,10 @@ class SymbolicGroups(SymbolicRule):
 
     def members(self, g: int) -> tuple[ca.Function, list[ca.DM]]:
         """Group ``g``'s members: one sphere's margin written once per set of obstacles, mapped
-        over the group's table of centres and radii (padded to :data:`LEAF` with balls of radius
-        -1 km, whose margins are neither least nor violated), so the C holds a loop and a table
-        instead of every sphere unrolled."""
+        over the group's :func:`table`, so the C holds a loop and a table instead of every
+        sphere unrolled."""
         kept = tuple(np.flatnonzero(self.groups.checks[g]).tolist())
-        members = self.groups.members[g]
-        pad = LEAF - len(members)
-        centres = np.vstack([self.sphere_center[members], np.repeat(self.sphere_center[members[:1]], pad, axis=0)])
-        radii = np.concatenate([self.sphere_radius[members], np.full(pad, -1000.0)])
-        return self._near(kept), [ca.DM(centres.T), ca.DM(radii[None, :])]
+        return self._near(kept), table(self.sphere_center, self.sphere_radius, self.groups.members[g])
 
     def _near(self, kept: tuple[int, ...]) -> ca.Function:
         """``(placement (3, 4), centres (3, LEAF), radii (1, LEAF), params, t) -> [least;
@@ -455,41 +466,32 @@ class SymbolicPairs(SymbolicRule):
             for i in range(2):
                 rotation, origin = self.placement(placements, g, i)
                 ends.append(origin + rotation @ ca.DM(self.pairs.centre[g, i]))
-            margins.append(ca.norm_2(ends[0] - ends[1]) - float(self.pairs.radius[g].sum()))
+            margins.append(pair_clearance(ends[0], ends[1], float(self.pairs.radius[g].sum())))
         return ca.vertcat(*margins)
 
     def members(self, g: int) -> tuple[ca.Function, list[ca.DM]]:
-        """Unit ``g``'s member pairs: each group's table of centres and radii (padded to
-        :data:`LEAF` with balls of radius -1 km) placed in the world, then one sphere's
-        clearances to the other group's mapped over the first group, so the C holds two small
-        tables and a loop instead of every pair unrolled."""
-        tables = []
-        for spheres in self.pairs.spheres[g]:
-            pad = LEAF - len(spheres)
-            centres = np.vstack([self.sphere_center[spheres], np.repeat(self.sphere_center[spheres[:1]], pad, axis=0)])
-            radii = np.concatenate([self.sphere_radius[spheres], np.full(pad, -1000.0)])
-            tables += [ca.DM(centres.T), ca.DM(radii[None, :])]
-        return self._near(), tables
+        """Unit ``g``'s member pairs: each group's :func:`table` placed in the world, then one
+        sphere's clearances to the other group's mapped over the first group, so the C holds two
+        small tables and a loop instead of every pair unrolled."""
+        spheres_a, spheres_b = self.pairs.spheres[g]
+        tables = table(self.sphere_center, self.sphere_radius, spheres_a)
+        return self._near(), tables + table(self.sphere_center, self.sphere_radius, spheres_b)
 
     def _near(self) -> ca.Function:
         """``(placement_a, placement_b (3, 4), centres_a (3, LEAF), radii_a (1, LEAF), centres_b,
         radii_b) -> [least; penalty]`` of the :data:`LEAF` x :data:`LEAF` sphere pairs."""
         if self._near_function is None:
             placement, point = ca.SX.sym("placement", 3, 4), ca.SX.sym("point", 3)
-            place = ca.Function(
-                "softprio_cover_place", [placement, point], [placement[:, 3] + placement[:, :3] @ point]
-            )
+            placed = placement[:, 3] + placement[:, :3] @ point
+            place = ca.Function("softprio_cover_place", [placement, point], [placed])
             place_map = place.map("softprio_cover_place_map", "serial", LEAF, [0], [])
             centre, radius = ca.SX.sym("centre", 3), ca.SX.sym("radius")
             others, radii = ca.SX.sym("others", 3, LEAF), ca.SX.sym("radii", 1, LEAF)
-            gaps = ca.sqrt(ca.sum1((others - ca.repmat(centre, 1, LEAF)) ** 2)) - radius - radii
+            gaps = pair_clearance(ca.repmat(centre, 1, LEAF), others, radius + radii)
             one = ca.Function("softprio_cover_pair", [centre, radius, others, radii], [gaps], {"cse": True})
             pair_map = one.map("softprio_cover_pair_map", "serial", LEAF, [2, 3], [])
             pa, pb = ca.MX.sym("placement_a", 3, 4), ca.MX.sym("placement_b", 3, 4)
-            ca_, ra, cb, rb = (
-                ca.MX.sym(n, *shape)
-                for n, shape in (("ca", (3, LEAF)), ("ra", (1, LEAF)), ("cb", (3, LEAF)), ("rb", (1, LEAF)))
-            )
+            ca_, ra, cb, rb = (ca.MX.sym(f"table{i}", rows, LEAF) for i, rows in enumerate((3, 1, 3, 1)))
             margins = pair_map(place_map(pa, ca_), ra, place_map(pb, cb), rb)
             least = ca.vertcat(ca.mmin(margins), self.penalty(margins.T))
             self._near_function = ca.Function("softprio_cover_pairs_near", [pa, pb, ca_, ra, cb, rb], [least])

@@ -61,6 +61,21 @@ def _own_margins(robot: sp.Robot, obstacles: list, q: np.ndarray) -> np.ndarray:
     return np.min([o.signed_distance(centres) for o in obstacles], axis=0) - cover.sphere_radius
 
 
+def _check_the_rule(grouped: np.ndarray, own: np.ndarray, cases: dict[str, int]) -> None:
+    """The grouped margins of one state against the members' own: never above, exact when the
+    worst is below EXACT_BELOW, a bound of at least EXACT_BELOW otherwise, the same penalty;
+    counts the case met."""
+    assert np.all(grouped <= own + 1e-12)  # never more clearance than the members have
+    if own.min() < EXACT_BELOW:
+        assert grouped.min() == pytest.approx(own.min(), abs=1e-12)
+        cases["exact"] += 1
+    else:
+        assert EXACT_BELOW <= grouped.min() <= own.min() + 1e-12
+        cases["bound"] += 1
+    assert squared_violation(grouped[None])[0] == pytest.approx(squared_violation(own[None])[0], rel=1e-12, abs=1e-15)
+    cases["violated"] += int(own.min() < 0)
+
+
 def test_grouped_margins_are_exact_below_the_threshold_and_a_lower_bound_above(fitted_ur5):
     rng = np.random.default_rng(1)
     robot = fitted_ur5
@@ -77,17 +92,7 @@ def test_grouped_margins_are_exact_below_the_threshold_and_a_lower_bound_above(f
         placements = np.array([data.oMi[j].homogeneous for j in limits.cover_joints])
         grouped = limits.clearances(placements)
         own = _own_margins(robot, obstacles, q)
-        assert np.all(grouped <= own + 1e-12)  # never more clearance than the spheres have
-        if own.min() < EXACT_BELOW:
-            assert grouped.min() == pytest.approx(own.min(), abs=1e-12)
-            cases["exact"] += 1
-        else:
-            assert EXACT_BELOW <= grouped.min() <= own.min() + 1e-12
-            cases["bound"] += 1
-        assert squared_violation(grouped[None])[0] == pytest.approx(
-            squared_violation(own[None])[0], rel=1e-12, abs=1e-15
-        )
-        cases["violated"] += own.min() < 0
+        _check_the_rule(grouped, own, cases)
     assert min(cases.values()) >= 5, cases  # every case was met
 
 
@@ -167,17 +172,7 @@ def test_grouped_pair_clearances_are_exact_below_the_threshold_and_a_lower_bound
         placements = np.array([data.oMi[j].homogeneous for j in limits.cover_joints])
         grouped = limits.clearances(placements)[len(limits.sphere_radius) :]
         own = _own_pair_clearances(limits, q)
-        assert np.all(grouped <= own + 1e-12)
-        if own.min() < EXACT_BELOW:
-            assert grouped.min() == pytest.approx(own.min(), abs=1e-12)
-            cases["exact"] += 1
-        else:
-            assert EXACT_BELOW <= grouped.min() <= own.min() + 1e-12
-            cases["bound"] += 1
-        assert squared_violation(grouped[None])[0] == pytest.approx(
-            squared_violation(own[None])[0], rel=1e-12, abs=1e-15
-        )
-        cases["violated"] += own.min() < 0
+        _check_the_rule(grouped, own, cases)
     assert min(cases.values()) >= 5, cases
 
 
