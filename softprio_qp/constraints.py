@@ -226,7 +226,8 @@ class Limits:
         self-collision sphere pair (..., p) [m]; ``times`` [s] (broadcast to the placements'
         leading shape) place the moving obstacles. A group of spheres whose bounding ball is
         :data:`~softprio_qp.sphere_groups.EXACT_BELOW` or more from every obstacle gives its
-        members the ball's margin (:mod:`~softprio_qp.sphere_groups`)."""
+        members the ball's margin, and a unit of grouped pairs that far apart its member pairs
+        (:mod:`~softprio_qp.sphere_groups`)."""
         if times is not None:
             times = np.asarray(times, dtype=float).reshape(np.shape(times) + (1,))  # over the spheres
         centres = None if len(self.groups) else self.sphere_centres(placements)
