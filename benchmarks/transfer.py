@@ -19,7 +19,9 @@ within the mission's 2 cm of its goal), fitness.
 With ``--observer-gain K`` every controller learns and runs with the disturbance observer
 (:mod:`softprio_qp.compensation`, ``observer_gain=K``): the rows with compensation. ``--mujoco``
 also replays every plant in MuJoCo, ``--profiles`` picks the rows, ``--no-cost`` skips the timing,
-``--replay-from`` runs an earlier table's profiles instead of learning them again::
+``--replay-from`` runs an earlier table's profiles instead of learning them again, ``--option
+KEY=VALUE`` gives a controller option to the controllers that take it (``velocity_horizon=3``:
+the velocity bound that holds on a plant two periods late, the QP controllers')::
 
     python benchmarks/transfer.py --observer-gain 20 --profiles nominal,robust-dynamics --mujoco \
         --no-cost --json benchmarks/transfer_observer.json
@@ -44,9 +46,10 @@ from typing import Any
 import numpy as np
 
 from softprio_qp import learn, scenarios
+from softprio_qp.cli_support import option_value
 from softprio_qp.compiled.rollout import CasadiRollout
 from softprio_qp.contexts import ContextLearning, learning_base, space_of
-from softprio_qp.controllers import for_scenario
+from softprio_qp.controllers import for_scenario, make
 from softprio_qp.problem import Problem
 from softprio_qp.replay import replay
 from softprio_qp.rollout import RolloutEngine
@@ -56,20 +59,24 @@ CONTROLLERS = ("uf", "uf-qp", "ghc", "hqp")
 PROFILES = ("nominal", "robust-dynamics", "robust-both")
 
 
-def _options(gain: float) -> dict[str, float] | None:
-    """The controller options of a row: the disturbance observer's gain, when it has one."""
-    return {"observer_gain": gain} if gain else None
+def _options(controller: str, gain: float, extra: dict[str, Any] | None = None) -> dict[str, Any] | None:
+    """The controller options of a row: the disturbance observer's gain, when it has one, and the
+    ``--option`` values the controller takes (``velocity_horizon`` is the QP controllers' only)."""
+    own = set(make(controller).options())
+    options = {**({"observer_gain": gain} if gain else {}), **{k: v for k, v in (extra or {}).items() if k in own}}
+    return options or None
 
 
 def learn_profile(
-    mission: str, controller: str, profile: str, optimizer: str, generations: int, k: int, gain: float = 0.0
-) -> dict[str, Any]:
+    mission: str, controller: str, profile: str, optimizer: str, generations: int, k: int, gain: float = 0.0,
+    extra: dict[str, Any] | None = None,
+) -> dict[str, Any]:  # fmt: skip
     """One learned profile and what its run reported (with the observer at ``gain`` [1/s])."""
     scenario = scenarios.make(mission)
     contexts = None if profile == "nominal" else ContextLearning(k, space=profile.removeprefix("robust-"))
     start = time.perf_counter()
     run = learn(
-        Problem.of(scenario, controller, controller_options=_options(gain)), optimizer=optimizer,
+        Problem.of(scenario, controller, controller_options=_options(controller, gain, extra)), optimizer=optimizer,
         generations=generations, seed=0, init="auto", contexts=contexts,
     )  # fmt: skip
     record: dict[str, Any] = {
@@ -85,13 +92,15 @@ def learn_profile(
 
 
 def on_robot(
-    mission: str, controller: str, params: list[float], index: int, gain: float = 0.0, mujoco: bool = False
-) -> dict[str, Any]:
+    mission: str, controller: str, params: list[float], index: int, gain: float = 0.0, mujoco: bool = False,
+    extra: dict[str, Any] | None = None,
+) -> dict[str, Any]:  # fmt: skip
     """The profile on held-out plant ``index``: Pinocchio and pybullet (and MuJoCo)."""
     scenario = scenarios.make(mission)
     space = space_of(scenario, "dynamics")
     variant = space.variant(scenario, space.held_out()[index])
-    report = replay(variant, controller, np.asarray(params), controller_options=_options(gain))
+    options = _options(controller, gain, extra)
+    report = replay(variant, controller, np.asarray(params), controller_options=options)
     pin_run = report.reference
     row = {"robot": index, "pinocchio": _cell(scenario, pin_run, pin_run.feasible, pin_run.reason)}
     row["pybullet"] = _replayed(scenario, report)
@@ -99,7 +108,7 @@ def on_robot(
     if mujoco:
         whole = pin_run.steps == scenario.n_steps  # a whole episode serves as the reference
         other = replay(
-            variant, controller, np.asarray(params), controller_options=_options(gain), sim="mujoco",
+            variant, controller, np.asarray(params), controller_options=options, sim="mujoco",
             reference=pin_run if whole else None,
         )  # fmt: skip
         row["mujoco"] = _replayed(scenario, other)
@@ -190,25 +199,31 @@ def main() -> None:
         "--observer-gain", type=float, default=0.0, help="learn and run with the disturbance observer at this K [1/s]"
     )
     parser.add_argument("--mujoco", action="store_true", help="also replay every plant in MuJoCo")
+    parser.add_argument(
+        "--option", action="append", default=[], metavar="KEY=VALUE",
+        help="a controller option, given to the controllers that take it (e.g. velocity_horizon=3)",
+    )  # fmt: skip
     parser.add_argument("--no-cost", action="store_true", help="skip the cost measurement")
     parser.add_argument(
         "--replay-from", default=None, help="run the profiles of this earlier JSON instead of learning them again"
     )
     args = parser.parse_args()
     missions, controllers = args.missions.split(","), args.controllers.split(",")
+    extra = {k: option_value(v) for k, v in (item.split("=", 1) for item in args.option)}
     gain, sims = args.observer_gain, ("pinocchio", "pybullet", *(("mujoco",) if args.mujoco else ()))
     started = time.perf_counter()
     report: dict[str, Any] = {
         "machine": {"python": platform.python_version(), "processor": platform.processor() or platform.machine()},
         "settings": {
             "generations": args.generations, "contexts": args.contexts, "robots": args.robots, "observer_gain": gain,
+            "options": extra,
         },
     }  # fmt: skip
     if not args.no_cost:
         report["cost"] = {f"{m}/{c}": cost(m, c, args.repeats) for m in missions for c in ("uf", "ghc")}
         print(json.dumps(report["cost"], indent=2), flush=True)
     jobs = [
-        (m, c, p, args.optimizer, args.generations, args.contexts, gain)
+        (m, c, p, args.optimizer, args.generations, args.contexts, gain, extra)
         for m in missions
         for c in controllers
         for p in args.profiles.split(",")
@@ -222,7 +237,9 @@ def main() -> None:
             learned = {j[:3]: earlier[j[0]][j[1]][j[2]]["learning"] for j in jobs}
         print("learned", {"/".join(k): round(v["fitness"], 4) for k, v in learned.items()}, flush=True)
         robot_jobs = [
-            (m, c, v["params"], i, gain, args.mujoco) for (m, c, _), v in learned.items() for i in range(args.robots)
+            (m, c, v["params"], i, gain, args.mujoco, extra)
+            for (m, c, _), v in learned.items()
+            for i in range(args.robots)
         ]
         rows = list(pool.map(_robot_star, robot_jobs, chunksize=4))
     table: dict[str, Any] = {}

@@ -3,13 +3,16 @@ look-ahead window, checked by sampling the parabola itself (not the bound's form
 
 from __future__ import annotations
 
+import dataclasses
+
 import casadi as ca
 import numpy as np
 import pytest
 
-from softprio_qp import ConfigurationError, Kinematics, robots
+from softprio_qp import ConfigurationError, Kinematics, Problem, RolloutEngine, robots, scenarios
 from softprio_qp.controllers.bounds import AccelerationBounds
 from softprio_qp.controllers.qp import QPOptions
+from softprio_qp.plant import Plant
 from softprio_qp.symbolic import SymbolicKinematics, SymbolicRobot
 
 DT, HORIZON, MARGIN = 0.01, 10, 0.01
@@ -105,3 +108,92 @@ def test_the_joint_bound_option_is_checked():
     assert QPOptions(joint_bound="path").joint_bound == "path"
     with pytest.raises(ConfigurationError, match="joint_bound"):
         QPOptions(joint_bound="stop")
+
+
+def test_the_velocity_horizon_option_is_checked():
+    assert QPOptions(velocity_horizon=3).velocity_horizon == 3
+    for bad in (0, 2.5, -1):
+        with pytest.raises(ConfigurationError, match="velocity_horizon"):
+            QPOptions(velocity_horizon=bad)
+
+
+def _speed_on_its_bound(robot, n, delay, steps):
+    """A joint driven at its speed limit through the velocity bound on a plant ``delay`` periods
+    late: the first joint asks for far more acceleration than the bound allows, so every
+    applied ``qdd`` is the bound computed ``delay`` periods before. The speeds' distances to the
+    limit, one per period."""
+    bounds = AccelerationBounds(robot, DT, HORIZON, position=False, velocity_horizon=n)
+    kin = Kinematics(robot)
+    vmax = robot.velocity_limit[0]
+    qd = np.zeros(robot.nv)
+    qd[0] = vmax - 0.5
+    queue = [0.0] * delay  # the accelerations on their way to the plant
+    gaps = []
+    for _ in range(steps):
+        kin.update(robot.configuration(np.zeros(robot.nv)), qd)
+        queue.append(min(1e12, bounds(kin)[1][0]))  # the controller wants more than any bound gives
+        qd = qd.copy()
+        qd[0] += DT * queue.pop(0)
+        gaps.append(qd[0] - vmax)
+    return np.array(gaps)
+
+
+@pytest.mark.parametrize("n, delay", [(1, 2), (2, 2), (3, 2), (3, 3)])
+def test_the_velocity_bound_on_a_late_plant_moves_as_the_roots_say(arm, n, delay):
+    """The speed's distance to its limit shrinks or grows by the largest modulus of the roots of
+    ``z^(d+1) - z^d + 1/n`` a period (the class text's figures): the dead-beat bound (``n = 1``)
+    grows an oscillation on a plant two periods late, ``n >= 2`` damps it."""
+    gaps = _speed_on_its_bound(arm, n, delay, steps=120)
+    rate = (np.abs(gaps[60:]).max() / np.abs(gaps[:60]).max()) ** (1.0 / 60.0)
+    modulus = max(abs(np.roots([1.0, -1.0, *([0.0] * (delay - 1)), 1.0 / n])))
+    assert rate == pytest.approx(modulus, rel=0.03)
+    assert (modulus > 1.0) == (n == 1)
+
+
+@pytest.mark.parametrize("n", [1, 2, 3, 7])
+def test_a_speed_below_its_limit_never_crosses_it_on_a_plant_on_time(arm, n):
+    gaps = _speed_on_its_bound(arm, n, delay=0, steps=60)
+    assert np.all(gaps <= 1e-12)
+    assert gaps[-1] > -1e-3  # and gets there: within 1 mrad/s of the limit after 60 periods
+
+
+def test_the_symbolic_velocity_bound_takes_its_horizon(arm):
+    rng = np.random.default_rng(4)
+    sym = SymbolicRobot(arm)
+    theta, qd = ca.SX.sym("theta", sym.n_config), ca.SX.sym("qd", arm.nv)
+    bounds = AccelerationBounds(arm, DT, HORIZON, margin=MARGIN, velocity_horizon=3)
+    skin = SymbolicKinematics(sym, theta, qd)
+    function = ca.Function("bounds", [theta, qd], skin.substitute(list(bounds.symbolic(skin))))
+    one_period = AccelerationBounds(arm, DT, HORIZON, margin=MARGIN, position=False)
+    for _ in range(10):
+        angles = rng.uniform(-0.5, 0.5, arm.nv)
+        speeds = rng.uniform(-1.0, 1.0, arm.nv) * arm.velocity_limit
+        kin = Kinematics(arm)
+        kin.update(arm.configuration(angles), speeds)
+        lo, hi = bounds(kin)
+        lo_s, hi_s = (np.asarray(v).ravel() for v in function(angles, speeds))
+        np.testing.assert_allclose(lo_s, lo, rtol=1e-12, atol=1e-9)
+        np.testing.assert_allclose(hi_s, hi, rtol=1e-12, atol=1e-9)
+        velocity_only = AccelerationBounds(arm, DT, HORIZON, position=False, velocity_horizon=3)(kin)
+        np.testing.assert_allclose(velocity_only[1], one_period(kin)[1] / 3.0, rtol=1e-12)
+
+
+def test_on_a_plant_two_periods_late_the_dead_beat_bound_fails_where_three_periods_hold():
+    """jaco-wall's manual ``hqp`` on a plant applying each torque two periods late: with the
+    dead-beat velocity bound a joint swings across its speed limit (more than 0.5 rad/s past it;
+    jaco-wall does not enforce speeds, so the episode goes on), and with the observer the
+    swings grow until the limits conflict; with ``velocity_horizon=3`` no speed passes its limit
+    and the compensated hand ends within 2 cm of the goal."""
+    scenario = scenarios.make("jaco-wall")
+    late = dataclasses.replace(scenario, plant=Plant.of(scenario.robot, delay=2))
+
+    def run(n: int, gain: float):
+        options = {"velocity_horizon": n, **({"observer_gain": gain} if gain else {})}
+        return RolloutEngine(Problem.of(late, "hqp", controller_options=options)).run("manual")
+
+    assert run(1, 0.0).margins["velocity-limit"] < -0.5
+    assert run(3, 0.0).margins["velocity-limit"] >= 0.0
+    swinging, held = run(1, 10.0), run(3, 10.0)
+    assert not swinging.feasible and swinging.reason == "qp-failed" and "limits conflict" in swinging.message
+    assert held.feasible and scenario.reached(held.feasible, held.end_effector)
+    assert held.margins["velocity-limit"] >= 0.0

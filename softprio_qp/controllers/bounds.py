@@ -18,8 +18,11 @@ from ..twins import Matrix
 Symbolic = TypeVar("Symbolic", ca.SX, ca.MX)
 
 #: The margin a bound within the solver's tolerance of ``z = 0`` is set to, as a fraction of
-#: that tolerance (:func:`rounding_allowed`).
-INSIDE = 0.01
+#: that tolerance (:func:`rounding_allowed`). 0.01 left a slab DAQP could not resolve: on a
+#: kuka-table plant, two joints on their bounds whose rows in the posture level's null space are
+#: antiparallel (cosine -1 + 1e-11), margins 8e-7 and 2e-6, DAQP reported the level infeasible;
+#: it solves from margins about 3x those (``tests/test_hierarchy.py``).
+INSIDE = 0.1
 #: What the position bound holds inside the range over its look-ahead (:class:`AccelerationBounds`).
 JOINT_BOUNDS = ("end", "path")
 
@@ -68,7 +71,15 @@ def _symbolic_rounding(lower: Symbolic, upper: Symbolic, norms: Symbolic) -> tup
 class AccelerationBounds:
     """Joint position and velocity limits as bounds on the next ``qdd``.
 
-    Velocity: ``|qd + dt qdd| <= v_max``. Position, over ``horizon`` control periods ``h`` with
+    Velocity: ``|qd + n dt qdd| <= v_max``, the speed reaching its limit in no less than
+    ``n = velocity_horizon`` periods; with ``n = 1`` (the default) in one: a dead-beat loop on the
+    speed while the bound is active, right for a plant that applies the torque when it is
+    computed. On a plant ``d`` periods late the active bound runs ``v_k+1 = v_k + (v_max -
+    v_k-d) / n``, whose roots are those of ``z^(d+1) - z^d + 1/n``: largest modulus 1.0 for
+    ``n = 1, d = 1`` (on the edge), 1.15 for ``d = 2`` (unstable: the joint oscillates across its
+    speed limit until the limits conflict), 0.94 for ``n = 2`` and 0.84 for ``n = 3`` at
+    ``d = 2`` (``tests/test_bounds.py``). A joint below its limit never crosses it on the model
+    with any ``n >= 1``; a larger ``n`` only brakes earlier. Position, over ``horizon`` control periods ``h`` with
     ``qdd`` held: ``lower + margin <= q + h qd + h^2 / 2 qdd <= upper - margin``. The look-ahead
     is a model, not a guarantee (the next steps choose new accelerations, and the simulated arm
     has friction the bound does not know), hence the margin. Where the bounds disagree (a joint
@@ -92,6 +103,8 @@ class AccelerationBounds:
         position: Bound the joint positions.
         margin: Distance kept from the position limits [rad or m].
         path: Hold the whole look-ahead inside the range, not only its end (above).
+        velocity_horizon: ``n``, periods over which the velocity bound lets a speed reach its
+            limit (above).
     """
 
     def __init__(
@@ -103,6 +116,7 @@ class AccelerationBounds:
         position: bool = True,
         margin: float = 0.01,
         path: bool = False,
+        velocity_horizon: int = 1,
     ) -> None:
         self.dt = float(dt)
         self.path = bool(path)
@@ -115,7 +129,7 @@ class AccelerationBounds:
         self._lower = robot.lower[robot.bounded] + margin
         self._upper = robot.upper[robot.bounded] - margin
         self._inf = np.full(robot.nv, np.inf)
-        self._inv_dt = 1.0 / self.dt
+        self._velocity_gain = 1.0 / (float(velocity_horizon) * self.dt)
         self._position_gain = 2.0 / self.h**2
         self._all_bounded = len(self._bounded_v) == robot.nv
 
@@ -123,8 +137,8 @@ class AccelerationBounds:
         """``(lo, hi)`` on ``qdd``, each (nv,) [rad/s^2]."""
         qd = kin.qd
         if self.velocity:
-            lo = (-self._vmax - qd) * self._inv_dt
-            hi = (self._vmax - qd) * self._inv_dt
+            lo = (-self._vmax - qd) * self._velocity_gain
+            hi = (self._vmax - qd) * self._velocity_gain
         else:
             lo, hi = -self._inf, self._inf.copy()
         if self.position and len(self._bounded_v):
@@ -148,8 +162,8 @@ class AccelerationBounds:
         ``"velocity"`` or ``"no"`` (for a failed step's diagnosis, not the control loop)."""
         lo, hi = self(kin)
         qd = kin.qd
-        v_lo = (-self._vmax - qd) * self._inv_dt if self.velocity else np.full(len(qd), -np.inf)
-        v_hi = (self._vmax - qd) * self._inv_dt if self.velocity else np.full(len(qd), np.inf)
+        v_lo = (-self._vmax - qd) * self._velocity_gain if self.velocity else np.full(len(qd), -np.inf)
+        v_hi = (self._vmax - qd) * self._velocity_gain if self.velocity else np.full(len(qd), np.inf)
 
         def name(value: float, velocity_bound: float) -> str:
             if not np.isfinite(value):
@@ -166,8 +180,8 @@ class AccelerationBounds:
         lo: list[ca.SX | float] = [-BIG] * nv
         hi: list[ca.SX | float] = [BIG] * nv
         if self.velocity:
-            lo = [(-self._vmax[j] - qd[j]) * self._inv_dt for j in range(nv)]
-            hi = [(self._vmax[j] - qd[j]) * self._inv_dt for j in range(nv)]
+            lo = [(-self._vmax[j] - qd[j]) * self._velocity_gain for j in range(nv)]
+            hi = [(self._vmax[j] - qd[j]) * self._velocity_gain for j in range(nv)]
         if self.position:
             # theta holds the angles in velocity order, or on a floating base the configuration
             where = self._bounded_q if skin.sym.floating else self._bounded_v

@@ -40,6 +40,10 @@ class QPOptions:
             ``qdd`` held (:class:`~.bounds.AccelerationBounds`): ``"end"`` (the default) the point
             the joint coasts to at the horizon's end, ``"path"`` every point on the way, the
             lowest too (where a joint braking towards a stop turns back).
+        velocity_horizon: Control periods over which the velocity bound lets a speed reach its
+            limit (:class:`~.bounds.AccelerationBounds`): 1 (the default) in one period, a
+            dead-beat loop that a plant two periods late makes unstable; 3 holds up to three
+            periods of delay.
         dt: Control period the bounds assume [s]; ``None``: the rollout's.
         eps_abs: ProxSuite accuracy.
         max_iter: ProxSuite iteration limit; a step that needs more counts as a QP failure.
@@ -60,6 +64,7 @@ class QPOptions:
     velocity_limits: bool = True
     horizon: int = 10
     joint_bound: str = "end"
+    velocity_horizon: int = 1
     dt: float | None = None
     eps_abs: float = 1e-7
     max_iter: int = 1000
@@ -72,6 +77,8 @@ class QPOptions:
         for flag in ("joint_limits", "velocity_limits", "reuse_active_set"):
             object.__setattr__(self, flag, check_flag(flag, getattr(self, flag)))
         object.__setattr__(self, "horizon", int(check_number("horizon", self.horizon, 1, 10_000, whole=True)))
+        horizon = check_number("velocity_horizon", self.velocity_horizon, 1, 10_000, whole=True)
+        object.__setattr__(self, "velocity_horizon", int(horizon))
         dt = None if self.dt is None else check_number("dt", self.dt, 0.0, 10.0, low_open=True)
         object.__setattr__(self, "dt", dt)
         object.__setattr__(self, "eps_abs", check_number("eps_abs", self.eps_abs, 0.0, 1.0, low_open=True))
@@ -153,10 +160,7 @@ class QPController(Controller):
         ``dt`` unless the ``dt`` option fixes one) and the torque limits."""
         self.period = self.qp.dt if self.qp.dt is not None else float(dt)
         self._qp = self.new_qp(n, n_in)
-        self._bounds = AccelerationBounds(
-            robot, self.period, self.horizon, velocity=self.velocity_limits, position=self.joint_limits,
-            path=self.qp.joint_bound == "path",
-        )  # fmt: skip
+        self._bounds = self._acceleration_bounds(robot)
         self._effort = np.asarray(robot.effort_limit, dtype=float)
         self._joint_names = list(robot.joint_names)[-robot.nv :]
         self._diagnosis: DaqpQP | None = None
@@ -269,11 +273,15 @@ class QPController(Controller):
         the period of the last :meth:`reset`."""
         if self.period is None:
             raise ConfigurationError(f"{self.name}: reset(robot, tasks, dt) before building the symbolic form")
-        bounds = AccelerationBounds(
-            skin.robot, self.period, self.horizon, velocity=self.velocity_limits, position=self.joint_limits,
-            path=self.qp.joint_bound == "path",
+        return self._acceleration_bounds(skin.robot).symbolic(skin)
+
+    def _acceleration_bounds(self, robot: Robot) -> AccelerationBounds:
+        """The joint bounds on ``qdd`` as :attr:`qp` says, for the period of the last reset."""
+        assert self.period is not None
+        return AccelerationBounds(
+            robot, self.period, self.horizon, velocity=self.velocity_limits, position=self.joint_limits,
+            path=self.qp.joint_bound == "path", velocity_horizon=self.qp.velocity_horizon,
         )  # fmt: skip
-        return bounds.symbolic(skin)
 
     @property
     def enforces(self) -> frozenset[str]:
