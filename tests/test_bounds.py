@@ -9,7 +9,7 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from softprio_qp import ConfigurationError, Kinematics, Problem, RolloutEngine, robots, scenarios
+from softprio_qp import ConfigurationError, Kinematics, Problem, RolloutEngine, controllers, robots, scenarios
 from softprio_qp.controllers.bounds import AccelerationBounds
 from softprio_qp.controllers.qp import QPOptions
 from softprio_qp.plant import Plant
@@ -197,3 +197,26 @@ def test_on_a_plant_two_periods_late_the_dead_beat_bound_fails_where_three_perio
     assert not swinging.feasible and swinging.reason == "qp-failed" and "limits conflict" in swinging.message
     assert held.feasible and scenario.reached(held.feasible, held.end_effector)
     assert held.margins["velocity-limit"] >= 0.0
+
+
+@pytest.mark.parametrize("name", ["uf-qp", "ghc", "hqp"])
+def test_every_qp_controller_bounds_both_forms_with_the_velocity_horizon(name):
+    """The option reaches the bounds each QP controller solves with, numeric and symbolic."""
+    rng = np.random.default_rng(6)
+    scenario = scenarios.make("jaco-wall")
+    arm = scenario.robot
+    controller = controllers.make(name, velocity_horizon=3)
+    controller.reset(arm, scenario.tasks, DT)
+    sym = SymbolicRobot(arm)
+    theta, qd = ca.SX.sym("theta", sym.n_config), ca.SX.sym("qd", arm.nv)
+    skin = SymbolicKinematics(sym, theta, qd)
+    function = ca.Function("bounds", [theta, qd], skin.substitute(list(controller.symbolic_bounds(skin))))
+    reference = AccelerationBounds(arm, DT, controller.horizon, velocity_horizon=3)
+    for _ in range(5):
+        angles, speeds = rng.uniform(-0.5, 0.5, arm.nv), rng.uniform(-1.0, 1.0, arm.nv) * arm.velocity_limit
+        kin = Kinematics(arm)
+        kin.update(arm.configuration(angles), speeds)
+        expected = reference(kin)
+        for got in (controller._bounds(kin), [np.asarray(v).ravel() for v in function(angles, speeds)]):
+            np.testing.assert_allclose(got[0], expected[0], rtol=1e-12, atol=1e-9)
+            np.testing.assert_allclose(got[1], expected[1], rtol=1e-12, atol=1e-9)

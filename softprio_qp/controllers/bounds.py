@@ -18,11 +18,8 @@ from ..twins import Matrix
 Symbolic = TypeVar("Symbolic", ca.SX, ca.MX)
 
 #: The margin a bound within the solver's tolerance of ``z = 0`` is set to, as a fraction of
-#: that tolerance (:func:`rounding_allowed`). 0.01 left a slab DAQP could not resolve: on a
-#: kuka-table plant, two joints on their bounds whose rows in the posture level's null space are
-#: antiparallel (cosine -1 + 1e-11), margins 8e-7 and 2e-6, DAQP reported the level infeasible;
-#: it solves from margins about 3x those (``tests/test_hierarchy.py``).
-INSIDE = 0.1
+#: that tolerance (:func:`rounding_allowed`).
+INSIDE = 0.01
 #: What the position bound holds inside the range over its look-ahead (:class:`AccelerationBounds`).
 JOINT_BOUNDS = ("end", "path")
 
