@@ -94,9 +94,9 @@ def test_check_controller_holds_ufs_symbolic_closed_form_on_contacts(mission_nam
 
 def test_check_controller_holds_hqps_symbolic_cascade_around_the_standing_posture():
     """hqp's compiled cascade against the numeric one at states around the Talos' standing
-    posture (0.1 rad on every joint): 0 of 50 states more than 1e-6 apart, measured; at 0.2 rad
-    2 of 50, and at uniform random configurations, where levels are degenerate vertices, 16 of
-    50 (the Standing page)."""
+    posture (0.1 rad on every joint): 0 of 50 states more than 1e-6 apart on 2026-12-24, 3 of
+    50 on 2026-12-25 (up to 1.2e-5; these 10 within 1e-6); at 0.2 rad 2 of 50, and at uniform
+    random configurations, where levels are degenerate vertices, 16 of 50 (the Standing page)."""
     mission = scenarios.make("talos-table")
     controller = controllers.make("hqp", **mission.controller_options.get("hqp", {}))
     report = check_controller(controller, mission, states=10, around_start=0.1)
