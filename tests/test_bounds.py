@@ -44,6 +44,20 @@ def _bounds(robot, angles, speeds, path):
     return bounds, kin, bounds(kin)
 
 
+def _symbolic_twin(robot, symbolic):
+    """``symbolic(skin) -> (lo, hi)`` as a function of the state: ``twin(angles, speeds)``."""
+    sym = SymbolicRobot(robot)
+    theta, qd = ca.SX.sym("theta", sym.n_config), ca.SX.sym("qd", robot.nv)
+    skin = SymbolicKinematics(sym, theta, qd)
+    function = ca.Function("bounds", [theta, qd], skin.substitute(list(symbolic(skin))))
+    return lambda angles, speeds: [np.asarray(v).ravel() for v in function(angles, speeds)]
+
+
+def _same_bounds(got, expected):
+    for side, reference in zip(got, expected, strict=True):
+        np.testing.assert_allclose(side, reference, rtol=1e-12, atol=1e-9)
+
+
 def test_the_path_bound_keeps_every_point_of_the_look_ahead_inside_the_margin(arm):
     rng = np.random.default_rng(0)
     h = HORIZON * DT
@@ -88,20 +102,14 @@ def test_the_two_bounds_agree_where_the_turning_point_is_beyond_the_window(arm):
 
 def test_the_symbolic_path_bound_is_the_numeric_one(arm):
     rng = np.random.default_rng(3)
-    sym = SymbolicRobot(arm)
-    theta, qd = ca.SX.sym("theta", sym.n_config), ca.SX.sym("qd", arm.nv)
     bounds = AccelerationBounds(arm, DT, HORIZON, margin=MARGIN, path=True)
-    skin = SymbolicKinematics(sym, theta, qd)
-    function = ca.Function("bounds", [theta, qd], skin.substitute(list(bounds.symbolic(skin))))
+    twin = _symbolic_twin(arm, bounds.symbolic)
     for _ in range(10):
         angles, speeds = _near_the_lower_stops(arm, rng)
         speeds *= rng.choice([-1.0, 1.0], arm.nv)  # towards and away from the stops
         kin = Kinematics(arm)
         kin.update(arm.configuration(angles), speeds)
-        lo, hi = bounds(kin)
-        lo_s, hi_s = (np.asarray(v).ravel() for v in function(angles, speeds))
-        np.testing.assert_allclose(lo_s, lo, rtol=1e-12, atol=1e-9)
-        np.testing.assert_allclose(hi_s, hi, rtol=1e-12, atol=1e-9)
+        _same_bounds(twin(angles, speeds), bounds(kin))
 
 
 def test_the_joint_bound_option_is_checked():
@@ -159,21 +167,15 @@ def test_a_speed_below_its_limit_never_crosses_it_on_a_plant_on_time(arm, n):
 
 def test_the_symbolic_velocity_bound_takes_its_horizon(arm):
     rng = np.random.default_rng(4)
-    sym = SymbolicRobot(arm)
-    theta, qd = ca.SX.sym("theta", sym.n_config), ca.SX.sym("qd", arm.nv)
     bounds = AccelerationBounds(arm, DT, HORIZON, margin=MARGIN, velocity_horizon=3)
-    skin = SymbolicKinematics(sym, theta, qd)
-    function = ca.Function("bounds", [theta, qd], skin.substitute(list(bounds.symbolic(skin))))
+    twin = _symbolic_twin(arm, bounds.symbolic)
     one_period = AccelerationBounds(arm, DT, HORIZON, margin=MARGIN, position=False)
     for _ in range(10):
         angles = rng.uniform(-0.5, 0.5, arm.nv)
         speeds = rng.uniform(-1.0, 1.0, arm.nv) * arm.velocity_limit
         kin = Kinematics(arm)
         kin.update(arm.configuration(angles), speeds)
-        lo, hi = bounds(kin)
-        lo_s, hi_s = (np.asarray(v).ravel() for v in function(angles, speeds))
-        np.testing.assert_allclose(lo_s, lo, rtol=1e-12, atol=1e-9)
-        np.testing.assert_allclose(hi_s, hi, rtol=1e-12, atol=1e-9)
+        _same_bounds(twin(angles, speeds), bounds(kin))
         velocity_only = AccelerationBounds(arm, DT, HORIZON, position=False, velocity_horizon=3)(kin)
         np.testing.assert_allclose(velocity_only[1], one_period(kin)[1] / 3.0, rtol=1e-12)
 
@@ -207,16 +209,11 @@ def test_every_qp_controller_bounds_both_forms_with_the_velocity_horizon(name):
     arm = scenario.robot
     controller = controllers.make(name, velocity_horizon=3)
     controller.reset(arm, scenario.tasks, DT)
-    sym = SymbolicRobot(arm)
-    theta, qd = ca.SX.sym("theta", sym.n_config), ca.SX.sym("qd", arm.nv)
-    skin = SymbolicKinematics(sym, theta, qd)
-    function = ca.Function("bounds", [theta, qd], skin.substitute(list(controller.symbolic_bounds(skin))))
+    twin = _symbolic_twin(arm, controller.symbolic_bounds)
     reference = AccelerationBounds(arm, DT, controller.horizon, velocity_horizon=3)
     for _ in range(5):
         angles, speeds = rng.uniform(-0.5, 0.5, arm.nv), rng.uniform(-1.0, 1.0, arm.nv) * arm.velocity_limit
         kin = Kinematics(arm)
         kin.update(arm.configuration(angles), speeds)
-        expected = reference(kin)
-        for got in (controller._bounds(kin), [np.asarray(v).ravel() for v in function(angles, speeds)]):
-            np.testing.assert_allclose(got[0], expected[0], rtol=1e-12, atol=1e-9)
-            np.testing.assert_allclose(got[1], expected[1], rtol=1e-12, atol=1e-9)
+        _same_bounds(controller._bounds(kin), reference(kin))
+        _same_bounds(twin(angles, speeds), reference(kin))

@@ -133,11 +133,7 @@ class AccelerationBounds:
     def __call__(self, kin: Kinematics) -> tuple[np.ndarray, np.ndarray]:
         """``(lo, hi)`` on ``qdd``, each (nv,) [rad/s^2]."""
         qd = kin.qd
-        if self.velocity:
-            lo = (-self._vmax - qd) * self._velocity_gain
-            hi = (self._vmax - qd) * self._velocity_gain
-        else:
-            lo, hi = -self._inf, self._inf.copy()
+        lo, hi = self._velocity_bounds(qd)
         if self.position and len(self._bounded_v):
             v = self._bounded_v
             ahead = kin.q[self._bounded_q] + self.h * qd[v]  # where the joints coast to
@@ -154,13 +150,19 @@ class AccelerationBounds:
                 hi[v] = np.minimum(hi[v], hi_p)
         return self._braking(lo, hi, qd)
 
+    def _velocity_bounds(self, qd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The velocity limits' ``(lo, hi)`` on ``qdd``: the speed at its limit in ``n`` periods
+        (infinite without velocity limits)."""
+        if not self.velocity:
+            return -self._inf, self._inf.copy()
+        return (-self._vmax - qd) * self._velocity_gain, (self._vmax - qd) * self._velocity_gain
+
     def sources(self, kin: Kinematics) -> list[tuple[str, str]]:
         """For each joint, which limit sets its lower and its upper bound now: ``"position"``,
         ``"velocity"`` or ``"no"`` (for a failed step's diagnosis, not the control loop)."""
         lo, hi = self(kin)
         qd = kin.qd
-        v_lo = (-self._vmax - qd) * self._velocity_gain if self.velocity else np.full(len(qd), -np.inf)
-        v_hi = (self._vmax - qd) * self._velocity_gain if self.velocity else np.full(len(qd), np.inf)
+        v_lo, v_hi = self._velocity_bounds(qd)
 
         def name(value: float, velocity_bound: float) -> str:
             if not np.isfinite(value):
