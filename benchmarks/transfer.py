@@ -21,7 +21,8 @@ With ``--observer-gain K`` every controller learns and runs with the disturbance
 also replays every plant in MuJoCo, ``--profiles`` picks the rows, ``--no-cost`` skips the timing,
 ``--replay-from`` runs an earlier table's profiles instead of learning them again, ``--option
 KEY=VALUE`` gives a controller option to the controllers that take it (``velocity_horizon=3``:
-the velocity bound that holds on a plant two periods late, the QP controllers')::
+the velocity bound that holds on a plant two periods late, the QP controllers'; with
+``learn_observer_gain=true`` the gain is learned with the profile, from ``--observer-gain``)::
 
     python benchmarks/transfer.py --observer-gain 20 --profiles nominal,robust-dynamics --mujoco \
         --no-cost --json benchmarks/transfer_observer.json
@@ -61,8 +62,9 @@ PROFILES = ("nominal", "robust-dynamics", "robust-both")
 
 def _options(controller: str, gain: float, extra: dict[str, Any] | None = None) -> dict[str, Any] | None:
     """The controller options of a row: the disturbance observer's gain, when it has one, and the
-    ``--option`` values the controller takes (``velocity_horizon`` is the QP controllers' only)."""
-    own = set(make(controller).options())
+    ``--option`` values the controller takes (``velocity_horizon`` is the QP controllers' only;
+    ``learn_observer_gain=true``, every controller's, learns the gain from ``--observer-gain``)."""
+    own = {*make(controller).options(), "learn_observer_gain"}  # the observer's: every controller's
     options = {**({"observer_gain": gain} if gain else {}), **{k: v for k, v in (extra or {}).items() if k in own}}
     return options or None
 
@@ -75,12 +77,11 @@ def learn_profile(
     scenario = scenarios.make(mission)
     contexts = None if profile == "nominal" else ContextLearning(k, space=profile.removeprefix("robust-"))
     start = time.perf_counter()
-    run = learn(
-        Problem.of(scenario, controller, controller_options=_options(controller, gain, extra)), optimizer=optimizer,
-        generations=generations, seed=0, init="auto", contexts=contexts,
-    )  # fmt: skip
+    problem = Problem.of(scenario, controller, controller_options=_options(controller, gain, extra))
+    run = learn(problem, optimizer=optimizer, generations=generations, seed=0, init="auto", contexts=contexts)
     record: dict[str, Any] = {
         "params": run.params.tolist(),
+        **({"learned": problem.learned_values(run.params)} if problem.learned else {}),
         "fitness": float(run.fitness),
         "feasible": bool(run.feasible),
         "wall_s": time.perf_counter() - start,

@@ -208,6 +208,19 @@ def _learn_with_progress(
         return learn(problem, keep=Keep(out=out, checkpoint=args.checkpoint), callback=on_generation, **common)
 
 
+def _print_learned_gain(console: Any, scenario: Any, controller_name: str, result: Any) -> None:
+    """The observer gain a run learned with its profile (nothing when it learned none)."""
+    import numpy as np
+
+    from .problem import Problem
+
+    problem = Problem.of(scenario, controller_name, controller_options=result.controller_options)
+    if problem.learned:
+        values = problem.learned_values(np.asarray(result.params)[: problem.n_params])
+        start = result.controller_options.get("observer_gain")
+        console.print(f"learned observer_gain: {values['observer_gain']:.4g} 1/s (from {start:g})")
+
+
 def _print_learned(
     args: argparse.Namespace, console: Any, scenario: Any, controller_name: str, result: Any, out: Path
 ) -> None:
@@ -237,6 +250,7 @@ def _print_learned(
         result.backend + ("" if result.executor in ("threads", "serial") else f" ({result.executor})"),
     )
     console.print(table)
+    _print_learned_gain(console, scenario, controller_name, result)
     if result.contexts is not None:
         from .cli_contexts import print_contexts
 

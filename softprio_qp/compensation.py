@@ -51,6 +51,7 @@ from typing import Any
 
 import casadi as ca
 import numpy as np
+from scipy.special import expit
 
 from .errors import ConfigurationError
 
@@ -84,6 +85,43 @@ def check_gain(gain: float, dt: float) -> float:
             f"(the discrete observer needs gain * dt <= 1)"
         )
     return gain
+
+
+#: The lowest gain a learned observer gain can take [1/s]; the highest is ``1 / dt``.
+LEARNED_GAIN_LOW = 1.0
+
+
+def learned_gain(z: Any, dt: float) -> Any:
+    """The observer gain [1/s] a learned parameter ``z`` stands for, in either form (a float or
+    a CasADi expression)::
+
+        K = K_lo (K_hi / K_lo)^S(z),   K_lo = LEARNED_GAIN_LOW,  K_hi = 1 / dt,  S the logistic
+
+    Every ``z`` gives a gain the discrete observer takes (``K dt <= 1``), log-uniform in ``S``:
+    at ``z = 0`` the geometric mean (10 1/s at 10 ms), the optimiser's steps alike at every scale.
+    """
+    low, high = np.log(LEARNED_GAIN_LOW), np.log(1.0 / dt)
+    if isinstance(z, (ca.SX, ca.MX, ca.DM)):
+        return ca.exp(low + (high - low) / (1 + ca.exp(-z)))
+    return float(np.exp(low + (high - low) * expit(float(z))))
+
+
+def gain_logit(gain: float, dt: float) -> float:
+    """The parameter ``z`` of :func:`learned_gain` that gives ``gain`` [1/s]: a learned gain's
+    starting point.
+
+    Raises:
+        ConfigurationError: Unless ``LEARNED_GAIN_LOW < gain < 1 / dt`` (the ends are at infinity).
+    """
+    gain = check_gain(gain, dt)
+    if not LEARNED_GAIN_LOW < gain < 1.0 / dt:
+        raise ConfigurationError(
+            f"a learned observer_gain starts inside ({LEARNED_GAIN_LOW:g}, 1/dt = {1.0 / dt:g}) [1/s] "
+            f"for a control period of {dt} s, got {gain:g}"
+        )
+    low, high = np.log(LEARNED_GAIN_LOW), np.log(1.0 / dt)
+    share = (np.log(gain) - low) / (high - low)
+    return float(np.log(share / (1.0 - share)))
 
 
 @dataclass

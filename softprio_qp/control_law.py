@@ -63,10 +63,11 @@ class CarriesState(Protocol):
         """Entries of the carried state (zeros before the first step)."""
 
     def symbolic_sent(
-        self, state: ca.SX, u: ca.SX, skin: SymbolicKinematics, params: ca.SX, dt: float
+        self, state: ca.SX, u: ca.SX, skin: SymbolicKinematics, params: ca.SX, dt: float, gain: ca.SX | None = None
     ) -> tuple[ca.SX, ca.SX]:
         """``(sent torque, next state)`` from the state, the symbolic torques and the
-        controller's parameters."""
+        controller's parameters; ``gain``, when given, is a gain the candidate carries (learned
+        with the profile) in place of the parameters' own."""
 
 
 def carried_state(controller: Any) -> CarriesState | None:

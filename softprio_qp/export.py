@@ -309,7 +309,7 @@ def _model_header(graph: ControlGraph, with_qp: bool, n_logged: int) -> str:
         f"#define SOFTPRIO_N_STEPS {graph.n_steps}  /* control steps of the horizon */",
         f"#define SOFTPRIO_DT {scenario.dt!r}       /* control period [s] */",
         f"#define SOFTPRIO_N_DATA {graph.data.shape[0]}    /* values of a step's data */",
-        f"#define SOFTPRIO_N_PI {graph.n_params}   /* priority parameters */",
+        f"#define SOFTPRIO_N_PI {graph.n_params}   /* priority parameters (a learned observer gain's last) */",
         f"#define SOFTPRIO_N_P {graph.n_p}      /* parameters */",
         f"#define SOFTPRIO_HAS_QP {int(with_qp)}  /* the step solves QPs with DAQP */",
         f"#define SOFTPRIO_N_CARRIED {carried}  /* values carried across calls (a disturbance observer's) */",

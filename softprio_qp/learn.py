@@ -328,8 +328,10 @@ def _first_state(config: RunConfig, opt: Method, evaluator: CandidateEvaluator |
     manual_fitness = None
     x0 = config.start()
     manual = config.scenario.manual_for(config.controller.name)
-    if manual is not None and len(manual) != config.n_params:
+    if manual is not None and len(manual) != config.problem.n_profile_params:
         manual = None  # a random start under options the manual profile is not for: nothing to score
+    elif manual is not None:
+        manual = config.problem.extend(manual)  # a learned gain at its start
     policy: ContextPolicy | None = config.policy
     if policy is None:  # the start and the manual profile, on the run's own backend
         same = manual is not None and np.array_equal(manual, x0)

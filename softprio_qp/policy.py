@@ -91,6 +91,7 @@ class Policy:
         kin.update(scenario.q0, np.asarray(scenario.qd0, dtype=float))
         for task in engine.tasks:
             task.reset(kin, engine.times)
+        self.problem.apply(self.params)  # a learned observer gain
         engine.controller.reset(scenario.robot, engine.tasks, scenario.dt)
         kin.update(config, qd)
         engine.stack.update(kin, step)

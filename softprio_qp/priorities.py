@@ -151,6 +151,45 @@ class ConstantPriorities(Priorities):
         return f"{self.n_profiles} constant weights through the logistic function"
 
 
+class WithLearned(Priorities):
+    """A priority family, and after its parameters more that the controller reads (a learned
+    observer gain): one candidate vector holds both, so that one optimiser learns them together.
+
+    Args:
+        inner: The priority family (its parameters come first).
+        labels: What each trailing parameter is, for messages.
+    """
+
+    def __init__(self, inner: Priorities, labels: tuple[str, ...]) -> None:
+        if isinstance(inner, WithLearned) or not labels:
+            raise ConfigurationError("WithLearned takes a priority family and at least one label")
+        self.inner, self.labels = inner, tuple(labels)
+        self.n_profiles = inner.n_profiles
+
+    @property
+    def n_params(self) -> int:
+        return self.inner.n_params + len(self.labels)
+
+    def learned_part(self, theta: Any) -> Any:
+        """The trailing parameters of ``theta`` (either form)."""
+        return theta[self.inner.n_params :]
+
+    def _profile(self, theta: np.ndarray, times: np.ndarray) -> np.ndarray:
+        return self.inner._profile(theta[: self.inner.n_params], times)
+
+    def step_data(self, times: np.ndarray) -> np.ndarray:
+        return self.inner.step_data(times)
+
+    def symbolic_profile(self, theta: Any, data: Any) -> Any:
+        return self.inner.symbolic_profile(theta[: self.inner.n_params], data)
+
+    def symbolic_form(self) -> str | None:
+        return self.inner.symbolic_form()
+
+    def describe(self) -> str:
+        return f"{self.inner.describe()}, then {', '.join(self.labels)}"
+
+
 def logit(alpha: np.ndarray | float) -> np.ndarray:
     """Inverse of the logistic function: the parameter giving priority ``alpha`` in (0, 1)."""
     alpha = np.clip(np.asarray(alpha, dtype=float), 1e-9, 1.0 - 1e-9)

@@ -11,11 +11,16 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, cast
 
+import casadi as ca
+import numpy as np
+
+from .compensation import gain_logit, learned_gain
 from .controllers import Compensated, Controller, for_scenario
+from .controllers.compensated import OBSERVER_OPTION
 from .errors import ConfigurationError
-from .priorities import Priorities
+from .priorities import Priorities, WithLearned
 from .scenarios import Scenario
 from .scenarios import make as make_scenario
 
@@ -68,8 +73,59 @@ class Problem:
 
     @property
     def n_params(self) -> int:
-        """Length of one priority parameter vector."""
+        """Length of one candidate: the priority parameters, then any the controller learns
+        with them (a learned observer gain: :attr:`learned`)."""
         return self.priorities.n_params
+
+    @property
+    def learned(self) -> tuple[str, ...]:
+        """What the candidates carry after the priority parameters, one name per entry: the
+        observer gain's parameter when the controller learns it (``learn_observer_gain``)."""
+        return self.priorities.labels if isinstance(self.priorities, WithLearned) else ()
+
+    @property
+    def n_profile_params(self) -> int:
+        """Length of the priority part of a candidate."""
+        return self.n_params - len(self.learned)
+
+    def extend(self, profile_params: np.ndarray) -> np.ndarray:
+        """A candidate from priority parameters: the learned entries at their starting values
+        (the observer gain's: :func:`~softprio_qp.compensation.gain_logit` of ``observer_gain``)."""
+        profile_params = np.asarray(profile_params, dtype=float)
+        if not self.learned:
+            return profile_params
+        controller = cast(Compensated, self.controller)
+        return np.append(profile_params, gain_logit(controller.start_gain, self.scenario.dt))
+
+    def manual(self) -> np.ndarray | None:
+        """The scenario's manual profile for the controller as a candidate (:meth:`extend`), or
+        ``None`` when it has none.
+
+        Raises:
+            ConfigurationError: When the manual profile's length is not the controller's.
+        """
+        manual = self.scenario.manual_for(self.controller.name, self.n_profile_params)
+        return None if manual is None else self.extend(manual)
+
+    def learned_values(self, candidate: np.ndarray) -> dict[str, float]:
+        """What a candidate's learned entries stand for, by name: ``{"observer_gain": K}`` [1/s]."""
+        if not self.learned:
+            return {}
+        z = cast(WithLearned, self.priorities).learned_part(np.asarray(candidate, dtype=float))
+        return {OBSERVER_OPTION: learned_gain(float(z[0]), self.scenario.dt)}
+
+    def apply(self, candidate: np.ndarray) -> None:
+        """Give the controller the numbers a (checked) candidate carries for the next episode:
+        a learned observer gain (nothing otherwise)."""
+        if self.learned:
+            cast(Compensated, self.controller).use_gain(self.learned_values(candidate)[OBSERVER_OPTION])
+
+    def symbolic_gain(self, pi: ca.SX) -> ca.SX | None:
+        """The observer gain a symbolic candidate ``pi`` carries, or ``None`` when the gain is
+        not learned (the compiled step then reads it from the controller's parameters)."""
+        if not self.learned:
+            return None
+        return cast(ca.SX, learned_gain(cast(WithLearned, self.priorities).learned_part(pi)[0], self.scenario.dt))
 
     def with_stop(self, stop_on_violation: bool) -> Problem:
         """The same problem under another stop rule."""
@@ -97,8 +153,17 @@ def _knowing(controller: Controller, scenario: Scenario) -> Controller:
 
 
 def _priorities(scenario: Scenario, controller: Controller) -> Priorities:
-    """The priority family of ``controller``'s profiles on ``scenario``'s grid: built here only."""
-    return scenario.priorities_for(controller.profiles(len(scenario.tasks)))
+    """The priority family of ``controller``'s profiles on ``scenario``'s grid, and after it the
+    observer gain's parameter when the controller learns it: built here only.
+
+    Raises:
+        ConfigurationError: On a learned gain whose start is outside what the period allows.
+    """
+    priorities = scenario.priorities_for(controller.profiles(len(scenario.tasks)))
+    if isinstance(controller, Compensated) and controller.learned:
+        gain_logit(controller.start_gain, scenario.dt)  # the start is inside the range
+        return WithLearned(priorities, ("the observer gain's parameter",))
+    return priorities
 
 
 def require_problem(value: object, who: str) -> Problem:

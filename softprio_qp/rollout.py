@@ -78,13 +78,13 @@ class RolloutEngine:
 
     @property
     def n_params(self) -> int:
-        """Length of the priority parameter vector."""
+        """Length of a candidate (:attr:`~softprio_qp.problem.Problem.n_params`)."""
         return self.priorities.n_params
 
     def resolve_params(self, params: np.ndarray | str | None) -> np.ndarray:
         """``params`` as a checked vector; ``"manual"`` or ``None`` gives the manual profile."""
         if params is None or (isinstance(params, str) and params == "manual"):
-            manual = self.scenario.manual_for(self.controller.name, self.n_params)
+            manual = self.problem.manual()
             if manual is None:
                 raise ConfigurationError(
                     f"scenario {self.scenario.name!r} has no manual profile for controller "
@@ -114,7 +114,8 @@ class RolloutEngine:
         Raises:
             InvalidParametersError: On parameters of the wrong size or non-finite values.
         """
-        pi = self.resolve_params(params)  # the priority parameters
+        pi = self.resolve_params(params)  # the priority parameters (and a learned gain's)
+        self.problem.apply(pi)
         scenario, kin, times = self.scenario, self.kin, self.times
         alpha = self.priorities.profile(pi, times)  # (T, P), once per rollout
         point_ids = [scenario.end_effector_id, *scenario.fitness_frame_ids]

@@ -162,8 +162,7 @@ class RunConfig:
         check_memory(s.popsize, problem.n_params)
         init = s.init
         if isinstance(init, str) and init == "auto":  # the manual profile when there is one
-            manual = scenario.manual_for(problem.controller.name, problem.n_params)
-            init = "manual" if manual is not None else "random"
+            init = "manual" if problem.manual() is not None else "random"
         return cls(
             problem=problem, optimizer=s.optimizer, generations=int(s.generations), popsize=s.popsize,
             sigma0=float(s.sigma0), seed=int(s.seed), init=init, optimizer_options=dict(s.optimizer_options or {}),
@@ -221,8 +220,18 @@ class RunConfig:
             x0 = np.asarray(self.init, dtype=float)
             if x0.shape == (policy.n_outer,):
                 return cast("np.ndarray", x0.copy())
-        theta0 = initial_mean(self.scenario, self.n_params, self.init, self.seed, self.controller.name)
+        theta0 = self._initial_candidate()
         return theta0 if policy is None else policy.start(theta0)
+
+    def _initial_candidate(self) -> np.ndarray:
+        """:func:`initial_mean` of the priority part; a learned gain starts at its
+        ``observer_gain`` (:meth:`~softprio_qp.problem.Problem.extend`) unless ``init`` is a
+        whole candidate."""
+        problem = self.problem
+        if not isinstance(self.init, str):
+            return initial_mean(self.scenario, self.n_params, self.init, self.seed, self.controller.name)
+        theta0 = initial_mean(self.scenario, problem.n_profile_params, self.init, self.seed, self.controller.name)
+        return problem.extend(theta0)
 
     def build_optimizer(self) -> Method:
         """The optimiser, told at construction everything it may plan with: the budget

@@ -46,7 +46,10 @@ def test_evaluate_manual(capsys, tmp_path):
         (["evaluate", "jaco-wall", "--params", "missing.json"], "missing.json not found"),
         (["evaluate", "jaco-wall", "--option", "metric=kinetic"], "unknown UF metric 'kinetic'"),
         (["learn", "jaco-wall", "--workers", "0"], "--workers must be >= 1"),
-        (["evaluate", "jaco-wall", "--option", "lamm=3"], "Its options: adaptive, bias, damping, epsilon, lam, metric"),
+        (
+            ["evaluate", "jaco-wall", "--option", "lamm=3"],
+            "Its options: adaptive, bias, damping, epsilon, lam, learn_observer_gain, metric",
+        ),
         (["evaluate", "jaco-wall", "--option", "lam=abc"], "bad --option for controller 'uf' (lam='abc')"),
         (["evaluate", "jaco-wall", "--option", "adaptive=maybe"], "adaptive must be true or false"),
         (["learn", "jaco-wall", "--seed", "-1"], "seed must be a non-negative integer"),

@@ -132,11 +132,13 @@ def test_the_compiled_rollout_carries_the_same_observer():
 
 def test_the_gradient_runs_through_the_observer():
     """Central differences of the smooth loss against the reverse-mode gradient, through the
-    observer's state (a short episode on a lighter plant)."""
+    observer's state and its gain, learned with the profile (its candidate's last entry; a short
+    episode on a lighter plant)."""
     scenario = _scenario(horizon=3.0, mass_scale=0.8)
-    ctrl = controllers.for_scenario(scenario, "uf-qp", {"observer_gain": 30.0, "qp_solver": "daqp"})
-    engine = CasadiRollout(Problem.of(scenario, ctrl, stop_on_violation=False))
-    x = scenario.manual_for("uf-qp") + np.random.default_rng(3).normal(0.0, 0.3, engine.n_params)
+    options = {"observer_gain": 30.0, "learn_observer_gain": True, "qp_solver": "daqp"}
+    problem = Problem.of(scenario, controllers.for_scenario(scenario, "uf-qp", options), stop_on_violation=False)
+    engine = CasadiRollout(problem)
+    x = problem.manual() + np.random.default_rng(3).normal(0.0, 0.3, engine.n_params)
     weights, step = [10.0] * 4, 1e-5
     _, grad, _ = value_and_gradient(engine, x, weights)
     central = np.zeros_like(x)
@@ -147,6 +149,7 @@ def test_the_gradient_runs_through_the_observer():
             2 * step
         )
     assert np.linalg.norm(grad - central) <= 1e-4 * np.linalg.norm(central)
+    assert abs(central[-1]) > 1e-3 * np.linalg.norm(central)  # the gain moves the loss (measured: 1.6 %)
 
 
 def test_the_observer_refuses_contacts_and_the_lone_control_step():

@@ -194,7 +194,8 @@ class ControlGraph:
         carried = carried_state(self.controller)
         if carried is not None:
             before = ca.SX.sym("carried", carried.state_size(self.nv))
-            u, after = carried.symbolic_sent(before, u, skin, self.part(p, self.controller_part), self.scenario.dt)
+            controller_params, gain = self.part(p, self.controller_part), self.problem.symbolic_gain(pi)
+            u, after = carried.symbolic_sent(before, u, skin, controller_params, self.scenario.dt, gain)
             head, outputs = [*head, before], [u, outputs[1], after]
         if qp.used:
             return split_step(qp, skin, head, outputs, name), True

@@ -174,8 +174,9 @@ class CasadiRollout(ControlGraph):
         if carried is not None:  # a disturbance observer's estimate fed forward
             watch = layout.observer
             u, state = carried.symbolic_sent(
-                ca.vertcat(*acc[watch]), u, skin, self.part(p, self.controller_part), self.scenario.dt
-            )
+                ca.vertcat(*acc[watch]), u, skin, self.part(p, self.controller_part), self.scenario.dt,
+                self.problem.symbolic_gain(pi),
+            )  # fmt: skip
             acc[watch] = [state[i] for i in range(state.shape[0])]
         self._account_torques(acc, u, k)
         if qp.used:

@@ -31,6 +31,8 @@ from .base import Controller, StatedQP, Torques, as_torques
 
 #: The option that adds the observer to a controller.
 OBSERVER_OPTION = "observer_gain"
+#: The option that learns the observer's gain with the priority profile, from ``observer_gain``.
+LEARN_OPTION = "learn_observer_gain"
 
 
 class Compensated(Controller):
@@ -42,11 +44,19 @@ class Compensated(Controller):
         friction: The joint friction the mission states (its ``joint_damping``, nv): part of the
             model, not of its error. :class:`~softprio_qp.problem.Problem` sets it from the
             scenario (:meth:`knowing`).
+        learned: Learn the gain with the priority profile, ``gain`` its starting point: the
+            problem's candidates then end with the gain's parameter
+            (:func:`~softprio_qp.compensation.learned_gain`), which each episode runs with
+            (:meth:`use_gain`; in the compiled step, :meth:`symbolic_sent`'s ``gain``).
     """
 
-    def __init__(self, inner: Controller, gain: float, friction: np.ndarray | None = None) -> None:
+    def __init__(
+        self, inner: Controller, gain: float, friction: np.ndarray | None = None, learned: bool = False
+    ) -> None:
         self.inner = inner
         self.friction = None if friction is None else np.array(friction, dtype=float)
+        self.start_gain = float(gain)
+        self.learned = bool(learned)
         self.observer = MomentumObserver(gain, self.friction)
         self.name = inner.name
         self.smooth_in_priorities = inner.smooth_in_priorities
@@ -57,12 +67,17 @@ class Compensated(Controller):
         """This controller with ``scenario``'s joint friction as part of the observer's model."""
         nv = scenario.robot.nv
         friction = np.broadcast_to(np.asarray(scenario.joint_damping, dtype=float), (nv,))
-        return Compensated(self.inner, self.gain, friction)
+        return Compensated(self.inner, self.start_gain, friction, self.learned)
 
     @property
     def gain(self) -> float:
-        """The observer's ``K`` [1/s]."""
+        """The observer's ``K`` [1/s] (learned: the gain of the last episode's candidate)."""
         return self.observer.gain
+
+    def use_gain(self, gain: float) -> None:
+        """Run the next episodes at ``gain`` [1/s] (a learned gain's candidate value; checked
+        against the control period at :meth:`reset`)."""
+        self.observer.gain = float(gain)
 
     @property
     def enforces(self) -> frozenset[str]:
@@ -91,7 +106,8 @@ class Compensated(Controller):
         return Torques(self.observer.compensate(kin, np.asarray(u, dtype=float)), failure)
 
     def options(self) -> dict[str, Any]:
-        return {**self.inner.options(), OBSERVER_OPTION: self.gain}
+        learned = {LEARN_OPTION: True} if self.learned else {}
+        return {**self.inner.options(), OBSERVER_OPTION: self.start_gain, **learned}
 
     def stated_qp(self, kin: Kinematics, terms: TaskStack, alpha: np.ndarray) -> StatedQP | None:
         """None: the torque sent is not the optimum of one step's QP (it carries the estimate)."""
@@ -112,13 +128,16 @@ class Compensated(Controller):
         return self.inner.symbolic_torques(skin, terms, alpha, params[: params.shape[0] - own], qp)
 
     def symbolic_sent(
-        self, state: ca.SX, u: ca.SX, skin: SymbolicKinematics, params: ca.SX, dt: float
+        self, state: ca.SX, u: ca.SX, skin: SymbolicKinematics, params: ca.SX, dt: float, gain: ca.SX | None = None
     ) -> tuple[ca.SX, ca.SX]:
         """``(sent torque, next observer state)`` from the observer's ``state``
         (:attr:`state_size` entries, laid out as :meth:`ObserverState.as_vector`), the inner
-        controller's symbolic ``u`` and the controller's parameters ``params``."""
+        controller's symbolic ``u`` and the controller's parameters ``params``; a learned gain
+        comes as ``gain`` (:meth:`~softprio_qp.problem.Problem.symbolic_gain`), else it is the
+        parameters' last entry."""
         n, nv = params.shape[0], u.shape[0]
-        gain, friction = params[n - 1], params[n - 1 - nv : n - 1]
+        friction = params[n - 1 - nv : n - 1]
+        gain = params[n - 1] if gain is None else gain
         return symbolic_compensate(state, u, skin.inertia, skin.qd, skin.bias, gain, dt, self.observer.effort, friction)
 
     def state_size(self, nv: int) -> int:
@@ -135,8 +154,20 @@ class Compensated(Controller):
         return getattr(self.inner, name)
 
 
-def with_observer(controller: Controller, gain: float) -> Controller:
-    """``controller`` with the observer at ``gain`` [1/s], or itself when ``gain`` is 0."""
+def with_observer(controller: Controller, gain: float, learned: bool = False) -> Controller:
+    """``controller`` with the observer at ``gain`` [1/s] (its start when ``learned``), or itself
+    when ``gain`` is 0.
+
+    Raises:
+        ConfigurationError: On a gain to learn that is 0 (a learned gain starts above 0).
+    """
     if isinstance(controller, Compensated):
         controller = controller.inner
-    return controller if float(gain) == 0.0 else Compensated(controller, gain)
+    if float(gain) == 0.0:
+        if learned:
+            raise ConfigurationError(
+                f"{LEARN_OPTION}: a learned gain starts at observer_gain, which is 0 (off); give it a start "
+                "above 1 [1/s], e.g. observer_gain=10"
+            )
+        return controller
+    return Compensated(controller, gain, learned=learned)

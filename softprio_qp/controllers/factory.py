@@ -7,15 +7,16 @@ from __future__ import annotations
 from typing import Any
 
 from ..compensation import check_gain
-from ..errors import ConfigurationError, SoftPrioError
+from ..errors import ConfigurationError, SoftPrioError, check_flag
 from .base import REGISTRY, Controller
-from .compensated import OBSERVER_OPTION, with_observer
+from .compensated import LEARN_OPTION, OBSERVER_OPTION, with_observer
 
 
 def make(name: str, /, **options: Any) -> Controller:
     """Build the controller registered as ``name``. Every controller also takes
     ``observer_gain`` [1/s]: above 0 it sends its torques with the disturbance observer's
-    estimate fed forward (:class:`~softprio_qp.controllers.compensated.Compensated`).
+    estimate fed forward (:class:`~softprio_qp.controllers.compensated.Compensated`); with
+    ``learn_observer_gain=True`` that gain is where a learned one starts.
 
     Raises:
         UnknownNameError: Listing the registered controllers.
@@ -24,17 +25,18 @@ def make(name: str, /, **options: Any) -> Controller:
     """
     factory = REGISTRY.get(name)
     build = getattr(factory, "from_options", factory)  # a QP controller splits off its QPOptions
-    own = {key: value for key, value in options.items() if key != OBSERVER_OPTION}
+    own = {key: value for key, value in options.items() if key not in (OBSERVER_OPTION, LEARN_OPTION)}
     try:
         controller = build(**own)
     except (TypeError, ValueError, OverflowError) as exc:
         if isinstance(exc, SoftPrioError):
             raise
-        valid = [*factory().options(), OBSERVER_OPTION]
+        valid = [*factory().options(), OBSERVER_OPTION, LEARN_OPTION]
         raise ControllerOptionsError(name, dict(options), sorted(valid), exc) from None
-    if OBSERVER_OPTION not in options:
+    learned = check_flag(LEARN_OPTION, options.get(LEARN_OPTION, False))
+    if OBSERVER_OPTION not in options and not learned:
         return controller
-    return with_observer(controller, check_gain(options[OBSERVER_OPTION], 0.0))
+    return with_observer(controller, check_gain(options.get(OBSERVER_OPTION, 0.0), 0.0), learned)
 
 
 class ControllerOptionsError(ConfigurationError):
@@ -69,5 +71,6 @@ def for_scenario(scenario: Any, name: str, overrides: dict[str, Any] | None = No
     try:
         return make(name, **options)
     except ControllerOptionsError as exc:
-        valid = sorted({*make(name, **scenario.controller_options.get(name, {})).options(), OBSERVER_OPTION})
+        tuned = make(name, **scenario.controller_options.get(name, {}))
+        valid = sorted({*tuned.options(), OBSERVER_OPTION, LEARN_OPTION})
         raise ControllerOptionsError(name, dict(overrides or {}), valid, exc.cause) from None
