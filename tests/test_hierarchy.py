@@ -208,6 +208,46 @@ def test_the_elastic_slack_is_zero_when_the_limits_can_be_met_and_the_least_shor
     assert seen[True] >= 5 and seen[False] >= 5
 
 
+#: A jaco-wall state (t, q (9), qd (6)) of `export --check-random` whose limits conflict: joint 1's
+#: velocity limit asks qdd <= -55.3 rad/s^2, its torque limits allow -36.4.
+CONFLICTING = [
+    7.907565415049243, 0.9601757469969027, -0.27939673383728, 4.275416799846133, 2.763530999381535,
+    -0.8952152479570681, 0.4456339976092098, 4.605810362229095, -0.4383546809661986, 0.898802077030879,
+    1.1809370320743906, -0.35521000469528125, -0.8550146773732593, -0.8246891240416185, -0.14809366399531504,
+    0.40016575002123184,
+]  # fmt: skip
+
+
+def test_the_compiled_hierarchy_runs_on_the_bounds_the_elastic_level_moved():
+    """Where the limits conflict, both forms run the cascade under the moved bounds and send its
+    torques. Moved by the slack alone, the bound and the torque limit enclosed a sliver a rounding
+    wide that the generated code's DAQP called infeasible there (sending gravity compensation, 62
+    N.m from the Python torques); moved by the tolerance more, the two agree to the elastic
+    slack's rounding (measured 1.5e-5 N.m)."""
+    from softprio_qp.compiled.control import ControlGraph
+    from softprio_qp.kinematics import Kinematics
+    from softprio_qp.policy import Policy
+    from softprio_qp.symbolic import theta_of
+
+    problem = Problem.of("jaco-wall", "hqp", controller_options={"regularization": 1e-4})
+    policy, graph = Policy(problem, "manual"), ControlGraph(problem)
+    function, _ = graph.control_function()
+    t, q, qd = CONFLICTING[0], np.array(CONFLICTING[1:10]), np.array(CONFLICTING[10:])
+    numeric = policy.torques(t, q, qd)
+    assert numeric.failure is not None and "the limits conflict: joint 1" in numeric.failure
+    state = np.concatenate([theta_of(problem.scenario.robot, q), qd])
+    u, failed = (
+        np.asarray(v).ravel() for v in function(state, graph.data[:, policy.step(t)], policy.params, graph.param_values)
+    )
+    assert failed[0] == 1.0  # reported: the stated limits could not all be met
+    robot = problem.scenario.robot
+    kin = Kinematics(robot)
+    kin.update(q, qd)
+    gravity = np.clip(kin.bias, -robot.effort_limit, robot.effort_limit)
+    assert np.abs(numeric.u - gravity).max() > 10.0  # the hierarchy's torques, not the fallback
+    np.testing.assert_allclose(u, numeric.u, rtol=0.0, atol=1e-4)
+
+
 def test_the_null_space_bases_are_orthonormal_annihilate_the_rows_above_and_see_their_rank(rng):
     """Against the SVD: the basis spans what the rows leave free, also where they are dependent
     (the freed directions of a singular state), and the symbolic twin spans the same space."""

@@ -24,6 +24,7 @@ solver's false report.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import casadi as ca
 import numpy as np
@@ -48,7 +49,8 @@ class Relaxation:
     Attributes:
         point: A ``qdd`` that meets the relaxed bounds and the torque limits (nv,).
         slack: How far each joint's bound had to move (nv,) [rad/s^2]; zero where it holds.
-        lower, upper: The bounds on ``qdd`` moved by the slack (nv,): what the levels below hold.
+        lower, upper: The bounds on ``qdd`` moved by the slack, and by ``tol`` more where a bound
+            gave way (:func:`given_way`) (nv,): what the levels below hold.
         torque_rows: The joints whose torque limit the point is at (the rows the slack fought).
         tol: The slack under which a row counts as kept.
     """
@@ -119,7 +121,20 @@ def relax(
     mq = mass @ point
     margin = 1e-7 * (1.0 + np.abs(mq))
     at_limit = np.flatnonzero((mq <= low + margin) | (mq >= up - margin))
-    return Relaxation(point, slack, lo - slack, hi + slack, at_limit, slack_tol(lo, hi))
+    tol = slack_tol(lo, hi)
+    give = given_way(slack, tol)
+    return Relaxation(point, slack, lo - give, hi + give, at_limit, tol)
+
+
+def given_way(slack: Any, tol: Any) -> Any:
+    """How far each joint bound is moved for the levels below, in either form: its slack, and
+    the tolerance more where it gave way (``slack > tol``). Moved by the slack alone, the bound
+    and the torque limit that fought it enclose a sliver a rounding wide, which one DAQP solves
+    and another calls infeasible (measured: the exported ``hqp`` sent gravity compensation where
+    the Python one sent the hierarchy's torques, 62 N.m apart)."""
+    if isinstance(slack, (ca.SX, ca.MX)):
+        return slack + ca.if_else(slack > tol, tol, 0.0)
+    return slack + np.where(slack > tol, tol, 0.0)
 
 
 def describe(relaxation: Relaxation, joint_names: list[str], sources: list[tuple[str, str]]) -> str:
@@ -134,8 +149,8 @@ def describe(relaxation: Relaxation, joint_names: list[str], sources: list[tuple
     """
     parts = []
     for j in relaxation.short:
-        stated_lo = relaxation.lower[j] + relaxation.slack[j]
-        stated_hi = relaxation.upper[j] - relaxation.slack[j]
+        give = given_way(relaxation.slack[j], relaxation.tol)
+        stated_lo, stated_hi = relaxation.lower[j] + give, relaxation.upper[j] - give
         side, asked, bound = (0, ">=", stated_lo) if relaxation.point[j] < stated_lo else (1, "<=", stated_hi)
         parts.append(
             f"joint {j + 1} ({joint_names[j]}): its {sources[j][side]} limit asks qdd {asked} {bound:.4g} rad/s^2, "

@@ -67,7 +67,7 @@ from ..tasks import Task
 from .base import Torques, register
 from .bounds import rounding_allowed
 from .contact_qp import ContactCascade, ContactQP
-from .elastic import describe, relax, symbolic_elastic_data, symbolic_slack_tol
+from .elastic import describe, given_way, relax, symbolic_elastic_data, symbolic_slack_tol
 from .null_space import null_basis, symbolic_null_projector
 from .projectors import rows_into_basis_function, spans_everything
 from .qp import QPController, QPOptions
@@ -304,7 +304,8 @@ class HQPController(QPController):
         elastic_failed = ca.logic_not(ca.mmax(ca.fabs(solution)) < INFINITE)
         slack = ca.fmax(solution[nv:], 0.0)
         short = ca.mmax(slack) > symbolic_slack_tol(lo, hi)
-        bounds = (lo - slack, hi + slack, low, up)
+        give = given_way(slack, symbolic_slack_tol(lo, hi))
+        bounds = (lo - give, hi + give, low, up)
         orders = self._order_indices
         if len(orders) == 1:
             x, failed = self._symbolic_cascade(skin, terms, 0, bounds, qp)
