@@ -51,8 +51,8 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     from rich.table import Table
 
     from . import scenarios
+    from .cli_support import check_learned_gain, controller_options, load_params, make_controller
     from .cli_support import console as new_console
-    from .cli_support import controller_options, load_params, make_controller
     from .problem import Problem
     from .rollout import RolloutEngine
 
@@ -65,6 +65,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     scenario = scenarios.make(args.scenario)
     controller = make_controller(scenario, args.controller, controller_options(args))
     params = load_params(args.params)
+    check_learned_gain(args.params, controller_options(args))
     if args.held_out:
         from .cli_contexts import evaluate_held_out
 

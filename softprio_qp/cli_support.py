@@ -45,6 +45,25 @@ def contexts_record(value: str) -> object:
     return content.get("contexts") if isinstance(content, dict) else None
 
 
+def check_learned_gain(value: str, options: dict[str, object]) -> None:
+    """Refuse a ``--params`` result.json whose candidates end with a learned observer gain
+    (``learn_observer_gain``) under options that do not learn one: naming the options to give.
+
+    Raises:
+        SoftPrioError: On such a file and options.
+    """
+    path = Path(value)
+    if value == "manual" or path.suffix != ".json" or options.get("learn_observer_gain") is True:
+        return
+    content = read_json(path, "--params file (result.json or a JSON list)")
+    run = content.get("controller_options") if isinstance(content, dict) else None
+    if isinstance(run, dict) and run.get("learn_observer_gain") is True:
+        raise SoftPrioError(
+            f"--params {value} ends with a learned observer gain (the run's learn_observer_gain): give "
+            f"--option observer_gain={run.get('observer_gain')} --option learn_observer_gain=true, as the run did"
+        )
+
+
 def context_mode_of(value: str) -> str:
     """How ``--params`` maps to a context's profile: ``contextual`` for the result.json of a
     contextual run, else ``robust`` (one profile for every context)."""

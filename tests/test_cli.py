@@ -73,6 +73,23 @@ def test_bad_input_is_one_line_and_exit_code_2(args, message):
     assert "Traceback" not in result.stderr and len(result.stderr.strip().splitlines()) == 1
 
 
+def test_a_run_with_a_learned_gain_is_evaluated_with_its_options(tmp_path, capsys):
+    """A result.json whose candidate ends with a learned observer gain, under options that learn
+    none: one line naming the options the run had; with them, the rollout runs."""
+    from softprio_qp import Problem
+
+    options = {"observer_gain": 10.0, "learn_observer_gain": True}
+    problem = Problem.of("jaco-wall", "uf", controller_options=options)
+    result = tmp_path / "result.json"
+    result.write_text(json.dumps({"params": problem.manual().tolist(), "controller_options": options}))
+    refused = run("evaluate", "jaco-wall", "--params", str(result))
+    assert refused.returncode == 2 and "Traceback" not in refused.stderr
+    assert "give --option observer_gain=10.0 --option learn_observer_gain=true" in refused.stderr
+    given = ["--option", "observer_gain=10", "--option", "learn_observer_gain=true"]
+    assert main(["evaluate", "jaco-wall", "--params", str(result), *given]) == 0
+    assert "fitness" in capsys.readouterr().out
+
+
 def test_nan_parameters_file_is_refused(tmp_path):
     params = tmp_path / "p.json"
     params.write_text(json.dumps([float("nan")] * 15).replace("NaN", "NaN"))
