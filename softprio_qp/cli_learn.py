@@ -212,13 +212,14 @@ def _print_learned_gain(console: Any, scenario: Any, controller_name: str, resul
     """The observer gain a run learned with its profile (nothing when it learned none)."""
     import numpy as np
 
+    from .controllers.compensated import OBSERVER_OPTION
     from .problem import Problem
 
     problem = Problem.of(scenario, controller_name, controller_options=result.controller_options)
     if problem.learned:
         values = problem.learned_values(np.asarray(result.params)[: problem.n_params])
-        start = result.controller_options.get("observer_gain")
-        console.print(f"learned observer_gain: {values['observer_gain']:.4g} 1/s (from {start:g})")
+        start = result.controller_options.get(OBSERVER_OPTION)
+        console.print(f"learned {OBSERVER_OPTION}: {values[OBSERVER_OPTION]:.4g} 1/s (from {start:g})")
 
 
 def _print_learned(

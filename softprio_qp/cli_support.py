@@ -52,15 +52,17 @@ def check_learned_gain(value: str, options: dict[str, object]) -> None:
     Raises:
         SoftPrioError: On such a file and options.
     """
+    from .controllers.compensated import LEARN_OPTION, OBSERVER_OPTION
+
     path = Path(value)
-    if value == "manual" or path.suffix != ".json" or options.get("learn_observer_gain") is True:
+    if value == "manual" or path.suffix != ".json" or options.get(LEARN_OPTION) is True:
         return
     content = read_json(path, "--params file (result.json or a JSON list)")
     run = content.get("controller_options") if isinstance(content, dict) else None
-    if isinstance(run, dict) and run.get("learn_observer_gain") is True:
+    if isinstance(run, dict) and run.get(LEARN_OPTION) is True:
         raise SoftPrioError(
-            f"--params {value} ends with a learned observer gain (the run's learn_observer_gain): give "
-            f"--option observer_gain={run.get('observer_gain')} --option learn_observer_gain=true, as the run did"
+            f"--params {value} ends with a learned observer gain (the run's {LEARN_OPTION}): give "
+            f"--option {OBSERVER_OPTION}={run.get(OBSERVER_OPTION)} --option {LEARN_OPTION}=true, as the run did"
         )
 
 

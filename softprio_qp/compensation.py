@@ -100,10 +100,15 @@ def learned_gain(z: Any, dt: float) -> Any:
     Every ``z`` gives a gain the discrete observer takes (``K dt <= 1``), log-uniform in ``S``:
     at ``z = 0`` the geometric mean (10 1/s at 10 ms), the optimiser's steps alike at every scale.
     """
-    low, high = np.log(LEARNED_GAIN_LOW), np.log(1.0 / dt)
+    low, high = _log_range(dt)
     if isinstance(z, (ca.SX, ca.MX, ca.DM)):
         return ca.exp(low + (high - low) / (1 + ca.exp(-z)))
     return float(np.exp(low + (high - low) * expit(float(z))))
+
+
+def _log_range(dt: float) -> tuple[float, float]:
+    """``(log K_lo, log K_hi)`` of a learned gain at the control period ``dt`` [s]."""
+    return float(np.log(LEARNED_GAIN_LOW)), float(np.log(1.0 / dt))
 
 
 def gain_logit(gain: float, dt: float) -> float:
@@ -119,7 +124,7 @@ def gain_logit(gain: float, dt: float) -> float:
             f"a learned observer_gain starts inside ({LEARNED_GAIN_LOW:g}, 1/dt = {1.0 / dt:g}) [1/s] "
             f"for a control period of {dt} s, got {gain:g}"
         )
-    low, high = np.log(LEARNED_GAIN_LOW), np.log(1.0 / dt)
+    low, high = _log_range(dt)
     share = (np.log(gain) - low) / (high - low)
     return float(np.log(share / (1.0 - share)))
 

@@ -303,8 +303,9 @@ class HQPController(QPController):
         # rounding shows in level 0
         elastic_failed = ca.logic_not(ca.mmax(ca.fabs(solution)) < INFINITE)
         slack = ca.fmax(solution[nv:], 0.0)
-        short = ca.mmax(slack) > symbolic_slack_tol(lo, hi)
-        give = given_way(slack, symbolic_slack_tol(lo, hi))
+        tol = symbolic_slack_tol(lo, hi)
+        short = ca.mmax(slack) > tol
+        give = given_way(slack, tol)
         bounds = (lo - give, hi + give, low, up)
         orders = self._order_indices
         if len(orders) == 1:
